@@ -1,0 +1,255 @@
+//! The WGSL kernels, by typed key. Each shader file is `include_str!`-ed once here; files that
+//! draw random numbers get `shaders/rng.wgsl` prepended.
+
+/// Threads per workgroup for the one-dimensional kernels (the shaders' `override WG`).
+pub const WORKGROUP: u32 = 256;
+/// The gemm kernel's output tile edge (`TILE` in `shaders/linear.wgsl`).
+pub const GEMM_TILE: u32 = 64;
+/// Elements each `sumsq_partial` workgroup reduces (`CHUNK` in `shaders/reduce.wgsl`).
+pub const SUMSQ_CHUNK: u32 = 2048;
+
+const RNG: &str = include_str!("../../../shaders/rng.wgsl");
+const LINEAR: &str = include_str!("../../../shaders/linear.wgsl");
+const REDUCE: &str = include_str!("../../../shaders/reduce.wgsl");
+const OPTIM: &str = include_str!("../../../shaders/optim.wgsl");
+const ELEMENTWISE: &str = include_str!("../../../shaders/elementwise.wgsl");
+const TANH_GAUSSIAN: &str = include_str!("../../../shaders/tanh_gaussian.wgsl");
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ShaderFile {
+    Linear,
+    Reduce,
+    Optim,
+    Elementwise,
+    TanhGaussian,
+}
+
+impl ShaderFile {
+    pub const ALL: [ShaderFile; 5] = [
+        ShaderFile::Linear,
+        ShaderFile::Reduce,
+        ShaderFile::Optim,
+        ShaderFile::Elementwise,
+        ShaderFile::TanhGaussian,
+    ];
+    pub fn path(self) -> &'static str {
+        match self {
+            ShaderFile::Linear => "shaders/linear.wgsl",
+            ShaderFile::Reduce => "shaders/reduce.wgsl",
+            ShaderFile::Optim => "shaders/optim.wgsl",
+            ShaderFile::Elementwise => "shaders/elementwise.wgsl",
+            ShaderFile::TanhGaussian => "shaders/tanh_gaussian.wgsl",
+        }
+    }
+    pub fn source(self) -> String {
+        match self {
+            ShaderFile::Linear => LINEAR.to_string(),
+            ShaderFile::Reduce => REDUCE.to_string(),
+            ShaderFile::Optim => OPTIM.to_string(),
+            ShaderFile::Elementwise => format!("{RNG}\n{ELEMENTWISE}"),
+            ShaderFile::TanhGaussian => format!("{RNG}\n{TANH_GAUSSIAN}"),
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Kernel {
+    Gemm,
+    ActGrad,
+    ColumnSums,
+    SumSqPartial,
+    SumFinal,
+    Adam,
+    Polyak,
+    MseGrad,
+    Clamp,
+    Fill,
+    Copy,
+    NormalFill,
+    HashFill,
+    TanhGaussianSample,
+    TanhGaussianBackward,
+}
+
+impl Kernel {
+    pub const ALL: [Kernel; 15] = [
+        Kernel::Gemm,
+        Kernel::ActGrad,
+        Kernel::ColumnSums,
+        Kernel::SumSqPartial,
+        Kernel::SumFinal,
+        Kernel::Adam,
+        Kernel::Polyak,
+        Kernel::MseGrad,
+        Kernel::Clamp,
+        Kernel::Fill,
+        Kernel::Copy,
+        Kernel::NormalFill,
+        Kernel::HashFill,
+        Kernel::TanhGaussianSample,
+        Kernel::TanhGaussianBackward,
+    ];
+
+    /// (file, entry point, number of storage bindings after the params uniform).
+    pub fn spec(self) -> (ShaderFile, &'static str, u32) {
+        use ShaderFile::*;
+        match self {
+            Kernel::Gemm => (Linear, "gemm", 4),
+            Kernel::ActGrad => (Linear, "act_grad", 2),
+            Kernel::ColumnSums => (Reduce, "column_sums", 2),
+            Kernel::SumSqPartial => (Reduce, "sumsq_partial", 3),
+            Kernel::SumFinal => (Reduce, "sum_final", 2),
+            Kernel::Adam => (Optim, "adam", 5),
+            Kernel::Polyak => (Optim, "polyak", 2),
+            Kernel::MseGrad => (Elementwise, "mse_grad", 3),
+            Kernel::Clamp => (Elementwise, "clamp_values", 1),
+            Kernel::Fill => (Elementwise, "fill", 1),
+            Kernel::Copy => (Elementwise, "copy", 2),
+            Kernel::NormalFill => (Elementwise, "normal_fill", 1),
+            Kernel::HashFill => (Elementwise, "hash_fill", 1),
+            Kernel::TanhGaussianSample => (TanhGaussian, "sample", 4),
+            Kernel::TanhGaussianBackward => (TanhGaussian, "backward", 6),
+        }
+    }
+
+    /// Whether the entry point declares `override WG` (the 2-D tiled kernels fix their own size).
+    pub fn uses_wg_override(self) -> bool {
+        !matches!(
+            self,
+            Kernel::Gemm | Kernel::ColumnSums | Kernel::SumSqPartial | Kernel::SumFinal
+        )
+    }
+}
+
+// Uniform parameter blocks, laid out as the WGSL structs of the same names.
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct GemmParams {
+    pub m: u32,
+    pub n: u32,
+    pub k: u32,
+    pub flags: u32,
+    pub a_off: u32,
+    pub a_rs: u32,
+    pub a_cs: u32,
+    pub b_off: u32,
+    pub b_rs: u32,
+    pub b_cs: u32,
+    pub c_off: u32,
+    pub bias_off: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct ActGradParams {
+    pub n: u32,
+    pub act: u32,
+    pub y_off: u32,
+    pub dy_off: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct ColParams {
+    pub rows: u32,
+    pub cols: u32,
+    pub x_off: u32,
+    pub out_off: u32,
+    pub scale: f32,
+    pub accumulate: u32,
+    pub _pad: [u32; 2],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct SumSqParams {
+    pub n: u32,
+    pub x_off: u32,
+    pub y_off: u32,
+    pub mode: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct FinalParams {
+    pub count: u32,
+    pub out_off: u32,
+    pub scale: f32,
+    pub _pad: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct AdamParams {
+    pub n: u32,
+    pub p_off: u32,
+    pub g_off: u32,
+    pub m_off: u32,
+    pub v_off: u32,
+    pub ss_off: u32,
+    pub clip: u32,
+    pub _pad: u32,
+    pub lr_bc1: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    pub weight_decay: f32,
+    pub bc2_sqrt: f32,
+    pub max_norm: f32,
+    pub _pad2: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct PolyakParams {
+    pub n: u32,
+    pub s_off: u32,
+    pub t_off: u32,
+    pub tau: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct MseParams {
+    pub n: u32,
+    pub p_off: u32,
+    pub t_off: u32,
+    pub g_off: u32,
+    pub k: f32,
+    pub _pad: [u32; 3],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct MapParams {
+    pub n: u32,
+    pub off: u32,
+    pub a: f32,
+    pub b: f32,
+    pub seed_lo: u32,
+    pub seed_hi: u32,
+    pub stream: u32,
+    pub counter: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct TgParams {
+    pub batch: u32,
+    pub dim: u32,
+    pub in_off: u32,
+    pub a_off: u32,
+    pub lp_off: u32,
+    pub xi_off: u32,
+    pub ga_off: u32,
+    pub gl_off: u32,
+    pub out_off: u32,
+    pub seed_lo: u32,
+    pub seed_hi: u32,
+    pub stream: u32,
+    pub counter: u32,
+    pub ls_min: f32,
+    pub ls_max: f32,
+    pub _pad: u32,
+}

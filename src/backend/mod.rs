@@ -1,0 +1,325 @@
+//! The compute backends: the few coarse operations every algorithm trains through, with a CPU
+//! implementation (the oracle) and a WGSL one run through wgpu.
+//!
+//! Buffers are flat `f32` arrays owned by the backend; operations take [`View`]s (a buffer, an
+//! element offset and a length), so one network's parameters live in one buffer and Adam and
+//! Polyak cost one dispatch per network. On the GPU, operations are recorded into one command
+//! encoder and run at [`Backend::flush`] or at the next read; on the CPU they run at once.
+
+pub mod cpu;
+pub mod device;
+pub mod gpu;
+
+pub use cpu::CpuBackend;
+pub use device::{Device, DeviceChoice};
+pub use gpu::GpuBackend;
+
+use crate::error::{Error, Result};
+
+/// The activation that follows a linear layer. Each derivative is written in terms of the
+/// layer's *output*, so the backward pass needs only the cached outputs, not the pre-activations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Activation {
+    Identity,
+    Relu,
+    Tanh,
+    /// ELU with α = 1 (PyTorch's default).
+    Elu,
+}
+
+impl Activation {
+    /// The code the shaders use for this activation (`shaders/linear.wgsl`).
+    pub fn code(self) -> u32 {
+        match self {
+            Activation::Identity => 0,
+            Activation::Relu => 1,
+            Activation::Tanh => 2,
+            Activation::Elu => 3,
+        }
+    }
+    pub fn apply(self, z: f32) -> f32 {
+        match self {
+            Activation::Identity => z,
+            Activation::Relu => z.max(0.0),
+            Activation::Tanh => z.tanh(),
+            Activation::Elu => {
+                if z > 0.0 {
+                    z
+                } else {
+                    z.exp_m1()
+                }
+            }
+        }
+    }
+    /// dy/dz expressed through y = act(z).
+    pub fn grad_from_output(self, y: f32) -> f32 {
+        match self {
+            Activation::Identity => 1.0,
+            Activation::Relu => (y > 0.0) as u32 as f32,
+            Activation::Tanh => 1.0 - y * y,
+            Activation::Elu => {
+                if y > 0.0 {
+                    1.0
+                } else {
+                    y + 1.0
+                }
+            }
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Activation::Identity => "identity",
+            Activation::Relu => "relu",
+            Activation::Tanh => "tanh",
+            Activation::Elu => "elu",
+        }
+    }
+    pub fn parse(s: &str) -> Result<Self> {
+        Ok(match s {
+            "identity" | "linear" => Activation::Identity,
+            "relu" => Activation::Relu,
+            "tanh" => Activation::Tanh,
+            "elu" => Activation::Elu,
+            _ => {
+                return Err(Error::Config(format!(
+                    "unknown activation '{s}' (known: identity, relu, tanh, elu)"
+                )))
+            }
+        })
+    }
+}
+
+/// A window into a backend buffer, in elements.
+pub struct View<'a, B> {
+    pub buf: &'a B,
+    pub off: usize,
+    pub len: usize,
+}
+
+impl<B> Clone for View<'_, B> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<B> Copy for View<'_, B> {}
+
+impl<'a, B> View<'a, B> {
+    pub fn new(buf: &'a B, off: usize, len: usize) -> Self {
+        View { buf, off, len }
+    }
+    /// A sub-window, relative to this one.
+    pub fn sub(&self, off: usize, len: usize) -> Self {
+        debug_assert!(off + len <= self.len, "sub-view out of range");
+        View { buf: self.buf, off: self.off + off, len }
+    }
+}
+
+/// The shape of one linear layer applied to a batch: `y = act(x Wᵀ + b)` with `x: [batch, inp]`,
+/// `W: [out, inp]` (PyTorch's layout), `b: [out]`, `y: [batch, out]`, all row-major.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Linear {
+    pub batch: usize,
+    pub inp: usize,
+    pub out: usize,
+    pub act: Activation,
+}
+
+impl Linear {
+    /// Multiply-adds of the forward pass, times two: the FLOP count benchmarks report.
+    pub fn forward_flops(&self) -> f64 {
+        2.0 * self.batch as f64 * self.inp as f64 * self.out as f64
+    }
+}
+
+/// One Adam step's hyper-parameters (Kingma & Ba 2015, Algorithm 1, with PyTorch's placement of
+/// ε outside the square root and optional L2 weight decay added to the gradient).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamStep {
+    pub lr: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    pub weight_decay: f32,
+    /// The step number t ≥ 1 used for bias correction.
+    pub t: u32,
+    /// Clip the whole gradient to this global L2 norm first (`torch.nn.utils.clip_grad_norm_`).
+    /// Needs the sum of squared gradients in a one-element view, from [`Backend::sum_squares`].
+    pub max_grad_norm: Option<f32>,
+}
+
+/// The tanh-squashed diagonal Gaussian of SAC (Haarnoja et al. 2018, Appendix C).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TanhGaussian {
+    pub batch: usize,
+    /// Action dimension A. The actor's output row is `[mean (A), log_std (A)]`.
+    pub dim: usize,
+    /// log σ is clamped to this range before use (SB3 and the SAC authors' code use [-20, 2]).
+    pub log_std_min: f32,
+    pub log_std_max: f32,
+    /// Noise key: ξ for row r, dimension i comes from `rng::hash(seed, stream, counter + r*A + i)`.
+    pub seed: u64,
+    pub stream: u32,
+    pub counter: u32,
+}
+
+/// Which backend a value lives on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BackendKind {
+    Cpu,
+    Gpu,
+}
+
+/// The operations. Every method validates its views and returns `Error::Shape` rather than
+/// reading out of bounds. Output views must not overlap input views of the same call, except
+/// where a method says it works in place.
+pub trait Backend: Send + Sync {
+    type Buffer: Send + Sync;
+
+    fn kind(&self) -> BackendKind;
+    /// One line naming the device and adapter, printed at start.
+    fn describe(&self) -> String;
+
+    fn zeros(&self, len: usize) -> Result<Self::Buffer>;
+    fn upload(&self, data: &[f32]) -> Result<Self::Buffer>;
+    fn len(&self, buf: &Self::Buffer) -> usize;
+    fn write(&self, dst: View<Self::Buffer>, data: &[f32]) -> Result<()>;
+    /// Reads a view back to the host, completing any recorded work first.
+    fn read(&self, src: View<Self::Buffer>) -> Result<Vec<f32>>;
+    fn copy(&self, src: View<Self::Buffer>, dst: View<Self::Buffer>) -> Result<()>;
+    fn fill(&self, dst: View<Self::Buffer>, value: f32) -> Result<()>;
+    /// Submits recorded work without waiting for it.
+    fn flush(&self) -> Result<()>;
+
+    /// `y = act(x Wᵀ + b)`.
+    fn linear_forward(
+        &self,
+        l: Linear,
+        x: View<Self::Buffer>,
+        w: View<Self::Buffer>,
+        b: View<Self::Buffer>,
+        y: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// The backward pass of `linear_forward`, given its input `x`, weights `w` and output `y`.
+    /// `dy` (dL/dy) is overwritten in place with dL/dz = dy ⊙ act'(z). Writes dL/dW and dL/db
+    /// (added to what is there when `accumulate`), and dL/dx when `dx` is given.
+    #[allow(clippy::too_many_arguments)]
+    fn linear_backward(
+        &self,
+        l: Linear,
+        x: View<Self::Buffer>,
+        w: View<Self::Buffer>,
+        y: View<Self::Buffer>,
+        dy: View<Self::Buffer>,
+        dx: Option<View<Self::Buffer>>,
+        dw: View<Self::Buffer>,
+        db: View<Self::Buffer>,
+        accumulate: bool,
+    ) -> Result<()>;
+
+    /// `out[c] = scale · Σ_r x[r, c]` for `x: [rows, cols]`; `scale = 1/rows` gives means.
+    fn column_sums(
+        &self,
+        x: View<Self::Buffer>,
+        rows: usize,
+        cols: usize,
+        scale: f32,
+        out: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// `out[0] = Σ_i x_i²`, for the global gradient norm.
+    fn sum_squares(&self, x: View<Self::Buffer>, out: View<Self::Buffer>) -> Result<()>;
+
+    /// One bias-corrected Adam step over a flat parameter view. `grad_sumsq` is required when
+    /// `step.max_grad_norm` is set.
+    fn adam(
+        &self,
+        step: AdamStep,
+        params: View<Self::Buffer>,
+        grads: View<Self::Buffer>,
+        m: View<Self::Buffer>,
+        v: View<Self::Buffer>,
+        grad_sumsq: Option<View<Self::Buffer>>,
+    ) -> Result<()>;
+
+    /// Polyak averaging `target ← τ·source + (1−τ)·target` (Lillicrap et al. 2015, Alg. 1).
+    fn polyak(&self, tau: f32, source: View<Self::Buffer>, target: View<Self::Buffer>)
+        -> Result<()>;
+
+    /// Mean squared error: `loss[0] = mean((pred − target)²)` and
+    /// `grad = scale · 2 (pred − target) / n`.
+    fn mse(
+        &self,
+        pred: View<Self::Buffer>,
+        target: View<Self::Buffer>,
+        scale: f32,
+        grad: View<Self::Buffer>,
+        loss: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// In place: `x ← clamp(x, lo, hi)`.
+    fn clamp(&self, x: View<Self::Buffer>, lo: f32, hi: f32) -> Result<()>;
+
+    /// Samples `a = tanh(μ + σ ξ)` from the actor output `mean_log_std: [batch, 2A]`, writing the
+    /// action `[batch, A]`, its log-probability `[batch]` including the tanh Jacobian correction
+    /// `−Σ log(1 − a²)` (computed stably as `2(log 2 − u − softplus(−2u))`), and the noise ξ
+    /// `[batch, A]` that the backward pass needs.
+    fn tanh_gaussian_sample(
+        &self,
+        d: TanhGaussian,
+        mean_log_std: View<Self::Buffer>,
+        action: View<Self::Buffer>,
+        log_prob: View<Self::Buffer>,
+        noise: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// Backward of `tanh_gaussian_sample` through the reparameterisation: given dL/da and
+    /// dL/d(log π), writes dL/d[μ, log σ] `[batch, 2A]`. The clamp on log σ passes no gradient
+    /// where it is active.
+    #[allow(clippy::too_many_arguments)]
+    fn tanh_gaussian_backward(
+        &self,
+        d: TanhGaussian,
+        mean_log_std: View<Self::Buffer>,
+        noise: View<Self::Buffer>,
+        action: View<Self::Buffer>,
+        d_action: View<Self::Buffer>,
+        d_log_prob: View<Self::Buffer>,
+        d_mean_log_std: View<Self::Buffer>,
+    ) -> Result<()>;
+}
+
+/// Checks that a view lies inside its buffer and has the length an op expects.
+pub(crate) fn check_view(
+    op: &'static str,
+    what: &str,
+    off: usize,
+    len: usize,
+    buf_len: usize,
+    want: usize,
+) -> Result<()> {
+    if len != want {
+        return Err(Error::shape(op, format!("{what} has {len} elements, expected {want}")));
+    }
+    if off.checked_add(len).is_none_or(|end| end > buf_len) {
+        return Err(Error::shape(
+            op,
+            format!("{what} view [{off}, {off}+{len}) exceeds its buffer of {buf_len}"),
+        ));
+    }
+    Ok(())
+}
+
+/// The tanh-Gaussian maths shared by the CPU backend and the tests; the WGSL in
+/// `shaders/tanh_gaussian.wgsl` computes the same expressions.
+pub mod tanh_gaussian_math {
+    /// log(1 − tanh²u) = 2(log 2 − u − softplus(−2u)), stable for large |u|.
+    pub fn log1m_tanh_sq(u: f32) -> f32 {
+        2.0 * (std::f32::consts::LN_2 - u - softplus(-2.0 * u))
+    }
+    pub fn softplus(x: f32) -> f32 {
+        // max(x, 0) + log1p(exp(−|x|)) avoids overflow for large x.
+        x.max(0.0) + (-x.abs()).exp().ln_1p()
+    }
+    pub const HALF_LOG_2PI: f32 = 0.918_938_5;
+}

@@ -1,0 +1,336 @@
+//! Every backend op against a plain f64 reference, on every backend (one suite, two instances).
+//! Shapes include 1, odd sizes and sizes above the 64-wide GPU tile.
+
+mod common;
+
+use common::{assert_close, rand_vec, to_f64};
+use swarmrl::backend::{Activation, AdamStep, Backend, Linear, TanhGaussian, View};
+use swarmrl::rng;
+
+const ACTS: [Activation; 4] = [Activation::Identity, Activation::Relu, Activation::Tanh, Activation::Elu];
+const SHAPES: [(usize, usize, usize); 5] = [(1, 1, 1), (7, 13, 5), (65, 70, 130), (3, 1, 200), (130, 257, 3)];
+
+fn act64(a: Activation, z: f64) -> f64 {
+    match a {
+        Activation::Identity => z,
+        Activation::Relu => z.max(0.0),
+        Activation::Tanh => z.tanh(),
+        Activation::Elu => if z > 0.0 { z } else { z.exp_m1() },
+    }
+}
+
+fn act_grad64(a: Activation, z: f64) -> f64 {
+    match a {
+        Activation::Identity => 1.0,
+        Activation::Relu => (z > 0.0) as u8 as f64,
+        Activation::Tanh => 1.0 - z.tanh().powi(2),
+        Activation::Elu => if z > 0.0 { 1.0 } else { z.exp() },
+    }
+}
+
+/// z = x Wᵀ + b in f64.
+fn pre_act(x: &[f32], w: &[f32], b: &[f32], batch: usize, inp: usize, out: usize) -> Vec<f64> {
+    let mut z = vec![0.0; batch * out];
+    for r in 0..batch {
+        for o in 0..out {
+            let mut s = b[o] as f64;
+            for i in 0..inp {
+                s += x[r * inp + i] as f64 * w[o * inp + i] as f64;
+            }
+            z[r * out + o] = s;
+        }
+    }
+    z
+}
+
+fn linear_forward_matches_reference<B: Backend>(be: &B) {
+    for (si, &(batch, inp, out)) in SHAPES.iter().enumerate() {
+        for (ai, &act) in ACTS.iter().enumerate() {
+            let tag = (si * 10 + ai) as u32;
+            let x = rand_vec(batch * inp, -1.0, 1.0, tag);
+            let w = rand_vec(out * inp, -0.5, 0.5, tag + 100);
+            let b = rand_vec(out, -0.5, 0.5, tag + 200);
+            // Parameters in one flat buffer at an odd offset, as an MLP lays them out.
+            let mut flat = vec![9.0f32; 3];
+            flat.extend(&w);
+            flat.extend(&b);
+            let (xb, pb, yb) = (be.upload(&x).unwrap(), be.upload(&flat).unwrap(), be.upload(&vec![7.0; batch * out]).unwrap());
+            let l = Linear { batch, inp, out, act };
+            be.linear_forward(l, View::new(&xb, 0, x.len()), View::new(&pb, 3, w.len()), View::new(&pb, 3 + w.len(), out), View::new(&yb, 0, batch * out)).unwrap();
+            let got = be.read(View::new(&yb, 0, batch * out)).unwrap();
+            let want: Vec<f64> = pre_act(&x, &w, &b, batch, inp, out).into_iter().map(|z| act64(act, z)).collect();
+            assert_close(&format!("forward {act:?} {batch}x{inp}x{out}"), &got, &want, 1e-4);
+        }
+    }
+}
+
+fn linear_backward_matches_reference<B: Backend>(be: &B) {
+    for (si, &(batch, inp, out)) in SHAPES.iter().enumerate() {
+        for (ai, &act) in ACTS.iter().enumerate() {
+            for accumulate in [false, true] {
+                let tag = (si * 10 + ai) as u32 + 1000 * accumulate as u32;
+                let x = rand_vec(batch * inp, -1.0, 1.0, tag);
+                let w = rand_vec(out * inp, -0.5, 0.5, tag + 100);
+                let b = rand_vec(out, -0.5, 0.5, tag + 200);
+                let dy = rand_vec(batch * out, -1.0, 1.0, tag + 300);
+                let prior = rand_vec(out * inp + out, -1.0, 1.0, tag + 400);
+                let z = pre_act(&x, &w, &b, batch, inp, out);
+                let y: Vec<f32> = z.iter().map(|&v| act64(act, v) as f32).collect();
+                let dz: Vec<f64> = z.iter().zip(&dy).map(|(&zv, &g)| g as f64 * act_grad64(act, zv)).collect();
+                let mut dw = vec![0.0f64; out * inp];
+                let mut db = vec![0.0f64; out];
+                let mut dx = vec![0.0f64; batch * inp];
+                for r in 0..batch {
+                    for o in 0..out {
+                        let g = dz[r * out + o];
+                        db[o] += g;
+                        for i in 0..inp {
+                            dw[o * inp + i] += g * x[r * inp + i] as f64;
+                            dx[r * inp + i] += g * w[o * inp + i] as f64;
+                        }
+                    }
+                }
+                if accumulate {
+                    dw.iter_mut().zip(&prior).for_each(|(d, &p)| *d += p as f64);
+                    db.iter_mut().zip(&prior[out * inp..]).for_each(|(d, &p)| *d += p as f64);
+                }
+                let xb = be.upload(&x).unwrap();
+                let wb = be.upload(&w).unwrap();
+                let yb = be.upload(&y).unwrap();
+                let dyb = be.upload(&dy).unwrap();
+                let gb = be.upload(&prior).unwrap();
+                let dxb = be.zeros(batch * inp).unwrap();
+                let l = Linear { batch, inp, out, act };
+                be.linear_backward(
+                    l,
+                    View::new(&xb, 0, x.len()),
+                    View::new(&wb, 0, w.len()),
+                    View::new(&yb, 0, y.len()),
+                    View::new(&dyb, 0, dy.len()),
+                    Some(View::new(&dxb, 0, batch * inp)),
+                    View::new(&gb, 0, out * inp),
+                    View::new(&gb, out * inp, out),
+                    accumulate,
+                )
+                .unwrap();
+                let name = format!("{act:?} {batch}x{inp}x{out} acc={accumulate}");
+                let g = be.read(View::new(&gb, 0, out * inp + out)).unwrap();
+                assert_close(&format!("dW {name}"), &g[..out * inp], &dw, 1e-4);
+                assert_close(&format!("db {name}"), &g[out * inp..], &db, 1e-4);
+                assert_close(&format!("dx {name}"), &be.read(View::new(&dxb, 0, batch * inp)).unwrap(), &dx, 1e-4);
+            }
+        }
+    }
+}
+
+fn reductions_match_reference<B: Backend>(be: &B) {
+    for (i, &(rows, cols)) in [(1, 1), (33, 17), (1000, 3), (5, 300)].iter().enumerate() {
+        let x = rand_vec(rows * cols, -1.0, 1.0, 50 + i as u32);
+        let xb = be.upload(&x).unwrap();
+        let out = be.zeros(cols).unwrap();
+        be.column_sums(View::new(&xb, 0, x.len()), rows, cols, 0.5, View::new(&out, 0, cols)).unwrap();
+        let want: Vec<f64> = (0..cols).map(|c| 0.5 * (0..rows).map(|r| x[r * cols + c] as f64).sum::<f64>()).collect();
+        assert_close(&format!("column_sums {rows}x{cols}"), &be.read(View::new(&out, 0, cols)).unwrap(), &want, 1e-4);
+    }
+    for (i, &n) in [1usize, 2047, 2049, 100_003].iter().enumerate() {
+        let x = rand_vec(n, -1.0, 1.0, 60 + i as u32);
+        let t = rand_vec(n, -1.0, 1.0, 70 + i as u32);
+        let xb = be.upload(&x).unwrap();
+        let tb = be.upload(&t).unwrap();
+        let out = be.zeros(2).unwrap();
+        be.sum_squares(View::new(&xb, 0, n), View::new(&out, 1, 1)).unwrap();
+        let want: f64 = x.iter().map(|&v| (v as f64).powi(2)).sum();
+        assert_close(&format!("sum_squares n={n}"), &be.read(View::new(&out, 1, 1)).unwrap(), &[want], 1e-4);
+
+        let grad = be.zeros(n).unwrap();
+        be.mse(View::new(&xb, 0, n), View::new(&tb, 0, n), 0.5, View::new(&grad, 0, n), View::new(&out, 0, 1)).unwrap();
+        let loss: f64 = x.iter().zip(&t).map(|(&a, &b)| (a as f64 - b as f64).powi(2)).sum::<f64>() / n as f64;
+        let g: Vec<f64> = x.iter().zip(&t).map(|(&a, &b)| 0.5 * 2.0 * (a as f64 - b as f64) / n as f64).collect();
+        assert_close(&format!("mse loss n={n}"), &be.read(View::new(&out, 0, 1)).unwrap(), &[loss], 1e-4);
+        let got = be.read(View::new(&grad, 0, n)).unwrap();
+        // Scale-aware: gradients are O(1/n).
+        let scaled: Vec<f32> = got.iter().map(|v| v * n as f32).collect();
+        let want_scaled: Vec<f64> = g.iter().map(|v| v * n as f64).collect();
+        assert_close(&format!("mse grad n={n}"), &scaled, &want_scaled, 1e-4);
+    }
+}
+
+/// After k steps, Adam equals the f64 closed form of Algorithm 1 (run step by step in f64).
+fn adam_matches_closed_form<B: Backend>(be: &B) {
+    for (ci, &(wd, clip)) in [(0.0, None), (0.01, Some(0.5f32))].iter().enumerate() {
+        let n = 1037;
+        let p0 = rand_vec(n, -1.0, 1.0, 80 + ci as u32);
+        let pb = be.upload(&p0).unwrap();
+        let mb = be.zeros(n).unwrap();
+        let vb = be.zeros(n).unwrap();
+        let gb = be.zeros(n).unwrap();
+        let ss = be.zeros(1).unwrap();
+        let (lr, b1, b2, eps) = (1e-2f64, 0.9f64, 0.999f64, 1e-8f64);
+        let mut p: Vec<f64> = to_f64(&p0);
+        let mut m = vec![0.0f64; n];
+        let mut v = vec![0.0f64; n];
+        for t in 1..=5u32 {
+            let g = rand_vec(n, -1.0, 1.0, 90 + t + 10 * ci as u32);
+            be.write(View::new(&gb, 0, n), &g).unwrap();
+            be.sum_squares(View::new(&gb, 0, n), View::new(&ss, 0, 1)).unwrap();
+            let step = AdamStep { lr: lr as f32, beta1: b1 as f32, beta2: b2 as f32, eps: eps as f32, weight_decay: wd as f32, t, max_grad_norm: clip };
+            be.adam(step, View::new(&pb, 0, n), View::new(&gb, 0, n), View::new(&mb, 0, n), View::new(&vb, 0, n), Some(View::new(&ss, 0, 1))).unwrap();
+            let norm = g.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
+            let scale = clip.map_or(1.0, |c| (c as f64 / (norm + 1e-6)).min(1.0));
+            for i in 0..n {
+                let gi = g[i] as f64 * scale + wd * p[i];
+                m[i] = b1 * m[i] + (1.0 - b1) * gi;
+                v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
+                let mh = m[i] / (1.0 - b1.powi(t as i32));
+                let vh = v[i] / (1.0 - b2.powi(t as i32));
+                p[i] -= lr * mh / (vh.sqrt() + eps);
+            }
+        }
+        let got = be.read(View::new(&pb, 0, n)).unwrap();
+        assert_close(&format!("adam wd={wd} clip={clip:?}"), &got, &p, 1e-5);
+        // The parameters really moved: 5 steps of lr 1e-2 shift each by up to 5e-2.
+        let moved = got.iter().zip(&p0).filter(|(a, b)| (*a - *b).abs() > 1e-3).count();
+        assert!(moved > n / 2, "adam barely moved the parameters");
+    }
+}
+
+/// θ⁻_k = (1−τ)^k θ⁻_0 + (1 − (1−τ)^k) θ for a fixed online θ.
+fn polyak_matches_closed_form<B: Backend>(be: &B) {
+    let n = 999;
+    let theta = rand_vec(n, -1.0, 1.0, 110);
+    let target0 = rand_vec(n, -1.0, 1.0, 111);
+    let sb = be.upload(&theta).unwrap();
+    let tb = be.upload(&target0).unwrap();
+    let tau = 0.05f64;
+    let k = 20;
+    for _ in 0..k {
+        be.polyak(tau as f32, View::new(&sb, 0, n), View::new(&tb, 0, n)).unwrap();
+    }
+    let keep = (1.0 - tau).powi(k);
+    let want: Vec<f64> = (0..n).map(|i| keep * target0[i] as f64 + (1.0 - keep) * theta[i] as f64).collect();
+    assert_close("polyak", &be.read(View::new(&tb, 0, n)).unwrap(), &want, 1e-5);
+}
+
+fn log_prob64(mu: f64, log_std: f64, xi: f64) -> (f64, f64) {
+    let u = mu + log_std.exp() * xi;
+    let a = u.tanh();
+    // log(1 − tanh²u) in its stable form: the naive one loses all digits once |u| ≳ 10, which
+    // random inputs reach.
+    let softplus = |x: f64| x.max(0.0) + (-x.abs()).exp().ln_1p();
+    let log1m_tanh_sq = 2.0 * (std::f64::consts::LN_2 - u - softplus(-2.0 * u));
+    let lp = -0.5 * xi * xi - log_std - 0.5 * (2.0 * std::f64::consts::PI).ln() - log1m_tanh_sq;
+    (a, lp)
+}
+
+fn tanh_gaussian_matches_reference<B: Backend>(be: &B) {
+    let (batch, dim) = (37, 3);
+    let d = TanhGaussian { batch, dim, log_std_min: -5.0, log_std_max: 2.0, seed: 42, stream: rng::stream::POLICY_NOISE, counter: 1000 };
+    let mut inp = rand_vec(batch * 2 * dim, -1.5, 1.5, 120);
+    // One log σ below the clamp, to check that no gradient passes there.
+    inp[dim] = -7.0;
+    let ib = be.upload(&inp).unwrap();
+    let ab = be.zeros(batch * dim).unwrap();
+    let lb = be.zeros(batch).unwrap();
+    let nb = be.zeros(batch * dim).unwrap();
+    be.tanh_gaussian_sample(d, View::new(&ib, 0, inp.len()), View::new(&ab, 0, batch * dim), View::new(&lb, 0, batch), View::new(&nb, 0, batch * dim)).unwrap();
+    let xi = be.read(View::new(&nb, 0, batch * dim)).unwrap();
+    let mut want_a = vec![0.0; batch * dim];
+    let mut want_lp = vec![0.0; batch];
+    let mut want_xi = vec![0.0; batch * dim];
+    for r in 0..batch {
+        for i in 0..dim {
+            let h = rng::hash(d.seed, d.stream, d.counter + (r * dim + i) as u32);
+            let x = rng::box_muller(h[0], h[1])[0] as f64;
+            want_xi[r * dim + i] = x;
+            let ls = (inp[r * 2 * dim + dim + i] as f64).clamp(-5.0, 2.0);
+            let (a, lp) = log_prob64(inp[r * 2 * dim + i] as f64, ls, x);
+            want_a[r * dim + i] = a;
+            want_lp[r] += lp;
+        }
+    }
+    assert_close("tanh-gaussian noise", &xi, &want_xi, 1e-4);
+    assert_close("tanh-gaussian action", &be.read(View::new(&ab, 0, batch * dim)).unwrap(), &want_a, 1e-4);
+    assert_close("tanh-gaussian log_prob", &be.read(View::new(&lb, 0, batch)).unwrap(), &want_lp, 1e-3);
+
+    // Backward against f64 central differences of L = Σ c_a·a + Σ c_l·log π, with ξ held fixed
+    // (the reparameterisation).
+    let ga = rand_vec(batch * dim, -1.0, 1.0, 121);
+    let gl = rand_vec(batch, -1.0, 1.0, 122);
+    let gab = be.upload(&ga).unwrap();
+    let glb = be.upload(&gl).unwrap();
+    let out = be.zeros(batch * 2 * dim).unwrap();
+    be.tanh_gaussian_backward(d, View::new(&ib, 0, inp.len()), View::new(&nb, 0, batch * dim), View::new(&ab, 0, batch * dim), View::new(&gab, 0, batch * dim), View::new(&glb, 0, batch), View::new(&out, 0, batch * 2 * dim)).unwrap();
+    let got = be.read(View::new(&out, 0, batch * 2 * dim)).unwrap();
+    let loss = |v: &[f64]| -> f64 {
+        let mut l = 0.0;
+        for r in 0..batch {
+            for i in 0..dim {
+                let ls = v[r * 2 * dim + dim + i].clamp(-5.0, 2.0);
+                let (a, lp) = log_prob64(v[r * 2 * dim + i], ls, want_xi[r * dim + i]);
+                l += ga[r * dim + i] as f64 * a + gl[r] as f64 * lp;
+            }
+        }
+        l
+    };
+    let base = to_f64(&inp);
+    let h = 1e-6;
+    let fd: Vec<f64> = (0..base.len())
+        .map(|j| {
+            let (mut p, mut m) = (base.clone(), base.clone());
+            p[j] += h;
+            m[j] -= h;
+            (loss(&p) - loss(&m)) / (2.0 * h)
+        })
+        .collect();
+    assert_close("tanh-gaussian backward vs finite differences", &got, &fd, 1e-3);
+    assert_eq!(got[dim], 0.0, "clamped log σ must pass no gradient");
+}
+
+fn small_ops_work<B: Backend>(be: &B) {
+    let x = rand_vec(300, -3.0, 3.0, 130);
+    let xb = be.upload(&x).unwrap();
+    be.clamp(View::new(&xb, 10, 200), -1.0, 0.5).unwrap();
+    let got = be.read(View::new(&xb, 0, 300)).unwrap();
+    let want: Vec<f64> = x.iter().enumerate().map(|(i, &v)| if (10..210).contains(&i) { v.clamp(-1.0, 0.5) as f64 } else { v as f64 }).collect();
+    assert_close("clamp", &got, &want, 0.0);
+    let yb = be.zeros(300).unwrap();
+    be.copy(View::new(&xb, 5, 100), View::new(&yb, 150, 100)).unwrap();
+    be.fill(View::new(&yb, 0, 3), 2.5).unwrap();
+    let y = be.read(View::new(&yb, 0, 300)).unwrap();
+    assert_eq!(&y[150..250], &got[5..105]);
+    assert_eq!(&y[..3], &[2.5, 2.5, 2.5]);
+    assert!(y[3..150].iter().all(|&v| v == 0.0));
+}
+
+/// More than 65535 workgroups of 256 threads: the linear index must cover every element.
+fn large_dispatch_covers_every_element<B: Backend>(be: &B) {
+    let n = 65535 * 256 + 4099;
+    let src = be.zeros(n).unwrap();
+    be.fill(View::new(&src, 0, n), 1.0).unwrap();
+    let dst = be.zeros(n).unwrap();
+    be.polyak(0.25, View::new(&src, 0, n), View::new(&dst, 0, n)).unwrap();
+    let got = be.read(View::new(&dst, 0, n)).unwrap();
+    assert!(got.iter().all(|&v| v == 0.25), "an element was missed");
+}
+
+fn shape_mismatches_are_errors<B: Backend>(be: &B) {
+    let a = be.zeros(10).unwrap();
+    let b = be.zeros(10).unwrap();
+    let l = Linear { batch: 2, inp: 3, out: 4, act: Activation::Relu };
+    let e = be.linear_forward(l, View::new(&a, 0, 6), View::new(&b, 0, 10), View::new(&b, 0, 4), View::new(&a, 0, 8)).unwrap_err();
+    assert!(e.to_string().contains("weight W has 10 elements, expected 12"), "{e}");
+    let e = be.polyak(0.1, View::new(&a, 5, 10), View::new(&b, 0, 10)).unwrap_err();
+    assert!(e.to_string().contains("exceeds its buffer"), "{e}");
+}
+
+backend_suite!(
+    linear_forward_matches_reference,
+    linear_backward_matches_reference,
+    reductions_match_reference,
+    adam_matches_closed_form,
+    polyak_matches_closed_form,
+    tanh_gaussian_matches_reference,
+    small_ops_work,
+    large_dispatch_covers_every_element,
+    shape_mismatches_are_errors,
+);
