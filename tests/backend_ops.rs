@@ -4,7 +4,7 @@
 mod common;
 
 use common::{assert_close, rand_vec, to_f64};
-use swarmrl::backend::{Activation, AdamStep, Backend, Linear, TanhGaussian, View};
+use swarmrl::backend::{Activation, AdamStep, Backend, Bellman, Linear, RngKey, TanhGaussian, View};
 use swarmrl::rng;
 
 const ACTS: [Activation; 4] = [Activation::Identity, Activation::Relu, Activation::Tanh, Activation::Elu];
@@ -323,7 +323,104 @@ fn shape_mismatches_are_errors<B: Backend>(be: &B) {
     assert!(e.to_string().contains("exceeds its buffer"), "{e}");
 }
 
+fn rl_ops_match_reference<B: Backend>(be: &B) {
+    // gather_rows: same key → same rows for two tensors; rows cover the filled range uniformly.
+    let (filled, cols, rows) = (1000usize, 3usize, 4000usize);
+    let src: Vec<f32> = (0..filled * cols).map(|i| i as f32).collect();
+    let sb = be.upload(&src).unwrap();
+    let db = be.zeros(rows * cols).unwrap();
+    let key = RngKey { seed: 9, stream: rng::stream::REPLAY, counter: 123 };
+    be.gather_rows(key, filled, cols, View::new(&sb, 0, src.len()), rows, View::new(&db, 0, rows * cols)).unwrap();
+    let got = be.read(View::new(&db, 0, rows * cols)).unwrap();
+    let mut seen = vec![0u32; filled];
+    for r in 0..rows {
+        let h = rng::hash(9, rng::stream::REPLAY, 123 + r as u32);
+        let idx = ((h[0] as u64 * filled as u64) >> 32) as usize;
+        assert_eq!(&got[r * cols..(r + 1) * cols], &src[idx * cols..(idx + 1) * cols], "row {r}");
+        seen[idx] += 1;
+    }
+    assert!(seen.iter().filter(|&&c| c > 0).count() > 950, "sampling is not spread over the buffer");
+
+    // copy_cols: concatenate [s (3), a (2)] into a [rows, 5] block and split it back.
+    let r = 7;
+    let s = rand_vec(r * 3, -1.0, 1.0, 140);
+    let a = rand_vec(r * 2, -1.0, 1.0, 141);
+    let (s_b, a_b, cat) = (be.upload(&s).unwrap(), be.upload(&a).unwrap(), be.zeros(r * 5).unwrap());
+    be.copy_cols(r, 3, View::new(&s_b, 0, r * 3), 3, 0, View::new(&cat, 0, r * 5), 5, 0, false).unwrap();
+    be.copy_cols(r, 2, View::new(&a_b, 0, r * 2), 2, 0, View::new(&cat, 0, r * 5), 5, 3, false).unwrap();
+    let c = be.read(View::new(&cat, 0, r * 5)).unwrap();
+    for i in 0..r {
+        assert_eq!(&c[i * 5..i * 5 + 3], &s[i * 3..i * 3 + 3]);
+        assert_eq!(&c[i * 5 + 3..i * 5 + 5], &a[i * 2..i * 2 + 2]);
+    }
+    be.copy_cols(r, 2, View::new(&a_b, 0, r * 2), 2, 0, View::new(&cat, 0, r * 5), 5, 3, true).unwrap();
+    let c = be.read(View::new(&cat, 0, r * 5)).unwrap();
+    for i in 0..r {
+        assert_eq!(&c[i * 5 + 3..i * 5 + 5], &[2.0 * a[i * 2], 2.0 * a[i * 2 + 1]]);
+    }
+
+    // bellman_target in its three forms; truncated rows carry terminated = 0 and bootstrap.
+    let n = 301;
+    let rew = rand_vec(n, -1.0, 1.0, 150);
+    let term: Vec<f32> = (0..n).map(|i| (i % 3 == 0) as u32 as f32).collect();
+    let q1 = rand_vec(n, -5.0, 5.0, 151);
+    let q2 = rand_vec(n, -5.0, 5.0, 152);
+    let lp = rand_vec(n, -3.0, 1.0, 153);
+    let log_alpha = [-1.3f32];
+    let bufs: Vec<_> = [&rew, &term, &q1, &q2, &lp].iter().map(|v| be.upload(v).unwrap()).collect();
+    let la = be.upload(&log_alpha).unwrap();
+    let y = be.zeros(n).unwrap();
+    let v = |i: usize| View::new(&bufs[i], 0, n);
+    for (twin, entropy) in [(false, false), (true, false), (true, true)] {
+        let b = Bellman { gamma: 0.97, twin, entropy };
+        be.bellman_target(b, v(0), v(1), v(2), twin.then(|| v(3)), entropy.then(|| v(4)), entropy.then(|| View::new(&la, 0, 1)), View::new(&y, 0, n)).unwrap();
+        let want: Vec<f64> = (0..n)
+            .map(|i| {
+                let mut next = q1[i] as f64;
+                if twin { next = next.min(q2[i] as f64); }
+                if entropy { next -= (log_alpha[0] as f64).exp() * lp[i] as f64; }
+                rew[i] as f64 + 0.97 * (1.0 - term[i] as f64) * next
+            })
+            .collect();
+        assert_close(&format!("bellman twin={twin} entropy={entropy}"), &be.read(View::new(&y, 0, n)).unwrap(), &want, 1e-5);
+    }
+
+    // min_q_grad, affine, fill_exp, scalar_stats.
+    let (g1, g2) = (be.zeros(n).unwrap(), be.zeros(n).unwrap());
+    be.min_q_grad(-0.5, v(2), Some(v(3)), View::new(&g1, 0, n), Some(View::new(&g2, 0, n))).unwrap();
+    let (a1, a2) = (be.read(View::new(&g1, 0, n)).unwrap(), be.read(View::new(&g2, 0, n)).unwrap());
+    for i in 0..n {
+        let first = q1[i] <= q2[i];
+        assert_eq!((a1[i], a2[i]), if first { (-0.5, 0.0) } else { (0.0, -0.5) }, "min_q_grad {i}");
+    }
+    be.affine(2.0, -1.0, v(0), View::new(&y, 0, n)).unwrap();
+    let want: Vec<f64> = rew.iter().map(|&x| 2.0 * x as f64 - 1.0).collect();
+    assert_close("affine", &be.read(View::new(&y, 0, n)).unwrap(), &want, 1e-6);
+    be.fill_exp(0.25, View::new(&la, 0, 1), View::new(&y, 0, 5)).unwrap();
+    assert_close("fill_exp", &be.read(View::new(&y, 0, 5)).unwrap(), &[0.25 * (-1.3f64).exp(); 5], 1e-6);
+    let acc = be.zeros(3).unwrap();
+    for k in 0..3 {
+        be.fill(View::new(&y, 0, 1), k as f32 + 1.0).unwrap();
+        be.scalar_stats(View::new(&y, 0, 1), View::new(&acc, 0, 3)).unwrap();
+    }
+    assert_eq!(be.read(View::new(&acc, 0, 3)).unwrap(), vec![3.0, 6.0, 14.0]);
+
+    // add_noise: TD3 target smoothing, clipped noise then clipped action.
+    let x = rand_vec(n, -1.0, 1.0, 160);
+    let xb = be.upload(&x).unwrap();
+    let key = RngKey { seed: 4, stream: rng::stream::TARGET_NOISE, counter: 10 };
+    be.add_noise(key, 0.2, 0.5, -1.0, 1.0, View::new(&xb, 0, n)).unwrap();
+    let want: Vec<f64> = (0..n)
+        .map(|i| {
+            let xi = rng::normal2(4, rng::stream::TARGET_NOISE, 10 + i as u32)[0] as f64;
+            (x[i] as f64 + (0.2 * xi).clamp(-0.5, 0.5)).clamp(-1.0, 1.0)
+        })
+        .collect();
+    assert_close("add_noise", &be.read(View::new(&xb, 0, n)).unwrap(), &want, 1e-5);
+}
+
 backend_suite!(
+    rl_ops_match_reference,
     linear_forward_matches_reference,
     linear_backward_matches_reference,
     reductions_match_reference,

@@ -12,8 +12,8 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use super::{
-    check_view, tanh_gaussian_math as tg, AdamStep, Backend, BackendKind, Linear, TanhGaussian,
-    View,
+    check_view, tanh_gaussian_math as tg, AdamStep, Backend, BackendKind, Bellman, Linear, RngKey,
+    TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 use crate::rng;
@@ -413,6 +413,181 @@ impl Backend for CpuBackend {
         Ok(())
     }
 
+    fn gather_rows(
+        &self,
+        key: RngKey,
+        filled: usize,
+        cols: usize,
+        src: View<CpuBuffer>,
+        rows: usize,
+        dst: View<CpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "gather_rows";
+        if filled == 0 || filled * cols > src.len {
+            return Err(Error::shape(OP, format!("cannot sample from {filled} rows of {cols} in a view of {}", src.len)));
+        }
+        let sr = Raw::of(OP, "source", src, src.len)?;
+        let dr = Raw::of(OP, "destination", dst, rows * cols)?;
+        disjoint(OP, &[&dr], &[&sr])?;
+        let (s, d) = unsafe { (sr.slice(), dr.slice_mut()) };
+        for r in 0..rows {
+            let row = replay_index(key, r, filled);
+            d[r * cols..(r + 1) * cols].copy_from_slice(&s[row * cols..(row + 1) * cols]);
+        }
+        Ok(())
+    }
+
+    fn copy_cols(
+        &self,
+        rows: usize,
+        width: usize,
+        src: View<CpuBuffer>,
+        src_cols: usize,
+        src_col: usize,
+        dst: View<CpuBuffer>,
+        dst_cols: usize,
+        dst_col: usize,
+        accumulate: bool,
+    ) -> Result<()> {
+        const OP: &str = "copy_cols";
+        if src_col + width > src_cols || dst_col + width > dst_cols {
+            return Err(Error::shape(OP, format!("columns {src_col}+{width} of {src_cols} → {dst_col}+{width} of {dst_cols}")));
+        }
+        let sr = Raw::of(OP, "source", src, rows * src_cols)?;
+        let dr = Raw::of(OP, "destination", dst, rows * dst_cols)?;
+        disjoint(OP, &[&dr], &[&sr])?;
+        let (s, d) = unsafe { (sr.slice(), dr.slice_mut()) };
+        for r in 0..rows {
+            let to = &mut d[r * dst_cols + dst_col..r * dst_cols + dst_col + width];
+            let from = &s[r * src_cols + src_col..r * src_cols + src_col + width];
+            if accumulate {
+                to.iter_mut().zip(from).for_each(|(t, f)| *t += f);
+            } else {
+                to.copy_from_slice(from);
+            }
+        }
+        Ok(())
+    }
+
+    fn bellman_target(
+        &self,
+        b: Bellman,
+        reward: View<CpuBuffer>,
+        terminated: View<CpuBuffer>,
+        q1_next: View<CpuBuffer>,
+        q2_next: Option<View<CpuBuffer>>,
+        log_prob_next: Option<View<CpuBuffer>>,
+        log_alpha: Option<View<CpuBuffer>>,
+        target: View<CpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "bellman_target";
+        let n = reward.len;
+        let rr = Raw::of(OP, "reward", reward, n)?;
+        let dr = Raw::of(OP, "terminated", terminated, n)?;
+        let q1 = Raw::of(OP, "Q1'", q1_next, n)?;
+        let q2 = need(OP, "Q2'", b.twin, q2_next)?.map(|v| Raw::of(OP, "Q2'", v, n)).transpose()?;
+        let lp = need(OP, "log π'", b.entropy, log_prob_next)?.map(|v| Raw::of(OP, "log π'", v, n)).transpose()?;
+        let la = need(OP, "log α", b.entropy, log_alpha)?.map(|v| Raw::of(OP, "log α", v, 1)).transpose()?;
+        let yr = Raw::of(OP, "target", target, n)?;
+        let mut ins = vec![&rr, &dr, &q1];
+        ins.extend(q2.iter().chain(lp.iter()).chain(la.iter()));
+        disjoint(OP, &[&yr], &ins)?;
+        let alpha = la.map(|r| unsafe { r.slice() }[0].exp());
+        let y = unsafe { yr.slice_mut() };
+        let (r, d, q1s) = unsafe { (rr.slice(), dr.slice(), q1.slice()) };
+        let q2s = q2.as_ref().map(|r| unsafe { r.slice() });
+        let lps = lp.as_ref().map(|r| unsafe { r.slice() });
+        for i in 0..n {
+            let mut next = q1s[i];
+            if let Some(q2s) = q2s {
+                next = next.min(q2s[i]);
+            }
+            if let (Some(lps), Some(alpha)) = (lps, alpha) {
+                next -= alpha * lps[i];
+            }
+            y[i] = r[i] + b.gamma * (1.0 - d[i]) * next;
+        }
+        Ok(())
+    }
+
+    fn min_q_grad(
+        &self,
+        scale: f32,
+        q1: View<CpuBuffer>,
+        q2: Option<View<CpuBuffer>>,
+        g1: View<CpuBuffer>,
+        g2: Option<View<CpuBuffer>>,
+    ) -> Result<()> {
+        const OP: &str = "min_q_grad";
+        let n = q1.len;
+        let q1r = Raw::of(OP, "Q1", q1, n)?;
+        let g1r = Raw::of(OP, "g1", g1, n)?;
+        match (q2, g2) {
+            (None, _) => {
+                disjoint(OP, &[&g1r], &[&q1r])?;
+                unsafe { g1r.slice_mut() }.fill(scale);
+            }
+            (Some(q2), Some(g2)) => {
+                let q2r = Raw::of(OP, "Q2", q2, n)?;
+                let g2r = Raw::of(OP, "g2", g2, n)?;
+                disjoint(OP, &[&g1r, &g2r], &[&q1r, &q2r])?;
+                let (a, b, ga, gb) = unsafe { (q1r.slice(), q2r.slice(), g1r.slice_mut(), g2r.slice_mut()) };
+                for i in 0..n {
+                    let first = a[i] <= b[i];
+                    ga[i] = if first { scale } else { 0.0 };
+                    gb[i] = if first { 0.0 } else { scale };
+                }
+            }
+            (Some(_), None) => return Err(Error::shape(OP, "Q2 given without g2")),
+        }
+        Ok(())
+    }
+
+    fn affine(&self, a: f32, b: f32, x: View<CpuBuffer>, y: View<CpuBuffer>) -> Result<()> {
+        let xr = Raw::of("affine", "input", x, x.len)?;
+        let yr = Raw::of("affine", "output", y, x.len)?;
+        if xr.overlaps(&yr) && (xr.off != yr.off) {
+            return Err(Error::shape("affine", "input and output overlap without being the same view"));
+        }
+        // SAFETY: either disjoint or the same range, read before written element by element.
+        for i in 0..x.len {
+            unsafe { *yr.ptr.add(yr.off + i) = a * *xr.ptr.add(xr.off + i) + b };
+        }
+        Ok(())
+    }
+
+    fn add_noise(&self, key: RngKey, sigma: f32, noise_clip: f32, lo: f32, hi: f32, x: View<CpuBuffer>) -> Result<()> {
+        let xr = Raw::of("add_noise", "input", x, x.len)?;
+        let xs = unsafe { xr.slice_mut() };
+        for (i, v) in xs.iter_mut().enumerate() {
+            let h = rng::hash(key.seed, key.stream, key.counter.wrapping_add(i as u32));
+            let eps = (sigma * rng::box_muller(h[0], h[1])[0]).clamp(-noise_clip, noise_clip);
+            *v = (*v + eps).clamp(lo, hi);
+        }
+        Ok(())
+    }
+
+    fn fill_exp(&self, scale: f32, x: View<CpuBuffer>, y: View<CpuBuffer>) -> Result<()> {
+        let xr = Raw::of("fill_exp", "scalar", x, 1)?;
+        let yr = Raw::of("fill_exp", "output", y, y.len)?;
+        disjoint("fill_exp", &[&yr], &[&xr])?;
+        let v = scale * unsafe { xr.slice() }[0].exp();
+        unsafe { yr.slice_mut() }.fill(v);
+        Ok(())
+    }
+
+    fn scalar_stats(&self, x: View<CpuBuffer>, acc: View<CpuBuffer>) -> Result<()> {
+        let xr = Raw::of("scalar_stats", "scalar", x, 1)?;
+        let ar = Raw::of("scalar_stats", "accumulator", acc, 3)?;
+        disjoint("scalar_stats", &[&ar], &[&xr])?;
+        let v = unsafe { xr.slice() }[0];
+        let a = unsafe { ar.slice_mut() };
+        a[0] += 1.0;
+        a[1] += v;
+        a[2] += v * v;
+        Ok(())
+    }
+
     fn tanh_gaussian_backward(
         &self,
         d: TanhGaussian,
@@ -450,6 +625,20 @@ impl Backend for CpuBackend {
             }
         }
         Ok(())
+    }
+}
+
+/// The replay row for sample r: multiply-shift of lane 0, as `shaders/rl.wgsl` computes it.
+pub(crate) fn replay_index(key: RngKey, r: usize, filled: usize) -> usize {
+    let h = rng::hash(key.seed, key.stream, key.counter.wrapping_add(r as u32));
+    ((h[0] as u64 * filled as u64) >> 32) as usize
+}
+
+fn need<T>(op: &'static str, what: &str, wanted: bool, v: Option<T>) -> Result<Option<T>> {
+    match (wanted, v) {
+        (true, None) => Err(Error::shape(op, format!("{what} is required by this target"))),
+        (true, v) => Ok(v),
+        (false, _) => Ok(None),
     }
 }
 

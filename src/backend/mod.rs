@@ -162,6 +162,25 @@ pub struct TanhGaussian {
     pub counter: u32,
 }
 
+/// A key into the counter-based generator: element i of an op draws `rng::hash(seed, stream,
+/// counter + i)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RngKey {
+    pub seed: u64,
+    pub stream: u32,
+    pub counter: u32,
+}
+
+/// The soft / clipped double-Q Bellman target, `y = r + γ(1 − d)(min(Q1', Q2') − α log π')`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bellman {
+    pub gamma: f32,
+    /// Take min(Q1', Q2') (TD3, SAC) rather than Q1' alone (DDPG).
+    pub twin: bool,
+    /// Subtract α log π' (SAC), with α = exp(log α) read from a one-element view.
+    pub entropy: bool,
+}
+
 /// Which backend a value lives on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BackendKind {
@@ -272,6 +291,84 @@ pub trait Backend: Send + Sync {
         log_prob: View<Self::Buffer>,
         noise: View<Self::Buffer>,
     ) -> Result<()>;
+
+    /// Uniform replay sampling: `dst[r, :] = src[idx_r, :]` for `r < rows`, with
+    /// `idx_r = (hash(key, r)[0] · filled) >> 32`. Calls with the same key pick the same rows,
+    /// so observations, actions and rewards stay aligned.
+    fn gather_rows(
+        &self,
+        key: RngKey,
+        filled: usize,
+        cols: usize,
+        src: View<Self::Buffer>,
+        rows: usize,
+        dst: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// `dst[r, dst_col + j] = src[r, src_col + j]` for `r < rows, j < width`, where `src` and `dst`
+    /// have row lengths `src_cols` and `dst_cols`: concatenation and splitting of columns.
+    /// With `accumulate`, adds into `dst` instead (summing ∇ₐQ from two critics).
+    #[allow(clippy::too_many_arguments)]
+    fn copy_cols(
+        &self,
+        rows: usize,
+        width: usize,
+        src: View<Self::Buffer>,
+        src_cols: usize,
+        src_col: usize,
+        dst: View<Self::Buffer>,
+        dst_cols: usize,
+        dst_col: usize,
+        accumulate: bool,
+    ) -> Result<()>;
+
+    /// The Bellman target (see [`Bellman`]). `terminated` holds 1.0 where the episode truly
+    /// ended and 0.0 elsewhere (truncated transitions keep 0.0, so they bootstrap).
+    /// `q2_next` is required when `twin`, `log_prob_next` and `log_alpha` when `entropy`.
+    #[allow(clippy::too_many_arguments)]
+    fn bellman_target(
+        &self,
+        b: Bellman,
+        reward: View<Self::Buffer>,
+        terminated: View<Self::Buffer>,
+        q1_next: View<Self::Buffer>,
+        q2_next: Option<View<Self::Buffer>>,
+        log_prob_next: Option<View<Self::Buffer>>,
+        log_alpha: Option<View<Self::Buffer>>,
+        target: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// The gradient of `scale · min(Q1, Q2)`: `g1 = scale·[Q1 ≤ Q2]`, `g2 = scale·[Q1 > Q2]`.
+    /// With `q2 = None`, the gradient of `scale · Q1`.
+    fn min_q_grad(
+        &self,
+        scale: f32,
+        q1: View<Self::Buffer>,
+        q2: Option<View<Self::Buffer>>,
+        g1: View<Self::Buffer>,
+        g2: Option<View<Self::Buffer>>,
+    ) -> Result<()>;
+
+    /// `y = a·x + b`, elementwise (`x` and `y` may be the same view).
+    fn affine(&self, a: f32, b: f32, x: View<Self::Buffer>, y: View<Self::Buffer>) -> Result<()>;
+
+    /// In place: `x ← clamp(x + clamp(σξ, −c, c), lo, hi)`, with ξ_i standard normal from `key`.
+    #[allow(clippy::too_many_arguments)]
+    fn add_noise(
+        &self,
+        key: RngKey,
+        sigma: f32,
+        noise_clip: f32,
+        lo: f32,
+        hi: f32,
+        x: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// `y_i = scale · exp(x[0])`, spreading a device-side scalar such as α.
+    fn fill_exp(&self, scale: f32, x: View<Self::Buffer>, y: View<Self::Buffer>) -> Result<()>;
+
+    /// `acc[0..3] += (1, x, x²)` for the one-element `x`.
+    fn scalar_stats(&self, x: View<Self::Buffer>, acc: View<Self::Buffer>) -> Result<()>;
 
     /// Backward of `tanh_gaussian_sample` through the reparameterisation: given dL/da and
     /// dL/d(log π), writes dL/d[μ, log σ] `[batch, 2A]`. The clamp on log σ passes no gradient

@@ -14,6 +14,7 @@ const REDUCE: &str = include_str!("../../../shaders/reduce.wgsl");
 const OPTIM: &str = include_str!("../../../shaders/optim.wgsl");
 const ELEMENTWISE: &str = include_str!("../../../shaders/elementwise.wgsl");
 const TANH_GAUSSIAN: &str = include_str!("../../../shaders/tanh_gaussian.wgsl");
+const RL: &str = include_str!("../../../shaders/rl.wgsl");
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ShaderFile {
@@ -22,10 +23,12 @@ pub enum ShaderFile {
     Optim,
     Elementwise,
     TanhGaussian,
+    Rl,
 }
 
 impl ShaderFile {
-    pub const ALL: [ShaderFile; 5] = [
+    pub const ALL: [ShaderFile; 6] = [
+        ShaderFile::Rl,
         ShaderFile::Linear,
         ShaderFile::Reduce,
         ShaderFile::Optim,
@@ -39,6 +42,7 @@ impl ShaderFile {
             ShaderFile::Optim => "shaders/optim.wgsl",
             ShaderFile::Elementwise => "shaders/elementwise.wgsl",
             ShaderFile::TanhGaussian => "shaders/tanh_gaussian.wgsl",
+            ShaderFile::Rl => "shaders/rl.wgsl",
         }
     }
     pub fn source(self) -> String {
@@ -48,6 +52,7 @@ impl ShaderFile {
             ShaderFile::Optim => OPTIM.to_string(),
             ShaderFile::Elementwise => format!("{RNG}\n{ELEMENTWISE}"),
             ShaderFile::TanhGaussian => format!("{RNG}\n{TANH_GAUSSIAN}"),
+            ShaderFile::Rl => format!("{RNG}\n{RL}"),
         }
     }
 }
@@ -69,10 +74,26 @@ pub enum Kernel {
     HashFill,
     TanhGaussianSample,
     TanhGaussianBackward,
+    GatherRows,
+    CopyCols,
+    Bellman,
+    MinQGrad,
+    Affine,
+    AddNoise,
+    FillExp,
+    ScalarStats,
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 15] = [
+    pub const ALL: [Kernel; 23] = [
+        Kernel::GatherRows,
+        Kernel::CopyCols,
+        Kernel::Bellman,
+        Kernel::MinQGrad,
+        Kernel::Affine,
+        Kernel::AddNoise,
+        Kernel::FillExp,
+        Kernel::ScalarStats,
         Kernel::Gemm,
         Kernel::ActGrad,
         Kernel::ColumnSums,
@@ -109,6 +130,14 @@ impl Kernel {
             Kernel::HashFill => (Elementwise, "hash_fill", 1),
             Kernel::TanhGaussianSample => (TanhGaussian, "sample", 4),
             Kernel::TanhGaussianBackward => (TanhGaussian, "backward", 6),
+            Kernel::GatherRows => (Rl, "gather_rows", 2),
+            Kernel::CopyCols => (Rl, "copy_cols", 2),
+            Kernel::Bellman => (Rl, "bellman", 7),
+            Kernel::MinQGrad => (Rl, "min_q_grad", 4),
+            Kernel::Affine => (Rl, "affine", 2),
+            Kernel::AddNoise => (Rl, "add_noise", 1),
+            Kernel::FillExp => (Rl, "fill_exp", 2),
+            Kernel::ScalarStats => (Rl, "scalar_stats", 2),
         }
     }
 
@@ -116,7 +145,11 @@ impl Kernel {
     pub fn uses_wg_override(self) -> bool {
         !matches!(
             self,
-            Kernel::Gemm | Kernel::ColumnSums | Kernel::SumSqPartial | Kernel::SumFinal
+            Kernel::Gemm
+                | Kernel::ColumnSums
+                | Kernel::SumSqPartial
+                | Kernel::SumFinal
+                | Kernel::ScalarStats
         )
     }
 }
@@ -251,5 +284,27 @@ pub struct TgParams {
     pub counter: u32,
     pub ls_min: f32,
     pub ls_max: f32,
+    pub _pad: u32,
+}
+
+/// The shared parameter block of `shaders/rl.wgsl`; each kernel's header there says which
+/// fields it reads.
+#[repr(C)]
+#[derive(Clone, Copy, Default, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct RlParams {
+    pub n: u32,
+    pub cols: u32,
+    pub filled: u32,
+    pub flags: u32,
+    pub o: [u32; 7],
+    pub width: u32,
+    pub f: [f32; 4],
+    pub seed_lo: u32,
+    pub seed_hi: u32,
+    pub stream: u32,
+    pub counter: u32,
+    pub dst_cols: u32,
+    pub dst_col: u32,
+    pub src_col: u32,
     pub _pad: u32,
 }

@@ -12,7 +12,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 use bytemuck::Pod;
 
-use super::{check_view, AdamStep, Backend, BackendKind, Linear, TanhGaussian, View};
+use super::{check_view, AdamStep, Backend, BackendKind, Bellman, Linear, RngKey, TanhGaussian, View};
 use crate::error::{Error, Result};
 use kernels::*;
 
@@ -46,7 +46,7 @@ struct Pipeline {
 struct Recording {
     encoder: Option<wgpu::CommandEncoder>,
     params: Vec<u8>,
-    bind_groups: HashMap<(Kernel, [u64; 6]), wgpu::BindGroup>,
+    bind_groups: HashMap<(Kernel, [u64; 7]), wgpu::BindGroup>,
     scratch: Option<GpuBuffer>,
     staging: Option<wgpu::Buffer>,
     dispatches: u64,
@@ -279,7 +279,7 @@ impl GpuBackend {
         rec.params.extend_from_slice(bytes);
         rec.params.resize((offset + self.param_stride) as usize, 0);
 
-        let mut key = [0u64; 6];
+        let mut key = [0u64; 7];
         for (k, b) in key.iter_mut().zip(buffers) {
             *k = b.id;
         }
@@ -413,6 +413,16 @@ impl GpuBackend {
     /// Reads raw bits back (for the generator's bit-exact test).
     pub fn read_bits(&self, src: View<GpuBuffer>) -> Result<Vec<u32>> {
         Ok(self.read(src)?.into_iter().map(f32::to_bits).collect())
+    }
+}
+
+fn keyed(key: RngKey) -> RlParams {
+    RlParams {
+        seed_lo: key.seed as u32,
+        seed_hi: (key.seed >> 32) as u32,
+        stream: key.stream,
+        counter: key.counter,
+        ..Default::default()
     }
 }
 
@@ -731,6 +741,174 @@ impl Backend for GpuBackend {
         };
         let bufs = [mean_log_std.buf, action.buf, log_prob.buf, noise.buf];
         self.linear1d(Kernel::TanhGaussianSample, d.batch, &p, &bufs)
+    }
+
+    fn gather_rows(
+        &self,
+        key: RngKey,
+        filled: usize,
+        cols: usize,
+        src: View<GpuBuffer>,
+        rows: usize,
+        dst: View<GpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "gather_rows";
+        if filled == 0 || filled * cols > src.len {
+            return Err(Error::shape(OP, format!("cannot sample from {filled} rows of {cols} in a view of {}", src.len)));
+        }
+        let s_off = view_ok(OP, "source", src, src.len)?;
+        let d_off = view_ok(OP, "destination", dst, rows * cols)?;
+        let mut p = keyed(key);
+        p.n = u32_of(OP, rows * cols)?;
+        p.cols = u32_of(OP, cols)?;
+        p.filled = u32_of(OP, filled)?;
+        p.o[0] = s_off;
+        p.o[1] = d_off;
+        self.linear1d(Kernel::GatherRows, rows * cols, &p, &[src.buf, dst.buf])
+    }
+
+    fn copy_cols(
+        &self,
+        rows: usize,
+        width: usize,
+        src: View<GpuBuffer>,
+        src_cols: usize,
+        src_col: usize,
+        dst: View<GpuBuffer>,
+        dst_cols: usize,
+        dst_col: usize,
+        accumulate: bool,
+    ) -> Result<()> {
+        const OP: &str = "copy_cols";
+        if src_col + width > src_cols || dst_col + width > dst_cols {
+            return Err(Error::shape(OP, format!("columns {src_col}+{width} of {src_cols} → {dst_col}+{width} of {dst_cols}")));
+        }
+        let s_off = view_ok(OP, "source", src, rows * src_cols)?;
+        let d_off = view_ok(OP, "destination", dst, rows * dst_cols)?;
+        let p = RlParams {
+            n: u32_of(OP, rows * width)?,
+            cols: u32_of(OP, src_cols)?,
+            width: u32_of(OP, width)?,
+            dst_cols: u32_of(OP, dst_cols)?,
+            dst_col: u32_of(OP, dst_col)?,
+            src_col: u32_of(OP, src_col)?,
+            flags: accumulate as u32,
+            o: [s_off, d_off, 0, 0, 0, 0, 0],
+            ..Default::default()
+        };
+        self.linear1d(Kernel::CopyCols, rows * width, &p, &[src.buf, dst.buf])
+    }
+
+    fn bellman_target(
+        &self,
+        b: Bellman,
+        reward: View<GpuBuffer>,
+        terminated: View<GpuBuffer>,
+        q1_next: View<GpuBuffer>,
+        q2_next: Option<View<GpuBuffer>>,
+        log_prob_next: Option<View<GpuBuffer>>,
+        log_alpha: Option<View<GpuBuffer>>,
+        target: View<GpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "bellman_target";
+        let n = reward.len;
+        let required = |what: &str, want: bool, v: Option<View<'_, GpuBuffer>>| -> Result<()> {
+            if want && v.is_none() {
+                return Err(Error::shape(OP, format!("{what} is required by this target")));
+            }
+            Ok(())
+        };
+        required("Q2'", b.twin, q2_next)?;
+        required("log π'", b.entropy, log_prob_next)?;
+        required("log α", b.entropy, log_alpha)?;
+        let q2 = if b.twin { q2_next } else { None }.unwrap_or(q1_next);
+        let lp = if b.entropy { log_prob_next } else { None }.unwrap_or(q1_next);
+        let la = if b.entropy { log_alpha } else { None }.unwrap_or(q1_next);
+        let p = RlParams {
+            n: u32_of(OP, n)?,
+            flags: b.twin as u32 | (b.entropy as u32) << 1,
+            o: [
+                view_ok(OP, "reward", reward, n)?,
+                view_ok(OP, "terminated", terminated, n)?,
+                view_ok(OP, "Q1'", q1_next, n)?,
+                view_ok(OP, "Q2'", q2, n)?,
+                view_ok(OP, "log π'", lp, n)?,
+                view_ok(OP, "log α", la, if b.entropy { 1 } else { la.len })?,
+                view_ok(OP, "target", target, n)?,
+            ],
+            f: [b.gamma, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        let bufs = [reward.buf, terminated.buf, q1_next.buf, q2.buf, lp.buf, la.buf, target.buf];
+        self.linear1d(Kernel::Bellman, n, &p, &bufs)
+    }
+
+    fn min_q_grad(
+        &self,
+        scale: f32,
+        q1: View<GpuBuffer>,
+        q2: Option<View<GpuBuffer>>,
+        g1: View<GpuBuffer>,
+        g2: Option<View<GpuBuffer>>,
+    ) -> Result<()> {
+        const OP: &str = "min_q_grad";
+        let n = q1.len;
+        if q2.is_some() && g2.is_none() {
+            return Err(Error::shape(OP, "Q2 given without g2"));
+        }
+        let twin = q2.is_some();
+        let (q2v, g2v) = (q2.unwrap_or(q1), g2.unwrap_or(g1));
+        let p = RlParams {
+            n: u32_of(OP, n)?,
+            flags: twin as u32,
+            o: [
+                view_ok(OP, "Q1", q1, n)?,
+                view_ok(OP, "Q2", q2v, n)?,
+                view_ok(OP, "g1", g1, n)?,
+                view_ok(OP, "g2", g2v, n)?,
+                0, 0, 0,
+            ],
+            f: [scale, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        self.linear1d(Kernel::MinQGrad, n, &p, &[q1.buf, q2v.buf, g1.buf, g2v.buf])
+    }
+
+    fn affine(&self, a: f32, b: f32, x: View<GpuBuffer>, y: View<GpuBuffer>) -> Result<()> {
+        let p = RlParams {
+            n: u32_of("affine", x.len)?,
+            o: [view_ok("affine", "input", x, x.len)?, view_ok("affine", "output", y, x.len)?, 0, 0, 0, 0, 0],
+            f: [a, b, 0.0, 0.0],
+            ..Default::default()
+        };
+        self.linear1d(Kernel::Affine, x.len, &p, &[x.buf, y.buf])
+    }
+
+    fn add_noise(&self, key: RngKey, sigma: f32, noise_clip: f32, lo: f32, hi: f32, x: View<GpuBuffer>) -> Result<()> {
+        let mut p = keyed(key);
+        p.n = u32_of("add_noise", x.len)?;
+        p.o[0] = view_ok("add_noise", "input", x, x.len)?;
+        p.f = [sigma, noise_clip, lo, hi];
+        self.linear1d(Kernel::AddNoise, x.len, &p, &[x.buf])
+    }
+
+    fn fill_exp(&self, scale: f32, x: View<GpuBuffer>, y: View<GpuBuffer>) -> Result<()> {
+        let p = RlParams {
+            n: u32_of("fill_exp", y.len)?,
+            o: [view_ok("fill_exp", "scalar", x, 1)?, view_ok("fill_exp", "output", y, y.len)?, 0, 0, 0, 0, 0],
+            f: [scale, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        self.linear1d(Kernel::FillExp, y.len, &p, &[x.buf, y.buf])
+    }
+
+    fn scalar_stats(&self, x: View<GpuBuffer>, acc: View<GpuBuffer>) -> Result<()> {
+        let p = RlParams {
+            n: 1,
+            o: [view_ok("scalar_stats", "scalar", x, 1)?, view_ok("scalar_stats", "accumulator", acc, 3)?, 0, 0, 0, 0, 0],
+            ..Default::default()
+        };
+        self.record(Kernel::ScalarStats, &p, &[x.buf, acc.buf], (1, 1))
     }
 
     fn tanh_gaussian_backward(
