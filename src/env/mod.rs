@@ -1,0 +1,102 @@
+//! Vectorised environments: N copies of one task stepped together, with Gymnasium's semantics.
+//!
+//! `terminated` and `truncated` are kept apart: a time limit truncates, and only a true terminal
+//! state terminates. When an env's episode ends it resets itself within the same `step`, and the
+//! step reports the observation the episode actually ended on in `final_obs`, so that a truncated
+//! episode can be bootstrapped from V(s_final) rather than from the first state of the next one.
+
+pub mod registry;
+mod vectorized;
+
+pub mod pendulum;
+pub mod randomize;
+pub mod rapier;
+
+pub use randomize::{Randomization, Range};
+pub use registry::{make, ENV_NAMES};
+pub use vectorized::{Env, Vectorized};
+
+use crate::error::Result;
+
+/// A box space: per-dimension bounds, inclusive.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BoxSpace {
+    pub low: Vec<f32>,
+    pub high: Vec<f32>,
+}
+
+impl BoxSpace {
+    pub fn new(low: Vec<f32>, high: Vec<f32>) -> Self {
+        assert_eq!(low.len(), high.len(), "BoxSpace bounds must have equal length");
+        BoxSpace { low, high }
+    }
+    pub fn uniform(dim: usize, low: f32, high: f32) -> Self {
+        BoxSpace { low: vec![low; dim], high: vec![high; dim] }
+    }
+    pub fn dim(&self) -> usize {
+        self.low.len()
+    }
+}
+
+/// What one `VecEnv::step` returns. All slices are laid out env-major: env `i`'s observation is
+/// `obs[i * obs_dim..(i + 1) * obs_dim]`.
+pub struct Step<'a> {
+    /// The observation to act on next: the reset observation for envs whose episode just ended.
+    pub obs: &'a [f32],
+    pub reward: &'a [f32],
+    pub terminated: &'a [bool],
+    pub truncated: &'a [bool],
+    /// The observation the step actually reached. Equal to `obs` except where
+    /// `terminated || truncated`, where it is the last observation of the finished episode.
+    pub final_obs: &'a [f32],
+}
+
+/// Statistics of an episode that finished during the last `step`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeEnd {
+    pub env: usize,
+    pub ret: f64,
+    pub len: u32,
+}
+
+/// N environments in one object.
+pub trait VecEnv: Send {
+    /// The env's registered name (`pendulum`, `cheetah`, ...), used in error messages.
+    fn name(&self) -> &str;
+    fn num_envs(&self) -> usize;
+    fn observation_space(&self) -> &BoxSpace;
+    /// Actions outside these bounds are clipped before they reach the dynamics.
+    fn action_space(&self) -> &BoxSpace;
+    /// Resets every env; env `i` draws its initial state from the stream `(seed, i)`.
+    fn reset(&mut self, seed: u64) -> &[f32];
+    /// Steps every env with `actions` (`num_envs * act_dim` values, env-major).
+    /// Errors on a wrong length or a NaN action, naming the env and the index.
+    fn step(&mut self, actions: &[f32]) -> Result<Step<'_>>;
+    /// Episodes that finished during the last `step`.
+    fn finished_episodes(&self) -> &[EpisodeEnd];
+    /// The time limit after which an episode is truncated.
+    fn max_episode_steps(&self) -> u32;
+    /// The primitives that make up env `env` now, for rendering. Empty where an env has nothing
+    /// to draw.
+    fn bodies(&self, _env: usize) -> Vec<BodyShape> {
+        Vec::new()
+    }
+}
+
+/// Draws a drawable state of one env for rendering: a list of primitives in world space.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BodyShape {
+    pub pos: glam::Vec3,
+    pub rot: glam::Quat,
+    pub shape: Shape,
+}
+
+/// The primitives `VecEnv::bodies` reports; sizes in metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Shape {
+    /// A box with these half-extents in the body frame.
+    Cuboid { half_extents: glam::Vec3 },
+    /// A capsule along the body's local axis `axis` (0 = x, 1 = y, 2 = z).
+    Capsule { half_height: f32, radius: f32, axis: u8 },
+    Ball { radius: f32 },
+}

@@ -1,0 +1,182 @@
+//! Locomotion robots on Rapier (CPU): each env is one `PhysicsWorld` holding one articulated
+//! robot on a flat floor, and `Vectorized` steps the worlds in parallel with rayon.
+//!
+//! Conventions shared by every robot here:
+//! - Rapier's frame: **y is up**, x is forward. (MuJoCo's robots are z-up; a MuJoCo position
+//!   `(x, y, z)` is `(x, z, -y)` here, and a MuJoCo hinge about +y is a hinge about -z.)
+//! - The robot is one multibody (reduced coordinates, Featherstone), so joints cannot drift
+//!   apart. Each actuated joint is a torque motor, MuJoCo's `<motor gear=…>`: torque =
+//!   gear · gain · a with a ∈ [-1, 1], applied as equal and opposite torques on the two links
+//!   about the joint axis, held constant over the frame-skip substeps. (Rapier's joint motors
+//!   are velocity/position servos solved as constraints; a torque actuator is what the
+//!   MuJoCo tasks and their reward's control cost assume.)
+//! - Densities are 1000 kg/m³, MuJoCo's default, so masses match the MuJoCo models' geometry.
+//! - A reset rebuilds the world from scratch, so that no solver warm-start or contact cache of
+//!   the previous episode leaks into the next, and the randomised mass and friction are simply
+//!   build inputs. It costs about as much as one physics step.
+
+pub mod ant;
+pub mod cheetah;
+
+use rapier3d::prelude::*;
+
+use super::{BodyShape, Shape};
+use crate::rng::Stream;
+
+/// MuJoCo's default density, kg/m³.
+pub const DENSITY: f32 = 1000.0;
+
+/// One actuated hinge: the link it moves, the link it pushes against, its gear.
+#[derive(Clone, Copy, Debug)]
+pub struct Actuator {
+    pub joint: MultibodyJointHandle,
+    pub child: RigidBodyHandle,
+    pub parent: RigidBodyHandle,
+    /// N·m per unit action.
+    pub gear: f32,
+}
+
+/// A robot's world and the handles its env needs.
+pub struct Robot {
+    pub world: PhysicsWorld,
+    pub torso: RigidBodyHandle,
+    pub actuators: Vec<Actuator>,
+    pub gain: f32,
+}
+
+/// A world with y-up gravity of 9.81 m/s², physics step `dt`, and a flat floor (top face at
+/// y = 0) with friction `friction`.
+pub fn new_world(dt: f32, friction: f32) -> PhysicsWorld {
+    let mut world = PhysicsWorld::new();
+    world.gravity = Vector::new(0.0, -9.81, 0.0);
+    world.integration_parameters.dt = dt;
+    let floor = ColliderBuilder::cuboid(1000.0, 0.5, 1000.0)
+        .translation(Vector::new(0.0, -0.5, 0.0))
+        .friction(friction);
+    world.insert_collider(floor, None);
+    world
+}
+
+/// A capsule collider between two points of its body's frame.
+pub fn capsule(a: Vector, b: Vector, radius: f32, density: f32, friction: f32) -> Collider {
+    ColliderBuilder::capsule_from_endpoints(a, b, radius)
+        .density(density)
+        .friction(friction)
+        .build()
+}
+
+impl Robot {
+    /// Writes the actuator torques for `action` (one entry per actuator, already in [-1, 1]).
+    pub fn apply_action(&mut self, action: &[f32]) {
+        let bodies = &mut self.world.bodies;
+        for act in &self.actuators {
+            bodies[act.child].reset_torques(false);
+            bodies[act.parent].reset_torques(false);
+        }
+        for (act, &a) in self.actuators.iter().zip(action) {
+            let (mb, link) = self
+                .world
+                .multibody_joints
+                .get(act.joint)
+                .expect("actuator joints are created with the robot and never removed");
+            let link = mb.link(link).expect("the link of a live joint exists");
+            let frame = link.joint().data.local_frame1;
+            // The hinge axis is the x axis of the joint frame on the parent.
+            let axis = *bodies[act.parent].rotation() * (frame.rotation * Vector::X);
+            let torque = axis * (act.gear * self.gain * a);
+            bodies[act.child].add_torque(torque, true);
+            bodies[act.parent].add_torque(-torque, true);
+        }
+    }
+
+    /// Advances the world `substeps` physics steps.
+    pub fn simulate(&mut self, substeps: u32) {
+        for _ in 0..substeps {
+            self.world.step();
+        }
+    }
+
+    /// Angle (rad) and angular velocity (rad/s) of hinge `i`.
+    pub fn hinge(&self, i: usize) -> (f32, f32) {
+        let (mb, link) = self
+            .world
+            .multibody_joints
+            .get(self.actuators[i].joint)
+            .expect("actuator joints are created with the robot and never removed");
+        let link = mb.link(link).expect("the link of a live joint exists");
+        (link.joint().coords()[3], mb.joint_velocity(link)[0])
+    }
+
+    /// Turns off collisions between links of the robot, sets every hinge's passive damping
+    /// (N·m·s/rad), spring stiffness (N·m/rad, rest at 0) and armature (kg·m²), and perturbs
+    /// the initial generalized state: each coordinate (root and hinges) by U(-pos_noise,
+    /// pos_noise), each velocity by vel_noise · N(0, 1), as Gymnasium's MuJoCo resets do. A
+    /// free-floating root takes its pose from its rigid body at every step, so its coordinate
+    /// noise has no effect: perturb the torso's initial pose instead (as `ant` does).
+    pub fn finish(
+        &mut self,
+        hinge_params: &[(f32, f32)],
+        armature: f32,
+        extra_damping: f32,
+        pos_noise: f32,
+        vel_noise: f32,
+        rng: &mut Stream,
+    ) {
+        let world = &mut self.world;
+        // Every actuator belongs to the one multibody; find each hinge's link and dof first.
+        let hinges: Vec<(usize, usize)> = self
+            .actuators
+            .iter()
+            .map(|act| {
+                let (mb, link) = world.multibody_joints.get(act.joint).expect("just created");
+                (link, mb.link(link).expect("the link of a live joint exists").assembly_id())
+            })
+            .collect();
+        let (mb, _) = world.multibody_joints.get_mut(self.actuators[0].joint).expect("just created");
+        mb.set_self_contacts_enabled(false);
+        for (&(link, dof), &(stiffness, damping)) in hinges.iter().zip(hinge_params) {
+            mb.damping_mut()[dof] = damping + extra_damping;
+            mb.armature_mut()[dof] = armature;
+            mb.link_mut(link).expect("the link of a live joint exists").joint.set_spring(3, stiffness, 0.0);
+        }
+        let ndofs = mb.ndofs();
+        let disp: Vec<f32> = (0..ndofs).map(|_| rng.uniform(-pos_noise, pos_noise)).collect();
+        mb.apply_displacements(&disp);
+        let mut vel = mb.generalized_velocity_mut();
+        for k in 0..ndofs {
+            vel[k] = vel_noise * rng.normal();
+        }
+        mb.forward_kinematics(&world.bodies, true);
+        mb.update_rigid_bodies(&mut world.bodies, true);
+    }
+
+    /// The robot's colliders as drawable primitives (the floor left out).
+    pub fn bodies(&self) -> Vec<BodyShape> {
+        let mut out = Vec::new();
+        for (_, collider) in self.world.colliders.iter() {
+            if collider.parent().is_none() {
+                continue;
+            }
+            let pose = collider.position();
+            let shape = collider.shape();
+            if let Some(c) = shape.as_capsule() {
+                let (a, b) = (pose * c.segment.a, pose * c.segment.b);
+                let dir = (b - a).normalize_or(Vector::Y);
+                out.push(BodyShape {
+                    pos: (a + b) * 0.5,
+                    rot: glam::Quat::from_rotation_arc(glam::Vec3::Y, dir),
+                    shape: Shape::Capsule { half_height: (b - a).length() * 0.5, radius: c.radius, axis: 1 },
+                });
+            } else if let Some(ball) = shape.as_ball() {
+                out.push(BodyShape { pos: pose.translation, rot: pose.rotation, shape: Shape::Ball { radius: ball.radius } });
+            } else if let Some(cub) = shape.as_cuboid() {
+                out.push(BodyShape {
+                    pos: pose.translation,
+                    rot: pose.rotation,
+                    shape: Shape::Cuboid { half_extents: cub.half_extents },
+                });
+            }
+        }
+        out
+    }
+}

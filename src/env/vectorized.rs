@@ -1,0 +1,313 @@
+//! A single-env trait, [`Env`], and [`Vectorized`], which turns N of them into a [`VecEnv`]:
+//! action checking and clipping, domain randomisation, observation noise, action latency, the
+//! time limit, auto-reset and episode statistics live here once, so an env only writes its
+//! dynamics.
+
+use rayon::prelude::*;
+
+use super::randomize::{DelayLine, Randomization, Sample};
+use super::{BodyShape, BoxSpace, EpisodeEnd, Step, VecEnv};
+use crate::error::{Error, Result};
+use crate::rng::{stream, Stream};
+
+/// One environment: its dynamics and reward, nothing else.
+///
+/// `Vectorized` clips actions to `action_space` before `step` sees them, truncates after
+/// `max_episode_steps`, and resets on `terminated`; an `Env` only reports a true terminal state.
+pub trait Env {
+    fn observation_space(&self) -> BoxSpace;
+    fn action_space(&self) -> BoxSpace;
+    fn obs_dim(&self) -> usize {
+        self.observation_space().dim()
+    }
+    fn act_dim(&self) -> usize {
+        self.action_space().dim()
+    }
+    /// The time limit (Gymnasium's `TimeLimit` wrapper): the episode is truncated after this
+    /// many steps.
+    fn max_episode_steps(&self) -> u32;
+    /// Applies one episode's randomised physical parameters; called just before `reset`. Envs
+    /// that randomise nothing keep the default, which ignores them.
+    fn set_params(&mut self, _params: &Sample) {}
+    /// Starts a new episode drawn from `rng` and writes its first observation into `obs`.
+    fn reset(&mut self, rng: &mut Stream, obs: &mut [f32]);
+    /// Applies `action` (already clipped to the action space), writes the next observation into
+    /// `obs` and returns `(reward, terminated)`.
+    fn step(&mut self, action: &[f32], obs: &mut [f32]) -> (f32, bool);
+    /// Whether one step costs enough (a physics world, say) that stepping envs on rayon's pool
+    /// pays for the scheduling. Cheap closed-form envs keep the default, `false`.
+    fn heavy(&self) -> bool {
+        false
+    }
+    /// The primitives that make up the env now, for rendering.
+    fn bodies(&self) -> Vec<BodyShape> {
+        Vec::new()
+    }
+}
+
+/// Checks one step's actions: the count, and that none is NaN. `±inf` is allowed and clips to
+/// the bounds.
+pub(crate) fn check_actions(name: &str, actions: &[f32], num_envs: usize, act_dim: usize) -> Result<()> {
+    if actions.len() != num_envs * act_dim {
+        return Err(Error::Env(format!(
+            "{name}: expected {} actions ({num_envs} envs × {act_dim}), got {}",
+            num_envs * act_dim,
+            actions.len()
+        )));
+    }
+    if let Some(k) = actions.iter().position(|a| a.is_nan()) {
+        return Err(Error::Env(format!(
+            "{name}: action {} of env {} is NaN",
+            k % act_dim,
+            k / act_dim
+        )));
+    }
+    Ok(())
+}
+
+/// Adds N(0, std²) to every component of `obs`, drawing from `rng`.
+#[inline]
+pub(crate) fn add_obs_noise(obs: &mut [f32], std: f32, rng: &mut Stream) {
+    if std > 0.0 {
+        for x in obs.iter_mut() {
+            *x += std * rng.normal();
+        }
+    }
+}
+
+/// One env of a [`Vectorized`] and everything kept per env.
+struct Slot<E> {
+    env: E,
+    /// `(seed, ENV_RESET + i)`: the initial states and randomised parameters.
+    reset_rng: Stream,
+    /// `(seed, ENV_NOISE + i)`: observation noise.
+    noise_rng: Stream,
+    params: Sample,
+    delay: DelayLine,
+    /// Scratch for the clipped, delayed action.
+    action: Vec<f32>,
+    ret: f64,
+    len: u32,
+    /// Set by the step that ended an episode, gathered afterwards.
+    ended: Option<EpisodeEnd>,
+}
+
+/// N copies of one [`Env`] as a [`VecEnv`].
+pub struct Vectorized<E> {
+    name: String,
+    slots: Vec<Slot<E>>,
+    randomization: Randomization,
+    observation_space: BoxSpace,
+    action_space: BoxSpace,
+    obs_dim: usize,
+    act_dim: usize,
+    max_steps: u32,
+    parallel: bool,
+    obs: Vec<f32>,
+    final_obs: Vec<f32>,
+    reward: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    finished: Vec<EpisodeEnd>,
+}
+
+impl<E: Env + Send> Vectorized<E> {
+    /// Vectorises `num_envs` envs made by `make_env(i)`, and resets them with `seed`.
+    pub fn new(
+        name: &str,
+        num_envs: usize,
+        seed: u64,
+        randomization: Randomization,
+        mut make_env: impl FnMut(usize) -> E,
+    ) -> Result<Self> {
+        randomization.validate()?;
+        if num_envs == 0 {
+            return Err(Error::Config(format!("{name}: num_envs must be at least 1")));
+        }
+        let slots: Vec<Slot<E>> = (0..num_envs)
+            .map(|i| {
+                let env = make_env(i);
+                let act_dim = env.act_dim();
+                Slot {
+                    env,
+                    reset_rng: Stream::new(seed, 0),
+                    noise_rng: Stream::new(seed, 0),
+                    params: Sample::NOMINAL,
+                    delay: DelayLine::new(act_dim),
+                    action: vec![0.0; act_dim],
+                    ret: 0.0,
+                    len: 0,
+                    ended: None,
+                }
+            })
+            .collect();
+        let first = &slots[0].env;
+        let (observation_space, action_space) = (first.observation_space(), first.action_space());
+        let (obs_dim, act_dim) = (observation_space.dim(), action_space.dim());
+        let max_steps = first.max_episode_steps();
+        let parallel = first.heavy() && num_envs > 1;
+        let mut v = Vectorized {
+            name: name.to_string(),
+            slots,
+            randomization,
+            observation_space,
+            action_space,
+            obs_dim,
+            act_dim,
+            max_steps,
+            parallel,
+            obs: vec![0.0; num_envs * obs_dim],
+            final_obs: vec![0.0; num_envs * obs_dim],
+            reward: vec![0.0; num_envs],
+            terminated: vec![false; num_envs],
+            truncated: vec![false; num_envs],
+            finished: Vec::new(),
+        };
+        v.reset(seed);
+        Ok(v)
+    }
+
+    /// The env `i`, for inspection (tests, rendering).
+    pub fn env(&self, i: usize) -> &E {
+        &self.slots[i].env
+    }
+
+    /// The parameters env `i` runs its current episode with.
+    pub fn params(&self, i: usize) -> &Sample {
+        &self.slots[i].params
+    }
+}
+
+/// Starts a new episode in `slot`: new parameters, new state, empty delay line.
+fn begin_episode<E: Env>(slot: &mut Slot<E>, randomization: &Randomization, obs: &mut [f32]) {
+    slot.params = randomization.sample(&mut slot.reset_rng);
+    slot.env.set_params(&slot.params);
+    slot.env.reset(&mut slot.reset_rng, obs);
+    add_obs_noise(obs, slot.params.obs_noise_std, &mut slot.noise_rng);
+    slot.delay.reset(slot.params.latency);
+    slot.ret = 0.0;
+    slot.len = 0;
+}
+
+/// Steps one env; the per-env body of `VecEnv::step`.
+#[allow(clippy::too_many_arguments)]
+fn step_one<E: Env>(
+    index: usize,
+    slot: &mut Slot<E>,
+    space: &BoxSpace,
+    randomization: &Randomization,
+    max_steps: u32,
+    action: &[f32],
+    obs: &mut [f32],
+    final_obs: &mut [f32],
+    reward: &mut f32,
+    terminated: &mut bool,
+    truncated: &mut bool,
+) {
+    for (k, a) in slot.action.iter_mut().enumerate() {
+        *a = action[k].clamp(space.low[k], space.high[k]);
+    }
+    slot.delay.push(&mut slot.action);
+    let (r, term) = slot.env.step(&slot.action, obs);
+    add_obs_noise(obs, slot.params.obs_noise_std, &mut slot.noise_rng);
+    slot.ret += r as f64;
+    slot.len += 1;
+    // A terminal state on the last allowed step is a termination, not a truncation.
+    let trunc = !term && slot.len >= max_steps;
+    *reward = r;
+    *terminated = term;
+    *truncated = trunc;
+    final_obs.copy_from_slice(obs);
+    if term || trunc {
+        slot.ended = Some(EpisodeEnd { env: index, ret: slot.ret, len: slot.len });
+        begin_episode(slot, randomization, obs);
+    }
+}
+
+impl<E: Env + Send> VecEnv for Vectorized<E> {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn num_envs(&self) -> usize {
+        self.slots.len()
+    }
+    fn observation_space(&self) -> &BoxSpace {
+        &self.observation_space
+    }
+    fn action_space(&self) -> &BoxSpace {
+        &self.action_space
+    }
+    fn max_episode_steps(&self) -> u32 {
+        self.max_steps
+    }
+
+    fn reset(&mut self, seed: u64) -> &[f32] {
+        let (d, randomization) = (self.obs_dim, &self.randomization);
+        for (i, (slot, obs)) in self.slots.iter_mut().zip(self.obs.chunks_mut(d)).enumerate() {
+            slot.reset_rng = Stream::new(seed, stream::ENV_RESET + i as u32);
+            slot.noise_rng = Stream::new(seed, stream::ENV_NOISE + i as u32);
+            begin_episode(slot, randomization, obs);
+        }
+        self.final_obs.copy_from_slice(&self.obs);
+        self.terminated.fill(false);
+        self.truncated.fill(false);
+        self.reward.fill(0.0);
+        self.finished.clear();
+        &self.obs
+    }
+
+    fn step(&mut self, actions: &[f32]) -> Result<Step<'_>> {
+        check_actions(&self.name, actions, self.slots.len(), self.act_dim)?;
+        let (d, a) = (self.obs_dim, self.act_dim);
+        let (space, randomization, max_steps) = (&self.action_space, &self.randomization, self.max_steps);
+        let body = |(i, (slot, act, obs, fin, r, te, tr))| {
+            step_one(i, slot, space, randomization, max_steps, act, obs, fin, r, te, tr)
+        };
+        if self.parallel {
+            (
+                self.slots.par_iter_mut(),
+                actions.par_chunks(a),
+                self.obs.par_chunks_mut(d),
+                self.final_obs.par_chunks_mut(d),
+                self.reward.par_iter_mut(),
+                self.terminated.par_iter_mut(),
+                self.truncated.par_iter_mut(),
+            )
+                .into_par_iter()
+                .enumerate()
+                .with_max_len(1)
+                .for_each(body);
+        } else {
+            // The same walk on this thread: cheap envs lose more to scheduling than they gain.
+            let zipped = self
+                .slots
+                .iter_mut()
+                .zip(actions.chunks(a))
+                .zip(self.obs.chunks_mut(d))
+                .zip(self.final_obs.chunks_mut(d))
+                .zip(self.reward.iter_mut())
+                .zip(self.terminated.iter_mut())
+                .zip(self.truncated.iter_mut());
+            for (i, ((((((slot, act), o), f), r), te), tr)) in zipped.enumerate() {
+                body((i, (slot, act, o, f, r, te, tr)));
+            }
+        }
+        self.finished.clear();
+        self.finished.extend(self.slots.iter_mut().filter_map(|s| s.ended.take()));
+        Ok(Step {
+            obs: &self.obs,
+            reward: &self.reward,
+            terminated: &self.terminated,
+            truncated: &self.truncated,
+            final_obs: &self.final_obs,
+        })
+    }
+
+    fn finished_episodes(&self) -> &[EpisodeEnd] {
+        &self.finished
+    }
+
+    fn bodies(&self, env: usize) -> Vec<BodyShape> {
+        self.slots.get(env).map(|s| s.env.bodies()).unwrap_or_default()
+    }
+}
