@@ -16,8 +16,9 @@
 // add_noise: x = clamp(x + clamp(σξ, −c, c), lo, hi), ξ from rng_hash(seed, stream, counter + i):
 //   exploration noise, and TD3's target smoothing (Fujimoto et al. 2018, eq. 14). Bindings: 1 x.
 // fill_exp: y_i = s · exp(x[0]) (α/B for the SAC actor's ∂L/∂log π). Bindings: 1 x, 2 y.
-// scalar_stats: acc += (1, x, x²) for x = src[0], the gradient-norm statistics over a log
-//   interval without a read-back per step. Bindings: 1 src, 2 acc.
+// scalar_stats: acc += (1, √x, x) for the sum of squares x = src[0]: count, Σ‖g‖ and Σ‖g‖², the
+//   gradient-norm mean and variance over a log interval without a read-back per step.
+//   Bindings: 1 src, 2 acc.
 
 override WG: u32 = 256u;
 
@@ -133,6 +134,6 @@ fn fill_exp(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
 fn scalar_stats() {
     let x = b1[q.o0];
     b2[q.o1] += 1.0;
-    b2[q.o1 + 1u] += x;
-    b2[q.o1 + 2u] += x * x;
+    b2[q.o1 + 1u] += sqrt(x);
+    b2[q.o1 + 2u] += x;
 }

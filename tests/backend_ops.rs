@@ -400,7 +400,7 @@ fn rl_ops_match_reference<B: Backend>(be: &B) {
     assert_close("fill_exp", &be.read(View::new(&y, 0, 5)).unwrap(), &[0.25 * (-1.3f64).exp(); 5], 1e-6);
     let acc = be.zeros(3).unwrap();
     for k in 0..3 {
-        be.fill(View::new(&y, 0, 1), k as f32 + 1.0).unwrap();
+        be.fill(View::new(&y, 0, 1), [1.0, 4.0, 9.0][k]).unwrap();
         be.scalar_stats(View::new(&y, 0, 1), View::new(&acc, 0, 3)).unwrap();
     }
     assert_eq!(be.read(View::new(&acc, 0, 3)).unwrap(), vec![3.0, 6.0, 14.0]);

@@ -583,8 +583,8 @@ impl Backend for CpuBackend {
         let v = unsafe { xr.slice() }[0];
         let a = unsafe { ar.slice_mut() };
         a[0] += 1.0;
-        a[1] += v;
-        a[2] += v * v;
+        a[1] += v.sqrt();
+        a[2] += v;
         Ok(())
     }
 

@@ -114,6 +114,11 @@ impl<'a, B> View<'a, B> {
     }
 }
 
+/// The first `len` elements of `buf`.
+pub fn view<B>(buf: &B, len: usize) -> View<'_, B> {
+    View::new(buf, 0, len)
+}
+
 /// The shape of one linear layer applied to a batch: `y = act(x Wᵀ + b)` with `x: [batch, inp]`,
 /// `W: [out, inp]` (PyTorch's layout), `b: [out]`, `y: [batch, out]`, all row-major.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -367,7 +372,8 @@ pub trait Backend: Send + Sync {
     /// `y_i = scale · exp(x[0])`, spreading a device-side scalar such as α.
     fn fill_exp(&self, scale: f32, x: View<Self::Buffer>, y: View<Self::Buffer>) -> Result<()>;
 
-    /// `acc[0..3] += (1, x, x²)` for the one-element `x`.
+    /// `acc[0..3] += (1, √x, x)` for a one-element sum of squares `x`: the count, Σ‖g‖ and
+    /// Σ‖g‖² from which a log interval's gradient-norm mean and variance follow.
     fn scalar_stats(&self, x: View<Self::Buffer>, acc: View<Self::Buffer>) -> Result<()>;
 
     /// Backward of `tanh_gaussian_sample` through the reparameterisation: given dL/da and

@@ -1,0 +1,72 @@
+//! The algorithms, one file each, and the plumbing they share. Each algorithm implements
+//! [`Agent`]: acting, one gradient update on a replay batch, diagnostics and export; the loop in
+//! [`offpolicy`] and the run directory handling here are common.
+
+pub mod nets;
+pub mod offpolicy;
+pub mod replay;
+pub mod run;
+pub mod sac;
+pub mod td3;
+
+pub use run::{evaluate, run_eval, run_train};
+
+use crate::backend::{Activation, Backend, View};
+use crate::env::BoxSpace;
+use crate::error::Result;
+
+/// What the shared loop needs from an off-policy algorithm. Actions are in [−1, 1]^A.
+pub trait Agent<B: Backend> {
+    /// Actions for `rows` observations: sampled (exploring) or deterministic.
+    fn act(&mut self, be: &B, obs: View<B::Buffer>, rows: usize, explore: bool) -> Result<Vec<f32>>;
+    /// One gradient update on a sampled batch.
+    fn update(&mut self, be: &B, batch: &replay::Batch<B>) -> Result<()>;
+    /// The diagnostics of the latest update (read back from the device: call at log intervals).
+    fn diagnostics(&mut self, be: &B) -> Result<Diagnostics>;
+    fn updates(&self) -> u64;
+    /// The deterministic actor as an `nn.Sequential` state_dict, before the tanh squash.
+    fn export(&self, be: &B) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>>;
+    fn hidden_activation(&self) -> Activation;
+}
+
+/// Named scalars, in a stable order.
+#[derive(Clone, Debug, Default)]
+pub struct Diagnostics {
+    pub values: Vec<(&'static str, f64)>,
+}
+
+impl Diagnostics {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    pub fn push(&mut self, name: &'static str, v: f64) {
+        self.values.push((name, v));
+    }
+    /// From `scalar_stats` accumulators (count, Σ‖g‖, Σ‖g‖²): the critic gradient norm's mean and
+    /// its variance over the interval.
+    pub fn grad_norm(&mut self, acc: &[f32]) {
+        let n = acc[0] as f64;
+        if n > 0.0 {
+            let mean = acc[1] as f64 / n;
+            self.push("critic_grad_norm", mean);
+            self.push("critic_grad_norm_var", (acc[2] as f64 / n - mean * mean).max(0.0));
+        }
+    }
+}
+
+/// Column `0..take` of each of `rows` rows of width `width`.
+pub(crate) fn action_rows(out: &[f32], rows: usize, width: usize, take: usize) -> impl Iterator<Item = f32> + '_ {
+    (0..rows).flat_map(move |r| out[r * width..r * width + take].iter().copied())
+}
+
+/// Maps [−1, 1] to the env's box: low + (a + 1)/2 · (high − low).
+pub fn scale_actions(a: &[f32], space: &BoxSpace) -> Vec<f32> {
+    let d = space.dim();
+    a.iter()
+        .enumerate()
+        .map(|(i, &v)| {
+            let (lo, hi) = (space.low[i % d], space.high[i % d]);
+            lo + 0.5 * (v.clamp(-1.0, 1.0) + 1.0) * (hi - lo)
+        })
+        .collect()
+}

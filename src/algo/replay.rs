@@ -1,0 +1,120 @@
+//! The replay buffer, on the training device: a ring of transitions sampled uniformly with
+//! replacement by `Backend::gather_rows` (so on the GPU, sampling never leaves the device).
+//!
+//! Each row holds (s, a, r, terminated, s'). With N parallel envs a step inserts N rows. `s'` is
+//! the env's *final* observation (`Step::final_obs`), and `terminated` is 1 only for a true
+//! terminal state, so a time-limit truncation still bootstraps from V(s'), never a
+//! termination: the Bellman target multiplies by (1 − terminated), and truncated rows carry 0.
+
+use crate::backend::{view, Backend, RngKey, View};
+use crate::error::{Error, Result};
+use crate::rng;
+
+pub struct Replay<B: Backend> {
+    pub capacity: usize,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    /// Rows written so far (saturates at capacity) and the next row to write.
+    pub filled: usize,
+    pub cursor: usize,
+    pub obs: B::Buffer,
+    pub act: B::Buffer,
+    pub reward: B::Buffer,
+    pub terminated: B::Buffer,
+    pub next_obs: B::Buffer,
+    /// Counter of the sampling stream: every batch advances it by the batch size.
+    pub sample_counter: u32,
+}
+
+/// One sampled minibatch, in device buffers the update reads.
+pub struct Batch<B: Backend> {
+    pub size: usize,
+    pub obs: B::Buffer,
+    pub act: B::Buffer,
+    pub reward: B::Buffer,
+    pub terminated: B::Buffer,
+    pub next_obs: B::Buffer,
+}
+
+impl<B: Backend> Batch<B> {
+    pub fn new(be: &B, size: usize, obs_dim: usize, act_dim: usize) -> Result<Self> {
+        Ok(Batch {
+            size,
+            obs: be.zeros(size * obs_dim)?,
+            act: be.zeros(size * act_dim)?,
+            reward: be.zeros(size)?,
+            terminated: be.zeros(size)?,
+            next_obs: be.zeros(size * obs_dim)?,
+        })
+    }
+}
+
+impl<B: Backend> Replay<B> {
+    pub fn new(be: &B, capacity: usize, obs_dim: usize, act_dim: usize) -> Result<Self> {
+        if capacity == 0 {
+            return Err(Error::Config("buffer_size must be at least 1".into()));
+        }
+        Ok(Replay {
+            capacity,
+            obs_dim,
+            act_dim,
+            filled: 0,
+            cursor: 0,
+            obs: be.zeros(capacity * obs_dim)?,
+            act: be.zeros(capacity * act_dim)?,
+            reward: be.zeros(capacity)?,
+            terminated: be.zeros(capacity)?,
+            next_obs: be.zeros(capacity * obs_dim)?,
+            sample_counter: 0,
+        })
+    }
+
+    /// Appends `n` transitions (host slices, env-major), wrapping around the ring.
+    pub fn push(
+        &mut self,
+        be: &B,
+        obs: &[f32],
+        act: &[f32],
+        reward: &[f32],
+        terminated: &[f32],
+        next_obs: &[f32],
+    ) -> Result<()> {
+        let n = reward.len();
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        if obs.len() != n * od || next_obs.len() != n * od || act.len() != n * ad || terminated.len() != n {
+            return Err(Error::shape("Replay::push", format!("{n} transitions with inconsistent field sizes")));
+        }
+        let mut done = 0;
+        while done < n {
+            // Past capacity only the newest rows survive; writing in chunks keeps that order.
+            let k = (n - done).min(self.capacity - self.cursor);
+            let at = self.cursor;
+            let rows = done..done + k;
+            be.write(View::new(&self.obs, at * od, k * od), &obs[rows.start * od..rows.end * od])?;
+            be.write(View::new(&self.next_obs, at * od, k * od), &next_obs[rows.start * od..rows.end * od])?;
+            be.write(View::new(&self.act, at * ad, k * ad), &act[rows.start * ad..rows.end * ad])?;
+            be.write(View::new(&self.reward, at, k), &reward[rows.clone()])?;
+            be.write(View::new(&self.terminated, at, k), &terminated[rows])?;
+            self.cursor = (self.cursor + k) % self.capacity;
+            self.filled = (self.filled + k).min(self.capacity);
+            done += k;
+        }
+        Ok(())
+    }
+
+    /// Fills `batch` with uniformly drawn rows; the five fields use one key so they stay aligned.
+    pub fn sample(&mut self, be: &B, seed: u64, batch: &mut Batch<B>) -> Result<()> {
+        if self.filled == 0 {
+            return Err(Error::Other("cannot sample from an empty replay buffer".into()));
+        }
+        let key = RngKey { seed, stream: rng::stream::REPLAY, counter: self.sample_counter };
+        self.sample_counter = self.sample_counter.wrapping_add(batch.size as u32);
+        let (b, f) = (batch.size, self.filled);
+        be.gather_rows(key, f, self.obs_dim, view(&self.obs, f * self.obs_dim), b, View::new(&batch.obs, 0, b * self.obs_dim))?;
+        be.gather_rows(key, f, self.act_dim, view(&self.act, f * self.act_dim), b, View::new(&batch.act, 0, b * self.act_dim))?;
+        be.gather_rows(key, f, 1, view(&self.reward, f * 1), b, View::new(&batch.reward, 0, b))?;
+        be.gather_rows(key, f, 1, view(&self.terminated, f * 1), b, View::new(&batch.terminated, 0, b))?;
+        be.gather_rows(key, f, self.obs_dim, view(&self.next_obs, f * self.obs_dim), b, View::new(&batch.next_obs, 0, b * self.obs_dim))?;
+        Ok(())
+    }
+}

@@ -1,0 +1,211 @@
+//! `swarmrl train` and `swarmrl eval`: from options to a finished run directory holding
+//! `config.toml`, `metrics.jsonl`, `policy.safetensors` and `eval.json`.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use super::offpolicy::{self, LoopConfig};
+use super::sac::{Sac, SacConfig};
+use super::td3::{Td3, Td3Config};
+use super::{scale_actions, Agent};
+use crate::backend::{Activation, Backend, CpuBackend, Device, View};
+use crate::env::{self, Randomization};
+use crate::error::{Error, Result};
+use crate::nn::{Mlp, MlpSpec};
+use crate::train::{read_safetensors, write_safetensors, Config, EvalResult, Progress, RunDir, TrainOptions};
+
+/// Trains one run as `opts` describes, printing the device first and the evaluation last.
+pub fn run_train(opts: &TrainOptions) -> Result<()> {
+    let (cfg, run) = opts.prepare()?;
+    let (device, warning) = Device::open(opts.device)?;
+    eprintln!("swarmrl: device {}", device.describe());
+    if let Some(w) = warning {
+        eprintln!("{w}");
+    }
+    let eval = crate::with_backend!(&device, be => train_on(be, &cfg, &run))?;
+    println!("{}", serde_json::to_string(&eval).map_err(|e| Error::Other(e.to_string()))?);
+    eprintln!("swarmrl: run written to {}", run.path().display());
+    Ok(())
+}
+
+/// The training part of [`run_train`], on an opened backend.
+pub fn train_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir) -> Result<EvalResult> {
+    let algo = cfg.string("algo")?;
+    let env_name = cfg.string("env")?;
+    let seed = cfg.u64("run.seed")?;
+    let steps = cfg.u64("run.steps")?;
+    let num_envs = cfg.usize_at_least("run.num_envs", 1)?;
+    let eval_episodes = cfg.usize_at_least("run.eval_episodes", 1)?;
+    let randomization = Randomization::preset(&cfg.string("run.env_preset")?)?;
+    let mut env = env::make(&env_name, num_envs, seed, &randomization)?;
+    let obs_dim = env.observation_space().dim();
+    let space = env.action_space().clone();
+    let act_dim = space.dim();
+    let k = |name: &str| format!("{algo}.{name}");
+    let lc = LoopConfig {
+        steps,
+        learning_starts: cfg.u64(&k("learning_starts"))?,
+        buffer_size: cfg.usize_at_least(&k("buffer_size"), 1)?,
+        batch_size: cfg.usize_at_least(&k("batch_size"), 1)?,
+        utd: cfg.f64(&k("utd"))?,
+        log_interval: cfg.u64("run.log_interval")?.max(1),
+        seed,
+    };
+    lc.validate()?;
+    let rows = num_envs.max(eval_episodes);
+    let mut agent: Box<dyn Agent<B>> = match algo.as_str() {
+        "sac" => Box::new(Sac::new(be, SacConfig::from_config(cfg)?, obs_dim, act_dim, rows, seed)?),
+        "td3" | "ddpg" => Box::new(Td3::new(be, Td3Config::from_config(cfg, &algo)?, obs_dim, act_dim, rows, seed)?),
+        other => return Err(Error::Config(format!("unknown algo '{other}'; known algos: ddpg, td3, sac"))),
+    };
+
+    let mut metrics = run.metrics()?;
+    let mut progress = Progress::new(steps, &format!("{algo} {env_name}"));
+    offpolicy::train(be, agent.as_mut(), env.as_mut(), &lc, &mut |line| {
+        metrics.write(line.step, line.wall_s, &line.metrics)?;
+        let shown: Vec<(&str, f64)> = line
+            .metrics
+            .iter()
+            .filter(|(n, _)| matches!(*n, "episode_return" | "steps_per_s"))
+            .copied()
+            .collect();
+        progress.update(line.step, &shown);
+        Ok(())
+    })?;
+    progress.finish();
+
+    write_policy(run, &algo, &env_name, agent.hidden_activation(), &agent.export(be)?, &space)?;
+    let obs_buf = be.zeros(rows * obs_dim)?;
+    let eval = evaluate(
+        &mut |obs: &[f32], n: usize| {
+            be.write(View::new(&obs_buf, 0, obs.len()), obs)?;
+            agent.act(be, View::new(&obs_buf, 0, n * obs_dim), n, false)
+        },
+        &env_name,
+        eval_episodes,
+        eval_seed(seed),
+        &randomization,
+    )?;
+    run.write_eval(&eval)?;
+    Ok(eval)
+}
+
+/// Evaluation episodes start from a stream the training never touched.
+pub fn eval_seed(seed: u64) -> u64 {
+    seed ^ 0x5eed_e7a1_0000_0000
+}
+
+fn write_policy(
+    run: &RunDir,
+    algo: &str,
+    env: &str,
+    activation: Activation,
+    state_dict: &[(String, Vec<usize>, Vec<f32>)],
+    space: &env::BoxSpace,
+) -> Result<()> {
+    let scale: Vec<f32> = space.low.iter().zip(&space.high).map(|(l, h)| 0.5 * (h - l)).collect();
+    let bias: Vec<f32> = space.low.iter().zip(&space.high).map(|(l, h)| 0.5 * (h + l)).collect();
+    let mut meta = BTreeMap::new();
+    meta.insert("algo".to_string(), algo.to_string());
+    meta.insert("env".to_string(), env.to_string());
+    meta.insert("activation".to_string(), activation.name().to_string());
+    meta.insert("squash".to_string(), "tanh".to_string());
+    meta.insert("action_scale".to_string(), format!("{scale:?}"));
+    meta.insert("action_bias".to_string(), format!("{bias:?}"));
+    meta.insert("obs_mean".to_string(), "absent".to_string());
+    meta.insert("obs_var".to_string(), "absent".to_string());
+    write_safetensors(run.file("policy.safetensors"), state_dict, &meta)
+}
+
+/// Runs `episodes` envs of `env_name` side by side for one episode each with the deterministic
+/// `policy` (observations in, actions in [−1, 1] out) and summarises the returns.
+pub fn evaluate(
+    policy: &mut dyn FnMut(&[f32], usize) -> Result<Vec<f32>>,
+    env_name: &str,
+    episodes: usize,
+    seed: u64,
+    randomization: &Randomization,
+) -> Result<EvalResult> {
+    let mut env = env::make(env_name, episodes, seed, randomization)?;
+    let space = env.action_space().clone();
+    let mut obs = env.reset(seed).to_vec();
+    let mut returns: Vec<Option<f64>> = vec![None; episodes];
+    let limit = env.max_episode_steps() as usize + 1;
+    for _ in 0..limit {
+        let a = policy(&obs, episodes)?;
+        let st = env.step(&scale_actions(&a, &space))?;
+        obs.copy_from_slice(st.obs);
+        for e in env.finished_episodes() {
+            returns[e.env].get_or_insert(e.ret);
+        }
+        if returns.iter().all(Option::is_some) {
+            break;
+        }
+    }
+    let done: Vec<f64> = returns.into_iter().flatten().collect();
+    if done.len() < episodes {
+        return Err(Error::Other(format!("evaluation: only {} of {episodes} episodes ended within the time limit", done.len())));
+    }
+    Ok(EvalResult::from_returns(done))
+}
+
+/// `swarmrl eval`: loads the run's `policy.safetensors` and evaluates it on the CPU backend.
+pub fn run_eval(run_dir: &Path, episodes: usize, seed: u64) -> Result<EvalResult> {
+    let run = RunDir::open(run_dir)?;
+    let cfg = run.read_config(crate::train::DEFAULTS)?;
+    let policy_path = run.file("policy.safetensors");
+    let (tensors, meta) = read_safetensors(&policy_path)?;
+    let env_name = meta.get("env").cloned().unwrap_or(cfg.string("env")?);
+    let act = Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("relu"))?;
+    let be = CpuBackend::new();
+    let net = policy_from_state_dict(&be, &tensors, act, &policy_path)?;
+    let randomization = Randomization::preset(&cfg.string("run.env_preset")?)?;
+    let inp = net.spec.inp();
+    let out = net.spec.out();
+    let mut cache = net.cache(&be, episodes)?;
+    let obs_buf = be.zeros(episodes * inp)?;
+    evaluate(
+        &mut |obs: &[f32], n: usize| {
+            if obs.len() != n * inp {
+                return Err(Error::shape("eval", format!("policy takes {inp} observations, env gives {}", obs.len() / n.max(1))));
+            }
+            be.write(View::new(&obs_buf, 0, obs.len()), obs)?;
+            net.forward(&be, View::new(&obs_buf, 0, obs.len()), n, &mut cache)?;
+            Ok(be.read(cache.output())?.into_iter().map(f32::tanh).take(n * out).collect())
+        },
+        &env_name,
+        episodes,
+        seed,
+        &randomization,
+    )
+}
+
+/// Rebuilds a policy MLP from `0.weight`, `0.bias`, `2.weight`, ... tensors.
+pub fn policy_from_state_dict<B: Backend>(
+    be: &B,
+    tensors: &[(String, Vec<usize>, Vec<f32>)],
+    act: Activation,
+    path: &Path,
+) -> Result<Mlp<B>> {
+    let bad = |why: String| Error::Config(format!("{}: not a swarmrl policy ({why})", path.display()));
+    let mut sizes = Vec::new();
+    let mut params = Vec::new();
+    for l in 0.. {
+        let (w, b) = (format!("{}.weight", 2 * l), format!("{}.bias", 2 * l));
+        let Some(wt) = tensors.iter().find(|t| t.0 == w) else { break };
+        let bt = tensors.iter().find(|t| t.0 == b).ok_or_else(|| bad(format!("{w} has no {b}")))?;
+        if wt.1.len() != 2 || bt.1 != [wt.1[0]] || sizes.last().is_some_and(|&s| s != wt.1[1]) {
+            return Err(bad(format!("{w} has shape {:?}, {b} {:?}", wt.1, bt.1)));
+        }
+        if sizes.is_empty() {
+            sizes.push(wt.1[1]);
+        }
+        sizes.push(wt.1[0]);
+        params.extend_from_slice(&wt.2);
+        params.extend_from_slice(&bt.2);
+    }
+    if sizes.len() < 2 {
+        return Err(bad("no 0.weight tensor".into()));
+    }
+    Mlp::from_params(be, MlpSpec::new(&sizes, act, Activation::Identity), &params)
+}

@@ -1,0 +1,278 @@
+//! Soft Actor-Critic with automatic entropy tuning.
+//!
+//! Haarnoja et al. 2018, "Soft Actor-Critic: Off-Policy Maximum Entropy Deep RL with a Stochastic
+//! Actor" (ICML) and "Soft Actor-Critic Algorithms and Applications" (arXiv:1812.05905), which
+//! drops the value network and learns α. Equation numbers refer to the second paper. Actions
+//! live in [−1, 1] (the tanh range) and are scaled to the env's bounds outside the algorithm,
+//! as Stable-Baselines3 does, so log π excludes the constant log-scale term.
+
+use super::nets::Critic;
+use super::replay::Batch;
+use super::{action_rows, Agent, Diagnostics};
+use crate::backend::{view, Activation, Backend, Bellman, TanhGaussian, View};
+use crate::error::Result;
+use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
+use crate::rng::stream;
+use crate::train::Config;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct SacConfig {
+    /// 3e-4 for actor, critics and α: paper Table 1 (RL Zoo uses 1e-3 on Pendulum).
+    pub lr: f32,
+    /// 0.99: paper Table 1.
+    pub gamma: f32,
+    /// 0.005: paper Table 1.
+    pub tau: f32,
+    /// 256: paper Table 1.
+    pub batch_size: usize,
+    /// [256, 256]: paper Table 1.
+    pub hidden: Vec<usize>,
+    /// Learn α (eq. 18) toward entropy −dim(A); else keep `init_alpha` fixed.
+    pub autotune: bool,
+    /// 1.0: SB3's "auto" start (CleanRL's log α = 0 is the same).
+    pub init_alpha: f32,
+    /// log σ is clamped to [−20, 2] as in the authors' code and SB3.
+    pub log_std_bounds: (f32, f32),
+}
+
+impl SacConfig {
+    pub fn from_config(c: &Config) -> Result<Self> {
+        Ok(SacConfig {
+            lr: c.positive_f32("sac.lr")?,
+            gamma: c.f32_in("sac.gamma", 0.0, 1.0)?,
+            tau: c.f32_in("sac.tau", 1e-9, 1.0)?,
+            batch_size: c.usize_at_least("sac.batch_size", 1)?,
+            hidden: c.usize_list("sac.hidden")?,
+            autotune: c.bool("sac.autotune")?,
+            init_alpha: c.positive_f32("sac.init_alpha")?,
+            log_std_bounds: (-20.0, 2.0),
+        })
+    }
+}
+
+pub struct Sac<B: Backend> {
+    pub cfg: SacConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    seed: u64,
+    /// π(a|s): outputs [μ, log σ] per action dimension.
+    pub actor: Mlp<B>,
+    actor_opt: Adam<B>,
+    actor_cache: Cache<B>,
+    pub q1: Critic<B>,
+    pub q2: Critic<B>,
+    pub log_alpha: B::Buffer,
+    alpha_grad: B::Buffer,
+    alpha_opt: Adam<B>,
+    target_entropy: f32,
+    // Per-batch scratch.
+    a_next: B::Buffer,
+    logp_next: B::Buffer,
+    xi_next: B::Buffer,
+    q1_next: B::Buffer,
+    q2_next: B::Buffer,
+    y: B::Buffer,
+    a_pi: B::Buffer,
+    logp_pi: B::Buffer,
+    xi_pi: B::Buffer,
+    d_a: B::Buffer,
+    d_logp: B::Buffer,
+    losses: B::Buffer,
+    q_pi: B::Buffer,
+    grad_stats: B::Buffer,
+    noise_counter: u32,
+    updates: u64,
+}
+
+impl<B: Backend> Sac<B> {
+    pub fn new(be: &B, cfg: SacConfig, obs_dim: usize, act_dim: usize, act_rows: usize, seed: u64) -> Result<Self> {
+        let b = cfg.batch_size;
+        let opt = AdamConfig::new(cfg.lr);
+        let mut sizes = vec![obs_dim];
+        sizes.extend_from_slice(&cfg.hidden);
+        sizes.push(2 * act_dim);
+        let actor = Mlp::new(be, MlpSpec::new(&sizes, Activation::Relu, Activation::Identity), Init::TorchDefault, seed, stream::INIT)?;
+        let q1 = Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x100)?;
+        let q2 = Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x200)?;
+        Ok(Sac {
+            actor_opt: Adam::new(be, opt, actor.num_params())?,
+            actor_cache: actor.cache(be, b.max(act_rows))?,
+            actor,
+            q1,
+            q2,
+            log_alpha: be.upload(&[cfg.init_alpha.ln()])?,
+            alpha_grad: be.zeros(1)?,
+            alpha_opt: Adam::new(be, opt, 1)?,
+            // −dim(A): paper Section 5 / SB3's "auto".
+            target_entropy: -(act_dim as f32),
+            a_next: be.zeros(b * act_dim)?,
+            logp_next: be.zeros(b)?,
+            xi_next: be.zeros(b * act_dim)?,
+            q1_next: be.zeros(b)?,
+            q2_next: be.zeros(b)?,
+            y: be.zeros(b)?,
+            a_pi: be.zeros(b.max(act_rows) * act_dim)?,
+            logp_pi: be.zeros(b.max(act_rows))?,
+            xi_pi: be.zeros(b.max(act_rows) * act_dim)?,
+            d_a: be.zeros(b * act_dim)?,
+            d_logp: be.zeros(b)?,
+            losses: be.zeros(2)?,
+            q_pi: be.zeros(2 * b)?,
+            grad_stats: be.zeros(3)?,
+            noise_counter: 0,
+            updates: 0,
+            cfg,
+            obs_dim,
+            act_dim,
+            seed,
+        })
+    }
+
+    fn gaussian(&mut self, rows: usize, noise_stream: u32) -> TanhGaussian {
+        let counter = self.noise_counter;
+        self.noise_counter = self.noise_counter.wrapping_add((rows * self.act_dim) as u32);
+        TanhGaussian {
+            batch: rows,
+            dim: self.act_dim,
+            log_std_min: self.cfg.log_std_bounds.0,
+            log_std_max: self.cfg.log_std_bounds.1,
+            seed: self.seed,
+            stream: noise_stream,
+            counter,
+        }
+    }
+}
+
+impl<B: Backend> Agent<B> for Sac<B> {
+    fn act(&mut self, be: &B, obs: View<B::Buffer>, rows: usize, explore: bool) -> Result<Vec<f32>> {
+        self.actor.forward(be, obs, rows, &mut self.actor_cache)?;
+        let a = self.act_dim;
+        if explore {
+            let d = self.gaussian(rows, stream::EXPLORE);
+            be.tanh_gaussian_sample(d, self.actor_cache.output(), View::new(&self.a_pi, 0, rows * a), View::new(&self.logp_pi, 0, rows), View::new(&self.xi_pi, 0, rows * a))?;
+            be.read(View::new(&self.a_pi, 0, rows * a))
+        } else {
+            // The deterministic policy is the squashed mean, tanh(μ(s)).
+            let out = be.read(self.actor_cache.output())?;
+            Ok(action_rows(&out, rows, 2 * a, a).map(f32::tanh).collect())
+        }
+    }
+
+    fn update(&mut self, be: &B, batch: &Batch<B>) -> Result<()> {
+        let (b, a) = (batch.size, self.act_dim);
+        let obs = view(&batch.obs, b * self.obs_dim);
+        let next_obs = view(&batch.next_obs, b * self.obs_dim);
+
+        // Soft Bellman target (eq. 3 with clipped double Q):
+        // y = r + γ(1 − d)(min_i Q⁻_i(s', a') − α log π(a'|s')), a' ~ π(·|s').
+        self.actor.forward(be, next_obs, b, &mut self.actor_cache)?;
+        let d = self.gaussian(b, stream::POLICY_NOISE);
+        be.tanh_gaussian_sample(d, self.actor_cache.output(), view(&self.a_next, b * a), view(&self.logp_next, b), view(&self.xi_next, b * a))?;
+        for (q, q_next) in [(&mut self.q1, &self.q1_next), (&mut self.q2, &self.q2_next)] {
+            q.set_input(be, next_obs, view(&self.a_next, b * a), b)?;
+            q.forward_target(be, b, view(q_next, b))?;
+        }
+        let bellman = Bellman { gamma: self.cfg.gamma, twin: true, entropy: true };
+        be.bellman_target(
+            bellman,
+            view(&batch.reward, b),
+            view(&batch.terminated, b),
+            view(&self.q1_next, b),
+            Some(view(&self.q2_next, b)),
+            Some(view(&self.logp_next, b)),
+            Some(view(&self.log_alpha, 1)),
+            view(&self.y, b),
+        )?;
+
+        // Critic regression J_Q(θ_i) = E[½(Q_i(s, a) − y)²] (eq. 5); MSE's factor 2 matches
+        // CleanRL and SB3, which sum the two critics' mean squared errors.
+        for (i, q) in [&mut self.q1, &mut self.q2].into_iter().enumerate() {
+            q.set_input(be, obs, view(&batch.act, b * a), b)?;
+            q.forward(be, b)?;
+            be.mse(q.cache.output(), view(&self.y, b), 1.0, q.cache.output_grad(), View::new(&self.losses, i, 1))?;
+            q.backward(be, b, false)?;
+            q.step(be)?;
+        }
+        be.scalar_stats(View::new(&self.q1.opt.grad_sumsq, 0, 1), view(&self.grad_stats, 3))?;
+
+        // Policy: J_π(φ) = E[α log π(ã|s) − min_i Q_i(s, ã)], ã = tanh(μ + σξ) (eq. 7, 11).
+        self.actor.forward(be, obs, b, &mut self.actor_cache)?;
+        let d = self.gaussian(b, stream::POLICY_NOISE);
+        be.tanh_gaussian_sample(d, self.actor_cache.output(), view(&self.a_pi, b * a), view(&self.logp_pi, b), view(&self.xi_pi, b * a))?;
+        for (k, q) in [&mut self.q1, &mut self.q2].into_iter().enumerate() {
+            q.set_input(be, obs, view(&self.a_pi, b * a), b)?;
+            q.forward(be, b)?;
+            be.copy(q.cache.output(), View::new(&self.q_pi, k * b, b))?;
+        }
+        // ∂J/∂Q_i = −1/B where Q_i is the smaller one; ∂J/∂log π = α/B.
+        be.min_q_grad(-1.0 / b as f32, self.q1.cache.output(), Some(self.q2.cache.output()), self.q1.cache.output_grad(), Some(self.q2.cache.output_grad()))?;
+        self.q1.backward(be, b, true)?;
+        self.q2.backward(be, b, true)?;
+        self.q1.action_grad(be, b, view(&self.d_a, b * a), false)?;
+        self.q2.action_grad(be, b, view(&self.d_a, b * a), true)?;
+        be.fill_exp(1.0 / b as f32, view(&self.log_alpha, 1), view(&self.d_logp, b))?;
+        be.tanh_gaussian_backward(d, self.actor_cache.output(), view(&self.xi_pi, b * a), view(&self.a_pi, b * a), view(&self.d_a, b * a), view(&self.d_logp, b), self.actor_cache.output_grad())?;
+        self.actor.backward(be, obs, &mut self.actor_cache, None, false)?;
+        self.actor_opt.step(be, self.actor.params_view(), self.actor.grads_view())?;
+
+        // Temperature (eq. 18), on log α as SB3 does: J(α) = −log α · E[log π + H̄],
+        // so ∂J/∂log α = −(mean log π + H̄).
+        if self.cfg.autotune {
+            be.column_sums(view(&self.logp_pi, b), b, 1, 1.0 / b as f32, view(&self.alpha_grad, 1))?;
+            be.affine(-1.0, -self.target_entropy, view(&self.alpha_grad, 1), view(&self.alpha_grad, 1))?;
+            self.alpha_opt.step(be, view(&self.log_alpha, 1), view(&self.alpha_grad, 1))?;
+        }
+
+        // Targets: θ⁻ ← τθ + (1 − τ)θ⁻.
+        self.q1.soft_update(be, self.cfg.tau)?;
+        self.q2.soft_update(be, self.cfg.tau)?;
+        self.updates += 1;
+        Ok(())
+    }
+
+    fn diagnostics(&mut self, be: &B) -> Result<Diagnostics> {
+        let b = self.cfg.batch_size;
+        let losses = be.read(View::new(&self.losses, 0, 2))?;
+        let q = be.read(View::new(&self.q_pi, 0, 2 * b))?;
+        let logp = be.read(View::new(&self.logp_pi, 0, b))?;
+        let alpha = be.read(View::new(&self.log_alpha, 0, 1))?[0].exp() as f64;
+        let stats = be.read(View::new(&self.grad_stats, 0, 3))?;
+        be.fill(View::new(&self.grad_stats, 0, 3), 0.0)?;
+        let (q1, q2) = q.split_at(b);
+        let n = b as f64;
+        let mean_logp = logp.iter().map(|&v| v as f64).sum::<f64>() / n;
+        let min_q = q1.iter().zip(q2).map(|(x, y)| x.min(*y) as f64).sum::<f64>() / n;
+        let mut d = Diagnostics::new();
+        d.push("critic_loss", 0.5 * (losses[0] + losses[1]) as f64);
+        d.push("actor_loss", alpha * mean_logp - min_q);
+        d.push("mean_q", q1.iter().chain(q2).map(|&v| v as f64).sum::<f64>() / (2.0 * n));
+        d.push("twin_gap", q1.iter().zip(q2).map(|(x, y)| (x - y).abs() as f64).sum::<f64>() / n);
+        d.push("entropy", -mean_logp);
+        d.push("alpha", alpha);
+        d.grad_norm(&stats);
+        Ok(d)
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn export(&self, be: &B) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>> {
+        // The deterministic actor is the mean head: the last layer's first A rows.
+        let mut sd = self.actor.state_dict(be)?;
+        let a = self.act_dim;
+        let n = sd.len();
+        let (_, shape, w) = &mut sd[n - 2];
+        let inp = shape[1];
+        w.truncate(a * inp);
+        shape[0] = a;
+        let (_, shape, bias) = &mut sd[n - 1];
+        bias.truncate(a);
+        shape[0] = a;
+        Ok(sd)
+    }
+
+    fn hidden_activation(&self) -> Activation {
+        Activation::Relu
+    }
+}

@@ -1,0 +1,235 @@
+//! TD3: Fujimoto, van Hoof & Meger 2018, "Addressing Function Approximation Error in Actor-Critic
+//! Methods" (ICML), Algorithm 1. Each of its three fixes to DDPG is a switch, so the lecture's
+//! exercise of adding them one at a time is one `--set` per variant; with all three off this is
+//! DDPG (Lillicrap et al. 2015) as the TD3 paper's "our DDPG" baseline runs it.
+
+use super::nets::Critic;
+use super::replay::Batch;
+use super::{Agent, Diagnostics};
+use crate::backend::{view, Activation, Backend, Bellman, RngKey, View};
+use crate::error::Result;
+use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
+use crate::rng::stream;
+use crate::train::Config;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Td3Config {
+    /// 3e-4: CleanRL td3_continuous_action.py (the paper used 1e-3; RL Zoo Pendulum 1e-3).
+    pub lr: f32,
+    /// 0.99: paper Table 3.
+    pub gamma: f32,
+    /// 0.005: paper Table 3.
+    pub tau: f32,
+    /// 256: CleanRL (the paper used 100).
+    pub batch_size: usize,
+    /// [256, 256]: CleanRL (the paper used [400, 300]).
+    pub hidden: Vec<usize>,
+    /// Fix 1, clipped double Q: y uses min(Q1', Q2') (eq. 10).
+    pub twin: bool,
+    /// Fix 2, delayed policy updates: actor and targets every d critic steps (paper: d = 2).
+    pub policy_delay: u32,
+    /// Fix 3, target policy smoothing: a' = μ'(s') + clip(N(0, σ̃²), −c, c) (eq. 14).
+    pub target_noise: bool,
+    /// σ̃ = 0.2 and c = 0.5: paper Section 5.3, in units of the [−1, 1] action range.
+    pub target_noise_std: f32,
+    pub target_noise_clip: f32,
+    /// Gaussian exploration N(0, σ²), σ = 0.1: paper Section 6.1 and RL Zoo.
+    pub exploration_noise: f32,
+}
+
+impl Td3Config {
+    /// Reads section `algo` (`td3` or `ddpg`); DDPG's defaults turn the three fixes off.
+    pub fn from_config(c: &Config, algo: &str) -> Result<Self> {
+        let k = |name: &str| format!("{algo}.{name}");
+        Ok(Td3Config {
+            lr: c.positive_f32(&k("lr"))?,
+            gamma: c.f32_in(&k("gamma"), 0.0, 1.0)?,
+            tau: c.f32_in(&k("tau"), 1e-9, 1.0)?,
+            batch_size: c.usize_at_least(&k("batch_size"), 1)?,
+            hidden: c.usize_list(&k("hidden"))?,
+            twin: c.bool(&k("twin"))?,
+            policy_delay: c.usize_at_least(&k("policy_delay"), 1)? as u32,
+            target_noise: c.bool(&k("target_noise"))?,
+            target_noise_std: c.f32_in(&k("target_noise_std"), 0.0, 10.0)?,
+            target_noise_clip: c.f32_in(&k("target_noise_clip"), 0.0, 10.0)?,
+            exploration_noise: c.f32_in(&k("exploration_noise"), 0.0, 10.0)?,
+        })
+    }
+}
+
+pub struct Td3<B: Backend> {
+    pub cfg: Td3Config,
+    obs_dim: usize,
+    act_dim: usize,
+    seed: u64,
+    /// μ(s) ∈ [−1, 1]^A, and its target copy μ'.
+    pub actor: Mlp<B>,
+    pub actor_target: Mlp<B>,
+    actor_opt: Adam<B>,
+    actor_cache: Cache<B>,
+    pub q1: Critic<B>,
+    pub q2: Critic<B>,
+    a_next: B::Buffer,
+    q1_next: B::Buffer,
+    q2_next: B::Buffer,
+    y: B::Buffer,
+    losses: B::Buffer,
+    q_batch: B::Buffer,
+    act_out: B::Buffer,
+    grad_stats: B::Buffer,
+    noise_counter: u32,
+    updates: u64,
+}
+
+impl<B: Backend> Td3<B> {
+    pub fn new(be: &B, cfg: Td3Config, obs_dim: usize, act_dim: usize, act_rows: usize, seed: u64) -> Result<Self> {
+        let b = cfg.batch_size;
+        let opt = AdamConfig::new(cfg.lr);
+        let mut sizes = vec![obs_dim];
+        sizes.extend_from_slice(&cfg.hidden);
+        sizes.push(act_dim);
+        let spec = MlpSpec::new(&sizes, Activation::Relu, Activation::Tanh);
+        let actor = Mlp::new(be, spec.clone(), Init::TorchDefault, seed, stream::INIT)?;
+        let actor_target = Mlp::from_params(be, spec, &be.read(actor.params_view())?)?;
+        Ok(Td3 {
+            actor_opt: Adam::new(be, opt, actor.num_params())?,
+            actor_cache: actor.cache(be, b.max(act_rows))?,
+            actor,
+            actor_target,
+            q1: Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x100)?,
+            q2: Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x200)?,
+            a_next: be.zeros(b * act_dim)?,
+            q1_next: be.zeros(b)?,
+            q2_next: be.zeros(b)?,
+            y: be.zeros(b)?,
+            losses: be.zeros(2)?,
+            q_batch: be.zeros(2 * b)?,
+            act_out: be.zeros(b.max(act_rows) * act_dim)?,
+            grad_stats: be.zeros(3)?,
+            noise_counter: 0,
+            updates: 0,
+            cfg,
+            obs_dim,
+            act_dim,
+            seed,
+        })
+    }
+
+    fn key(&mut self, stream: u32, n: usize) -> RngKey {
+        let counter = self.noise_counter;
+        self.noise_counter = self.noise_counter.wrapping_add(n as u32);
+        RngKey { seed: self.seed, stream, counter }
+    }
+}
+
+impl<B: Backend> Agent<B> for Td3<B> {
+    fn act(&mut self, be: &B, obs: View<B::Buffer>, rows: usize, explore: bool) -> Result<Vec<f32>> {
+        let n = rows * self.act_dim;
+        self.actor.forward(be, obs, rows, &mut self.actor_cache)?;
+        be.copy(self.actor_cache.output(), view(&self.act_out, n))?;
+        if explore && self.cfg.exploration_noise > 0.0 {
+            // a = clip(μ(s) + ε, −1, 1), ε ~ N(0, σ²) (Algorithm 1).
+            let key = self.key(stream::EXPLORE, n);
+            be.add_noise(key, self.cfg.exploration_noise, f32::INFINITY, -1.0, 1.0, view(&self.act_out, n))?;
+        }
+        be.read(view(&self.act_out, n))
+    }
+
+    fn update(&mut self, be: &B, batch: &Batch<B>) -> Result<()> {
+        let (b, a) = (batch.size, self.act_dim);
+        let obs = view(&batch.obs, b * self.obs_dim);
+        let next_obs = view(&batch.next_obs, b * self.obs_dim);
+        let c = self.cfg.clone();
+
+        // ã' = clip(μ'(s') + clip(N(0, σ̃²), −c, c), −1, 1) (eq. 14).
+        self.actor_target.forward(be, next_obs, b, &mut self.actor_cache)?;
+        be.copy(self.actor_cache.output(), view(&self.a_next, b * a))?;
+        if c.target_noise {
+            let key = self.key(stream::TARGET_NOISE, b * a);
+            be.add_noise(key, c.target_noise_std, c.target_noise_clip, -1.0, 1.0, view(&self.a_next, b * a))?;
+        }
+        // y = r + γ(1 − d) min_i Q⁻_i(s', ã') (eq. 10), or Q⁻_1 alone without the twin.
+        self.q1.set_input(be, next_obs, view(&self.a_next, b * a), b)?;
+        self.q1.forward_target(be, b, view(&self.q1_next, b))?;
+        if c.twin {
+            self.q2.set_input(be, next_obs, view(&self.a_next, b * a), b)?;
+            self.q2.forward_target(be, b, view(&self.q2_next, b))?;
+        }
+        be.bellman_target(
+            Bellman { gamma: c.gamma, twin: c.twin, entropy: false },
+            view(&batch.reward, b),
+            view(&batch.terminated, b),
+            view(&self.q1_next, b),
+            c.twin.then(|| view(&self.q2_next, b)),
+            None,
+            None,
+            view(&self.y, b),
+        )?;
+
+        // θ_i ← argmin N⁻¹ Σ (y − Q_θi(s, a))².
+        let critics: &mut [&mut Critic<B>] = if c.twin { &mut [&mut self.q1, &mut self.q2] } else { &mut [&mut self.q1] };
+        for (i, q) in critics.iter_mut().enumerate() {
+            q.set_input(be, obs, view(&batch.act, b * a), b)?;
+            q.forward(be, b)?;
+            be.mse(q.cache.output(), view(&self.y, b), 1.0, q.cache.output_grad(), View::new(&self.losses, i, 1))?;
+            be.copy(q.cache.output(), View::new(&self.q_batch, i * b, b))?;
+            q.backward(be, b, false)?;
+            q.step(be)?;
+        }
+        be.scalar_stats(View::new(&self.q1.opt.grad_sumsq, 0, 1), view(&self.grad_stats, 3))?;
+        self.updates += 1;
+
+        // Every d steps: ∇_φ J = N⁻¹ Σ ∇_a Q_θ1(s, a)|a=μ(s) ∇_φ μ(s), then the targets.
+        if self.updates % c.policy_delay as u64 == 0 {
+            self.actor.forward(be, obs, b, &mut self.actor_cache)?;
+            self.q1.set_input(be, obs, self.actor_cache.output(), b)?;
+            self.q1.forward(be, b)?;
+            be.min_q_grad(-1.0 / b as f32, self.q1.cache.output(), None, self.q1.cache.output_grad(), None)?;
+            self.q1.backward(be, b, true)?;
+            self.q1.action_grad(be, b, self.actor_cache.output_grad(), false)?;
+            self.actor.backward(be, obs, &mut self.actor_cache, None, false)?;
+            self.actor_opt.step(be, self.actor.params_view(), self.actor.grads_view())?;
+
+            be.polyak(c.tau, self.actor.params_view(), self.actor_target.params_view())?;
+            self.q1.soft_update(be, c.tau)?;
+            if c.twin {
+                self.q2.soft_update(be, c.tau)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn diagnostics(&mut self, be: &B) -> Result<Diagnostics> {
+        let b = self.cfg.batch_size;
+        let twin = self.cfg.twin;
+        let k = if twin { 2 } else { 1 };
+        let losses = be.read(View::new(&self.losses, 0, k))?;
+        let q = be.read(View::new(&self.q_batch, 0, k * b))?;
+        let stats = be.read(View::new(&self.grad_stats, 0, 3))?;
+        be.fill(View::new(&self.grad_stats, 0, 3), 0.0)?;
+        let n = b as f64;
+        let mut d = Diagnostics::new();
+        d.push("critic_loss", losses.iter().map(|&l| l as f64).sum::<f64>() / k as f64);
+        d.push("mean_q", q.iter().map(|&v| v as f64).sum::<f64>() / (k as f64 * n));
+        if twin {
+            let (q1, q2) = q.split_at(b);
+            d.push("twin_gap", q1.iter().zip(q2).map(|(x, y)| (x - y).abs() as f64).sum::<f64>() / n);
+        }
+        d.push("action_std", self.cfg.exploration_noise as f64);
+        d.grad_norm(&stats);
+        Ok(d)
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn export(&self, be: &B) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>> {
+        // The Sequential's Linear layers; the final tanh is the declared `squash`.
+        self.actor.state_dict(be)
+    }
+
+    fn hidden_activation(&self) -> Activation {
+        Activation::Relu
+    }
+}
