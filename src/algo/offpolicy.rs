@@ -7,7 +7,7 @@ use std::time::Instant;
 use super::replay::{Batch, Replay};
 use super::{scale_actions, Agent, Diagnostics};
 use crate::backend::{Backend, View};
-use crate::env::VecEnv;
+use crate::env::{Step, VecEnv};
 use crate::error::{Error, Result};
 use crate::rng::{stream, Stream};
 
@@ -42,6 +42,13 @@ impl LoopConfig {
         }
         Ok(())
     }
+}
+
+/// Stores one vector step: s' is the *final* observation, and only a true termination sets
+/// `terminated`, so truncated episodes bootstrap through their last state.
+pub fn record<B: Backend>(be: &B, replay: &mut Replay<B>, obs: &[f32], actions: &[f32], st: &Step) -> Result<()> {
+    let terminated: Vec<f32> = st.terminated.iter().map(|&t| t as u32 as f32).collect();
+    replay.push(be, obs, actions, st.reward, &terminated, st.final_obs)
 }
 
 /// One log line: the step, wall time and every metric.
@@ -84,8 +91,7 @@ pub fn train<B: Backend>(
         };
         let env_actions = scale_actions(&actions, &space);
         let st = env.step(&env_actions)?;
-        let terminated: Vec<f32> = st.terminated.iter().map(|&t| t as u32 as f32).collect();
-        replay.push(be, &obs, &actions, st.reward, &terminated, st.final_obs)?;
+        record(be, &mut replay, &obs, &actions, &st)?;
         obs.copy_from_slice(st.obs);
         for e in env.finished_episodes() {
             recent.push((e.ret, e.len));

@@ -57,12 +57,12 @@ pub struct Sac<B: Backend> {
     seed: u64,
     /// π(a|s): outputs [μ, log σ] per action dimension.
     pub actor: Mlp<B>,
-    actor_opt: Adam<B>,
+    pub actor_opt: Adam<B>,
     actor_cache: Cache<B>,
     pub q1: Critic<B>,
     pub q2: Critic<B>,
     pub log_alpha: B::Buffer,
-    alpha_grad: B::Buffer,
+    pub alpha_grad: B::Buffer,
     alpha_opt: Adam<B>,
     target_entropy: f32,
     // Per-batch scratch.
@@ -71,7 +71,7 @@ pub struct Sac<B: Backend> {
     xi_next: B::Buffer,
     q1_next: B::Buffer,
     q2_next: B::Buffer,
-    y: B::Buffer,
+    pub y: B::Buffer,
     a_pi: B::Buffer,
     logp_pi: B::Buffer,
     xi_pi: B::Buffer,

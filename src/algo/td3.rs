@@ -72,7 +72,7 @@ pub struct Td3<B: Backend> {
     a_next: B::Buffer,
     q1_next: B::Buffer,
     q2_next: B::Buffer,
-    y: B::Buffer,
+    pub y: B::Buffer,
     losses: B::Buffer,
     q_batch: B::Buffer,
     act_out: B::Buffer,

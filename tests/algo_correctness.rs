@@ -1,0 +1,129 @@
+//! The RL traps: bootstrapping through truncation but not termination, target-network lag,
+//! seeding, and the same SAC update on both backends.
+
+mod common;
+
+use common::rand_vec;
+use swarmrl::algo::offpolicy::record;
+use swarmrl::algo::replay::{Batch, Replay};
+use swarmrl::algo::sac::{Sac, SacConfig};
+use swarmrl::algo::Agent;
+use swarmrl::backend::{view, Backend};
+use swarmrl::env::{self, BoxSpace, Env, Randomization, VecEnv, Vectorized};
+use swarmrl::rng::Stream;
+
+/// Truncation: the stored s' is the episode's last observation and `terminated` is 0.
+fn truncation_bootstraps<B: Backend>(be: &B) {
+    let mut e = env::make("pendulum", 2, 1, &Randomization::none()).unwrap();
+    let mut replay = Replay::new(be, 1000, 3, 1).unwrap();
+    let mut obs = e.reset(5).to_vec();
+    let mut last = None;
+    for t in 0..200 {
+        let a = vec![0.3, -0.7];
+        let st = e.step(&a).unwrap();
+        record(be, &mut replay, &obs, &a, &st).unwrap();
+        if t == 199 {
+            assert!(st.truncated.iter().all(|&x| x) && st.terminated.iter().all(|&x| !x));
+            assert_ne!(st.obs, st.final_obs, "the reset observation must differ from the final one");
+            last = Some((st.final_obs.to_vec(), st.obs.to_vec()));
+        }
+        obs.copy_from_slice(st.obs);
+    }
+    let (final_obs, reset_obs) = last.unwrap();
+    let next = be.read(view(&replay.next_obs, 400 * 3)).unwrap();
+    let term = be.read(view(&replay.terminated, 400)).unwrap();
+    assert_eq!(&next[398 * 3..400 * 3], &final_obs[..], "s' of the truncated step is not the final observation");
+    assert_ne!(&next[398 * 3..400 * 3], &reset_obs[..]);
+    assert!(term.iter().all(|&d| d == 0.0), "a truncation was stored as a termination");
+}
+
+/// An env that terminates on its third step.
+struct ThreeSteps(u32);
+impl Env for ThreeSteps {
+    fn observation_space(&self) -> BoxSpace { BoxSpace::uniform(1, -10.0, 10.0) }
+    fn action_space(&self) -> BoxSpace { BoxSpace::uniform(1, -1.0, 1.0) }
+    fn max_episode_steps(&self) -> u32 { 100 }
+    fn reset(&mut self, _rng: &mut Stream, obs: &mut [f32]) { self.0 = 0; obs[0] = 0.0; }
+    fn step(&mut self, _a: &[f32], obs: &mut [f32]) -> (f32, bool) {
+        self.0 += 1;
+        obs[0] = self.0 as f32;
+        (1.0, self.0 == 3)
+    }
+}
+
+/// Termination: `terminated` is stored as 1 on exactly the terminal step.
+fn termination_does_not_bootstrap<B: Backend>(be: &B) {
+    let mut e = Vectorized::new("three", 1, 0, Randomization::none(), |_| ThreeSteps(0)).unwrap();
+    let mut replay = Replay::new(be, 10, 1, 1).unwrap();
+    let mut obs = e.reset(0).to_vec();
+    for _ in 0..4 {
+        let st = e.step(&[0.0]).unwrap();
+        record(be, &mut replay, &obs, &[0.0], &st).unwrap();
+        obs.copy_from_slice(st.obs);
+    }
+    assert_eq!(be.read(view(&replay.terminated, 4)).unwrap(), vec![0.0, 0.0, 1.0, 0.0]);
+    assert_eq!(be.read(view(&replay.next_obs, 4)).unwrap(), vec![1.0, 2.0, 3.0, 1.0]);
+}
+
+fn small_sac<B: Backend>(be: &B, seed: u64) -> (Sac<B>, Replay<B>, Batch<B>) {
+    let cfg = SacConfig { lr: 1e-3, gamma: 0.99, tau: 0.05, batch_size: 33, hidden: vec![17, 9], autotune: true, init_alpha: 0.5, log_std_bounds: (-20.0, 2.0) };
+    let sac = Sac::new(be, cfg, 3, 2, 4, seed).unwrap();
+    let mut replay = Replay::new(be, 100, 3, 2).unwrap();
+    let n = 60;
+    let term: Vec<f32> = (0..n).map(|i| (i % 7 == 0) as u32 as f32).collect();
+    replay
+        .push(be, &rand_vec(n * 3, -1.0, 1.0, 300), &rand_vec(n * 2, -1.0, 1.0, 301), &rand_vec(n, -2.0, 0.0, 302), &term, &rand_vec(n * 3, -1.0, 1.0, 303))
+        .unwrap();
+    let batch = Batch::new(be, 33, 3, 2).unwrap();
+    (sac, replay, batch)
+}
+
+/// θ⁻ after one update is τθ + (1 − τ)θ⁻ of the critic it tracks, and lags it.
+fn target_network_lags<B: Backend>(be: &B) {
+    let (mut sac, mut replay, mut batch) = small_sac(be, 7);
+    let before = be.read(sac.q1.target.params_view()).unwrap();
+    assert_eq!(before, be.read(sac.q1.net.params_view()).unwrap(), "the target starts as a copy");
+    replay.sample(be, 7, &mut batch).unwrap();
+    sac.update(be, &batch).unwrap();
+    let online = be.read(sac.q1.net.params_view()).unwrap();
+    let target = be.read(sac.q1.target.params_view()).unwrap();
+    let mut moved = 0;
+    for i in 0..online.len() {
+        let want = 0.05 * online[i] + 0.95 * before[i];
+        assert!((target[i] - want).abs() <= 1e-6 * want.abs().max(1.0), "target[{i}]");
+        moved += ((online[i] - before[i]).abs() > 1e-5) as usize;
+    }
+    assert!(moved > online.len() / 2, "the update barely moved the critic");
+}
+
+fn diag<B: Backend>(be: &B, seed: u64, updates: usize) -> Vec<(&'static str, f64)> {
+    let (mut sac, mut replay, mut batch) = small_sac(be, seed);
+    for _ in 0..updates {
+        replay.sample(be, seed, &mut batch).unwrap();
+        sac.update(be, &batch).unwrap();
+    }
+    sac.diagnostics(be).unwrap().values
+}
+
+fn seeding_is_reproducible<B: Backend>(be: &B) {
+    let a = diag(be, 11, 5);
+    let b = diag(be, 11, 5);
+    let c = diag(be, 12, 5);
+    assert_eq!(format!("{a:?}"), format!("{b:?}"), "same seed, different result");
+    assert_ne!(format!("{a:?}"), format!("{c:?}"), "different seeds gave the same result");
+}
+
+
+backend_suite!(truncation_bootstraps, termination_does_not_bootstrap, target_network_lags, seeding_is_reproducible);
+
+/// The same five SAC updates on the GPU and the CPU agree in every diagnostic.
+#[test]
+fn sac_updates_agree_across_backends() {
+    let Some(gpu) = common::gpu() else { return };
+    let cpu = diag(&common::cpu(), 21, 5);
+    let gpu = diag(gpu, 21, 5);
+    for ((name, a), (_, b)) in cpu.iter().zip(&gpu) {
+        assert!((a - b).abs() <= 1e-3 * a.abs().max(1.0), "{name}: cpu {a} gpu {b}");
+    }
+    assert!(cpu.iter().any(|(n, v)| *n == "critic_loss" && *v > 1e-3));
+}
