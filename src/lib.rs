@@ -1,10 +1,12 @@
 //! swarmrl: massively parallel deep RL for continuous control, on any GPU vendor through wgpu or
 //! on the CPU with the same results.
 
+pub mod algo;
 pub mod backend;
 pub mod env;
 pub mod error;
 pub mod nn;
 pub mod rng;
+pub mod train;
 
 pub use error::{Error, Result};

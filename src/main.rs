@@ -1,1 +1,345 @@
-fn main() {}
+//! The `swarmrl` command line.
+//!
+//! Every failure ends as one line on stderr, `error: <message>`, with exit code 2 for bad input
+//! (an unknown name or key, a value of the wrong type or range, a shape mismatch; clap's own
+//! usage errors also exit 2) and 1 for everything else (I/O, GPU). A panic is a bug and says so
+//! in one line instead of a backtrace.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+
+use swarmrl::backend::DeviceChoice;
+use swarmrl::env::ENV_NAMES;
+use swarmrl::train::{self, RunDir, TrainOptions, ALGO_NAMES};
+use swarmrl::{Error, Result};
+
+#[derive(Parser)]
+#[command(
+    name = "swarmrl",
+    version,
+    about = "Massively parallel deep RL for continuous control, on any GPU or the CPU"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train an off-policy agent (DDPG, TD3 or SAC) and write a run directory.
+    #[command(
+        after_help = "Example:\n  swarmrl train --algo sac --env pendulum --steps 50000 --set sac.lr=1e-3 --out runs/pendulum-sac"
+    )]
+    Train(TrainArgs),
+    /// Train with PPO (on-policy, many parallel envs).
+    #[command(
+        after_help = "Example:\n  swarmrl ppo --env ant --steps 10000000 --device gpu --out runs/ant-ppo"
+    )]
+    Ppo(RunArgs),
+    /// Continue training a finished run's policy, e.g. on a randomised env.
+    #[command(
+        after_help = "Example:\n  swarmrl finetune --from runs/cheetah-sac --steps 100000 --out runs/cheetah-sac-ft"
+    )]
+    Finetune(FinetuneArgs),
+    /// Continue an interrupted run from its last checkpoint.
+    #[command(after_help = "Example:\n  swarmrl resume runs/pendulum-sac")]
+    Resume(ResumeArgs),
+    /// Evaluate a run's policy deterministically and print the returns as JSON.
+    #[command(
+        after_help = "Example:\n  swarmrl eval --run runs/pendulum-sac --episodes 10 --seed 0"
+    )]
+    Eval(EvalArgs),
+    /// Render episodes of a run's policy to a video file.
+    #[command(
+        after_help = "Example:\n  swarmrl render --run runs/ant-ppo --episodes 1 --out ant.gif"
+    )]
+    Render(RenderArgs),
+    /// Export a run's policy weights as safetensors (loads into a PyTorch nn.Sequential).
+    #[command(
+        after_help = "Example:\n  swarmrl export --run runs/pendulum-sac --out actor.safetensors"
+    )]
+    Export(ExportArgs),
+    /// Measure env steps/s and update throughput on a device.
+    #[command(after_help = "Example:\n  swarmrl bench --env cheetah --envs 4096 --device gpu")]
+    Bench(BenchArgs),
+    /// Plot a metric of one or more runs against env steps.
+    #[command(
+        after_help = "Example:\n  swarmrl plot runs/pendulum-sac runs/pendulum-td3 --metric return --out return.svg"
+    )]
+    Plot(PlotArgs),
+}
+
+/// The flags every training subcommand shares.
+#[derive(Args)]
+struct RunArgs {
+    #[arg(long, value_name = "NAME", help = env_help())]
+    env: Option<String>,
+    /// Total env steps over all parallel envs [default: run.steps of the config]
+    #[arg(long, value_name = "N")]
+    steps: Option<u64>,
+    /// Seed of every random stream [default: run.seed of the config]
+    #[arg(long, value_name = "S")]
+    seed: Option<u64>,
+    /// Where to compute: auto (a hardware GPU if there is one, else the CPU), cpu or gpu
+    #[arg(long, value_name = "auto|cpu|gpu", default_value = "auto")]
+    device: String,
+    /// Run directory [default: runs/<env>-<algo>-<seed>]
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// TOML file merged over the defaults (same sections and keys as a run's config.toml)
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Override one config key, e.g. --set sac.lr=3e-4 --set sac.hidden=[64,64]; repeatable
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Replace an existing run directory
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Args)]
+struct TrainArgs {
+    #[arg(long, value_name = "NAME", help = format!("Algorithm: {} [default: algo of the config]", ALGO_NAMES.join(", ")))]
+    algo: Option<String>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Args)]
+struct FinetuneArgs {
+    /// The run whose policy to start from
+    #[arg(long, value_name = "DIR")]
+    from: PathBuf,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+// Some fields are read only once the subcommand is backed by the library.
+#[allow(dead_code)]
+#[derive(Args)]
+struct ResumeArgs {
+    /// The run directory to continue
+    #[arg(value_name = "DIR")]
+    run: PathBuf,
+    /// New total env steps [default: the run's run.steps]
+    #[arg(long, value_name = "N")]
+    steps: Option<u64>,
+    #[arg(long, value_name = "auto|cpu|gpu", default_value = "auto")]
+    device: String,
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    /// The run directory to evaluate
+    #[arg(long, value_name = "DIR")]
+    run: PathBuf,
+    /// Episodes to run [default: run.eval_episodes of the run's config]
+    #[arg(long, value_name = "N")]
+    episodes: Option<usize>,
+    /// Seed of the evaluation envs
+    #[arg(long, value_name = "S", default_value_t = 0)]
+    seed: u64,
+}
+
+// Some fields are read only once the subcommand is backed by the library.
+#[allow(dead_code)]
+#[derive(Args)]
+struct RenderArgs {
+    #[arg(long, value_name = "DIR")]
+    run: PathBuf,
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    episodes: usize,
+    #[arg(long, value_name = "S", default_value_t = 0)]
+    seed: u64,
+    /// Output file [default: <run>/render.gif]
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+}
+
+// Some fields are read only once the subcommand is backed by the library.
+#[allow(dead_code)]
+#[derive(Args)]
+struct ExportArgs {
+    #[arg(long, value_name = "DIR")]
+    run: PathBuf,
+    /// Output file [default: <run>/actor.safetensors]
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+}
+
+// Some fields are read only once the subcommand is backed by the library.
+#[allow(dead_code)]
+#[derive(Args)]
+struct BenchArgs {
+    #[arg(long, value_name = "NAME", help = env_help())]
+    env: Option<String>,
+    /// Parallel envs
+    #[arg(long, value_name = "N", default_value_t = 1024)]
+    envs: usize,
+    #[arg(long, value_name = "auto|cpu|gpu", default_value = "auto")]
+    device: String,
+}
+
+// Some fields are read only once the subcommand is backed by the library.
+#[allow(dead_code)]
+#[derive(Args)]
+struct PlotArgs {
+    /// Run directories to plot together
+    #[arg(value_name = "DIR", required = true)]
+    runs: Vec<PathBuf>,
+    /// A column of metrics.jsonl
+    #[arg(long, default_value = "return")]
+    metric: String,
+    #[arg(long, value_name = "FILE", default_value = "plot.svg")]
+    out: PathBuf,
+}
+
+fn env_help() -> String {
+    format!("Environment: {} [default: env of the config]", ENV_NAMES.join(", "))
+}
+
+fn main() -> ExitCode {
+    install_panic_hook();
+    // clap prints its own usage errors and exits 2, and prints --help/--version and exits 0.
+    let cli = Cli::parse();
+    match run(cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // One line, whatever the source put in the message (wgpu errors span lines).
+            let message = e.to_string().split_whitespace().collect::<Vec<_>>().join(" ");
+            eprintln!("error: {message}");
+            ExitCode::from(exit_code(&e))
+        }
+    }
+}
+
+/// 2 for input the user can fix by changing the command or config, 1 otherwise.
+fn exit_code(e: &Error) -> u8 {
+    match e {
+        Error::Config(_) | Error::Shape { .. } | Error::Env(_) => 2,
+        _ => 1,
+    }
+}
+
+fn install_panic_hook() {
+    std::panic::set_hook(Box::new(|info| {
+        let payload = info.payload();
+        let message = payload
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "panic".to_string());
+        let message = message.split_whitespace().collect::<Vec<_>>().join(" ");
+        let at =
+            info.location().map(|l| format!(" at {}:{}", l.file(), l.line())).unwrap_or_default();
+        eprintln!("error: internal error: {message}{at} (please report)");
+    }));
+}
+
+fn run(command: Command) -> Result<()> {
+    match command {
+        Command::Train(args) => {
+            let opts = train_options(args.algo, args.run)?;
+            opts.validate()?;
+            swarmrl::algo::run_train(&opts)
+        }
+        Command::Eval(args) => {
+            let run = RunDir::open(&args.run)?;
+            let episodes = match args.episodes {
+                Some(n) => n,
+                None => run.read_config(train::DEFAULTS)?.usize("run.eval_episodes")?,
+            };
+            if episodes == 0 {
+                return Err(Error::Config("--episodes must be at least 1, got 0".into()));
+            }
+            let result = swarmrl::algo::run_eval(run.path(), episodes, args.seed)?;
+            // Invariant: an EvalResult (numbers and a list of numbers) always serialises.
+            println!("{}", serde_json::to_string_pretty(&result).expect("EvalResult serialises"));
+            Ok(())
+        }
+        // Not yet backed by the library: check what can be checked, then say so.
+        Command::Ppo(args) => {
+            let opts = train_options(Some("ppo".into()), args)?;
+            train::check_env(&opts.env)?;
+            not_available("ppo")
+        }
+        Command::Finetune(args) => {
+            RunDir::open(&args.from)?;
+            train_options(None, args.run)?;
+            not_available("finetune")
+        }
+        Command::Resume(args) => {
+            RunDir::open(&args.run)?;
+            parse_device(&args.device)?;
+            not_available("resume")
+        }
+        Command::Render(args) => {
+            RunDir::open(&args.run)?;
+            not_available("render")
+        }
+        Command::Export(args) => {
+            RunDir::open(&args.run)?;
+            not_available("export")
+        }
+        Command::Bench(args) => {
+            if let Some(env) = &args.env {
+                train::check_env(env)?;
+            }
+            parse_device(&args.device)?;
+            not_available("bench")
+        }
+        Command::Plot(args) => {
+            for dir in &args.runs {
+                RunDir::open(dir)?;
+            }
+            not_available("plot")
+        }
+    }
+}
+
+/// Resolves flags over the config: a flag that was given wins, otherwise the config's value.
+fn train_options(algo: Option<String>, args: RunArgs) -> Result<TrainOptions> {
+    let config = train::load_config(args.config.as_deref(), &args.sets)?;
+    let algo = match algo {
+        Some(a) => a,
+        None => config.string("algo")?,
+    };
+    let env = match args.env {
+        Some(e) => e,
+        None => config.string("env")?,
+    };
+    let steps = match args.steps {
+        Some(s) => s,
+        None => config.u64("run.steps")?,
+    };
+    let seed = match args.seed {
+        Some(s) => s,
+        None => config.u64("run.seed")?,
+    };
+    let out = args.out.unwrap_or_else(|| default_run_dir(&env, &algo, seed));
+    Ok(TrainOptions {
+        algo,
+        env,
+        steps,
+        seed,
+        device: parse_device(&args.device)?,
+        out,
+        config: args.config,
+        sets: args.sets,
+        force: args.force,
+    })
+}
+
+fn default_run_dir(env: &str, algo: &str, seed: u64) -> PathBuf {
+    Path::new("runs").join(format!("{env}-{algo}-{seed}"))
+}
+
+fn parse_device(s: &str) -> Result<DeviceChoice> {
+    s.parse()
+}
+
+fn not_available(subcommand: &str) -> Result<()> {
+    Err(Error::Config(format!("the '{subcommand}' subcommand is not available in this build yet")))
+}

@@ -1,0 +1,189 @@
+//! Everything around the training loop that is not the algorithm: the configuration, the run
+//! directory and what goes in it (config, metrics, evaluation, exported weights) and progress.
+//!
+//! A run is described by [`TrainOptions`] (what the CLI parsed). [`TrainOptions::validate`]
+//! checks all of it without side effects, so a typo fails in milliseconds rather than after a
+//! GPU was opened; [`TrainOptions::prepare`] then creates the run directory and writes the
+//! effective `config.toml`.
+
+pub mod config;
+pub mod eval;
+pub mod export;
+pub mod progress;
+pub mod rundir;
+
+use std::path::{Path, PathBuf};
+
+pub use config::Config;
+pub use eval::EvalResult;
+pub use export::{read_safetensors, write_safetensors, NamedTensor};
+pub use progress::Progress;
+pub use rundir::{write_atomic, MetricsWriter, RunDir};
+
+use crate::backend::DeviceChoice;
+use crate::env::ENV_NAMES;
+use crate::error::{Error, Result};
+
+/// The default configuration, and the schema every `--config` file and `--set` is checked
+/// against.
+pub const DEFAULTS: &str = include_str!("defaults.toml");
+
+/// Every algorithm `swarmrl train --algo` accepts; each has a section of the same name in
+/// [`DEFAULTS`].
+pub const ALGO_NAMES: &[&str] = &["ddpg", "td3", "sac"];
+
+/// One training run as the CLI resolved it: flags win over `--set`, which wins over the
+/// `--config` file, which wins over [`DEFAULTS`].
+#[derive(Clone, Debug)]
+pub struct TrainOptions {
+    /// One of [`ALGO_NAMES`].
+    pub algo: String,
+    /// One of [`ENV_NAMES`].
+    pub env: String,
+    /// Total env steps (`run.steps`).
+    pub steps: u64,
+    /// Seed of every random stream of the run (`run.seed`).
+    pub seed: u64,
+    pub device: DeviceChoice,
+    /// The run directory.
+    pub out: PathBuf,
+    /// A TOML file merged over the defaults.
+    pub config: Option<PathBuf>,
+    /// `key=value` overrides applied after the file.
+    pub sets: Vec<String>,
+    /// Replace an existing run in `out`.
+    pub force: bool,
+}
+
+impl TrainOptions {
+    /// The effective configuration: [`DEFAULTS`] ← `config` ← `sets` ← `algo`, `env`,
+    /// `steps`, `seed` (written to `algo`, `env`, `run.steps`, `run.seed`).
+    pub fn config(&self) -> Result<Config> {
+        let mut config = load_config(self.config.as_deref(), &self.sets)?;
+        config.set("algo", self.algo.as_str())?;
+        config.set("env", self.env.as_str())?;
+        config.set("run.steps", to_toml_int("run.steps", self.steps)?)?;
+        config.set("run.seed", to_toml_int("run.seed", self.seed)?)?;
+        Ok(config)
+    }
+
+    /// Checks the algorithm and env names, the configuration and that the run directory can be
+    /// created, touching nothing. Returns the effective configuration.
+    pub fn validate(&self) -> Result<Config> {
+        check_algo(&self.algo)?;
+        check_env(&self.env)?;
+        let config = self.config()?;
+        config.usize_at_least("run.steps", 1)?;
+        config.usize_at_least("run.log_interval", 1)?;
+        RunDir::check_create(&self.out, self.force)?;
+        Ok(config)
+    }
+
+    /// [`validate`](Self::validate)s, creates the run directory and writes `config.toml`.
+    pub fn prepare(&self) -> Result<(Config, RunDir)> {
+        let config = self.validate()?;
+        let run = RunDir::create(&self.out, self.force)?;
+        run.write_config(&config)?;
+        Ok((config, run))
+    }
+}
+
+/// [`DEFAULTS`] with the TOML file `file` merged over them, then the `key=value` `sets`.
+pub fn load_config(file: Option<&Path>, sets: &[String]) -> Result<Config> {
+    let mut config = Config::from_toml_str(DEFAULTS)?;
+    if let Some(file) = file {
+        config.merge_file(file)?;
+    }
+    config.apply_sets(sets)?;
+    Ok(config)
+}
+
+/// `name` is one of [`ALGO_NAMES`].
+pub fn check_algo(name: &str) -> Result<()> {
+    if ALGO_NAMES.contains(&name) {
+        Ok(())
+    } else {
+        Err(Error::Config(format!("unknown algo '{name}'; known algos: {}", ALGO_NAMES.join(", "))))
+    }
+}
+
+/// `name` is one of [`ENV_NAMES`]; the message is the one `env::registry::make` gives.
+pub fn check_env(name: &str) -> Result<()> {
+    if ENV_NAMES.contains(&name) {
+        Ok(())
+    } else {
+        Err(Error::Env(format!("unknown env `{name}`; known envs: {}", ENV_NAMES.join(", "))))
+    }
+}
+
+/// TOML integers are `i64`.
+fn to_toml_int(key: &str, x: u64) -> Result<i64> {
+    i64::try_from(x)
+        .map_err(|_| Error::Config(format!("{key} must be at most {}, got {x}", i64::MAX)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options(out: PathBuf) -> TrainOptions {
+        TrainOptions {
+            algo: "td3".into(),
+            env: "pendulum".into(),
+            steps: 5000,
+            seed: 7,
+            device: DeviceChoice::Cpu,
+            out,
+            config: None,
+            sets: vec!["td3.lr=1e-3".into(), "run.steps=1".into()],
+            force: false,
+        }
+    }
+
+    #[test]
+    fn defaults_have_a_section_per_algo_with_the_common_keys() {
+        let config = Config::from_toml_str(DEFAULTS).unwrap();
+        for algo in ALGO_NAMES {
+            for key in ["lr", "gamma", "tau", "batch_size", "buffer_size", "learning_starts", "utd"]
+            {
+                config.get(&format!("{algo}.{key}")).unwrap();
+            }
+            assert!(!config.usize_list(&format!("{algo}.hidden")).unwrap().is_empty());
+        }
+        check_env(&config.string("env").unwrap()).unwrap();
+        check_algo(&config.string("algo").unwrap()).unwrap();
+    }
+
+    #[test]
+    fn flags_win_over_sets() {
+        let dir = std::env::temp_dir().join(format!("swarmrl-train-opts-{}", std::process::id()));
+        let opts = options(dir.join("run"));
+        let config = opts.validate().unwrap();
+        assert_eq!(config.u64("run.steps").unwrap(), 5000);
+        assert_eq!(config.u64("run.seed").unwrap(), 7);
+        assert_eq!(config.string("algo").unwrap(), "td3");
+        assert_eq!(config.f32("td3.lr").unwrap(), 1e-3);
+        assert!(!dir.exists(), "validate touches nothing");
+
+        let (config, run) = opts.prepare().unwrap();
+        assert_eq!(run.read_config(DEFAULTS).unwrap(), config);
+        let e = opts.validate().unwrap_err().to_string();
+        assert!(e.contains("already exists"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn unknown_names_list_the_known_ones() {
+        let mut opts = options(PathBuf::from("unused"));
+        opts.algo = "ppo2".into();
+        assert_eq!(
+            opts.validate().unwrap_err().to_string(),
+            "unknown algo 'ppo2'; known algos: ddpg, td3, sac"
+        );
+        opts.algo = "sac".into();
+        opts.env = "cartpole".into();
+        let e = opts.validate().unwrap_err();
+        assert!(matches!(e, Error::Env(_)));
+        assert!(e.to_string().contains(&ENV_NAMES.join(", ")));
+    }
+}

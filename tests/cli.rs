@@ -1,0 +1,179 @@
+//! The CLI's failure modes: each bad invocation exits with the right code and says what is
+//! wrong in one line, without a panic. No test here trains, so the suite runs in a second.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_swarmrl");
+
+/// A scratch directory for one test, removed on drop.
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(name: &str) -> Scratch {
+        let dir = std::env::temp_dir().join(format!("swarmrl-cli-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Scratch(dir)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn swarmrl(args: &[&str], cwd: &Scratch) -> Output {
+    Command::new(BIN).args(args).current_dir(&cwd.0).output().expect("the swarmrl binary runs")
+}
+
+/// Asserts exit code `code` and returns the first line of stderr, checking that stderr has no
+/// panic, that it starts with `error: ` and, for swarmrl's own errors, that it is one line.
+fn fails(out: &Output, code: i32, one_line: bool) -> String {
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(code), "stderr: {stderr}");
+    assert!(!stderr.contains("panicked at"), "{stderr}");
+    assert!(stderr.starts_with("error: "), "{stderr}");
+    if one_line {
+        assert_eq!(stderr.trim_end().lines().count(), 1, "not one line: {stderr}");
+    }
+    assert!(out.stdout.is_empty(), "stdout: {}", String::from_utf8_lossy(&out.stdout));
+    stderr.lines().next().unwrap_or_default().to_string()
+}
+
+#[test]
+fn unknown_subcommand_is_a_usage_error() {
+    let tmp = Scratch::new("subcommand");
+    // clap's message spans lines (usage, hint); its first line names the problem.
+    let line = fails(&swarmrl(&["frobnicate"], &tmp), 2, false);
+    assert!(line.contains("frobnicate"), "{line}");
+}
+
+#[test]
+fn unknown_flag_is_a_usage_error() {
+    let tmp = Scratch::new("flag");
+    let line = fails(&swarmrl(&["train", "--stpes", "10"], &tmp), 2, false);
+    assert!(line.contains("--stpes"), "{line}");
+}
+
+#[test]
+fn unknown_algo_lists_the_known_ones() {
+    let tmp = Scratch::new("algo");
+    let line = fails(&swarmrl(&["train", "--algo", "ppo2", "--env", "pendulum"], &tmp), 2, true);
+    assert_eq!(line, "error: unknown algo 'ppo2'; known algos: ddpg, td3, sac");
+}
+
+#[test]
+fn unknown_env_lists_the_known_ones() {
+    let tmp = Scratch::new("env");
+    let line = fails(&swarmrl(&["train", "--algo", "sac", "--env", "cartpole"], &tmp), 2, true);
+    assert!(line.contains("cartpole"), "{line}");
+    for name in swarmrl::env::ENV_NAMES {
+        assert!(line.contains(name), "{line} lacks {name}");
+    }
+}
+
+#[test]
+fn unknown_device_is_bad_input() {
+    let tmp = Scratch::new("device");
+    let line = fails(&swarmrl(&["train", "--device", "tpu"], &tmp), 2, true);
+    assert!(line.contains("tpu"), "{line}");
+}
+
+#[test]
+fn unknown_set_key_suggests_the_nearest() {
+    let tmp = Scratch::new("setkey");
+    let line = fails(&swarmrl(&["train", "--set", "sac.lrr=1"], &tmp), 2, true);
+    assert_eq!(line, "error: unknown config key 'sac.lrr' (did you mean 'sac.lr'?)");
+}
+
+#[test]
+fn set_without_equals_is_bad_input() {
+    let tmp = Scratch::new("setform");
+    let line = fails(&swarmrl(&["train", "--set", "sac.lr"], &tmp), 2, true);
+    assert!(line.contains("key=value"), "{line}");
+}
+
+#[test]
+fn wrong_type_value_names_key_and_expectation() {
+    let tmp = Scratch::new("settype");
+    let line = fails(&swarmrl(&["train", "--set", "sac.lr=abc"], &tmp), 2, true);
+    assert_eq!(line, "error: sac.lr must be a number, got \"abc\"");
+}
+
+#[test]
+fn malformed_config_file_names_file_and_position() {
+    let tmp = Scratch::new("badtoml");
+    let file = tmp.0.join("bad.toml");
+    std::fs::write(&file, "[sac]\nlr = 3e-4\ngamma = \n").unwrap();
+    let line = fails(&swarmrl(&["train", "--config", file.to_str().unwrap()], &tmp), 2, true);
+    assert!(line.starts_with(&format!("error: {}:3:", file.display())), "{line}");
+    assert!(line.contains("invalid TOML"), "{line}");
+}
+
+#[test]
+fn missing_config_file_names_it() {
+    let tmp = Scratch::new("nofile");
+    let line = fails(&swarmrl(&["train", "--config", "nope.toml"], &tmp), 1, true);
+    assert!(line.starts_with("error: nope.toml: "), "{line}");
+}
+
+#[test]
+fn existing_run_dir_needs_force() {
+    let tmp = Scratch::new("rundir");
+    let run = tmp.0.join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("config.toml"), "").unwrap();
+    let line = fails(&swarmrl(&["train", "--out", run.to_str().unwrap()], &tmp), 2, true);
+    let shown = run.display();
+    assert_eq!(line, format!("error: run directory '{shown}' already exists (use --force to overwrite, or swarmrl resume {shown})"));
+    // With --force the run gets past the check (whatever the trainer then says).
+    let out = swarmrl(&["train", "--out", run.to_str().unwrap(), "--force", "--steps", "0"], &tmp);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("already exists") && !stderr.contains("panicked at"), "{stderr}");
+}
+
+#[test]
+fn eval_of_a_missing_run_dir_is_bad_input() {
+    let tmp = Scratch::new("evalmissing");
+    let line = fails(
+        &swarmrl(&["eval", "--run", "runs/does-not-exist", "--episodes", "3"], &tmp),
+        2,
+        true,
+    );
+    assert_eq!(line, "error: no run directory at 'runs/does-not-exist'");
+}
+
+#[test]
+fn eval_of_a_directory_that_is_not_a_run_is_bad_input() {
+    let tmp = Scratch::new("evalnotrun");
+    let line = fails(&swarmrl(&["eval", "--run", "."], &tmp), 2, true);
+    assert!(line.contains("is not a swarmrl run directory"), "{line}");
+}
+
+#[test]
+fn subcommands_not_in_this_build_say_so() {
+    let tmp = Scratch::new("notyet");
+    let line = fails(&swarmrl(&["bench", "--env", "pendulum"], &tmp), 2, true);
+    assert!(line.contains("not available"), "{line}");
+}
+
+#[test]
+fn every_subcommand_has_help_with_an_example() {
+    let tmp = Scratch::new("help");
+    for sub in ["train", "ppo", "finetune", "resume", "eval", "render", "export", "bench", "plot"] {
+        let out = swarmrl(&[sub, "--help"], &tmp);
+        assert_eq!(out.status.code(), Some(0), "{sub}");
+        let help = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            help.contains("Example:") && help.contains(&format!("swarmrl {sub}")),
+            "{sub}: {help}"
+        );
+    }
+    let out = swarmrl(&["train", "--help"], &tmp);
+    let help = String::from_utf8_lossy(&out.stdout);
+    for name in swarmrl::env::ENV_NAMES {
+        assert!(help.contains(name), "train --help lacks env {name}");
+    }
+}
