@@ -3,7 +3,9 @@
 //! [`offpolicy`] and the run directory handling here are common.
 
 pub mod nets;
+pub mod normalizer;
 pub mod offpolicy;
+pub mod ppo;
 pub mod replay;
 pub mod run;
 pub mod sac;

@@ -5,6 +5,8 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use super::offpolicy::{self, LoopConfig};
+use super::normalizer::Normalizer;
+use super::ppo::{Ppo, PpoConfig};
 use super::sac::{Sac, SacConfig};
 use super::td3::{Td3, Td3Config};
 use super::{scale_actions, Agent};
@@ -41,6 +43,9 @@ pub fn train_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir) -> Result<EvalRe
     let obs_dim = env.observation_space().dim();
     let space = env.action_space().clone();
     let act_dim = space.dim();
+    if algo == "ppo" {
+        return train_ppo_on(be, cfg, run, env.as_mut(), eval_episodes, &randomization);
+    }
     let k = |name: &str| format!("{algo}.{name}");
     let lc = LoopConfig {
         steps,
@@ -90,6 +95,42 @@ pub fn train_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir) -> Result<EvalRe
     Ok(eval)
 }
 
+fn train_ppo_on<B: Backend>(
+    be: &B,
+    cfg: &Config,
+    run: &RunDir,
+    env: &mut dyn env::VecEnv,
+    eval_episodes: usize,
+    randomization: &Randomization,
+) -> Result<EvalResult> {
+    let env_name = cfg.string("env")?;
+    let seed = cfg.u64("run.seed")?;
+    let steps = cfg.u64("run.steps")?;
+    let space = env.action_space().clone();
+    let (obs_dim, act_dim) = (env.observation_space().dim(), space.dim());
+    let mut ppo = Ppo::new(be, PpoConfig::from_config(cfg)?, obs_dim, act_dim, env.num_envs().max(eval_episodes), seed)?;
+    let mut metrics = run.metrics()?;
+    let mut progress = Progress::new(steps, &format!("ppo {env_name} ×{}", env.num_envs()));
+    ppo.train(be, env, steps, seed, &mut |line| {
+        metrics.write(line.step, line.wall_s, &line.metrics)?;
+        let shown: Vec<(&str, f64)> =
+            line.metrics.iter().filter(|(n, _)| matches!(*n, "episode_return" | "steps_per_s")).copied().collect();
+        progress.update(line.step, &shown);
+        Ok(())
+    })?;
+    progress.finish();
+    write_policy(run, "ppo", &env_name, Activation::Tanh, &ppo.export(be)?, &space)?;
+    let eval = evaluate(
+        &mut |obs: &[f32], n: usize| ppo.act_deterministic(be, obs, n),
+        &env_name,
+        eval_episodes,
+        eval_seed(seed),
+        randomization,
+    )?;
+    run.write_eval(&eval)?;
+    Ok(eval)
+}
+
 /// Evaluation episodes start from a stream the training never touched.
 pub fn eval_seed(seed: u64) -> u64 {
     seed ^ 0x5eed_e7a1_0000_0000
@@ -112,8 +153,10 @@ fn write_policy(
     meta.insert("squash".to_string(), "tanh".to_string());
     meta.insert("action_scale".to_string(), format!("{scale:?}"));
     meta.insert("action_bias".to_string(), format!("{bias:?}"));
-    meta.insert("obs_mean".to_string(), "absent".to_string());
-    meta.insert("obs_var".to_string(), "absent".to_string());
+    let has_norm = state_dict.iter().any(|t| t.0 == "obs_mean");
+    let presence = if has_norm { "present" } else { "absent" };
+    meta.insert("obs_mean".to_string(), presence.to_string());
+    meta.insert("obs_var".to_string(), presence.to_string());
     write_safetensors(run.file("policy.safetensors"), state_dict, &meta)
 }
 
@@ -164,12 +207,13 @@ pub fn run_eval(run_dir: &Path, episodes: usize, seed: u64) -> Result<EvalResult
     let out = net.spec.out();
     let mut cache = net.cache(&be, episodes)?;
     let obs_buf = be.zeros(episodes * inp)?;
+    let norm = normalizer_from_state_dict(&tensors, inp);
     evaluate(
         &mut |obs: &[f32], n: usize| {
             if obs.len() != n * inp {
                 return Err(Error::shape("eval", format!("policy takes {inp} observations, env gives {}", obs.len() / n.max(1))));
             }
-            be.write(View::new(&obs_buf, 0, obs.len()), obs)?;
+            be.write(View::new(&obs_buf, 0, obs.len()), &norm.normalize(obs))?;
             net.forward(&be, View::new(&obs_buf, 0, obs.len()), n, &mut cache)?;
             Ok(be.read(cache.output())?.into_iter().map(f32::tanh).take(n * out).collect())
         },
@@ -178,6 +222,15 @@ pub fn run_eval(run_dir: &Path, episodes: usize, seed: u64) -> Result<EvalResult
         seed,
         &randomization,
     )
+}
+
+/// The observation normaliser saved beside a policy, or the identity when there is none.
+pub fn normalizer_from_state_dict(tensors: &[(String, Vec<usize>, Vec<f32>)], dim: usize) -> Normalizer {
+    let get = |name: &str| tensors.iter().find(|t| t.0 == name && t.2.len() == dim).map(|t| t.2.iter().map(|&v| v as f64).collect());
+    match (get("obs_mean"), get("obs_var")) {
+        (Some(mean), Some(var)) => Normalizer { mean, var, count: 1.0, update: false },
+        _ => Normalizer::identity(dim),
+    }
 }
 
 /// Rebuilds a policy MLP from `0.weight`, `0.bias`, `2.weight`, ... tensors.

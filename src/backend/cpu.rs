@@ -217,7 +217,7 @@ impl Backend for CpuBackend {
         }
         let act = l.act;
         if act != super::Activation::Identity {
-            par_rows(ys, l.out, |_, row| row.iter_mut().for_each(|v| *v = act.apply(*v)));
+            par_rows(ys, l.out, |_, row| activate(act, row));
         }
         Ok(())
     }
@@ -628,6 +628,57 @@ impl Backend for CpuBackend {
     }
 }
 
+/// Applies `act` in place. The match sits outside the loop and the transcendental functions are
+/// the polynomial ones below, so each arm vectorises: libm's `tanhf` took over 60% of a PPO
+/// update's time.
+fn activate(act: super::Activation, row: &mut [f32]) {
+    use super::Activation::*;
+    match act {
+        Identity => {}
+        Relu => row.iter_mut().for_each(|v| *v = v.max(0.0)),
+        Tanh => row.iter_mut().for_each(|v| *v = fast_tanh(*v)),
+        Elu => row.iter_mut().for_each(|v| *v = if *v > 0.0 { *v } else { fast_exp(*v) - 1.0 }),
+    }
+}
+
+/// e^y for f32 by range reduction y = k·ln 2 + r, |r| ≤ ln 2 / 2, and a degree-7 Taylor
+/// polynomial for e^r (truncation error below 1e-8 relative), so the result is within a few
+/// ulps of `f32::exp`. Written without calls so that it vectorises.
+#[inline(always)]
+pub(crate) fn fast_exp(y: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    // ln 2 split in two so that k·LN2_HI is exact for the k that occur.
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    // Adding and subtracting 1.5·2²³ rounds to the nearest integer without a libm call.
+    const ROUND: f32 = 12_582_912.0;
+    let y = y.clamp(-87.0, 88.0);
+    let k = (y * LOG2E + ROUND) - ROUND;
+    let r = (y - k * LN2_HI) - k * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0
+                    + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    // SAFETY: the clamp bounds k to [−126, 127], so the unsaturated conversion is exact; the
+    // saturating `as` cast would keep this loop from vectorising.
+    let k = unsafe { k.to_int_unchecked::<i32>() };
+    f32::from_bits(((k + 127) << 23) as u32) * p
+}
+
+/// tanh x = sign(x)·(1 − e)/(1 + e) with e = e^(−2|x|); below |x| = 1/4 the odd Taylor series
+/// to x⁹ (truncation below 1e-8 relative) avoids the cancellation in 1 − e.
+#[inline(always)]
+pub(crate) fn fast_tanh(x: f32) -> f32 {
+    let a = x.abs();
+    let e = fast_exp(-2.0 * a);
+    let big = (1.0 - e) / (1.0 + e);
+    let x2 = x * x;
+    let small = a * (1.0 - x2 * (1.0 / 3.0 - x2 * (2.0 / 15.0 - x2 * (17.0 / 315.0 - x2 * (62.0 / 2835.0)))));
+    let t = if a < 0.25 { small } else { big };
+    t.copysign(x)
+}
+
 /// The replay row for sample r: multiply-shift of lane 0, as `shaders/rl.wgsl` computes it.
 pub(crate) fn replay_index(key: RngKey, r: usize, filled: usize) -> usize {
     let h = rng::hash(key.seed, key.stream, key.counter.wrapping_add(r as u32));
@@ -732,5 +783,27 @@ impl AdamConsts {
             v[i] = s.beta2 * v[i] + (1.0 - s.beta2) * gi * gi;
             p[i] -= step * m[i] / (v[i].sqrt() / self.bc2_sqrt + s.eps);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{fast_exp, fast_tanh};
+
+    #[test]
+    fn fast_transcendentals_match_f64() {
+        let mut worst = (0.0f64, 0.0f64);
+        for i in -200_000..=200_000 {
+            let x = i as f32 * 1e-4;
+            let t = (x as f64).tanh();
+            let e = ((x * 4.0) as f64).exp();
+            worst.0 = worst.0.max((fast_tanh(x) as f64 - t).abs() / t.abs().max(1e-30));
+            worst.1 = worst.1.max((fast_exp(x * 4.0) as f64 - e).abs() / e);
+        }
+        assert!(worst.0 < 5e-7, "tanh relative error {}", worst.0);
+        assert!(worst.1 < 5e-7, "exp relative error {}", worst.1);
+        assert_eq!(fast_tanh(0.0), 0.0);
+        assert_eq!(fast_tanh(100.0), 1.0);
+        assert_eq!(fast_tanh(-100.0), -1.0);
     }
 }

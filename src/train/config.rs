@@ -30,6 +30,15 @@ impl Config {
         Ok(Config { values: schema.clone(), schema })
     }
 
+    /// Merges TOML text (an embedded recipe), named `name` in errors.
+    pub fn merge_str(&mut self, text: &str, name: &str) -> Result<()> {
+        let file = parse_table(text, name)?;
+        let mut merged = self.values.clone();
+        merge_table(&self.schema, &mut merged, file, "").map_err(|e| Error::Config(format!("{name}: {e}")))?;
+        self.values = merged;
+        Ok(())
+    }
+
     /// Merges a user's TOML file. Malformed TOML, an unknown key or a value of the wrong kind is
     /// an error naming the file; on error `self` is unchanged.
     pub fn merge_file(&mut self, path: impl AsRef<Path>) -> Result<()> {

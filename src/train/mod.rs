@@ -30,7 +30,7 @@ pub const DEFAULTS: &str = include_str!("defaults.toml");
 
 /// Every algorithm `swarmrl train --algo` accepts; each has a section of the same name in
 /// [`DEFAULTS`].
-pub const ALGO_NAMES: &[&str] = &["ddpg", "td3", "sac"];
+pub const ALGO_NAMES: &[&str] = &["ddpg", "td3", "sac", "ppo"];
 
 /// One training run as the CLI resolved it: flags win over `--set`, which wins over the
 /// `--config` file, which wins over [`DEFAULTS`].
@@ -56,10 +56,11 @@ pub struct TrainOptions {
 }
 
 impl TrainOptions {
-    /// The effective configuration: [`DEFAULTS`] ← `config` ← `sets` ← `algo`, `env`,
-    /// `steps`, `seed` (written to `algo`, `env`, `run.steps`, `run.seed`).
+    /// The effective configuration: [`DEFAULTS`] ← the env's recipe for the algo (see
+    /// [`recipe`]) ← `config` ← `sets` ← `algo`, `env`, `steps`, `seed` (written to `algo`,
+    /// `env`, `run.steps`, `run.seed`).
     pub fn config(&self) -> Result<Config> {
-        let mut config = load_config(self.config.as_deref(), &self.sets)?;
+        let mut config = self.layers()?;
         config.set("algo", self.algo.as_str())?;
         config.set("env", self.env.as_str())?;
         config.set("run.steps", to_toml_int("run.steps", self.steps)?)?;
@@ -86,6 +87,42 @@ impl TrainOptions {
         run.write_config(&config)?;
         Ok((config, run))
     }
+}
+
+/// The well-known per-env recipes, in `configs/`: RL Zoo's Pendulum hyper-parameters. Envs
+/// without one (the MuJoCo-style robots) use [`DEFAULTS`], which are the papers' settings.
+pub const RECIPES: &[(&str, &str, &str, &str)] = &[
+    ("sac", "pendulum", "configs/pendulum_sac.toml", include_str!("../../configs/pendulum_sac.toml")),
+    ("td3", "pendulum", "configs/pendulum_td3.toml", include_str!("../../configs/pendulum_td3.toml")),
+    ("ddpg", "pendulum", "configs/pendulum_ddpg.toml", include_str!("../../configs/pendulum_ddpg.toml")),
+    ("ppo", "pendulum", "configs/pendulum_ppo.toml", include_str!("../../configs/pendulum_ppo.toml")),
+];
+
+/// `run.steps` and `run.seed` as the defaults, the recipe, the file and the sets give them,
+/// before any flag: what `train` uses when `--steps` or `--seed` is not given.
+pub fn layered_steps_seed(opts: &TrainOptions) -> Result<(u64, u64)> {
+    let config = opts.layers()?;
+    Ok((config.u64("run.steps")?, config.u64("run.seed")?))
+}
+
+impl TrainOptions {
+    /// [`DEFAULTS`] ← recipe ← `config` file ← `sets`, without the flags.
+    fn layers(&self) -> Result<Config> {
+        let mut config = Config::from_toml_str(DEFAULTS)?;
+        if let Some((name, text)) = recipe(&self.algo, &self.env) {
+            config.merge_str(text, name)?;
+        }
+        if let Some(file) = &self.config {
+            config.merge_file(file)?;
+        }
+        config.apply_sets(&self.sets)?;
+        Ok(config)
+    }
+}
+
+/// The recipe (file name, text) for `algo` on `env`, if there is one.
+pub fn recipe(algo: &str, env: &str) -> Option<(&'static str, &'static str)> {
+    RECIPES.iter().find(|r| r.0 == algo && r.1 == env).map(|r| (r.2, r.3))
 }
 
 /// [`DEFAULTS`] with the TOML file `file` merged over them, then the `key=value` `sets`.
