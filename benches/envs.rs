@@ -3,6 +3,8 @@
 
 use std::time::{Duration, Instant};
 
+use swarmrl::backend::{device, Backend};
+use swarmrl::env::pendulum_gpu::PendulumGpu;
 use swarmrl::env::{make, Randomization, VecEnv};
 use swarmrl::rng::{stream, Stream};
 
@@ -25,6 +27,47 @@ fn throughput(env: &mut dyn VecEnv, budget: Duration) -> f64 {
     steps as f64 / start.elapsed().as_secs_f64()
 }
 
+/// Steps the GPU pendulum for at least `budget`, waiting for the device every 64 steps and at
+/// the end; returns env-steps/s including that wait.
+fn gpu_throughput(gpu: &swarmrl::backend::GpuBackend, n: usize, budget: Duration) -> f64 {
+    let mut env = PendulumGpu::new(gpu, n, 0).expect("the GPU pendulum builds");
+    let mut rng = Stream::new(0, stream::TEST);
+    let actions: Vec<f32> = (0..n).map(|_| rng.uniform(-2.0, 2.0)).collect();
+    let actions = gpu.upload(&actions).expect("actions upload");
+    for _ in 0..3 {
+        env.step(&actions).expect("bench actions are valid");
+    }
+    gpu.sync().expect("the device finishes");
+    let start = Instant::now();
+    let mut steps = 0u64;
+    while start.elapsed() < budget {
+        for _ in 0..64 {
+            env.step(&actions).expect("bench actions are valid");
+        }
+        gpu.sync().expect("the device finishes");
+        steps += 64 * n as u64;
+    }
+    steps as f64 / start.elapsed().as_secs_f64()
+}
+
+/// GPU pendulum rows: a sweep over `num_envs` on a hardware adapter, one small row on a
+/// software one (lavapipe), where larger sizes only measure the CPU again.
+fn gpu_rows() {
+    let gpu = match device::open_gpu() {
+        Ok(Some(gpu)) => gpu,
+        Ok(None) => return println!("pendulum_gpu: no GPU adapter, skipped"),
+        Err(e) => return println!("pendulum_gpu: skipped ({e})"),
+    };
+    let info = gpu.adapter_info();
+    let software = info.device_type == wgpu::DeviceType::Cpu;
+    println!("pendulum_gpu on {} ({:?}{})", info.name, info.backend, if software { ", software" } else { "" });
+    let sizes: &[usize] = if software { &[1024] } else { &[1024, 16384, 262_144, 1 << 20, 1 << 22] };
+    for &n in sizes {
+        let sps = gpu_throughput(&gpu, n, Duration::from_millis(700));
+        println!("{:<12} {:>8} {:>16.3e} {:>22}", "pendulum_gpu", n, sps, "-");
+    }
+}
+
 fn main() {
     let threads = rayon::current_num_threads();
     println!("rayon threads: {threads}");
@@ -34,6 +77,7 @@ fn main() {
         let sps = throughput(env.as_mut(), Duration::from_millis(700));
         println!("{:<10} {:>8} {:>16.3e} {:>22}", "pendulum", n, sps, "-");
     }
+    gpu_rows();
     for (name, frame_skip) in [("cheetah", 5.0), ("ant", 5.0)] {
         for n in [1, 16, 64, 256] {
             let mut env = make(name, n, 0, &Randomization::none()).expect("robot builds");

@@ -104,6 +104,8 @@ fn sac_update_matches_torch<B: Backend>(be: &B) {
         autotune: true,
         init_alpha: log_alpha.exp(),
         log_std_bounds: (bounds[0], bounds[1]),
+        actor_activation: swarmrl::backend::Activation::Relu,
+        actor_warmup: 0,
     };
     let mut sac = Sac::new(be, cfg, obs_dim, act_dim, 1, seed).unwrap();
     // Replace the agent's own initialisation with the fixture's networks and α.

@@ -2,6 +2,7 @@
 //! [`Agent`]: acting, one gradient update on a replay batch, diagnostics and export; the loop in
 //! [`offpolicy`] and the run directory handling here are common.
 
+pub mod finetune;
 pub mod nets;
 pub mod normalizer;
 pub mod offpolicy;

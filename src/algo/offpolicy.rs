@@ -4,6 +4,7 @@
 
 use std::time::Instant;
 
+use super::normalizer::Normalizer;
 use super::replay::{Batch, Replay};
 use super::{scale_actions, Agent, Diagnostics};
 use crate::backend::{Backend, View};
@@ -21,6 +22,12 @@ pub struct LoopConfig {
     pub utd: f64,
     pub log_interval: u64,
     pub seed: u64,
+    /// Act with the agent's own (stochastic) policy during the first `learning_starts` steps
+    /// instead of uniformly: a pretrained policy collects the critics' warm-up data.
+    pub warmup_with_policy: bool,
+    /// A frozen observation normaliser (from a pretrained policy) applied before acting and
+    /// storing.
+    pub obs_norm: Option<Normalizer>,
 }
 
 impl LoopConfig {
@@ -74,7 +81,13 @@ pub fn train<B: Backend>(
     let mut batch = Batch::new(be, lc.batch_size, obs_dim, act_dim)?;
     let obs_buf = be.zeros(n * obs_dim)?;
     let mut warmup = Stream::new(lc.seed, stream::EXPLORE + 1);
-    let mut obs = env.reset(lc.seed).to_vec();
+    let prep = |o: &[f32]| -> Vec<f32> {
+        match &lc.obs_norm {
+            Some(n) => n.normalize(o),
+            None => o.to_vec(),
+        }
+    };
+    let mut obs = prep(env.reset(lc.seed));
 
     let started = Instant::now();
     let mut step = 0u64;
@@ -83,7 +96,7 @@ pub fn train<B: Backend>(
     let mut recent: Vec<(f64, u32)> = Vec::new();
     let mut last_log = (Instant::now(), 0u64, 0u64);
     while step < lc.steps {
-        let actions: Vec<f32> = if step < lc.learning_starts {
+        let actions: Vec<f32> = if step < lc.learning_starts && !lc.warmup_with_policy {
             (0..n * act_dim).map(|_| warmup.uniform(-1.0, 1.0)).collect()
         } else {
             be.write(View::new(&obs_buf, 0, n * obs_dim), &obs)?;
@@ -91,8 +104,15 @@ pub fn train<B: Backend>(
         };
         let env_actions = scale_actions(&actions, &space);
         let st = env.step(&env_actions)?;
-        record(be, &mut replay, &obs, &actions, &st)?;
-        obs.copy_from_slice(st.obs);
+        if lc.obs_norm.is_some() {
+            let (next, fin) = (prep(st.obs), prep(st.final_obs));
+            let st_n = Step { obs: &next, reward: st.reward, terminated: st.terminated, truncated: st.truncated, final_obs: &fin };
+            record(be, &mut replay, &obs, &actions, &st_n)?;
+            obs = next;
+        } else {
+            record(be, &mut replay, &obs, &actions, &st)?;
+            obs.copy_from_slice(st.obs);
+        }
         for e in env.finished_episodes() {
             recent.push((e.ret, e.len));
         }

@@ -55,6 +55,8 @@ pub fn train_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir) -> Result<EvalRe
         utd: cfg.f64(&k("utd"))?,
         log_interval: cfg.u64("run.log_interval")?.max(1),
         seed,
+        warmup_with_policy: false,
+        obs_norm: None,
     };
     lc.validate()?;
     let rows = num_envs.max(eval_episodes);
@@ -136,7 +138,7 @@ pub fn eval_seed(seed: u64) -> u64 {
     seed ^ 0x5eed_e7a1_0000_0000
 }
 
-fn write_policy(
+pub(crate) fn write_policy(
     run: &RunDir,
     algo: &str,
     env: &str,

@@ -33,6 +33,11 @@ pub struct SacConfig {
     pub init_alpha: f32,
     /// log σ is clamped to [−20, 2] as in the authors' code and SB3.
     pub log_std_bounds: (f32, f32),
+    /// The actor's hidden activation: ReLU (paper); a fine-tune keeps its pretrained policy's.
+    pub actor_activation: Activation,
+    /// Critic-only updates before the actor and α start learning, so that a cold critic does not
+    /// wreck a pretrained policy (0 from scratch).
+    pub actor_warmup: u64,
 }
 
 impl SacConfig {
@@ -46,6 +51,8 @@ impl SacConfig {
             autotune: c.bool("sac.autotune")?,
             init_alpha: c.positive_f32("sac.init_alpha")?,
             log_std_bounds: (-20.0, 2.0),
+            actor_activation: Activation::Relu,
+            actor_warmup: 0,
         })
     }
 }
@@ -91,7 +98,7 @@ impl<B: Backend> Sac<B> {
         let mut sizes = vec![obs_dim];
         sizes.extend_from_slice(&cfg.hidden);
         sizes.push(2 * act_dim);
-        let actor = Mlp::new(be, MlpSpec::new(&sizes, Activation::Relu, Activation::Identity), Init::TorchDefault, seed, stream::INIT)?;
+        let actor = Mlp::new(be, MlpSpec::new(&sizes, cfg.actor_activation, Activation::Identity), Init::TorchDefault, seed, stream::INIT)?;
         let q1 = Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x100)?;
         let q2 = Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x200)?;
         Ok(Sac {
@@ -194,6 +201,12 @@ impl<B: Backend> Agent<B> for Sac<B> {
             q.step(be)?;
         }
         be.scalar_stats(View::new(&self.q1.opt.grad_sumsq, 0, 1), view(&self.grad_stats, 3))?;
+        self.updates += 1;
+        if self.updates <= self.cfg.actor_warmup {
+            self.q1.soft_update(be, self.cfg.tau)?;
+            self.q2.soft_update(be, self.cfg.tau)?;
+            return Ok(());
+        }
 
         // Policy: J_π(φ) = E[α log π(ã|s) − min_i Q_i(s, ã)], ã = tanh(μ + σξ) (eq. 7, 11).
         self.actor.forward(be, obs, b, &mut self.actor_cache)?;
@@ -226,7 +239,6 @@ impl<B: Backend> Agent<B> for Sac<B> {
         // Targets: θ⁻ ← τθ + (1 − τ)θ⁻.
         self.q1.soft_update(be, self.cfg.tau)?;
         self.q2.soft_update(be, self.cfg.tau)?;
-        self.updates += 1;
         Ok(())
     }
 
@@ -273,6 +285,6 @@ impl<B: Backend> Agent<B> for Sac<B> {
     }
 
     fn hidden_activation(&self) -> Activation {
-        Activation::Relu
+        self.cfg.actor_activation
     }
 }

@@ -9,8 +9,10 @@ pub mod registry;
 mod vectorized;
 
 pub mod pendulum;
+pub mod pendulum_gpu;
 pub mod randomize;
 pub mod rapier;
+pub mod render;
 
 pub use randomize::{Randomization, Range};
 pub use registry::{make, ENV_NAMES};

@@ -1,0 +1,254 @@
+//! The SAC fine-tune stage: a policy pretrained by PPO in simulation continues learning with SAC
+//! on "the real robot" (the env's `shifted` preset) from a small budget of real steps.
+//!
+//! PPO's policy is a tanh-squashed Gaussian with a [μ, log σ] head, the same family as SAC's
+//! actor, so the pretrained actor *is* SAC's starting actor: the mean network is copied and the
+//! log σ head appended, and its frozen observation normaliser is applied to everything SAC sees.
+//! The loaded policy then collects `learning_starts` steps, and the critics alone learn for
+//! `critic_warmup` updates before the actor and α move.
+//!
+//! Three numbers come out at the same budget of real steps: PPO zero-shot, SAC from scratch and
+//! SAC fine-tuned, each evaluated deterministically on the shifted env.
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use super::normalizer::Normalizer;
+use super::offpolicy::{self, LoopConfig};
+use super::run::{eval_seed, evaluate, normalizer_from_state_dict, policy_from_state_dict, write_policy};
+use super::sac::{Sac, SacConfig};
+use super::Agent;
+use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, View};
+use crate::env::{self, Randomization};
+use crate::error::{Error, Result};
+use crate::train::{read_safetensors, Config, EvalResult, Progress, RunDir, DEFAULTS};
+
+#[derive(Clone, Debug)]
+pub struct FinetuneOptions {
+    /// A PPO run directory.
+    pub from: PathBuf,
+    /// Must match the PPO run's env when given.
+    pub env: Option<String>,
+    pub preset: Option<String>,
+    pub steps: Option<u64>,
+    pub seed: u64,
+    pub device: DeviceChoice,
+    pub out: PathBuf,
+    pub sets: Vec<String>,
+    pub force: bool,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct FinetuneReport {
+    pub env: String,
+    pub preset: String,
+    pub steps: u64,
+    pub ppo_zero_shot: EvalResult,
+    pub sac_scratch: EvalResult,
+    pub sac_finetuned: EvalResult,
+}
+
+/// The pretrained PPO policy as read from its run directory.
+pub struct Pretrained {
+    pub env: String,
+    pub activation: Activation,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub hidden: Vec<usize>,
+    /// SAC's actor parameters: PPO's layers with the [μ; log σ] head.
+    pub actor_params: Vec<f32>,
+    pub norm: Normalizer,
+    pub mean_net: crate::nn::Mlp<CpuBackend>,
+}
+
+pub fn load_pretrained(from: &Path) -> Result<Pretrained> {
+    let run = RunDir::open(from)?;
+    let path = run.file("policy.safetensors");
+    let (tensors, meta) = read_safetensors(&path)?;
+    let algo = meta.get("algo").map(String::as_str).unwrap_or("?");
+    if algo != "ppo" {
+        return Err(Error::Config(format!("{} holds a {algo} run, not a PPO run (train one with swarmrl ppo)", from.display())));
+    }
+    let env = meta.get("env").cloned().ok_or_else(|| Error::Config(format!("{}: no env in its metadata", path.display())))?;
+    let activation = Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("tanh"))?;
+    let be = CpuBackend::new();
+    let mean_net = policy_from_state_dict(&be, &tensors, activation, &path)?;
+    let sizes = mean_net.spec.sizes.clone();
+    let (obs_dim, act_dim) = (sizes[0], *sizes.last().expect("an MLP has sizes"));
+    let find = |name: &str| tensors.iter().find(|t| t.0 == name).ok_or_else(|| Error::Config(format!("{}: no {name} tensor", path.display())));
+    let (lw, lb) = (find("log_std_head.weight")?, find("log_std_head.bias")?);
+    let inp = sizes[sizes.len() - 2];
+    if lw.1 != [act_dim, inp] || lb.1 != [act_dim] {
+        return Err(Error::Config(format!("{}: log_std_head has shape {:?}, expected [{act_dim}, {inp}]", path.display(), lw.1)));
+    }
+    let mut actor_params = be.read(mean_net.params_view())?;
+    let last = *mean_net.layers.last().expect("an MLP has a layer");
+    let mean_b = actor_params.split_off(last.b_off);
+    actor_params.extend_from_slice(&lw.2);
+    actor_params.extend_from_slice(&mean_b);
+    actor_params.extend_from_slice(&lb.2);
+    Ok(Pretrained {
+        norm: normalizer_from_state_dict(&tensors, obs_dim),
+        env,
+        activation,
+        obs_dim,
+        act_dim,
+        hidden: sizes[1..sizes.len() - 1].to_vec(),
+        actor_params,
+        mean_net,
+    })
+}
+
+pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
+    let pre = load_pretrained(&opts.from)?;
+    if let Some(e) = &opts.env {
+        if *e != pre.env {
+            return Err(Error::Config(format!("{} is a PPO run on {}, not on {e}", opts.from.display(), pre.env)));
+        }
+    }
+    let mut cfg = Config::from_toml_str(DEFAULTS)?;
+    if let Some((name, text)) = crate::train::recipe("sac", &pre.env) {
+        cfg.merge_str(text, name)?;
+    }
+    cfg.apply_sets(&opts.sets)?;
+    if let Some(p) = &opts.preset {
+        cfg.set("finetune.preset", p.as_str())?;
+    }
+    if let Some(s) = opts.steps {
+        cfg.set("finetune.steps", s as i64)?;
+    }
+    cfg.set("algo", "sac")?;
+    cfg.set("env", pre.env.as_str())?;
+    cfg.set("run.seed", opts.seed as i64)?;
+    let run = RunDir::create(&opts.out, opts.force)?;
+    run.write_config(&cfg)?;
+    let (device, warning) = Device::open(opts.device)?;
+    eprintln!("swarmrl: device {}", device.describe());
+    if let Some(w) = warning {
+        eprintln!("{w}");
+    }
+    let report = crate::with_backend!(&device, be => finetune_on(be, &cfg, &run, &pre))?;
+    crate::train::write_atomic(
+        run.file("comparison.json"),
+        serde_json::to_string_pretty(&report).map_err(|e| Error::Other(e.to_string()))?.as_bytes(),
+    )?;
+    Ok(report)
+}
+
+pub fn finetune_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir, pre: &Pretrained) -> Result<FinetuneReport> {
+    let seed = cfg.u64("run.seed")?;
+    let steps = cfg.u64("finetune.steps")?;
+    let num_envs = cfg.usize_at_least("finetune.num_envs", 1)?;
+    let preset = cfg.string("finetune.preset")?;
+    let randomization = Randomization::preset(&preset)?;
+    let episodes = cfg.usize_at_least("run.eval_episodes", 1)?;
+    let mut probe = env::make(&pre.env, 1, seed, &randomization)?;
+    if probe.observation_space().dim() != pre.obs_dim || probe.action_space().dim() != pre.act_dim {
+        return Err(Error::Config(format!(
+            "the PPO policy takes {} observations and gives {} actions; {} has {} and {}",
+            pre.obs_dim, pre.act_dim, pre.env, probe.observation_space().dim(), probe.action_space().dim()
+        )));
+    }
+    let space = probe.action_space().clone();
+    let _ = probe.reset(seed);
+
+    // PPO zero-shot on the shifted env.
+    let cpu = CpuBackend::new();
+    let mut cache = pre.mean_net.cache(&cpu, episodes)?;
+    let obs_buf = cpu.zeros(episodes * pre.obs_dim)?;
+    let ppo_zero_shot = evaluate(
+        &mut |obs: &[f32], n: usize| {
+            cpu.write(view(&obs_buf, obs.len()), &pre.norm.normalize(obs))?;
+            pre.mean_net.forward(&cpu, view(&obs_buf, obs.len()), n, &mut cache)?;
+            Ok(cpu.read(cache.output())?.into_iter().map(f32::tanh).collect())
+        },
+        &pre.env,
+        episodes,
+        eval_seed(seed),
+        &randomization,
+    )?;
+    eprintln!("swarmrl: PPO zero-shot on {preset}: {:.1} ± {:.1}", ppo_zero_shot.mean, ppo_zero_shot.std);
+
+    let base = SacConfig::from_config(cfg)?;
+    let learning_starts = cfg.u64("finetune.learning_starts")?;
+    let batch_size = base.batch_size;
+    let lc = |warm: bool, norm: Option<Normalizer>, starts: u64| LoopConfig {
+        steps,
+        learning_starts: starts,
+        buffer_size: cfg.usize_at_least("sac.buffer_size", 1).unwrap_or(1_000_000),
+        batch_size,
+        utd: cfg.f64("sac.utd").unwrap_or(1.0),
+        log_interval: cfg.u64("run.log_interval").unwrap_or(1000).max(1),
+        seed,
+        warmup_with_policy: warm,
+        obs_norm: norm,
+    };
+
+    // SAC from scratch, with its own recipe, in a sub-directory.
+    let scratch_run = RunDir::create(run.path().join("scratch"), true)?;
+    let mut scratch = Sac::new(be, base.clone(), pre.obs_dim, pre.act_dim, num_envs.max(episodes), seed)?;
+    let scratch_lc = lc(false, None, cfg.u64("sac.learning_starts")?.min(steps));
+    let sac_scratch = train_and_eval(be, &mut scratch, &scratch_run, &pre.env, num_envs, &randomization, &scratch_lc, episodes, None, &space)?;
+    eprintln!("swarmrl: SAC from scratch, {steps} steps: {:.1} ± {:.1}", sac_scratch.mean, sac_scratch.std);
+
+    // SAC fine-tuned from the PPO policy.
+    let mut ft_cfg = base;
+    ft_cfg.hidden = pre.hidden.clone();
+    ft_cfg.actor_activation = pre.activation;
+    ft_cfg.init_alpha = cfg.positive_f32("finetune.init_alpha")?;
+    ft_cfg.actor_warmup = cfg.u64("finetune.critic_warmup")?;
+    let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, num_envs.max(episodes), seed)?;
+    be.write(tuned.actor.params_view(), &pre.actor_params)?;
+    let tuned_lc = lc(true, Some(pre.norm.clone()), learning_starts.min(steps));
+    let sac_finetuned = train_and_eval(be, &mut tuned, run, &pre.env, num_envs, &randomization, &tuned_lc, episodes, Some(&pre.norm), &space)?;
+    eprintln!("swarmrl: SAC fine-tuned, {steps} steps: {:.1} ± {:.1}", sac_finetuned.mean, sac_finetuned.std);
+
+    Ok(FinetuneReport { env: pre.env.clone(), preset, steps, ppo_zero_shot, sac_scratch, sac_finetuned })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn train_and_eval<B: Backend>(
+    be: &B,
+    agent: &mut Sac<B>,
+    run: &RunDir,
+    env_name: &str,
+    num_envs: usize,
+    randomization: &Randomization,
+    lc: &LoopConfig,
+    episodes: usize,
+    norm: Option<&Normalizer>,
+    space: &env::BoxSpace,
+) -> Result<EvalResult> {
+    let mut env = env::make(env_name, num_envs, lc.seed, randomization)?;
+    let obs_dim = env.observation_space().dim();
+    let mut metrics = run.metrics()?;
+    let mut progress = Progress::new(lc.steps, &format!("sac {env_name} ({})", run.path().display()));
+    offpolicy::train(be, agent, env.as_mut(), lc, &mut |line| {
+        metrics.write(line.step, line.wall_s, &line.metrics)?;
+        let shown: Vec<(&str, f64)> = line.metrics.iter().filter(|(n, _)| matches!(*n, "episode_return" | "steps_per_s")).copied().collect();
+        progress.update(line.step, &shown);
+        Ok(())
+    })?;
+    progress.finish();
+    let mut sd = agent.export(be)?;
+    if let Some(n) = norm {
+        sd.push(("obs_mean".into(), vec![obs_dim], n.mean.iter().map(|&v| v as f32).collect()));
+        sd.push(("obs_var".into(), vec![obs_dim], n.var.iter().map(|&v| v as f32).collect()));
+    }
+    write_policy(run, "sac", env_name, agent.hidden_activation(), &sd, space)?;
+    let obs_buf = be.zeros(episodes * obs_dim)?;
+    let eval = evaluate(
+        &mut |obs: &[f32], n: usize| {
+            let o = norm.map_or_else(|| obs.to_vec(), |m| m.normalize(obs));
+            be.write(View::new(&obs_buf, 0, o.len()), &o)?;
+            agent.act(be, View::new(&obs_buf, 0, n * obs_dim), n, false)
+        },
+        env_name,
+        episodes,
+        eval_seed(lc.seed),
+        randomization,
+    )?;
+    run.write_eval(&eval)?;
+    Ok(eval)
+}

@@ -1,0 +1,387 @@
+//! Pendulum-v1 with its state resident on the GPU: N pendulums stepped by `shaders/pendulum.wgsl`,
+//! one dispatch per step, nothing read back, so an on-device algorithm can consume the
+//! observation, reward and done masks where they lie.
+//!
+//! The dynamics are those of [`PendulumVec`](super::pendulum::PendulumVec), operation for
+//! operation, with every rounding pinned against FMA fusion and reassociation (see the shader's
+//! header), so a GPU run is the CPU run bit for bit: `tests/env_pendulum_gpu.rs` checks them
+//! against Gymnasium's transitions, and against `PendulumVec` over 300 free-running steps, auto-
+//! resets included (on lavapipe every output is bit-identical; the test asks for 1e-4).
+//!
+//! Reset draws: [`PendulumGpu::reset`] draws the initial states on the host with the CPU env's
+//! own code path (stream `(seed, ENV_RESET + i)`, counters 0 and 1), so they are bit-identical
+//! to `PendulumVec::reset`. The auto-resets inside [`PendulumGpu::step`] draw on the GPU from
+//! the same stream and counters (2, 3, then 4, 5, ...) through the same pcg4d hash, and map
+//! them to floats with the same rounding, so they are bit-identical too.
+//!
+//! Nominal parameters only: no domain randomisation, observation noise or latency (those stay
+//! on [`PendulumVec`]). Actions are clipped to ±2 N·m on the device; unlike the CPU env, NaN
+//! actions are not detected, since that would need a read-back.
+
+use std::collections::HashMap;
+
+use bytemuck::{Pod, Zeroable};
+
+use super::pendulum::{sin_cos_pi, MAX_EPISODE_STEPS, OBS_DIM};
+use super::EpisodeEnd;
+use crate::backend::gpu::kernels::WORKGROUP;
+use crate::backend::gpu::GpuBuffer;
+use crate::backend::{Backend, GpuBackend, View};
+use crate::error::{Error, Result};
+use crate::rng::{stream, Stream};
+
+// rng.wgsl is prepended as the backend's kernels do (`backend::gpu::kernels::ShaderFile`); that
+// table is private to the backend, so the pendulum's pipeline includes the file itself.
+const RNG: &str = include_str!("../../shaders/rng.wgsl");
+const PENDULUM: &str = include_str!("../../shaders/pendulum.wgsl");
+const SHADER_PATH: &str = "shaders/pendulum.wgsl";
+
+/// The largest workgroup count in one dimension that every adapter accepts; larger dispatches
+/// spill into y, and the shader rebuilds the index from `num_workgroups`.
+const MAX_GROUPS: u32 = 65535;
+
+/// Bind groups kept per action buffer before the cache is emptied (each holds its buffer alive).
+const BIND_GROUP_CACHE_MAX: usize = 8;
+
+/// `PendulumParams` in the shader.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    n: u32,
+    seed_lo: u32,
+    seed_hi: u32,
+    stream_base: u32,
+    max_steps: u32,
+    /// Always 0; the shader's `rounded` XORs with it to keep products out of FMAs.
+    zero: u32,
+    _pad: [u32; 2],
+}
+
+/// `PendulumState` in the shader: one env, eight 32-bit words.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct State {
+    theta: f32,
+    theta_dot: f32,
+    steps: u32,
+    ret: f32,
+    /// The next counter of the env's reset stream.
+    counter: u32,
+    /// 3/(m l²)·gain/mass_scale; 3 for the nominal pendulum.
+    torque_coef: f32,
+    _pad: [u32; 2],
+}
+
+const STATE_WORDS: usize = std::mem::size_of::<State>() / 4;
+
+/// One step's results on the host, for tests and debugging (`PendulumGpu::read_step`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostStep {
+    pub obs: Vec<f32>,
+    pub reward: Vec<f32>,
+    pub terminated: Vec<bool>,
+    pub truncated: Vec<bool>,
+    pub final_obs: Vec<f32>,
+    /// Episodes that ended on the last step; returns summed in f32 on the device.
+    pub finished: Vec<EpisodeEnd>,
+}
+
+/// N Pendulum-v1 envs on the GPU. Built once; each [`step`](Self::step) is one dispatch.
+pub struct PendulumGpu<'g> {
+    gpu: &'g GpuBackend,
+    n: usize,
+    pipeline: wgpu::ComputePipeline,
+    layout: wgpu::BindGroupLayout,
+    params: wgpu::Buffer,
+    state: GpuBuffer,
+    obs: GpuBuffer,
+    final_obs: GpuBuffer,
+    reward: GpuBuffer,
+    terminated: GpuBuffer,
+    truncated: GpuBuffer,
+    /// (return, length) per env where the last step truncated, else (0, 0).
+    episode_end: GpuBuffer,
+    /// One bind group per action buffer seen: everything else bound is owned here.
+    bind_groups: HashMap<wgpu::Buffer, wgpu::BindGroup>,
+    groups: (u32, u32),
+}
+
+fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+impl<'g> PendulumGpu<'g> {
+    /// Builds the pipeline and buffers for `num_envs` pendulums and resets them with `seed`.
+    /// A shader that fails to validate is `Error::Shader`; zero envs is `Error::Config`.
+    pub fn new(gpu: &'g GpuBackend, num_envs: usize, seed: u64) -> Result<Self> {
+        if num_envs == 0 {
+            return Err(Error::Config("pendulum_gpu: num_envs must be at least 1".into()));
+        }
+        u32::try_from(num_envs)
+            .map_err(|_| Error::Config(format!("pendulum_gpu: {num_envs} envs exceed 32-bit indexing")))?;
+        let device = gpu.device();
+
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(SHADER_PATH),
+            source: wgpu::ShaderSource::Wgsl(format!("{RNG}\n{PENDULUM}").into()),
+        });
+        // Bindings as in the shader's header: the parameters, then the state, the actions
+        // (read-only) and the six outputs.
+        let mut entries = vec![wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: wgpu::BufferSize::new(std::mem::size_of::<Params>() as u64),
+            },
+            count: None,
+        }];
+        entries.push(storage_entry(1, false));
+        entries.push(storage_entry(2, true));
+        entries.extend((3..=8).map(|b| storage_entry(b, false)));
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("pendulum_step"),
+            entries: &entries,
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("pendulum_step"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("pendulum_step"),
+            layout: Some(&pipeline_layout),
+            module: &module,
+            entry_point: Some("pendulum_step"),
+            compilation_options: wgpu::PipelineCompilationOptions {
+                constants: &[("WG", WORKGROUP as f64)],
+                zero_initialize_workgroup_memory: false,
+            },
+            cache: None,
+        });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(Error::Shader { file: SHADER_PATH, why: e.to_string() });
+        }
+
+        let params = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("pendulum parameters"),
+            size: std::mem::size_of::<Params>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let groups = (num_envs as u64).div_ceil(WORKGROUP as u64) as u32;
+        let groups = if groups <= MAX_GROUPS { (groups, 1) } else { (MAX_GROUPS, groups.div_ceil(MAX_GROUPS)) };
+        let mut env = PendulumGpu {
+            gpu,
+            n: num_envs,
+            pipeline,
+            layout,
+            params,
+            state: gpu.zeros(num_envs * STATE_WORDS)?,
+            obs: gpu.zeros(num_envs * OBS_DIM)?,
+            final_obs: gpu.zeros(num_envs * OBS_DIM)?,
+            reward: gpu.zeros(num_envs)?,
+            terminated: gpu.zeros(num_envs)?,
+            truncated: gpu.zeros(num_envs)?,
+            episode_end: gpu.zeros(num_envs * 2)?,
+            bind_groups: HashMap::new(),
+            groups,
+        };
+        env.reset(seed)?;
+        Ok(env)
+    }
+
+    pub fn num_envs(&self) -> usize {
+        self.n
+    }
+
+    /// Resets every env from the stream `(seed, ENV_RESET + i)`, drawn on the host exactly as
+    /// `PendulumVec::reset` draws it, and zeroes the reward and done masks.
+    pub fn reset(&mut self, seed: u64) -> Result<()> {
+        let n = self.n;
+        let mut state = vec![State::zeroed(); n];
+        let mut obs = vec![0.0f32; n * OBS_DIM];
+        for (i, (s, o)) in state.iter_mut().zip(obs.chunks_exact_mut(OBS_DIM)).enumerate() {
+            let mut rng = Stream::new(seed, stream::ENV_RESET + i as u32);
+            s.theta = rng.uniform(-std::f32::consts::PI, std::f32::consts::PI);
+            s.theta_dot = rng.uniform(-1.0, 1.0);
+            s.counter = rng.counter;
+            s.torque_coef = 3.0;
+            let (sin, cos) = sin_cos_pi(s.theta);
+            o.copy_from_slice(&[cos, sin, s.theta_dot]);
+        }
+        let params = Params {
+            n: n as u32, // new() checked that n fits in u32.
+            seed_lo: seed as u32,
+            seed_hi: (seed >> 32) as u32,
+            stream_base: stream::ENV_RESET,
+            max_steps: MAX_EPISODE_STEPS,
+            zero: 0,
+            _pad: [0; 2],
+        };
+        let g = self.gpu;
+        // `write` submits the backend's pending work first, so the parameter write below (which
+        // lands before the next submission) cannot overtake an earlier step either.
+        g.write(View::new(&self.state, 0, n * STATE_WORDS), bytemuck::cast_slice(&state))?;
+        g.queue().write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
+        g.write(View::new(&self.obs, 0, n * OBS_DIM), &obs)?;
+        g.write(View::new(&self.final_obs, 0, n * OBS_DIM), &obs)?;
+        for buf in [&self.reward, &self.terminated, &self.truncated, &self.episode_end] {
+            g.fill(View::new(buf, 0, g.len(buf)), 0.0)?;
+        }
+        g.flush()
+    }
+
+    /// Steps every env with `actions` (`num_envs` torques, env-major, from offset 0), as one
+    /// dispatch in its own submission. Nothing is read back.
+    pub fn step(&mut self, actions: &GpuBuffer) -> Result<()> {
+        let g = self.gpu;
+        if g.len(actions) < self.n {
+            return Err(Error::Env(format!(
+                "pendulum_gpu: expected {} actions ({} envs × 1), got a buffer of {}",
+                self.n,
+                self.n,
+                g.len(actions)
+            )));
+        }
+        // Work the backend has recorded (the policy that wrote `actions`, say) sits in its own
+        // encoder: submit it first so this dispatch sees its results.
+        g.flush()?;
+        if !self.bind_groups.contains_key(actions.raw()) {
+            if self.bind_groups.len() >= BIND_GROUP_CACHE_MAX {
+                self.bind_groups.clear();
+            }
+            let bg = self.bind_group(actions);
+            self.bind_groups.insert(actions.raw().clone(), bg);
+        }
+        let bind_group = &self.bind_groups[actions.raw()];
+        let device = g.device();
+        let mut encoder =
+            device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("pendulum_step") });
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("pendulum_step"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, bind_group, &[]);
+            pass.dispatch_workgroups(self.groups.0, self.groups.1, 1);
+        }
+        g.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    fn bind_group(&self, actions: &GpuBuffer) -> wgpu::BindGroup {
+        let buffers = [
+            &self.state,
+            actions,
+            &self.obs,
+            &self.final_obs,
+            &self.reward,
+            &self.terminated,
+            &self.truncated,
+            &self.episode_end,
+        ];
+        let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: self.params.as_entire_binding() }];
+        for (b, buf) in buffers.iter().enumerate() {
+            entries.push(wgpu::BindGroupEntry { binding: b as u32 + 1, resource: buf.raw().as_entire_binding() });
+        }
+        self.gpu.device().create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("pendulum_step"),
+            layout: &self.layout,
+            entries: &entries,
+        })
+    }
+
+    /// The observation to act on next, `[cos θ, sin θ, θ̇]` per env (3n floats); the reset
+    /// observation where the last step truncated.
+    pub fn obs(&self) -> &GpuBuffer {
+        &self.obs
+    }
+    /// The observation the last step reached (3n floats): bootstrap truncated episodes from it.
+    pub fn final_obs(&self) -> &GpuBuffer {
+        &self.final_obs
+    }
+    /// The last step's reward per env (n floats).
+    pub fn reward(&self) -> &GpuBuffer {
+        &self.reward
+    }
+    /// 1.0 where the last step terminated, else 0.0 (n floats). Pendulum-v1 never terminates,
+    /// so this stays zero; it is here so that on-device algorithms treat every env alike.
+    pub fn terminated(&self) -> &GpuBuffer {
+        &self.terminated
+    }
+    /// 1.0 where the last step hit the 200-step time limit, else 0.0 (n floats).
+    pub fn truncated(&self) -> &GpuBuffer {
+        &self.truncated
+    }
+    /// `(return, length)` per env where the last step truncated, else `(0, 0)` (2n floats).
+    pub fn episode_end(&self) -> &GpuBuffer {
+        &self.episode_end
+    }
+
+    /// Reads the last step's results back (five read-backs: for tests, not for the hot loop).
+    pub fn read_step(&self) -> Result<HostStep> {
+        let g = self.gpu;
+        let read = |b: &GpuBuffer, len: usize| g.read(View::new(b, 0, len));
+        let flag = |v: Vec<f32>| v.into_iter().map(|x| x != 0.0).collect::<Vec<bool>>();
+        let ends = read(&self.episode_end, 2 * self.n)?;
+        let truncated = flag(read(&self.truncated, self.n)?);
+        let finished = truncated
+            .iter()
+            .enumerate()
+            .filter(|&(_, &t)| t)
+            .map(|(env, _)| EpisodeEnd { env, ret: ends[2 * env] as f64, len: ends[2 * env + 1] as u32 })
+            .collect();
+        Ok(HostStep {
+            obs: read(&self.obs, OBS_DIM * self.n)?,
+            reward: read(&self.reward, self.n)?,
+            terminated: flag(read(&self.terminated, self.n)?),
+            truncated,
+            final_obs: read(&self.final_obs, OBS_DIM * self.n)?,
+            finished,
+        })
+    }
+
+    /// `(θ, θ̇)` of every env, read back.
+    pub fn state(&self) -> Result<(Vec<f32>, Vec<f32>)> {
+        let state = self.read_state()?;
+        Ok(state.iter().map(|s| (s.theta, s.theta_dot)).unzip())
+    }
+
+    /// Sets every env's `(θ, θ̇)` (the reference test replays Gymnasium's transitions this way).
+    /// Step counts, returns and reset counters are kept; the observation is left as it was
+    /// until the next step, as `PendulumVec::set_state` leaves it.
+    pub fn set_state(&mut self, theta: &[f32], theta_dot: &[f32]) -> Result<()> {
+        if theta.len() != self.n || theta_dot.len() != self.n {
+            return Err(Error::Env(format!(
+                "pendulum_gpu: set_state needs {} angles and velocities, got {} and {}",
+                self.n,
+                theta.len(),
+                theta_dot.len()
+            )));
+        }
+        let mut state = self.read_state()?;
+        for ((s, &th), &thd) in state.iter_mut().zip(theta).zip(theta_dot) {
+            s.theta = th;
+            s.theta_dot = thd;
+        }
+        self.gpu.write(View::new(&self.state, 0, self.n * STATE_WORDS), bytemuck::cast_slice(&state))
+    }
+
+    fn read_state(&self) -> Result<Vec<State>> {
+        let words = self.gpu.read(View::new(&self.state, 0, self.n * STATE_WORDS))?;
+        Ok(bytemuck::cast_slice::<f32, State>(&words).to_vec())
+    }
+}
