@@ -10,6 +10,7 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 
+use swarmrl::algo::finetune::FinetuneOptions;
 use swarmrl::backend::DeviceChoice;
 use swarmrl::env::ENV_NAMES;
 use swarmrl::train::{self, RunDir, TrainOptions, ALGO_NAMES};
@@ -22,8 +23,10 @@ use swarmrl::{Error, Result};
     about = "Massively parallel deep RL for continuous control, on any GPU or the CPU"
 )]
 struct Cli {
+    /// With no subcommand: the main job (PPO with 4096 envs, then the SAC fine-tune stage on the
+    /// shifted env, then a report in runs/<timestamp>/). SWARMRL_QUICK=1 runs it on a tiny budget.
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Subcommand)]
@@ -33,14 +36,15 @@ enum Command {
         after_help = "Example:\n  swarmrl train --algo sac --env pendulum --steps 50000 --set sac.lr=1e-3 --out runs/pendulum-sac"
     )]
     Train(TrainArgs),
-    /// Train with PPO (on-policy, many parallel envs).
+    /// Train with PPO (on-policy, thousands of parallel envs in lockstep).
     #[command(
-        after_help = "Example:\n  swarmrl ppo --env ant --steps 10000000 --device gpu --out runs/ant-ppo"
+        after_help = "Example:\n  swarmrl ppo --env pendulum --envs 4096 --steps 2000000 --out runs/pendulum-ppo"
     )]
     Ppo(RunArgs),
-    /// Continue training a finished run's policy, e.g. on a randomised env.
+    /// Fine-tune a PPO run's policy with SAC on the env's `shifted` preset ("the real robot"),
+    /// and compare it with PPO zero-shot and SAC from scratch at the same budget.
     #[command(
-        after_help = "Example:\n  swarmrl finetune --from runs/cheetah-sac --steps 100000 --out runs/cheetah-sac-ft"
+        after_help = "Example:\n  swarmrl finetune --from runs/pendulum-ppo-1 --preset shifted --steps 6000 --out runs/pendulum-ft"
     )]
     Finetune(FinetuneArgs),
     /// Continue an interrupted run from its last checkpoint.
@@ -51,9 +55,9 @@ enum Command {
         after_help = "Example:\n  swarmrl eval --run runs/pendulum-sac --episodes 10 --seed 0"
     )]
     Eval(EvalArgs),
-    /// Render episodes of a run's policy to a video file.
+    /// Render a rollout (random, or of a saved policy) to a GIF.
     #[command(
-        after_help = "Example:\n  swarmrl render --run runs/ant-ppo --episodes 1 --out ant.gif"
+        after_help = "Example:\n  swarmrl render --env pendulum --policy runs/pendulum-ppo-1/policy.safetensors --out pendulum.gif"
     )]
     Render(RenderArgs),
     /// Export a run's policy weights as safetensors (loads into a PyTorch nn.Sequential).
@@ -94,6 +98,9 @@ struct RunArgs {
     /// Override one config key, e.g. --set sac.lr=3e-4 --set sac.hidden=[64,64]; repeatable
     #[arg(long = "set", value_name = "KEY=VALUE")]
     sets: Vec<String>,
+    /// Parallel envs (run.num_envs)
+    #[arg(long, value_name = "N")]
+    envs: Option<u64>,
     /// Replace an existing run directory
     #[arg(long)]
     force: bool,
@@ -109,9 +116,12 @@ struct TrainArgs {
 
 #[derive(Args)]
 struct FinetuneArgs {
-    /// The run whose policy to start from
+    /// The PPO run whose policy to start from
     #[arg(long, value_name = "DIR")]
     from: PathBuf,
+    /// Domain-randomisation preset of the target env: none, default or shifted
+    #[arg(long, value_name = "NAME")]
+    preset: Option<String>,
     #[command(flatten)]
     run: RunArgs,
 }
@@ -143,19 +153,22 @@ struct EvalArgs {
     seed: u64,
 }
 
-// Some fields are read only once the subcommand is backed by the library.
-#[allow(dead_code)]
 #[derive(Args)]
 struct RenderArgs {
-    #[arg(long, value_name = "DIR")]
-    run: PathBuf,
-    #[arg(long, value_name = "N", default_value_t = 1)]
-    episodes: usize,
-    #[arg(long, value_name = "S", default_value_t = 0)]
-    seed: u64,
-    /// Output file [default: <run>/render.gif]
+    #[arg(long, value_name = "NAME", help = env_help())]
+    env: String,
+    /// A policy.safetensors to act with [default: random actions]
     #[arg(long, value_name = "FILE")]
-    out: Option<PathBuf>,
+    policy: Option<PathBuf>,
+    /// Env steps to draw
+    #[arg(long, value_name = "N", default_value_t = 200)]
+    steps: usize,
+    /// Domain-randomisation preset: none, default or shifted
+    #[arg(long, value_name = "NAME", default_value = "none")]
+    preset: String,
+    /// Output GIF
+    #[arg(long, value_name = "FILE", default_value = "render.gif")]
+    out: PathBuf,
 }
 
 // Some fields are read only once the subcommand is backed by the library.
@@ -204,7 +217,11 @@ fn main() -> ExitCode {
     install_panic_hook();
     // clap prints its own usage errors and exits 2, and prints --help/--version and exits 0.
     let cli = Cli::parse();
-    match run(cli.command) {
+    let result = match cli.command {
+        Some(command) => run(command),
+        None => main_job(),
+    };
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             // One line, whatever the source put in the message (wgpu errors span lines).
@@ -259,26 +276,40 @@ fn run(command: Command) -> Result<()> {
             println!("{}", serde_json::to_string_pretty(&result).expect("EvalResult serialises"));
             Ok(())
         }
-        // Not yet backed by the library: check what can be checked, then say so.
         Command::Ppo(args) => {
             let opts = train_options(Some("ppo".into()), args)?;
-            train::check_env(&opts.env)?;
-            not_available("ppo")
+            opts.validate()?;
+            swarmrl::algo::run_train(&opts)
         }
         Command::Finetune(args) => {
             RunDir::open(&args.from)?;
-            train_options(None, args.run)?;
-            not_available("finetune")
+            let r = args.run;
+            let mut sets = r.sets;
+            if let Some(n) = r.envs {
+                sets.push(format!("finetune.num_envs={n}"));
+            }
+            let seed = r.seed.unwrap_or(1);
+            let opts = FinetuneOptions {
+                out: r.out.unwrap_or_else(|| Path::new("runs").join(format!("finetune-{seed}"))),
+                from: args.from,
+                env: r.env,
+                preset: args.preset,
+                steps: r.steps,
+                seed,
+                device: parse_device(&r.device)?,
+                sets,
+                force: r.force,
+            };
+            let report = swarmrl::algo::finetune::run_finetune(&opts)?;
+            println!("{}", serde_json::to_string_pretty(&report).map_err(|e| Error::Other(e.to_string()))?);
+            Ok(())
         }
         Command::Resume(args) => {
             RunDir::open(&args.run)?;
             parse_device(&args.device)?;
             not_available("resume")
         }
-        Command::Render(args) => {
-            RunDir::open(&args.run)?;
-            not_available("render")
-        }
+        Command::Render(args) => swarmrl::algo::run::run_render(&args.env, args.policy.as_deref(), args.steps, &args.preset, &args.out),
         Command::Export(args) => {
             RunDir::open(&args.run)?;
             not_available("export")
@@ -300,7 +331,10 @@ fn run(command: Command) -> Result<()> {
 }
 
 /// Resolves flags over the config: a flag that was given wins, otherwise the config's value.
-fn train_options(algo: Option<String>, args: RunArgs) -> Result<TrainOptions> {
+fn train_options(algo: Option<String>, mut args: RunArgs) -> Result<TrainOptions> {
+    if let Some(n) = args.envs {
+        args.sets.push(format!("run.num_envs={n}"));
+    }
     let config = train::load_config(args.config.as_deref(), &args.sets)?;
     let algo = match algo {
         Some(a) => a,
@@ -310,14 +344,25 @@ fn train_options(algo: Option<String>, args: RunArgs) -> Result<TrainOptions> {
         Some(e) => e,
         None => config.string("env")?,
     };
-    let steps = match args.steps {
-        Some(s) => s,
-        None => config.u64("run.steps")?,
+    // Steps and seed fall back to the config as the env's recipe shapes it.
+    let probe = TrainOptions {
+        algo: algo.clone(),
+        env: env.clone(),
+        steps: 1,
+        seed: 0,
+        device: DeviceChoice::Cpu,
+        out: PathBuf::new(),
+        config: args.config.clone(),
+        sets: args.sets.clone(),
+        force: false,
     };
-    let seed = match args.seed {
-        Some(s) => s,
-        None => config.u64("run.seed")?,
+    let resolved = if train::check_algo(&algo).is_ok() && train::check_env(&env).is_ok() {
+        train::layered_steps_seed(&probe)?
+    } else {
+        (config.u64("run.steps")?, config.u64("run.seed")?)
     };
+    let steps = args.steps.unwrap_or(resolved.0);
+    let seed = args.seed.unwrap_or(resolved.1);
     let out = args.out.unwrap_or_else(|| default_run_dir(&env, &algo, seed));
     Ok(TrainOptions {
         algo,
@@ -338,6 +383,14 @@ fn default_run_dir(env: &str, algo: &str, seed: u64) -> PathBuf {
 
 fn parse_device(s: &str) -> Result<DeviceChoice> {
     s.parse()
+}
+
+/// `swarmrl` with no subcommand.
+fn main_job() -> Result<()> {
+    let job = swarmrl::train::main_job::MainJob::from_env();
+    let dir = job.run()?;
+    println!("report: {}", dir.join("summary.md").display());
+    Ok(())
 }
 
 fn not_available(subcommand: &str) -> Result<()> {

@@ -187,6 +187,7 @@ pub fn finetune_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir, pre: &Pretrai
 
     // SAC from scratch, with its own recipe, in a sub-directory.
     let scratch_run = RunDir::create(run.path().join("scratch"), true)?;
+    scratch_run.write_config(cfg)?;
     let mut scratch = Sac::new(be, base.clone(), pre.obs_dim, pre.act_dim, num_envs.max(episodes), seed)?;
     let scratch_lc = lc(false, None, cfg.u64("sac.learning_starts")?.min(steps));
     let sac_scratch = train_and_eval(be, &mut scratch, &scratch_run, &pre.env, num_envs, &randomization, &scratch_lc, episodes, None, &space)?;

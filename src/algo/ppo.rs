@@ -86,6 +86,14 @@ impl PpoConfig {
     }
 }
 
+/// What the periodic evaluation during training runs on.
+pub struct EvalSpec {
+    pub env: String,
+    pub episodes: usize,
+    pub seed: u64,
+    pub randomization: crate::env::Randomization,
+}
+
 /// The policy and value networks, with the normaliser they were trained with.
 pub struct Ppo<B: Backend> {
     pub cfg: PpoConfig,
@@ -119,7 +127,8 @@ struct Rollout {
 }
 
 impl<B: Backend> Ppo<B> {
-    pub fn new(be: &B, cfg: PpoConfig, obs_dim: usize, act_dim: usize, num_envs: usize, seed: u64) -> Result<Self> {
+    /// `act_rows` is the most observations one `act_deterministic` call may carry (evaluation).
+    pub fn new(be: &B, cfg: PpoConfig, obs_dim: usize, act_dim: usize, num_envs: usize, act_rows: usize, seed: u64) -> Result<Self> {
         let batch = num_envs * cfg.rollout;
         if batch % cfg.minibatches != 0 {
             return Err(Error::Config(format!(
@@ -128,7 +137,7 @@ impl<B: Backend> Ppo<B> {
             )));
         }
         let mb = batch / cfg.minibatches;
-        let rows = mb.max(num_envs);
+        let rows = mb.max(num_envs).max(act_rows);
         let mut sizes = vec![obs_dim];
         sizes.extend_from_slice(&cfg.hidden);
         // Orthogonal init, gain √2 hidden and 0.01 on the policy head, 1 on the value head
@@ -379,8 +388,18 @@ impl<B: Backend> Ppo<B> {
         ])
     }
 
-    /// Trains for `steps` env steps (all envs together).
-    pub fn train(&mut self, be: &B, env: &mut dyn VecEnv, steps: u64, seed: u64, on_log: &mut dyn FnMut(&LogLine) -> Result<()>) -> Result<()> {
+    /// Trains for `steps` env steps (all envs together). With `eval`, each log line also carries
+    /// `eval_return`, the deterministic policy's mean return on that spec's episodes, so that
+    /// time-to-threshold can be read off `metrics.jsonl`.
+    pub fn train(
+        &mut self,
+        be: &B,
+        env: &mut dyn VecEnv,
+        steps: u64,
+        seed: u64,
+        eval: Option<&EvalSpec>,
+        on_log: &mut dyn FnMut(&LogLine) -> Result<()>,
+    ) -> Result<()> {
         let n = env.num_envs();
         let mut obs = env.reset(seed).to_vec();
         let mut rng = Stream::new(seed, stream::MINIBATCH);
@@ -406,6 +425,16 @@ impl<B: Backend> Ppo<B> {
                 m.push(("episode_return", stats.iter().map(|s| s.0).sum::<f64>() / k));
                 m.push(("episode_length", stats.iter().map(|s| s.1 as f64).sum::<f64>() / k));
                 stats.clear();
+            }
+            if let Some(spec) = eval {
+                let r = super::run::evaluate(
+                    &mut |obs: &[f32], rows: usize| self.act_deterministic(be, obs, rows),
+                    &spec.env,
+                    spec.episodes,
+                    spec.seed,
+                    &spec.randomization,
+                )?;
+                m.push(("eval_return", r.mean));
             }
             on_log(&LogLine { step, wall_s: started.elapsed().as_secs_f64(), metrics: m })?;
         }

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use super::offpolicy::{self, LoopConfig};
 use super::normalizer::Normalizer;
-use super::ppo::{Ppo, PpoConfig};
+use super::ppo::{EvalSpec, Ppo, PpoConfig};
 use super::sac::{Sac, SacConfig};
 use super::td3::{Td3, Td3Config};
 use super::{scale_actions, Agent};
@@ -110,13 +110,14 @@ fn train_ppo_on<B: Backend>(
     let steps = cfg.u64("run.steps")?;
     let space = env.action_space().clone();
     let (obs_dim, act_dim) = (env.observation_space().dim(), space.dim());
-    let mut ppo = Ppo::new(be, PpoConfig::from_config(cfg)?, obs_dim, act_dim, env.num_envs().max(eval_episodes), seed)?;
+    let mut ppo = Ppo::new(be, PpoConfig::from_config(cfg)?, obs_dim, act_dim, env.num_envs(), eval_episodes, seed)?;
     let mut metrics = run.metrics()?;
     let mut progress = Progress::new(steps, &format!("ppo {env_name} ×{}", env.num_envs()));
-    ppo.train(be, env, steps, seed, &mut |line| {
+    let spec = EvalSpec { env: env_name.clone(), episodes: eval_episodes, seed: eval_seed(seed), randomization: randomization.clone() };
+    ppo.train(be, env, steps, seed, Some(&spec), &mut |line| {
         metrics.write(line.step, line.wall_s, &line.metrics)?;
         let shown: Vec<(&str, f64)> =
-            line.metrics.iter().filter(|(n, _)| matches!(*n, "episode_return" | "steps_per_s")).copied().collect();
+            line.metrics.iter().filter(|(n, _)| matches!(*n, "eval_return" | "steps_per_s")).copied().collect();
         progress.update(line.step, &shown);
         Ok(())
     })?;
@@ -263,4 +264,64 @@ pub fn policy_from_state_dict<B: Backend>(
         return Err(bad("no 0.weight tensor".into()));
     }
     Mlp::from_params(be, MlpSpec::new(&sizes, act, Activation::Identity), &params)
+}
+
+/// `swarmrl render`: a GIF of one env's rollout, random or from a saved policy.
+pub fn run_render(env_name: &str, policy: Option<&Path>, steps: usize, preset: &str, out: &Path) -> Result<()> {
+    let randomization = Randomization::preset(preset)?;
+    let mut env = env::make(env_name, 1, 0, &randomization)?;
+    let space = env.action_space().clone();
+    let obs_dim = env.observation_space().dim();
+    let be = CpuBackend::new();
+    let loaded = match policy {
+        Some(p) => {
+            let (tensors, meta) = read_safetensors(p)?;
+            let act = Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("relu"))?;
+            let net = policy_from_state_dict(&be, &tensors, act, p)?;
+            if net.spec.inp() != obs_dim || net.spec.out() != space.dim() {
+                return Err(Error::Config(format!(
+                    "{}: the policy maps {} observations to {} actions; {env_name} has {obs_dim} and {}",
+                    p.display(),
+                    net.spec.inp(),
+                    net.spec.out(),
+                    space.dim()
+                )));
+            }
+            Some((normalizer_from_state_dict(&tensors, obs_dim), net.cache(&be, 1)?, net))
+        }
+        None => None,
+    };
+    let obs_buf = be.zeros(obs_dim)?;
+    let mut rng = crate::rng::Stream::new(0, crate::rng::stream::EXPLORE);
+    let mut failure = None;
+    let mut loaded = loaded;
+    crate::env::render::render_gif(
+        env.as_mut(),
+        steps,
+        &mut |obs: &[f32]| {
+            let a: Result<Vec<f32>> = match &mut loaded {
+                Some((norm, cache, net)) => (|| {
+                    be.write(View::new(&obs_buf, 0, obs_dim), &norm.normalize(obs))?;
+                    net.forward(&be, View::new(&obs_buf, 0, obs_dim), 1, cache)?;
+                    Ok(be.read(cache.output())?.into_iter().map(f32::tanh).collect())
+                })(),
+                None => Ok((0..space.dim()).map(|_| rng.uniform(-1.0, 1.0)).collect()),
+            };
+            match a {
+                Ok(a) => scale_actions(&a, &space),
+                Err(e) => {
+                    failure.get_or_insert(e);
+                    vec![0.0; space.dim()]
+                }
+            }
+        },
+        out,
+    )?;
+    match failure {
+        Some(e) => Err(e),
+        None => {
+            eprintln!("swarmrl: wrote {}", out.display());
+            Ok(())
+        }
+    }
 }

@@ -9,6 +9,8 @@
 pub mod config;
 pub mod eval;
 pub mod export;
+pub mod main_job;
+pub mod plot;
 pub mod progress;
 pub mod rundir;
 

@@ -1,0 +1,205 @@
+//! The main job, `cargo run --release` with no arguments: massively parallel PPO on the default
+//! env, then the SAC fine-tune stage on its `shifted` preset, then a report in
+//! `runs/<timestamp>/`: learning-curve PNGs, a GIF of the final policy and `summary.md`.
+//!
+//! Pendulum is the default env because on the 2-core reference machine both stages show real
+//! learning within the 5-minute budget. `SWARMRL_QUICK=1` shrinks every budget to seconds (CI).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::plot::{line_chart, metric_series, Series};
+use super::{RunDir, TrainOptions};
+use crate::algo::finetune::{run_finetune, FinetuneOptions, FinetuneReport};
+use crate::algo::run::{normalizer_from_state_dict, policy_from_state_dict};
+use crate::backend::{view, Activation, Backend, CpuBackend, DeviceChoice};
+use crate::env::{self, Randomization};
+use crate::error::Result;
+
+pub const DEFAULT_ENV: &str = "pendulum";
+
+pub struct MainJob {
+    pub root: PathBuf,
+    pub device: DeviceChoice,
+    pub quick: bool,
+    pub seed: u64,
+}
+
+impl MainJob {
+    pub fn from_env() -> Self {
+        MainJob {
+            root: Path::new("runs").join(timestamp()),
+            device: DeviceChoice::Auto,
+            quick: std::env::var("SWARMRL_QUICK").as_deref() == Ok("1"),
+            seed: 1,
+        }
+    }
+
+    pub fn run(&self) -> Result<PathBuf> {
+        let started = Instant::now();
+        let ppo_dir = self.root.join("ppo");
+        let mut sets: Vec<String> = Vec::new();
+        if self.quick {
+            sets.extend(["run.num_envs=256", "ppo.minibatches=8", "run.log_interval=4096"].map(String::from));
+        }
+        eprintln!("swarmrl: stage 1/3, PPO on {DEFAULT_ENV} (massively parallel)");
+        let ppo = TrainOptions {
+            algo: "ppo".into(),
+            env: DEFAULT_ENV.into(),
+            steps: if self.quick { 256 * 16 * 6 } else { super::layered_steps_seed(&probe(&sets))?.0 },
+            seed: self.seed,
+            device: self.device,
+            out: ppo_dir.clone(),
+            config: None,
+            sets: sets.clone(),
+            force: false,
+        };
+        let ppo_started = Instant::now();
+        crate::algo::run_train(&ppo)?;
+        let ppo_wall = ppo_started.elapsed().as_secs_f64();
+
+        eprintln!("swarmrl: stage 2/3, SAC fine-tune on the shifted {DEFAULT_ENV}");
+        let mut ft_sets: Vec<String> = Vec::new();
+        if self.quick {
+            ft_sets.extend(
+                ["finetune.steps=400", "finetune.learning_starts=200", "finetune.critic_warmup=50", "sac.batch_size=64", "sac.learning_starts=200", "run.eval_episodes=3"]
+                    .map(String::from),
+            );
+        }
+        let ft = FinetuneOptions {
+            from: ppo_dir.clone(),
+            env: None,
+            preset: Some("shifted".into()),
+            steps: None,
+            seed: self.seed,
+            device: self.device,
+            out: self.root.join("finetune"),
+            sets: ft_sets,
+            force: false,
+        };
+        let report = run_finetune(&ft)?;
+
+        eprintln!("swarmrl: stage 3/3, report");
+        self.write_report(&ppo_dir, ppo_wall, &report, started.elapsed().as_secs_f64())?;
+        Ok(self.root.clone())
+    }
+
+    fn write_report(&self, ppo_dir: &Path, ppo_wall: f64, ft: &FinetuneReport, total_wall: f64) -> Result<()> {
+        let ppo_run = RunDir::open(ppo_dir)?;
+        let rows = ppo_run.read_metrics()?;
+        let eval_curve = metric_series(&rows, "step", "eval_return");
+        let wall_curve = metric_series(&rows, "wall_s", "eval_return");
+        line_chart(&self.root.join("ppo_return_vs_steps.png"), "PPO on pendulum: deterministic return", "env steps", "return", &[Series { label: "PPO".into(), points: eval_curve.clone() }], Some(("-200", -200.0)))?;
+        line_chart(&self.root.join("ppo_return_vs_wall.png"), "PPO on pendulum: return against wall-clock", "seconds", "return", &[Series { label: "PPO".into(), points: wall_curve.clone() }], Some(("-200", -200.0)))?;
+
+        let ft_dir = self.root.join("finetune");
+        let tuned = RunDir::open(&ft_dir)?.read_metrics()?;
+        let scratch = RunDir::open(ft_dir.join("scratch"))?.read_metrics()?;
+        line_chart(
+            &self.root.join("finetune_return.png"),
+            "Shifted pendulum: episode return during SAC",
+            "real env steps",
+            "episode return",
+            &[
+                Series { label: "SAC fine-tuned from PPO".into(), points: metric_series(&tuned, "step", "episode_return") },
+                Series { label: "SAC from scratch".into(), points: metric_series(&scratch, "step", "episode_return") },
+            ],
+            Some(("PPO zero-shot", ft.ppo_zero_shot.mean)),
+        )?;
+        self.render_gif(&ft_dir.join("policy.safetensors"), &self.root.join("final_policy.gif"))?;
+
+        let ppo_eval = ppo_run.read_eval()?;
+        let threshold = eval_curve.iter().zip(&wall_curve).find(|((_, r), _)| *r > -200.0).map(|((s, _), (w, _))| (*s, *w));
+        let sps = rows.last().and_then(|r| r.get("step")?.as_f64()).unwrap_or(0.0) / ppo_wall.max(1e-9);
+        let mut md = String::new();
+        let _ = writeln!(md, "# swarmrl main job\n");
+        let _ = writeln!(md, "{}Total wall-clock: {total_wall:.0} s. Device: `{:?}`.\n", if self.quick { "**Quick budget (SWARMRL_QUICK=1): the numbers below are a smoke test, not results.**\n\n" } else { "" }, self.device);
+        let _ = writeln!(md, "## Stage 1: PPO on `{DEFAULT_ENV}`\n");
+        let _ = writeln!(md, "| | value |\n|---|---|");
+        let _ = writeln!(md, "| deterministic eval ({} episodes) | {:.1} ± {:.1} |", ppo_eval.episodes, ppo_eval.mean, ppo_eval.std);
+        let _ = writeln!(md, "| env steps/s, end to end | {sps:.0} |");
+        match threshold {
+            Some((s, w)) => {
+                let _ = writeln!(md, "| time to return > −200 | {w:.1} s, {s:.0} env steps |");
+            }
+            None => {
+                let _ = writeln!(md, "| time to return > −200 | not reached |");
+            }
+        }
+        let _ = writeln!(md, "\n![PPO return](ppo_return_vs_steps.png)\n![PPO return, wall-clock](ppo_return_vs_wall.png)\n");
+        let _ = writeln!(md, "## Stage 2: SAC fine-tune on `{}` (preset `{}`), {} real steps each\n", ft.env, ft.preset, ft.steps);
+        let _ = writeln!(md, "| policy | deterministic eval |\n|---|---|");
+        for (name, r) in [("PPO zero-shot", &ft.ppo_zero_shot), ("SAC from scratch", &ft.sac_scratch), ("SAC fine-tuned from PPO", &ft.sac_finetuned)] {
+            let _ = writeln!(md, "| {name} | {:.1} ± {:.1} |", r.mean, r.std);
+        }
+        let _ = writeln!(md, "\n![fine-tune](finetune_return.png)\n\n![final policy](final_policy.gif)\n");
+        let _ = writeln!(md, "Run directories: `ppo/`, `finetune/` (SAC fine-tuned) and `finetune/scratch/`; each holds `config.toml`, `metrics.jsonl`, `eval.json` and `policy.safetensors`.");
+        super::write_atomic(self.root.join("summary.md"), md.as_bytes())
+    }
+
+    fn render_gif(&self, policy: &Path, out: &Path) -> Result<()> {
+        let (tensors, meta) = super::read_safetensors(policy)?;
+        let act = Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("relu"))?;
+        let be = CpuBackend::new();
+        let net = policy_from_state_dict(&be, &tensors, act, policy)?;
+        let inp = net.spec.inp();
+        let norm = normalizer_from_state_dict(&tensors, inp);
+        let mut env = env::make(DEFAULT_ENV, 1, self.seed, &Randomization::preset("shifted")?)?;
+        let space = env.action_space().clone();
+        let mut cache = net.cache(&be, 1)?;
+        let obs_buf = be.zeros(inp)?;
+        let mut failure = None;
+        env::render::render_gif(
+            env.as_mut(),
+            200,
+            &mut |obs: &[f32]| {
+                let mut step = || -> Result<Vec<f32>> {
+                    be.write(view(&obs_buf, inp), &norm.normalize(obs))?;
+                    net.forward(&be, view(&obs_buf, inp), 1, &mut cache)?;
+                    let a: Vec<f32> = be.read(cache.output())?.into_iter().map(f32::tanh).collect();
+                    Ok(crate::algo::scale_actions(&a, &space))
+                };
+                step().unwrap_or_else(|e| {
+                    failure.get_or_insert(e);
+                    vec![0.0; space.dim()]
+                })
+            },
+            out,
+        )?;
+        match failure {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+}
+
+fn probe(sets: &[String]) -> TrainOptions {
+    TrainOptions {
+        algo: "ppo".into(),
+        env: DEFAULT_ENV.into(),
+        steps: 1,
+        seed: 1,
+        device: DeviceChoice::Cpu,
+        out: PathBuf::new(),
+        config: None,
+        sets: sets.to_vec(),
+        force: false,
+    }
+}
+
+/// `YYYYmmdd-HHMMSS` in UTC, from the system clock (civil-from-days, H. Hinnant's algorithm).
+fn timestamp() -> String {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + (m <= 2) as i64;
+    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+}
