@@ -66,7 +66,7 @@ fn termination_does_not_bootstrap<B: Backend>(be: &B) {
 }
 
 fn small_sac<B: Backend>(be: &B, seed: u64) -> (Sac<B>, Replay<B>, Batch<B>) {
-    let cfg = SacConfig { lr: 1e-3, gamma: 0.99, tau: 0.05, batch_size: 33, hidden: vec![17, 9], autotune: true, init_alpha: 0.5, log_std_bounds: (-20.0, 2.0), actor_activation: swarmrl::backend::Activation::Relu, actor_warmup: 0 };
+    let cfg = SacConfig { lr: 1e-3, gamma: 0.99, tau: 0.05, batch_size: 33, hidden: vec![17, 9], autotune: true, init_alpha: 0.5, log_std_bounds: (-20.0, 2.0), actor_activation: swarmrl::backend::Activation::Relu, actor_warmup: 0, actor_hidden: None };
     let sac = Sac::new(be, cfg, 3, 2, 4, seed).unwrap();
     let mut replay = Replay::new(be, 100, 3, 2).unwrap();
     let n = 60;

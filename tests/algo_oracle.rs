@@ -105,7 +105,7 @@ fn sac_update_matches_torch<B: Backend>(be: &B) {
         init_alpha: log_alpha.exp(),
         log_std_bounds: (bounds[0], bounds[1]),
         actor_activation: swarmrl::backend::Activation::Relu,
-        actor_warmup: 0,
+        actor_warmup: 0, actor_hidden: None,
     };
     let mut sac = Sac::new(be, cfg, obs_dim, act_dim, 1, seed).unwrap();
     // Replace the agent's own initialisation with the fixture's networks and α.

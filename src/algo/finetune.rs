@@ -195,7 +195,7 @@ pub fn finetune_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir, pre: &Pretrai
 
     // SAC fine-tuned from the PPO policy.
     let mut ft_cfg = base;
-    ft_cfg.hidden = pre.hidden.clone();
+    ft_cfg.actor_hidden = Some(pre.hidden.clone());
     ft_cfg.actor_activation = pre.activation;
     ft_cfg.init_alpha = cfg.positive_f32("finetune.init_alpha")?;
     ft_cfg.actor_warmup = cfg.u64("finetune.critic_warmup")?;

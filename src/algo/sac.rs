@@ -25,8 +25,10 @@ pub struct SacConfig {
     pub tau: f32,
     /// 256: paper Table 1.
     pub batch_size: usize,
-    /// [256, 256]: paper Table 1.
+    /// [256, 256]: paper Table 1 (the critics; the actor too unless `actor_hidden` is set).
     pub hidden: Vec<usize>,
+    /// The actor's widths when they differ from the critics' (a fine-tuned pretrained policy).
+    pub actor_hidden: Option<Vec<usize>>,
     /// Learn α (eq. 18) toward entropy −dim(A); else keep `init_alpha` fixed.
     pub autotune: bool,
     /// 1.0: SB3's "auto" start (CleanRL's log α = 0 is the same).
@@ -48,6 +50,7 @@ impl SacConfig {
             tau: c.f32_in("sac.tau", 1e-9, 1.0)?,
             batch_size: c.usize_at_least("sac.batch_size", 1)?,
             hidden: c.usize_list("sac.hidden")?,
+            actor_hidden: None,
             autotune: c.bool("sac.autotune")?,
             init_alpha: c.positive_f32("sac.init_alpha")?,
             log_std_bounds: (-20.0, 2.0),
@@ -96,7 +99,7 @@ impl<B: Backend> Sac<B> {
         let b = cfg.batch_size;
         let opt = AdamConfig::new(cfg.lr);
         let mut sizes = vec![obs_dim];
-        sizes.extend_from_slice(&cfg.hidden);
+        sizes.extend_from_slice(cfg.actor_hidden.as_ref().unwrap_or(&cfg.hidden));
         sizes.push(2 * act_dim);
         let actor = Mlp::new(be, MlpSpec::new(&sizes, cfg.actor_activation, Activation::Identity), Init::TorchDefault, seed, stream::INIT)?;
         let q1 = Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x100)?;

@@ -1,0 +1,55 @@
+//! One full critic update (forward, MSE, backward, Adam) at the shapes of
+//! `shared/peers/torch_mlp.py`, on the CPU backend. `benches/torch_compare.sh` runs this beside
+//! PyTorch and prints the ratio. FLOPs are counted as the peer script counts them: 6·B·Σ in·out.
+//!
+//! `cargo bench --bench critic_update`
+
+use std::time::Instant;
+
+use swarmrl::backend::{Activation, Backend, CpuBackend, View};
+use swarmrl::nn::{Adam, AdamConfig, Init, Mlp, MlpSpec};
+use swarmrl::rng;
+
+fn bench<B: Backend>(be: &B, sizes: &[usize], batch: usize, iters: usize) -> (f64, f64) {
+    let spec = MlpSpec::new(sizes, Activation::Relu, Activation::Identity);
+    let net = Mlp::new(be, spec.clone(), Init::TorchDefault, 0, rng::stream::INIT).unwrap();
+    let mut opt = Adam::new(be, AdamConfig::new(3e-4), net.num_params()).unwrap();
+    let x = be.upload(&vec![0.3; batch * spec.inp()]).unwrap();
+    let y = be.upload(&vec![0.1; batch * spec.out()]).unwrap();
+    let loss = be.zeros(1).unwrap();
+    let mut cache = net.cache(be, batch).unwrap();
+    let mut step = || {
+        let xv = View::new(&x, 0, batch * spec.inp());
+        net.forward(be, xv, batch, &mut cache).unwrap();
+        be.mse(cache.output(), View::new(&y, 0, batch * spec.out()), 1.0, cache.output_grad(), View::new(&loss, 0, 1)).unwrap();
+        net.backward(be, xv, &mut cache, None, false).unwrap();
+        opt.step(be, net.params_view(), net.grads_view()).unwrap();
+    };
+    for _ in 0..5 {
+        step();
+    }
+    be.read(View::new(&loss, 0, 1)).unwrap();
+    let t = Instant::now();
+    for _ in 0..iters {
+        step();
+    }
+    be.read(View::new(&loss, 0, 1)).unwrap();
+    let dt = t.elapsed().as_secs_f64() / iters as f64;
+    let flops: f64 = sizes.windows(2).map(|w| 6.0 * batch as f64 * w[0] as f64 * w[1] as f64).sum();
+    (dt * 1e3, flops / dt / 1e9)
+}
+
+fn main() {
+    let be = CpuBackend::new();
+    println!("# swarmrl critic update on {}", be.describe());
+    for (sizes, batch, iters) in [
+        (vec![4, 256, 256, 1], 256, 300),
+        (vec![23, 256, 256, 1], 256, 300),
+        (vec![17, 400, 300, 6], 256, 300),
+        (vec![64, 1024, 1024, 1024, 1], 4096, 10),
+    ] {
+        let (ms, gf) = bench(&be, &sizes, batch, iters);
+        let name: Vec<String> = sizes.iter().map(|s| s.to_string()).collect();
+        println!("swarmrl mlp {} batch={batch}: {:.0} us/step, {gf:.1} GFLOP/s", name.join("-"), ms * 1e3);
+    }
+}

@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Stable-Baselines3 beside swarmrl on Pendulum, one after the other on the same machine:
+# SAC (RL Zoo recipe, 20k steps) and PPO (1024 envs x 16 steps, [64, 64], 10 epochs, 1M steps).
+# Prints wall-clock, env steps/s, deterministic evaluation and the throughput ratio.
+#   bash benches/sb3_compare.sh [sac|ppo|all]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+what=${1:-all}
+PY=${PEER_VENV:-/tmp/peer-venv}/bin/python
+[ -x "$PY" ] || PY="$(bash ../shared/peers/setup.sh)/bin/python"
+cargo build --release --quiet
+BIN=target/release/swarmrl
+out=$(mktemp -d)
+timed() { local t0=$(date +%s.%N); "$@" >"$out/last.json" 2>"$out/last.err"; echo "$(date +%s.%N) - $t0" | bc; }
+if [ "$what" = sac ] || [ "$what" = all ]; then
+  t=$(timed $BIN train --algo sac --env pendulum --steps 20000 --seed 0 --device cpu --out "$out/sac" --force)
+  echo "swarmrl sac pendulum 20000 steps: wall=${t}s sps=$(echo "20000 / $t" | bc) eval=$(cat "$out/sac/eval.json" | python3 -c 'import json,sys; d=json.load(sys.stdin); print(f"{d[\"mean\"]:.1f}+-{d[\"std\"]:.1f}")')"
+  "$PY" ../shared/peers/sb3_sac.py sac 20000 0 2 | tail -1
+fi
+if [ "$what" = ppo ] || [ "$what" = all ]; then
+  t=$(timed $BIN ppo --env pendulum --envs 1024 --steps 1000000 --seed 0 --device cpu --set run.log_interval=16384 --set run.eval_episodes=20 --out "$out/ppo" --force)
+  echo "swarmrl ppo pendulum 1024 envs x 16, 1M steps: wall=${t}s sps=$(echo "1000000 / $t" | bc) eval=$(cat "$out/ppo/eval.json" | python3 -c 'import json,sys; d=json.load(sys.stdin); print(f"{d[\"mean\"]:.1f}+-{d[\"std\"]:.1f}")')"
+  "$PY" ../shared/peers/sb3_ppo.py 1024 16 1000000 | tail -1
+fi
