@@ -47,6 +47,8 @@ fn main() {
         (vec![23, 256, 256, 1], 256, 300),
         (vec![17, 400, 300, 6], 256, 300),
         (vec![64, 1024, 1024, 1024, 1], 4096, 10),
+        // PPO's [64, 64] networks on a 2048-sample minibatch.
+        (vec![3, 64, 64, 2], 2048, 300),
     ] {
         let (ms, gf) = bench(&be, &sizes, batch, iters);
         let name: Vec<String> = sizes.iter().map(|s| s.to_string()).collect();

@@ -61,7 +61,7 @@ fn unknown_flag_is_a_usage_error() {
 fn unknown_algo_lists_the_known_ones() {
     let tmp = Scratch::new("algo");
     let line = fails(&swarmrl(&["train", "--algo", "ppo2", "--env", "pendulum"], &tmp), 2, true);
-    assert_eq!(line, "error: unknown algo 'ppo2'; known algos: ddpg, td3, sac");
+    assert_eq!(line, "error: unknown algo 'ppo2'; known algos: ddpg, td3, sac, ppo");
 }
 
 #[test]

@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use super::normalizer::Normalizer;
 use super::offpolicy::LogLine;
-use crate::backend::{view, Activation, Backend, TanhGaussian, View};
+use crate::backend::{join, view, Activation, Backend, TanhGaussian, View};
 use crate::env::VecEnv;
 use crate::error::{Error, Result};
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
@@ -290,75 +290,91 @@ impl<B: Backend> Ppo<B> {
                     let s = (advs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / mb as f64).sqrt();
                     advs.iter_mut().for_each(|x| *x = (*x - m) / (s + 1e-8));
                 }
-                // Policy: L = −E[min(ρÂ, clip(ρ, 1−ε, 1+ε)Â)] − c_ent·H (paper eq. 7, 9).
-                let out = self.heads(be, &obs, mb)?;
-                let mut grad = vec![0.0f32; mb * 2 * a];
-                let (mut pl, mut kl, mut clipped) = (0.0, 0.0, 0.0);
-                for (j, &i) in chunk.iter().enumerate() {
-                    let mut logp = 0.0;
-                    let mut kl_j = 0.0;
-                    for d in 0..a {
-                        let mu = out[j * 2 * a + d] as f64;
-                        let ls = (out[j * 2 * a + a + d] as f64).clamp(-20.0, 2.0);
-                        let u = r.u[i * a + d] as f64;
-                        let z = (u - mu) / ls.exp();
-                        logp += -0.5 * z * z - ls - HALF_LOG_2PI;
-                        let (mu0, ls0) = (r.mu[i * a + d] as f64, r.log_std[i * a + d] as f64);
-                        // KL(π_old ‖ π_new) of the Gaussians, as RSL-RL's schedule measures it.
-                        kl_j += ls - ls0 + ((2.0 * ls0).exp() + (mu0 - mu).powi(2)) / (2.0 * (2.0 * ls).exp()) - 0.5;
-                    }
-                    let ratio = (logp - r.logp[i]).exp();
-                    let adv_j = advs[j];
-                    let unclipped = ratio * adv_j;
-                    let clipped_v = ratio.clamp(1.0 - c.clip, 1.0 + c.clip) * adv_j;
-                    pl -= unclipped.min(clipped_v);
-                    // The gradient flows only where the unclipped term is the minimum.
-                    let g_logp = if unclipped <= clipped_v { -adv_j * ratio / mb as f64 } else { 0.0 };
-                    clipped += (unclipped > clipped_v) as u32 as f64;
-                    kl += kl_j;
-                    for d in 0..a {
-                        let mu = out[j * 2 * a + d] as f64;
-                        let raw_ls = out[j * 2 * a + a + d] as f64;
-                        let ls = raw_ls.clamp(-20.0, 2.0);
-                        let z = (r.u[i * a + d] as f64 - mu) / ls.exp();
-                        // ∂log N(u; μ, σ)/∂μ = z/σ, ∂/∂log σ = z² − 1; the entropy Σ log σ + const.
-                        grad[j * 2 * a + d] = (g_logp * z / ls.exp()) as f32;
-                        let g_ls = if (-20.0..=2.0).contains(&raw_ls) { g_logp * (z * z - 1.0) - c.ent_coef / mb as f64 } else { 0.0 };
-                        grad[j * 2 * a + a + d] = g_ls as f32;
-                    }
-                }
-                be.write(self.actor_cache.output_grad(), &grad)?;
-                self.actor.backward(be, view(&self.obs_buf, mb * od), &mut self.actor_cache, None, false)?;
-                if !c.state_dependent_std {
-                    let last = *self.actor.layers.last().expect("an MLP has a layer");
-                    be.fill(View::new(&self.actor.grads, last.w_off + a * last.inp, a * last.inp), 0.0)?;
-                }
-                self.actor_opt.step(be, self.actor.params_view(), self.actor.grads_view())?;
-
-                // Value: c_v · ½(V − R)², optionally clipped around V_old (PPO2).
-                let v = self.values(be, &obs, mb)?;
-                let mut vgrad = vec![0.0f32; mb];
-                let mut vl = 0.0;
-                for (j, &i) in chunk.iter().enumerate() {
-                    let target = ret[i];
-                    let d = v[j] - target;
-                    let mut g = d;
-                    let mut loss = 0.5 * d * d;
-                    if c.clip_value {
-                        let v_clip = r.value[i] + (v[j] - r.value[i]).clamp(-c.clip, c.clip);
-                        let dc = v_clip - target;
-                        if 0.5 * dc * dc > loss {
-                            loss = 0.5 * dc * dc;
-                            let inside = (v[j] - r.value[i]).abs() < c.clip;
-                            g = if inside { dc } else { 0.0 };
+                be.write(view(&self.obs_buf, mb * od), &obs)?;
+                let obs_v = view(&self.obs_buf, mb * od);
+                let (actor, actor_cache, actor_opt) = (&mut self.actor, &mut self.actor_cache, &mut self.actor_opt);
+                let (critic, critic_cache, critic_opt) = (&mut self.critic, &mut self.critic_cache, &mut self.critic_opt);
+                let advs = &advs;
+                // The policy and value updates touch disjoint networks: one core each on the CPU.
+                let policy = || -> Result<(f64, f64, f64)> {
+                    // L = −E[min(ρÂ, clip(ρ, 1−ε, 1+ε)Â)] − c_ent·H (paper eq. 7, 9).
+                    actor.forward(be, obs_v, mb, actor_cache)?;
+                    let out = be.read(actor_cache.output())?;
+                    let mut grad = vec![0.0f32; mb * 2 * a];
+                    let (mut pl, mut kl, mut clipped) = (0.0, 0.0, 0.0);
+                    for (j, &i) in chunk.iter().enumerate() {
+                        let mut logp = 0.0;
+                        let mut kl_j = 0.0;
+                        for d in 0..a {
+                            let mu = out[j * 2 * a + d] as f64;
+                            let ls = (out[j * 2 * a + a + d] as f64).clamp(-20.0, 2.0);
+                            let u = r.u[i * a + d] as f64;
+                            let z = (u - mu) / ls.exp();
+                            logp += -0.5 * z * z - ls - HALF_LOG_2PI;
+                            let (mu0, ls0) = (r.mu[i * a + d] as f64, r.log_std[i * a + d] as f64);
+                            // KL(π_old ‖ π_new) of the Gaussians, as RSL-RL's schedule measures it.
+                            kl_j += ls - ls0 + ((2.0 * ls0).exp() + (mu0 - mu).powi(2)) / (2.0 * (2.0 * ls).exp()) - 0.5;
+                        }
+                        let ratio = (logp - r.logp[i]).exp();
+                        let adv_j = advs[j];
+                        let unclipped = ratio * adv_j;
+                        let clipped_v = ratio.clamp(1.0 - c.clip, 1.0 + c.clip) * adv_j;
+                        pl -= unclipped.min(clipped_v);
+                        // The gradient flows only where the unclipped term is the minimum.
+                        let g_logp = if unclipped <= clipped_v { -adv_j * ratio / mb as f64 } else { 0.0 };
+                        clipped += (unclipped > clipped_v) as u32 as f64;
+                        kl += kl_j;
+                        for d in 0..a {
+                            let mu = out[j * 2 * a + d] as f64;
+                            let raw_ls = out[j * 2 * a + a + d] as f64;
+                            let ls = raw_ls.clamp(-20.0, 2.0);
+                            let z = (r.u[i * a + d] as f64 - mu) / ls.exp();
+                            // ∂log N(u; μ, σ)/∂μ = z/σ, ∂/∂log σ = z² − 1; the entropy Σ log σ + const.
+                            grad[j * 2 * a + d] = (g_logp * z / ls.exp()) as f32;
+                            let g_ls = if (-20.0..=2.0).contains(&raw_ls) { g_logp * (z * z - 1.0) - c.ent_coef / mb as f64 } else { 0.0 };
+                            grad[j * 2 * a + a + d] = g_ls as f32;
                         }
                     }
-                    vl += loss;
-                    vgrad[j] = (c.vf_coef * g / mb as f64) as f32;
-                }
-                be.write(self.critic_cache.output_grad(), &vgrad)?;
-                self.critic.backward(be, view(&self.obs_buf, mb * od), &mut self.critic_cache, None, false)?;
-                self.critic_opt.step(be, self.critic.params_view(), self.critic.grads_view())?;
+                    be.write(actor_cache.output_grad(), &grad)?;
+                    actor.backward(be, obs_v, actor_cache, None, false)?;
+                    if !c.state_dependent_std {
+                        let last = *actor.layers.last().expect("an MLP has a layer");
+                        be.fill(View::new(&actor.grads, last.w_off + a * last.inp, a * last.inp), 0.0)?;
+                    }
+                    actor_opt.step(be, actor.params_view(), actor.grads_view())?;
+                    Ok((pl, kl, clipped))
+                };
+                let value = || -> Result<f64> {
+                    // c_v · ½(V − R)², optionally clipped around V_old (PPO2).
+                    critic.forward(be, obs_v, mb, critic_cache)?;
+                    let v: Vec<f64> = be.read(critic_cache.output())?.into_iter().map(|x| x as f64).collect();
+                    let mut vgrad = vec![0.0f32; mb];
+                    let mut vl = 0.0;
+                    for (j, &i) in chunk.iter().enumerate() {
+                        let target = ret[i];
+                        let d = v[j] - target;
+                        let mut g = d;
+                        let mut loss = 0.5 * d * d;
+                        if c.clip_value {
+                            let v_clip = r.value[i] + (v[j] - r.value[i]).clamp(-c.clip, c.clip);
+                            let dc = v_clip - target;
+                            if 0.5 * dc * dc > loss {
+                                loss = 0.5 * dc * dc;
+                                let inside = (v[j] - r.value[i]).abs() < c.clip;
+                                g = if inside { dc } else { 0.0 };
+                            }
+                        }
+                        vl += loss;
+                        vgrad[j] = (c.vf_coef * g / mb as f64) as f32;
+                    }
+                    be.write(critic_cache.output_grad(), &vgrad)?;
+                    critic.backward(be, obs_v, critic_cache, None, false)?;
+                    critic_opt.step(be, critic.params_view(), critic.grads_view())?;
+                    Ok(vl)
+                };
+                let (p_res, v_res) = join(be, policy, value);
+                let (pl, kl, clipped) = p_res?;
+                let vl = v_res?;
 
                 let kl_mean = kl / mb as f64;
                 if let Some(target) = c.target_kl {

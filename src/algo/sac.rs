@@ -9,7 +9,7 @@
 use super::nets::Critic;
 use super::replay::Batch;
 use super::{action_rows, Agent, Diagnostics};
-use crate::backend::{view, Activation, Backend, Bellman, TanhGaussian, View};
+use crate::backend::{join, view, Activation, Backend, Bellman, TanhGaussian, View};
 use crate::error::Result;
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::stream;
@@ -178,10 +178,13 @@ impl<B: Backend> Agent<B> for Sac<B> {
         self.actor.forward(be, next_obs, b, &mut self.actor_cache)?;
         let d = self.gaussian(b, stream::POLICY_NOISE);
         be.tanh_gaussian_sample(d, self.actor_cache.output(), view(&self.a_next, b * a), view(&self.logp_next, b), view(&self.xi_next, b * a))?;
-        for (q, q_next) in [(&mut self.q1, &self.q1_next), (&mut self.q2, &self.q2_next)] {
-            q.set_input(be, next_obs, view(&self.a_next, b * a), b)?;
-            q.forward_target(be, b, view(q_next, b))?;
-        }
+        let a_next = view(&self.a_next, b * a);
+        let target_q = |q: &mut Critic<B>, out: &B::Buffer| -> Result<()> {
+            q.set_input(be, next_obs, a_next, b)?;
+            q.forward_target(be, b, view(out, b))
+        };
+        let (r1, r2) = join(be, || target_q(&mut self.q1, &self.q1_next), || target_q(&mut self.q2, &self.q2_next));
+        r1.and(r2)?;
         let bellman = Bellman { gamma: self.cfg.gamma, twin: true, entropy: true };
         be.bellman_target(
             bellman,
@@ -196,13 +199,16 @@ impl<B: Backend> Agent<B> for Sac<B> {
 
         // Critic regression J_Q(θ_i) = E[½(Q_i(s, a) − y)²] (eq. 5); MSE's factor 2 matches
         // CleanRL and SB3, which sum the two critics' mean squared errors.
-        for (i, q) in [&mut self.q1, &mut self.q2].into_iter().enumerate() {
-            q.set_input(be, obs, view(&batch.act, b * a), b)?;
+        let (y, losses, act) = (view(&self.y, b), &self.losses, view(&batch.act, b * a));
+        let regress = |q: &mut Critic<B>, i: usize| -> Result<()> {
+            q.set_input(be, obs, act, b)?;
             q.forward(be, b)?;
-            be.mse(q.cache.output(), view(&self.y, b), 1.0, q.cache.output_grad(), View::new(&self.losses, i, 1))?;
+            be.mse(q.cache.output(), y, 1.0, q.cache.output_grad(), View::new(losses, i, 1))?;
             q.backward(be, b, false)?;
-            q.step(be)?;
-        }
+            q.step(be)
+        };
+        let (r1, r2) = join(be, || regress(&mut self.q1, 0), || regress(&mut self.q2, 1));
+        r1.and(r2)?;
         be.scalar_stats(View::new(&self.q1.opt.grad_sumsq, 0, 1), view(&self.grad_stats, 3))?;
         self.updates += 1;
         if self.updates <= self.cfg.actor_warmup {
@@ -215,15 +221,18 @@ impl<B: Backend> Agent<B> for Sac<B> {
         self.actor.forward(be, obs, b, &mut self.actor_cache)?;
         let d = self.gaussian(b, stream::POLICY_NOISE);
         be.tanh_gaussian_sample(d, self.actor_cache.output(), view(&self.a_pi, b * a), view(&self.logp_pi, b), view(&self.xi_pi, b * a))?;
-        for (k, q) in [&mut self.q1, &mut self.q2].into_iter().enumerate() {
-            q.set_input(be, obs, view(&self.a_pi, b * a), b)?;
+        let (a_pi, q_pi) = (view(&self.a_pi, b * a), &self.q_pi);
+        let evaluate = |q: &mut Critic<B>, k: usize| -> Result<()> {
+            q.set_input(be, obs, a_pi, b)?;
             q.forward(be, b)?;
-            be.copy(q.cache.output(), View::new(&self.q_pi, k * b, b))?;
-        }
+            be.copy(q.cache.output(), View::new(q_pi, k * b, b))
+        };
+        let (r1, r2) = join(be, || evaluate(&mut self.q1, 0), || evaluate(&mut self.q2, 1));
+        r1.and(r2)?;
         // ∂J/∂Q_i = −1/B where Q_i is the smaller one; ∂J/∂log π = α/B.
         be.min_q_grad(-1.0 / b as f32, self.q1.cache.output(), Some(self.q2.cache.output()), self.q1.cache.output_grad(), Some(self.q2.cache.output_grad()))?;
-        self.q1.backward(be, b, true)?;
-        self.q2.backward(be, b, true)?;
+        let (r1, r2) = join(be, || self.q1.backward(be, b, true), || self.q2.backward(be, b, true));
+        r1.and(r2)?;
         self.q1.action_grad(be, b, view(&self.d_a, b * a), false)?;
         self.q2.action_grad(be, b, view(&self.d_a, b * a), true)?;
         be.fill_exp(1.0 / b as f32, view(&self.log_alpha, 1), view(&self.d_logp, b))?;

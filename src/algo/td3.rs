@@ -6,7 +6,7 @@
 use super::nets::Critic;
 use super::replay::Batch;
 use super::{Agent, Diagnostics};
-use crate::backend::{view, Activation, Backend, Bellman, RngKey, View};
+use crate::backend::{join, view, Activation, Backend, Bellman, RngKey, View};
 use crate::error::Result;
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::stream;
@@ -167,14 +167,20 @@ impl<B: Backend> Agent<B> for Td3<B> {
         )?;
 
         // θ_i ← argmin N⁻¹ Σ (y − Q_θi(s, a))².
-        let critics: &mut [&mut Critic<B>] = if c.twin { &mut [&mut self.q1, &mut self.q2] } else { &mut [&mut self.q1] };
-        for (i, q) in critics.iter_mut().enumerate() {
-            q.set_input(be, obs, view(&batch.act, b * a), b)?;
+        let (y, losses, q_batch, act) = (view(&self.y, b), &self.losses, &self.q_batch, view(&batch.act, b * a));
+        let regress = |q: &mut Critic<B>, i: usize| -> Result<()> {
+            q.set_input(be, obs, act, b)?;
             q.forward(be, b)?;
-            be.mse(q.cache.output(), view(&self.y, b), 1.0, q.cache.output_grad(), View::new(&self.losses, i, 1))?;
-            be.copy(q.cache.output(), View::new(&self.q_batch, i * b, b))?;
+            be.mse(q.cache.output(), y, 1.0, q.cache.output_grad(), View::new(losses, i, 1))?;
+            be.copy(q.cache.output(), View::new(q_batch, i * b, b))?;
             q.backward(be, b, false)?;
-            q.step(be)?;
+            q.step(be)
+        };
+        if c.twin {
+            let (r1, r2) = join(be, || regress(&mut self.q1, 0), || regress(&mut self.q2, 1));
+            r1.and(r2)?;
+        } else {
+            regress(&mut self.q1, 0)?;
         }
         be.scalar_stats(View::new(&self.q1.opt.grad_sumsq, 0, 1), view(&self.grad_stats, 3))?;
         self.updates += 1;

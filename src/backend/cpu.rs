@@ -18,8 +18,9 @@ use super::{
 use crate::error::{Error, Result};
 use crate::rng;
 
-/// Below this many elements, elementwise loops stay on one thread (rayon's fork costs ~µs).
-const PAR_MIN: usize = 1 << 15;
+/// Below this many elements, elementwise loops stay on one thread: a 2048×64 activation is
+/// cheaper to sweep on one core than to split.
+const PAR_MIN: usize = 1 << 17;
 
 /// A host buffer with GPU-like aliasing rules: ops get raw access, and each op checks that its
 /// output views do not overlap its other views before touching memory.
@@ -55,13 +56,7 @@ impl Default for CpuBackend {
 
 impl CpuBackend {
     pub fn new() -> Self {
-        let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-        // matrixmultiply reads MATMUL_NUM_THREADS once and otherwise counts *physical* cores,
-        // which a VM may report as 1; ask for what the machine actually offers.
-        if std::env::var_os("MATMUL_NUM_THREADS").is_none() {
-            std::env::set_var("MATMUL_NUM_THREADS", threads.min(4).to_string());
-        }
-        CpuBackend { threads }
+        CpuBackend { threads: rayon::current_num_threads() }
     }
 }
 
@@ -102,8 +97,26 @@ fn disjoint(op: &'static str, outputs: &[&Raw], inputs: &[&Raw]) -> Result<()> {
     Ok(())
 }
 
-/// `c = alpha · A·B + beta · c`, with `A: [m, k]` and `B: [k, n]` given by element strides and
-/// `c` row-major with row stride `n`.
+/// Below this many multiply-adds a product runs on one thread: at 256³ one thread ran 113
+/// GFLOP/s and two 98 on the 2-core reference machine (each half repacks all of B). Small
+/// networks use the cores through independent work instead (`backend::join`).
+const PAR_GEMM_MACS: usize = 1 << 25;
+
+#[derive(Clone, Copy)]
+struct Ptrs {
+    a: *const f32,
+    b: *const f32,
+    c: *mut f32,
+}
+// SAFETY: each thread writes a disjoint block of C and only reads A and B.
+unsafe impl Send for Ptrs {}
+unsafe impl Sync for Ptrs {}
+
+/// `c = A·B + beta · c`, with `A: [m, k]` and `B: [k, n]` given by element strides and `c`
+/// row-major with row stride `n`. Large products split over rayon's threads by blocks of rows
+/// of C (or of columns, when C has few rows), each block one single-threaded sgemm: all
+/// threading goes through one pool, since matrixmultiply's own pool and rayon's, spinning
+/// against each other on two cores, spent 40% of a PPO update in the scheduler.
 #[allow(clippy::too_many_arguments)]
 unsafe fn sgemm(
     m: usize,
@@ -118,10 +131,33 @@ unsafe fn sgemm(
     beta: f32,
     c: *mut f32,
 ) {
-    matrixmultiply::sgemm(
-        m, k, n, 1.0, a, rsa as isize, csa as isize, b, rsb as isize, csb as isize, beta, c,
-        n as isize, 1,
-    );
+    let threads = rayon::current_num_threads();
+    let p = Ptrs { a, b, c };
+    if threads < 2 || m * k * n < PAR_GEMM_MACS {
+        matrixmultiply::sgemm(m, k, n, 1.0, a, rsa as isize, csa as isize, b, rsb as isize, csb as isize, beta, c, n as isize, 1);
+        return;
+    }
+    if m >= 16 * threads {
+        let rows = m.div_ceil(threads);
+        (0..threads).into_par_iter().for_each(|t| {
+            let r0 = t * rows;
+            if r0 < m {
+                let r = rows.min(m - r0);
+                let q = p;
+                matrixmultiply::sgemm(r, k, n, 1.0, q.a.add(r0 * rsa), rsa as isize, csa as isize, q.b, rsb as isize, csb as isize, beta, q.c.add(r0 * n), n as isize, 1);
+            }
+        });
+    } else {
+        let cols = n.div_ceil(threads);
+        (0..threads).into_par_iter().for_each(|t| {
+            let c0 = t * cols;
+            if c0 < n {
+                let w = cols.min(n - c0);
+                let q = p;
+                matrixmultiply::sgemm(m, k, w, 1.0, q.a, rsa as isize, csa as isize, q.b.add(c0 * csb), rsb as isize, csb as isize, beta, q.c.add(c0), n as isize, 1);
+            }
+        });
+    }
 }
 
 fn par_rows(data: &mut [f32], row: usize, f: impl Fn(usize, &mut [f32]) + Sync + Send) {
@@ -147,7 +183,7 @@ impl Backend for CpuBackend {
     }
 
     fn describe(&self) -> String {
-        format!("cpu ({} threads, matrixmultiply sgemm)", self.threads)
+        format!("cpu ({} threads, matrixmultiply sgemm on rayon)", self.threads)
     }
 
     fn zeros(&self, len: usize) -> Result<CpuBuffer> {
@@ -206,19 +242,18 @@ impl Backend for CpuBackend {
         let yr = Raw::of(OP, "output y", y, l.batch * l.out)?;
         disjoint(OP, &[&yr], &[&xr, &wr, &br])?;
         let (ys, bs) = unsafe { (yr.slice_mut(), br.slice()) };
-        // Seed y with the bias, then accumulate x·Wᵀ onto it (beta = 1): one pass over y saved.
-        par_rows(ys, l.out, |_, row| row.copy_from_slice(bs));
         if l.inp > 0 {
             // Wᵀ as a [inp, out] operand: element (i, o) sits at o·inp + i.
             unsafe {
                 sgemm(l.batch, l.inp, l.out, xr.ptr.add(xr.off), l.inp, 1, wr.ptr.add(wr.off), 1,
-                    l.inp, 1.0, yr.ptr.add(yr.off));
+                    l.inp, 0.0, yr.ptr.add(yr.off));
             }
+        } else {
+            ys.fill(0.0);
         }
+        // Bias and activation in one pass over y, while it is still in cache.
         let act = l.act;
-        if act != super::Activation::Identity {
-            par_rows(ys, l.out, |_, row| activate(act, row));
-        }
+        par_rows(ys, l.out, |_, row| activate_bias(act, row, bs));
         Ok(())
     }
 
@@ -628,9 +663,25 @@ impl Backend for CpuBackend {
     }
 }
 
+/// `row ← act(row + bias)`.
+fn activate_bias(act: super::Activation, row: &mut [f32], bias: &[f32]) {
+    use super::Activation::*;
+    let it = row.iter_mut().zip(bias);
+    match act {
+        Identity => it.for_each(|(v, b)| *v += b),
+        Relu => it.for_each(|(v, b)| *v = (*v + b).max(0.0)),
+        Tanh => it.for_each(|(v, b)| *v = fast_tanh(*v + b)),
+        Elu => it.for_each(|(v, b)| {
+            let z = *v + b;
+            *v = if z > 0.0 { z } else { fast_exp(z) - 1.0 }
+        }),
+    }
+}
+
 /// Applies `act` in place. The match sits outside the loop and the transcendental functions are
 /// the polynomial ones below, so each arm vectorises: libm's `tanhf` took over 60% of a PPO
 /// update's time.
+#[allow(dead_code)]
 fn activate(act: super::Activation, row: &mut [f32]) {
     use super::Activation::*;
     match act {

@@ -392,6 +392,22 @@ pub trait Backend: Send + Sync {
     ) -> Result<()>;
 }
 
+/// Runs two independent pieces of work, on two cores when the backend is the CPU (the twin
+/// critics, PPO's actor and critic), one after the other on the GPU, where they share one queue.
+/// Each piece's result is the same either way, so runs stay reproducible.
+pub fn join<B: Backend, RA: Send, RB: Send>(
+    be: &B,
+    a: impl FnOnce() -> RA + Send,
+    b: impl FnOnce() -> RB + Send,
+) -> (RA, RB) {
+    if be.kind() == BackendKind::Cpu {
+        rayon::join(a, b)
+    } else {
+        let ra = a();
+        (ra, b())
+    }
+}
+
 /// Checks that a view lies inside its buffer and has the length an op expects.
 pub(crate) fn check_view(
     op: &'static str,

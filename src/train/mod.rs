@@ -183,8 +183,12 @@ mod tests {
     fn defaults_have_a_section_per_algo_with_the_common_keys() {
         let config = Config::from_toml_str(DEFAULTS).unwrap();
         for algo in ALGO_NAMES {
-            for key in ["lr", "gamma", "tau", "batch_size", "buffer_size", "learning_starts", "utd"]
-            {
+            let keys: &[&str] = if *algo == "ppo" {
+                &["lr", "gamma", "gae_lambda", "clip", "epochs", "minibatches", "rollout"]
+            } else {
+                &["lr", "gamma", "tau", "batch_size", "buffer_size", "learning_starts", "utd"]
+            };
+            for key in keys {
                 config.get(&format!("{algo}.{key}")).unwrap();
             }
             assert!(!config.usize_list(&format!("{algo}.hidden")).unwrap().is_empty());
@@ -217,7 +221,7 @@ mod tests {
         opts.algo = "ppo2".into();
         assert_eq!(
             opts.validate().unwrap_err().to_string(),
-            "unknown algo 'ppo2'; known algos: ddpg, td3, sac"
+            "unknown algo 'ppo2'; known algos: ddpg, td3, sac, ppo"
         );
         opts.algo = "sac".into();
         opts.env = "cartpole".into();
