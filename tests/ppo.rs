@@ -1,0 +1,134 @@
+//! PPO: GAE against a hand computation, a deterministic learning smoke test, CPU–GPU agreement,
+//! and the main job end to end on its quick budget.
+
+mod common;
+
+use swarmrl::algo::ppo::{EvalSpec, Ppo, PpoConfig};
+use swarmrl::algo::run::{eval_seed, evaluate};
+use swarmrl::backend::Backend;
+use swarmrl::env::{self, Randomization};
+use swarmrl::rng::{stream, Stream};
+
+fn config(hidden: Vec<usize>, minibatches: usize) -> PpoConfig {
+    PpoConfig {
+        rollout: 16,
+        epochs: 10,
+        minibatches,
+        gamma: 0.9,
+        gae_lambda: 0.95,
+        clip: 0.2,
+        clip_value: false,
+        vf_coef: 0.5,
+        ent_coef: 0.0,
+        lr: 1e-3,
+        max_grad_norm: 0.5,
+        target_kl: None,
+        hidden,
+        state_dependent_std: false,
+        init_log_std: 0.0,
+        normalize_obs: true,
+        normalize_advantages: true,
+    }
+}
+
+/// Two envs, three steps: env 0 ends at step 1 (its reward already carries any γV(s_final)
+/// of a truncation), env 1 runs on and bootstraps from the last value.
+#[test]
+fn gae_matches_hand_computation() {
+    let (g, l) = (0.9f64, 0.8f64);
+    let reward = [1.0, 2.0, 0.5, -1.0, 0.25, 3.0];
+    let value = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
+    let done = [false, false, true, false, false, false];
+    let last = [0.7, 0.8];
+    let (adv, ret) = Ppo::<swarmrl::backend::CpuBackend>::gae(&reward, &value, &done, &last, 2, g, l);
+    // env 0: t=2 uses V=0.7; t=1 is terminal (δ = r − V); t=0 bootstraps from V(t=1) = 0.3.
+    let d02 = 0.25 + g * 0.7 - 0.5;
+    let d01 = 0.5 - 0.3;
+    let d00 = 1.0 + g * 0.3 - 0.1;
+    let a01 = d01;
+    let a00 = d00 + g * l * a01;
+    // env 1 never ends.
+    let d12 = 3.0 + g * 0.8 - 0.6;
+    let d11 = -1.0 + g * 0.6 - 0.4;
+    let d10 = 2.0 + g * 0.4 - 0.2;
+    let a12 = d12;
+    let a11 = d11 + g * l * a12;
+    let a10 = d10 + g * l * a11;
+    let want = [a00, a10, a01, a11, d02, a12];
+    for i in 0..6 {
+        assert!((adv[i] - want[i]).abs() < 1e-12, "adv[{i}] = {}, want {}", adv[i], want[i]);
+        assert!((ret[i] - (want[i] + value[i])).abs() < 1e-12);
+    }
+}
+
+fn random_return(episodes: usize, seed: u64) -> f64 {
+    let mut s = Stream::new(seed, stream::TEST);
+    evaluate(&mut |_o, n| Ok((0..n).map(|_| s.uniform(-1.0, 1.0)).collect()), "pendulum", episodes, eval_seed(seed), &Randomization::none()).unwrap().mean
+}
+
+fn train<B: Backend>(be: &B, envs: usize, steps: u64, hidden: Vec<usize>, minibatches: usize) -> Vec<f64> {
+    let mut e = env::make("pendulum", envs, 4, &Randomization::none()).unwrap();
+    let mut ppo = Ppo::new(be, config(hidden, minibatches), 3, 1, envs, 10, 4).unwrap();
+    let spec = EvalSpec { env: "pendulum".into(), episodes: 10, seed: eval_seed(4), randomization: Randomization::none() };
+    let mut curve = Vec::new();
+    ppo.train(be, e.as_mut(), steps, 4, Some(&spec), &mut |line| {
+        curve.push(line.metrics.iter().find(|m| m.0 == "eval_return").unwrap().1);
+        Ok(())
+    })
+    .unwrap();
+    curve
+}
+
+#[test]
+fn ppo_learns_pendulum() {
+    let curve = train(&common::cpu(), 4096, 6 * 4096 * 16, vec![64, 64], 32);
+    let random = random_return(10, 4);
+    let last = *curve.last().unwrap();
+    eprintln!("ppo eval curve {curve:?}, random {random:.0}");
+    assert!(last > random + 250.0, "PPO did not learn: {last:.0} vs random {random:.0}");
+    // Deterministic: the same seed gives the same curve.
+    assert_eq!(curve[..2], train(&common::cpu(), 4096, 2 * 4096 * 16, vec![64, 64], 32)[..]);
+}
+
+/// A few PPO iterations on the GPU (lavapipe in CI) and on the CPU from the same seed agree.
+#[test]
+fn ppo_gpu_and_cpu_agree() {
+    let Some(gpu) = common::gpu() else { return };
+    let cpu = train(&common::cpu(), 64, 2 * 64 * 16, vec![16, 16], 4);
+    let gpu = train(gpu, 64, 2 * 64 * 16, vec![16, 16], 4);
+    for (a, b) in cpu.iter().zip(&gpu) {
+        assert!((a - b).abs() <= 1e-3 * a.abs().max(1.0), "cpu {cpu:?} gpu {gpu:?}");
+    }
+}
+
+#[test]
+fn minibatches_must_divide_the_rollout() {
+    let be = common::cpu();
+    let e = Ppo::new(&be, config(vec![8], 3), 3, 1, 64, 1, 0).err().expect("3 does not divide 1024");
+    assert!(e.to_string().contains("must divide the rollout"), "{e}");
+}
+
+#[test]
+fn main_job_runs_on_a_tiny_budget() {
+    let dir = std::env::temp_dir().join(format!("swarmrl-mainjob-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_swarmrl"))
+        .current_dir(&dir)
+        .env("SWARMRL_QUICK", "1")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(!stderr.contains("panicked"));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let report = stdout.lines().find_map(|l| l.strip_prefix("report: ")).expect("the job says where its report is");
+    let report = dir.join(report);
+    let root = report.parent().unwrap();
+    for f in ["summary.md", "ppo_return_vs_steps.png", "finetune_return.png", "final_policy.gif", "ppo/policy.safetensors", "finetune/comparison.json"] {
+        assert!(root.join(f).metadata().map(|m| m.len() > 0).unwrap_or(false), "{f} missing");
+    }
+    let md = std::fs::read_to_string(&report).unwrap();
+    assert!(md.contains("PPO zero-shot") && md.contains("SAC fine-tuned"));
+    std::fs::remove_dir_all(&dir).ok();
+}
