@@ -39,6 +39,17 @@ fn bench<B: Backend>(be: &B, sizes: &[usize], batch: usize, iters: usize) -> (f6
     (dt * 1e3, flops / dt / 1e9)
 }
 
+/// Two independent critic updates (SAC's and TD3's twin critics), one per core through
+/// `backend::join`; returns the time per update (half the pair's time) and the GFLOP/s of both.
+fn bench_twin(be: &CpuBackend, sizes: &[usize], batch: usize, iters: usize) -> (f64, f64) {
+    let t = Instant::now();
+    let (a, b) = swarmrl::backend::join(be, || bench(be, sizes, batch, iters), || bench(be, sizes, batch, iters));
+    let _ = (a, b);
+    let dt = t.elapsed().as_secs_f64() / iters as f64;
+    let flops: f64 = sizes.windows(2).map(|w| 6.0 * batch as f64 * w[0] as f64 * w[1] as f64).sum();
+    (dt * 1e3 / 2.0, 2.0 * flops / dt / 1e9)
+}
+
 fn main() {
     let be = CpuBackend::new();
     println!("# swarmrl critic update on {}", be.describe());
@@ -53,5 +64,9 @@ fn main() {
         let (ms, gf) = bench(&be, &sizes, batch, iters);
         let name: Vec<String> = sizes.iter().map(|s| s.to_string()).collect();
         println!("swarmrl mlp {} batch={batch}: {:.0} us/step, {gf:.1} GFLOP/s", name.join("-"), ms * 1e3);
+        if batch == 256 {
+            let (ms, gf) = bench_twin(&be, &sizes, batch, iters);
+            println!("swarmrl twin mlp {} batch={batch}: {:.0} us/step, {gf:.1} GFLOP/s", name.join("-"), ms * 1e3);
+        }
     }
 }

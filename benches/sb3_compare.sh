@@ -11,14 +11,14 @@ PY=${PEER_VENV:-/tmp/peer-venv}/bin/python
 cargo build --release --quiet
 BIN=target/release/swarmrl
 out=$(mktemp -d)
-timed() { local t0=$(date +%s.%N); "$@" >"$out/last.json" 2>"$out/last.err"; echo "$(date +%s.%N) - $t0" | bc; }
+timed() { local t0=$(date +%s.%N); "$@" >"$out/last.json" 2>"$out/last.err"; python3 -c "import sys; print(round(float(sys.argv[2]) - float(sys.argv[1]), 1))" "$t0" "$(date +%s.%N)"; }
 if [ "$what" = sac ] || [ "$what" = all ]; then
   t=$(timed $BIN train --algo sac --env pendulum --steps 20000 --seed 0 --device cpu --out "$out/sac" --force)
-  echo "swarmrl sac pendulum 20000 steps: wall=${t}s sps=$(echo "20000 / $t" | bc) eval=$(cat "$out/sac/eval.json" | python3 -c 'import json,sys; d=json.load(sys.stdin); print(f"{d[\"mean\"]:.1f}+-{d[\"std\"]:.1f}")')"
+  echo "swarmrl sac pendulum 20000 steps: wall=${t}s sps=$(python3 -c "print(round(20000 / $t))") eval=$(python3 benches/eval_summary.py "$out/sac/eval.json")"
   "$PY" ../shared/peers/sb3_sac.py sac 20000 0 2 | tail -1
 fi
 if [ "$what" = ppo ] || [ "$what" = all ]; then
   t=$(timed $BIN ppo --env pendulum --envs 1024 --steps 1000000 --seed 0 --device cpu --set run.log_interval=16384 --set run.eval_episodes=20 --out "$out/ppo" --force)
-  echo "swarmrl ppo pendulum 1024 envs x 16, 1M steps: wall=${t}s sps=$(echo "1000000 / $t" | bc) eval=$(cat "$out/ppo/eval.json" | python3 -c 'import json,sys; d=json.load(sys.stdin); print(f"{d[\"mean\"]:.1f}+-{d[\"std\"]:.1f}")')"
+  echo "swarmrl ppo pendulum 1024 envs x 16, 1M steps: wall=${t}s sps=$(python3 -c "print(round(1000000 / $t))") eval=$(python3 benches/eval_summary.py "$out/ppo/eval.json")"
   "$PY" ../shared/peers/sb3_ppo.py 1024 16 1000000 | tail -1
 fi

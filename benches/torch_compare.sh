@@ -18,9 +18,14 @@ def parse(path, key):
         if m: out[(m.group(1), m.group(2))] = (int(m.group(3)), float(m.group(4)))
     return out
 s, t = parse("/tmp/swarmrl_critic.txt", "swarmrl"), parse("/tmp/torch_critic.txt", "torch")
-print("| shape (batch) | PyTorch 2 threads | swarmrl CPU | speed-up |")
-print("|---|---|---|---|")
+tw = {}
+for line in open("/tmp/swarmrl_critic.txt"):
+    m = re.search(r"twin mlp (\S+) batch=(\d+): (\d+) us/step, ([\d.]+) GFLOP/s", line)
+    if m: tw[(m.group(1), m.group(2))] = (int(m.group(3)), float(m.group(4)))
+print("| shape (batch) | PyTorch, 2 threads | swarmrl CPU, one update | ratio | swarmrl, twin critics one per core (per update) | ratio |")
+print("|---|---|---|---|---|---|")
 for k in t:
     if k in s:
-        print(f"| {k[0]} (b{k[1]}) | {t[k][0]/1000:.2f} ms ({t[k][1]:.0f} GFLOP/s) | {s[k][0]/1000:.2f} ms ({s[k][1]:.0f} GFLOP/s) | {t[k][0]/s[k][0]:.2f}x |")
+        twin = f"{tw[k][0]/1000:.2f} ms ({tw[k][1]:.0f} GFLOP/s) | {t[k][0]/tw[k][0]:.2f}x" if k in tw else "– | –"
+        print(f"| {k[0]} (b{k[1]}) | {t[k][0]/1000:.2f} ms ({t[k][1]:.0f} GFLOP/s) | {s[k][0]/1000:.2f} ms ({s[k][1]:.0f} GFLOP/s) | {t[k][0]/s[k][0]:.2f}x | {twin} |")
 PY

@@ -289,12 +289,7 @@ impl Backend for CpuBackend {
         let (dz, ys) = unsafe { (dyr.slice_mut(), yr.slice()) };
         let act = l.act;
         if act != super::Activation::Identity {
-            par_rows(dz, l.out, |r, row| {
-                let yrow = &ys[r * l.out..(r + 1) * l.out];
-                for (g, &yv) in row.iter_mut().zip(yrow) {
-                    *g *= act.grad_from_output(yv);
-                }
-            });
+            par_rows(dz, l.out, |r, row| act_grad(act, row, &ys[r * l.out..(r + 1) * l.out]));
         }
         let beta = if accumulate { 1.0 } else { 0.0 };
         unsafe {
@@ -663,6 +658,18 @@ impl Backend for CpuBackend {
     }
 }
 
+/// `dz ← dz ⊙ act'(z)`, with act' written through the output y (see `Activation`).
+fn act_grad(act: super::Activation, dz: &mut [f32], y: &[f32]) {
+    use super::Activation::*;
+    let it = dz.iter_mut().zip(y);
+    match act {
+        Identity => {}
+        Relu => it.for_each(|(g, &y)| *g = if y > 0.0 { *g } else { 0.0 }),
+        Tanh => it.for_each(|(g, &y)| *g *= 1.0 - y * y),
+        Elu => it.for_each(|(g, &y)| *g *= if y > 0.0 { 1.0 } else { y + 1.0 }),
+    }
+}
+
 /// `row ← act(row + bias)`.
 fn activate_bias(act: super::Activation, row: &mut [f32], bias: &[f32]) {
     use super::Activation::*;
@@ -826,13 +833,15 @@ impl AdamConsts {
     /// θ ← θ − lr · m̂ / (√v̂ + ε), written as PyTorch does:
     /// θ ← θ − (lr / bc1) · m / (√v / √bc2 + ε).
     fn apply(&self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
-        let s = &self.s;
-        let step = s.lr / self.bc1;
-        for i in 0..p.len() {
-            let gi = g[i] * self.clip + s.weight_decay * p[i];
-            m[i] = s.beta1 * m[i] + (1.0 - s.beta1) * gi;
-            v[i] = s.beta2 * v[i] + (1.0 - s.beta2) * gi * gi;
-            p[i] -= step * m[i] / (v[i].sqrt() / self.bc2_sqrt + s.eps);
+        // Constants hoisted and slices zipped, so the loop has no bounds checks and vectorises
+        // (indexed, it took 14% of a SAC update).
+        let (b1, b2, wd, eps) = (self.s.beta1, self.s.beta2, self.s.weight_decay, self.s.eps);
+        let (step, clip, inv_bc2) = (self.s.lr / self.bc1, self.clip, 1.0 / self.bc2_sqrt);
+        for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
+            let gi = g * clip + wd * *p;
+            *m = b1 * *m + (1.0 - b1) * gi;
+            *v = b2 * *v + (1.0 - b2) * gi * gi;
+            *p -= step * *m / (v.sqrt() * inv_bc2 + eps);
         }
     }
 }

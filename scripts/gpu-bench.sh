@@ -1,0 +1,41 @@
+#!/usr/bin/env bash
+# Runs on a GPU machine that has no Rust toolchain and no network, from binaries built on a CPU
+# machine. First checks the GPU against the CPU backend (the op, MLP, algorithm and env parity
+# suites, with SWARMRL_REQUIRE_GPU=1 so a missing adapter fails), then prints the benchmark
+# table. Budget: under 5 minutes.
+#
+# On the build machine:
+#   cargo test --release --no-run --locked && cargo bench --no-run --locked
+#   scripts/gpu-bench.sh --collect        # copies the binaries into gpu-bin/ (ignored by git)
+# On the GPU machine, from the repository root (carry gpu-bin/ and, if the machine lacks a
+# Vulkan loader, the .gl/ packages described in the device notes):
+#   scripts/gpu-bench.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+BIN=gpu-bin
+if [ "${1:-}" = --collect ]; then
+  rm -rf "$BIN" && mkdir -p "$BIN"
+  for name in backend_ops mlp algo_correctness algo_oracle env_pendulum_gpu ppo shaders envs critic_update sac_update; do
+    f=$(ls -t target/release/deps/${name}-* 2>/dev/null | grep -v '\.d$' | head -1)
+    [ -n "$f" ] || { echo "missing $name: build first (see the header)"; exit 1; }
+    cp "$f" "$BIN/$name"
+  done
+  cp target/release/swarmrl "$BIN/"
+  du -sh "$BIN"
+  exit 0
+fi
+if [ -d .gl ] && ! ldconfig -p | grep -q libvulkan; then
+  for f in .gl/*.deb; do dpkg -x "$f" /; done
+  ldconfig
+fi
+[ -f /usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json ] && export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
+export SWARMRL_REQUIRE_GPU=1
+echo "== GPU against CPU =="
+for t in backend_ops mlp algo_correctness algo_oracle env_pendulum_gpu; do
+  # Test binaries look for fixtures relative to the crate root, which is the current directory.
+  timeout 120 "$BIN/$t" --test-threads 4 2>&1 | grep -E "^test result|FAILED|panicked" || true
+done
+timeout 120 "$BIN/ppo" ppo_gpu_and_cpu_agree 2>&1 | grep -E "^test result|FAILED|panicked" || true
+echo "== benchmarks =="
+timeout 150 "$BIN/shaders" 2>/dev/null
+timeout 60 "$BIN/envs" 2>/dev/null | grep -Ei "gpu|num_envs|---" || true
