@@ -21,7 +21,14 @@ fn bench<B: Backend>(be: &B, sizes: &[usize], batch: usize, iters: usize) -> (f6
     let mut step = || {
         let xv = View::new(&x, 0, batch * spec.inp());
         net.forward(be, xv, batch, &mut cache).unwrap();
-        be.mse(cache.output(), View::new(&y, 0, batch * spec.out()), 1.0, cache.output_grad(), View::new(&loss, 0, 1)).unwrap();
+        be.mse(
+            cache.output(),
+            View::new(&y, 0, batch * spec.out()),
+            1.0,
+            cache.output_grad(),
+            View::new(&loss, 0, 1),
+        )
+        .unwrap();
         net.backward(be, xv, &mut cache, None, false).unwrap();
         opt.step(be, net.params_view(), net.grads_view()).unwrap();
     };
@@ -43,7 +50,11 @@ fn bench<B: Backend>(be: &B, sizes: &[usize], batch: usize, iters: usize) -> (f6
 /// `backend::join`; returns the time per update (half the pair's time) and the GFLOP/s of both.
 fn bench_twin(be: &CpuBackend, sizes: &[usize], batch: usize, iters: usize) -> (f64, f64) {
     let t = Instant::now();
-    let (a, b) = swarmrl::backend::join(be, || bench(be, sizes, batch, iters), || bench(be, sizes, batch, iters));
+    let (a, b) = swarmrl::backend::join(
+        be,
+        || bench(be, sizes, batch, iters),
+        || bench(be, sizes, batch, iters),
+    );
     let _ = (a, b);
     let dt = t.elapsed().as_secs_f64() / iters as f64;
     let flops: f64 = sizes.windows(2).map(|w| 6.0 * batch as f64 * w[0] as f64 * w[1] as f64).sum();
@@ -63,10 +74,18 @@ fn main() {
     ] {
         let (ms, gf) = bench(&be, &sizes, batch, iters);
         let name: Vec<String> = sizes.iter().map(|s| s.to_string()).collect();
-        println!("swarmrl mlp {} batch={batch}: {:.0} us/step, {gf:.1} GFLOP/s", name.join("-"), ms * 1e3);
+        println!(
+            "swarmrl mlp {} batch={batch}: {:.0} us/step, {gf:.1} GFLOP/s",
+            name.join("-"),
+            ms * 1e3
+        );
         if batch == 256 {
             let (ms, gf) = bench_twin(&be, &sizes, batch, iters);
-            println!("swarmrl twin mlp {} batch={batch}: {:.0} us/step, {gf:.1} GFLOP/s", name.join("-"), ms * 1e3);
+            println!(
+                "swarmrl twin mlp {} batch={batch}: {:.0} us/step, {gf:.1} GFLOP/s",
+                name.join("-"),
+                ms * 1e3
+            );
         }
     }
 }

@@ -13,8 +13,11 @@ fn throughput(env: &mut dyn VecEnv, budget: Duration) -> f64 {
     let n = env.num_envs();
     let space = env.action_space().clone();
     let mut rng = Stream::new(0, stream::TEST);
-    let actions: Vec<f32> =
-        (0..n).flat_map(|_| space.low.iter().zip(&space.high).map(|(&l, &h)| rng.uniform(l, h)).collect::<Vec<_>>()).collect();
+    let actions: Vec<f32> = (0..n)
+        .flat_map(|_| {
+            space.low.iter().zip(&space.high).map(|(&l, &h)| rng.uniform(l, h)).collect::<Vec<_>>()
+        })
+        .collect();
     for _ in 0..3 {
         env.step(&actions).expect("bench actions are valid");
     }
@@ -60,8 +63,14 @@ fn gpu_rows() {
     };
     let info = gpu.adapter_info();
     let software = info.device_type == wgpu::DeviceType::Cpu;
-    println!("pendulum_gpu on {} ({:?}{})", info.name, info.backend, if software { ", software" } else { "" });
-    let sizes: &[usize] = if software { &[1024] } else { &[1024, 16384, 262_144, 1 << 20, 1 << 22] };
+    println!(
+        "pendulum_gpu on {} ({:?}{})",
+        info.name,
+        info.backend,
+        if software { ", software" } else { "" }
+    );
+    let sizes: &[usize] =
+        if software { &[1024] } else { &[1024, 16384, 262_144, 1 << 20, 1 << 22] };
     for &n in sizes {
         let sps = gpu_throughput(&gpu, n, Duration::from_millis(700));
         println!("{:<12} {:>8} {:>16.3e} {:>22}", "pendulum_gpu", n, sps, "-");
@@ -71,7 +80,10 @@ fn gpu_rows() {
 fn main() {
     let threads = rayon::current_num_threads();
     println!("rayon threads: {threads}");
-    println!("{:<10} {:>8} {:>16} {:>22}", "env", "num_envs", "env-steps/s", "physics steps/s/core");
+    println!(
+        "{:<10} {:>8} {:>16} {:>22}",
+        "env", "num_envs", "env-steps/s", "physics steps/s/core"
+    );
     for n in [1, 16, 256, 1024, 4096, 16384] {
         let mut env = make("pendulum", n, 0, &Randomization::none()).expect("pendulum builds");
         let sps = throughput(env.as_mut(), Duration::from_millis(700));

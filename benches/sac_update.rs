@@ -15,7 +15,19 @@ use swarmrl::rng::{stream, Stream};
 fn main() {
     let be = CpuBackend::new();
     for (obs, act, hidden) in [(3usize, 1usize, vec![256usize, 256]), (17, 6, vec![256, 256])] {
-        let cfg = SacConfig { lr: 3e-4, gamma: 0.99, tau: 0.005, batch_size: 256, hidden: hidden.clone(), autotune: true, init_alpha: 1.0, log_std_bounds: (-20.0, 2.0), actor_activation: swarmrl::backend::Activation::Relu, actor_warmup: 0, actor_hidden: None };
+        let cfg = SacConfig {
+            lr: 3e-4,
+            gamma: 0.99,
+            tau: 0.005,
+            batch_size: 256,
+            hidden: hidden.clone(),
+            autotune: true,
+            init_alpha: 1.0,
+            log_std_bounds: (-20.0, 2.0),
+            actor_activation: swarmrl::backend::Activation::Relu,
+            actor_warmup: 0,
+            actor_hidden: None,
+        };
         let mut sac = Sac::new(&be, cfg, obs, act, 1, 0).unwrap();
         let mut replay = Replay::new(&be, 10_000, obs, act).unwrap();
         let mut s = Stream::new(1, stream::TEST);

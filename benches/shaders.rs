@@ -11,7 +11,9 @@
 
 use std::time::Instant;
 
-use swarmrl::backend::{device, Activation, AdamStep, Backend, BackendKind, CpuBackend, Linear, View};
+use swarmrl::backend::{
+    device, Activation, AdamStep, Backend, BackendKind, CpuBackend, Linear, View,
+};
 
 struct Row {
     backend: String,
@@ -34,11 +36,18 @@ fn time<B: Backend>(be: &B, sync: &dyn Fn(), reps: usize, f: &mut dyn FnMut()) -
     t.elapsed().as_secs_f64() * 1e3 / reps as f64
 }
 
-fn bench_backend<B: Backend>(be: &B, sync: &dyn Fn(), name: &str, shapes: &[(usize, usize)], rows: &mut Vec<Row>) {
+fn bench_backend<B: Backend>(
+    be: &B,
+    sync: &dyn Fn(),
+    name: &str,
+    shapes: &[(usize, usize)],
+    rows: &mut Vec<Row>,
+) {
     for &(batch, width) in shapes {
         let work = batch as f64 * width as f64 * width as f64;
         let reps = ((2e10 / work) as usize).clamp(2, 200);
-        let reps = if be.kind() == BackendKind::Gpu && name.contains("software") { 2 } else { reps };
+        let reps =
+            if be.kind() == BackendKind::Gpu && name.contains("software") { 2 } else { reps };
         let x = be.upload(&vec![0.5; batch * width]).unwrap();
         let y = be.zeros(batch * width).unwrap();
         let dy = be.upload(&vec![0.01; batch * width]).unwrap();
@@ -55,10 +64,24 @@ fn bench_backend<B: Backend>(be: &B, sync: &dyn Fn(), name: &str, shapes: &[(usi
         let wv = View::new(&p, 0, width * width);
         let bv = View::new(&p, width * width, width);
         let ms = time(be, sync, reps, &mut || {
-            be.linear_forward(l, View::new(&x, 0, batch * width), wv, bv, View::new(&y, 0, batch * width)).unwrap()
+            be.linear_forward(
+                l,
+                View::new(&x, 0, batch * width),
+                wv,
+                bv,
+                View::new(&y, 0, batch * width),
+            )
+            .unwrap()
         });
         let bytes = 4.0 * (2.0 * (batch * width) as f64 + np as f64);
-        rows.push(Row { backend: name.into(), op: "forward", shape: shape.clone(), ms, gflops: 2.0 * work / ms / 1e6, gbs: bytes / ms / 1e6 });
+        rows.push(Row {
+            backend: name.into(),
+            op: "forward",
+            shape: shape.clone(),
+            ms,
+            gflops: 2.0 * work / ms / 1e6,
+            gbs: bytes / ms / 1e6,
+        });
         let ms = time(be, sync, reps, &mut || {
             be.linear_backward(
                 l,
@@ -73,17 +96,56 @@ fn bench_backend<B: Backend>(be: &B, sync: &dyn Fn(), name: &str, shapes: &[(usi
             )
             .unwrap()
         });
-        rows.push(Row { backend: name.into(), op: "backward (dW, db, dx)", shape: shape.clone(), ms, gflops: 4.0 * work / ms / 1e6, gbs: 2.0 * bytes / ms / 1e6 });
+        rows.push(Row {
+            backend: name.into(),
+            op: "backward (dW, db, dx)",
+            shape: shape.clone(),
+            ms,
+            gflops: 4.0 * work / ms / 1e6,
+            gbs: 2.0 * bytes / ms / 1e6,
+        });
         if batch == shapes[0].0 {
             let reps = 200;
             let ms = time(be, sync, reps, &mut || {
-                let step = AdamStep { lr: 1e-3, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0, t: 1, max_grad_norm: Some(1.0) };
+                let step = AdamStep {
+                    lr: 1e-3,
+                    beta1: 0.9,
+                    beta2: 0.999,
+                    eps: 1e-8,
+                    weight_decay: 0.0,
+                    t: 1,
+                    max_grad_norm: Some(1.0),
+                };
                 be.sum_squares(View::new(&g, 0, np), View::new(&ss, 0, 1)).unwrap();
-                be.adam(step, View::new(&p, 0, np), View::new(&g, 0, np), View::new(&m, 0, np), View::new(&v, 0, np), Some(View::new(&ss, 0, 1))).unwrap()
+                be.adam(
+                    step,
+                    View::new(&p, 0, np),
+                    View::new(&g, 0, np),
+                    View::new(&m, 0, np),
+                    View::new(&v, 0, np),
+                    Some(View::new(&ss, 0, 1)),
+                )
+                .unwrap()
             });
-            rows.push(Row { backend: name.into(), op: "adam + clip", shape: format!("{np} params"), ms, gflops: 0.0, gbs: 4.0 * 8.0 * np as f64 / ms / 1e6 });
-            let ms = time(be, sync, reps, &mut || be.polyak(0.005, View::new(&p, 0, np), View::new(&t, 0, np)).unwrap());
-            rows.push(Row { backend: name.into(), op: "polyak", shape: format!("{np} params"), ms, gflops: 0.0, gbs: 4.0 * 3.0 * np as f64 / ms / 1e6 });
+            rows.push(Row {
+                backend: name.into(),
+                op: "adam + clip",
+                shape: format!("{np} params"),
+                ms,
+                gflops: 0.0,
+                gbs: 4.0 * 8.0 * np as f64 / ms / 1e6,
+            });
+            let ms = time(be, sync, reps, &mut || {
+                be.polyak(0.005, View::new(&p, 0, np), View::new(&t, 0, np)).unwrap()
+            });
+            rows.push(Row {
+                backend: name.into(),
+                op: "polyak",
+                shape: format!("{np} params"),
+                ms,
+                gflops: 0.0,
+                gbs: 4.0 * 3.0 * np as f64 / ms / 1e6,
+            });
         }
     }
     // Per-dispatch overhead: many dispatches of a one-element op in one submission.
@@ -95,7 +157,14 @@ fn bench_backend<B: Backend>(be: &B, sync: &dyn Fn(), name: &str, shapes: &[(usi
             be.polyak(0.5, View::new(&one, 0, 1), View::new(&one_t, 0, 1)).unwrap();
         }
     });
-    rows.push(Row { backend: name.into(), op: "per-dispatch overhead", shape: "1 element".into(), ms: ms / n as f64, gflops: 0.0, gbs: 0.0 });
+    rows.push(Row {
+        backend: name.into(),
+        op: "per-dispatch overhead",
+        shape: "1 element".into(),
+        ms: ms / n as f64,
+        gflops: 0.0,
+        gbs: 0.0,
+    });
 }
 
 fn main() {
@@ -111,7 +180,8 @@ fn main() {
     match device::open_gpu() {
         Ok(Some(gpu)) => {
             let software = gpu.adapter_info().device_type == wgpu::DeviceType::Cpu;
-            let name = format!("{}{}", gpu.adapter_info().name, if software { " (software)" } else { "" });
+            let name =
+                format!("{}{}", gpu.adapter_info().name, if software { " (software)" } else { "" });
             let shapes: Vec<_> = if software { vec![(256, 256)] } else { all.clone() };
             bench_backend(&gpu, &|| gpu.sync().unwrap(), &name, &shapes, &mut rows);
         }
@@ -122,6 +192,14 @@ fn main() {
     println!("|---|---|---|---|---|---|");
     for r in rows {
         let f = |v: f64| if v > 0.0 { format!("{v:.1}") } else { "–".into() };
-        println!("| {} | {} | {} | {:.4} | {} | {} |", r.backend, r.op, r.shape, r.ms, f(r.gflops), f(r.gbs));
+        println!(
+            "| {} | {} | {} | {:.4} | {} | {} |",
+            r.backend,
+            r.op,
+            r.shape,
+            r.ms,
+            f(r.gflops),
+            f(r.gbs)
+        );
     }
 }

@@ -14,6 +14,7 @@ import re
 def parse(path, key):
     out = {}
     for line in open(path):
+        if "twin" in line: continue
         m = re.search(r"mlp (\S+) batch=(\d+): (\d+) us/step, ([\d.]+) GFLOP/s", line)
         if m: out[(m.group(1), m.group(2))] = (int(m.group(3)), float(m.group(4)))
     return out

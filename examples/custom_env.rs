@@ -43,7 +43,12 @@ impl Env for PointMass {
 
 fn main() -> swarmrl::Result<()> {
     let randomization = Randomization::preset("default")?;
-    let mut env = Vectorized::new("point_mass", 64, 42, randomization, |_| PointMass { x: 0.0, v: 0.0, mass: 1.0, gain: 1.0 })?;
+    let mut env = Vectorized::new("point_mass", 64, 42, randomization, |_| PointMass {
+        x: 0.0,
+        v: 0.0,
+        mass: 1.0,
+        gain: 1.0,
+    })?;
     let mut obs = env.reset(42).to_vec();
     let mut finished = 0;
     let mut total_return = 0.0;

@@ -301,7 +301,10 @@ fn run(command: Command) -> Result<()> {
                 force: r.force,
             };
             let report = swarmrl::algo::finetune::run_finetune(&opts)?;
-            println!("{}", serde_json::to_string_pretty(&report).map_err(|e| Error::Other(e.to_string()))?);
+            println!(
+                "{}",
+                serde_json::to_string_pretty(&report).map_err(|e| Error::Other(e.to_string()))?
+            );
             Ok(())
         }
         Command::Resume(args) => {
@@ -309,7 +312,13 @@ fn run(command: Command) -> Result<()> {
             parse_device(&args.device)?;
             not_available("resume")
         }
-        Command::Render(args) => swarmrl::algo::run::run_render(&args.env, args.policy.as_deref(), args.steps, &args.preset, &args.out),
+        Command::Render(args) => swarmrl::algo::run::run_render(
+            &args.env,
+            args.policy.as_deref(),
+            args.steps,
+            &args.preset,
+            &args.out,
+        ),
         Command::Export(args) => {
             RunDir::open(&args.run)?;
             not_available("export")

@@ -24,7 +24,10 @@ fn truncation_bootstraps<B: Backend>(be: &B) {
         record(be, &mut replay, &obs, &a, &st).unwrap();
         if t == 199 {
             assert!(st.truncated.iter().all(|&x| x) && st.terminated.iter().all(|&x| !x));
-            assert_ne!(st.obs, st.final_obs, "the reset observation must differ from the final one");
+            assert_ne!(
+                st.obs, st.final_obs,
+                "the reset observation must differ from the final one"
+            );
             last = Some((st.final_obs.to_vec(), st.obs.to_vec()));
         }
         obs.copy_from_slice(st.obs);
@@ -32,7 +35,11 @@ fn truncation_bootstraps<B: Backend>(be: &B) {
     let (final_obs, reset_obs) = last.unwrap();
     let next = be.read(view(&replay.next_obs, 400 * 3)).unwrap();
     let term = be.read(view(&replay.terminated, 400)).unwrap();
-    assert_eq!(&next[398 * 3..400 * 3], &final_obs[..], "s' of the truncated step is not the final observation");
+    assert_eq!(
+        &next[398 * 3..400 * 3],
+        &final_obs[..],
+        "s' of the truncated step is not the final observation"
+    );
     assert_ne!(&next[398 * 3..400 * 3], &reset_obs[..]);
     assert!(term.iter().all(|&d| d == 0.0), "a truncation was stored as a termination");
 }
@@ -40,10 +47,19 @@ fn truncation_bootstraps<B: Backend>(be: &B) {
 /// An env that terminates on its third step.
 struct ThreeSteps(u32);
 impl Env for ThreeSteps {
-    fn observation_space(&self) -> BoxSpace { BoxSpace::uniform(1, -10.0, 10.0) }
-    fn action_space(&self) -> BoxSpace { BoxSpace::uniform(1, -1.0, 1.0) }
-    fn max_episode_steps(&self) -> u32 { 100 }
-    fn reset(&mut self, _rng: &mut Stream, obs: &mut [f32]) { self.0 = 0; obs[0] = 0.0; }
+    fn observation_space(&self) -> BoxSpace {
+        BoxSpace::uniform(1, -10.0, 10.0)
+    }
+    fn action_space(&self) -> BoxSpace {
+        BoxSpace::uniform(1, -1.0, 1.0)
+    }
+    fn max_episode_steps(&self) -> u32 {
+        100
+    }
+    fn reset(&mut self, _rng: &mut Stream, obs: &mut [f32]) {
+        self.0 = 0;
+        obs[0] = 0.0;
+    }
     fn step(&mut self, _a: &[f32], obs: &mut [f32]) -> (f32, bool) {
         self.0 += 1;
         obs[0] = self.0 as f32;
@@ -66,13 +82,32 @@ fn termination_does_not_bootstrap<B: Backend>(be: &B) {
 }
 
 fn small_sac<B: Backend>(be: &B, seed: u64) -> (Sac<B>, Replay<B>, Batch<B>) {
-    let cfg = SacConfig { lr: 1e-3, gamma: 0.99, tau: 0.05, batch_size: 33, hidden: vec![17, 9], autotune: true, init_alpha: 0.5, log_std_bounds: (-20.0, 2.0), actor_activation: swarmrl::backend::Activation::Relu, actor_warmup: 0, actor_hidden: None };
+    let cfg = SacConfig {
+        lr: 1e-3,
+        gamma: 0.99,
+        tau: 0.05,
+        batch_size: 33,
+        hidden: vec![17, 9],
+        autotune: true,
+        init_alpha: 0.5,
+        log_std_bounds: (-20.0, 2.0),
+        actor_activation: swarmrl::backend::Activation::Relu,
+        actor_warmup: 0,
+        actor_hidden: None,
+    };
     let sac = Sac::new(be, cfg, 3, 2, 4, seed).unwrap();
     let mut replay = Replay::new(be, 100, 3, 2).unwrap();
     let n = 60;
     let term: Vec<f32> = (0..n).map(|i| (i % 7 == 0) as u32 as f32).collect();
     replay
-        .push(be, &rand_vec(n * 3, -1.0, 1.0, 300), &rand_vec(n * 2, -1.0, 1.0, 301), &rand_vec(n, -2.0, 0.0, 302), &term, &rand_vec(n * 3, -1.0, 1.0, 303))
+        .push(
+            be,
+            &rand_vec(n * 3, -1.0, 1.0, 300),
+            &rand_vec(n * 2, -1.0, 1.0, 301),
+            &rand_vec(n, -2.0, 0.0, 302),
+            &term,
+            &rand_vec(n * 3, -1.0, 1.0, 303),
+        )
         .unwrap();
     let batch = Batch::new(be, 33, 3, 2).unwrap();
     (sac, replay, batch)
@@ -113,8 +148,12 @@ fn seeding_is_reproducible<B: Backend>(be: &B) {
     assert_ne!(format!("{a:?}"), format!("{c:?}"), "different seeds gave the same result");
 }
 
-
-backend_suite!(truncation_bootstraps, termination_does_not_bootstrap, target_network_lags, seeding_is_reproducible);
+backend_suite!(
+    truncation_bootstraps,
+    termination_does_not_bootstrap,
+    target_network_lags,
+    seeding_is_reproducible
+);
 
 /// The same five SAC updates on the GPU and the CPU agree in every diagnostic.
 #[test]

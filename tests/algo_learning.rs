@@ -11,17 +11,33 @@ use swarmrl::train::{Config, RunDir, DEFAULTS};
 
 fn random_return(episodes: usize, seed: u64) -> f64 {
     let mut s = Stream::new(seed, stream::TEST);
-    evaluate(&mut |_obs, n| Ok((0..n).map(|_| s.uniform(-1.0, 1.0)).collect()), "pendulum", episodes, eval_seed(seed), &Randomization::none())
-        .unwrap()
-        .mean
+    evaluate(
+        &mut |_obs, n| Ok((0..n).map(|_| s.uniform(-1.0, 1.0)).collect()),
+        "pendulum",
+        episodes,
+        eval_seed(seed),
+        &Randomization::none(),
+    )
+    .unwrap()
+    .mean
 }
 
 fn learns<B: Backend>(be: &B, algo: &str, steps: u64, sets: &[&str]) -> f64 {
     let mut cfg = Config::from_toml_str(DEFAULTS).unwrap();
-    let mut all = vec![format!("algo={algo}"), "env=pendulum".into(), format!("run.steps={steps}"), "run.seed=3".into(), "run.log_interval=1000".into()];
+    let mut all = vec![
+        format!("algo={algo}"),
+        "env=pendulum".into(),
+        format!("run.steps={steps}"),
+        "run.seed=3".into(),
+        "run.log_interval=1000".into(),
+    ];
     all.extend(sets.iter().map(|s| s.to_string()));
     cfg.apply_sets(&all).unwrap();
-    let dir = std::env::temp_dir().join(format!("swarmrl-learn-{algo}-{}-{:?}", std::process::id(), be.kind()));
+    let dir = std::env::temp_dir().join(format!(
+        "swarmrl-learn-{algo}-{}-{:?}",
+        std::process::id(),
+        be.kind()
+    ));
     let run = RunDir::create(&dir, true).unwrap();
     run.write_config(&cfg).unwrap();
     let eval = train_on(be, &cfg, &run).unwrap();
@@ -29,8 +45,15 @@ fn learns<B: Backend>(be: &B, algo: &str, steps: u64, sets: &[&str]) -> f64 {
     eprintln!("{algo}: {steps} steps → {:.0} ± {:.0} (random {random:.0})", eval.mean, eval.std);
     assert!(run.file("policy.safetensors").exists() && run.file("eval.json").exists());
     let metrics = run.read_metrics().unwrap();
-    assert!(metrics.len() >= (steps / 1000) as usize && metrics.iter().any(|m| m.contains_key("critic_loss")));
-    assert!(eval.mean > random + 400.0, "{algo} did not learn: {:.0} vs random {random:.0}", eval.mean);
+    assert!(
+        metrics.len() >= (steps / 1000) as usize
+            && metrics.iter().any(|m| m.contains_key("critic_loss"))
+    );
+    assert!(
+        eval.mean > random + 400.0,
+        "{algo} did not learn: {:.0} vs random {random:.0}",
+        eval.mean
+    );
     std::fs::remove_dir_all(&dir).ok();
     eval.mean
 }
@@ -45,12 +68,24 @@ fn sac_learns_pendulum() {
 
 #[test]
 fn td3_learns_pendulum() {
-    let c = ["td3.lr=1e-3", "td3.hidden=[64,64]", "td3.batch_size=128", "td3.learning_starts=500", "td3.gamma=0.98"];
+    let c = [
+        "td3.lr=1e-3",
+        "td3.hidden=[64,64]",
+        "td3.batch_size=128",
+        "td3.learning_starts=500",
+        "td3.gamma=0.98",
+    ];
     learns(&common::cpu(), "td3", 6000, &c);
 }
 
 #[test]
 fn ddpg_learns_pendulum() {
-    let c = ["ddpg.lr=1e-3", "ddpg.hidden=[64,64]", "ddpg.batch_size=128", "ddpg.learning_starts=500", "ddpg.gamma=0.98"];
+    let c = [
+        "ddpg.lr=1e-3",
+        "ddpg.hidden=[64,64]",
+        "ddpg.batch_size=128",
+        "ddpg.learning_starts=500",
+        "ddpg.gamma=0.98",
+    ];
     learns(&common::cpu(), "ddpg", 4000, &c);
 }

@@ -35,13 +35,16 @@ const FIXTURE: &str = include_str!("fixtures/algo_oracle.json");
 const RTOL: f64 = 1e-4;
 
 fn case(name: &str) -> Value {
-    let all: Value = serde_json::from_str(FIXTURE).expect("tests/fixtures/algo_oracle.json is valid JSON");
+    let all: Value =
+        serde_json::from_str(FIXTURE).expect("tests/fixtures/algo_oracle.json is valid JSON");
     all[name].clone()
 }
 
 fn f64s(v: &Value) -> Vec<f64> {
     match v {
-        Value::Array(a) => a.iter().map(|x| x.as_f64().expect("fixture arrays hold numbers")).collect(),
+        Value::Array(a) => {
+            a.iter().map(|x| x.as_f64().expect("fixture arrays hold numbers")).collect()
+        }
         x => vec![x.as_f64().expect("fixture scalars are numbers")],
     }
 }
@@ -66,17 +69,27 @@ fn assert_rel(what: &str, got: &[f32], want: &[f64]) {
     for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
         let err = (g as f64 - w).abs();
         let allowed = RTOL * w.abs().max(1e-2 * scale);
-        assert!(g.is_finite() && err <= allowed, "{what}[{i}]: got {g}, want {w} (err {err:.2e} > {allowed:.2e})");
+        assert!(
+            g.is_finite() && err <= allowed,
+            "{what}[{i}]: got {g}, want {w} (err {err:.2e} > {allowed:.2e})"
+        );
     }
 }
 
 /// The reimplemented noise in the generator must be swarmrl's: ξ for counter i.
 fn assert_noise(what: &str, seed: u64, noise_stream: u32, first: u32, want: &[f64]) {
-    let got: Vec<f32> = (0..want.len() as u32).map(|i| rng::normal2(seed, noise_stream, first + i)[0]).collect();
+    let got: Vec<f32> =
+        (0..want.len() as u32).map(|i| rng::normal2(seed, noise_stream, first + i)[0]).collect();
     assert_rel(what, &got, want);
 }
 
-fn load_batch<B: Backend>(be: &B, inp: &Value, b: usize, obs_dim: usize, act_dim: usize) -> Batch<B> {
+fn load_batch<B: Backend>(
+    be: &B,
+    inp: &Value,
+    b: usize,
+    obs_dim: usize,
+    act_dim: usize,
+) -> Batch<B> {
     let batch = Batch::new(be, b, obs_dim, act_dim).unwrap();
     be.write(view(&batch.obs, b * obs_dim), &f32s(&inp["obs"])).unwrap();
     be.write(view(&batch.act, b * act_dim), &f32s(&inp["act"])).unwrap();
@@ -84,14 +97,18 @@ fn load_batch<B: Backend>(be: &B, inp: &Value, b: usize, obs_dim: usize, act_dim
     be.write(view(&batch.terminated, b), &f32s(&inp["terminated"])).unwrap();
     be.write(view(&batch.next_obs, b * obs_dim), &f32s(&inp["next_obs"])).unwrap();
     let terminal = f32s(&inp["terminated"]).iter().filter(|&&d| d == 1.0).count();
-    assert!(terminal > 0 && terminal < b, "the fixture batch should mix terminal and non-terminal rows");
+    assert!(
+        terminal > 0 && terminal < b,
+        "the fixture batch should mix terminal and non-terminal rows"
+    );
     batch
 }
 
 fn sac_update_matches_torch<B: Backend>(be: &B) {
     let f = case("sac");
     let (c, inp, want) = (&f["config"], &f["inputs"], &f["expected"]);
-    let (obs_dim, act_dim, b) = (usize_of(&c["obs_dim"]), usize_of(&c["act_dim"]), usize_of(&c["batch_size"]));
+    let (obs_dim, act_dim, b) =
+        (usize_of(&c["obs_dim"]), usize_of(&c["act_dim"]), usize_of(&c["batch_size"]));
     let seed = c["seed"].as_u64().unwrap();
     let bounds = f32s(&c["log_std_bounds"]);
     let log_alpha = f32s(&inp["log_alpha"])[0];
@@ -105,7 +122,8 @@ fn sac_update_matches_torch<B: Backend>(be: &B) {
         init_alpha: log_alpha.exp(),
         log_std_bounds: (bounds[0], bounds[1]),
         actor_activation: swarmrl::backend::Activation::Relu,
-        actor_warmup: 0, actor_hidden: None,
+        actor_warmup: 0,
+        actor_hidden: None,
     };
     let mut sac = Sac::new(be, cfg, obs_dim, act_dim, 1, seed).unwrap();
     // Replace the agent's own initialisation with the fixture's networks and α.
@@ -121,19 +139,42 @@ fn sac_update_matches_torch<B: Backend>(be: &B) {
 
     // A fresh agent draws a' with counters from 0 and ã with counters from B·A.
     assert_noise("ξ for a'", seed, stream::POLICY_NOISE, 0, &f64s(&want["xi_next"]));
-    assert_noise("ξ for ã", seed, stream::POLICY_NOISE, (b * act_dim) as u32, &f64s(&want["xi_pi"]));
+    assert_noise(
+        "ξ for ã",
+        seed,
+        stream::POLICY_NOISE,
+        (b * act_dim) as u32,
+        &f64s(&want["xi_pi"]),
+    );
     assert_rel("y", &be.read(view(&sac.y, b)).unwrap(), &f64s(&want["y"]));
-    assert_rel("Q1 after its step", &be.read(sac.q1.net.params_view()).unwrap(), &f64s(&want["q1_after_step"]));
-    assert_rel("Q2 after its step", &be.read(sac.q2.net.params_view()).unwrap(), &f64s(&want["q2_after_step"]));
+    assert_rel(
+        "Q1 after its step",
+        &be.read(sac.q1.net.params_view()).unwrap(),
+        &f64s(&want["q1_after_step"]),
+    );
+    assert_rel(
+        "Q2 after its step",
+        &be.read(sac.q2.net.params_view()).unwrap(),
+        &f64s(&want["q2_after_step"]),
+    );
     assert_rel("∇φ J_π", &be.read(sac.actor.grads_view()).unwrap(), &f64s(&want["actor_grad"]));
-    assert_rel("∂J(α)/∂log α", &be.read(view(&sac.alpha_grad, 1)).unwrap(), &f64s(&want["alpha_grad"]));
-    assert_rel("log α after its step", &be.read(view(&sac.log_alpha, 1)).unwrap(), &f64s(&want["log_alpha_after_step"]));
+    assert_rel(
+        "∂J(α)/∂log α",
+        &be.read(view(&sac.alpha_grad, 1)).unwrap(),
+        &f64s(&want["alpha_grad"]),
+    );
+    assert_rel(
+        "log α after its step",
+        &be.read(view(&sac.log_alpha, 1)).unwrap(),
+        &f64s(&want["log_alpha_after_step"]),
+    );
 }
 
 fn td3_update_matches_torch<B: Backend>(be: &B) {
     let f = case("td3");
     let (c, inp, want) = (&f["config"], &f["inputs"], &f["expected"]);
-    let (obs_dim, act_dim, b) = (usize_of(&c["obs_dim"]), usize_of(&c["act_dim"]), usize_of(&c["batch_size"]));
+    let (obs_dim, act_dim, b) =
+        (usize_of(&c["obs_dim"]), usize_of(&c["act_dim"]), usize_of(&c["batch_size"]));
     let seed = c["seed"].as_u64().unwrap();
     let num = |k: &str| c[k].as_f64().unwrap() as f32;
     let cfg = Td3Config {
@@ -164,8 +205,16 @@ fn td3_update_matches_torch<B: Backend>(be: &B) {
     // No action was taken, so the target-noise key starts at counter 0.
     assert_noise("ξ for ã'", seed, stream::TARGET_NOISE, 0, &f64s(&want["xi"]));
     assert_rel("y", &be.read(view(&td3.y, b)).unwrap(), &f64s(&want["y"]));
-    assert_rel("Q1 after its step", &be.read(td3.q1.net.params_view()).unwrap(), &f64s(&want["q1_after_step"]));
-    assert_rel("Q2 after its step", &be.read(td3.q2.net.params_view()).unwrap(), &f64s(&want["q2_after_step"]));
+    assert_rel(
+        "Q1 after its step",
+        &be.read(td3.q1.net.params_view()).unwrap(),
+        &f64s(&want["q1_after_step"]),
+    );
+    assert_rel(
+        "Q2 after its step",
+        &be.read(td3.q2.net.params_view()).unwrap(),
+        &f64s(&want["q2_after_step"]),
+    );
     assert_rel("∇φ J", &be.read(td3.actor.grads_view()).unwrap(), &f64s(&want["actor_grad"]));
 }
 

@@ -4,18 +4,28 @@
 mod common;
 
 use common::{assert_close, rand_vec, to_f64};
-use swarmrl::backend::{Activation, AdamStep, Backend, Bellman, Linear, RngKey, TanhGaussian, View};
+use swarmrl::backend::{
+    Activation, AdamStep, Backend, Bellman, Linear, RngKey, TanhGaussian, View,
+};
 use swarmrl::rng;
 
-const ACTS: [Activation; 4] = [Activation::Identity, Activation::Relu, Activation::Tanh, Activation::Elu];
-const SHAPES: [(usize, usize, usize); 5] = [(1, 1, 1), (7, 13, 5), (65, 70, 130), (3, 1, 200), (130, 257, 3)];
+const ACTS: [Activation; 4] =
+    [Activation::Identity, Activation::Relu, Activation::Tanh, Activation::Elu];
+const SHAPES: [(usize, usize, usize); 5] =
+    [(1, 1, 1), (7, 13, 5), (65, 70, 130), (3, 1, 200), (130, 257, 3)];
 
 fn act64(a: Activation, z: f64) -> f64 {
     match a {
         Activation::Identity => z,
         Activation::Relu => z.max(0.0),
         Activation::Tanh => z.tanh(),
-        Activation::Elu => if z > 0.0 { z } else { z.exp_m1() },
+        Activation::Elu => {
+            if z > 0.0 {
+                z
+            } else {
+                z.exp_m1()
+            }
+        }
     }
 }
 
@@ -24,7 +34,13 @@ fn act_grad64(a: Activation, z: f64) -> f64 {
         Activation::Identity => 1.0,
         Activation::Relu => (z > 0.0) as u8 as f64,
         Activation::Tanh => 1.0 - z.tanh().powi(2),
-        Activation::Elu => if z > 0.0 { 1.0 } else { z.exp() },
+        Activation::Elu => {
+            if z > 0.0 {
+                1.0
+            } else {
+                z.exp()
+            }
+        }
     }
 }
 
@@ -54,11 +70,23 @@ fn linear_forward_matches_reference<B: Backend>(be: &B) {
             let mut flat = vec![9.0f32; 3];
             flat.extend(&w);
             flat.extend(&b);
-            let (xb, pb, yb) = (be.upload(&x).unwrap(), be.upload(&flat).unwrap(), be.upload(&vec![7.0; batch * out]).unwrap());
+            let (xb, pb, yb) = (
+                be.upload(&x).unwrap(),
+                be.upload(&flat).unwrap(),
+                be.upload(&vec![7.0; batch * out]).unwrap(),
+            );
             let l = Linear { batch, inp, out, act };
-            be.linear_forward(l, View::new(&xb, 0, x.len()), View::new(&pb, 3, w.len()), View::new(&pb, 3 + w.len(), out), View::new(&yb, 0, batch * out)).unwrap();
+            be.linear_forward(
+                l,
+                View::new(&xb, 0, x.len()),
+                View::new(&pb, 3, w.len()),
+                View::new(&pb, 3 + w.len(), out),
+                View::new(&yb, 0, batch * out),
+            )
+            .unwrap();
             let got = be.read(View::new(&yb, 0, batch * out)).unwrap();
-            let want: Vec<f64> = pre_act(&x, &w, &b, batch, inp, out).into_iter().map(|z| act64(act, z)).collect();
+            let want: Vec<f64> =
+                pre_act(&x, &w, &b, batch, inp, out).into_iter().map(|z| act64(act, z)).collect();
             assert_close(&format!("forward {act:?} {batch}x{inp}x{out}"), &got, &want, 1e-4);
         }
     }
@@ -76,7 +104,8 @@ fn linear_backward_matches_reference<B: Backend>(be: &B) {
                 let prior = rand_vec(out * inp + out, -1.0, 1.0, tag + 400);
                 let z = pre_act(&x, &w, &b, batch, inp, out);
                 let y: Vec<f32> = z.iter().map(|&v| act64(act, v) as f32).collect();
-                let dz: Vec<f64> = z.iter().zip(&dy).map(|(&zv, &g)| g as f64 * act_grad64(act, zv)).collect();
+                let dz: Vec<f64> =
+                    z.iter().zip(&dy).map(|(&zv, &g)| g as f64 * act_grad64(act, zv)).collect();
                 let mut dw = vec![0.0f64; out * inp];
                 let mut db = vec![0.0f64; out];
                 let mut dx = vec![0.0f64; batch * inp];
@@ -117,7 +146,12 @@ fn linear_backward_matches_reference<B: Backend>(be: &B) {
                 let g = be.read(View::new(&gb, 0, out * inp + out)).unwrap();
                 assert_close(&format!("dW {name}"), &g[..out * inp], &dw, 1e-4);
                 assert_close(&format!("db {name}"), &g[out * inp..], &db, 1e-4);
-                assert_close(&format!("dx {name}"), &be.read(View::new(&dxb, 0, batch * inp)).unwrap(), &dx, 1e-4);
+                assert_close(
+                    &format!("dx {name}"),
+                    &be.read(View::new(&dxb, 0, batch * inp)).unwrap(),
+                    &dx,
+                    1e-4,
+                );
             }
         }
     }
@@ -128,9 +162,17 @@ fn reductions_match_reference<B: Backend>(be: &B) {
         let x = rand_vec(rows * cols, -1.0, 1.0, 50 + i as u32);
         let xb = be.upload(&x).unwrap();
         let out = be.zeros(cols).unwrap();
-        be.column_sums(View::new(&xb, 0, x.len()), rows, cols, 0.5, View::new(&out, 0, cols)).unwrap();
-        let want: Vec<f64> = (0..cols).map(|c| 0.5 * (0..rows).map(|r| x[r * cols + c] as f64).sum::<f64>()).collect();
-        assert_close(&format!("column_sums {rows}x{cols}"), &be.read(View::new(&out, 0, cols)).unwrap(), &want, 1e-4);
+        be.column_sums(View::new(&xb, 0, x.len()), rows, cols, 0.5, View::new(&out, 0, cols))
+            .unwrap();
+        let want: Vec<f64> = (0..cols)
+            .map(|c| 0.5 * (0..rows).map(|r| x[r * cols + c] as f64).sum::<f64>())
+            .collect();
+        assert_close(
+            &format!("column_sums {rows}x{cols}"),
+            &be.read(View::new(&out, 0, cols)).unwrap(),
+            &want,
+            1e-4,
+        );
     }
     for (i, &n) in [1usize, 2047, 2049, 100_003].iter().enumerate() {
         let x = rand_vec(n, -1.0, 1.0, 60 + i as u32);
@@ -140,13 +182,32 @@ fn reductions_match_reference<B: Backend>(be: &B) {
         let out = be.zeros(2).unwrap();
         be.sum_squares(View::new(&xb, 0, n), View::new(&out, 1, 1)).unwrap();
         let want: f64 = x.iter().map(|&v| (v as f64).powi(2)).sum();
-        assert_close(&format!("sum_squares n={n}"), &be.read(View::new(&out, 1, 1)).unwrap(), &[want], 1e-4);
+        assert_close(
+            &format!("sum_squares n={n}"),
+            &be.read(View::new(&out, 1, 1)).unwrap(),
+            &[want],
+            1e-4,
+        );
 
         let grad = be.zeros(n).unwrap();
-        be.mse(View::new(&xb, 0, n), View::new(&tb, 0, n), 0.5, View::new(&grad, 0, n), View::new(&out, 0, 1)).unwrap();
-        let loss: f64 = x.iter().zip(&t).map(|(&a, &b)| (a as f64 - b as f64).powi(2)).sum::<f64>() / n as f64;
-        let g: Vec<f64> = x.iter().zip(&t).map(|(&a, &b)| 0.5 * 2.0 * (a as f64 - b as f64) / n as f64).collect();
-        assert_close(&format!("mse loss n={n}"), &be.read(View::new(&out, 0, 1)).unwrap(), &[loss], 1e-4);
+        be.mse(
+            View::new(&xb, 0, n),
+            View::new(&tb, 0, n),
+            0.5,
+            View::new(&grad, 0, n),
+            View::new(&out, 0, 1),
+        )
+        .unwrap();
+        let loss: f64 =
+            x.iter().zip(&t).map(|(&a, &b)| (a as f64 - b as f64).powi(2)).sum::<f64>() / n as f64;
+        let g: Vec<f64> =
+            x.iter().zip(&t).map(|(&a, &b)| 0.5 * 2.0 * (a as f64 - b as f64) / n as f64).collect();
+        assert_close(
+            &format!("mse loss n={n}"),
+            &be.read(View::new(&out, 0, 1)).unwrap(),
+            &[loss],
+            1e-4,
+        );
         let got = be.read(View::new(&grad, 0, n)).unwrap();
         // Scale-aware: gradients are O(1/n).
         let scaled: Vec<f32> = got.iter().map(|v| v * n as f32).collect();
@@ -173,8 +234,24 @@ fn adam_matches_closed_form<B: Backend>(be: &B) {
             let g = rand_vec(n, -1.0, 1.0, 90 + t + 10 * ci as u32);
             be.write(View::new(&gb, 0, n), &g).unwrap();
             be.sum_squares(View::new(&gb, 0, n), View::new(&ss, 0, 1)).unwrap();
-            let step = AdamStep { lr: lr as f32, beta1: b1 as f32, beta2: b2 as f32, eps: eps as f32, weight_decay: wd as f32, t, max_grad_norm: clip };
-            be.adam(step, View::new(&pb, 0, n), View::new(&gb, 0, n), View::new(&mb, 0, n), View::new(&vb, 0, n), Some(View::new(&ss, 0, 1))).unwrap();
+            let step = AdamStep {
+                lr: lr as f32,
+                beta1: b1 as f32,
+                beta2: b2 as f32,
+                eps: eps as f32,
+                weight_decay: wd as f32,
+                t,
+                max_grad_norm: clip,
+            };
+            be.adam(
+                step,
+                View::new(&pb, 0, n),
+                View::new(&gb, 0, n),
+                View::new(&mb, 0, n),
+                View::new(&vb, 0, n),
+                Some(View::new(&ss, 0, 1)),
+            )
+            .unwrap();
             let norm = g.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
             let scale = clip.map_or(1.0, |c| (c as f64 / (norm + 1e-6)).min(1.0));
             for i in 0..n {
@@ -207,7 +284,8 @@ fn polyak_matches_closed_form<B: Backend>(be: &B) {
         be.polyak(tau as f32, View::new(&sb, 0, n), View::new(&tb, 0, n)).unwrap();
     }
     let keep = (1.0 - tau).powi(k);
-    let want: Vec<f64> = (0..n).map(|i| keep * target0[i] as f64 + (1.0 - keep) * theta[i] as f64).collect();
+    let want: Vec<f64> =
+        (0..n).map(|i| keep * target0[i] as f64 + (1.0 - keep) * theta[i] as f64).collect();
     assert_close("polyak", &be.read(View::new(&tb, 0, n)).unwrap(), &want, 1e-5);
 }
 
@@ -224,7 +302,15 @@ fn log_prob64(mu: f64, log_std: f64, xi: f64) -> (f64, f64) {
 
 fn tanh_gaussian_matches_reference<B: Backend>(be: &B) {
     let (batch, dim) = (37, 3);
-    let d = TanhGaussian { batch, dim, log_std_min: -5.0, log_std_max: 2.0, seed: 42, stream: rng::stream::POLICY_NOISE, counter: 1000 };
+    let d = TanhGaussian {
+        batch,
+        dim,
+        log_std_min: -5.0,
+        log_std_max: 2.0,
+        seed: 42,
+        stream: rng::stream::POLICY_NOISE,
+        counter: 1000,
+    };
     let mut inp = rand_vec(batch * 2 * dim, -1.5, 1.5, 120);
     // One log σ below the clamp, to check that no gradient passes there.
     inp[dim] = -7.0;
@@ -232,7 +318,14 @@ fn tanh_gaussian_matches_reference<B: Backend>(be: &B) {
     let ab = be.zeros(batch * dim).unwrap();
     let lb = be.zeros(batch).unwrap();
     let nb = be.zeros(batch * dim).unwrap();
-    be.tanh_gaussian_sample(d, View::new(&ib, 0, inp.len()), View::new(&ab, 0, batch * dim), View::new(&lb, 0, batch), View::new(&nb, 0, batch * dim)).unwrap();
+    be.tanh_gaussian_sample(
+        d,
+        View::new(&ib, 0, inp.len()),
+        View::new(&ab, 0, batch * dim),
+        View::new(&lb, 0, batch),
+        View::new(&nb, 0, batch * dim),
+    )
+    .unwrap();
     let xi = be.read(View::new(&nb, 0, batch * dim)).unwrap();
     let mut want_a = vec![0.0; batch * dim];
     let mut want_lp = vec![0.0; batch];
@@ -249,8 +342,18 @@ fn tanh_gaussian_matches_reference<B: Backend>(be: &B) {
         }
     }
     assert_close("tanh-gaussian noise", &xi, &want_xi, 1e-4);
-    assert_close("tanh-gaussian action", &be.read(View::new(&ab, 0, batch * dim)).unwrap(), &want_a, 1e-4);
-    assert_close("tanh-gaussian log_prob", &be.read(View::new(&lb, 0, batch)).unwrap(), &want_lp, 1e-3);
+    assert_close(
+        "tanh-gaussian action",
+        &be.read(View::new(&ab, 0, batch * dim)).unwrap(),
+        &want_a,
+        1e-4,
+    );
+    assert_close(
+        "tanh-gaussian log_prob",
+        &be.read(View::new(&lb, 0, batch)).unwrap(),
+        &want_lp,
+        1e-3,
+    );
 
     // Backward against f64 central differences of L = Σ c_a·a + Σ c_l·log π, with ξ held fixed
     // (the reparameterisation).
@@ -259,7 +362,16 @@ fn tanh_gaussian_matches_reference<B: Backend>(be: &B) {
     let gab = be.upload(&ga).unwrap();
     let glb = be.upload(&gl).unwrap();
     let out = be.zeros(batch * 2 * dim).unwrap();
-    be.tanh_gaussian_backward(d, View::new(&ib, 0, inp.len()), View::new(&nb, 0, batch * dim), View::new(&ab, 0, batch * dim), View::new(&gab, 0, batch * dim), View::new(&glb, 0, batch), View::new(&out, 0, batch * 2 * dim)).unwrap();
+    be.tanh_gaussian_backward(
+        d,
+        View::new(&ib, 0, inp.len()),
+        View::new(&nb, 0, batch * dim),
+        View::new(&ab, 0, batch * dim),
+        View::new(&gab, 0, batch * dim),
+        View::new(&glb, 0, batch),
+        View::new(&out, 0, batch * 2 * dim),
+    )
+    .unwrap();
     let got = be.read(View::new(&out, 0, batch * 2 * dim)).unwrap();
     let loss = |v: &[f64]| -> f64 {
         let mut l = 0.0;
@@ -291,7 +403,11 @@ fn small_ops_work<B: Backend>(be: &B) {
     let xb = be.upload(&x).unwrap();
     be.clamp(View::new(&xb, 10, 200), -1.0, 0.5).unwrap();
     let got = be.read(View::new(&xb, 0, 300)).unwrap();
-    let want: Vec<f64> = x.iter().enumerate().map(|(i, &v)| if (10..210).contains(&i) { v.clamp(-1.0, 0.5) as f64 } else { v as f64 }).collect();
+    let want: Vec<f64> = x
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| if (10..210).contains(&i) { v.clamp(-1.0, 0.5) as f64 } else { v as f64 })
+        .collect();
     assert_close("clamp", &got, &want, 0.0);
     let yb = be.zeros(300).unwrap();
     be.copy(View::new(&xb, 5, 100), View::new(&yb, 150, 100)).unwrap();
@@ -317,7 +433,15 @@ fn shape_mismatches_are_errors<B: Backend>(be: &B) {
     let a = be.zeros(10).unwrap();
     let b = be.zeros(10).unwrap();
     let l = Linear { batch: 2, inp: 3, out: 4, act: Activation::Relu };
-    let e = be.linear_forward(l, View::new(&a, 0, 6), View::new(&b, 0, 10), View::new(&b, 0, 4), View::new(&a, 0, 8)).unwrap_err();
+    let e = be
+        .linear_forward(
+            l,
+            View::new(&a, 0, 6),
+            View::new(&b, 0, 10),
+            View::new(&b, 0, 4),
+            View::new(&a, 0, 8),
+        )
+        .unwrap_err();
     assert!(e.to_string().contains("weight W has 10 elements, expected 12"), "{e}");
     let e = be.polyak(0.1, View::new(&a, 5, 10), View::new(&b, 0, 10)).unwrap_err();
     assert!(e.to_string().contains("exceeds its buffer"), "{e}");
@@ -330,7 +454,15 @@ fn rl_ops_match_reference<B: Backend>(be: &B) {
     let sb = be.upload(&src).unwrap();
     let db = be.zeros(rows * cols).unwrap();
     let key = RngKey { seed: 9, stream: rng::stream::REPLAY, counter: 123 };
-    be.gather_rows(key, filled, cols, View::new(&sb, 0, src.len()), rows, View::new(&db, 0, rows * cols)).unwrap();
+    be.gather_rows(
+        key,
+        filled,
+        cols,
+        View::new(&sb, 0, src.len()),
+        rows,
+        View::new(&db, 0, rows * cols),
+    )
+    .unwrap();
     let got = be.read(View::new(&db, 0, rows * cols)).unwrap();
     let mut seen = vec![0u32; filled];
     for r in 0..rows {
@@ -339,21 +471,28 @@ fn rl_ops_match_reference<B: Backend>(be: &B) {
         assert_eq!(&got[r * cols..(r + 1) * cols], &src[idx * cols..(idx + 1) * cols], "row {r}");
         seen[idx] += 1;
     }
-    assert!(seen.iter().filter(|&&c| c > 0).count() > 950, "sampling is not spread over the buffer");
+    assert!(
+        seen.iter().filter(|&&c| c > 0).count() > 950,
+        "sampling is not spread over the buffer"
+    );
 
     // copy_cols: concatenate [s (3), a (2)] into a [rows, 5] block and split it back.
     let r = 7;
     let s = rand_vec(r * 3, -1.0, 1.0, 140);
     let a = rand_vec(r * 2, -1.0, 1.0, 141);
-    let (s_b, a_b, cat) = (be.upload(&s).unwrap(), be.upload(&a).unwrap(), be.zeros(r * 5).unwrap());
-    be.copy_cols(r, 3, View::new(&s_b, 0, r * 3), 3, 0, View::new(&cat, 0, r * 5), 5, 0, false).unwrap();
-    be.copy_cols(r, 2, View::new(&a_b, 0, r * 2), 2, 0, View::new(&cat, 0, r * 5), 5, 3, false).unwrap();
+    let (s_b, a_b, cat) =
+        (be.upload(&s).unwrap(), be.upload(&a).unwrap(), be.zeros(r * 5).unwrap());
+    be.copy_cols(r, 3, View::new(&s_b, 0, r * 3), 3, 0, View::new(&cat, 0, r * 5), 5, 0, false)
+        .unwrap();
+    be.copy_cols(r, 2, View::new(&a_b, 0, r * 2), 2, 0, View::new(&cat, 0, r * 5), 5, 3, false)
+        .unwrap();
     let c = be.read(View::new(&cat, 0, r * 5)).unwrap();
     for i in 0..r {
         assert_eq!(&c[i * 5..i * 5 + 3], &s[i * 3..i * 3 + 3]);
         assert_eq!(&c[i * 5 + 3..i * 5 + 5], &a[i * 2..i * 2 + 2]);
     }
-    be.copy_cols(r, 2, View::new(&a_b, 0, r * 2), 2, 0, View::new(&cat, 0, r * 5), 5, 3, true).unwrap();
+    be.copy_cols(r, 2, View::new(&a_b, 0, r * 2), 2, 0, View::new(&cat, 0, r * 5), 5, 3, true)
+        .unwrap();
     let c = be.read(View::new(&cat, 0, r * 5)).unwrap();
     for i in 0..r {
         assert_eq!(&c[i * 5 + 3..i * 5 + 5], &[2.0 * a[i * 2], 2.0 * a[i * 2 + 1]]);
@@ -373,21 +512,41 @@ fn rl_ops_match_reference<B: Backend>(be: &B) {
     let v = |i: usize| View::new(&bufs[i], 0, n);
     for (twin, entropy) in [(false, false), (true, false), (true, true)] {
         let b = Bellman { gamma: 0.97, twin, entropy };
-        be.bellman_target(b, v(0), v(1), v(2), twin.then(|| v(3)), entropy.then(|| v(4)), entropy.then(|| View::new(&la, 0, 1)), View::new(&y, 0, n)).unwrap();
+        be.bellman_target(
+            b,
+            v(0),
+            v(1),
+            v(2),
+            twin.then(|| v(3)),
+            entropy.then(|| v(4)),
+            entropy.then(|| View::new(&la, 0, 1)),
+            View::new(&y, 0, n),
+        )
+        .unwrap();
         let want: Vec<f64> = (0..n)
             .map(|i| {
                 let mut next = q1[i] as f64;
-                if twin { next = next.min(q2[i] as f64); }
-                if entropy { next -= (log_alpha[0] as f64).exp() * lp[i] as f64; }
+                if twin {
+                    next = next.min(q2[i] as f64);
+                }
+                if entropy {
+                    next -= (log_alpha[0] as f64).exp() * lp[i] as f64;
+                }
                 rew[i] as f64 + 0.97 * (1.0 - term[i] as f64) * next
             })
             .collect();
-        assert_close(&format!("bellman twin={twin} entropy={entropy}"), &be.read(View::new(&y, 0, n)).unwrap(), &want, 1e-5);
+        assert_close(
+            &format!("bellman twin={twin} entropy={entropy}"),
+            &be.read(View::new(&y, 0, n)).unwrap(),
+            &want,
+            1e-5,
+        );
     }
 
     // min_q_grad, affine, fill_exp, scalar_stats.
     let (g1, g2) = (be.zeros(n).unwrap(), be.zeros(n).unwrap());
-    be.min_q_grad(-0.5, v(2), Some(v(3)), View::new(&g1, 0, n), Some(View::new(&g2, 0, n))).unwrap();
+    be.min_q_grad(-0.5, v(2), Some(v(3)), View::new(&g1, 0, n), Some(View::new(&g2, 0, n)))
+        .unwrap();
     let (a1, a2) = (be.read(View::new(&g1, 0, n)).unwrap(), be.read(View::new(&g2, 0, n)).unwrap());
     for i in 0..n {
         let first = q1[i] <= q2[i];
@@ -397,7 +556,12 @@ fn rl_ops_match_reference<B: Backend>(be: &B) {
     let want: Vec<f64> = rew.iter().map(|&x| 2.0 * x as f64 - 1.0).collect();
     assert_close("affine", &be.read(View::new(&y, 0, n)).unwrap(), &want, 1e-6);
     be.fill_exp(0.25, View::new(&la, 0, 1), View::new(&y, 0, 5)).unwrap();
-    assert_close("fill_exp", &be.read(View::new(&y, 0, 5)).unwrap(), &[0.25 * (-1.3f64).exp(); 5], 1e-6);
+    assert_close(
+        "fill_exp",
+        &be.read(View::new(&y, 0, 5)).unwrap(),
+        &[0.25 * (-1.3f64).exp(); 5],
+        1e-6,
+    );
     let acc = be.zeros(3).unwrap();
     for k in 0..3 {
         be.fill(View::new(&y, 0, 1), [1.0, 4.0, 9.0][k]).unwrap();

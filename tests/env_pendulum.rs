@@ -17,7 +17,8 @@ struct Row {
 }
 
 fn reference_rows() -> Vec<Row> {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/shared/reference/pendulum_v1_transitions.json");
+    let path =
+        concat!(env!("CARGO_MANIFEST_DIR"), "/shared/reference/pendulum_v1_transitions.json");
     let fallback = "/work/shared/reference/pendulum_v1_transitions.json";
     let text = std::fs::read_to_string(path)
         .or_else(|_| std::fs::read_to_string(fallback))
@@ -47,10 +48,19 @@ fn transition_matches_gymnasium_on_every_reference_row() {
     for (i, r) in rows.iter().enumerate() {
         let (th, thd, obs, reward) = pendulum::transition(r.theta, r.theta_dot, r.action);
         assert!((th - r.next_theta).abs() <= 1e-5, "row {i}: theta {th} vs {}", r.next_theta);
-        assert!((thd - r.next_theta_dot).abs() <= 1e-5, "row {i}: theta_dot {thd} vs {}", r.next_theta_dot);
+        assert!(
+            (thd - r.next_theta_dot).abs() <= 1e-5,
+            "row {i}: theta_dot {thd} vs {}",
+            r.next_theta_dot
+        );
         assert!((reward - r.reward).abs() <= 1e-5, "row {i}: reward {reward} vs {}", r.reward);
         for k in 0..3 {
-            assert!((obs[k] as f64 - r.obs[k]).abs() <= 1e-5, "row {i}: obs[{k}] {} vs {}", obs[k], r.obs[k]);
+            assert!(
+                (obs[k] as f64 - r.obs[k]).abs() <= 1e-5,
+                "row {i}: obs[{k}] {} vs {}",
+                obs[k],
+                r.obs[k]
+            );
         }
     }
 }
@@ -71,9 +81,18 @@ fn vectorized_env_matches_gymnasium_on_every_reference_row() {
     assert!(step.terminated.iter().all(|&t| !t));
     for (i, r) in rows.iter().enumerate() {
         let (th, thd) = env.state(i);
-        assert!((th as f64 - r.next_theta).abs() <= 1e-5, "row {i}: theta {th} vs {}", r.next_theta);
+        assert!(
+            (th as f64 - r.next_theta).abs() <= 1e-5,
+            "row {i}: theta {th} vs {}",
+            r.next_theta
+        );
         assert!((thd as f64 - r.next_theta_dot).abs() <= 1e-5, "row {i}: theta_dot");
-        assert!((reward[i] as f64 - r.reward).abs() <= 1e-5, "row {i}: reward {} vs {}", reward[i], r.reward);
+        assert!(
+            (reward[i] as f64 - r.reward).abs() <= 1e-5,
+            "row {i}: reward {} vs {}",
+            reward[i],
+            r.reward
+        );
         for k in 0..3 {
             assert!((obs[3 * i + k] as f64 - r.obs[k]).abs() <= 1e-5, "row {i}: obs[{k}]");
         }
@@ -118,7 +137,11 @@ fn episodes_truncate_at_200_steps_with_correct_statistics() {
     assert_eq!(ends.len(), 3);
     for e in ends {
         assert_eq!(e.len, 200);
-        assert!((e.ret - sum[e.env]).abs() < 1e-6 * sum[e.env].abs().max(1.0), "{e:?} vs {}", sum[e.env]);
+        assert!(
+            (e.ret - sum[e.env]).abs() < 1e-6 * sum[e.env].abs().max(1.0),
+            "{e:?} vs {}",
+            sum[e.env]
+        );
     }
 }
 

@@ -67,13 +67,32 @@ fn gpu_env_matches_gymnasium_on_every_reference_row() {
     let (th, thd) = env.state().unwrap();
     assert!(step.terminated.iter().chain(&step.truncated).all(|&d| !d));
     for (i, r) in rows.iter().enumerate() {
-        assert!((th[i] as f64 - r.next_theta).abs() <= 1e-5, "row {i}: theta {} vs {}", th[i], r.next_theta);
-        assert!((thd[i] as f64 - r.next_theta_dot).abs() <= 1e-5, "row {i}: theta_dot {} vs {}", thd[i], r.next_theta_dot);
-        assert!((step.reward[i] as f64 - r.reward).abs() <= 1e-5, "row {i}: reward {} vs {}", step.reward[i], r.reward);
+        assert!(
+            (th[i] as f64 - r.next_theta).abs() <= 1e-5,
+            "row {i}: theta {} vs {}",
+            th[i],
+            r.next_theta
+        );
+        assert!(
+            (thd[i] as f64 - r.next_theta_dot).abs() <= 1e-5,
+            "row {i}: theta_dot {} vs {}",
+            thd[i],
+            r.next_theta_dot
+        );
+        assert!(
+            (step.reward[i] as f64 - r.reward).abs() <= 1e-5,
+            "row {i}: reward {} vs {}",
+            step.reward[i],
+            r.reward
+        );
         for k in 0..3 {
             let (got, want) = (step.obs[3 * i + k] as f64, r.obs[k]);
             assert!((got - want).abs() <= 1e-5, "row {i}: obs[{k}] {got} vs {want}");
-            assert_eq!(step.final_obs[3 * i + k], step.obs[3 * i + k], "row {i}: final_obs = obs when not done");
+            assert_eq!(
+                step.final_obs[3 * i + k],
+                step.obs[3 * i + k],
+                "row {i}: final_obs = obs when not done"
+            );
         }
     }
 }
@@ -131,7 +150,10 @@ fn gpu_env_matches_cpu_env_across_the_time_limit() {
             for (e, cpu_end) in ends.iter().zip(cpu.finished_episodes()) {
                 assert_eq!((e.env, e.len), (cpu_end.env, 200));
                 // Summed in f32 on the device, in f64 on the host.
-                assert!((e.ret - cpu_end.ret).abs() <= 1e-3 * cpu_end.ret.abs().max(1.0), "{e:?} vs {cpu_end:?}");
+                assert!(
+                    (e.ret - cpu_end.ret).abs() <= 1e-3 * cpu_end.ret.abs().max(1.0),
+                    "{e:?} vs {cpu_end:?}"
+                );
                 assert!((e.ret - returns[e.env]).abs() <= 1e-3 * returns[e.env].abs().max(1.0));
             }
             let (th, thd) = env.state().unwrap();
@@ -139,7 +161,10 @@ fn gpu_env_matches_cpu_env_across_the_time_limit() {
             eprintln!("auto-reset states bit-identical to PendulumVec in {identical}/{n} envs");
             for i in 0..n {
                 let (cth, cthd) = cpu.state(i);
-                assert!((th[i] - cth).abs() <= 1e-6 && (thd[i] - cthd).abs() <= 1e-6, "env {i}: reset state");
+                assert!(
+                    (th[i] - cth).abs() <= 1e-6 && (thd[i] - cthd).abs() <= 1e-6,
+                    "env {i}: reset state"
+                );
             }
         } else {
             assert!(got.finished.is_empty(), "step {t}: no episode ends");

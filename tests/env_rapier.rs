@@ -19,7 +19,11 @@ fn same_seed_same_trajectory() {
 
 /// Random actions for 10^5 env steps in all (60 cheetahs and 40 ants × 1000 steps): nothing
 /// becomes NaN or infinite, and velocities stay physical.
-fn random_actions_stay_finite_and_bounded(name: &str, num_envs: usize, velocity_range: std::ops::Range<usize>) {
+fn random_actions_stay_finite_and_bounded(
+    name: &str,
+    num_envs: usize,
+    velocity_range: std::ops::Range<usize>,
+) {
     let mut env = make(name, num_envs, 2, &Randomization::default_ranges()).unwrap();
     let d = env.observation_space().dim();
     let space = env.action_space().clone();
@@ -28,7 +32,10 @@ fn random_actions_stay_finite_and_bounded(name: &str, num_envs: usize, velocity_
     for _ in 0..1000 {
         let a = env_common::random_actions(&mut rng, &space.low, &space.high, num_envs);
         let step = env.step(&a).unwrap();
-        assert!(step.obs.iter().chain(step.final_obs).chain(step.reward).all(|x| x.is_finite()), "{name}");
+        assert!(
+            step.obs.iter().chain(step.final_obs).chain(step.reward).all(|x| x.is_finite()),
+            "{name}"
+        );
         for o in step.final_obs.chunks(d) {
             fastest = o[velocity_range.clone()].iter().fold(fastest, |m, v| m.max(v.abs()));
         }
@@ -49,7 +56,8 @@ fn ant_random_actions_stay_finite_and_bounded() {
 
 #[test]
 fn cheetah_with_zero_action_stays_in_place() {
-    let mut env = Vectorized::new("cheetah", 1, 3, Randomization::none(), |_| Cheetah::new()).unwrap();
+    let mut env =
+        Vectorized::new("cheetah", 1, 3, Randomization::none(), |_| Cheetah::new()).unwrap();
     let x0 = env.env(0).torso_x();
     for _ in 0..200 {
         env.step(&[0.0; cheetah::ACT_DIM]).unwrap();
@@ -65,12 +73,14 @@ fn cheetah_with_zero_action_stays_in_place() {
 fn cheetah_open_loop_gait_moves_forward() {
     let n = 6;
     let phase = [0.0, 1.57, 3.14, 3.14, 4.71, 0.0];
-    let mut env = Vectorized::new("cheetah", n, 1, Randomization::none(), |_| Cheetah::new()).unwrap();
+    let mut env =
+        Vectorized::new("cheetah", n, 1, Randomization::none(), |_| Cheetah::new()).unwrap();
     let x0: Vec<f32> = (0..n).map(|i| env.env(i).torso_x()).collect();
     for t in 0..200 {
         let time = t as f32 * cheetah::DT;
-        let a: Vec<f32> =
-            (0..n).flat_map(|_| phase.iter().map(|p| (std::f32::consts::TAU * 3.0 * time + p).sin())).collect();
+        let a: Vec<f32> = (0..n)
+            .flat_map(|_| phase.iter().map(|p| (std::f32::consts::TAU * 3.0 * time + p).sin()))
+            .collect();
         env.step(&a).unwrap();
     }
     let moved: Vec<f32> = (0..n).map(|i| env.env(i).torso_x() - x0[i]).collect();
@@ -116,7 +126,11 @@ fn observation_layouts_match_the_docs() {
     let y0 = env.reset(7)[0];
     let step = env.step(&[0.0; 6]).unwrap();
     let (y1, vy) = (step.obs[0], step.obs[9]);
-    assert!(((y1 - y0) / cheetah::DT - vy).abs() < 1.0, "Δy/dt {} vs vy {vy}", (y1 - y0) / cheetah::DT);
+    assert!(
+        ((y1 - y0) / cheetah::DT - vy).abs() < 1.0,
+        "Δy/dt {} vs vy {vy}",
+        (y1 - y0) / cheetah::DT
+    );
 
     // Ant: [torso y, quaternion (w, x, y, z), 8 angles, 3 + 3 torso velocities, 8 joint velocities].
     let mut env = make("ant", 1, 7, &Randomization::none()).unwrap();

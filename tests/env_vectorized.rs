@@ -36,8 +36,12 @@ impl Env for Counter {
 }
 
 fn counters(r: Randomization) -> Vectorized<Counter> {
-    Vectorized::new("counter", 2, 0, r, |i| Counter { steps: 0.0, episode: 0.0, stop: (i == 1).then_some(3.0) })
-        .unwrap()
+    Vectorized::new("counter", 2, 0, r, |i| Counter {
+        steps: 0.0,
+        episode: 0.0,
+        stop: (i == 1).then_some(3.0),
+    })
+    .unwrap()
 }
 
 #[test]
@@ -55,13 +59,19 @@ fn auto_reset_reports_the_true_final_observation() {
         if t == 5 {
             assert_eq!(&fin[0..3], &[5.0, 1.0, 0.5]);
             assert_eq!(&obs[0..3], &[0.0, 2.0, 0.0]);
-            assert_eq!(env.finished_episodes(), &[swarmrl::env::EpisodeEnd { env: 0, ret: 5.0, len: 5 }]);
+            assert_eq!(
+                env.finished_episodes(),
+                &[swarmrl::env::EpisodeEnd { env: 0, ret: 5.0, len: 5 }]
+            );
         }
         if t == 3 {
             // The action 7 was clipped to the bound 1.
             assert_eq!(&fin[3..6], &[3.0, 1.0, 1.0]);
             assert_eq!(&obs[3..6], &[0.0, 2.0, 0.0]);
-            assert_eq!(env.finished_episodes(), &[swarmrl::env::EpisodeEnd { env: 1, ret: 3.0, len: 3 }]);
+            assert_eq!(
+                env.finished_episodes(),
+                &[swarmrl::env::EpisodeEnd { env: 1, ret: 3.0, len: 3 }]
+            );
         }
     }
 }
@@ -70,7 +80,8 @@ fn auto_reset_reports_the_true_final_observation() {
 fn latency_delays_actions_by_whole_steps() {
     let r = Randomization { latency_min: 2, latency_max: 2, ..Randomization::none() };
     let mut env = counters(r);
-    let applied: Vec<f32> = (1..=4).map(|t| env.step(&[t as f32 * 0.1, 0.0]).unwrap().obs[2]).collect();
+    let applied: Vec<f32> =
+        (1..=4).map(|t| env.step(&[t as f32 * 0.1, 0.0]).unwrap().obs[2]).collect();
     assert_eq!(applied, [0.0, 0.0, 0.1, 0.2]);
 }
 
@@ -86,5 +97,7 @@ fn errors_name_the_env_and_index() {
         Vectorized::new("counter", 1, 0, bad, |_| Counter { steps: 0.0, episode: 0.0, stop: None }),
         Err(swarmrl::Error::Config(_))
     ));
-    assert!(matches!(swarmrl::env::make("hopper", 1, 0, &Randomization::none()), Err(swarmrl::Error::Env(ref m)) if m.contains("pendulum, cheetah, ant")));
+    assert!(
+        matches!(swarmrl::env::make("hopper", 1, 0, &Randomization::none()), Err(swarmrl::Error::Env(ref m)) if m.contains("pendulum, cheetah, ant"))
+    );
 }

@@ -24,7 +24,13 @@ fn forward64(spec: &MlpSpec, p: &[f64], x: &[f64], batch: usize) -> Vec<f64> {
                     Activation::Identity => z,
                     Activation::Relu => z.max(0.0),
                     Activation::Tanh => z.tanh(),
-                    Activation::Elu => if z > 0.0 { z } else { z.exp_m1() },
+                    Activation::Elu => {
+                        if z > 0.0 {
+                            z
+                        } else {
+                            z.exp_m1()
+                        }
+                    }
                 };
             }
         }
@@ -35,10 +41,14 @@ fn forward64(spec: &MlpSpec, p: &[f64], x: &[f64], batch: usize) -> Vec<f64> {
 
 /// dL/dθ and dL/dx of L = Σ c ⊙ f(x) match f64 central differences, for every activation.
 fn mlp_gradients_match_finite_differences<B: Backend>(be: &B) {
-    for (k, act) in [Activation::Relu, Activation::Tanh, Activation::Elu, Activation::Identity].into_iter().enumerate() {
+    for (k, act) in [Activation::Relu, Activation::Tanh, Activation::Elu, Activation::Identity]
+        .into_iter()
+        .enumerate()
+    {
         let spec = MlpSpec::new(&[5, 9, 7, 3], act, Activation::Tanh);
         let batch = 6;
-        let net = Mlp::new(be, spec.clone(), Init::TorchDefault, 11 + k as u64, rng::stream::INIT).unwrap();
+        let net = Mlp::new(be, spec.clone(), Init::TorchDefault, 11 + k as u64, rng::stream::INIT)
+            .unwrap();
         let x = rand_vec(batch * 5, -1.0, 1.0, 200 + k as u32);
         let c = rand_vec(batch * 3, -1.0, 1.0, 210 + k as u32);
         let xb = be.upload(&x).unwrap();
@@ -46,7 +56,14 @@ fn mlp_gradients_match_finite_differences<B: Backend>(be: &B) {
         let mut cache = net.cache(be, batch).unwrap();
         net.forward(be, View::new(&xb, 0, x.len()), batch, &mut cache).unwrap();
         be.write(cache.output_grad(), &c).unwrap();
-        net.backward(be, View::new(&xb, 0, x.len()), &mut cache, Some(View::new(&dxb, 0, x.len())), false).unwrap();
+        net.backward(
+            be,
+            View::new(&xb, 0, x.len()),
+            &mut cache,
+            Some(View::new(&dxb, 0, x.len())),
+            false,
+        )
+        .unwrap();
         let grads = be.read(net.grads_view()).unwrap();
         let dx = be.read(View::new(&dxb, 0, x.len())).unwrap();
 
@@ -93,7 +110,14 @@ fn regression_converges<B: Backend>(be: &B) -> Vec<f32> {
     for step in 0..300 {
         let x = View::new(&xb, 0, batch);
         net.forward(be, x, batch, &mut cache).unwrap();
-        be.mse(cache.output(), View::new(&yb, 0, batch), 1.0, cache.output_grad(), View::new(&loss, 0, 1)).unwrap();
+        be.mse(
+            cache.output(),
+            View::new(&yb, 0, batch),
+            1.0,
+            cache.output_grad(),
+            View::new(&loss, 0, 1),
+        )
+        .unwrap();
         net.backward(be, x, &mut cache, None, false).unwrap();
         opt.step(be, net.params_view(), net.grads_view()).unwrap();
         if step % 20 == 0 || step == 299 {
@@ -120,7 +144,10 @@ fn gpu_and_cpu_loss_curves_agree() {
     // ~1e-3), so the curves are compared point by point until then; both must converge anyway.
     let mut compared = 0;
     for (i, (x, y)) in a.iter().zip(&b).enumerate().take_while(|(_, (x, _))| **x > 1e-3) {
-        assert!((x - y).abs() <= 1e-3 * x.abs(), "curves diverge at point {i}: cpu {a:?} gpu {b:?}");
+        assert!(
+            (x - y).abs() <= 1e-3 * x.abs(),
+            "curves diverge at point {i}: cpu {a:?} gpu {b:?}"
+        );
         compared += 1;
     }
     assert!(compared >= 4, "too few points compared: {a:?}");
@@ -141,7 +168,9 @@ fn generator_is_bit_identical_on_gpu() {
     let normals = gpu.zeros(1000).unwrap();
     gpu.normal_fill(View::new(&normals, 0, 1000), 0.5, seed, rng::stream::EXPLORE, 3).unwrap();
     let got = gpu.read(View::new(&normals, 0, 1000)).unwrap();
-    let want: Vec<f64> = (0..1000).map(|i| 0.5 * rng::normal2(seed, rng::stream::EXPLORE, 3 + i)[0] as f64).collect();
+    let want: Vec<f64> = (0..1000)
+        .map(|i| 0.5 * rng::normal2(seed, rng::stream::EXPLORE, 3 + i)[0] as f64)
+        .collect();
     assert_close("normal_fill", &got, &want, 1e-5);
 }
 
@@ -149,7 +178,10 @@ fn generator_is_bit_identical_on_gpu() {
 fn cpu_reruns_are_bitwise_identical() {
     let a = regression_converges(&common::cpu());
     let b = regression_converges(&common::cpu());
-    assert_eq!(a.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), b.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+    assert_eq!(
+        a.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+        b.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+    );
 }
 
 #[test]
@@ -158,8 +190,17 @@ fn export_layout_is_torch_sequential() {
     let spec = MlpSpec::new(&[3, 4, 2], Activation::Relu, Activation::Identity);
     let net = Mlp::new(&be, spec, Init::TorchDefault, 1, rng::stream::INIT).unwrap();
     let sd = net.state_dict(&be).unwrap();
-    let names: Vec<(&str, &[usize])> = sd.iter().map(|(n, s, _)| (n.as_str(), s.as_slice())).collect();
-    assert_eq!(names, vec![("0.weight", &[4usize, 3][..]), ("0.bias", &[4][..]), ("2.weight", &[2, 4][..]), ("2.bias", &[2][..])]);
+    let names: Vec<(&str, &[usize])> =
+        sd.iter().map(|(n, s, _)| (n.as_str(), s.as_slice())).collect();
+    assert_eq!(
+        names,
+        vec![
+            ("0.weight", &[4usize, 3][..]),
+            ("0.bias", &[4][..]),
+            ("2.weight", &[2, 4][..]),
+            ("2.bias", &[2][..])
+        ]
+    );
     // Torch-default bounds: |w| ≤ 1/√fan_in.
     assert!(sd[0].2.iter().all(|w| w.abs() <= 1.0 / 3f32.sqrt()));
     assert!(sd[2].2.iter().all(|w| w.abs() <= 0.5) && sd[2].2.iter().any(|w| w.abs() > 0.05));
@@ -168,7 +209,13 @@ fn export_layout_is_torch_sequential() {
 #[test]
 fn orthogonal_init_is_orthogonal() {
     let spec = MlpSpec::new(&[8, 16, 3], Activation::Tanh, Activation::Identity);
-    let p = Mlp::<CpuBackend>::init_params(&spec, Init::Orthogonal { hidden_gain: 2f32.sqrt(), output_gain: 0.01 }, 3, rng::stream::INIT).unwrap();
+    let p = Mlp::<CpuBackend>::init_params(
+        &spec,
+        Init::Orthogonal { hidden_gain: 2f32.sqrt(), output_gain: 0.01 },
+        3,
+        rng::stream::INIT,
+    )
+    .unwrap();
     let ly = Mlp::<CpuBackend>::layout(&spec);
     // W0 is 16×8: its 8 columns are orthonormal × √2.
     let w = &p[ly[0].w_off..ly[0].b_off];
@@ -185,7 +232,14 @@ fn orthogonal_init_is_orthogonal() {
 #[test]
 fn input_shape_mismatch_is_an_error() {
     let be = common::cpu();
-    let net = Mlp::new(&be, MlpSpec::new(&[3, 4, 1], Activation::Relu, Activation::Identity), Init::TorchDefault, 1, 0).unwrap();
+    let net = Mlp::new(
+        &be,
+        MlpSpec::new(&[3, 4, 1], Activation::Relu, Activation::Identity),
+        Init::TorchDefault,
+        1,
+        0,
+    )
+    .unwrap();
     let x = be.zeros(10).unwrap();
     let mut cache = net.cache(&be, 5).unwrap();
     let e = net.forward(&be, View::new(&x, 0, 10), 5, &mut cache).unwrap_err();

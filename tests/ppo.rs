@@ -40,7 +40,8 @@ fn gae_matches_hand_computation() {
     let value = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6];
     let done = [false, false, true, false, false, false];
     let last = [0.7, 0.8];
-    let (adv, ret) = Ppo::<swarmrl::backend::CpuBackend>::gae(&reward, &value, &done, &last, 2, g, l);
+    let (adv, ret) =
+        Ppo::<swarmrl::backend::CpuBackend>::gae(&reward, &value, &done, &last, 2, g, l);
     // env 0: t=2 uses V=0.7; t=1 is terminal (δ = r − V); t=0 bootstraps from V(t=1) = 0.3.
     let d02 = 0.25 + g * 0.7 - 0.5;
     let d01 = 0.5 - 0.3;
@@ -63,13 +64,32 @@ fn gae_matches_hand_computation() {
 
 fn random_return(episodes: usize, seed: u64) -> f64 {
     let mut s = Stream::new(seed, stream::TEST);
-    evaluate(&mut |_o, n| Ok((0..n).map(|_| s.uniform(-1.0, 1.0)).collect()), "pendulum", episodes, eval_seed(seed), &Randomization::none()).unwrap().mean
+    evaluate(
+        &mut |_o, n| Ok((0..n).map(|_| s.uniform(-1.0, 1.0)).collect()),
+        "pendulum",
+        episodes,
+        eval_seed(seed),
+        &Randomization::none(),
+    )
+    .unwrap()
+    .mean
 }
 
-fn train<B: Backend>(be: &B, envs: usize, steps: u64, hidden: Vec<usize>, minibatches: usize) -> Vec<f64> {
+fn train<B: Backend>(
+    be: &B,
+    envs: usize,
+    steps: u64,
+    hidden: Vec<usize>,
+    minibatches: usize,
+) -> Vec<f64> {
     let mut e = env::make("pendulum", envs, 4, &Randomization::none()).unwrap();
     let mut ppo = Ppo::new(be, config(hidden, minibatches), 3, 1, envs, 10, 4).unwrap();
-    let spec = EvalSpec { env: "pendulum".into(), episodes: 10, seed: eval_seed(4), randomization: Randomization::none() };
+    let spec = EvalSpec {
+        env: "pendulum".into(),
+        episodes: 10,
+        seed: eval_seed(4),
+        randomization: Randomization::none(),
+    };
     let mut curve = Vec::new();
     ppo.train(be, e.as_mut(), steps, 4, Some(&spec), &mut |line| {
         curve.push(line.metrics.iter().find(|m| m.0 == "eval_return").unwrap().1);
@@ -104,7 +124,8 @@ fn ppo_gpu_and_cpu_agree() {
 #[test]
 fn minibatches_must_divide_the_rollout() {
     let be = common::cpu();
-    let e = Ppo::new(&be, config(vec![8], 3), 3, 1, 64, 1, 0).err().expect("3 does not divide 1024");
+    let e =
+        Ppo::new(&be, config(vec![8], 3), 3, 1, 64, 1, 0).err().expect("3 does not divide 1024");
     assert!(e.to_string().contains("must divide the rollout"), "{e}");
 }
 
@@ -122,10 +143,20 @@ fn main_job_runs_on_a_tiny_budget() {
     assert!(out.status.success(), "{stderr}");
     assert!(!stderr.contains("panicked"));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    let report = stdout.lines().find_map(|l| l.strip_prefix("report: ")).expect("the job says where its report is");
+    let report = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("report: "))
+        .expect("the job says where its report is");
     let report = dir.join(report);
     let root = report.parent().unwrap();
-    for f in ["summary.md", "ppo_return_vs_steps.png", "finetune_return.png", "final_policy.gif", "ppo/policy.safetensors", "finetune/comparison.json"] {
+    for f in [
+        "summary.md",
+        "ppo_return_vs_steps.png",
+        "finetune_return.png",
+        "final_policy.gif",
+        "ppo/policy.safetensors",
+        "finetune/comparison.json",
+    ] {
         assert!(root.join(f).metadata().map(|m| m.len() > 0).unwrap_or(false), "{f} missing");
     }
     let md = std::fs::read_to_string(&report).unwrap();

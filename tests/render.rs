@@ -21,7 +21,10 @@ fn decode(path: &std::path::Path) -> Vec<Vec<u8>> {
     assert_eq!((decoder.width() as u32, decoder.height() as u32), (WIDTH, HEIGHT));
     let mut frames = Vec::new();
     while let Some(frame) = decoder.read_next_frame().expect("every frame decodes") {
-        assert_eq!((frame.width as u32, frame.height as u32, frame.left, frame.top), (WIDTH, HEIGHT, 0, 0));
+        assert_eq!(
+            (frame.width as u32, frame.height as u32, frame.left, frame.top),
+            (WIDTH, HEIGHT, 0, 0)
+        );
         assert_eq!(frame.delay, FRAME_DELAY_CS);
         frames.push(frame.buffer.to_vec());
     }
@@ -56,16 +59,23 @@ fn every_env_renders_a_moving_gif() {
             colours.sort();
             colours.dedup();
             assert!(colours.len() >= 4, "{name} frame {t}: only {} colours", colours.len());
-            assert_ne!(f, &frames[0].iter().map(|_| f[0]).collect::<Vec<_>>(), "{name} frame {t}: uniform");
+            assert_ne!(
+                f,
+                &frames[0].iter().map(|_| f[0]).collect::<Vec<_>>(),
+                "{name} frame {t}: uniform"
+            );
         }
         let moved = differing_pixels(&frames[0], &frames[steps]);
         assert!(moved > 100, "{name}: first and last frames differ in only {moved} pixels");
         let still = frames.windows(2).filter(|w| w[0] == w[1]).count();
         assert!(still < steps / 2, "{name}: {still} of {steps} steps changed nothing");
-        let leftovers: Vec<_> = std::fs::read_dir(&dir).unwrap().filter_map(|e| {
-            let name = e.ok()?.file_name().to_string_lossy().into_owned();
-            name.ends_with(".tmp").then_some(name)
-        }).collect();
+        let leftovers: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .filter_map(|e| {
+                let name = e.ok()?.file_name().to_string_lossy().into_owned();
+                name.ends_with(".tmp").then_some(name)
+            })
+            .collect();
         assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
     }
     std::fs::remove_dir_all(&dir).ok();

@@ -16,7 +16,9 @@ use serde::Serialize;
 
 use super::normalizer::Normalizer;
 use super::offpolicy::{self, LoopConfig};
-use super::run::{eval_seed, evaluate, normalizer_from_state_dict, policy_from_state_dict, write_policy};
+use super::run::{
+    eval_seed, evaluate, normalizer_from_state_dict, policy_from_state_dict, write_policy,
+};
 use super::sac::{Sac, SacConfig};
 use super::Agent;
 use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, View};
@@ -68,19 +70,35 @@ pub fn load_pretrained(from: &Path) -> Result<Pretrained> {
     let (tensors, meta) = read_safetensors(&path)?;
     let algo = meta.get("algo").map(String::as_str).unwrap_or("?");
     if algo != "ppo" {
-        return Err(Error::Config(format!("{} holds a {algo} run, not a PPO run (train one with swarmrl ppo)", from.display())));
+        return Err(Error::Config(format!(
+            "{} holds a {algo} run, not a PPO run (train one with swarmrl ppo)",
+            from.display()
+        )));
     }
-    let env = meta.get("env").cloned().ok_or_else(|| Error::Config(format!("{}: no env in its metadata", path.display())))?;
-    let activation = Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("tanh"))?;
+    let env = meta
+        .get("env")
+        .cloned()
+        .ok_or_else(|| Error::Config(format!("{}: no env in its metadata", path.display())))?;
+    let activation =
+        Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("tanh"))?;
     let be = CpuBackend::new();
     let mean_net = policy_from_state_dict(&be, &tensors, activation, &path)?;
     let sizes = mean_net.spec.sizes.clone();
     let (obs_dim, act_dim) = (sizes[0], *sizes.last().expect("an MLP has sizes"));
-    let find = |name: &str| tensors.iter().find(|t| t.0 == name).ok_or_else(|| Error::Config(format!("{}: no {name} tensor", path.display())));
+    let find = |name: &str| {
+        tensors
+            .iter()
+            .find(|t| t.0 == name)
+            .ok_or_else(|| Error::Config(format!("{}: no {name} tensor", path.display())))
+    };
     let (lw, lb) = (find("log_std_head.weight")?, find("log_std_head.bias")?);
     let inp = sizes[sizes.len() - 2];
     if lw.1 != [act_dim, inp] || lb.1 != [act_dim] {
-        return Err(Error::Config(format!("{}: log_std_head has shape {:?}, expected [{act_dim}, {inp}]", path.display(), lw.1)));
+        return Err(Error::Config(format!(
+            "{}: log_std_head has shape {:?}, expected [{act_dim}, {inp}]",
+            path.display(),
+            lw.1
+        )));
     }
     let mut actor_params = be.read(mean_net.params_view())?;
     let last = *mean_net.layers.last().expect("an MLP has a layer");
@@ -104,7 +122,11 @@ pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
     let pre = load_pretrained(&opts.from)?;
     if let Some(e) = &opts.env {
         if *e != pre.env {
-            return Err(Error::Config(format!("{} is a PPO run on {}, not on {e}", opts.from.display(), pre.env)));
+            return Err(Error::Config(format!(
+                "{} is a PPO run on {}, not on {e}",
+                opts.from.display(),
+                pre.env
+            )));
         }
     }
     let mut cfg = Config::from_toml_str(DEFAULTS)?;
@@ -136,7 +158,12 @@ pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
     Ok(report)
 }
 
-pub fn finetune_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir, pre: &Pretrained) -> Result<FinetuneReport> {
+pub fn finetune_on<B: Backend>(
+    be: &B,
+    cfg: &Config,
+    run: &RunDir,
+    pre: &Pretrained,
+) -> Result<FinetuneReport> {
     let seed = cfg.u64("run.seed")?;
     let steps = cfg.u64("finetune.steps")?;
     let num_envs = cfg.usize_at_least("finetune.num_envs", 1)?;
@@ -147,7 +174,11 @@ pub fn finetune_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir, pre: &Pretrai
     if probe.observation_space().dim() != pre.obs_dim || probe.action_space().dim() != pre.act_dim {
         return Err(Error::Config(format!(
             "the PPO policy takes {} observations and gives {} actions; {} has {} and {}",
-            pre.obs_dim, pre.act_dim, pre.env, probe.observation_space().dim(), probe.action_space().dim()
+            pre.obs_dim,
+            pre.act_dim,
+            pre.env,
+            probe.observation_space().dim(),
+            probe.action_space().dim()
         )));
     }
     let space = probe.action_space().clone();
@@ -168,7 +199,10 @@ pub fn finetune_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir, pre: &Pretrai
         eval_seed(seed),
         &randomization,
     )?;
-    eprintln!("swarmrl: PPO zero-shot on {preset}: {:.1} ± {:.1}", ppo_zero_shot.mean, ppo_zero_shot.std);
+    eprintln!(
+        "swarmrl: PPO zero-shot on {preset}: {:.1} ± {:.1}",
+        ppo_zero_shot.mean, ppo_zero_shot.std
+    );
 
     let base = SacConfig::from_config(cfg)?;
     let learning_starts = cfg.u64("finetune.learning_starts")?;
@@ -188,10 +222,25 @@ pub fn finetune_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir, pre: &Pretrai
     // SAC from scratch, with its own recipe, in a sub-directory.
     let scratch_run = RunDir::create(run.path().join("scratch"), true)?;
     scratch_run.write_config(cfg)?;
-    let mut scratch = Sac::new(be, base.clone(), pre.obs_dim, pre.act_dim, num_envs.max(episodes), seed)?;
+    let mut scratch =
+        Sac::new(be, base.clone(), pre.obs_dim, pre.act_dim, num_envs.max(episodes), seed)?;
     let scratch_lc = lc(false, None, cfg.u64("sac.learning_starts")?.min(steps));
-    let sac_scratch = train_and_eval(be, &mut scratch, &scratch_run, &pre.env, num_envs, &randomization, &scratch_lc, episodes, None, &space)?;
-    eprintln!("swarmrl: SAC from scratch, {steps} steps: {:.1} ± {:.1}", sac_scratch.mean, sac_scratch.std);
+    let sac_scratch = train_and_eval(
+        be,
+        &mut scratch,
+        &scratch_run,
+        &pre.env,
+        num_envs,
+        &randomization,
+        &scratch_lc,
+        episodes,
+        None,
+        &space,
+    )?;
+    eprintln!(
+        "swarmrl: SAC from scratch, {steps} steps: {:.1} ± {:.1}",
+        sac_scratch.mean, sac_scratch.std
+    );
 
     // SAC fine-tuned from the PPO policy.
     let mut ft_cfg = base;
@@ -202,10 +251,31 @@ pub fn finetune_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir, pre: &Pretrai
     let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, num_envs.max(episodes), seed)?;
     be.write(tuned.actor.params_view(), &pre.actor_params)?;
     let tuned_lc = lc(true, Some(pre.norm.clone()), learning_starts.min(steps));
-    let sac_finetuned = train_and_eval(be, &mut tuned, run, &pre.env, num_envs, &randomization, &tuned_lc, episodes, Some(&pre.norm), &space)?;
-    eprintln!("swarmrl: SAC fine-tuned, {steps} steps: {:.1} ± {:.1}", sac_finetuned.mean, sac_finetuned.std);
+    let sac_finetuned = train_and_eval(
+        be,
+        &mut tuned,
+        run,
+        &pre.env,
+        num_envs,
+        &randomization,
+        &tuned_lc,
+        episodes,
+        Some(&pre.norm),
+        &space,
+    )?;
+    eprintln!(
+        "swarmrl: SAC fine-tuned, {steps} steps: {:.1} ± {:.1}",
+        sac_finetuned.mean, sac_finetuned.std
+    );
 
-    Ok(FinetuneReport { env: pre.env.clone(), preset, steps, ppo_zero_shot, sac_scratch, sac_finetuned })
+    Ok(FinetuneReport {
+        env: pre.env.clone(),
+        preset,
+        steps,
+        ppo_zero_shot,
+        sac_scratch,
+        sac_finetuned,
+    })
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -224,10 +294,16 @@ fn train_and_eval<B: Backend>(
     let mut env = env::make(env_name, num_envs, lc.seed, randomization)?;
     let obs_dim = env.observation_space().dim();
     let mut metrics = run.metrics()?;
-    let mut progress = Progress::new(lc.steps, &format!("sac {env_name} ({})", run.path().display()));
+    let mut progress =
+        Progress::new(lc.steps, &format!("sac {env_name} ({})", run.path().display()));
     offpolicy::train(be, agent, env.as_mut(), lc, &mut |line| {
         metrics.write(line.step, line.wall_s, &line.metrics)?;
-        let shown: Vec<(&str, f64)> = line.metrics.iter().filter(|(n, _)| matches!(*n, "episode_return" | "steps_per_s")).copied().collect();
+        let shown: Vec<(&str, f64)> = line
+            .metrics
+            .iter()
+            .filter(|(n, _)| matches!(*n, "episode_return" | "steps_per_s"))
+            .copied()
+            .collect();
         progress.update(line.step, &shown);
         Ok(())
     })?;

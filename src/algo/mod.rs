@@ -21,7 +21,8 @@ use crate::error::Result;
 /// What the shared loop needs from an off-policy algorithm. Actions are in [−1, 1]^A.
 pub trait Agent<B: Backend> {
     /// Actions for `rows` observations: sampled (exploring) or deterministic.
-    fn act(&mut self, be: &B, obs: View<B::Buffer>, rows: usize, explore: bool) -> Result<Vec<f32>>;
+    fn act(&mut self, be: &B, obs: View<B::Buffer>, rows: usize, explore: bool)
+        -> Result<Vec<f32>>;
     /// One gradient update on a sampled batch.
     fn update(&mut self, be: &B, batch: &replay::Batch<B>) -> Result<()>;
     /// The diagnostics of the latest update (read back from the device: call at log intervals).
@@ -58,7 +59,12 @@ impl Diagnostics {
 }
 
 /// Column `0..take` of each of `rows` rows of width `width`.
-pub(crate) fn action_rows(out: &[f32], rows: usize, width: usize, take: usize) -> impl Iterator<Item = f32> + '_ {
+pub(crate) fn action_rows(
+    out: &[f32],
+    rows: usize,
+    width: usize,
+    take: usize,
+) -> impl Iterator<Item = f32> + '_ {
     (0..rows).flat_map(move |r| out[r * width..r * width + take].iter().copied())
 }
 

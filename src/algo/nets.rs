@@ -54,10 +54,26 @@ impl<B: Backend> Critic<B> {
     }
 
     /// Writes [obs, act] into the critic's input buffer.
-    pub fn set_input(&self, be: &B, obs: View<B::Buffer>, act: View<B::Buffer>, batch: usize) -> Result<()> {
+    pub fn set_input(
+        &self,
+        be: &B,
+        obs: View<B::Buffer>,
+        act: View<B::Buffer>,
+        batch: usize,
+    ) -> Result<()> {
         let w = self.obs_dim + self.act_dim;
         be.copy_cols(batch, self.obs_dim, obs, self.obs_dim, 0, self.in_view(batch), w, 0, false)?;
-        be.copy_cols(batch, self.act_dim, act, self.act_dim, 0, self.in_view(batch), w, self.obs_dim, false)
+        be.copy_cols(
+            batch,
+            self.act_dim,
+            act,
+            self.act_dim,
+            0,
+            self.in_view(batch),
+            w,
+            self.obs_dim,
+            false,
+        )
     }
 
     /// Q(s, a) of the online network on the current input; the result is `self.cache.output()`.
@@ -82,9 +98,25 @@ impl<B: Backend> Critic<B> {
     }
 
     /// Adds (or copies) the action part of dL/d[s, a] into `d_act`.
-    pub fn action_grad(&self, be: &B, batch: usize, d_act: View<B::Buffer>, accumulate: bool) -> Result<()> {
+    pub fn action_grad(
+        &self,
+        be: &B,
+        batch: usize,
+        d_act: View<B::Buffer>,
+        accumulate: bool,
+    ) -> Result<()> {
         let w = self.obs_dim + self.act_dim;
-        be.copy_cols(batch, self.act_dim, View::new(&self.d_input, 0, batch * w), w, self.obs_dim, d_act, self.act_dim, 0, accumulate)
+        be.copy_cols(
+            batch,
+            self.act_dim,
+            View::new(&self.d_input, 0, batch * w),
+            w,
+            self.obs_dim,
+            d_act,
+            self.act_dim,
+            0,
+            accumulate,
+        )
     }
 
     pub fn step(&mut self, be: &B) -> Result<()> {

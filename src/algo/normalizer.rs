@@ -43,7 +43,9 @@ impl Normalizer {
             let bvar = col.map(|v| (v - bmean).powi(2)).sum::<f64>() / n as f64;
             let total = self.count + n as f64;
             let delta = bmean - self.mean[j];
-            let m2 = self.var[j] * self.count + bvar * n as f64 + delta * delta * self.count * n as f64 / total;
+            let m2 = self.var[j] * self.count
+                + bvar * n as f64
+                + delta * delta * self.count * n as f64 / total;
             self.mean[j] += delta * n as f64 / total;
             self.var[j] = m2 / total;
         }

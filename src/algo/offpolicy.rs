@@ -53,7 +53,13 @@ impl LoopConfig {
 
 /// Stores one vector step: s' is the *final* observation, and only a true termination sets
 /// `terminated`, so truncated episodes bootstrap through their last state.
-pub fn record<B: Backend>(be: &B, replay: &mut Replay<B>, obs: &[f32], actions: &[f32], st: &Step) -> Result<()> {
+pub fn record<B: Backend>(
+    be: &B,
+    replay: &mut Replay<B>,
+    obs: &[f32],
+    actions: &[f32],
+    st: &Step,
+) -> Result<()> {
     let terminated: Vec<f32> = st.terminated.iter().map(|&t| t as u32 as f32).collect();
     replay.push(be, obs, actions, st.reward, &terminated, st.final_obs)
 }
@@ -106,7 +112,13 @@ pub fn train<B: Backend>(
         let st = env.step(&env_actions)?;
         if lc.obs_norm.is_some() {
             let (next, fin) = (prep(st.obs), prep(st.final_obs));
-            let st_n = Step { obs: &next, reward: st.reward, terminated: st.terminated, truncated: st.truncated, final_obs: &fin };
+            let st_n = Step {
+                obs: &next,
+                reward: st.reward,
+                terminated: st.terminated,
+                truncated: st.truncated,
+                final_obs: &fin,
+            };
             record(be, &mut replay, &obs, &actions, &st_n)?;
             obs = next;
         } else {
@@ -129,7 +141,8 @@ pub fn train<B: Backend>(
 
         if step >= next_log || step >= lc.steps {
             next_log += lc.log_interval;
-            let mut d = if agent.updates() > 0 { agent.diagnostics(be)? } else { Diagnostics::new() };
+            let mut d =
+                if agent.updates() > 0 { agent.diagnostics(be)? } else { Diagnostics::new() };
             if let Some((name, v)) = d.values.iter().find(|(_, v)| !v.is_finite()) {
                 return Err(Error::Other(format!(
                     "{name} became {v} at step {step}: training stopped (lower the learning rate or check the rewards)"

@@ -128,7 +128,15 @@ struct Rollout {
 
 impl<B: Backend> Ppo<B> {
     /// `act_rows` is the most observations one `act_deterministic` call may carry (evaluation).
-    pub fn new(be: &B, cfg: PpoConfig, obs_dim: usize, act_dim: usize, num_envs: usize, act_rows: usize, seed: u64) -> Result<Self> {
+    pub fn new(
+        be: &B,
+        cfg: PpoConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        num_envs: usize,
+        act_rows: usize,
+        seed: u64,
+    ) -> Result<Self> {
         let batch = num_envs * cfg.rollout;
         if batch % cfg.minibatches != 0 {
             return Err(Error::Config(format!(
@@ -142,15 +150,31 @@ impl<B: Backend> Ppo<B> {
         sizes.extend_from_slice(&cfg.hidden);
         // Orthogonal init, gain √2 hidden and 0.01 on the policy head, 1 on the value head
         // (Andrychowicz et al. 2021, "What Matters in On-Policy RL", and SB3/CleanRL).
-        let actor_spec = MlpSpec::new(&[&sizes[..], &[2 * act_dim]].concat(), Activation::Tanh, Activation::Identity);
-        let mut actor_params = Mlp::<B>::init_params(&actor_spec, Init::Orthogonal { hidden_gain: 2f32.sqrt(), output_gain: 0.01 }, seed, stream::INIT)?;
+        let actor_spec = MlpSpec::new(
+            &[&sizes[..], &[2 * act_dim]].concat(),
+            Activation::Tanh,
+            Activation::Identity,
+        );
+        let mut actor_params = Mlp::<B>::init_params(
+            &actor_spec,
+            Init::Orthogonal { hidden_gain: 2f32.sqrt(), output_gain: 0.01 },
+            seed,
+            stream::INIT,
+        )?;
         let last = *Mlp::<B>::layout(&actor_spec).last().expect("an MLP has a layer");
         // The log σ head starts state-independent at init_log_std.
         actor_params[last.w_off + act_dim * last.inp..last.b_off].fill(0.0);
         actor_params[last.b_off + act_dim..last.b_off + 2 * act_dim].fill(cfg.init_log_std);
         let actor = Mlp::from_params(be, actor_spec, &actor_params)?;
-        let critic_spec = MlpSpec::new(&[&sizes[..], &[1]].concat(), Activation::Tanh, Activation::Identity);
-        let critic = Mlp::new(be, critic_spec, Init::Orthogonal { hidden_gain: 2f32.sqrt(), output_gain: 1.0 }, seed, stream::INIT + 0x100)?;
+        let critic_spec =
+            MlpSpec::new(&[&sizes[..], &[1]].concat(), Activation::Tanh, Activation::Identity);
+        let critic = Mlp::new(
+            be,
+            critic_spec,
+            Init::Orthogonal { hidden_gain: 2f32.sqrt(), output_gain: 1.0 },
+            seed,
+            stream::INIT + 0x100,
+        )?;
         let mut opt = AdamConfig::new(cfg.lr);
         opt.eps = 1e-5; // SB3's PPO and RSL-RL.
         opt.max_grad_norm = Some(cfg.max_grad_norm);
@@ -161,7 +185,11 @@ impl<B: Backend> Ppo<B> {
             critic_cache: critic.cache(be, rows)?,
             actor,
             critic,
-            norm: if cfg.normalize_obs { Normalizer::new(obs_dim) } else { Normalizer::identity(obs_dim) },
+            norm: if cfg.normalize_obs {
+                Normalizer::new(obs_dim)
+            } else {
+                Normalizer::identity(obs_dim)
+            },
             obs_buf: be.zeros(rows * obs_dim)?,
             act_buf: be.zeros(rows * act_dim)?,
             logp_buf: be.zeros(rows)?,
@@ -192,23 +220,61 @@ impl<B: Backend> Ppo<B> {
         let obs = self.norm.normalize(raw_obs);
         let out = self.heads(be, &obs, rows)?;
         let a = self.act_dim;
-        Ok((0..rows).flat_map(|r| out[r * 2 * a..r * 2 * a + a].iter().map(|m| m.tanh()).collect::<Vec<_>>()).collect())
+        Ok((0..rows)
+            .flat_map(|r| {
+                out[r * 2 * a..r * 2 * a + a].iter().map(|m| m.tanh()).collect::<Vec<_>>()
+            })
+            .collect())
     }
 
     /// Samples a ~ π(·|s) on the device; returns (a, ξ, μ‖log σ) for `rows` normalised obs.
-    fn sample(&mut self, be: &B, obs: &[f32], rows: usize) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
+    fn sample(
+        &mut self,
+        be: &B,
+        obs: &[f32],
+        rows: usize,
+    ) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
         let out = self.heads(be, obs, rows)?;
         let a = self.act_dim;
-        let d = TanhGaussian { batch: rows, dim: a, log_std_min: -20.0, log_std_max: 2.0, seed: self.seed, stream: stream::EXPLORE, counter: self.noise_counter };
+        let d = TanhGaussian {
+            batch: rows,
+            dim: a,
+            log_std_min: -20.0,
+            log_std_max: 2.0,
+            seed: self.seed,
+            stream: stream::EXPLORE,
+            counter: self.noise_counter,
+        };
         self.noise_counter = self.noise_counter.wrapping_add((rows * a) as u32);
-        be.tanh_gaussian_sample(d, self.actor_cache.output(), view(&self.act_buf, rows * a), view(&self.logp_buf, rows), view(&self.xi_buf, rows * a))?;
+        be.tanh_gaussian_sample(
+            d,
+            self.actor_cache.output(),
+            view(&self.act_buf, rows * a),
+            view(&self.logp_buf, rows),
+            view(&self.xi_buf, rows * a),
+        )?;
         Ok((be.read(view(&self.act_buf, rows * a))?, be.read(view(&self.xi_buf, rows * a))?, out))
     }
 
-    fn collect(&mut self, be: &B, env: &mut dyn VecEnv, obs: &mut Vec<f32>, stats: &mut Vec<(f64, u32)>) -> Result<(Rollout, Vec<f64>)> {
+    fn collect(
+        &mut self,
+        be: &B,
+        env: &mut dyn VecEnv,
+        obs: &mut Vec<f32>,
+        stats: &mut Vec<(f64, u32)>,
+    ) -> Result<(Rollout, Vec<f64>)> {
         let (n, a, t_max) = (env.num_envs(), self.act_dim, self.cfg.rollout);
         let space = env.action_space().clone();
-        let mut r = Rollout { obs: vec![], u: vec![], mu: vec![], log_std: vec![], logp: vec![], reward: vec![], done: vec![], value: vec![] };
+        let mut r = Rollout {
+            obs: vec![],
+            u: vec![],
+            mu: vec![],
+            log_std: vec![],
+            logp: vec![],
+            reward: vec![],
+            done: vec![],
+            value: vec![],
+        };
         for _ in 0..t_max {
             self.norm.observe(obs);
             let o = self.norm.normalize(obs);
@@ -230,7 +296,8 @@ impl<B: Backend> Ppo<B> {
             let st = env.step(&super::scale_actions(&act, &space))?;
             let mut reward: Vec<f64> = st.reward.iter().map(|&x| x as f64).collect();
             // Truncated episodes bootstrap from V(s_final): r + γ V(s_final), then end.
-            let truncated: Vec<usize> = (0..n).filter(|&e| st.truncated[e] && !st.terminated[e]).collect();
+            let truncated: Vec<usize> =
+                (0..n).filter(|&e| st.truncated[e] && !st.terminated[e]).collect();
             if !truncated.is_empty() {
                 let finals = self.norm.normalize(st.final_obs);
                 let vf = self.values(be, &finals, n)?;
@@ -252,7 +319,15 @@ impl<B: Backend> Ppo<B> {
 
     /// GAE(λ) (Schulman et al. 2016, eq. 16): Â_t = Σ (γλ)^l δ_{t+l},
     /// δ_t = r_t + γ(1 − done_t)V(s_{t+1}) − V(s_t). Returns (advantages, returns).
-    pub fn gae(reward: &[f64], value: &[f64], done: &[bool], last_value: &[f64], n: usize, gamma: f64, lambda: f64) -> (Vec<f64>, Vec<f64>) {
+    pub fn gae(
+        reward: &[f64],
+        value: &[f64],
+        done: &[bool],
+        last_value: &[f64],
+        n: usize,
+        gamma: f64,
+        lambda: f64,
+    ) -> (Vec<f64>, Vec<f64>) {
         let t_max = reward.len() / n;
         let mut adv = vec![0.0; reward.len()];
         for e in 0..n {
@@ -270,7 +345,14 @@ impl<B: Backend> Ppo<B> {
         (adv, ret)
     }
 
-    fn update(&mut self, be: &B, r: &Rollout, adv: &[f64], ret: &[f64], rng: &mut Stream) -> Result<Vec<(&'static str, f64)>> {
+    fn update(
+        &mut self,
+        be: &B,
+        r: &Rollout,
+        adv: &[f64],
+        ret: &[f64],
+        rng: &mut Stream,
+    ) -> Result<Vec<(&'static str, f64)>> {
         let total = adv.len();
         let mb = total / self.cfg.minibatches;
         let (a, od) = (self.act_dim, self.obs_dim);
@@ -283,7 +365,10 @@ impl<B: Backend> Ppo<B> {
                 idx.swap(i, rng.below(i as u32 + 1) as usize);
             }
             for chunk in idx.chunks(mb) {
-                let obs: Vec<f32> = chunk.iter().flat_map(|&i| r.obs[i * od..(i + 1) * od].iter().copied()).collect();
+                let obs: Vec<f32> = chunk
+                    .iter()
+                    .flat_map(|&i| r.obs[i * od..(i + 1) * od].iter().copied())
+                    .collect();
                 let mut advs: Vec<f64> = chunk.iter().map(|&i| adv[i]).collect();
                 if c.normalize_advantages && mb > 1 {
                     let m = advs.iter().sum::<f64>() / mb as f64;
@@ -292,8 +377,10 @@ impl<B: Backend> Ppo<B> {
                 }
                 be.write(view(&self.obs_buf, mb * od), &obs)?;
                 let obs_v = view(&self.obs_buf, mb * od);
-                let (actor, actor_cache, actor_opt) = (&mut self.actor, &mut self.actor_cache, &mut self.actor_opt);
-                let (critic, critic_cache, critic_opt) = (&mut self.critic, &mut self.critic_cache, &mut self.critic_opt);
+                let (actor, actor_cache, actor_opt) =
+                    (&mut self.actor, &mut self.actor_cache, &mut self.actor_opt);
+                let (critic, critic_cache, critic_opt) =
+                    (&mut self.critic, &mut self.critic_cache, &mut self.critic_opt);
                 let advs = &advs;
                 // The policy and value updates touch disjoint networks: one core each on the CPU.
                 let policy = || -> Result<(f64, f64, f64)> {
@@ -313,7 +400,10 @@ impl<B: Backend> Ppo<B> {
                             logp += -0.5 * z * z - ls - HALF_LOG_2PI;
                             let (mu0, ls0) = (r.mu[i * a + d] as f64, r.log_std[i * a + d] as f64);
                             // KL(π_old ‖ π_new) of the Gaussians, as RSL-RL's schedule measures it.
-                            kl_j += ls - ls0 + ((2.0 * ls0).exp() + (mu0 - mu).powi(2)) / (2.0 * (2.0 * ls).exp()) - 0.5;
+                            kl_j += ls - ls0
+                                + ((2.0 * ls0).exp() + (mu0 - mu).powi(2))
+                                    / (2.0 * (2.0 * ls).exp())
+                                - 0.5;
                         }
                         let ratio = (logp - r.logp[i]).exp();
                         let adv_j = advs[j];
@@ -321,7 +411,8 @@ impl<B: Backend> Ppo<B> {
                         let clipped_v = ratio.clamp(1.0 - c.clip, 1.0 + c.clip) * adv_j;
                         pl -= unclipped.min(clipped_v);
                         // The gradient flows only where the unclipped term is the minimum.
-                        let g_logp = if unclipped <= clipped_v { -adv_j * ratio / mb as f64 } else { 0.0 };
+                        let g_logp =
+                            if unclipped <= clipped_v { -adv_j * ratio / mb as f64 } else { 0.0 };
                         clipped += (unclipped > clipped_v) as u32 as f64;
                         kl += kl_j;
                         for d in 0..a {
@@ -331,7 +422,11 @@ impl<B: Backend> Ppo<B> {
                             let z = (r.u[i * a + d] as f64 - mu) / ls.exp();
                             // ∂log N(u; μ, σ)/∂μ = z/σ, ∂/∂log σ = z² − 1; the entropy Σ log σ + const.
                             grad[j * 2 * a + d] = (g_logp * z / ls.exp()) as f32;
-                            let g_ls = if (-20.0..=2.0).contains(&raw_ls) { g_logp * (z * z - 1.0) - c.ent_coef / mb as f64 } else { 0.0 };
+                            let g_ls = if (-20.0..=2.0).contains(&raw_ls) {
+                                g_logp * (z * z - 1.0) - c.ent_coef / mb as f64
+                            } else {
+                                0.0
+                            };
                             grad[j * 2 * a + a + d] = g_ls as f32;
                         }
                     }
@@ -339,7 +434,10 @@ impl<B: Backend> Ppo<B> {
                     actor.backward(be, obs_v, actor_cache, None, false)?;
                     if !c.state_dependent_std {
                         let last = *actor.layers.last().expect("an MLP has a layer");
-                        be.fill(View::new(&actor.grads, last.w_off + a * last.inp, a * last.inp), 0.0)?;
+                        be.fill(
+                            View::new(&actor.grads, last.w_off + a * last.inp, a * last.inp),
+                            0.0,
+                        )?;
                     }
                     actor_opt.step(be, actor.params_view(), actor.grads_view())?;
                     Ok((pl, kl, clipped))
@@ -347,7 +445,8 @@ impl<B: Backend> Ppo<B> {
                 let value = || -> Result<f64> {
                     // c_v · ½(V − R)², optionally clipped around V_old (PPO2).
                     critic.forward(be, obs_v, mb, critic_cache)?;
-                    let v: Vec<f64> = be.read(critic_cache.output())?.into_iter().map(|x| x as f64).collect();
+                    let v: Vec<f64> =
+                        be.read(critic_cache.output())?.into_iter().map(|x| x as f64).collect();
                     let mut vgrad = vec![0.0f32; mb];
                     let mut vl = 0.0;
                     for (j, &i) in chunk.iter().enumerate() {
@@ -393,7 +492,8 @@ impl<B: Backend> Ppo<B> {
                 k += 1.0;
             }
         }
-        let mean_log_std = r.log_std.iter().map(|&v| v as f64).sum::<f64>() / r.log_std.len() as f64;
+        let mean_log_std =
+            r.log_std.iter().map(|&v| v as f64).sum::<f64>() / r.log_std.len() as f64;
         Ok(vec![
             ("policy_loss", sum_pl / k),
             ("value_loss", sum_vl / k),
@@ -426,11 +526,21 @@ impl<B: Backend> Ppo<B> {
             let t0 = Instant::now();
             let (r, last_v) = self.collect(be, env, &mut obs, &mut stats)?;
             let t_roll = t0.elapsed().as_secs_f64();
-            let (adv, ret) = Self::gae(&r.reward, &r.value, &r.done, &last_v, n, self.cfg.gamma, self.cfg.gae_lambda);
+            let (adv, ret) = Self::gae(
+                &r.reward,
+                &r.value,
+                &r.done,
+                &last_v,
+                n,
+                self.cfg.gamma,
+                self.cfg.gae_lambda,
+            );
             let mut m = self.update(be, &r, &adv, &ret, &mut rng)?;
             step += (n * self.cfg.rollout) as u64;
             if let Some((name, v)) = m.iter().find(|(_, v)| !v.is_finite()) {
-                return Err(Error::Other(format!("{name} became {v} at step {step}: training stopped")));
+                return Err(Error::Other(format!(
+                    "{name} became {v} at step {step}: training stopped"
+                )));
             }
             let dt = t0.elapsed().as_secs_f64();
             m.push(("steps_per_s", (n * self.cfg.rollout) as f64 / dt));
@@ -470,8 +580,16 @@ impl<B: Backend> Ppo<B> {
         sd[n - 1] = (bname, vec![a], b[..a].to_vec());
         sd.push(("log_std_head.weight".into(), vec![a, inp], w[a * inp..].to_vec()));
         sd.push(("log_std_head.bias".into(), vec![a], b[a..].to_vec()));
-        sd.push(("obs_mean".into(), vec![self.obs_dim], self.norm.mean.iter().map(|&v| v as f32).collect()));
-        sd.push(("obs_var".into(), vec![self.obs_dim], self.norm.var.iter().map(|&v| v as f32).collect()));
+        sd.push((
+            "obs_mean".into(),
+            vec![self.obs_dim],
+            self.norm.mean.iter().map(|&v| v as f32).collect(),
+        ));
+        sd.push((
+            "obs_var".into(),
+            vec![self.obs_dim],
+            self.norm.var.iter().map(|&v| v as f32).collect(),
+        ));
         Ok(sd)
     }
 }

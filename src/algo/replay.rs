@@ -81,8 +81,15 @@ impl<B: Backend> Replay<B> {
     ) -> Result<()> {
         let n = reward.len();
         let (od, ad) = (self.obs_dim, self.act_dim);
-        if obs.len() != n * od || next_obs.len() != n * od || act.len() != n * ad || terminated.len() != n {
-            return Err(Error::shape("Replay::push", format!("{n} transitions with inconsistent field sizes")));
+        if obs.len() != n * od
+            || next_obs.len() != n * od
+            || act.len() != n * ad
+            || terminated.len() != n
+        {
+            return Err(Error::shape(
+                "Replay::push",
+                format!("{n} transitions with inconsistent field sizes"),
+            ));
         }
         let mut done = 0;
         while done < n {
@@ -91,7 +98,10 @@ impl<B: Backend> Replay<B> {
             let at = self.cursor;
             let rows = done..done + k;
             be.write(View::new(&self.obs, at * od, k * od), &obs[rows.start * od..rows.end * od])?;
-            be.write(View::new(&self.next_obs, at * od, k * od), &next_obs[rows.start * od..rows.end * od])?;
+            be.write(
+                View::new(&self.next_obs, at * od, k * od),
+                &next_obs[rows.start * od..rows.end * od],
+            )?;
             be.write(View::new(&self.act, at * ad, k * ad), &act[rows.start * ad..rows.end * ad])?;
             be.write(View::new(&self.reward, at, k), &reward[rows.clone()])?;
             be.write(View::new(&self.terminated, at, k), &terminated[rows])?;
@@ -110,11 +120,39 @@ impl<B: Backend> Replay<B> {
         let key = RngKey { seed, stream: rng::stream::REPLAY, counter: self.sample_counter };
         self.sample_counter = self.sample_counter.wrapping_add(batch.size as u32);
         let (b, f) = (batch.size, self.filled);
-        be.gather_rows(key, f, self.obs_dim, view(&self.obs, f * self.obs_dim), b, View::new(&batch.obs, 0, b * self.obs_dim))?;
-        be.gather_rows(key, f, self.act_dim, view(&self.act, f * self.act_dim), b, View::new(&batch.act, 0, b * self.act_dim))?;
+        be.gather_rows(
+            key,
+            f,
+            self.obs_dim,
+            view(&self.obs, f * self.obs_dim),
+            b,
+            View::new(&batch.obs, 0, b * self.obs_dim),
+        )?;
+        be.gather_rows(
+            key,
+            f,
+            self.act_dim,
+            view(&self.act, f * self.act_dim),
+            b,
+            View::new(&batch.act, 0, b * self.act_dim),
+        )?;
         be.gather_rows(key, f, 1, view(&self.reward, f * 1), b, View::new(&batch.reward, 0, b))?;
-        be.gather_rows(key, f, 1, view(&self.terminated, f * 1), b, View::new(&batch.terminated, 0, b))?;
-        be.gather_rows(key, f, self.obs_dim, view(&self.next_obs, f * self.obs_dim), b, View::new(&batch.next_obs, 0, b * self.obs_dim))?;
+        be.gather_rows(
+            key,
+            f,
+            1,
+            view(&self.terminated, f * 1),
+            b,
+            View::new(&batch.terminated, 0, b),
+        )?;
+        be.gather_rows(
+            key,
+            f,
+            self.obs_dim,
+            view(&self.next_obs, f * self.obs_dim),
+            b,
+            View::new(&batch.next_obs, 0, b * self.obs_dim),
+        )?;
         Ok(())
     }
 }

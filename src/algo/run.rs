@@ -4,8 +4,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use super::offpolicy::{self, LoopConfig};
 use super::normalizer::Normalizer;
+use super::offpolicy::{self, LoopConfig};
 use super::ppo::{EvalSpec, Ppo, PpoConfig};
 use super::sac::{Sac, SacConfig};
 use super::td3::{Td3, Td3Config};
@@ -14,7 +14,9 @@ use crate::backend::{Activation, Backend, CpuBackend, Device, View};
 use crate::env::{self, Randomization};
 use crate::error::{Error, Result};
 use crate::nn::{Mlp, MlpSpec};
-use crate::train::{read_safetensors, write_safetensors, Config, EvalResult, Progress, RunDir, TrainOptions};
+use crate::train::{
+    read_safetensors, write_safetensors, Config, EvalResult, Progress, RunDir, TrainOptions,
+};
 
 /// Trains one run as `opts` describes, printing the device first and the evaluation last.
 pub fn run_train(opts: &TrainOptions) -> Result<()> {
@@ -61,9 +63,22 @@ pub fn train_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir) -> Result<EvalRe
     lc.validate()?;
     let rows = num_envs.max(eval_episodes);
     let mut agent: Box<dyn Agent<B>> = match algo.as_str() {
-        "sac" => Box::new(Sac::new(be, SacConfig::from_config(cfg)?, obs_dim, act_dim, rows, seed)?),
-        "td3" | "ddpg" => Box::new(Td3::new(be, Td3Config::from_config(cfg, &algo)?, obs_dim, act_dim, rows, seed)?),
-        other => return Err(Error::Config(format!("unknown algo '{other}'; known algos: ddpg, td3, sac"))),
+        "sac" => {
+            Box::new(Sac::new(be, SacConfig::from_config(cfg)?, obs_dim, act_dim, rows, seed)?)
+        }
+        "td3" | "ddpg" => Box::new(Td3::new(
+            be,
+            Td3Config::from_config(cfg, &algo)?,
+            obs_dim,
+            act_dim,
+            rows,
+            seed,
+        )?),
+        other => {
+            return Err(Error::Config(format!(
+                "unknown algo '{other}'; known algos: ddpg, td3, sac"
+            )))
+        }
     };
 
     let mut metrics = run.metrics()?;
@@ -110,14 +125,31 @@ fn train_ppo_on<B: Backend>(
     let steps = cfg.u64("run.steps")?;
     let space = env.action_space().clone();
     let (obs_dim, act_dim) = (env.observation_space().dim(), space.dim());
-    let mut ppo = Ppo::new(be, PpoConfig::from_config(cfg)?, obs_dim, act_dim, env.num_envs(), eval_episodes, seed)?;
+    let mut ppo = Ppo::new(
+        be,
+        PpoConfig::from_config(cfg)?,
+        obs_dim,
+        act_dim,
+        env.num_envs(),
+        eval_episodes,
+        seed,
+    )?;
     let mut metrics = run.metrics()?;
     let mut progress = Progress::new(steps, &format!("ppo {env_name} ×{}", env.num_envs()));
-    let spec = EvalSpec { env: env_name.clone(), episodes: eval_episodes, seed: eval_seed(seed), randomization: randomization.clone() };
+    let spec = EvalSpec {
+        env: env_name.clone(),
+        episodes: eval_episodes,
+        seed: eval_seed(seed),
+        randomization: randomization.clone(),
+    };
     ppo.train(be, env, steps, seed, Some(&spec), &mut |line| {
         metrics.write(line.step, line.wall_s, &line.metrics)?;
-        let shown: Vec<(&str, f64)> =
-            line.metrics.iter().filter(|(n, _)| matches!(*n, "eval_return" | "steps_per_s")).copied().collect();
+        let shown: Vec<(&str, f64)> = line
+            .metrics
+            .iter()
+            .filter(|(n, _)| matches!(*n, "eval_return" | "steps_per_s"))
+            .copied()
+            .collect();
         progress.update(line.step, &shown);
         Ok(())
     })?;
@@ -190,7 +222,10 @@ pub fn evaluate(
     }
     let done: Vec<f64> = returns.into_iter().flatten().collect();
     if done.len() < episodes {
-        return Err(Error::Other(format!("evaluation: only {} of {episodes} episodes ended within the time limit", done.len())));
+        return Err(Error::Other(format!(
+            "evaluation: only {} of {episodes} episodes ended within the time limit",
+            done.len()
+        )));
     }
     Ok(EvalResult::from_returns(done))
 }
@@ -214,7 +249,10 @@ pub fn run_eval(run_dir: &Path, episodes: usize, seed: u64) -> Result<EvalResult
     evaluate(
         &mut |obs: &[f32], n: usize| {
             if obs.len() != n * inp {
-                return Err(Error::shape("eval", format!("policy takes {inp} observations, env gives {}", obs.len() / n.max(1))));
+                return Err(Error::shape(
+                    "eval",
+                    format!("policy takes {inp} observations, env gives {}", obs.len() / n.max(1)),
+                ));
             }
             be.write(View::new(&obs_buf, 0, obs.len()), &norm.normalize(obs))?;
             net.forward(&be, View::new(&obs_buf, 0, obs.len()), n, &mut cache)?;
@@ -228,8 +266,16 @@ pub fn run_eval(run_dir: &Path, episodes: usize, seed: u64) -> Result<EvalResult
 }
 
 /// The observation normaliser saved beside a policy, or the identity when there is none.
-pub fn normalizer_from_state_dict(tensors: &[(String, Vec<usize>, Vec<f32>)], dim: usize) -> Normalizer {
-    let get = |name: &str| tensors.iter().find(|t| t.0 == name && t.2.len() == dim).map(|t| t.2.iter().map(|&v| v as f64).collect());
+pub fn normalizer_from_state_dict(
+    tensors: &[(String, Vec<usize>, Vec<f32>)],
+    dim: usize,
+) -> Normalizer {
+    let get = |name: &str| {
+        tensors
+            .iter()
+            .find(|t| t.0 == name && t.2.len() == dim)
+            .map(|t| t.2.iter().map(|&v| v as f64).collect())
+    };
     match (get("obs_mean"), get("obs_var")) {
         (Some(mean), Some(var)) => Normalizer { mean, var, count: 1.0, update: false },
         _ => Normalizer::identity(dim),
@@ -243,7 +289,8 @@ pub fn policy_from_state_dict<B: Backend>(
     act: Activation,
     path: &Path,
 ) -> Result<Mlp<B>> {
-    let bad = |why: String| Error::Config(format!("{}: not a swarmrl policy ({why})", path.display()));
+    let bad =
+        |why: String| Error::Config(format!("{}: not a swarmrl policy ({why})", path.display()));
     let mut sizes = Vec::new();
     let mut params = Vec::new();
     for l in 0.. {
@@ -267,7 +314,13 @@ pub fn policy_from_state_dict<B: Backend>(
 }
 
 /// `swarmrl render`: a GIF of one env's rollout, random or from a saved policy.
-pub fn run_render(env_name: &str, policy: Option<&Path>, steps: usize, preset: &str, out: &Path) -> Result<()> {
+pub fn run_render(
+    env_name: &str,
+    policy: Option<&Path>,
+    steps: usize,
+    preset: &str,
+    out: &Path,
+) -> Result<()> {
     let randomization = Randomization::preset(preset)?;
     let mut env = env::make(env_name, 1, 0, &randomization)?;
     let space = env.action_space().clone();
@@ -276,7 +329,8 @@ pub fn run_render(env_name: &str, policy: Option<&Path>, steps: usize, preset: &
     let loaded = match policy {
         Some(p) => {
             let (tensors, meta) = read_safetensors(p)?;
-            let act = Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("relu"))?;
+            let act =
+                Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("relu"))?;
             let net = policy_from_state_dict(&be, &tensors, act, p)?;
             if net.spec.inp() != obs_dim || net.spec.out() != space.dim() {
                 return Err(Error::Config(format!(

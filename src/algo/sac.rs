@@ -95,15 +95,30 @@ pub struct Sac<B: Backend> {
 }
 
 impl<B: Backend> Sac<B> {
-    pub fn new(be: &B, cfg: SacConfig, obs_dim: usize, act_dim: usize, act_rows: usize, seed: u64) -> Result<Self> {
+    pub fn new(
+        be: &B,
+        cfg: SacConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        act_rows: usize,
+        seed: u64,
+    ) -> Result<Self> {
         let b = cfg.batch_size;
         let opt = AdamConfig::new(cfg.lr);
         let mut sizes = vec![obs_dim];
         sizes.extend_from_slice(cfg.actor_hidden.as_ref().unwrap_or(&cfg.hidden));
         sizes.push(2 * act_dim);
-        let actor = Mlp::new(be, MlpSpec::new(&sizes, cfg.actor_activation, Activation::Identity), Init::TorchDefault, seed, stream::INIT)?;
-        let q1 = Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x100)?;
-        let q2 = Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x200)?;
+        let actor = Mlp::new(
+            be,
+            MlpSpec::new(&sizes, cfg.actor_activation, Activation::Identity),
+            Init::TorchDefault,
+            seed,
+            stream::INIT,
+        )?;
+        let q1 =
+            Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x100)?;
+        let q2 =
+            Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x200)?;
         Ok(Sac {
             actor_opt: Adam::new(be, opt, actor.num_params())?,
             actor_cache: actor.cache(be, b.max(act_rows))?,
@@ -154,12 +169,24 @@ impl<B: Backend> Sac<B> {
 }
 
 impl<B: Backend> Agent<B> for Sac<B> {
-    fn act(&mut self, be: &B, obs: View<B::Buffer>, rows: usize, explore: bool) -> Result<Vec<f32>> {
+    fn act(
+        &mut self,
+        be: &B,
+        obs: View<B::Buffer>,
+        rows: usize,
+        explore: bool,
+    ) -> Result<Vec<f32>> {
         self.actor.forward(be, obs, rows, &mut self.actor_cache)?;
         let a = self.act_dim;
         if explore {
             let d = self.gaussian(rows, stream::EXPLORE);
-            be.tanh_gaussian_sample(d, self.actor_cache.output(), View::new(&self.a_pi, 0, rows * a), View::new(&self.logp_pi, 0, rows), View::new(&self.xi_pi, 0, rows * a))?;
+            be.tanh_gaussian_sample(
+                d,
+                self.actor_cache.output(),
+                View::new(&self.a_pi, 0, rows * a),
+                View::new(&self.logp_pi, 0, rows),
+                View::new(&self.xi_pi, 0, rows * a),
+            )?;
             be.read(View::new(&self.a_pi, 0, rows * a))
         } else {
             // The deterministic policy is the squashed mean, tanh(μ(s)).
@@ -177,13 +204,23 @@ impl<B: Backend> Agent<B> for Sac<B> {
         // y = r + γ(1 − d)(min_i Q⁻_i(s', a') − α log π(a'|s')), a' ~ π(·|s').
         self.actor.forward(be, next_obs, b, &mut self.actor_cache)?;
         let d = self.gaussian(b, stream::POLICY_NOISE);
-        be.tanh_gaussian_sample(d, self.actor_cache.output(), view(&self.a_next, b * a), view(&self.logp_next, b), view(&self.xi_next, b * a))?;
+        be.tanh_gaussian_sample(
+            d,
+            self.actor_cache.output(),
+            view(&self.a_next, b * a),
+            view(&self.logp_next, b),
+            view(&self.xi_next, b * a),
+        )?;
         let a_next = view(&self.a_next, b * a);
         let target_q = |q: &mut Critic<B>, out: &B::Buffer| -> Result<()> {
             q.set_input(be, next_obs, a_next, b)?;
             q.forward_target(be, b, view(out, b))
         };
-        let (r1, r2) = join(be, || target_q(&mut self.q1, &self.q1_next), || target_q(&mut self.q2, &self.q2_next));
+        let (r1, r2) = join(
+            be,
+            || target_q(&mut self.q1, &self.q1_next),
+            || target_q(&mut self.q2, &self.q2_next),
+        );
         r1.and(r2)?;
         let bellman = Bellman { gamma: self.cfg.gamma, twin: true, entropy: true };
         be.bellman_target(
@@ -220,7 +257,13 @@ impl<B: Backend> Agent<B> for Sac<B> {
         // Policy: J_π(φ) = E[α log π(ã|s) − min_i Q_i(s, ã)], ã = tanh(μ + σξ) (eq. 7, 11).
         self.actor.forward(be, obs, b, &mut self.actor_cache)?;
         let d = self.gaussian(b, stream::POLICY_NOISE);
-        be.tanh_gaussian_sample(d, self.actor_cache.output(), view(&self.a_pi, b * a), view(&self.logp_pi, b), view(&self.xi_pi, b * a))?;
+        be.tanh_gaussian_sample(
+            d,
+            self.actor_cache.output(),
+            view(&self.a_pi, b * a),
+            view(&self.logp_pi, b),
+            view(&self.xi_pi, b * a),
+        )?;
         let (a_pi, q_pi) = (view(&self.a_pi, b * a), &self.q_pi);
         let evaluate = |q: &mut Critic<B>, k: usize| -> Result<()> {
             q.set_input(be, obs, a_pi, b)?;
@@ -230,21 +273,46 @@ impl<B: Backend> Agent<B> for Sac<B> {
         let (r1, r2) = join(be, || evaluate(&mut self.q1, 0), || evaluate(&mut self.q2, 1));
         r1.and(r2)?;
         // ∂J/∂Q_i = −1/B where Q_i is the smaller one; ∂J/∂log π = α/B.
-        be.min_q_grad(-1.0 / b as f32, self.q1.cache.output(), Some(self.q2.cache.output()), self.q1.cache.output_grad(), Some(self.q2.cache.output_grad()))?;
+        be.min_q_grad(
+            -1.0 / b as f32,
+            self.q1.cache.output(),
+            Some(self.q2.cache.output()),
+            self.q1.cache.output_grad(),
+            Some(self.q2.cache.output_grad()),
+        )?;
         let (r1, r2) = join(be, || self.q1.backward(be, b, true), || self.q2.backward(be, b, true));
         r1.and(r2)?;
         self.q1.action_grad(be, b, view(&self.d_a, b * a), false)?;
         self.q2.action_grad(be, b, view(&self.d_a, b * a), true)?;
         be.fill_exp(1.0 / b as f32, view(&self.log_alpha, 1), view(&self.d_logp, b))?;
-        be.tanh_gaussian_backward(d, self.actor_cache.output(), view(&self.xi_pi, b * a), view(&self.a_pi, b * a), view(&self.d_a, b * a), view(&self.d_logp, b), self.actor_cache.output_grad())?;
+        be.tanh_gaussian_backward(
+            d,
+            self.actor_cache.output(),
+            view(&self.xi_pi, b * a),
+            view(&self.a_pi, b * a),
+            view(&self.d_a, b * a),
+            view(&self.d_logp, b),
+            self.actor_cache.output_grad(),
+        )?;
         self.actor.backward(be, obs, &mut self.actor_cache, None, false)?;
         self.actor_opt.step(be, self.actor.params_view(), self.actor.grads_view())?;
 
         // Temperature (eq. 18), on log α as SB3 does: J(α) = −log α · E[log π + H̄],
         // so ∂J/∂log α = −(mean log π + H̄).
         if self.cfg.autotune {
-            be.column_sums(view(&self.logp_pi, b), b, 1, 1.0 / b as f32, view(&self.alpha_grad, 1))?;
-            be.affine(-1.0, -self.target_entropy, view(&self.alpha_grad, 1), view(&self.alpha_grad, 1))?;
+            be.column_sums(
+                view(&self.logp_pi, b),
+                b,
+                1,
+                1.0 / b as f32,
+                view(&self.alpha_grad, 1),
+            )?;
+            be.affine(
+                -1.0,
+                -self.target_entropy,
+                view(&self.alpha_grad, 1),
+                view(&self.alpha_grad, 1),
+            )?;
             self.alpha_opt.step(be, view(&self.log_alpha, 1), view(&self.alpha_grad, 1))?;
         }
 

@@ -82,7 +82,14 @@ pub struct Td3<B: Backend> {
 }
 
 impl<B: Backend> Td3<B> {
-    pub fn new(be: &B, cfg: Td3Config, obs_dim: usize, act_dim: usize, act_rows: usize, seed: u64) -> Result<Self> {
+    pub fn new(
+        be: &B,
+        cfg: Td3Config,
+        obs_dim: usize,
+        act_dim: usize,
+        act_rows: usize,
+        seed: u64,
+    ) -> Result<Self> {
         let b = cfg.batch_size;
         let opt = AdamConfig::new(cfg.lr);
         let mut sizes = vec![obs_dim];
@@ -123,14 +130,27 @@ impl<B: Backend> Td3<B> {
 }
 
 impl<B: Backend> Agent<B> for Td3<B> {
-    fn act(&mut self, be: &B, obs: View<B::Buffer>, rows: usize, explore: bool) -> Result<Vec<f32>> {
+    fn act(
+        &mut self,
+        be: &B,
+        obs: View<B::Buffer>,
+        rows: usize,
+        explore: bool,
+    ) -> Result<Vec<f32>> {
         let n = rows * self.act_dim;
         self.actor.forward(be, obs, rows, &mut self.actor_cache)?;
         be.copy(self.actor_cache.output(), view(&self.act_out, n))?;
         if explore && self.cfg.exploration_noise > 0.0 {
             // a = clip(μ(s) + ε, −1, 1), ε ~ N(0, σ²) (Algorithm 1).
             let key = self.key(stream::EXPLORE, n);
-            be.add_noise(key, self.cfg.exploration_noise, f32::INFINITY, -1.0, 1.0, view(&self.act_out, n))?;
+            be.add_noise(
+                key,
+                self.cfg.exploration_noise,
+                f32::INFINITY,
+                -1.0,
+                1.0,
+                view(&self.act_out, n),
+            )?;
         }
         be.read(view(&self.act_out, n))
     }
@@ -146,7 +166,14 @@ impl<B: Backend> Agent<B> for Td3<B> {
         be.copy(self.actor_cache.output(), view(&self.a_next, b * a))?;
         if c.target_noise {
             let key = self.key(stream::TARGET_NOISE, b * a);
-            be.add_noise(key, c.target_noise_std, c.target_noise_clip, -1.0, 1.0, view(&self.a_next, b * a))?;
+            be.add_noise(
+                key,
+                c.target_noise_std,
+                c.target_noise_clip,
+                -1.0,
+                1.0,
+                view(&self.a_next, b * a),
+            )?;
         }
         // y = r + γ(1 − d) min_i Q⁻_i(s', ã') (eq. 10), or Q⁻_1 alone without the twin.
         self.q1.set_input(be, next_obs, view(&self.a_next, b * a), b)?;
@@ -167,7 +194,8 @@ impl<B: Backend> Agent<B> for Td3<B> {
         )?;
 
         // θ_i ← argmin N⁻¹ Σ (y − Q_θi(s, a))².
-        let (y, losses, q_batch, act) = (view(&self.y, b), &self.losses, &self.q_batch, view(&batch.act, b * a));
+        let (y, losses, q_batch, act) =
+            (view(&self.y, b), &self.losses, &self.q_batch, view(&batch.act, b * a));
         let regress = |q: &mut Critic<B>, i: usize| -> Result<()> {
             q.set_input(be, obs, act, b)?;
             q.forward(be, b)?;
@@ -190,7 +218,13 @@ impl<B: Backend> Agent<B> for Td3<B> {
             self.actor.forward(be, obs, b, &mut self.actor_cache)?;
             self.q1.set_input(be, obs, self.actor_cache.output(), b)?;
             self.q1.forward(be, b)?;
-            be.min_q_grad(-1.0 / b as f32, self.q1.cache.output(), None, self.q1.cache.output_grad(), None)?;
+            be.min_q_grad(
+                -1.0 / b as f32,
+                self.q1.cache.output(),
+                None,
+                self.q1.cache.output_grad(),
+                None,
+            )?;
             self.q1.backward(be, b, true)?;
             self.q1.action_grad(be, b, self.actor_cache.output_grad(), false)?;
             self.actor.backward(be, obs, &mut self.actor_cache, None, false)?;
@@ -219,7 +253,10 @@ impl<B: Backend> Agent<B> for Td3<B> {
         d.push("mean_q", q.iter().map(|&v| v as f64).sum::<f64>() / (k as f64 * n));
         if twin {
             let (q1, q2) = q.split_at(b);
-            d.push("twin_gap", q1.iter().zip(q2).map(|(x, y)| (x - y).abs() as f64).sum::<f64>() / n);
+            d.push(
+                "twin_gap",
+                q1.iter().zip(q2).map(|(x, y)| (x - y).abs() as f64).sum::<f64>() / n,
+            );
         }
         d.push("action_std", self.cfg.exploration_noise as f64);
         d.grad_norm(&stats);

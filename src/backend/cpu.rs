@@ -90,7 +90,10 @@ fn disjoint(op: &'static str, outputs: &[&Raw], inputs: &[&Raw]) -> Result<()> {
     for (i, o) in outputs.iter().enumerate() {
         for other in inputs.iter().chain(outputs[i + 1..].iter()) {
             if o.overlaps(other) {
-                return Err(Error::shape(op, "an output view overlaps another view of the same call"));
+                return Err(Error::shape(
+                    op,
+                    "an output view overlaps another view of the same call",
+                ));
             }
         }
     }
@@ -134,7 +137,22 @@ unsafe fn sgemm(
     let threads = rayon::current_num_threads();
     let p = Ptrs { a, b, c };
     if threads < 2 || m * k * n < PAR_GEMM_MACS {
-        matrixmultiply::sgemm(m, k, n, 1.0, a, rsa as isize, csa as isize, b, rsb as isize, csb as isize, beta, c, n as isize, 1);
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a,
+            rsa as isize,
+            csa as isize,
+            b,
+            rsb as isize,
+            csb as isize,
+            beta,
+            c,
+            n as isize,
+            1,
+        );
         return;
     }
     if m >= 16 * threads {
@@ -144,7 +162,22 @@ unsafe fn sgemm(
             if r0 < m {
                 let r = rows.min(m - r0);
                 let q = p;
-                matrixmultiply::sgemm(r, k, n, 1.0, q.a.add(r0 * rsa), rsa as isize, csa as isize, q.b, rsb as isize, csb as isize, beta, q.c.add(r0 * n), n as isize, 1);
+                matrixmultiply::sgemm(
+                    r,
+                    k,
+                    n,
+                    1.0,
+                    q.a.add(r0 * rsa),
+                    rsa as isize,
+                    csa as isize,
+                    q.b,
+                    rsb as isize,
+                    csb as isize,
+                    beta,
+                    q.c.add(r0 * n),
+                    n as isize,
+                    1,
+                );
             }
         });
     } else {
@@ -154,7 +187,22 @@ unsafe fn sgemm(
             if c0 < n {
                 let w = cols.min(n - c0);
                 let q = p;
-                matrixmultiply::sgemm(m, k, w, 1.0, q.a, rsa as isize, csa as isize, q.b.add(c0 * csb), rsb as isize, csb as isize, beta, q.c.add(c0), n as isize, 1);
+                matrixmultiply::sgemm(
+                    m,
+                    k,
+                    w,
+                    1.0,
+                    q.a,
+                    rsa as isize,
+                    csa as isize,
+                    q.b.add(c0 * csb),
+                    rsb as isize,
+                    csb as isize,
+                    beta,
+                    q.c.add(c0),
+                    n as isize,
+                    1,
+                );
             }
         });
     }
@@ -245,8 +293,19 @@ impl Backend for CpuBackend {
         if l.inp > 0 {
             // Wᵀ as a [inp, out] operand: element (i, o) sits at o·inp + i.
             unsafe {
-                sgemm(l.batch, l.inp, l.out, xr.ptr.add(xr.off), l.inp, 1, wr.ptr.add(wr.off), 1,
-                    l.inp, 0.0, yr.ptr.add(yr.off));
+                sgemm(
+                    l.batch,
+                    l.inp,
+                    l.out,
+                    xr.ptr.add(xr.off),
+                    l.inp,
+                    1,
+                    wr.ptr.add(wr.off),
+                    1,
+                    l.inp,
+                    0.0,
+                    yr.ptr.add(yr.off),
+                );
             }
         } else {
             ys.fill(0.0);
@@ -294,12 +353,34 @@ impl Backend for CpuBackend {
         let beta = if accumulate { 1.0 } else { 0.0 };
         unsafe {
             // dW = dzᵀ · x: dzᵀ element (o, b) sits at b·out + o.
-            sgemm(l.out, l.batch, l.inp, dyr.ptr.add(dyr.off), 1, l.out, xr.ptr.add(xr.off), l.inp,
-                1, beta, dwr.ptr.add(dwr.off));
+            sgemm(
+                l.out,
+                l.batch,
+                l.inp,
+                dyr.ptr.add(dyr.off),
+                1,
+                l.out,
+                xr.ptr.add(xr.off),
+                l.inp,
+                1,
+                beta,
+                dwr.ptr.add(dwr.off),
+            );
             if let Some(d) = &dxr {
                 // dx = dz · W.
-                sgemm(l.batch, l.out, l.inp, dyr.ptr.add(dyr.off), l.out, 1, wr.ptr.add(wr.off),
-                    l.inp, 1, 0.0, d.ptr.add(d.off));
+                sgemm(
+                    l.batch,
+                    l.out,
+                    l.inp,
+                    dyr.ptr.add(dyr.off),
+                    l.out,
+                    1,
+                    wr.ptr.add(wr.off),
+                    l.inp,
+                    1,
+                    0.0,
+                    d.ptr.add(d.off),
+                );
             }
         }
         let dbs = unsafe { dbr.slice_mut() };
@@ -319,7 +400,14 @@ impl Backend for CpuBackend {
         let xr = Raw::of(OP, "input", x, rows * cols)?;
         let or = Raw::of(OP, "output", out, cols)?;
         disjoint(OP, &[&or], &[&xr])?;
-        column_sums_into(unsafe { xr.slice() }, rows, cols, scale, unsafe { or.slice_mut() }, false);
+        column_sums_into(
+            unsafe { xr.slice() },
+            rows,
+            cols,
+            scale,
+            unsafe { or.slice_mut() },
+            false,
+        );
         Ok(())
     }
 
@@ -348,7 +436,11 @@ impl Backend for CpuBackend {
         let gr = Raw::of(OP, "grads", grads, n)?;
         let mr = Raw::of(OP, "first moment m", m, n)?;
         let vr = Raw::of(OP, "second moment v", v, n)?;
-        let clip = adam_clip_scale(OP, s, grad_sumsq.map(|g| Raw::of(OP, "grad_sumsq", g, 1)).transpose()?)?;
+        let clip = adam_clip_scale(
+            OP,
+            s,
+            grad_sumsq.map(|g| Raw::of(OP, "grad_sumsq", g, 1)).transpose()?,
+        )?;
         disjoint(OP, &[&pr, &mr, &vr], &[&gr])?;
         let c = AdamConsts::new(s, clip);
         let (p, g, m, v) = unsafe { (pr.slice_mut(), gr.slice(), mr.slice_mut(), vr.slice_mut()) };
@@ -454,7 +546,10 @@ impl Backend for CpuBackend {
     ) -> Result<()> {
         const OP: &str = "gather_rows";
         if filled == 0 || filled * cols > src.len {
-            return Err(Error::shape(OP, format!("cannot sample from {filled} rows of {cols} in a view of {}", src.len)));
+            return Err(Error::shape(
+                OP,
+                format!("cannot sample from {filled} rows of {cols} in a view of {}", src.len),
+            ));
         }
         let sr = Raw::of(OP, "source", src, src.len)?;
         let dr = Raw::of(OP, "destination", dst, rows * cols)?;
@@ -481,7 +576,12 @@ impl Backend for CpuBackend {
     ) -> Result<()> {
         const OP: &str = "copy_cols";
         if src_col + width > src_cols || dst_col + width > dst_cols {
-            return Err(Error::shape(OP, format!("columns {src_col}+{width} of {src_cols} → {dst_col}+{width} of {dst_cols}")));
+            return Err(Error::shape(
+                OP,
+                format!(
+                    "columns {src_col}+{width} of {src_cols} → {dst_col}+{width} of {dst_cols}"
+                ),
+            ));
         }
         let sr = Raw::of(OP, "source", src, rows * src_cols)?;
         let dr = Raw::of(OP, "destination", dst, rows * dst_cols)?;
@@ -516,8 +616,12 @@ impl Backend for CpuBackend {
         let dr = Raw::of(OP, "terminated", terminated, n)?;
         let q1 = Raw::of(OP, "Q1'", q1_next, n)?;
         let q2 = need(OP, "Q2'", b.twin, q2_next)?.map(|v| Raw::of(OP, "Q2'", v, n)).transpose()?;
-        let lp = need(OP, "log π'", b.entropy, log_prob_next)?.map(|v| Raw::of(OP, "log π'", v, n)).transpose()?;
-        let la = need(OP, "log α", b.entropy, log_alpha)?.map(|v| Raw::of(OP, "log α", v, 1)).transpose()?;
+        let lp = need(OP, "log π'", b.entropy, log_prob_next)?
+            .map(|v| Raw::of(OP, "log π'", v, n))
+            .transpose()?;
+        let la = need(OP, "log α", b.entropy, log_alpha)?
+            .map(|v| Raw::of(OP, "log α", v, 1))
+            .transpose()?;
         let yr = Raw::of(OP, "target", target, n)?;
         let mut ins = vec![&rr, &dr, &q1];
         ins.extend(q2.iter().chain(lp.iter()).chain(la.iter()));
@@ -561,7 +665,8 @@ impl Backend for CpuBackend {
                 let q2r = Raw::of(OP, "Q2", q2, n)?;
                 let g2r = Raw::of(OP, "g2", g2, n)?;
                 disjoint(OP, &[&g1r, &g2r], &[&q1r, &q2r])?;
-                let (a, b, ga, gb) = unsafe { (q1r.slice(), q2r.slice(), g1r.slice_mut(), g2r.slice_mut()) };
+                let (a, b, ga, gb) =
+                    unsafe { (q1r.slice(), q2r.slice(), g1r.slice_mut(), g2r.slice_mut()) };
                 for i in 0..n {
                     let first = a[i] <= b[i];
                     ga[i] = if first { scale } else { 0.0 };
@@ -577,7 +682,10 @@ impl Backend for CpuBackend {
         let xr = Raw::of("affine", "input", x, x.len)?;
         let yr = Raw::of("affine", "output", y, x.len)?;
         if xr.overlaps(&yr) && (xr.off != yr.off) {
-            return Err(Error::shape("affine", "input and output overlap without being the same view"));
+            return Err(Error::shape(
+                "affine",
+                "input and output overlap without being the same view",
+            ));
         }
         // SAFETY: either disjoint or the same range, read before written element by element.
         for i in 0..x.len {
@@ -586,7 +694,15 @@ impl Backend for CpuBackend {
         Ok(())
     }
 
-    fn add_noise(&self, key: RngKey, sigma: f32, noise_clip: f32, lo: f32, hi: f32, x: View<CpuBuffer>) -> Result<()> {
+    fn add_noise(
+        &self,
+        key: RngKey,
+        sigma: f32,
+        noise_clip: f32,
+        lo: f32,
+        hi: f32,
+        x: View<CpuBuffer>,
+    ) -> Result<()> {
         let xr = Raw::of("add_noise", "input", x, x.len)?;
         let xs = unsafe { xr.slice_mut() };
         for (i, v) in xs.iter_mut().enumerate() {
@@ -717,7 +833,8 @@ pub(crate) fn fast_exp(y: f32) -> f32 {
         + r * (1.0
             + r * (0.5
                 + r * (1.0 / 6.0
-                    + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+                    + r * (1.0 / 24.0
+                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
     // SAFETY: the clamp bounds k to [−126, 127], so the unsaturated conversion is exact; the
     // saturating `as` cast would keep this loop from vectorising.
     let k = unsafe { k.to_int_unchecked::<i32>() };
@@ -732,7 +849,8 @@ pub(crate) fn fast_tanh(x: f32) -> f32 {
     let e = fast_exp(-2.0 * a);
     let big = (1.0 - e) / (1.0 + e);
     let x2 = x * x;
-    let small = a * (1.0 - x2 * (1.0 / 3.0 - x2 * (2.0 / 15.0 - x2 * (17.0 / 315.0 - x2 * (62.0 / 2835.0)))));
+    let small = a
+        * (1.0 - x2 * (1.0 / 3.0 - x2 * (2.0 / 15.0 - x2 * (17.0 / 315.0 - x2 * (62.0 / 2835.0)))));
     let t = if a < 0.25 { small } else { big };
     t.copysign(x)
 }
@@ -805,7 +923,9 @@ fn adam_clip_scale(op: &'static str, s: AdamStep, sumsq: Option<Raw>) -> Result<
             let ss = unsafe { r.slice() }[0];
             Ok(clip_scale(max, ss))
         }
-        (Some(_), None) => Err(Error::shape(op, "max_grad_norm is set but no grad_sumsq view was given")),
+        (Some(_), None) => {
+            Err(Error::shape(op, "max_grad_norm is set but no grad_sumsq view was given"))
+        }
     }
 }
 
@@ -823,12 +943,7 @@ struct AdamConsts {
 impl AdamConsts {
     fn new(s: AdamStep, clip: f32) -> Self {
         let t = s.t.max(1) as i32;
-        AdamConsts {
-            s,
-            clip,
-            bc1: 1.0 - s.beta1.powi(t),
-            bc2_sqrt: (1.0 - s.beta2.powi(t)).sqrt(),
-        }
+        AdamConsts { s, clip, bc1: 1.0 - s.beta1.powi(t), bc2_sqrt: (1.0 - s.beta2.powi(t)).sqrt() }
     }
     /// θ ← θ − lr · m̂ / (√v̂ + ε), written as PyTorch does:
     /// θ ← θ − (lr / bc1) · m / (√v / √bc2 + ε).

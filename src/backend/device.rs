@@ -115,7 +115,10 @@ fn find_adapter(allow_software: bool) -> Result<Option<wgpu::Adapter>> {
     if let Ok(want) = std::env::var("WGPU_ADAPTER_NAME") {
         let want_lc = want.to_lowercase();
         let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
-        return match adapters.into_iter().find(|a| a.get_info().name.to_lowercase().contains(&want_lc)) {
+        return match adapters
+            .into_iter()
+            .find(|a| a.get_info().name.to_lowercase().contains(&want_lc))
+        {
             Some(a) => Ok(Some(a)),
             None => Err(Error::NoDevice(format!(
                 "WGPU_ADAPTER_NAME='{want}' matches no adapter (found: {})",

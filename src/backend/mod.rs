@@ -267,8 +267,12 @@ pub trait Backend: Send + Sync {
     ) -> Result<()>;
 
     /// Polyak averaging `target ← τ·source + (1−τ)·target` (Lillicrap et al. 2015, Alg. 1).
-    fn polyak(&self, tau: f32, source: View<Self::Buffer>, target: View<Self::Buffer>)
-        -> Result<()>;
+    fn polyak(
+        &self,
+        tau: f32,
+        source: View<Self::Buffer>,
+        target: View<Self::Buffer>,
+    ) -> Result<()>;
 
     /// Mean squared error: `loss[0] = mean((pred − target)²)` and
     /// `grad = scale · 2 (pred − target) / n`.

@@ -97,8 +97,16 @@ pub struct BodyShape {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Shape {
     /// A box with these half-extents in the body frame.
-    Cuboid { half_extents: glam::Vec3 },
+    Cuboid {
+        half_extents: glam::Vec3,
+    },
     /// A capsule along the body's local axis `axis` (0 = x, 1 = y, 2 = z).
-    Capsule { half_height: f32, radius: f32, axis: u8 },
-    Ball { radius: f32 },
+    Capsule {
+        half_height: f32,
+        radius: f32,
+        axis: u8,
+    },
+    Ball {
+        radius: f32,
+    },
 }

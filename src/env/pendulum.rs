@@ -70,15 +70,17 @@ pub fn sin_cos_pi(x: f32) -> (f32, f32) {
     let reflect = x.abs() > FRAC_PI_2;
     let r = if reflect { (PI - x.abs()).copysign(x) } else { x };
     let r2 = r * r;
-    let s = r * (1.0
-        + r2 * (-1.0 / 6.0
-            + r2 * (1.0 / 120.0
-                + r2 * (-1.0 / 5040.0 + r2 * (1.0 / 362_880.0 + r2 * (-1.0 / 39_916_800.0))))));
+    let s = r
+        * (1.0
+            + r2 * (-1.0 / 6.0
+                + r2 * (1.0 / 120.0
+                    + r2 * (-1.0 / 5040.0 + r2 * (1.0 / 362_880.0 + r2 * (-1.0 / 39_916_800.0))))));
     let c = 1.0
         + r2 * (-0.5
             + r2 * (1.0 / 24.0
                 + r2 * (-1.0 / 720.0
-                    + r2 * (1.0 / 40_320.0 + r2 * (-1.0 / 3_628_800.0 + r2 * (1.0 / 479_001_600.0))))));
+                    + r2 * (1.0 / 40_320.0
+                        + r2 * (-1.0 / 3_628_800.0 + r2 * (1.0 / 479_001_600.0))))));
     (s, if reflect { -c } else { c })
 }
 
@@ -281,7 +283,11 @@ impl Chunk<'_> {
         let mut ended = Vec::new();
         for i in 0..n {
             if self.truncated[i] {
-                ended.push(EpisodeEnd { env: self.first_env + i, ret: self.ret[i], len: self.steps[i] });
+                ended.push(EpisodeEnd {
+                    env: self.first_env + i,
+                    ret: self.ret[i],
+                    len: self.steps[i],
+                });
                 self.ret[i] = 0.0;
                 self.steps[i] = 0;
                 begin_episode(
@@ -363,24 +369,42 @@ impl VecEnv for PendulumVec {
         let ended: Vec<Vec<EpisodeEnd>> = chunks
             .into_par_iter()
             .enumerate()
-            .map(|(c, (theta, theta_dot, steps, ret, lanes, delay, actions, obs, final_obs, reward, terminated, truncated))| {
-                Chunk {
-                    first_env: c * CHUNK,
-                    theta,
-                    theta_dot,
-                    steps,
-                    ret,
-                    lanes,
-                    delay,
-                    actions,
-                    obs,
-                    final_obs,
-                    reward,
-                    terminated,
-                    truncated,
-                }
-                .step(randomization, delayed, noisy)
-            })
+            .map(
+                |(
+                    c,
+                    (
+                        theta,
+                        theta_dot,
+                        steps,
+                        ret,
+                        lanes,
+                        delay,
+                        actions,
+                        obs,
+                        final_obs,
+                        reward,
+                        terminated,
+                        truncated,
+                    ),
+                )| {
+                    Chunk {
+                        first_env: c * CHUNK,
+                        theta,
+                        theta_dot,
+                        steps,
+                        ret,
+                        lanes,
+                        delay,
+                        actions,
+                        obs,
+                        final_obs,
+                        reward,
+                        terminated,
+                        truncated,
+                    }
+                    .step(randomization, delayed, noisy)
+                },
+            )
             .collect();
         self.finished.clear();
         self.finished.extend(ended.into_iter().flatten());
@@ -427,7 +451,11 @@ mod tests {
 
     #[test]
     fn angle_normalize_matches_floor_mod() {
-        for &(x, want) in &[(0.0, 0.0), (std::f64::consts::PI, -std::f64::consts::PI), (-4.0, -4.0 + std::f64::consts::TAU)] {
+        for &(x, want) in &[
+            (0.0, 0.0),
+            (std::f64::consts::PI, -std::f64::consts::PI),
+            (-4.0, -4.0 + std::f64::consts::TAU),
+        ] {
             assert!((angle_normalize(x) - want).abs() < 1e-12, "{x}");
             assert!((angle_normalize_f32(x as f32) as f64 - want).abs() < 1e-6, "{x}");
         }

@@ -126,8 +126,9 @@ impl<'g> PendulumGpu<'g> {
         if num_envs == 0 {
             return Err(Error::Config("pendulum_gpu: num_envs must be at least 1".into()));
         }
-        u32::try_from(num_envs)
-            .map_err(|_| Error::Config(format!("pendulum_gpu: {num_envs} envs exceed 32-bit indexing")))?;
+        u32::try_from(num_envs).map_err(|_| {
+            Error::Config(format!("pendulum_gpu: {num_envs} envs exceed 32-bit indexing"))
+        })?;
         let device = gpu.device();
 
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
@@ -181,7 +182,11 @@ impl<'g> PendulumGpu<'g> {
             mapped_at_creation: false,
         });
         let groups = (num_envs as u64).div_ceil(WORKGROUP as u64) as u32;
-        let groups = if groups <= MAX_GROUPS { (groups, 1) } else { (MAX_GROUPS, groups.div_ceil(MAX_GROUPS)) };
+        let groups = if groups <= MAX_GROUPS {
+            (groups, 1)
+        } else {
+            (MAX_GROUPS, groups.div_ceil(MAX_GROUPS))
+        };
         let mut env = PendulumGpu {
             gpu,
             n: num_envs,
@@ -267,8 +272,9 @@ impl<'g> PendulumGpu<'g> {
         }
         let bind_group = &self.bind_groups[actions.raw()];
         let device = g.device();
-        let mut encoder =
-            device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("pendulum_step") });
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("pendulum_step"),
+        });
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("pendulum_step"),
@@ -293,9 +299,13 @@ impl<'g> PendulumGpu<'g> {
             &self.truncated,
             &self.episode_end,
         ];
-        let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: self.params.as_entire_binding() }];
+        let mut entries =
+            vec![wgpu::BindGroupEntry { binding: 0, resource: self.params.as_entire_binding() }];
         for (b, buf) in buffers.iter().enumerate() {
-            entries.push(wgpu::BindGroupEntry { binding: b as u32 + 1, resource: buf.raw().as_entire_binding() });
+            entries.push(wgpu::BindGroupEntry {
+                binding: b as u32 + 1,
+                resource: buf.raw().as_entire_binding(),
+            });
         }
         self.gpu.device().create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("pendulum_step"),
@@ -342,7 +352,11 @@ impl<'g> PendulumGpu<'g> {
             .iter()
             .enumerate()
             .filter(|&(_, &t)| t)
-            .map(|(env, _)| EpisodeEnd { env, ret: ends[2 * env] as f64, len: ends[2 * env + 1] as u32 })
+            .map(|(env, _)| EpisodeEnd {
+                env,
+                ret: ends[2 * env] as f64,
+                len: ends[2 * env + 1] as u32,
+            })
             .collect();
         Ok(HostStep {
             obs: read(&self.obs, OBS_DIM * self.n)?,
@@ -377,7 +391,8 @@ impl<'g> PendulumGpu<'g> {
             s.theta = th;
             s.theta_dot = thd;
         }
-        self.gpu.write(View::new(&self.state, 0, self.n * STATE_WORDS), bytemuck::cast_slice(&state))
+        self.gpu
+            .write(View::new(&self.state, 0, self.n * STATE_WORDS), bytemuck::cast_slice(&state))
     }
 
     fn read_state(&self) -> Result<Vec<State>> {

@@ -83,7 +83,8 @@ impl Renderer {
             "ant" => (
                 View::Oblique,
                 70.0,
-                Mat3::from_rotation_x(30f32.to_radians()) * Mat3::from_rotation_y(-35f32.to_radians()),
+                Mat3::from_rotation_x(30f32.to_radians())
+                    * Mat3::from_rotation_y(-35f32.to_radians()),
             ),
             _ => (View::Side, 80.0, Mat3::IDENTITY),
         };
@@ -118,16 +119,20 @@ impl Renderer {
     /// Draws one frame of `bodies`.
     pub fn draw(&mut self, bodies: &[BodyShape]) -> Result<Image> {
         self.follow(bodies);
-        let mut pixmap = Pixmap::new(WIDTH, HEIGHT)
-            .ok_or_else(|| Error::Other(format!("render: cannot allocate a {WIDTH}×{HEIGHT} frame")))?;
+        let mut pixmap = Pixmap::new(WIDTH, HEIGHT).ok_or_else(|| {
+            Error::Other(format!("render: cannot allocate a {WIDTH}×{HEIGHT} frame"))
+        })?;
         pixmap.fill(Color::from_rgba8(SKY[0], SKY[1], SKY[2], 255));
         self.draw_ground(&mut pixmap);
 
-        let mut marks: Vec<(f32, usize, Mark)> =
-            bodies.iter().enumerate().map(|(i, b)| {
+        let mut marks: Vec<(f32, usize, Mark)> = bodies
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
                 let (mark, depth) = self.mark(b);
                 (depth, i, mark)
-            }).collect();
+            })
+            .collect();
         marks.sort_by(|x, y| x.0.total_cmp(&y.0));
         for (_, i, mark) in &marks {
             paint_mark(&mut pixmap, mark, BODY[i % BODY.len()]);
@@ -210,8 +215,18 @@ impl Renderer {
                 paint_mark(pixmap, &Mark::Polygon(ground), GROUND);
                 for k in -6..=6 {
                     let k = k as f32;
-                    line(pixmap, Vec3::new(cx + k, 0.0, cz - r), Vec3::new(cx + k, 0.0, cz + r), 1.0);
-                    line(pixmap, Vec3::new(cx - r, 0.0, cz + k), Vec3::new(cx + r, 0.0, cz + k), 1.0);
+                    line(
+                        pixmap,
+                        Vec3::new(cx + k, 0.0, cz - r),
+                        Vec3::new(cx + k, 0.0, cz + r),
+                        1.0,
+                    );
+                    line(
+                        pixmap,
+                        Vec3::new(cx - r, 0.0, cz + k),
+                        Vec3::new(cx + r, 0.0, cz + k),
+                        1.0,
+                    );
                 }
             }
         }
@@ -254,7 +269,13 @@ fn paint_mark(pixmap: &mut Pixmap, mark: &Mark, rgb: [u8; 3]) {
         Mark::Disc { c, r } => {
             for (radius, colour) in [(r + 1.0, OUTLINE), (r, rgb)] {
                 if let Some(path) = PathBuilder::from_circle(c.x, c.y, radius.max(0.5)) {
-                    pixmap.fill_path(&path, &paint(colour), FillRule::Winding, Transform::identity(), None);
+                    pixmap.fill_path(
+                        &path,
+                        &paint(colour),
+                        FillRule::Winding,
+                        Transform::identity(),
+                        None,
+                    );
                 }
             }
         }
@@ -269,7 +290,13 @@ fn paint_mark(pixmap: &mut Pixmap, mark: &Mark, rgb: [u8; 3]) {
             }
             pb.close();
             if let Some(path) = pb.finish() {
-                pixmap.fill_path(&path, &paint(rgb), FillRule::Winding, Transform::identity(), None);
+                pixmap.fill_path(
+                    &path,
+                    &paint(rgb),
+                    FillRule::Winding,
+                    Transform::identity(),
+                    None,
+                );
                 let stroke = Stroke { width: 1.0, ..Stroke::default() };
                 pixmap.stroke_path(&path, &paint(OUTLINE), &stroke, Transform::identity(), None);
             }
@@ -290,7 +317,9 @@ fn convex_hull(mut points: Vec<Vec2>) -> Vec<Vec2> {
         let iter: Box<dyn Iterator<Item = &Vec2>> =
             if pass == 0 { Box::new(points.iter()) } else { Box::new(points.iter().rev()) };
         for &p in iter {
-            while hull.len() >= start + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
+            {
                 hull.pop();
             }
             hull.push(p);
@@ -344,7 +373,8 @@ fn write_gif(
         other => Error::Other(format!("{}: GIF encoding failed: {other}", tmp.display())),
     };
     let file = File::create(tmp).map_err(|e| Error::io(tmp, e))?;
-    let mut encoder = gif::Encoder::new(BufWriter::new(file), WIDTH as u16, HEIGHT as u16, &[]).map_err(gif_err)?;
+    let mut encoder = gif::Encoder::new(BufWriter::new(file), WIDTH as u16, HEIGHT as u16, &[])
+        .map_err(gif_err)?;
     encoder.set_repeat(gif::Repeat::Infinite).map_err(gif_err)?;
     let mut renderer = Renderer::for_env(env.name());
     let mut obs = env.reset(RENDER_SEED).to_vec();
@@ -354,7 +384,12 @@ fn write_gif(
             obs = env.step(&actions)?.obs.to_vec();
         }
         let mut image = renderer.draw(&env.bodies(0))?;
-        let mut frame = gif::Frame::from_rgba_speed(WIDTH as u16, HEIGHT as u16, &mut image.rgba, QUANTIZE_SPEED);
+        let mut frame = gif::Frame::from_rgba_speed(
+            WIDTH as u16,
+            HEIGHT as u16,
+            &mut image.rgba,
+            QUANTIZE_SPEED,
+        );
         frame.delay = FRAME_DELAY_CS;
         encoder.write_frame(&frame).map_err(gif_err)?;
     }

@@ -47,7 +47,12 @@ pub trait Env {
 
 /// Checks one step's actions: the count, and that none is NaN. `±inf` is allowed and clips to
 /// the bounds.
-pub(crate) fn check_actions(name: &str, actions: &[f32], num_envs: usize, act_dim: usize) -> Result<()> {
+pub(crate) fn check_actions(
+    name: &str,
+    actions: &[f32],
+    num_envs: usize,
+    act_dim: usize,
+) -> Result<()> {
     if actions.len() != num_envs * act_dim {
         return Err(Error::Env(format!(
             "{name}: expected {} actions ({num_envs} envs × {act_dim}), got {}",
@@ -259,7 +264,8 @@ impl<E: Env + Send> VecEnv for Vectorized<E> {
     fn step(&mut self, actions: &[f32]) -> Result<Step<'_>> {
         check_actions(&self.name, actions, self.slots.len(), self.act_dim)?;
         let (d, a) = (self.obs_dim, self.act_dim);
-        let (space, randomization, max_steps) = (&self.action_space, &self.randomization, self.max_steps);
+        let (space, randomization, max_steps) =
+            (&self.action_space, &self.randomization, self.max_steps);
         let body = |(i, (slot, act, obs, fin, r, te, tr))| {
             step_one(i, slot, space, randomization, max_steps, act, obs, fin, r, te, tr)
         };

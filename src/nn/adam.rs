@@ -21,11 +21,16 @@ impl AdamConfig {
     }
     pub fn validate(&self, name: &str) -> Result<()> {
         if !(self.lr > 0.0 && self.lr.is_finite()) {
-            return Err(Error::Config(format!("{name}: learning rate must be positive, got {}", self.lr)));
+            return Err(Error::Config(format!(
+                "{name}: learning rate must be positive, got {}",
+                self.lr
+            )));
         }
         if let Some(n) = self.max_grad_norm {
             if !(n > 0.0) {
-                return Err(Error::Config(format!("{name}: max_grad_norm must be positive, got {n}")));
+                return Err(Error::Config(format!(
+                    "{name}: max_grad_norm must be positive, got {n}"
+                )));
             }
         }
         Ok(())
@@ -57,7 +62,10 @@ impl<B: Backend> Adam<B> {
     /// One step. Always records Σg² (one extra reduction) so the gradient norm can be logged.
     pub fn step(&mut self, be: &B, params: View<B::Buffer>, grads: View<B::Buffer>) -> Result<()> {
         if params.len != self.n || grads.len != self.n {
-            return Err(Error::shape("Adam::step", format!("optimizer holds {} moments, got {} params", self.n, params.len)));
+            return Err(Error::shape(
+                "Adam::step",
+                format!("optimizer holds {} moments, got {} params", self.n, params.len),
+            ));
         }
         self.t += 1;
         let ss = View::new(&self.grad_sumsq, 0, 1);
@@ -71,6 +79,13 @@ impl<B: Backend> Adam<B> {
             t: self.t,
             max_grad_norm: self.cfg.max_grad_norm,
         };
-        be.adam(step, params, grads, View::new(&self.m, 0, self.n), View::new(&self.v, 0, self.n), Some(ss))
+        be.adam(
+            step,
+            params,
+            grads,
+            View::new(&self.m, 0, self.n),
+            View::new(&self.v, 0, self.n),
+            Some(ss),
+        )
     }
 }

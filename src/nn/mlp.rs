@@ -107,16 +107,16 @@ impl<B: Backend> Mlp<B> {
         if params.len() != spec.num_params() {
             return Err(Error::shape(
                 "Mlp::from_params",
-                format!("{} parameters given, network {:?} has {}", params.len(), spec.sizes, spec.num_params()),
+                format!(
+                    "{} parameters given, network {:?} has {}",
+                    params.len(),
+                    spec.sizes,
+                    spec.num_params()
+                ),
             ));
         }
         let layers = Self::layout(&spec);
-        Ok(Mlp {
-            params: be.upload(params)?,
-            grads: be.zeros(params.len())?,
-            layers,
-            spec,
-        })
+        Ok(Mlp { params: be.upload(params)?, grads: be.zeros(params.len())?, layers, spec })
     }
 
     pub fn layout(spec: &MlpSpec) -> Vec<LayerLayout> {
@@ -179,9 +179,18 @@ impl<B: Backend> Mlp<B> {
         Ok(Cache { capacity, batch: 0, outputs, grads, out_w: self.spec.out() })
     }
 
-    fn check_input(&self, op: &'static str, x: View<B::Buffer>, batch: usize, cache: &Cache<B>) -> Result<()> {
+    fn check_input(
+        &self,
+        op: &'static str,
+        x: View<B::Buffer>,
+        batch: usize,
+        cache: &Cache<B>,
+    ) -> Result<()> {
         if batch > cache.capacity {
-            return Err(Error::shape(op, format!("batch {batch} exceeds the cache's capacity {}", cache.capacity)));
+            return Err(Error::shape(
+                op,
+                format!("batch {batch} exceeds the cache's capacity {}", cache.capacity),
+            ));
         }
         if x.len != batch * self.spec.inp() {
             return Err(Error::shape(
@@ -198,12 +207,19 @@ impl<B: Backend> Mlp<B> {
     }
 
     /// Runs the network on `x: [batch, inp]`; the result is `cache.output()`.
-    pub fn forward(&self, be: &B, x: View<B::Buffer>, batch: usize, cache: &mut Cache<B>) -> Result<()> {
+    pub fn forward(
+        &self,
+        be: &B,
+        x: View<B::Buffer>,
+        batch: usize,
+        cache: &mut Cache<B>,
+    ) -> Result<()> {
         self.check_input("Mlp::forward", x, batch, cache)?;
         cache.batch = batch;
         for (l, ly) in self.layers.iter().enumerate() {
             let lin = Linear { batch, inp: ly.inp, out: ly.out, act: ly.act };
-            let input = if l == 0 { x } else { View::new(&cache.outputs[l - 1], 0, batch * ly.inp) };
+            let input =
+                if l == 0 { x } else { View::new(&cache.outputs[l - 1], 0, batch * ly.inp) };
             let y = View::new(&cache.outputs[l], 0, batch * ly.out);
             be.linear_forward(
                 lin,
@@ -231,14 +247,19 @@ impl<B: Backend> Mlp<B> {
         self.check_input("Mlp::backward", x, batch, cache)?;
         if let Some(d) = dx {
             if d.len != batch * self.spec.inp() {
-                return Err(Error::shape("Mlp::backward", format!("dx has {} values, expected {}", d.len, batch * self.spec.inp())));
+                return Err(Error::shape(
+                    "Mlp::backward",
+                    format!("dx has {} values, expected {}", d.len, batch * self.spec.inp()),
+                ));
             }
         }
         for l in (0..self.layers.len()).rev() {
             let ly = self.layers[l];
             let lin = Linear { batch, inp: ly.inp, out: ly.out, act: ly.act };
-            let input = if l == 0 { x } else { View::new(&cache.outputs[l - 1], 0, batch * ly.inp) };
-            let dx_l = if l == 0 { dx } else { Some(View::new(&cache.grads[l - 1], 0, batch * ly.inp)) };
+            let input =
+                if l == 0 { x } else { View::new(&cache.outputs[l - 1], 0, batch * ly.inp) };
+            let dx_l =
+                if l == 0 { dx } else { Some(View::new(&cache.grads[l - 1], 0, batch * ly.inp)) };
             be.linear_backward(
                 lin,
                 input,
@@ -263,8 +284,16 @@ impl<B: Backend> Mlp<B> {
             .enumerate()
             .flat_map(|(l, ly)| {
                 [
-                    (format!("{}.weight", 2 * l), vec![ly.out, ly.inp], host[ly.w_off..ly.b_off].to_vec()),
-                    (format!("{}.bias", 2 * l), vec![ly.out], host[ly.b_off..ly.b_off + ly.out].to_vec()),
+                    (
+                        format!("{}.weight", 2 * l),
+                        vec![ly.out, ly.inp],
+                        host[ly.w_off..ly.b_off].to_vec(),
+                    ),
+                    (
+                        format!("{}.bias", 2 * l),
+                        vec![ly.out],
+                        host[ly.b_off..ly.b_off + ly.out].to_vec(),
+                    ),
                 ]
             })
             .collect())

@@ -34,7 +34,8 @@ impl Config {
     pub fn merge_str(&mut self, text: &str, name: &str) -> Result<()> {
         let file = parse_table(text, name)?;
         let mut merged = self.values.clone();
-        merge_table(&self.schema, &mut merged, file, "").map_err(|e| Error::Config(format!("{name}: {e}")))?;
+        merge_table(&self.schema, &mut merged, file, "")
+            .map_err(|e| Error::Config(format!("{name}: {e}")))?;
         self.values = merged;
         Ok(())
     }

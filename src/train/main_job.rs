@@ -41,13 +41,20 @@ impl MainJob {
         let ppo_dir = self.root.join("ppo");
         let mut sets: Vec<String> = Vec::new();
         if self.quick {
-            sets.extend(["run.num_envs=256", "ppo.minibatches=8", "run.log_interval=4096"].map(String::from));
+            sets.extend(
+                ["run.num_envs=256", "ppo.minibatches=8", "run.log_interval=4096"]
+                    .map(String::from),
+            );
         }
         eprintln!("swarmrl: stage 1/3, PPO on {DEFAULT_ENV} (massively parallel)");
         let ppo = TrainOptions {
             algo: "ppo".into(),
             env: DEFAULT_ENV.into(),
-            steps: if self.quick { 256 * 16 * 6 } else { super::layered_steps_seed(&probe(&sets))?.0 },
+            steps: if self.quick {
+                256 * 16 * 6
+            } else {
+                super::layered_steps_seed(&probe(&sets))?.0
+            },
             seed: self.seed,
             device: self.device,
             out: ppo_dir.clone(),
@@ -63,8 +70,15 @@ impl MainJob {
         let mut ft_sets: Vec<String> = Vec::new();
         if self.quick {
             ft_sets.extend(
-                ["finetune.steps=400", "finetune.learning_starts=200", "finetune.critic_warmup=50", "sac.batch_size=64", "sac.learning_starts=200", "run.eval_episodes=3"]
-                    .map(String::from),
+                [
+                    "finetune.steps=400",
+                    "finetune.learning_starts=200",
+                    "finetune.critic_warmup=50",
+                    "sac.batch_size=64",
+                    "sac.learning_starts=200",
+                    "run.eval_episodes=3",
+                ]
+                .map(String::from),
             );
         }
         let ft = FinetuneOptions {
@@ -85,13 +99,33 @@ impl MainJob {
         Ok(self.root.clone())
     }
 
-    fn write_report(&self, ppo_dir: &Path, ppo_wall: f64, ft: &FinetuneReport, total_wall: f64) -> Result<()> {
+    fn write_report(
+        &self,
+        ppo_dir: &Path,
+        ppo_wall: f64,
+        ft: &FinetuneReport,
+        total_wall: f64,
+    ) -> Result<()> {
         let ppo_run = RunDir::open(ppo_dir)?;
         let rows = ppo_run.read_metrics()?;
         let eval_curve = metric_series(&rows, "step", "eval_return");
         let wall_curve = metric_series(&rows, "wall_s", "eval_return");
-        line_chart(&self.root.join("ppo_return_vs_steps.png"), "PPO on pendulum: deterministic return", "env steps", "return", &[Series { label: "PPO".into(), points: eval_curve.clone() }], Some(("-200", -200.0)))?;
-        line_chart(&self.root.join("ppo_return_vs_wall.png"), "PPO on pendulum: return against wall-clock", "seconds", "return", &[Series { label: "PPO".into(), points: wall_curve.clone() }], Some(("-200", -200.0)))?;
+        line_chart(
+            &self.root.join("ppo_return_vs_steps.png"),
+            "PPO on pendulum: deterministic return",
+            "env steps",
+            "return",
+            &[Series { label: "PPO".into(), points: eval_curve.clone() }],
+            Some(("-200", -200.0)),
+        )?;
+        line_chart(
+            &self.root.join("ppo_return_vs_wall.png"),
+            "PPO on pendulum: return against wall-clock",
+            "seconds",
+            "return",
+            &[Series { label: "PPO".into(), points: wall_curve.clone() }],
+            Some(("-200", -200.0)),
+        )?;
 
         let ft_dir = self.root.join("finetune");
         let tuned = RunDir::open(&ft_dir)?.read_metrics()?;
@@ -102,22 +136,46 @@ impl MainJob {
             "real env steps",
             "episode return",
             &[
-                Series { label: "SAC fine-tuned from PPO".into(), points: metric_series(&tuned, "step", "episode_return") },
-                Series { label: "SAC from scratch".into(), points: metric_series(&scratch, "step", "episode_return") },
+                Series {
+                    label: "SAC fine-tuned from PPO".into(),
+                    points: metric_series(&tuned, "step", "episode_return"),
+                },
+                Series {
+                    label: "SAC from scratch".into(),
+                    points: metric_series(&scratch, "step", "episode_return"),
+                },
             ],
             Some(("PPO zero-shot", ft.ppo_zero_shot.mean)),
         )?;
         self.render_gif(&ft_dir.join("policy.safetensors"), &self.root.join("final_policy.gif"))?;
 
         let ppo_eval = ppo_run.read_eval()?;
-        let threshold = eval_curve.iter().zip(&wall_curve).find(|((_, r), _)| *r > -200.0).map(|((s, _), (w, _))| (*s, *w));
-        let sps = rows.last().and_then(|r| r.get("step")?.as_f64()).unwrap_or(0.0) / ppo_wall.max(1e-9);
+        let threshold = eval_curve
+            .iter()
+            .zip(&wall_curve)
+            .find(|((_, r), _)| *r > -200.0)
+            .map(|((s, _), (w, _))| (*s, *w));
+        let sps =
+            rows.last().and_then(|r| r.get("step")?.as_f64()).unwrap_or(0.0) / ppo_wall.max(1e-9);
         let mut md = String::new();
         let _ = writeln!(md, "# swarmrl main job\n");
-        let _ = writeln!(md, "{}Total wall-clock: {total_wall:.0} s. Device: `{:?}`.\n", if self.quick { "**Quick budget (SWARMRL_QUICK=1): the numbers below are a smoke test, not results.**\n\n" } else { "" }, self.device);
+        let _ = writeln!(
+            md,
+            "{}Total wall-clock: {total_wall:.0} s. Device: `{:?}`.\n",
+            if self.quick {
+                "**Quick budget (SWARMRL_QUICK=1): the numbers below are a smoke test, not results.**\n\n"
+            } else {
+                ""
+            },
+            self.device
+        );
         let _ = writeln!(md, "## Stage 1: PPO on `{DEFAULT_ENV}`\n");
         let _ = writeln!(md, "| | value |\n|---|---|");
-        let _ = writeln!(md, "| deterministic eval ({} episodes) | {:.1} ± {:.1} |", ppo_eval.episodes, ppo_eval.mean, ppo_eval.std);
+        let _ = writeln!(
+            md,
+            "| deterministic eval ({} episodes) | {:.1} ± {:.1} |",
+            ppo_eval.episodes, ppo_eval.mean, ppo_eval.std
+        );
         let _ = writeln!(md, "| env steps/s, end to end | {sps:.0} |");
         match threshold {
             Some((s, w)) => {
@@ -128,12 +186,23 @@ impl MainJob {
             }
         }
         let _ = writeln!(md, "\n![PPO return](ppo_return_vs_steps.png)\n![PPO return, wall-clock](ppo_return_vs_wall.png)\n");
-        let _ = writeln!(md, "## Stage 2: SAC fine-tune on `{}` (preset `{}`), {} real steps each\n", ft.env, ft.preset, ft.steps);
+        let _ = writeln!(
+            md,
+            "## Stage 2: SAC fine-tune on `{}` (preset `{}`), {} real steps each\n",
+            ft.env, ft.preset, ft.steps
+        );
         let _ = writeln!(md, "| policy | deterministic eval |\n|---|---|");
-        for (name, r) in [("PPO zero-shot", &ft.ppo_zero_shot), ("SAC from scratch", &ft.sac_scratch), ("SAC fine-tuned from PPO", &ft.sac_finetuned)] {
+        for (name, r) in [
+            ("PPO zero-shot", &ft.ppo_zero_shot),
+            ("SAC from scratch", &ft.sac_scratch),
+            ("SAC fine-tuned from PPO", &ft.sac_finetuned),
+        ] {
             let _ = writeln!(md, "| {name} | {:.1} ± {:.1} |", r.mean, r.std);
         }
-        let _ = writeln!(md, "\n![fine-tune](finetune_return.png)\n\n![final policy](final_policy.gif)\n");
+        let _ = writeln!(
+            md,
+            "\n![fine-tune](finetune_return.png)\n\n![final policy](final_policy.gif)\n"
+        );
         let _ = writeln!(md, "Run directories: `ppo/`, `finetune/` (SAC fine-tuned) and `finetune/scratch/`; each holds `config.toml`, `metrics.jsonl`, `eval.json` and `policy.safetensors`.");
         super::write_atomic(self.root.join("summary.md"), md.as_bytes())
     }
@@ -190,7 +259,10 @@ fn probe(sets: &[String]) -> TrainOptions {
 
 /// `YYYYmmdd-HHMMSS` in UTC, from the system clock (civil-from-days, H. Hinnant's algorithm).
 fn timestamp() -> String {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
     let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
     let z = days + 719_468;
     let era = z.div_euclid(146_097);

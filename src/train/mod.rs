@@ -94,10 +94,30 @@ impl TrainOptions {
 /// The well-known per-env recipes, in `configs/`: RL Zoo's Pendulum hyper-parameters. Envs
 /// without one (the MuJoCo-style robots) use [`DEFAULTS`], which are the papers' settings.
 pub const RECIPES: &[(&str, &str, &str, &str)] = &[
-    ("sac", "pendulum", "configs/pendulum_sac.toml", include_str!("../../configs/pendulum_sac.toml")),
-    ("td3", "pendulum", "configs/pendulum_td3.toml", include_str!("../../configs/pendulum_td3.toml")),
-    ("ddpg", "pendulum", "configs/pendulum_ddpg.toml", include_str!("../../configs/pendulum_ddpg.toml")),
-    ("ppo", "pendulum", "configs/pendulum_ppo.toml", include_str!("../../configs/pendulum_ppo.toml")),
+    (
+        "sac",
+        "pendulum",
+        "configs/pendulum_sac.toml",
+        include_str!("../../configs/pendulum_sac.toml"),
+    ),
+    (
+        "td3",
+        "pendulum",
+        "configs/pendulum_td3.toml",
+        include_str!("../../configs/pendulum_td3.toml"),
+    ),
+    (
+        "ddpg",
+        "pendulum",
+        "configs/pendulum_ddpg.toml",
+        include_str!("../../configs/pendulum_ddpg.toml"),
+    ),
+    (
+        "ppo",
+        "pendulum",
+        "configs/pendulum_ppo.toml",
+        include_str!("../../configs/pendulum_ppo.toml"),
+    ),
 ];
 
 /// `run.steps` and `run.seed` as the defaults, the recipe, the file and the sets give them,

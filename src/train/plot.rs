@@ -25,7 +25,14 @@ fn fonts() {
 
 /// Draws `series` on one chart, with an optional horizontal reference line (e.g. a zero-shot
 /// return), and writes a PNG to `path` atomically.
-pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Series], hline: Option<(&str, f64)>) -> Result<()> {
+pub fn line_chart(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    hline: Option<(&str, f64)>,
+) -> Result<()> {
     fonts();
     let pts: Vec<&(f64, f64)> = series.iter().flat_map(|s| s.points.iter()).collect();
     if pts.is_empty() {
@@ -67,14 +74,22 @@ pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series
             .label_style(("sans-serif", 14))
             .draw()
             .map_err(|e| err(&e))?;
-        let palette = [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40), RGBColor(148, 103, 189)];
+        let palette = [
+            RGBColor(31, 119, 180),
+            RGBColor(255, 127, 14),
+            RGBColor(44, 160, 44),
+            RGBColor(214, 39, 40),
+            RGBColor(148, 103, 189),
+        ];
         for (i, s) in series.iter().enumerate() {
             let c = palette[i % palette.len()];
             chart
                 .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
                 .map_err(|e| err(&e))?
                 .label(s.label.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
         }
         if let Some((label, v)) = hline {
             let c = RGBColor(90, 90, 90);
@@ -82,7 +97,9 @@ pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series
                 .draw_series(LineSeries::new(vec![(x0, v), (x1, v)], c.stroke_width(1)))
                 .map_err(|e| err(&e))?
                 .label(label.to_string())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(1)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(1))
+                });
         }
         chart
             .configure_series_labels()
@@ -97,7 +114,8 @@ pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series
     let mut png = Vec::new();
     {
         use image_png::encode_rgb;
-        encode_rgb(&mut png, &buf, w, h).map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
+        encode_rgb(&mut png, &buf, w, h)
+            .map_err(|e| Error::Other(format!("{}: {e}", path.display())))?;
     }
     super::write_atomic(path, &png)
 }
@@ -107,7 +125,8 @@ mod image_png {
     pub fn encode_rgb(out: &mut Vec<u8>, rgb: &[u8], w: u32, h: u32) -> Result<(), String> {
         let mut pm = tiny_skia::Pixmap::new(w, h).ok_or("empty image")?;
         for (px, c) in pm.pixels_mut().iter_mut().zip(rgb.chunks(3)) {
-            *px = tiny_skia::PremultipliedColorU8::from_rgba(c[0], c[1], c[2], 255).ok_or("bad pixel")?;
+            *px = tiny_skia::PremultipliedColorU8::from_rgba(c[0], c[1], c[2], 255)
+                .ok_or("bad pixel")?;
         }
         *out = pm.encode_png().map_err(|e| e.to_string())?;
         Ok(())
@@ -115,8 +134,10 @@ mod image_png {
 }
 
 /// (step, metric) points of a run's `metrics.jsonl`, skipping lines without the metric.
-pub fn metric_series(rows: &[serde_json::Map<String, serde_json::Value>], x: &str, metric: &str) -> Vec<(f64, f64)> {
-    rows.iter()
-        .filter_map(|r| Some((r.get(x)?.as_f64()?, r.get(metric)?.as_f64()?)))
-        .collect()
+pub fn metric_series(
+    rows: &[serde_json::Map<String, serde_json::Value>],
+    x: &str,
+    metric: &str,
+) -> Vec<(f64, f64)> {
+    rows.iter().filter_map(|r| Some((r.get(x)?.as_f64()?, r.get(metric)?.as_f64()?))).collect()
 }

@@ -7,11 +7,19 @@ use swarmrl::Error;
 
 /// Uniform random actions within the action space, seeded.
 pub fn random_actions(rng: &mut Stream, low: &[f32], high: &[f32], num_envs: usize) -> Vec<f32> {
-    (0..num_envs).flat_map(|_| low.iter().zip(high).map(|(&l, &h)| rng.uniform(l, h)).collect::<Vec<_>>()).collect()
+    (0..num_envs)
+        .flat_map(|_| low.iter().zip(high).map(|(&l, &h)| rng.uniform(l, h)).collect::<Vec<_>>())
+        .collect()
 }
 
 /// Observations and rewards of a seeded random-action rollout, concatenated.
-pub fn rollout(name: &str, num_envs: usize, seed: u64, steps: usize, r: &Randomization) -> Vec<f32> {
+pub fn rollout(
+    name: &str,
+    num_envs: usize,
+    seed: u64,
+    steps: usize,
+    r: &Randomization,
+) -> Vec<f32> {
     let mut env = make(name, num_envs, seed, r).unwrap();
     let space = env.action_space().clone();
     let mut rng = Stream::new(seed, stream::TEST);
@@ -48,24 +56,40 @@ pub fn check_contract(name: &str, num_envs: usize, seed: u64) {
     let mut truncations = 0;
     for _ in 0..env.max_episode_steps() {
         // Twice the bounds, so clipping is exercised.
-        let a: Vec<f32> = random_actions(&mut rng, &space.low, &space.high, num_envs).iter().map(|x| 2.0 * x).collect();
+        let a: Vec<f32> = random_actions(&mut rng, &space.low, &space.high, num_envs)
+            .iter()
+            .map(|x| 2.0 * x)
+            .collect();
         let step = env.step(&a).unwrap();
         let (obs, fin) = (step.obs.to_vec(), step.final_obs.to_vec());
-        let (term, trunc, rew) = (step.terminated.to_vec(), step.truncated.to_vec(), step.reward.to_vec());
-        assert!(obs.iter().chain(&fin).chain(&rew).all(|x| x.is_finite()), "{name}: non-finite output");
+        let (term, trunc, rew) =
+            (step.terminated.to_vec(), step.truncated.to_vec(), step.reward.to_vec());
+        assert!(
+            obs.iter().chain(&fin).chain(&rew).all(|x| x.is_finite()),
+            "{name}: non-finite output"
+        );
         let mut ended = 0;
         for i in 0..num_envs {
             lens[i] += 1;
             rets[i] += rew[i] as f64;
-            let (o, f) = (&obs[i * obs_dim..(i + 1) * obs_dim], &fin[i * obs_dim..(i + 1) * obs_dim]);
+            let (o, f) =
+                (&obs[i * obs_dim..(i + 1) * obs_dim], &fin[i * obs_dim..(i + 1) * obs_dim]);
             assert!(!(term[i] && trunc[i]), "{name}: env {i} both terminated and truncated");
             if term[i] || trunc[i] {
                 assert_ne!(o, f, "{name}: env {i} ended but final_obs equals the reset obs");
-                let end = env.finished_episodes().iter().find(|e| e.env == i).expect("ended episodes are reported");
+                let end = env
+                    .finished_episodes()
+                    .iter()
+                    .find(|e| e.env == i)
+                    .expect("ended episodes are reported");
                 assert_eq!(end.len, lens[i]);
                 assert!((end.ret - rets[i]).abs() <= 1e-4 * rets[i].abs().max(1.0));
                 if trunc[i] {
-                    assert_eq!(lens[i], env.max_episode_steps(), "{name}: truncated before the time limit");
+                    assert_eq!(
+                        lens[i],
+                        env.max_episode_steps(),
+                        "{name}: truncated before the time limit"
+                    );
                     truncations += 1;
                 }
                 lens[i] = 0;

@@ -12,7 +12,9 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 use bytemuck::Pod;
 
-use super::{check_view, AdamStep, Backend, BackendKind, Bellman, Linear, RngKey, TanhGaussian, View};
+use super::{
+    check_view, AdamStep, Backend, BackendKind, Bellman, Linear, RngKey, TanhGaussian, View,
+};
 use crate::error::{Error, Result};
 use kernels::*;
 
@@ -82,7 +84,8 @@ fn groups_for(n: usize, per_group: u32) -> Result<u32> {
 }
 
 fn u32_of(what: &'static str, v: usize) -> Result<u32> {
-    u32::try_from(v).map_err(|_| Error::shape(what, format!("{v} exceeds the GPU's 32-bit indexing")))
+    u32::try_from(v)
+        .map_err(|_| Error::shape(what, format!("{v} exceeds the GPU's 32-bit indexing")))
 }
 
 impl GpuBackend {
@@ -177,7 +180,10 @@ impl GpuBackend {
                 cache: None,
             });
             if let Some(e) = pollster::block_on(scope.pop()) {
-                return Err(Error::Shader { file: file.path(), why: format!("entry point {entry}: {e}") });
+                return Err(Error::Shader {
+                    file: file.path(),
+                    why: format!("entry point {entry}: {e}"),
+                });
             }
             pipelines.insert(kernel, Pipeline { pipeline, layout });
         }
@@ -237,7 +243,10 @@ impl GpuBackend {
         if bytes > self.max_binding {
             return Err(Error::shape(
                 "alloc",
-                format!("{len} elements exceed the adapter's largest binding of {} bytes", self.max_binding),
+                format!(
+                    "{len} elements exceed the adapter's largest binding of {} bytes",
+                    self.max_binding
+                ),
             ));
         }
         let buf = self.device.create_buffer(&wgpu::BufferDescriptor {
@@ -310,7 +319,8 @@ impl GpuBackend {
         });
         let bind_group = bind_group.clone();
         let encoder = rec.encoder.get_or_insert_with(|| {
-            self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("step") })
+            self.device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("step") })
         });
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -346,7 +356,13 @@ impl GpuBackend {
         self.check_error()
     }
 
-    fn linear1d<P: Pod>(&self, kernel: Kernel, n: usize, params: &P, bufs: &[&GpuBuffer]) -> Result<()> {
+    fn linear1d<P: Pod>(
+        &self,
+        kernel: Kernel,
+        n: usize,
+        params: &P,
+        bufs: &[&GpuBuffer],
+    ) -> Result<()> {
         if n == 0 {
             return Ok(());
         }
@@ -354,7 +370,13 @@ impl GpuBackend {
     }
 
     /// `out[out_off] = scale · Σ (x − y)²` (mode 1) or `Σ x²` (mode 0), in two dispatches.
-    fn sum_sq(&self, x: View<GpuBuffer>, y: Option<View<GpuBuffer>>, scale: f32, out: View<GpuBuffer>) -> Result<()> {
+    fn sum_sq(
+        &self,
+        x: View<GpuBuffer>,
+        y: Option<View<GpuBuffer>>,
+        scale: f32,
+        out: View<GpuBuffer>,
+    ) -> Result<()> {
         let n = x.len;
         let groups = grid(groups_for(n, SUMSQ_CHUNK)?);
         let count = (groups.0 * groups.1) as usize;
@@ -371,15 +393,30 @@ impl GpuBackend {
             mode: y.is_some() as u32,
         };
         let yb = y.map_or(x.buf, |y| y.buf);
-        let r1 = self.record_locked(&mut rec, Kernel::SumSqPartial, &p, &[x.buf, yb, &scratch], groups);
-        let fp = FinalParams { count: count as u32, out_off: u32_of("sum_squares", out.off)?, scale, _pad: 0 };
-        let r2 = r1.and_then(|_| self.record_locked(&mut rec, Kernel::SumFinal, &fp, &[&scratch, out.buf], (1, 1)));
+        let r1 =
+            self.record_locked(&mut rec, Kernel::SumSqPartial, &p, &[x.buf, yb, &scratch], groups);
+        let fp = FinalParams {
+            count: count as u32,
+            out_off: u32_of("sum_squares", out.off)?,
+            scale,
+            _pad: 0,
+        };
+        let r2 = r1.and_then(|_| {
+            self.record_locked(&mut rec, Kernel::SumFinal, &fp, &[&scratch, out.buf], (1, 1))
+        });
         rec.scratch = Some(scratch);
         r2
     }
 
     /// Fills `x` with `scale · N(0, 1)` from the key (seed, stream, counter + i).
-    pub fn normal_fill(&self, x: View<GpuBuffer>, scale: f32, seed: u64, stream: u32, counter: u32) -> Result<()> {
+    pub fn normal_fill(
+        &self,
+        x: View<GpuBuffer>,
+        scale: f32,
+        seed: u64,
+        stream: u32,
+        counter: u32,
+    ) -> Result<()> {
         check_view("normal_fill", "output", x.off, x.len, x.buf.len, x.len)?;
         let p = MapParams {
             n: u32_of("normal_fill", x.len)?,
@@ -395,7 +432,13 @@ impl GpuBackend {
     }
 
     /// Writes the raw hash bits for keys (seed, stream, counter + i/4), lane i % 4, as f32 bits.
-    pub fn hash_fill(&self, x: View<GpuBuffer>, seed: u64, stream: u32, counter: u32) -> Result<()> {
+    pub fn hash_fill(
+        &self,
+        x: View<GpuBuffer>,
+        seed: u64,
+        stream: u32,
+        counter: u32,
+    ) -> Result<()> {
         check_view("hash_fill", "output", x.off, x.len, x.buf.len, x.len)?;
         let p = MapParams {
             n: u32_of("hash_fill", x.len)?,
@@ -491,7 +534,9 @@ impl Backend for GpuBackend {
             }));
         }
         let staging = rec.staging.as_ref().expect("staging was just ensured");
-        let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("read") });
+        let mut enc = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("read") });
         enc.copy_buffer_to_buffer(&src.buf.buf, (src.off * 4) as u64, staging, 0, bytes);
         self.queue.submit([enc.finish()]);
         let slice = staging.slice(0..bytes);
@@ -537,7 +582,16 @@ impl Backend for GpuBackend {
 
     fn fill(&self, dst: View<GpuBuffer>, value: f32) -> Result<()> {
         let off = view_ok("fill", "destination", dst, dst.len)?;
-        let p = MapParams { n: u32_of("fill", dst.len)?, off, a: value, b: 0.0, seed_lo: 0, seed_hi: 0, stream: 0, counter: 0 };
+        let p = MapParams {
+            n: u32_of("fill", dst.len)?,
+            off,
+            a: value,
+            b: 0.0,
+            seed_lo: 0,
+            seed_hi: 0,
+            stream: 0,
+            counter: 0,
+        };
         self.linear1d(Kernel::Fill, dst.len, &p, &[dst.buf])
     }
 
@@ -561,12 +615,19 @@ impl Backend for GpuBackend {
         let y_off = view_ok(OP, "output y", y, l.batch * l.out)?;
         let (m, n, k) = (u32_of(OP, l.batch)?, u32_of(OP, l.out)?, u32_of(OP, l.inp)?);
         let p = GemmParams {
-            m, n, k,
+            m,
+            n,
+            k,
             flags: 1 | (l.act.code() << 8),
-            a_off: x_off, a_rs: k, a_cs: 1,
+            a_off: x_off,
+            a_rs: k,
+            a_cs: 1,
             // Wᵀ as [inp, out]: element (i, o) at o·inp + i.
-            b_off: w_off, b_rs: 1, b_cs: k,
-            c_off: y_off, bias_off: b_off,
+            b_off: w_off,
+            b_rs: 1,
+            b_cs: k,
+            c_off: y_off,
+            bias_off: b_off,
         };
         self.gemm(&p, [x.buf, w.buf, y.buf, b.buf])
     }
@@ -596,30 +657,50 @@ impl Backend for GpuBackend {
         };
         let (batch, inp, out) = (u32_of(OP, l.batch)?, u32_of(OP, l.inp)?, u32_of(OP, l.out)?);
         if l.act != super::Activation::Identity {
-            let p = ActGradParams { n: u32_of(OP, l.batch * l.out)?, act: l.act.code(), y_off, dy_off };
+            let p =
+                ActGradParams { n: u32_of(OP, l.batch * l.out)?, act: l.act.code(), y_off, dy_off };
             self.linear1d(Kernel::ActGrad, l.batch * l.out, &p, &[y.buf, dy.buf])?;
         }
         // dW = dzᵀ x.
         let p = GemmParams {
-            m: out, n: inp, k: batch,
+            m: out,
+            n: inp,
+            k: batch,
             flags: if accumulate { 2 } else { 0 },
-            a_off: dy_off, a_rs: 1, a_cs: out,
-            b_off: x_off, b_rs: inp, b_cs: 1,
-            c_off: dw_off, bias_off: 0,
+            a_off: dy_off,
+            a_rs: 1,
+            a_cs: out,
+            b_off: x_off,
+            b_rs: inp,
+            b_cs: 1,
+            c_off: dw_off,
+            bias_off: 0,
         };
         self.gemm(&p, [dy.buf, x.buf, dw.buf, dw.buf])?;
         let cp = ColParams {
-            rows: batch, cols: out, x_off: dy_off, out_off: db_off,
-            scale: 1.0, accumulate: accumulate as u32, _pad: [0; 2],
+            rows: batch,
+            cols: out,
+            x_off: dy_off,
+            out_off: db_off,
+            scale: 1.0,
+            accumulate: accumulate as u32,
+            _pad: [0; 2],
         };
         self.record(Kernel::ColumnSums, &cp, &[dy.buf, db.buf], (out.div_ceil(16).max(1), 1))?;
         if let (Some(dxv), Some(dx_off)) = (dx, dx_off) {
             let p = GemmParams {
-                m: batch, n: inp, k: out,
+                m: batch,
+                n: inp,
+                k: out,
                 flags: 0,
-                a_off: dy_off, a_rs: out, a_cs: 1,
-                b_off: w_off, b_rs: inp, b_cs: 1,
-                c_off: dx_off, bias_off: 0,
+                a_off: dy_off,
+                a_rs: out,
+                a_cs: 1,
+                b_off: w_off,
+                b_rs: inp,
+                b_cs: 1,
+                c_off: dx_off,
+                bias_off: 0,
             };
             self.gemm(&p, [dy.buf, w.buf, dxv.buf, dxv.buf])?;
         }
@@ -638,8 +719,13 @@ impl Backend for GpuBackend {
         let x_off = view_ok(OP, "input", x, rows * cols)?;
         let out_off = view_ok(OP, "output", out, cols)?;
         let cp = ColParams {
-            rows: u32_of(OP, rows)?, cols: u32_of(OP, cols)?, x_off, out_off,
-            scale, accumulate: 0, _pad: [0; 2],
+            rows: u32_of(OP, rows)?,
+            cols: u32_of(OP, cols)?,
+            x_off,
+            out_off,
+            scale,
+            accumulate: 0,
+            _pad: [0; 2],
         };
         if cols == 0 {
             return Ok(());
@@ -672,18 +758,30 @@ impl Backend for GpuBackend {
             (None, _) => (grads.buf, 0),
             (Some(_), Some(g)) => (g.buf, view_ok(OP, "grad_sumsq", g, 1)?),
             (Some(_), None) => {
-                return Err(Error::shape(OP, "max_grad_norm is set but no grad_sumsq view was given"))
+                return Err(Error::shape(
+                    OP,
+                    "max_grad_norm is set but no grad_sumsq view was given",
+                ))
             }
         };
         let t = s.t.max(1) as i32;
         let p = AdamParams {
-            n: u32_of(OP, n)?, p_off, g_off, m_off, v_off, ss_off,
-            clip: s.max_grad_norm.is_some() as u32, _pad: 0,
+            n: u32_of(OP, n)?,
+            p_off,
+            g_off,
+            m_off,
+            v_off,
+            ss_off,
+            clip: s.max_grad_norm.is_some() as u32,
+            _pad: 0,
             lr_bc1: s.lr / (1.0 - s.beta1.powi(t)),
-            beta1: s.beta1, beta2: s.beta2, eps: s.eps,
+            beta1: s.beta1,
+            beta2: s.beta2,
+            eps: s.eps,
             weight_decay: s.weight_decay,
             bc2_sqrt: (1.0 - s.beta2.powi(t)).sqrt(),
-            max_norm: s.max_grad_norm.unwrap_or(0.0), _pad2: 0.0,
+            max_norm: s.max_grad_norm.unwrap_or(0.0),
+            _pad2: 0.0,
         };
         self.linear1d(Kernel::Adam, n, &p, &[params.buf, grads.buf, m.buf, v.buf, ss_buf])
     }
@@ -709,14 +807,30 @@ impl Backend for GpuBackend {
         let t_off = view_ok(OP, "target", target, n)?;
         let g_off = view_ok(OP, "gradient", grad, n)?;
         view_ok(OP, "loss", loss, 1)?;
-        let p = MseParams { n: u32_of(OP, n)?, p_off, t_off, g_off, k: 2.0 * scale / n.max(1) as f32, _pad: [0; 3] };
+        let p = MseParams {
+            n: u32_of(OP, n)?,
+            p_off,
+            t_off,
+            g_off,
+            k: 2.0 * scale / n.max(1) as f32,
+            _pad: [0; 3],
+        };
         self.linear1d(Kernel::MseGrad, n, &p, &[pred.buf, target.buf, grad.buf])?;
         self.sum_sq(pred, Some(target), 1.0 / n.max(1) as f32, loss)
     }
 
     fn clamp(&self, x: View<GpuBuffer>, lo: f32, hi: f32) -> Result<()> {
         let off = view_ok("clamp", "input", x, x.len)?;
-        let p = MapParams { n: u32_of("clamp", x.len)?, off, a: lo, b: hi, seed_lo: 0, seed_hi: 0, stream: 0, counter: 0 };
+        let p = MapParams {
+            n: u32_of("clamp", x.len)?,
+            off,
+            a: lo,
+            b: hi,
+            seed_lo: 0,
+            seed_hi: 0,
+            stream: 0,
+            counter: 0,
+        };
         self.linear1d(Kernel::Clamp, x.len, &p, &[x.buf])
     }
 
@@ -729,15 +843,28 @@ impl Backend for GpuBackend {
         noise: View<GpuBuffer>,
     ) -> Result<()> {
         const OP: &str = "tanh_gaussian_sample";
-        let in_off = view_ok(OP, "actor output [mean, log_std]", mean_log_std, d.batch * 2 * d.dim)?;
+        let in_off =
+            view_ok(OP, "actor output [mean, log_std]", mean_log_std, d.batch * 2 * d.dim)?;
         let a_off = view_ok(OP, "action", action, d.batch * d.dim)?;
         let lp_off = view_ok(OP, "log_prob", log_prob, d.batch)?;
         let xi_off = view_ok(OP, "noise", noise, d.batch * d.dim)?;
         let p = TgParams {
-            batch: u32_of(OP, d.batch)?, dim: u32_of(OP, d.dim)?, in_off, a_off, lp_off, xi_off,
-            ga_off: 0, gl_off: 0, out_off: 0,
-            seed_lo: d.seed as u32, seed_hi: (d.seed >> 32) as u32, stream: d.stream, counter: d.counter,
-            ls_min: d.log_std_min, ls_max: d.log_std_max, _pad: 0,
+            batch: u32_of(OP, d.batch)?,
+            dim: u32_of(OP, d.dim)?,
+            in_off,
+            a_off,
+            lp_off,
+            xi_off,
+            ga_off: 0,
+            gl_off: 0,
+            out_off: 0,
+            seed_lo: d.seed as u32,
+            seed_hi: (d.seed >> 32) as u32,
+            stream: d.stream,
+            counter: d.counter,
+            ls_min: d.log_std_min,
+            ls_max: d.log_std_max,
+            _pad: 0,
         };
         let bufs = [mean_log_std.buf, action.buf, log_prob.buf, noise.buf];
         self.linear1d(Kernel::TanhGaussianSample, d.batch, &p, &bufs)
@@ -754,7 +881,10 @@ impl Backend for GpuBackend {
     ) -> Result<()> {
         const OP: &str = "gather_rows";
         if filled == 0 || filled * cols > src.len {
-            return Err(Error::shape(OP, format!("cannot sample from {filled} rows of {cols} in a view of {}", src.len)));
+            return Err(Error::shape(
+                OP,
+                format!("cannot sample from {filled} rows of {cols} in a view of {}", src.len),
+            ));
         }
         let s_off = view_ok(OP, "source", src, src.len)?;
         let d_off = view_ok(OP, "destination", dst, rows * cols)?;
@@ -781,7 +911,12 @@ impl Backend for GpuBackend {
     ) -> Result<()> {
         const OP: &str = "copy_cols";
         if src_col + width > src_cols || dst_col + width > dst_cols {
-            return Err(Error::shape(OP, format!("columns {src_col}+{width} of {src_cols} → {dst_col}+{width} of {dst_cols}")));
+            return Err(Error::shape(
+                OP,
+                format!(
+                    "columns {src_col}+{width} of {src_cols} → {dst_col}+{width} of {dst_cols}"
+                ),
+            ));
         }
         let s_off = view_ok(OP, "source", src, rows * src_cols)?;
         let d_off = view_ok(OP, "destination", dst, rows * dst_cols)?;
@@ -866,7 +1001,9 @@ impl Backend for GpuBackend {
                 view_ok(OP, "Q2", q2v, n)?,
                 view_ok(OP, "g1", g1, n)?,
                 view_ok(OP, "g2", g2v, n)?,
-                0, 0, 0,
+                0,
+                0,
+                0,
             ],
             f: [scale, 0.0, 0.0, 0.0],
             ..Default::default()
@@ -877,14 +1014,30 @@ impl Backend for GpuBackend {
     fn affine(&self, a: f32, b: f32, x: View<GpuBuffer>, y: View<GpuBuffer>) -> Result<()> {
         let p = RlParams {
             n: u32_of("affine", x.len)?,
-            o: [view_ok("affine", "input", x, x.len)?, view_ok("affine", "output", y, x.len)?, 0, 0, 0, 0, 0],
+            o: [
+                view_ok("affine", "input", x, x.len)?,
+                view_ok("affine", "output", y, x.len)?,
+                0,
+                0,
+                0,
+                0,
+                0,
+            ],
             f: [a, b, 0.0, 0.0],
             ..Default::default()
         };
         self.linear1d(Kernel::Affine, x.len, &p, &[x.buf, y.buf])
     }
 
-    fn add_noise(&self, key: RngKey, sigma: f32, noise_clip: f32, lo: f32, hi: f32, x: View<GpuBuffer>) -> Result<()> {
+    fn add_noise(
+        &self,
+        key: RngKey,
+        sigma: f32,
+        noise_clip: f32,
+        lo: f32,
+        hi: f32,
+        x: View<GpuBuffer>,
+    ) -> Result<()> {
         let mut p = keyed(key);
         p.n = u32_of("add_noise", x.len)?;
         p.o[0] = view_ok("add_noise", "input", x, x.len)?;
@@ -895,7 +1048,15 @@ impl Backend for GpuBackend {
     fn fill_exp(&self, scale: f32, x: View<GpuBuffer>, y: View<GpuBuffer>) -> Result<()> {
         let p = RlParams {
             n: u32_of("fill_exp", y.len)?,
-            o: [view_ok("fill_exp", "scalar", x, 1)?, view_ok("fill_exp", "output", y, y.len)?, 0, 0, 0, 0, 0],
+            o: [
+                view_ok("fill_exp", "scalar", x, 1)?,
+                view_ok("fill_exp", "output", y, y.len)?,
+                0,
+                0,
+                0,
+                0,
+                0,
+            ],
             f: [scale, 0.0, 0.0, 0.0],
             ..Default::default()
         };
@@ -905,7 +1066,15 @@ impl Backend for GpuBackend {
     fn scalar_stats(&self, x: View<GpuBuffer>, acc: View<GpuBuffer>) -> Result<()> {
         let p = RlParams {
             n: 1,
-            o: [view_ok("scalar_stats", "scalar", x, 1)?, view_ok("scalar_stats", "accumulator", acc, 3)?, 0, 0, 0, 0, 0],
+            o: [
+                view_ok("scalar_stats", "scalar", x, 1)?,
+                view_ok("scalar_stats", "accumulator", acc, 3)?,
+                0,
+                0,
+                0,
+                0,
+                0,
+            ],
             ..Default::default()
         };
         self.record(Kernel::ScalarStats, &p, &[x.buf, acc.buf], (1, 1))
@@ -922,18 +1091,39 @@ impl Backend for GpuBackend {
         d_mean_log_std: View<GpuBuffer>,
     ) -> Result<()> {
         const OP: &str = "tanh_gaussian_backward";
-        let in_off = view_ok(OP, "actor output [mean, log_std]", mean_log_std, d.batch * 2 * d.dim)?;
+        let in_off =
+            view_ok(OP, "actor output [mean, log_std]", mean_log_std, d.batch * 2 * d.dim)?;
         let xi_off = view_ok(OP, "noise", noise, d.batch * d.dim)?;
         let a_off = view_ok(OP, "action", action, d.batch * d.dim)?;
         let ga_off = view_ok(OP, "d_action", d_action, d.batch * d.dim)?;
         let gl_off = view_ok(OP, "d_log_prob", d_log_prob, d.batch)?;
         let out_off = view_ok(OP, "d_mean_log_std", d_mean_log_std, d.batch * 2 * d.dim)?;
         let p = TgParams {
-            batch: u32_of(OP, d.batch)?, dim: u32_of(OP, d.dim)?, in_off, a_off, lp_off: 0, xi_off,
-            ga_off, gl_off, out_off, seed_lo: 0, seed_hi: 0, stream: 0, counter: 0,
-            ls_min: d.log_std_min, ls_max: d.log_std_max, _pad: 0,
+            batch: u32_of(OP, d.batch)?,
+            dim: u32_of(OP, d.dim)?,
+            in_off,
+            a_off,
+            lp_off: 0,
+            xi_off,
+            ga_off,
+            gl_off,
+            out_off,
+            seed_lo: 0,
+            seed_hi: 0,
+            stream: 0,
+            counter: 0,
+            ls_min: d.log_std_min,
+            ls_max: d.log_std_max,
+            _pad: 0,
         };
-        let bufs = [mean_log_std.buf, noise.buf, action.buf, d_action.buf, d_log_prob.buf, d_mean_log_std.buf];
+        let bufs = [
+            mean_log_std.buf,
+            noise.buf,
+            action.buf,
+            d_action.buf,
+            d_log_prob.buf,
+            d_mean_log_std.buf,
+        ];
         self.linear1d(Kernel::TanhGaussianBackward, d.batch * d.dim, &p, &bufs)
     }
 }
@@ -946,7 +1136,10 @@ impl GpuBackend {
         let gx = p.n.div_ceil(GEMM_TILE);
         let gy = p.m.div_ceil(GEMM_TILE);
         if gx > MAX_GROUPS || gy > MAX_GROUPS {
-            return Err(Error::shape("gemm", format!("{}×{} output exceeds the dispatch grid", p.m, p.n)));
+            return Err(Error::shape(
+                "gemm",
+                format!("{}×{} output exceeds the dispatch grid", p.m, p.n),
+            ));
         }
         self.record(Kernel::Gemm, p, &bufs, (gx, gy))
     }

@@ -77,7 +77,11 @@ impl Ant {
 
     pub fn with_start(start: Start) -> Self {
         let mut no_noise = Stream::new(0, 0);
-        Ant { robot: build(&Sample::NOMINAL, start, 0.0, &mut no_noise), params: Sample::NOMINAL, start }
+        Ant {
+            robot: build(&Sample::NOMINAL, start, 0.0, &mut no_noise),
+            params: Sample::NOMINAL,
+            start,
+        }
     }
 
     fn torso(&self) -> &RigidBody {
@@ -113,16 +117,22 @@ fn build(params: &Sample, start: Start, noise: f32, rng: &mut Stream) -> Robot {
     let friction = FRICTION * params.friction;
     let density = DENSITY * params.mass_scale;
     let mut world = new_world(PHYSICS_DT, friction);
-    let offset = Vector::new(rng.uniform(-noise, noise), rng.uniform(-noise, noise), rng.uniform(-noise, noise));
+    let offset = Vector::new(
+        rng.uniform(-noise, noise),
+        rng.uniform(-noise, noise),
+        rng.uniform(-noise, noise),
+    );
     let rotation = match start {
         Start::Upright => Rotation::IDENTITY,
         Start::Flipped => Rotation::from_rotation_x(std::f32::consts::PI),
     };
     let torso_pos = Vector::new(0.0, TORSO_HEIGHT, 0.0) + offset;
-    let torso = world.insert_body(
-        RigidBodyBuilder::dynamic().pose(Pose::from_parts(torso_pos, rotation)),
+    let torso =
+        world.insert_body(RigidBodyBuilder::dynamic().pose(Pose::from_parts(torso_pos, rotation)));
+    world.insert_collider(
+        ColliderBuilder::ball(TORSO_RADIUS).density(density).friction(friction),
+        Some(torso),
     );
-    world.insert_collider(ColliderBuilder::ball(TORSO_RADIUS).density(density).friction(friction), Some(torso));
 
     let mut actuators = Vec::with_capacity(ACT_DIM);
     for k in 0..4 {
@@ -131,18 +141,27 @@ fn build(params: &Sample, start: Start, noise: f32, rng: &mut Stream) -> Robot {
         let out = Vector::new(phi.cos(), 0.0, phi.sin());
         let across = out.cross(Vector::Y);
         let hip_at = out * 0.28;
-        world.insert_collider(capsule(Vector::ZERO, hip_at, LEG_RADIUS, density, friction), Some(torso));
+        world.insert_collider(
+            capsule(Vector::ZERO, hip_at, LEG_RADIUS, density, friction),
+            Some(torso),
+        );
         let to_world = |p: Vector| torso_pos + rotation * p;
 
-        let thigh = world.insert_body(RigidBodyBuilder::dynamic().pose(Pose::from_parts(to_world(hip_at), rotation)));
-        world.insert_collider(capsule(Vector::ZERO, out * 0.28, LEG_RADIUS, density, friction), Some(thigh));
+        let thigh = world.insert_body(
+            RigidBodyBuilder::dynamic().pose(Pose::from_parts(to_world(hip_at), rotation)),
+        );
+        world.insert_collider(
+            capsule(Vector::ZERO, out * 0.28, LEG_RADIUS, density, friction),
+            Some(thigh),
+        );
         let hip = RevoluteJointBuilder::new(Vector::Y).local_anchor1(hip_at).limits(HIP_RANGE);
         let hip = world.insert_multibody_joint(torso, thigh, hip).expect("legs form a tree");
         actuators.push(Actuator { joint: hip, child: thigh, parent: torso, gear: GEAR });
 
         let knee_at = out * 0.28;
         let shin = world.insert_body(
-            RigidBodyBuilder::dynamic().pose(Pose::from_parts(to_world(hip_at + knee_at), rotation)),
+            RigidBodyBuilder::dynamic()
+                .pose(Pose::from_parts(to_world(hip_at + knee_at), rotation)),
         );
         world.insert_collider(
             capsule(Vector::ZERO, out * 0.4 - Vector::Y * 0.4, LEG_RADIUS, density, friction),

@@ -94,7 +94,12 @@ impl Cheetah {
 
     /// `(x, y, angle)` of the torso's planar joint and their velocities.
     pub fn root_state(&self) -> ([f32; 3], [f32; 3]) {
-        let (mb, link) = self.robot.world.multibody_joints.get(self.root).expect("the root joint lives as long as the robot");
+        let (mb, link) = self
+            .robot
+            .world
+            .multibody_joints
+            .get(self.root)
+            .expect("the root joint lives as long as the robot");
         let link = mb.link(link).expect("the link of a live joint exists");
         let q = link.joint().coords();
         let v = mb.joint_velocity(link);
@@ -130,13 +135,23 @@ fn build(params: &Sample, rng: Option<&mut Stream>) -> (Robot, MultibodyJointHan
     let anchor = world.insert_body(RigidBodyBuilder::fixed());
     let torso_pos = Vector::new(0.0, TORSO_HEIGHT, 0.0);
     let torso = world.insert_body(RigidBodyBuilder::dynamic().translation(torso_pos));
-    world.insert_collider(capsule(v([-0.5, 0.0]), v([0.5, 0.0]), RADIUS, density, friction), Some(torso));
+    world.insert_collider(
+        capsule(v([-0.5, 0.0]), v([0.5, 0.0]), RADIUS, density, friction),
+        Some(torso),
+    );
     // The head: the XML's capsule at (.6, .1), tilted 0.87 rad, half-length 0.15.
-    world.insert_collider(capsule(v([0.5, 0.0]), v([0.7, 0.2]), RADIUS, density, friction), Some(torso));
-    let planar = GenericJointBuilder::new(JointAxesMask::LIN_Z | JointAxesMask::ANG_X | JointAxesMask::ANG_Y)
-        .local_anchor1(torso_pos)
-        .build();
-    let root = world.insert_multibody_joint(anchor, torso, planar).expect("anchor → torso is a valid chain");
+    world.insert_collider(
+        capsule(v([0.5, 0.0]), v([0.7, 0.2]), RADIUS, density, friction),
+        Some(torso),
+    );
+    let planar = GenericJointBuilder::new(
+        JointAxesMask::LIN_Z | JointAxesMask::ANG_X | JointAxesMask::ANG_Y,
+    )
+    .local_anchor1(torso_pos)
+    .build();
+    let root = world
+        .insert_multibody_joint(anchor, torso, planar)
+        .expect("anchor → torso is a valid chain");
 
     let mut handles = vec![torso];
     let mut positions = vec![torso_pos];
@@ -145,7 +160,10 @@ fn build(params: &Sample, rng: Option<&mut Stream>) -> (Robot, MultibodyJointHan
         let parent = handles[link.parent];
         let origin = positions[link.parent] + v(link.anchor);
         let body = world.insert_body(RigidBodyBuilder::dynamic().translation(origin));
-        world.insert_collider(capsule(Vector::ZERO, v(link.end), RADIUS, density, friction), Some(body));
+        world.insert_collider(
+            capsule(Vector::ZERO, v(link.end), RADIUS, density, friction),
+            Some(body),
+        );
         let hinge = RevoluteJointBuilder::new(-Vector::Z)
             .local_anchor1(v(link.anchor))
             .local_anchor2(Vector::ZERO)

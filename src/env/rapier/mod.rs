@@ -132,12 +132,16 @@ impl Robot {
                 (link, mb.link(link).expect("the link of a live joint exists").assembly_id())
             })
             .collect();
-        let (mb, _) = world.multibody_joints.get_mut(self.actuators[0].joint).expect("just created");
+        let (mb, _) =
+            world.multibody_joints.get_mut(self.actuators[0].joint).expect("just created");
         mb.set_self_contacts_enabled(false);
         for (&(link, dof), &(stiffness, damping)) in hinges.iter().zip(hinge_params) {
             mb.damping_mut()[dof] = damping + extra_damping;
             mb.armature_mut()[dof] = armature;
-            mb.link_mut(link).expect("the link of a live joint exists").joint.set_spring(3, stiffness, 0.0);
+            mb.link_mut(link)
+                .expect("the link of a live joint exists")
+                .joint
+                .set_spring(3, stiffness, 0.0);
         }
         let ndofs = mb.ndofs();
         let disp: Vec<f32> = (0..ndofs).map(|_| rng.uniform(-pos_noise, pos_noise)).collect();
@@ -165,10 +169,18 @@ impl Robot {
                 out.push(BodyShape {
                     pos: (a + b) * 0.5,
                     rot: glam::Quat::from_rotation_arc(glam::Vec3::Y, dir),
-                    shape: Shape::Capsule { half_height: (b - a).length() * 0.5, radius: c.radius, axis: 1 },
+                    shape: Shape::Capsule {
+                        half_height: (b - a).length() * 0.5,
+                        radius: c.radius,
+                        axis: 1,
+                    },
                 });
             } else if let Some(ball) = shape.as_ball() {
-                out.push(BodyShape { pos: pose.translation, rot: pose.rotation, shape: Shape::Ball { radius: ball.radius } });
+                out.push(BodyShape {
+                    pos: pose.translation,
+                    rot: pose.rotation,
+                    shape: Shape::Ball { radius: ball.radius },
+                });
             } else if let Some(cub) = shape.as_cuboid() {
                 out.push(BodyShape {
                     pos: pose.translation,
