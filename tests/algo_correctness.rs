@@ -148,7 +148,80 @@ fn seeding_is_reproducible<B: Backend>(be: &B) {
     assert_ne!(format!("{a:?}"), format!("{c:?}"), "different seeds gave the same result");
 }
 
+/// The DDPG paper's critic, Q([relu(W₁s + b₁), a]): ∇ₐQ and the first layer's gradient match
+/// central differences of the critic itself (each op is checked against f64 elsewhere; this
+/// checks the wiring of the split network).
+fn late_action_critic_gradients<B: Backend>(be: &B) {
+    use swarmrl::algo::nets::{ActionInput, Critic};
+    use swarmrl::backend::View;
+    use swarmrl::nn::AdamConfig;
+    let (b, od, ad) = (5, 3, 2);
+    let mut q = Critic::new(
+        be,
+        od,
+        ad,
+        &[7, 6],
+        ActionInput::FirstHidden,
+        AdamConfig::new(1e-3),
+        b,
+        3,
+        0x50,
+    )
+    .unwrap();
+    let obs = be.upload(&rand_vec(b * od, -1.0, 1.0, 400)).unwrap();
+    let act0 = rand_vec(b * ad, -1.0, 1.0, 401);
+    let c = rand_vec(b, 0.5, 1.5, 402);
+    let loss = |q: &mut Critic<B>, act: &[f32]| -> f64 {
+        let a = be.upload(act).unwrap();
+        q.set_input(be, view(&obs, b * od), view(&a, b * ad), b).unwrap();
+        q.forward(be, b).unwrap();
+        be.read(q.cache.output()).unwrap().iter().zip(&c).map(|(y, c)| (y * c) as f64).sum()
+    };
+    loss(&mut q, &act0);
+    be.write(q.cache.output_grad(), &c).unwrap();
+    q.backward(be, b, true).unwrap();
+    let d_a = be.zeros(b * ad).unwrap();
+    q.action_grad(be, b, view(&d_a, b * ad), false).unwrap();
+    let got = be.read(view(&d_a, b * ad)).unwrap();
+    let first = q.first.as_ref().unwrap();
+    let g_first = be.read(first.net.grads_view()).unwrap();
+    let p_first = be.read(first.net.params_view()).unwrap();
+    // Small enough not to cross a ReLU kink, large enough for f32 central differences.
+    let h = 1e-3f32;
+    for i in 0..b * ad {
+        let (mut up, mut dn) = (act0.clone(), act0.clone());
+        up[i] += h;
+        dn[i] -= h;
+        let fd = (loss(&mut q, &up) - loss(&mut q, &dn)) / (2.0 * h as f64);
+        assert!(
+            (got[i] as f64 - fd).abs() < 2e-2 * fd.abs().max(0.1),
+            "dQ/da[{i}]: {} vs {fd}",
+            got[i]
+        );
+    }
+    let mut checked = 0;
+    for j in (0..p_first.len()).step_by(3) {
+        let mut p = p_first.clone();
+        p[j] += h;
+        be.write(q.first.as_ref().unwrap().net.params_view(), &p).unwrap();
+        let up = loss(&mut q, &act0);
+        p[j] -= 2.0 * h;
+        be.write(q.first.as_ref().unwrap().net.params_view(), &p).unwrap();
+        let dn = loss(&mut q, &act0);
+        let fd = (up - dn) / (2.0 * h as f64);
+        assert!(
+            (g_first[j] as f64 - fd).abs() < 2e-2 * fd.abs().max(0.1),
+            "dQ/dθ₁[{j}]: {} vs {fd}",
+            g_first[j]
+        );
+        checked += (fd.abs() > 1e-3) as usize;
+    }
+    assert!(checked > 3, "the first layer's gradient is trivially zero");
+    let _ = View::new(&obs, 0, 1);
+}
+
 backend_suite!(
+    late_action_critic_gradients,
     truncation_bootstraps,
     termination_does_not_bootstrap,
     target_network_lags,

@@ -17,13 +17,10 @@ struct Row {
 }
 
 fn reference_rows() -> Vec<Row> {
-    let path =
-        concat!(env!("CARGO_MANIFEST_DIR"), "/shared/reference/pendulum_v1_transitions.json");
-    let fallback = "/work/shared/reference/pendulum_v1_transitions.json";
-    let text = std::fs::read_to_string(path)
-        .or_else(|_| std::fs::read_to_string(fallback))
-        .expect("the Pendulum-v1 reference transitions are readable");
-    let json: Value = serde_json::from_str(&text).expect("the reference is valid JSON");
+    // Gymnasium 1.4.0's own Pendulum-v1 transitions (a copy of shared/reference; see
+    // tests/fixtures/README.md), built in so the test needs no path at run time.
+    let text = include_str!("fixtures/pendulum_v1_transitions.json");
+    let json: Value = serde_json::from_str(text).expect("the reference is valid JSON");
     let f = |v: &Value| v.as_f64().expect("reference fields are numbers");
     json["rows"]
         .as_array()

@@ -20,19 +20,10 @@ struct Row {
     reward: f64,
 }
 
-/// The reference lives in the shared folder beside the crate (`../shared/reference`).
+/// Gymnasium 1.4.0's own Pendulum-v1 transitions (see tests/fixtures/README.md).
 fn reference_rows() -> Vec<Row> {
-    let dir = env!("CARGO_MANIFEST_DIR");
-    let candidates = [
-        format!("{dir}/../shared/reference/pendulum_v1_transitions.json"),
-        format!("{dir}/shared/reference/pendulum_v1_transitions.json"),
-        "/work/shared/reference/pendulum_v1_transitions.json".to_string(),
-    ];
-    let text = candidates
-        .iter()
-        .find_map(|p| std::fs::read_to_string(p).ok())
-        .expect("the Pendulum-v1 reference transitions are readable");
-    let json: Value = serde_json::from_str(&text).expect("the reference is valid JSON");
+    let text = include_str!("fixtures/pendulum_v1_transitions.json");
+    let json: Value = serde_json::from_str(text).expect("the reference is valid JSON");
     let f = |v: &Value| v.as_f64().expect("reference fields are numbers");
     json["rows"]
         .as_array()

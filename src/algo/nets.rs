@@ -1,21 +1,70 @@
-//! The networks the off-policy algorithms share: a Q-critic over [s, a] with its target copy,
-//! and the plumbing to run it on a batch and get ∇ₐQ back.
+//! The networks the off-policy algorithms share: a Q-critic with its target copy, and the
+//! plumbing to run it on a batch and get ∇ₐQ back.
+//!
+//! The action enters either at the input, Q([s, a]) (Fujimoto et al. 2018), or after the first
+//! hidden layer, Q([relu(W₁s + b₁), a]) (Lillicrap et al. 2015, Section 7: "actions were not
+//! included until the 2nd hidden layer of Q"), the lecture's DDPG exercise.
 
-use crate::backend::{Activation, Backend, View};
-use crate::error::Result;
+use crate::backend::{view, Activation, Backend, View};
+use crate::error::{Error, Result};
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 
-/// Q(s, a) with the action concatenated at the input (Fujimoto et al. 2018's critic).
-pub struct Critic<B: Backend> {
+/// Where the critic takes the action.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ActionInput {
+    Input,
+    FirstHidden,
+}
+
+impl ActionInput {
+    pub fn parse(key: &str, s: &str) -> Result<Self> {
+        match s {
+            "input" => Ok(ActionInput::Input),
+            "first_hidden" => Ok(ActionInput::FirstHidden),
+            _ => Err(Error::Config(format!(
+                "{key} must be \"input\" or \"first_hidden\", got \"{s}\""
+            ))),
+        }
+    }
+}
+
+/// The first layer on s alone, when the action joins after it.
+pub struct ObsLayer<B: Backend> {
     pub net: Mlp<B>,
     pub target: Mlp<B>,
     pub opt: Adam<B>,
     pub cache: Cache<B>,
-    /// [s, a] for the batch being evaluated, and dL/d[s, a].
+    pub obs: B::Buffer,
+}
+
+pub struct Critic<B: Backend> {
+    /// Q over [s, a], or over [h₁, a] with `first`.
+    pub net: Mlp<B>,
+    pub target: Mlp<B>,
+    pub opt: Adam<B>,
+    pub cache: Cache<B>,
+    pub first: Option<ObsLayer<B>>,
+    /// The rows `net` reads ([s, a] or [h₁, a]), and dL/d of them.
     pub input: B::Buffer,
     pub d_input: B::Buffer,
     pub obs_dim: usize,
     pub act_dim: usize,
+    /// Width of the part before the action: obs_dim, or h₁.
+    lead: usize,
+}
+
+fn with_target<B: Backend>(
+    be: &B,
+    sizes: &[usize],
+    out: Activation,
+    seed: u64,
+    stream: u32,
+) -> Result<(Mlp<B>, Mlp<B>)> {
+    let spec = MlpSpec::new(sizes, Activation::Relu, out);
+    let net = Mlp::new(be, spec.clone(), Init::TorchDefault, seed, stream)?;
+    // The target starts as an exact copy (Lillicrap et al. 2015, Algorithm 1).
+    let target = Mlp::from_params(be, spec, &be.read(net.params_view())?)?;
+    Ok((net, target))
 }
 
 impl<B: Backend> Critic<B> {
@@ -25,35 +74,52 @@ impl<B: Backend> Critic<B> {
         obs_dim: usize,
         act_dim: usize,
         hidden: &[usize],
+        action_input: ActionInput,
         opt: AdamConfig,
         batch: usize,
         seed: u64,
         stream: u32,
     ) -> Result<Self> {
-        let mut sizes = vec![obs_dim + act_dim];
-        sizes.extend_from_slice(hidden);
-        sizes.push(1);
-        let spec = MlpSpec::new(&sizes, Activation::Relu, Activation::Identity);
-        let net = Mlp::new(be, spec.clone(), Init::TorchDefault, seed, stream)?;
-        // The target starts as an exact copy (Lillicrap et al. 2015, Algorithm 1).
-        let target = Mlp::from_params(be, spec, &be.read(net.params_view())?)?;
+        let (first, lead, rest) = match action_input {
+            ActionInput::Input => (None, obs_dim, hidden),
+            ActionInput::FirstHidden => {
+                let Some((&h1, rest)) = hidden.split_first() else {
+                    return Err(Error::Config("a critic that takes the action after its first hidden layer needs at least one hidden layer".into()));
+                };
+                let (net, target) =
+                    with_target(be, &[obs_dim, h1], Activation::Relu, seed, stream + 0x80)?;
+                let layer = ObsLayer {
+                    opt: Adam::new(be, opt, net.num_params())?,
+                    cache: net.cache(be, batch)?,
+                    net,
+                    target,
+                    obs: be.zeros(batch * obs_dim)?,
+                };
+                (Some(layer), h1, rest)
+            }
+        };
+        let sizes: Vec<usize> =
+            std::iter::once(lead + act_dim).chain(rest.iter().copied()).chain([1]).collect();
+        let (net, target) = with_target(be, &sizes, Activation::Identity, seed, stream)?;
         Ok(Critic {
             opt: Adam::new(be, opt, net.num_params())?,
             cache: net.cache(be, batch)?,
             net,
             target,
-            input: be.zeros(batch * (obs_dim + act_dim))?,
-            d_input: be.zeros(batch * (obs_dim + act_dim))?,
+            first,
+            input: be.zeros(batch * (lead + act_dim))?,
+            d_input: be.zeros(batch * (lead + act_dim))?,
             obs_dim,
             act_dim,
+            lead,
         })
     }
 
-    fn in_view(&self, batch: usize) -> View<'_, B::Buffer> {
-        View::new(&self.input, 0, batch * (self.obs_dim + self.act_dim))
+    fn width(&self) -> usize {
+        self.lead + self.act_dim
     }
 
-    /// Writes [obs, act] into the critic's input buffer.
+    /// Takes the batch's observations and actions.
     pub fn set_input(
         &self,
         be: &B,
@@ -61,43 +127,81 @@ impl<B: Backend> Critic<B> {
         act: View<B::Buffer>,
         batch: usize,
     ) -> Result<()> {
-        let w = self.obs_dim + self.act_dim;
-        be.copy_cols(batch, self.obs_dim, obs, self.obs_dim, 0, self.in_view(batch), w, 0, false)?;
-        be.copy_cols(
-            batch,
-            self.act_dim,
-            act,
-            self.act_dim,
-            0,
-            self.in_view(batch),
-            w,
-            self.obs_dim,
-            false,
-        )
+        let w = self.width();
+        let input = view(&self.input, batch * w);
+        match &self.first {
+            None => be.copy_cols(batch, self.obs_dim, obs, self.obs_dim, 0, input, w, 0, false)?,
+            Some(f) => be.copy(obs, view(&f.obs, batch * self.obs_dim))?,
+        }
+        be.copy_cols(batch, self.act_dim, act, self.act_dim, 0, input, w, self.lead, false)
+    }
+
+    /// With the action after the first layer: h₁ of `layer` (online or target) into the input.
+    fn lead_in(&mut self, be: &B, batch: usize, target: bool) -> Result<()> {
+        let w = self.width();
+        if let Some(f) = &mut self.first {
+            let obs = view(&f.obs, batch * self.obs_dim);
+            if target {
+                f.target.forward(be, obs, batch, &mut f.cache)?;
+            } else {
+                f.net.forward(be, obs, batch, &mut f.cache)?;
+            }
+            be.copy_cols(
+                batch,
+                self.lead,
+                f.cache.output(),
+                self.lead,
+                0,
+                view(&self.input, batch * w),
+                w,
+                0,
+                false,
+            )?;
+        }
+        Ok(())
     }
 
     /// Q(s, a) of the online network on the current input; the result is `self.cache.output()`.
     pub fn forward(&mut self, be: &B, batch: usize) -> Result<()> {
-        let x = View::new(&self.input, 0, batch * (self.obs_dim + self.act_dim));
+        self.lead_in(be, batch, false)?;
+        let x = view(&self.input, batch * self.width());
         self.net.forward(be, x, batch, &mut self.cache)
     }
 
     /// Q⁻(s, a) of the target network on the current input, written into `out`.
     pub fn forward_target(&mut self, be: &B, batch: usize, out: View<B::Buffer>) -> Result<()> {
-        let x = View::new(&self.input, 0, batch * (self.obs_dim + self.act_dim));
+        self.lead_in(be, batch, true)?;
+        let x = view(&self.input, batch * self.width());
         self.target.forward(be, x, batch, &mut self.cache)?;
         be.copy(self.cache.output(), out)
     }
 
-    /// Backpropagates `cache.output_grad()`: parameter gradients, and dL/d[s, a] when `with_dx`.
+    /// Backpropagates `cache.output_grad()` through the last online `forward`: parameter
+    /// gradients, and dL/d(input) when `with_dx` (always, with the action after the first layer,
+    /// whose gradient flows on into that layer).
     pub fn backward(&mut self, be: &B, batch: usize, with_dx: bool) -> Result<()> {
-        let w = self.obs_dim + self.act_dim;
-        let x = View::new(&self.input, 0, batch * w);
-        let dx = with_dx.then(|| View::new(&self.d_input, 0, batch * w));
-        self.net.backward(be, x, &mut self.cache, dx, false)
+        let w = self.width();
+        let x = view(&self.input, batch * w);
+        let dx = (with_dx || self.first.is_some()).then(|| view(&self.d_input, batch * w));
+        self.net.backward(be, x, &mut self.cache, dx, false)?;
+        if let Some(f) = &mut self.first {
+            be.copy_cols(
+                batch,
+                self.lead,
+                view(&self.d_input, batch * w),
+                w,
+                0,
+                f.cache.output_grad(),
+                self.lead,
+                0,
+                false,
+            )?;
+            f.net.backward(be, view(&f.obs, batch * self.obs_dim), &mut f.cache, None, false)?;
+        }
+        Ok(())
     }
 
-    /// Adds (or copies) the action part of dL/d[s, a] into `d_act`.
+    /// Adds (or copies) the action part of dL/d(input) into `d_act`.
     pub fn action_grad(
         &self,
         be: &B,
@@ -105,13 +209,13 @@ impl<B: Backend> Critic<B> {
         d_act: View<B::Buffer>,
         accumulate: bool,
     ) -> Result<()> {
-        let w = self.obs_dim + self.act_dim;
+        let w = self.width();
         be.copy_cols(
             batch,
             self.act_dim,
-            View::new(&self.d_input, 0, batch * w),
+            view(&self.d_input, batch * w),
             w,
-            self.obs_dim,
+            self.lead,
             d_act,
             self.act_dim,
             0,
@@ -120,10 +224,18 @@ impl<B: Backend> Critic<B> {
     }
 
     pub fn step(&mut self, be: &B) -> Result<()> {
-        self.opt.step(be, self.net.params_view(), self.net.grads_view())
+        self.opt.step(be, self.net.params_view(), self.net.grads_view())?;
+        if let Some(f) = &mut self.first {
+            f.opt.step(be, f.net.params_view(), f.net.grads_view())?;
+        }
+        Ok(())
     }
 
     pub fn soft_update(&self, be: &B, tau: f32) -> Result<()> {
-        be.polyak(tau, self.net.params_view(), self.target.params_view())
+        be.polyak(tau, self.net.params_view(), self.target.params_view())?;
+        if let Some(f) = &self.first {
+            be.polyak(tau, f.net.params_view(), f.target.params_view())?;
+        }
+        Ok(())
     }
 }

@@ -6,7 +6,7 @@
 //! live in [−1, 1] (the tanh range) and are scaled to the env's bounds outside the algorithm,
 //! as Stable-Baselines3 does, so log π excludes the constant log-scale term.
 
-use super::nets::Critic;
+use super::nets::{ActionInput, Critic};
 use super::replay::Batch;
 use super::{action_rows, Agent, Diagnostics};
 use crate::backend::{join, view, Activation, Backend, Bellman, TanhGaussian, View};
@@ -115,10 +115,28 @@ impl<B: Backend> Sac<B> {
             seed,
             stream::INIT,
         )?;
-        let q1 =
-            Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x100)?;
-        let q2 =
-            Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x200)?;
+        let q1 = Critic::new(
+            be,
+            obs_dim,
+            act_dim,
+            &cfg.hidden,
+            ActionInput::Input,
+            opt,
+            b,
+            seed,
+            stream::INIT + 0x100,
+        )?;
+        let q2 = Critic::new(
+            be,
+            obs_dim,
+            act_dim,
+            &cfg.hidden,
+            ActionInput::Input,
+            opt,
+            b,
+            seed,
+            stream::INIT + 0x200,
+        )?;
         Ok(Sac {
             actor_opt: Adam::new(be, opt, actor.num_params())?,
             actor_cache: actor.cache(be, b.max(act_rows))?,

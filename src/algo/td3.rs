@@ -3,7 +3,7 @@
 //! exercise of adding them one at a time is one `--set` per variant; with all three off this is
 //! DDPG (Lillicrap et al. 2015) as the TD3 paper's "our DDPG" baseline runs it.
 
-use super::nets::Critic;
+use super::nets::{ActionInput, Critic};
 use super::replay::Batch;
 use super::{Agent, Diagnostics};
 use crate::backend::{join, view, Activation, Backend, Bellman, RngKey, View};
@@ -35,6 +35,9 @@ pub struct Td3Config {
     pub target_noise_clip: f32,
     /// Gaussian exploration N(0, σ²), σ = 0.1: paper Section 6.1 and RL Zoo.
     pub exploration_noise: f32,
+    /// Where the critics take the action: at the input (TD3), or after their first hidden
+    /// layer (the DDPG paper's critic, the lecture's exercise).
+    pub critic_action: ActionInput,
 }
 
 impl Td3Config {
@@ -53,6 +56,10 @@ impl Td3Config {
             target_noise_std: c.f32_in(&k("target_noise_std"), 0.0, 10.0)?,
             target_noise_clip: c.f32_in(&k("target_noise_clip"), 0.0, 10.0)?,
             exploration_noise: c.f32_in(&k("exploration_noise"), 0.0, 10.0)?,
+            critic_action: ActionInput::parse(
+                &k("critic_action"),
+                &c.string(&k("critic_action"))?,
+            )?,
         })
     }
 }
@@ -103,8 +110,28 @@ impl<B: Backend> Td3<B> {
             actor_cache: actor.cache(be, b.max(act_rows))?,
             actor,
             actor_target,
-            q1: Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x100)?,
-            q2: Critic::new(be, obs_dim, act_dim, &cfg.hidden, opt, b, seed, stream::INIT + 0x200)?,
+            q1: Critic::new(
+                be,
+                obs_dim,
+                act_dim,
+                &cfg.hidden,
+                cfg.critic_action,
+                opt,
+                b,
+                seed,
+                stream::INIT + 0x100,
+            )?,
+            q2: Critic::new(
+                be,
+                obs_dim,
+                act_dim,
+                &cfg.hidden,
+                cfg.critic_action,
+                opt,
+                b,
+                seed,
+                stream::INIT + 0x200,
+            )?,
             a_next: be.zeros(b * act_dim)?,
             q1_next: be.zeros(b)?,
             q2_next: be.zeros(b)?,
