@@ -33,8 +33,10 @@ fn learns<B: Backend>(be: &B, algo: &str, steps: u64, sets: &[&str]) -> f64 {
     ];
     all.extend(sets.iter().map(|s| s.to_string()));
     cfg.apply_sets(&all).unwrap();
+    static RUNS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let k = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let dir = std::env::temp_dir().join(format!(
-        "swarmrl-learn-{algo}-{}-{:?}",
+        "swarmrl-learn-{algo}-{}-{:?}-{k}",
         std::process::id(),
         be.kind()
     ));
@@ -76,6 +78,21 @@ fn td3_learns_pendulum() {
         "td3.gamma=0.98",
     ];
     learns(&common::cpu(), "td3", 6000, &c);
+}
+
+#[test]
+fn ddpg_with_ou_noise_and_input_critic_learns_pendulum() {
+    let c = [
+        "ddpg.lr=1e-3",
+        "ddpg.hidden=[64,64]",
+        "ddpg.batch_size=128",
+        "ddpg.learning_starts=500",
+        "ddpg.gamma=0.98",
+        "ddpg.noise=ou",
+        "ddpg.exploration_noise=0.3",
+        "ddpg.critic_action=input",
+    ];
+    learns(&common::cpu(), "ddpg", 4000, &c);
 }
 
 #[test]

@@ -191,6 +191,7 @@ fn td3_update_matches_torch<B: Backend>(be: &B) {
         target_noise_clip: num("target_noise_clip"),
         exploration_noise: 0.1,
         critic_action: swarmrl::algo::nets::ActionInput::Input,
+        ou_noise: false,
     };
     let mut td3 = Td3::new(be, cfg, obs_dim, act_dim, 1, seed).unwrap();
     be.write(td3.actor.params_view(), &f32s(&inp["actor"])).unwrap();

@@ -31,6 +31,8 @@ pub trait Agent<B: Backend> {
     /// The deterministic actor as an `nn.Sequential` state_dict, before the tanh squash.
     fn export(&self, be: &B) -> Result<Vec<(String, Vec<usize>, Vec<f32>)>>;
     fn hidden_activation(&self) -> Activation;
+    /// Called when env `env`'s episode ends (temporally correlated noise restarts there).
+    fn episode_ended(&mut self, _env: usize) {}
 }
 
 /// Named scalars, in a stable order.

@@ -127,6 +127,7 @@ pub fn train<B: Backend>(
         }
         for e in env.finished_episodes() {
             recent.push((e.ret, e.len));
+            agent.episode_ended(e.env);
         }
         step += n as u64;
 

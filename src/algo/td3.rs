@@ -38,6 +38,10 @@ pub struct Td3Config {
     /// Where the critics take the action: at the input (TD3), or after their first hidden
     /// layer (the DDPG paper's critic, the lecture's exercise).
     pub critic_action: ActionInput,
+    /// Ornstein–Uhlenbeck exploration instead of Gaussian: dx = θ(−x)dt + σ√dt·N(0, 1) with
+    /// θ = 0.15, σ = `exploration_noise`, dt = 1e-2 (Lillicrap et al. 2015, Section 7; dt as
+    /// SB3's `OrnsteinUhlenbeckActionNoise`), restarted at 0 when an episode ends.
+    pub ou_noise: bool,
 }
 
 impl Td3Config {
@@ -60,6 +64,15 @@ impl Td3Config {
                 &k("critic_action"),
                 &c.string(&k("critic_action"))?,
             )?,
+            ou_noise: match c.string(&k("noise"))?.as_str() {
+                "gaussian" => false,
+                "ou" => true,
+                other => {
+                    return Err(crate::error::Error::Config(format!(
+                        "{algo}.noise must be \"gaussian\" or \"ou\", got \"{other}\""
+                    )))
+                }
+            },
         })
     }
 }
@@ -86,6 +99,9 @@ pub struct Td3<B: Backend> {
     grad_stats: B::Buffer,
     noise_counter: u32,
     updates: u64,
+    /// Ornstein–Uhlenbeck state per env and action dimension, and its generator.
+    ou: Vec<f32>,
+    ou_rng: crate::rng::Stream,
 }
 
 impl<B: Backend> Td3<B> {
@@ -142,6 +158,8 @@ impl<B: Backend> Td3<B> {
             grad_stats: be.zeros(3)?,
             noise_counter: 0,
             updates: 0,
+            ou: vec![0.0; act_rows * act_dim],
+            ou_rng: crate::rng::Stream::new(seed, stream::EXPLORE + 2),
             cfg,
             obs_dim,
             act_dim,
@@ -167,6 +185,15 @@ impl<B: Backend> Agent<B> for Td3<B> {
         let n = rows * self.act_dim;
         self.actor.forward(be, obs, rows, &mut self.actor_cache)?;
         be.copy(self.actor_cache.output(), view(&self.act_out, n))?;
+        if explore && self.cfg.ou_noise {
+            let mut a = be.read(view(&self.act_out, n))?;
+            let (theta, dt, sigma) = (0.15f32, 1e-2f32, self.cfg.exploration_noise);
+            for (x, a) in self.ou.iter_mut().zip(a.iter_mut()) {
+                *x += -theta * *x * dt + sigma * dt.sqrt() * self.ou_rng.normal();
+                *a = (*a + *x).clamp(-1.0, 1.0);
+            }
+            return Ok(a);
+        }
         if explore && self.cfg.exploration_noise > 0.0 {
             // a = clip(μ(s) + ε, −1, 1), ε ~ N(0, σ²) (Algorithm 1).
             let key = self.key(stream::EXPLORE, n);
@@ -301,5 +328,12 @@ impl<B: Backend> Agent<B> for Td3<B> {
 
     fn hidden_activation(&self) -> Activation {
         Activation::Relu
+    }
+
+    fn episode_ended(&mut self, env: usize) {
+        let a = self.act_dim;
+        if let Some(x) = self.ou.get_mut(env * a..(env + 1) * a) {
+            x.fill(0.0);
+        }
     }
 }
