@@ -62,7 +62,7 @@ enum Command {
     Render(RenderArgs),
     /// Export a run's policy weights as safetensors (loads into a PyTorch nn.Sequential).
     #[command(
-        after_help = "Example:\n  swarmrl export --run runs/pendulum-sac --out actor.safetensors"
+        after_help = "Example:\n  swarmrl export runs/pendulum-sac --format safetensors --out actor.safetensors"
     )]
     Export(ExportArgs),
     /// Measure env steps/s and update throughput on a device.
@@ -70,7 +70,7 @@ enum Command {
     Bench(BenchArgs),
     /// Plot a metric of one or more runs against env steps.
     #[command(
-        after_help = "Example:\n  swarmrl plot runs/pendulum-sac runs/pendulum-td3 --metric return --out return.svg"
+        after_help = "Example:\n  swarmrl plot runs/pendulum-sac-1 runs/pendulum-sac-2 --metric episode_return --out return.png"
     )]
     Plot(PlotArgs),
 }
@@ -175,9 +175,13 @@ struct RenderArgs {
 #[allow(dead_code)]
 #[derive(Args)]
 struct ExportArgs {
-    #[arg(long, value_name = "DIR")]
+    /// The run directory whose policy to export
+    #[arg(value_name = "DIR")]
     run: PathBuf,
-    /// Output file [default: <run>/actor.safetensors]
+    /// safetensors (the nn.Sequential state_dict with its metadata) or onnx
+    #[arg(long, value_name = "FORMAT", default_value = "safetensors")]
+    format: String,
+    /// Output file [default: <run>/policy.<format>]
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
 }
@@ -203,9 +207,12 @@ struct PlotArgs {
     #[arg(value_name = "DIR", required = true)]
     runs: Vec<PathBuf>,
     /// A column of metrics.jsonl
-    #[arg(long, default_value = "return")]
+    #[arg(long, default_value = "episode_return")]
     metric: String,
-    #[arg(long, value_name = "FILE", default_value = "plot.svg")]
+    /// The x axis: step or wall_s
+    #[arg(long, default_value = "step")]
+    x: String,
+    #[arg(long, value_name = "FILE", default_value = "plot.png")]
     out: PathBuf,
 }
 
@@ -320,8 +327,28 @@ fn run(command: Command) -> Result<()> {
             &args.out,
         ),
         Command::Export(args) => {
-            RunDir::open(&args.run)?;
-            not_available("export")
+            let run = RunDir::open(&args.run)?;
+            match args.format.as_str() {
+                "safetensors" => {
+                    let out = args.out.unwrap_or_else(|| run.file("policy.safetensors"));
+                    let src = run.file("policy.safetensors");
+                    let bytes = std::fs::read(&src).map_err(|e| Error::io(&src, e))?;
+                    // Reading it back first: a truncated or corrupt policy is not copied.
+                    train::read_safetensors(&src)?;
+                    if out != src {
+                        train::write_atomic(&out, &bytes)?;
+                    }
+                    eprintln!("swarmrl: wrote {}", out.display());
+                    Ok(())
+                }
+                "onnx" => Err(Error::Config(
+                    "ONNX export is not available in this build yet; use --format safetensors"
+                        .into(),
+                )),
+                other => Err(Error::Config(format!(
+                    "unknown export format '{other}' (expected safetensors or onnx)"
+                ))),
+            }
         }
         Command::Bench(args) => {
             if let Some(env) = &args.env {
@@ -331,10 +358,7 @@ fn run(command: Command) -> Result<()> {
             not_available("bench")
         }
         Command::Plot(args) => {
-            for dir in &args.runs {
-                RunDir::open(dir)?;
-            }
-            not_available("plot")
+            swarmrl::train::plot::plot_runs(&args.runs, &args.x, &args.metric, &args.out)
         }
     }
 }

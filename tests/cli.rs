@@ -177,3 +177,55 @@ fn every_subcommand_has_help_with_an_example() {
         assert!(help.contains(name), "train --help lacks env {name}");
     }
 }
+
+#[test]
+fn a_tiny_run_evaluates_exports_and_plots() {
+    let tmp = Scratch::new("tinyrun");
+    let out = swarmrl(
+        &[
+            "train",
+            "--algo",
+            "sac",
+            "--env",
+            "pendulum",
+            "--steps",
+            "300",
+            "--device",
+            "cpu",
+            "--out",
+            "run",
+            "--set",
+            "sac.learning_starts=100",
+            "--set",
+            "sac.batch_size=32",
+            "--set",
+            "sac.hidden=[8]",
+            "--set",
+            "run.eval_episodes=2",
+            "--set",
+            "run.log_interval=100",
+        ],
+        &tmp,
+    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let eval = swarmrl(&["eval", "--run", "run", "--episodes", "3"], &tmp);
+    assert!(eval.status.success());
+    let json: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    assert_eq!(json["episodes"], 3);
+    let exp = swarmrl(&["export", "run", "--out", "actor.safetensors"], &tmp);
+    assert!(exp.status.success(), "{}", String::from_utf8_lossy(&exp.stderr));
+    assert!(tmp.0.join("actor.safetensors").metadata().unwrap().len() > 100);
+    let line = fails(&swarmrl(&["export", "run", "--format", "onnx"], &tmp), 2, true);
+    assert!(line.contains("ONNX"), "{line}");
+    let line = fails(&swarmrl(&["export", "run", "--format", "tflite"], &tmp), 2, true);
+    assert!(line.contains("unknown export format"), "{line}");
+    let plot = swarmrl(&["plot", "run", "--metric", "critic_loss", "--out", "p.png"], &tmp);
+    assert!(plot.status.success(), "{}", String::from_utf8_lossy(&plot.stderr));
+    let line = fails(&swarmrl(&["plot", "run", "--metric", "nope"], &tmp), 2, true);
+    assert!(line.contains("no 'nope' values"), "{line}");
+    // A run directory that exists is refused without --force, and nothing in it is touched.
+    let before = std::fs::read(tmp.0.join("run/policy.safetensors")).unwrap();
+    let again = swarmrl(&["train", "--algo", "sac", "--env", "pendulum", "--out", "run"], &tmp);
+    fails(&again, 2, true);
+    assert_eq!(std::fs::read(tmp.0.join("run/policy.safetensors")).unwrap(), before);
+}

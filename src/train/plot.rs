@@ -141,3 +141,49 @@ pub fn metric_series(
 ) -> Vec<(f64, f64)> {
     rows.iter().filter_map(|r| Some((r.get(x)?.as_f64()?, r.get(metric)?.as_f64()?))).collect()
 }
+
+/// `swarmrl plot`: one curve per run, and with several runs their mean ± one standard deviation
+/// at the x values they share (seeds of one configuration log at the same steps).
+pub fn plot_runs(runs: &[std::path::PathBuf], x: &str, metric: &str, out: &Path) -> Result<()> {
+    if !matches!(x, "step" | "wall_s") {
+        return Err(Error::Config(format!("--x must be step or wall_s, got '{x}'")));
+    }
+    let mut series = Vec::new();
+    for dir in runs {
+        let run = super::RunDir::open(dir)?;
+        let points = metric_series(&run.read_metrics()?, x, metric);
+        if points.is_empty() {
+            return Err(Error::Config(format!(
+                "{}: metrics.jsonl has no '{metric}' values",
+                dir.display()
+            )));
+        }
+        series.push(Series { label: dir.display().to_string(), points });
+    }
+    if series.len() > 1 && x == "step" {
+        let mut mean = Vec::new();
+        let (mut lo, mut hi) = (Vec::new(), Vec::new());
+        for &(sx, _) in &series[0].points {
+            let ys: Vec<f64> = series
+                .iter()
+                .filter_map(|s| s.points.iter().find(|p| p.0 == sx).map(|p| p.1))
+                .collect();
+            if ys.len() == series.len() {
+                let m = ys.iter().sum::<f64>() / ys.len() as f64;
+                let sd = (ys.iter().map(|y| (y - m).powi(2)).sum::<f64>() / ys.len() as f64).sqrt();
+                mean.push((sx, m));
+                lo.push((sx, m - sd));
+                hi.push((sx, m + sd));
+            }
+        }
+        if !mean.is_empty() {
+            series.push(Series { label: "mean".into(), points: mean });
+            series.push(Series { label: "mean − std".into(), points: lo });
+            series.push(Series { label: "mean + std".into(), points: hi });
+        }
+    }
+    let x_label = if x == "step" { "env steps" } else { "seconds" };
+    line_chart(out, metric, x_label, metric, &series, None)?;
+    eprintln!("swarmrl: wrote {}", out.display());
+    Ok(())
+}
