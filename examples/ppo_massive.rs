@@ -1,0 +1,32 @@
+//! PPO over 4096 pendulums in lockstep, through the library: the API behind `swarmrl ppo`.
+//!
+//! `cargo run --release --example ppo_massive`
+
+use swarmrl::algo::ppo::{EvalSpec, Ppo, PpoConfig};
+use swarmrl::algo::run::eval_seed;
+use swarmrl::backend::{Device, DeviceChoice};
+use swarmrl::env::{self, Randomization};
+use swarmrl::train::{Config, DEFAULTS};
+
+fn main() -> swarmrl::Result<()> {
+    // The defaults with the Pendulum recipe (γ 0.9, lr 1e-3, 16 steps × 32 minibatches).
+    let mut cfg = Config::from_toml_str(DEFAULTS)?;
+    let (name, recipe) = swarmrl::train::recipe("ppo", "pendulum").expect("pendulum has a recipe");
+    cfg.merge_str(recipe, name)?;
+    let ppo_cfg = PpoConfig::from_config(&cfg)?;
+
+    let (device, _warning) = Device::open(DeviceChoice::Auto)?;
+    println!("device: {}", device.describe());
+    let seed = 1;
+    let envs = 4096;
+    let mut vec_env = env::make("pendulum", envs, seed, &Randomization::none())?;
+    let eval = EvalSpec { env: "pendulum".into(), episodes: 10, seed: eval_seed(seed), randomization: Randomization::none() };
+    swarmrl::with_backend!(&device, be => {
+        let mut ppo = Ppo::new(be, ppo_cfg, 3, 1, envs, 10, seed)?;
+        ppo.train(be, vec_env.as_mut(), 1_000_000, seed, Some(&eval), &mut |line| {
+            let get = |k: &str| line.metrics.iter().find(|m| m.0 == k).map_or(f64::NAN, |m| m.1);
+            println!("step {:>8}  eval {:>7.1}  {:>6.0} env-steps/s", line.step, get("eval_return"), get("steps_per_s"));
+            Ok(())
+        })
+    })
+}
