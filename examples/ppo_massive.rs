@@ -20,7 +20,12 @@ fn main() -> swarmrl::Result<()> {
     let seed = 1;
     let envs = 4096;
     let mut vec_env = env::make("pendulum", envs, seed, &Randomization::none())?;
-    let eval = EvalSpec { env: "pendulum".into(), episodes: 10, seed: eval_seed(seed), randomization: Randomization::none() };
+    let eval = EvalSpec {
+        env: "pendulum".into(),
+        episodes: 10,
+        seed: eval_seed(seed),
+        randomization: Randomization::none(),
+    };
     swarmrl::with_backend!(&device, be => {
         let mut ppo = Ppo::new(be, ppo_cfg, 3, 1, envs, 10, seed)?;
         ppo.train(be, vec_env.as_mut(), 1_000_000, seed, Some(&eval), &mut |line| {

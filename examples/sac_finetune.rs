@@ -23,7 +23,11 @@ fn main() -> swarmrl::Result<()> {
         force: true,
     };
     let r = run_finetune(&opts)?;
-    for (name, e) in [("PPO zero-shot", &r.ppo_zero_shot), ("SAC from scratch", &r.sac_scratch), ("SAC fine-tuned", &r.sac_finetuned)] {
+    for (name, e) in [
+        ("PPO zero-shot", &r.ppo_zero_shot),
+        ("SAC from scratch", &r.sac_scratch),
+        ("SAC fine-tuned", &r.sac_finetuned),
+    ] {
         println!("{name:>17}: {:8.1} ± {:.1} over {} episodes", e.mean, e.std, e.episodes);
     }
     Ok(())

@@ -17,14 +17,14 @@ use serde::Serialize;
 use super::normalizer::Normalizer;
 use super::offpolicy::{self, LoopConfig};
 use super::run::{
-    eval_seed, evaluate, normalizer_from_state_dict, policy_from_state_dict, write_policy,
+    eval_seed, evaluate, normalizer_from_state_dict, policy_from_state_dict, write_policy, RunLogs,
 };
 use super::sac::{Sac, SacConfig};
 use super::Agent;
 use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, View};
 use crate::env::{self, Randomization};
 use crate::error::{Error, Result};
-use crate::train::{read_safetensors, Config, EvalResult, Progress, RunDir, DEFAULTS};
+use crate::train::{read_safetensors, Config, EvalResult, RunDir, DEFAULTS};
 
 #[derive(Clone, Debug)]
 pub struct FinetuneOptions {
@@ -293,21 +293,10 @@ fn train_and_eval<B: Backend>(
 ) -> Result<EvalResult> {
     let mut env = env::make(env_name, num_envs, lc.seed, randomization)?;
     let obs_dim = env.observation_space().dim();
-    let mut metrics = run.metrics()?;
-    let mut progress =
-        Progress::new(lc.steps, &format!("sac {env_name} ({})", run.path().display()));
-    offpolicy::train(be, agent, env.as_mut(), lc, &mut |line| {
-        metrics.write(line.step, line.wall_s, &line.metrics)?;
-        let shown: Vec<(&str, f64)> = line
-            .metrics
-            .iter()
-            .filter(|(n, _)| matches!(*n, "episode_return" | "steps_per_s"))
-            .copied()
-            .collect();
-        progress.update(line.step, &shown);
-        Ok(())
-    })?;
-    progress.finish();
+    let label = format!("sac {env_name} ({})", run.path().display());
+    let mut logs = RunLogs::open(run, lc.steps, &label, "episode_return")?;
+    offpolicy::train(be, agent, env.as_mut(), lc, &mut |line| logs.write(line))?;
+    logs.finish();
     let mut sd = agent.export(be)?;
     if let Some(n) = norm {
         sd.push(("obs_mean".into(), vec![obs_dim], n.mean.iter().map(|&v| v as f32).collect()));

@@ -81,20 +81,9 @@ pub fn train_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir) -> Result<EvalRe
         }
     };
 
-    let mut metrics = run.metrics()?;
-    let mut progress = Progress::new(steps, &format!("{algo} {env_name}"));
-    offpolicy::train(be, agent.as_mut(), env.as_mut(), &lc, &mut |line| {
-        metrics.write(line.step, line.wall_s, &line.metrics)?;
-        let shown: Vec<(&str, f64)> = line
-            .metrics
-            .iter()
-            .filter(|(n, _)| matches!(*n, "episode_return" | "steps_per_s"))
-            .copied()
-            .collect();
-        progress.update(line.step, &shown);
-        Ok(())
-    })?;
-    progress.finish();
+    let mut logs = RunLogs::open(run, steps, &format!("{algo} {env_name}"), "episode_return")?;
+    offpolicy::train(be, agent.as_mut(), env.as_mut(), &lc, &mut |line| logs.write(line))?;
+    logs.finish();
 
     write_policy(run, &algo, &env_name, agent.hidden_activation(), &agent.export(be)?, &space)?;
     let obs_buf = be.zeros(rows * obs_dim)?;
@@ -134,26 +123,16 @@ fn train_ppo_on<B: Backend>(
         eval_episodes,
         seed,
     )?;
-    let mut metrics = run.metrics()?;
-    let mut progress = Progress::new(steps, &format!("ppo {env_name} ×{}", env.num_envs()));
+    let label = format!("ppo {env_name} ×{}", env.num_envs());
+    let mut logs = RunLogs::open(run, steps, &label, "eval_return")?;
     let spec = EvalSpec {
         env: env_name.clone(),
         episodes: eval_episodes,
         seed: eval_seed(seed),
         randomization: randomization.clone(),
     };
-    ppo.train(be, env, steps, seed, Some(&spec), &mut |line| {
-        metrics.write(line.step, line.wall_s, &line.metrics)?;
-        let shown: Vec<(&str, f64)> = line
-            .metrics
-            .iter()
-            .filter(|(n, _)| matches!(*n, "eval_return" | "steps_per_s"))
-            .copied()
-            .collect();
-        progress.update(line.step, &shown);
-        Ok(())
-    })?;
-    progress.finish();
+    ppo.train(be, env, steps, seed, Some(&spec), &mut |line| logs.write(line))?;
+    logs.finish();
     write_policy(run, "ppo", &env_name, Activation::Tanh, &ppo.export(be)?, &space)?;
     let eval = evaluate(
         &mut |obs: &[f32], n: usize| ppo.act_deterministic(be, obs, n),
@@ -164,6 +143,43 @@ fn train_ppo_on<B: Backend>(
     )?;
     run.write_eval(&eval)?;
     Ok(eval)
+}
+
+/// Where a run's log lines go: `metrics.jsonl`, TensorBoard events and the progress display.
+pub(crate) struct RunLogs {
+    metrics: crate::train::MetricsWriter,
+    events: crate::train::tensorboard::EventWriter,
+    progress: Progress,
+    shown: &'static str,
+}
+
+impl RunLogs {
+    /// `shown` is the return metric the progress line displays.
+    pub(crate) fn open(run: &RunDir, steps: u64, label: &str, shown: &'static str) -> Result<Self> {
+        Ok(RunLogs {
+            metrics: run.metrics()?,
+            events: crate::train::tensorboard::EventWriter::create(run.path())?,
+            progress: Progress::new(steps, label),
+            shown,
+        })
+    }
+
+    pub(crate) fn write(&mut self, line: &offpolicy::LogLine) -> Result<()> {
+        self.metrics.write(line.step, line.wall_s, &line.metrics)?;
+        self.events.scalars(line.step, &line.metrics)?;
+        let shown: Vec<(&str, f64)> = line
+            .metrics
+            .iter()
+            .filter(|(n, _)| *n == self.shown || *n == "steps_per_s")
+            .copied()
+            .collect();
+        self.progress.update(line.step, &shown);
+        Ok(())
+    }
+
+    pub(crate) fn finish(&mut self) {
+        self.progress.finish();
+    }
 }
 
 /// Evaluation episodes start from a stream the training never touched.

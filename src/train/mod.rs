@@ -13,6 +13,7 @@ pub mod main_job;
 pub mod plot;
 pub mod progress;
 pub mod rundir;
+pub mod tensorboard;
 
 use std::path::{Path, PathBuf};
 
