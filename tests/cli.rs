@@ -229,3 +229,89 @@ fn a_tiny_run_evaluates_exports_and_plots() {
     fails(&again, 2, true);
     assert_eq!(std::fs::read(tmp.0.join("run/policy.safetensors")).unwrap(), before);
 }
+
+#[test]
+fn bad_training_settings_are_one_line_errors() {
+    let tmp = Scratch::new("badsettings");
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["ppo", "--env", "pendulum", "--envs", "0", "--device", "cpu"],
+            "run.num_envs must be at least 1",
+        ),
+        (
+            &[
+                "ppo",
+                "--env",
+                "pendulum",
+                "--envs",
+                "100",
+                "--set",
+                "ppo.minibatches=7",
+                "--device",
+                "cpu",
+            ],
+            "must divide the rollout",
+        ),
+        (
+            &[
+                "train",
+                "--algo",
+                "sac",
+                "--set",
+                "sac.batch_size=500",
+                "--set",
+                "sac.buffer_size=100",
+                "--device",
+                "cpu",
+            ],
+            "must not exceed buffer_size",
+        ),
+        (
+            &[
+                "train",
+                "--algo",
+                "sac",
+                "--steps",
+                "100",
+                "--set",
+                "sac.learning_starts=1000",
+                "--device",
+                "cpu",
+            ],
+            "must not exceed run.steps",
+        ),
+        (
+            &["train", "--algo", "sac", "--set", "sac.lr=-1", "--device", "cpu"],
+            "sac.lr must be positive",
+        ),
+        (
+            &["train", "--algo", "td3", "--set", "td3.tau=0", "--device", "cpu"],
+            "td3.tau must be in (0, 1]",
+        ),
+        (
+            &["train", "--algo", "ddpg", "--set", "ddpg.noise=pink", "--device", "cpu"],
+            "ddpg.noise must be",
+        ),
+        (
+            &["train", "--algo", "ddpg", "--set", "ddpg.critic_action=output", "--device", "cpu"],
+            "ddpg.critic_action must be",
+        ),
+        (&["finetune", "--from", "nowhere"], "nowhere"),
+    ];
+    for (i, (args, want)) in cases.iter().enumerate() {
+        let out_dir = format!("run{i}");
+        let mut full = args.to_vec();
+        full.extend(["--out", &out_dir, "--force"]);
+        let line = fails(&swarmrl(&full, &tmp), 2, false);
+        assert!(line.contains(want), "{args:?}: {line}");
+        let stderr = String::from_utf8_lossy(&swarmrl(&full, &tmp).stderr).to_string();
+        assert_eq!(
+            stderr
+                .lines()
+                .filter(|l| l.starts_with("error: ") && !l.contains("XDG_RUNTIME_DIR"))
+                .count(),
+            1,
+            "{stderr}"
+        );
+    }
+}

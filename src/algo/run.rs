@@ -20,6 +20,8 @@ use crate::train::{
 
 /// Trains one run as `opts` describes, printing the device first and the evaluation last.
 pub fn run_train(opts: &TrainOptions) -> Result<()> {
+    // Every setting is checked before anything is created or opened, so a typo costs nothing.
+    check_settings(&opts.validate()?)?;
     let (cfg, run) = opts.prepare()?;
     let (device, warning) = Device::open(opts.device)?;
     eprintln!("swarmrl: device {}", device.describe());
@@ -29,6 +31,48 @@ pub fn run_train(opts: &TrainOptions) -> Result<()> {
     let eval = crate::with_backend!(&device, be => train_on(be, &cfg, &run))?;
     println!("{}", serde_json::to_string(&eval).map_err(|e| Error::Other(e.to_string()))?);
     eprintln!("swarmrl: run written to {}", run.path().display());
+    Ok(())
+}
+
+/// Checks the algorithm's settings as training would read them, without a device or a run dir.
+pub fn check_settings(cfg: &Config) -> Result<()> {
+    let algo = cfg.string("algo")?;
+    let num_envs = cfg.usize_at_least("run.num_envs", 1)?;
+    cfg.usize_at_least("run.eval_episodes", 1)?;
+    Randomization::preset(&cfg.string("run.env_preset")?)?;
+    match algo.as_str() {
+        "ppo" => {
+            let p = PpoConfig::from_config(cfg)?;
+            let batch = num_envs * p.rollout;
+            if batch % p.minibatches != 0 {
+                return Err(Error::Config(format!(
+                    "ppo.minibatches ({}) must divide the rollout of {num_envs} envs × {} steps = {batch}",
+                    p.minibatches, p.rollout
+                )));
+            }
+        }
+        "sac" => {
+            SacConfig::from_config(cfg)?;
+        }
+        _ => {
+            Td3Config::from_config(cfg, &algo)?;
+        }
+    }
+    if algo != "ppo" {
+        let k = |name: &str| format!("{algo}.{name}");
+        LoopConfig {
+            steps: cfg.u64("run.steps")?,
+            learning_starts: cfg.u64(&k("learning_starts"))?,
+            buffer_size: cfg.usize_at_least(&k("buffer_size"), 1)?,
+            batch_size: cfg.usize_at_least(&k("batch_size"), 1)?,
+            utd: cfg.f64(&k("utd"))?,
+            log_interval: 1,
+            seed: 0,
+            warmup_with_policy: false,
+            obs_norm: None,
+        }
+        .validate()?;
+    }
     Ok(())
 }
 

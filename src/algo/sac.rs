@@ -47,7 +47,7 @@ impl SacConfig {
         Ok(SacConfig {
             lr: c.positive_f32("sac.lr")?,
             gamma: c.f32_in("sac.gamma", 0.0, 1.0)?,
-            tau: c.f32_in("sac.tau", 1e-9, 1.0)?,
+            tau: c.f32_in("sac.tau", 0.0, 1.0)?,
             batch_size: c.usize_at_least("sac.batch_size", 1)?,
             hidden: c.usize_list("sac.hidden")?,
             actor_hidden: None,

@@ -51,7 +51,7 @@ impl Td3Config {
         Ok(Td3Config {
             lr: c.positive_f32(&k("lr"))?,
             gamma: c.f32_in(&k("gamma"), 0.0, 1.0)?,
-            tau: c.f32_in(&k("tau"), 1e-9, 1.0)?,
+            tau: c.f32_in(&k("tau"), 0.0, 1.0)?,
             batch_size: c.usize_at_least(&k("batch_size"), 1)?,
             hidden: c.usize_list(&k("hidden"))?,
             twin: c.bool(&k("twin"))?,
