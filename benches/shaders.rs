@@ -6,8 +6,9 @@
 //! software adapter only the smallest, since lavapipe runs ~0.6 GFLOP/s).
 //! `SWARMRL_BENCH_QUICK=1` limits every backend to batch 256.
 //!
-//! GPU times are wall-clock around a submission of `reps` identical dispatches plus a wait, so
-//! they include one submit and one poll, amortised over `reps`.
+//! GPU times come from per-pass timestamp queries where the adapter has `TIMESTAMP_QUERY` (the
+//! sum of the passes' GPU time, excluding submission), and otherwise from the wall clock around
+//! a submission of `reps` identical dispatches plus a wait. The `timer` column says which.
 
 use std::time::Instant;
 
@@ -17,6 +18,7 @@ use swarmrl::backend::{
 
 struct Row {
     backend: String,
+    timer: &'static str,
     op: &'static str,
     shape: String,
     ms: f64,
@@ -24,10 +26,12 @@ struct Row {
     gbs: f64,
 }
 
-fn time<B: Backend>(be: &B, sync: &dyn Fn(), reps: usize, f: &mut dyn FnMut()) -> f64 {
+/// Milliseconds per call of `f`, by `timer` (wall clock, or GPU timestamps on the GPU).
+type Timer<'a> = &'a dyn Fn(usize, &mut dyn FnMut()) -> f64;
+
+fn wall(sync: &dyn Fn(), reps: usize, f: &mut dyn FnMut()) -> f64 {
     f();
     sync();
-    let _ = be.kind();
     let t = Instant::now();
     for _ in 0..reps {
         f();
@@ -38,7 +42,8 @@ fn time<B: Backend>(be: &B, sync: &dyn Fn(), reps: usize, f: &mut dyn FnMut()) -
 
 fn bench_backend<B: Backend>(
     be: &B,
-    sync: &dyn Fn(),
+    time: Timer,
+    timer: &'static str,
     name: &str,
     shapes: &[(usize, usize)],
     rows: &mut Vec<Row>,
@@ -63,7 +68,7 @@ fn bench_backend<B: Backend>(
         let shape = format!("{batch}x{width}x{width}");
         let wv = View::new(&p, 0, width * width);
         let bv = View::new(&p, width * width, width);
-        let ms = time(be, sync, reps, &mut || {
+        let ms = time(reps, &mut || {
             be.linear_forward(
                 l,
                 View::new(&x, 0, batch * width),
@@ -76,13 +81,14 @@ fn bench_backend<B: Backend>(
         let bytes = 4.0 * (2.0 * (batch * width) as f64 + np as f64);
         rows.push(Row {
             backend: name.into(),
+            timer,
             op: "forward",
             shape: shape.clone(),
             ms,
             gflops: 2.0 * work / ms / 1e6,
             gbs: bytes / ms / 1e6,
         });
-        let ms = time(be, sync, reps, &mut || {
+        let ms = time(reps, &mut || {
             be.linear_backward(
                 l,
                 View::new(&x, 0, batch * width),
@@ -98,6 +104,7 @@ fn bench_backend<B: Backend>(
         });
         rows.push(Row {
             backend: name.into(),
+            timer,
             op: "backward (dW, db, dx)",
             shape: shape.clone(),
             ms,
@@ -106,7 +113,7 @@ fn bench_backend<B: Backend>(
         });
         if batch == shapes[0].0 {
             let reps = 200;
-            let ms = time(be, sync, reps, &mut || {
+            let ms = time(reps, &mut || {
                 let step = AdamStep {
                     lr: 1e-3,
                     beta1: 0.9,
@@ -129,17 +136,19 @@ fn bench_backend<B: Backend>(
             });
             rows.push(Row {
                 backend: name.into(),
+                timer,
                 op: "adam + clip",
                 shape: format!("{np} params"),
                 ms,
                 gflops: 0.0,
                 gbs: 4.0 * 8.0 * np as f64 / ms / 1e6,
             });
-            let ms = time(be, sync, reps, &mut || {
+            let ms = time(reps, &mut || {
                 be.polyak(0.005, View::new(&p, 0, np), View::new(&t, 0, np)).unwrap()
             });
             rows.push(Row {
                 backend: name.into(),
+                timer,
                 op: "polyak",
                 shape: format!("{np} params"),
                 ms,
@@ -152,13 +161,14 @@ fn bench_backend<B: Backend>(
     let one = be.zeros(1).unwrap();
     let one_t = be.zeros(1).unwrap();
     let n = 1000;
-    let ms = time(be, sync, 1, &mut || {
+    let ms = time(1, &mut || {
         for _ in 0..n {
             be.polyak(0.5, View::new(&one, 0, 1), View::new(&one_t, 0, 1)).unwrap();
         }
     });
     rows.push(Row {
         backend: name.into(),
+        timer,
         op: "per-dispatch overhead",
         shape: "1 element".into(),
         ms: ms / n as f64,
@@ -176,25 +186,48 @@ fn main() {
         .collect();
     let mut rows = Vec::new();
     let cpu = CpuBackend::new();
-    bench_backend(&cpu, &|| {}, &cpu.describe(), &all, &mut rows);
+    bench_backend(&cpu, &|reps, f| wall(&|| {}, reps, f), "wall", &cpu.describe(), &all, &mut rows);
     match device::open_gpu() {
         Ok(Some(gpu)) => {
             let software = gpu.adapter_info().device_type == wgpu::DeviceType::Cpu;
             let name =
                 format!("{}{}", gpu.adapter_info().name, if software { " (software)" } else { "" });
             let shapes: Vec<_> = if software { vec![(256, 256)] } else { all.clone() };
-            bench_backend(&gpu, &|| gpu.sync().unwrap(), &name, &shapes, &mut rows);
+            let sync = || gpu.sync().unwrap();
+            if gpu.has_timestamps() {
+                let stamps = |reps: usize, f: &mut dyn FnMut()| {
+                    f();
+                    let s = gpu.time_gpu(&mut || {
+                        for _ in 0..reps {
+                            f();
+                        }
+                        Ok(())
+                    });
+                    s.unwrap().unwrap() * 1e3 / reps as f64
+                };
+                bench_backend(&gpu, &stamps, "timestamps", &name, &shapes, &mut rows);
+            } else {
+                bench_backend(
+                    &gpu,
+                    &|reps, f| wall(&sync, reps, f),
+                    "wall",
+                    &name,
+                    &shapes,
+                    &mut rows,
+                );
+            }
         }
         Ok(None) => println!("(no GPU adapter: GPU rows skipped)"),
         Err(e) => println!("(GPU unavailable: {e})"),
     }
-    println!("| backend | op | shape | ms | GFLOP/s | GB/s |");
-    println!("|---|---|---|---|---|---|");
+    println!("| backend | timer | op | shape | ms | GFLOP/s | GB/s |");
+    println!("|---|---|---|---|---|---|---|");
     for r in rows {
         let f = |v: f64| if v > 0.0 { format!("{v:.1}") } else { "–".into() };
         println!(
-            "| {} | {} | {} | {:.4} | {} | {} |",
+            "| {} | {} | {} | {} | {:.4} | {} | {} |",
             r.backend,
+            r.timer,
             r.op,
             r.shape,
             r.ms,

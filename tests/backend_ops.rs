@@ -595,3 +595,30 @@ backend_suite!(
     large_dispatch_covers_every_element,
     shape_mismatches_are_errors,
 );
+
+/// GPU timestamps, where the adapter has them: a timed region of real work takes positive time,
+/// and more work takes more.
+#[test]
+fn gpu_timestamps_measure_passes() {
+    let Some(gpu) = common::gpu() else { return };
+    if !gpu.has_timestamps() {
+        eprintln!("skipping: adapter has no TIMESTAMP_QUERY");
+        return;
+    }
+    let n = 1 << 20;
+    let a = gpu.zeros(n).unwrap();
+    let b = gpu.zeros(n).unwrap();
+    let mut run = |k: usize| {
+        gpu.time_gpu(&mut || {
+            for _ in 0..k {
+                gpu.polyak(0.5, View::new(&a, 0, n), View::new(&b, 0, n))?;
+            }
+            Ok(())
+        })
+        .unwrap()
+        .unwrap()
+    };
+    let one = run(2);
+    let many = run(40);
+    assert!(one > 0.0 && many > one, "timestamps: 2 passes {one} s, 40 passes {many} s");
+}
