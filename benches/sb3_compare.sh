@@ -18,7 +18,8 @@ if [ "$what" = sac ] || [ "$what" = all ]; then
   "$PY" ../shared/peers/sb3_sac.py sac 20000 0 2 | tail -1
 fi
 if [ "$what" = ppo ] || [ "$what" = all ]; then
-  t=$(timed $BIN ppo --env pendulum --envs 1024 --steps 1000000 --seed 0 --device cpu --set run.log_interval=16384 --set run.eval_episodes=20 --out "$out/ppo" --force)
+  # Fixed lr, as SB3 runs it (the recipe otherwise uses the adaptive-KL schedule).
+  t=$(timed $BIN ppo --env pendulum --envs 1024 --steps 1000000 --seed 0 --device cpu --set ppo.target_kl=0 --set run.log_interval=16384 --set run.eval_episodes=20 --out "$out/ppo" --force)
   echo "swarmrl ppo pendulum 1024 envs x 16, 1M steps: wall=${t}s sps=$(python3 -c "print(round(1000000 / $t))") eval=$(python3 benches/eval_summary.py "$out/ppo/eval.json")"
   "$PY" ../shared/peers/sb3_ppo.py 1024 16 1000000 | tail -1
 fi
