@@ -2,41 +2,9 @@
 
 mod env_common;
 
-use serde_json::Value;
+use env_common::reference_rows;
 use swarmrl::env::pendulum::{self, PendulumVec};
 use swarmrl::env::{make, Randomization, VecEnv};
-
-struct Row {
-    theta: f64,
-    theta_dot: f64,
-    action: f64,
-    next_theta: f64,
-    next_theta_dot: f64,
-    obs: [f64; 3],
-    reward: f64,
-}
-
-fn reference_rows() -> Vec<Row> {
-    // Gymnasium 1.4.0's own Pendulum-v1 transitions (a copy of shared/reference; see
-    // tests/fixtures/README.md), built in so the test needs no path at run time.
-    let text = include_str!("fixtures/pendulum_v1_transitions.json");
-    let json: Value = serde_json::from_str(text).expect("the reference is valid JSON");
-    let f = |v: &Value| v.as_f64().expect("reference fields are numbers");
-    json["rows"]
-        .as_array()
-        .expect("the reference has a `rows` array")
-        .iter()
-        .map(|r| Row {
-            theta: f(&r["theta"]),
-            theta_dot: f(&r["theta_dot"]),
-            action: f(&r["action"]),
-            next_theta: f(&r["next_theta"]),
-            next_theta_dot: f(&r["next_theta_dot"]),
-            obs: [f(&r["obs"][0]), f(&r["obs"][1]), f(&r["obs"][2])],
-            reward: f(&r["reward"]),
-        })
-        .collect()
-}
 
 #[test]
 fn transition_matches_gymnasium_on_every_reference_row() {

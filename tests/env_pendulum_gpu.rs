@@ -2,44 +2,14 @@
 //! and step for step against the CPU env `PendulumVec`, auto-resets included.
 
 mod common;
+mod env_common;
 
-use serde_json::Value;
+use env_common::reference_rows;
 use swarmrl::backend::{Backend, View};
 use swarmrl::env::pendulum::PendulumVec;
 use swarmrl::env::pendulum_gpu::PendulumGpu;
 use swarmrl::env::{Randomization, VecEnv};
 use swarmrl::rng::{stream, Stream};
-
-struct Row {
-    theta: f64,
-    theta_dot: f64,
-    action: f64,
-    next_theta: f64,
-    next_theta_dot: f64,
-    obs: [f64; 3],
-    reward: f64,
-}
-
-/// Gymnasium 1.4.0's own Pendulum-v1 transitions (see tests/fixtures/README.md).
-fn reference_rows() -> Vec<Row> {
-    let text = include_str!("fixtures/pendulum_v1_transitions.json");
-    let json: Value = serde_json::from_str(text).expect("the reference is valid JSON");
-    let f = |v: &Value| v.as_f64().expect("reference fields are numbers");
-    json["rows"]
-        .as_array()
-        .expect("the reference has a `rows` array")
-        .iter()
-        .map(|r| Row {
-            theta: f(&r["theta"]),
-            theta_dot: f(&r["theta_dot"]),
-            action: f(&r["action"]),
-            next_theta: f(&r["next_theta"]),
-            next_theta_dot: f(&r["next_theta_dot"]),
-            obs: [f(&r["obs"][0]), f(&r["obs"][1]), f(&r["obs"][2])],
-            reward: f(&r["reward"]),
-        })
-        .collect()
-}
 
 /// All 2000 rows as one step of 2000 GPU envs, to 1e-5 (the CPU env's tolerance; see
 /// `tests/env_pendulum.rs` for why 1e-5 holds in f32).

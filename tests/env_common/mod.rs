@@ -103,3 +103,36 @@ pub fn check_contract(name: &str, num_envs: usize, seed: u64) {
     }
     let _ = truncations;
 }
+
+/// One Gymnasium Pendulum-v1 transition.
+pub struct Row {
+    pub theta: f64,
+    pub theta_dot: f64,
+    pub action: f64,
+    pub next_theta: f64,
+    pub next_theta_dot: f64,
+    pub obs: [f64; 3],
+    pub reward: f64,
+}
+
+pub fn reference_rows() -> Vec<Row> {
+    // Gymnasium 1.4.0's own Pendulum-v1 transitions (a copy of shared/reference; see
+    // tests/fixtures/README.md), built in so the test needs no path at run time.
+    let text = include_str!("../fixtures/pendulum_v1_transitions.json");
+    let json: serde_json::Value = serde_json::from_str(text).expect("the reference is valid JSON");
+    let f = |v: &serde_json::Value| v.as_f64().expect("reference fields are numbers");
+    json["rows"]
+        .as_array()
+        .expect("the reference has a `rows` array")
+        .iter()
+        .map(|r| Row {
+            theta: f(&r["theta"]),
+            theta_dot: f(&r["theta_dot"]),
+            action: f(&r["action"]),
+            next_theta: f(&r["next_theta"]),
+            next_theta_dot: f(&r["next_theta_dot"]),
+            obs: [f(&r["obs"][0]), f(&r["obs"][1]), f(&r["obs"][2])],
+            reward: f(&r["reward"]),
+        })
+        .collect()
+}
