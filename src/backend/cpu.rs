@@ -948,14 +948,18 @@ impl AdamConsts {
     /// θ ← θ − lr · m̂ / (√v̂ + ε), written as PyTorch does:
     /// θ ← θ − (lr / bc1) · m / (√v / √bc2 + ε).
     fn apply(&self, p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
-        // Constants hoisted and slices zipped, so the loop has no bounds checks and vectorises
-        // (indexed, it took 14% of a SAC update).
+        // Constants hoisted and slices zipped, so the loop has no bounds checks and vectorises.
         let (b1, b2, wd, eps) = (self.s.beta1, self.s.beta2, self.s.weight_decay, self.s.eps);
         let (step, clip, inv_bc2) = (self.s.lr / self.bc1, self.clip, 1.0 / self.bc2_sqrt);
         for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
             let gi = g * clip + wd * *p;
-            *m = b1 * *m + (1.0 - b1) * gi;
-            *v = b2 * *v + (1.0 - b2) * gi * gi;
+            // Moments of parameters whose gradient has gone to zero (dead ReLUs) decay into
+            // subnormal floats within a few hundred steps, and x86 takes a microcode assist on
+            // every subnormal operation: flush them to zero, as GPUs do for f32.
+            let mf = b1 * *m + (1.0 - b1) * gi;
+            let vf = b2 * *v + (1.0 - b2) * gi * gi;
+            *m = if mf.abs() < f32::MIN_POSITIVE { 0.0 } else { mf };
+            *v = if vf < f32::MIN_POSITIVE { 0.0 } else { vf };
             *p -= step * *m / (v.sqrt() * inv_bc2 + eps);
         }
     }
