@@ -186,8 +186,6 @@ struct ExportArgs {
     out: Option<PathBuf>,
 }
 
-// Some fields are read only once the subcommand is backed by the library.
-#[allow(dead_code)]
 #[derive(Args)]
 struct BenchArgs {
     #[arg(long, value_name = "NAME", help = env_help())]
@@ -351,11 +349,12 @@ fn run(command: Command) -> Result<()> {
             }
         }
         Command::Bench(args) => {
-            if let Some(env) = &args.env {
-                train::check_env(env)?;
-            }
-            parse_device(&args.device)?;
-            not_available("bench")
+            let env = args.env.unwrap_or_else(|| "pendulum".into());
+            train::check_env(&env)?;
+            let report =
+                swarmrl::algo::run::run_bench(&env, args.envs, parse_device(&args.device)?)?;
+            println!("{report}");
+            Ok(())
         }
         Command::Plot(args) => {
             swarmrl::train::plot::plot_runs(&args.runs, &args.x, &args.metric, &args.out)

@@ -155,8 +155,12 @@ fn eval_of_a_directory_that_is_not_a_run_is_bad_input() {
 #[test]
 fn subcommands_not_in_this_build_say_so() {
     let tmp = Scratch::new("notyet");
-    let line = fails(&swarmrl(&["bench", "--env", "pendulum"], &tmp), 2, true);
+    std::fs::create_dir_all(tmp.0.join("r")).unwrap();
+    std::fs::write(tmp.0.join("r/config.toml"), "").unwrap();
+    let line = fails(&swarmrl(&["resume", "r"], &tmp), 2, true);
     assert!(line.contains("not available"), "{line}");
+    let line = fails(&swarmrl(&["bench", "--env", "pendulum", "--envs", "0"], &tmp), 2, true);
+    assert!(line.contains("--envs must be at least 1"), "{line}");
 }
 
 #[test]

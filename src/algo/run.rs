@@ -439,3 +439,85 @@ pub fn run_render(
         }
     }
 }
+
+/// `swarmrl bench`: env steps per second with random actions on `envs` envs, and critic updates
+/// per second (SAC's [256, 256] critic at batch 256) on the chosen device. A quick look at a
+/// machine; `cargo bench` has the full tables.
+pub fn run_bench(
+    env_name: &str,
+    envs: usize,
+    device: crate::backend::DeviceChoice,
+) -> Result<String> {
+    use std::time::Instant;
+    if envs == 0 {
+        return Err(Error::Config("--envs must be at least 1, got 0".into()));
+    }
+    let mut env = env::make(env_name, envs, 0, &Randomization::none())?;
+    let space = env.action_space().clone();
+    let (obs_dim, act_dim) = (env.observation_space().dim(), space.dim());
+    let mut rng = crate::rng::Stream::new(0, crate::rng::stream::TEST);
+    let actions: Vec<f32> = (0..envs * act_dim).map(|_| rng.uniform(-1.0, 1.0)).collect();
+    let actions = scale_actions(&actions, &space);
+    let started = Instant::now();
+    let mut steps = 0u64;
+    while started.elapsed().as_secs_f64() < 2.0 {
+        env.step(&actions)?;
+        steps += envs as u64;
+    }
+    let env_rate = steps as f64 / started.elapsed().as_secs_f64();
+
+    let (device, warning) = Device::open(device)?;
+    if let Some(w) = warning {
+        eprintln!("{w}");
+    }
+    let updates = crate::with_backend!(&device, be => critic_updates_per_s(be, obs_dim, act_dim))?;
+    Ok(format!(
+        "{{\"env\":\"{env_name}\",\"envs\":{envs},\"env_steps_per_s\":{env_rate:.0},\"device\":\"{}\",\"critic_updates_per_s\":{updates:.1}}}",
+        device.describe().replace('"', "'")
+    ))
+}
+
+fn critic_updates_per_s<B: Backend>(be: &B, obs_dim: usize, act_dim: usize) -> Result<f64> {
+    use super::nets::{ActionInput, Critic};
+    let b = 256;
+    let mut q = Critic::new(
+        be,
+        obs_dim,
+        act_dim,
+        &[256, 256],
+        ActionInput::Input,
+        crate::nn::AdamConfig::new(3e-4),
+        b,
+        0,
+        0,
+    )?;
+    let obs = be.upload(&vec![0.1; b * obs_dim])?;
+    let act = be.upload(&vec![0.2; b * act_dim])?;
+    let y = be.upload(&vec![0.5; b])?;
+    let loss = be.zeros(1)?;
+    let step = |q: &mut Critic<B>| -> Result<()> {
+        q.set_input(be, View::new(&obs, 0, b * obs_dim), View::new(&act, 0, b * act_dim), b)?;
+        q.forward(be, b)?;
+        be.mse(
+            q.cache.output(),
+            View::new(&y, 0, b),
+            1.0,
+            q.cache.output_grad(),
+            View::new(&loss, 0, 1),
+        )?;
+        q.backward(be, b, false)?;
+        q.step(be)
+    };
+    step(&mut q)?;
+    be.read(View::new(&loss, 0, 1))?;
+    let t = std::time::Instant::now();
+    let mut n = 0;
+    while t.elapsed().as_secs_f64() < 2.0 {
+        for _ in 0..10 {
+            step(&mut q)?;
+        }
+        be.read(View::new(&loss, 0, 1))?;
+        n += 10;
+    }
+    Ok(n as f64 / t.elapsed().as_secs_f64())
+}
