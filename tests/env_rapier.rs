@@ -72,6 +72,8 @@ fn cheetah_with_zero_action_stays_in_place() {
 #[test]
 fn cheetah_open_loop_gait_moves_forward() {
     let n = 6;
+    // Hand-picked gait phases in radians (rounded on purpose, not π).
+    #[allow(clippy::approx_constant)]
     let phase = [0.0, 1.57, 3.14, 3.14, 4.71, 0.0];
     let mut env =
         Vectorized::new("cheetah", n, 1, Randomization::none(), |_| Cheetah::new()).unwrap();

@@ -786,7 +786,9 @@ fn act_grad(act: super::Activation, dz: &mut [f32], y: &[f32]) {
     }
 }
 
-/// `row ← act(row + bias)`.
+/// `row ← act(row + bias)`. The match sits outside the loop and the transcendental functions are
+/// the polynomial ones below, so each arm vectorises: libm's `tanhf` took over 60% of a PPO
+/// update's time.
 fn activate_bias(act: super::Activation, row: &mut [f32], bias: &[f32]) {
     use super::Activation::*;
     let it = row.iter_mut().zip(bias);
@@ -798,20 +800,6 @@ fn activate_bias(act: super::Activation, row: &mut [f32], bias: &[f32]) {
             let z = *v + b;
             *v = if z > 0.0 { z } else { fast_exp(z) - 1.0 }
         }),
-    }
-}
-
-/// Applies `act` in place. The match sits outside the loop and the transcendental functions are
-/// the polynomial ones below, so each arm vectorises: libm's `tanhf` took over 60% of a PPO
-/// update's time.
-#[allow(dead_code)]
-fn activate(act: super::Activation, row: &mut [f32]) {
-    use super::Activation::*;
-    match act {
-        Identity => {}
-        Relu => row.iter_mut().for_each(|v| *v = v.max(0.0)),
-        Tanh => row.iter_mut().for_each(|v| *v = fast_tanh(*v)),
-        Elu => row.iter_mut().for_each(|v| *v = if *v > 0.0 { *v } else { fast_exp(*v) - 1.0 }),
     }
 }
 
