@@ -12,8 +12,8 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use super::{
-    check_view, tanh_gaussian_math as tg, AdamStep, Backend, BackendKind, Bellman, Linear, RngKey,
-    TanhGaussian, View,
+    check_columns, check_gather, check_view, tanh_gaussian_math as tg, AdamStep, Backend,
+    BackendKind, Bellman, Linear, RngKey, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 use crate::rng;
@@ -545,12 +545,7 @@ impl Backend for CpuBackend {
         dst: View<CpuBuffer>,
     ) -> Result<()> {
         const OP: &str = "gather_rows";
-        if filled == 0 || filled * cols > src.len {
-            return Err(Error::shape(
-                OP,
-                format!("cannot sample from {filled} rows of {cols} in a view of {}", src.len),
-            ));
-        }
+        check_gather(filled, cols, src.len)?;
         let sr = Raw::of(OP, "source", src, src.len)?;
         let dr = Raw::of(OP, "destination", dst, rows * cols)?;
         disjoint(OP, &[&dr], &[&sr])?;
@@ -575,14 +570,7 @@ impl Backend for CpuBackend {
         accumulate: bool,
     ) -> Result<()> {
         const OP: &str = "copy_cols";
-        if src_col + width > src_cols || dst_col + width > dst_cols {
-            return Err(Error::shape(
-                OP,
-                format!(
-                    "columns {src_col}+{width} of {src_cols} → {dst_col}+{width} of {dst_cols}"
-                ),
-            ));
-        }
+        check_columns(width, src_cols, src_col, dst_cols, dst_col)?;
         let sr = Raw::of(OP, "source", src, rows * src_cols)?;
         let dr = Raw::of(OP, "destination", dst, rows * dst_cols)?;
         disjoint(OP, &[&dr], &[&sr])?;

@@ -433,6 +433,34 @@ pub(crate) fn check_view(
     Ok(())
 }
 
+/// `gather_rows` needs at least one filled row, all inside the source view.
+pub(crate) fn check_gather(filled: usize, cols: usize, src_len: usize) -> Result<()> {
+    if filled == 0 || filled * cols > src_len {
+        return Err(Error::shape(
+            "gather_rows",
+            format!("cannot sample from {filled} rows of {cols} in a view of {src_len}"),
+        ));
+    }
+    Ok(())
+}
+
+/// `copy_cols`'s column ranges must lie inside both row lengths.
+pub(crate) fn check_columns(
+    width: usize,
+    src_cols: usize,
+    src_col: usize,
+    dst_cols: usize,
+    dst_col: usize,
+) -> Result<()> {
+    if src_col + width > src_cols || dst_col + width > dst_cols {
+        return Err(Error::shape(
+            "copy_cols",
+            format!("columns {src_col}+{width} of {src_cols} → {dst_col}+{width} of {dst_cols}"),
+        ));
+    }
+    Ok(())
+}
+
 /// The tanh-Gaussian maths shared by the CPU backend and the tests; the WGSL in
 /// `shaders/tanh_gaussian.wgsl` computes the same expressions.
 pub mod tanh_gaussian_math {

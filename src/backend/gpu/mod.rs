@@ -13,7 +13,8 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use bytemuck::Pod;
 
 use super::{
-    check_view, AdamStep, Backend, BackendKind, Bellman, Linear, RngKey, TanhGaussian, View,
+    check_columns, check_gather, check_view, AdamStep, Backend, BackendKind, Bellman, Linear,
+    RngKey, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 use kernels::*;
@@ -978,12 +979,7 @@ impl Backend for GpuBackend {
         dst: View<GpuBuffer>,
     ) -> Result<()> {
         const OP: &str = "gather_rows";
-        if filled == 0 || filled * cols > src.len {
-            return Err(Error::shape(
-                OP,
-                format!("cannot sample from {filled} rows of {cols} in a view of {}", src.len),
-            ));
-        }
+        check_gather(filled, cols, src.len)?;
         let s_off = view_ok(OP, "source", src, src.len)?;
         let d_off = view_ok(OP, "destination", dst, rows * cols)?;
         let mut p = keyed(key);
@@ -1008,14 +1004,7 @@ impl Backend for GpuBackend {
         accumulate: bool,
     ) -> Result<()> {
         const OP: &str = "copy_cols";
-        if src_col + width > src_cols || dst_col + width > dst_cols {
-            return Err(Error::shape(
-                OP,
-                format!(
-                    "columns {src_col}+{width} of {src_cols} → {dst_col}+{width} of {dst_cols}"
-                ),
-            ));
-        }
+        check_columns(width, src_cols, src_col, dst_cols, dst_col)?;
         let s_off = view_ok(OP, "source", src, rows * src_cols)?;
         let d_off = view_ok(OP, "destination", dst, rows * dst_cols)?;
         let p = RlParams {
