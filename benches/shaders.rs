@@ -96,8 +96,7 @@ fn bench_backend<B: Backend>(
                 View::new(&y, 0, batch * width),
                 View::new(&dy, 0, batch * width),
                 Some(View::new(&dx, 0, batch * width)),
-                View::new(&g, 0, width * width),
-                View::new(&g, width * width, width),
+                Some((View::new(&g, 0, width * width), View::new(&g, width * width, width))),
                 false,
             )
             .unwrap()

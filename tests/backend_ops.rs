@@ -137,8 +137,7 @@ fn linear_backward_matches_reference<B: Backend>(be: &B) {
                     View::new(&yb, 0, y.len()),
                     View::new(&dyb, 0, dy.len()),
                     Some(View::new(&dxb, 0, batch * inp)),
-                    View::new(&gb, 0, out * inp),
-                    View::new(&gb, out * inp, out),
+                    Some((View::new(&gb, 0, out * inp), View::new(&gb, out * inp, out))),
                     accumulate,
                 )
                 .unwrap();
@@ -608,7 +607,7 @@ fn gpu_timestamps_measure_passes() {
     let n = 1 << 20;
     let a = gpu.zeros(n).unwrap();
     let b = gpu.zeros(n).unwrap();
-    let mut run = |k: usize| {
+    let run = |k: usize| {
         gpu.time_gpu(&mut || {
             for _ in 0..k {
                 gpu.polyak(0.5, View::new(&a, 0, n), View::new(&b, 0, n))?;

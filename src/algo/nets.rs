@@ -201,6 +201,14 @@ impl<B: Backend> Critic<B> {
         Ok(())
     }
 
+    /// dL/d(input) alone, for ∇ₐQ in the actor's update: no critic weight gradient, and with
+    /// the action after the first layer no pass through that layer, whose input is s alone.
+    pub fn backward_input(&mut self, be: &B, batch: usize) -> Result<()> {
+        let w = self.width();
+        let x = view(&self.input, batch * w);
+        self.net.backward_input(be, x, &mut self.cache, view(&self.d_input, batch * w))
+    }
+
     /// Adds (or copies) the action part of dL/d(input) into `d_act`.
     pub fn action_grad(
         &self,

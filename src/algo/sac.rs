@@ -298,7 +298,7 @@ impl<B: Backend> Agent<B> for Sac<B> {
             self.q1.cache.output_grad(),
             Some(self.q2.cache.output_grad()),
         )?;
-        let (r1, r2) = join(be, || self.q1.backward(be, b, true), || self.q2.backward(be, b, true));
+        let (r1, r2) = join(be, || self.q1.backward_input(be, b), || self.q2.backward_input(be, b));
         r1.and(r2)?;
         self.q1.action_grad(be, b, view(&self.d_a, b * a), false)?;
         self.q2.action_grad(be, b, view(&self.d_a, b * a), true)?;

@@ -279,7 +279,7 @@ impl<B: Backend> Agent<B> for Td3<B> {
                 self.q1.cache.output_grad(),
                 None,
             )?;
-            self.q1.backward(be, b, true)?;
+            self.q1.backward_input(be, b)?;
             self.q1.action_grad(be, b, self.actor_cache.output_grad(), false)?;
             self.actor.backward(be, obs, &mut self.actor_cache, None, false)?;
             self.actor_opt.step(be, self.actor.params_view(), self.actor.grads_view())?;

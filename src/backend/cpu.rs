@@ -324,8 +324,7 @@ impl Backend for CpuBackend {
         y: View<CpuBuffer>,
         dy: View<CpuBuffer>,
         dx: Option<View<CpuBuffer>>,
-        dw: View<CpuBuffer>,
-        db: View<CpuBuffer>,
+        grads: Option<(View<CpuBuffer>, View<CpuBuffer>)>,
         accumulate: bool,
     ) -> Result<()> {
         const OP: &str = "linear_backward";
@@ -333,13 +332,21 @@ impl Backend for CpuBackend {
         let wr = Raw::of(OP, "weight W", w, l.out * l.inp)?;
         let yr = Raw::of(OP, "output y", y, l.batch * l.out)?;
         let dyr = Raw::of(OP, "gradient dy", dy, l.batch * l.out)?;
-        let dwr = Raw::of(OP, "gradient dW", dw, l.out * l.inp)?;
-        let dbr = Raw::of(OP, "gradient db", db, l.out)?;
+        let g = match grads {
+            Some((dw, db)) => Some((
+                Raw::of(OP, "gradient dW", dw, l.out * l.inp)?,
+                Raw::of(OP, "gradient db", db, l.out)?,
+            )),
+            None => None,
+        };
         let dxr = match dx {
             Some(v) => Some(Raw::of(OP, "gradient dx", v, l.batch * l.inp)?),
             None => None,
         };
-        let mut outs = vec![&dyr, &dwr, &dbr];
+        let mut outs = vec![&dyr];
+        if let Some((dwr, dbr)) = &g {
+            outs.extend([dwr, dbr]);
+        }
         if let Some(d) = &dxr {
             outs.push(d);
         }
@@ -352,20 +359,22 @@ impl Backend for CpuBackend {
         }
         let beta = if accumulate { 1.0 } else { 0.0 };
         unsafe {
-            // dW = dzᵀ · x: dzᵀ element (o, b) sits at b·out + o.
-            sgemm(
-                l.out,
-                l.batch,
-                l.inp,
-                dyr.ptr.add(dyr.off),
-                1,
-                l.out,
-                xr.ptr.add(xr.off),
-                l.inp,
-                1,
-                beta,
-                dwr.ptr.add(dwr.off),
-            );
+            if let Some((dwr, _)) = &g {
+                // dW = dzᵀ · x: dzᵀ element (o, b) sits at b·out + o.
+                sgemm(
+                    l.out,
+                    l.batch,
+                    l.inp,
+                    dyr.ptr.add(dyr.off),
+                    1,
+                    l.out,
+                    xr.ptr.add(xr.off),
+                    l.inp,
+                    1,
+                    beta,
+                    dwr.ptr.add(dwr.off),
+                );
+            }
             if let Some(d) = &dxr {
                 // dx = dz · W.
                 sgemm(
@@ -383,8 +392,9 @@ impl Backend for CpuBackend {
                 );
             }
         }
-        let dbs = unsafe { dbr.slice_mut() };
-        column_sums_into(dz, l.batch, l.out, 1.0, dbs, accumulate);
+        if let Some((_, dbr)) = &g {
+            column_sums_into(dz, l.batch, l.out, 1.0, unsafe { dbr.slice_mut() }, accumulate);
+        }
         Ok(())
     }
 

@@ -226,7 +226,8 @@ pub trait Backend: Send + Sync {
 
     /// The backward pass of `linear_forward`, given its input `x`, weights `w` and output `y`.
     /// `dy` (dL/dy) is overwritten in place with dL/dz = dy ⊙ act'(z). Writes dL/dW and dL/db
-    /// (added to what is there when `accumulate`), and dL/dx when `dx` is given.
+    /// into `grads` when given (added to what is there when `accumulate`), and dL/dx when `dx`
+    /// is given: the actor updates need only dL/dx through the critic, not its weight gradient.
     #[allow(clippy::too_many_arguments)]
     fn linear_backward(
         &self,
@@ -236,8 +237,7 @@ pub trait Backend: Send + Sync {
         y: View<Self::Buffer>,
         dy: View<Self::Buffer>,
         dx: Option<View<Self::Buffer>>,
-        dw: View<Self::Buffer>,
-        db: View<Self::Buffer>,
+        grads: Option<(View<Self::Buffer>, View<Self::Buffer>)>,
         accumulate: bool,
     ) -> Result<()>;
 

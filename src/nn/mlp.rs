@@ -243,6 +243,30 @@ impl<B: Backend> Mlp<B> {
         dx: Option<View<B::Buffer>>,
         accumulate: bool,
     ) -> Result<()> {
+        self.backprop(be, x, cache, dx, Some(accumulate))
+    }
+
+    /// dL/dx alone, leaving `self.grads` untouched: the actor's gradient through a critic
+    /// (∇ₐQ) needs no critic weight gradient, which would be a third of the backward pass.
+    pub fn backward_input(
+        &self,
+        be: &B,
+        x: View<B::Buffer>,
+        cache: &mut Cache<B>,
+        dx: View<B::Buffer>,
+    ) -> Result<()> {
+        self.backprop(be, x, cache, Some(dx), None)
+    }
+
+    /// `param_grads`: `Some(accumulate)` to write parameter gradients, `None` to skip them.
+    fn backprop(
+        &self,
+        be: &B,
+        x: View<B::Buffer>,
+        cache: &mut Cache<B>,
+        dx: Option<View<B::Buffer>>,
+        param_grads: Option<bool>,
+    ) -> Result<()> {
         let batch = cache.batch;
         self.check_input("Mlp::backward", x, batch, cache)?;
         if let Some(d) = dx {
@@ -267,9 +291,13 @@ impl<B: Backend> Mlp<B> {
                 View::new(&cache.outputs[l], 0, batch * ly.out),
                 View::new(&cache.grads[l], 0, batch * ly.out),
                 dx_l,
-                View::new(&self.grads, ly.w_off, ly.out * ly.inp),
-                View::new(&self.grads, ly.b_off, ly.out),
-                accumulate,
+                param_grads.map(|_| {
+                    (
+                        View::new(&self.grads, ly.w_off, ly.out * ly.inp),
+                        View::new(&self.grads, ly.b_off, ly.out),
+                    )
+                }),
+                param_grads.unwrap_or(false),
             )?;
         }
         Ok(())

@@ -739,8 +739,7 @@ impl Backend for GpuBackend {
         y: View<GpuBuffer>,
         dy: View<GpuBuffer>,
         dx: Option<View<GpuBuffer>>,
-        dw: View<GpuBuffer>,
-        db: View<GpuBuffer>,
+        grads: Option<(View<GpuBuffer>, View<GpuBuffer>)>,
         accumulate: bool,
     ) -> Result<()> {
         const OP: &str = "linear_backward";
@@ -748,8 +747,15 @@ impl Backend for GpuBackend {
         let w_off = view_ok(OP, "weight W", w, l.out * l.inp)?;
         let y_off = view_ok(OP, "output y", y, l.batch * l.out)?;
         let dy_off = view_ok(OP, "gradient dy", dy, l.batch * l.out)?;
-        let dw_off = view_ok(OP, "gradient dW", dw, l.out * l.inp)?;
-        let db_off = view_ok(OP, "gradient db", db, l.out)?;
+        let g = match grads {
+            Some((dw, db)) => Some((
+                dw,
+                db,
+                view_ok(OP, "gradient dW", dw, l.out * l.inp)?,
+                view_ok(OP, "gradient db", db, l.out)?,
+            )),
+            None => None,
+        };
         let dx_off = match dx {
             Some(v) => Some(view_ok(OP, "gradient dx", v, l.batch * l.inp)?),
             None => None,
@@ -760,32 +766,34 @@ impl Backend for GpuBackend {
                 ActGradParams { n: u32_of(OP, l.batch * l.out)?, act: l.act.code(), y_off, dy_off };
             self.linear1d(Kernel::ActGrad, l.batch * l.out, &p, &[y.buf, dy.buf])?;
         }
-        // dW = dzᵀ x.
-        let p = GemmParams {
-            m: out,
-            n: inp,
-            k: batch,
-            flags: if accumulate { 2 } else { 0 },
-            a_off: dy_off,
-            a_rs: 1,
-            a_cs: out,
-            b_off: x_off,
-            b_rs: inp,
-            b_cs: 1,
-            c_off: dw_off,
-            bias_off: 0,
-        };
-        self.gemm(&p, [dy.buf, x.buf, dw.buf, dw.buf])?;
-        let cp = ColParams {
-            rows: batch,
-            cols: out,
-            x_off: dy_off,
-            out_off: db_off,
-            scale: 1.0,
-            accumulate: accumulate as u32,
-            _pad: [0; 2],
-        };
-        self.record(Kernel::ColumnSums, &cp, &[dy.buf, db.buf], (out.div_ceil(16).max(1), 1))?;
+        if let Some((dw, db, dw_off, db_off)) = g {
+            // dW = dzᵀ x.
+            let p = GemmParams {
+                m: out,
+                n: inp,
+                k: batch,
+                flags: if accumulate { 2 } else { 0 },
+                a_off: dy_off,
+                a_rs: 1,
+                a_cs: out,
+                b_off: x_off,
+                b_rs: inp,
+                b_cs: 1,
+                c_off: dw_off,
+                bias_off: 0,
+            };
+            self.gemm(&p, [dy.buf, x.buf, dw.buf, dw.buf])?;
+            let cp = ColParams {
+                rows: batch,
+                cols: out,
+                x_off: dy_off,
+                out_off: db_off,
+                scale: 1.0,
+                accumulate: accumulate as u32,
+                _pad: [0; 2],
+            };
+            self.record(Kernel::ColumnSums, &cp, &[dy.buf, db.buf], (out.div_ceil(16).max(1), 1))?;
+        }
         if let (Some(dxv), Some(dx_off)) = (dx, dx_off) {
             let p = GemmParams {
                 m: batch,
