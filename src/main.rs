@@ -60,9 +60,9 @@ enum Command {
         after_help = "Example:\n  swarmrl render --env pendulum --policy runs/pendulum-ppo-1/policy.safetensors --out pendulum.gif"
     )]
     Render(RenderArgs),
-    /// Export a run's policy weights as safetensors (loads into a PyTorch nn.Sequential).
+    /// Export a run's deterministic policy as ONNX (normaliser and action scaling inside) or safetensors.
     #[command(
-        after_help = "Example:\n  swarmrl export runs/pendulum-sac --format safetensors --out actor.safetensors"
+        after_help = "Examples:\n  swarmrl export runs/pendulum-sac --format onnx --out policy.onnx\n  swarmrl export runs/pendulum-sac --format safetensors --out actor.safetensors"
     )]
     Export(ExportArgs),
     /// Measure env steps/s and update throughput on a device.
@@ -126,8 +126,6 @@ struct FinetuneArgs {
     run: RunArgs,
 }
 
-// Some fields are read only once the subcommand is backed by the library.
-#[allow(dead_code)]
 #[derive(Args)]
 struct ResumeArgs {
     /// The run directory to continue
@@ -313,9 +311,8 @@ fn run(command: Command) -> Result<()> {
             Ok(())
         }
         Command::Resume(args) => {
-            RunDir::open(&args.run)?;
-            parse_device(&args.device)?;
-            not_available("resume")
+            let device = parse_device(&args.device)?;
+            swarmrl::algo::run::run_resume(&args.run, device, args.steps)
         }
         Command::Render(args) => swarmrl::algo::run::run_render(
             &args.env,
@@ -423,8 +420,4 @@ fn main_job() -> Result<()> {
     let dir = job.run()?;
     println!("report: {}", dir.join("summary.md").display());
     Ok(())
-}
-
-fn not_available(subcommand: &str) -> Result<()> {
-    Err(Error::Config(format!("the '{subcommand}' subcommand is not available in this build yet")))
 }

@@ -153,12 +153,12 @@ fn eval_of_a_directory_that_is_not_a_run_is_bad_input() {
 }
 
 #[test]
-fn subcommands_not_in_this_build_say_so() {
+fn resume_without_a_checkpoint_and_bench_without_envs_are_bad_input() {
     let tmp = Scratch::new("notyet");
     std::fs::create_dir_all(tmp.0.join("r")).unwrap();
     std::fs::write(tmp.0.join("r/config.toml"), "").unwrap();
     let line = fails(&swarmrl(&["resume", "r"], &tmp), 2, true);
-    assert!(line.contains("not available"), "{line}");
+    assert!(line.contains("no checkpoint to resume from"), "{line}");
     let line = fails(&swarmrl(&["bench", "--env", "pendulum", "--envs", "0"], &tmp), 2, true);
     assert!(line.contains("--envs must be at least 1"), "{line}");
 }
@@ -171,7 +171,8 @@ fn every_subcommand_has_help_with_an_example() {
         assert_eq!(out.status.code(), Some(0), "{sub}");
         let help = String::from_utf8_lossy(&out.stdout);
         assert!(
-            help.contains("Example:") && help.contains(&format!("swarmrl {sub}")),
+            (help.contains("Example:") || help.contains("Examples:"))
+                && help.contains(&format!("swarmrl {sub}")),
             "{sub}: {help}"
         );
     }

@@ -295,7 +295,7 @@ fn train_and_eval<B: Backend>(
     let obs_dim = env.observation_space().dim();
     let label = format!("sac {env_name} ({})", run.path().display());
     let mut logs = RunLogs::open(run, lc.steps, &label, "episode_return")?;
-    offpolicy::train(be, agent, env.as_mut(), lc, &mut |line| logs.write(line))?;
+    offpolicy::train(be, agent, env.as_mut(), lc, None, None, &mut |line| logs.write(line))?;
     logs.finish();
     let mut sd = agent.export(be)?;
     if let Some(n) = norm {

@@ -17,6 +17,7 @@ pub use run::{evaluate, run_eval, run_train};
 use crate::backend::{Activation, Backend, View};
 use crate::env::BoxSpace;
 use crate::error::Result;
+use crate::train::checkpoint::Snapshot;
 
 /// What the shared loop needs from an off-policy algorithm. Actions are in [−1, 1]^A.
 pub trait Agent<B: Backend> {
@@ -33,6 +34,32 @@ pub trait Agent<B: Backend> {
     fn hidden_activation(&self) -> Activation;
     /// Called when env `env`'s episode ends (temporally correlated noise restarts there).
     fn episode_ended(&mut self, _env: usize) {}
+    /// Everything a later update depends on: networks, targets, optimiser moments, α, noise
+    /// counters, and the scratch the next diagnostics read.
+    fn save(&self, be: &B, snap: &mut Snapshot) -> Result<()>;
+    fn load(&mut self, be: &B, snap: &Snapshot) -> Result<()>;
+}
+
+/// Saves the first `n` values of a device buffer.
+pub(crate) fn save_buf<B: Backend>(
+    be: &B,
+    snap: &mut Snapshot,
+    name: &str,
+    buf: &B::Buffer,
+    n: usize,
+) -> Result<()> {
+    snap.put_f32(name, be.read(View::new(buf, 0, n))?);
+    Ok(())
+}
+
+pub(crate) fn load_buf<B: Backend>(
+    be: &B,
+    snap: &Snapshot,
+    name: &str,
+    buf: &B::Buffer,
+    n: usize,
+) -> Result<()> {
+    be.write(View::new(buf, 0, n), snap.f32(name, n)?)
 }
 
 /// Named scalars, in a stable order.

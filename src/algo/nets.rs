@@ -8,6 +8,7 @@
 use crate::backend::{view, Activation, Backend, View};
 use crate::error::{Error, Result};
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
+use crate::train::checkpoint::Snapshot;
 
 /// Where the critic takes the action.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -235,6 +236,31 @@ impl<B: Backend> Critic<B> {
         self.opt.step(be, self.net.params_view(), self.net.grads_view())?;
         if let Some(f) = &mut self.first {
             f.opt.step(be, f.net.params_view(), f.net.grads_view())?;
+        }
+        Ok(())
+    }
+
+    /// The online and target networks and the optimiser, under `name`.
+    pub fn save(&self, be: &B, snap: &mut Snapshot, name: &str) -> Result<()> {
+        self.net.save(be, snap, &format!("{name}.net"))?;
+        self.target.save(be, snap, &format!("{name}.target"))?;
+        self.opt.save(be, snap, &format!("{name}.opt"))?;
+        if let Some(f) = &self.first {
+            f.net.save(be, snap, &format!("{name}.first.net"))?;
+            f.target.save(be, snap, &format!("{name}.first.target"))?;
+            f.opt.save(be, snap, &format!("{name}.first.opt"))?;
+        }
+        Ok(())
+    }
+
+    pub fn load(&mut self, be: &B, snap: &Snapshot, name: &str) -> Result<()> {
+        self.net.load(be, snap, &format!("{name}.net"))?;
+        self.target.load(be, snap, &format!("{name}.target"))?;
+        self.opt.load(be, snap, &format!("{name}.opt"))?;
+        if let Some(f) = &mut self.first {
+            f.net.load(be, snap, &format!("{name}.first.net"))?;
+            f.target.load(be, snap, &format!("{name}.first.target"))?;
+            f.opt.load(be, snap, &format!("{name}.first.opt"))?;
         }
         Ok(())
     }

@@ -11,6 +11,9 @@ pub struct Normalizer {
     pub count: f64,
     /// False once frozen (evaluation, fine-tuning from a pretrained policy).
     pub update: bool,
+    /// |output| bound: [`CLIP`], or ∞ for a policy trained without a normaliser, whose
+    /// observations must reach it unchanged.
+    pub clip: f32,
 }
 
 pub const CLIP: f32 = 10.0;
@@ -18,12 +21,49 @@ const EPS: f64 = 1e-8;
 
 impl Normalizer {
     pub fn new(dim: usize) -> Self {
-        Normalizer { mean: vec![0.0; dim], var: vec![1.0; dim], count: 1e-4, update: true }
+        Normalizer {
+            mean: vec![0.0; dim],
+            var: vec![1.0; dim],
+            count: 1e-4,
+            update: true,
+            clip: CLIP,
+        }
     }
 
     /// The identity transform, for runs that do not normalise.
     pub fn identity(dim: usize) -> Self {
-        Normalizer { mean: vec![0.0; dim], var: vec![1.0 - EPS; dim], count: 1.0, update: false }
+        Normalizer {
+            mean: vec![0.0; dim],
+            var: vec![1.0 - EPS; dim],
+            count: 1.0,
+            update: false,
+            clip: CLIP,
+        }
+    }
+
+    pub fn save(&self, snap: &mut crate::train::checkpoint::Snapshot, name: &str) {
+        snap.put_f64(format!("{name}.mean"), self.mean.clone());
+        snap.put_f64(format!("{name}.var"), self.var.clone());
+        snap.put_f64(format!("{name}.count"), vec![self.count, self.update as u8 as f64]);
+    }
+
+    pub fn load(
+        &mut self,
+        snap: &crate::train::checkpoint::Snapshot,
+        name: &str,
+    ) -> crate::error::Result<()> {
+        let d = self.dim();
+        self.mean.copy_from_slice(snap.f64(&format!("{name}.mean"), d)?);
+        self.var.copy_from_slice(snap.f64(&format!("{name}.var"), d)?);
+        let c = snap.f64(&format!("{name}.count"), 2)?;
+        self.count = c[0];
+        self.update = c[1] != 0.0;
+        Ok(())
+    }
+
+    /// No transform at all: the raw observations of a policy saved without a normaliser.
+    pub fn none(dim: usize) -> Self {
+        Normalizer { clip: f32::INFINITY, ..Self::identity(dim) }
     }
 
     pub fn dim(&self) -> usize {
@@ -58,7 +98,8 @@ impl Normalizer {
             .enumerate()
             .map(|(i, &v)| {
                 let j = i % d;
-                (((v as f64 - self.mean[j]) / (self.var[j] + EPS).sqrt()) as f32).clamp(-CLIP, CLIP)
+                (((v as f64 - self.mean[j]) / (self.var[j] + EPS).sqrt()) as f32)
+                    .clamp(-self.clip, self.clip)
             })
             .collect()
     }

@@ -21,6 +21,7 @@ use crate::env::VecEnv;
 use crate::error::{Error, Result};
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::{stream, Stream};
+use crate::train::checkpoint::{Checkpointer, Snapshot};
 use crate::train::Config;
 
 const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_7;
@@ -516,12 +517,37 @@ impl<B: Backend> Ppo<B> {
         eval: Option<&EvalSpec>,
         on_log: &mut dyn FnMut(&LogLine) -> Result<()>,
     ) -> Result<()> {
+        self.train_with(be, env, steps, seed, eval, None, None, on_log)
+    }
+
+    /// [`Ppo::train`], writing checkpoints through `ckpt` after the iterations it asks for, and
+    /// continuing from `resume` when given.
+    #[allow(clippy::too_many_arguments)]
+    pub fn train_with(
+        &mut self,
+        be: &B,
+        env: &mut dyn VecEnv,
+        steps: u64,
+        seed: u64,
+        eval: Option<&EvalSpec>,
+        mut ckpt: Option<&mut Checkpointer>,
+        resume: Option<&Snapshot>,
+        on_log: &mut dyn FnMut(&LogLine) -> Result<()>,
+    ) -> Result<()> {
         let n = env.num_envs();
         let mut obs = env.reset(seed).to_vec();
         let mut rng = Stream::new(seed, stream::MINIBATCH);
-        let started = Instant::now();
         let mut step = 0u64;
-        let mut stats = Vec::new();
+        let mut wall_before = 0.0;
+        let mut stats: Vec<(f64, u32)> = Vec::new();
+        if let Some(snap) = resume {
+            self.load(be, snap)?;
+            obs = env.load_state(snap, "env")?;
+            step = snap.u64("loop.step")?;
+            wall_before = snap.float("loop.wall_s")?;
+            rng = snap.stream("loop.minibatch_rng")?;
+        }
+        let started = Instant::now();
         while step < steps {
             let t0 = Instant::now();
             let (r, last_v) = self.collect(be, env, &mut obs, &mut stats)?;
@@ -538,8 +564,9 @@ impl<B: Backend> Ppo<B> {
             let mut m = self.update(be, &r, &adv, &ret, &mut rng)?;
             step += (n * self.cfg.rollout) as u64;
             if let Some((name, v)) = m.iter().find(|(_, v)| !v.is_finite()) {
+                let last = ckpt.as_ref().map(|c| c.last_good()).unwrap_or_default();
                 return Err(Error::Other(format!(
-                    "{name} became {v} at step {step}: training stopped"
+                    "{name} became {v} at step {step}: training stopped{last}"
                 )));
             }
             let dt = t0.elapsed().as_secs_f64();
@@ -562,8 +589,43 @@ impl<B: Backend> Ppo<B> {
                 )?;
                 m.push(("eval_return", r.mean));
             }
-            on_log(&LogLine { step, wall_s: started.elapsed().as_secs_f64(), metrics: m })?;
+            let wall_s = wall_before + started.elapsed().as_secs_f64();
+            on_log(&LogLine { step, wall_s, metrics: m })?;
+            if let Some(c) = ckpt.as_deref_mut() {
+                if c.due(step) || step >= steps {
+                    // Episode statistics were just logged and cleared, so only counters remain.
+                    let mut snap = Snapshot::new();
+                    self.save(be, &mut snap)?;
+                    env.save_state(&mut snap, "env")?;
+                    snap.put_u64("loop.step", step);
+                    snap.put_float("loop.wall_s", wall_s);
+                    snap.put_stream("loop.minibatch_rng", &rng);
+                    c.save(step, snap)?;
+                }
+            }
         }
+        Ok(())
+    }
+
+    /// The networks, both optimisers (with the adaptive lr), the normaliser and the noise
+    /// counter.
+    pub fn save(&self, be: &B, snap: &mut Snapshot) -> Result<()> {
+        self.actor.save(be, snap, "actor")?;
+        self.critic.save(be, snap, "critic")?;
+        self.actor_opt.save(be, snap, "actor.opt")?;
+        self.critic_opt.save(be, snap, "critic.opt")?;
+        self.norm.save(snap, "obs_norm");
+        snap.put_u64("noise_counter", self.noise_counter as u64);
+        Ok(())
+    }
+
+    pub fn load(&mut self, be: &B, snap: &Snapshot) -> Result<()> {
+        self.actor.load(be, snap, "actor")?;
+        self.critic.load(be, snap, "critic")?;
+        self.actor_opt.load(be, snap, "actor.opt")?;
+        self.critic_opt.load(be, snap, "critic.opt")?;
+        self.norm.load(snap, "obs_norm")?;
+        self.noise_counter = snap.u64("noise_counter")? as u32;
         Ok(())
     }
 

@@ -9,6 +9,7 @@
 use crate::backend::{view, Backend, RngKey, View};
 use crate::error::{Error, Result};
 use crate::rng;
+use crate::train::checkpoint::Snapshot;
 
 pub struct Replay<B: Backend> {
     pub capacity: usize,
@@ -110,6 +111,58 @@ impl<B: Backend> Replay<B> {
             done += k;
         }
         Ok(())
+    }
+
+    /// The counters, and with `rows` the stored transitions (only the filled part).
+    pub fn save(&self, be: &B, snap: &mut Snapshot, rows: bool) -> Result<()> {
+        snap.put_u64s(
+            "replay.counters",
+            vec![
+                self.capacity as u64,
+                self.filled as u64,
+                self.cursor as u64,
+                self.sample_counter as u64,
+            ],
+        );
+        if rows {
+            let (f, od, ad) = (self.filled, self.obs_dim, self.act_dim);
+            snap.put_f32("replay.obs", be.read(view(&self.obs, f * od))?);
+            snap.put_f32("replay.act", be.read(view(&self.act, f * ad))?);
+            snap.put_f32("replay.reward", be.read(view(&self.reward, f))?);
+            snap.put_f32("replay.terminated", be.read(view(&self.terminated, f))?);
+            snap.put_f32("replay.next_obs", be.read(view(&self.next_obs, f * od))?);
+        }
+        Ok(())
+    }
+
+    /// Restores what [`Replay::save`] wrote. Returns false when the checkpoint was written
+    /// without its transitions: the buffer then starts empty and refills.
+    pub fn load(&mut self, be: &B, snap: &Snapshot) -> Result<bool> {
+        let c = snap.u64s("replay.counters", 4)?;
+        if c[0] as usize != self.capacity {
+            return Err(snap.error(format!(
+                "its replay buffer holds {} transitions and this run's holds {}",
+                c[0], self.capacity
+            )));
+        }
+        self.sample_counter = c[3] as u32;
+        if !snap.contains("replay.obs") {
+            self.filled = 0;
+            self.cursor = 0;
+            return Ok(false);
+        }
+        let (f, od, ad) = (c[1] as usize, self.obs_dim, self.act_dim);
+        if f > self.capacity || c[2] as usize >= self.capacity.max(1) {
+            return Err(snap.error("its replay counters are out of range"));
+        }
+        be.write(view(&self.obs, f * od), snap.f32("replay.obs", f * od)?)?;
+        be.write(view(&self.act, f * ad), snap.f32("replay.act", f * ad)?)?;
+        be.write(view(&self.reward, f), snap.f32("replay.reward", f)?)?;
+        be.write(view(&self.terminated, f), snap.f32("replay.terminated", f)?)?;
+        be.write(view(&self.next_obs, f * od), snap.f32("replay.next_obs", f * od)?)?;
+        self.filled = f;
+        self.cursor = c[2] as usize;
+        Ok(true)
     }
 
     /// Fills `batch` with uniformly drawn rows; the five fields use one key so they stay aligned.

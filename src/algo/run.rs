@@ -14,6 +14,7 @@ use crate::backend::{Activation, Backend, CpuBackend, Device, View};
 use crate::env::{self, Randomization};
 use crate::error::{Error, Result};
 use crate::nn::{Mlp, MlpSpec};
+use crate::train::checkpoint::{Checkpointer, Snapshot};
 use crate::train::{
     read_safetensors, write_safetensors, Config, EvalResult, Progress, RunDir, TrainOptions,
 };
@@ -78,6 +79,61 @@ pub fn check_settings(cfg: &Config) -> Result<()> {
 
 /// The training part of [`run_train`], on an opened backend.
 pub fn train_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir) -> Result<EvalResult> {
+    train_or_resume(be, cfg, run, None)
+}
+
+/// `swarmrl resume`: continues the run in `dir` from its newest checkpoint, on `device`, to
+/// `steps` total env steps (default: the run's own `run.steps`).
+pub fn run_resume(
+    dir: &Path,
+    device: crate::backend::DeviceChoice,
+    steps: Option<u64>,
+) -> Result<()> {
+    let run = RunDir::open(dir)?;
+    let mut cfg = run.read_config(crate::train::DEFAULTS)?;
+    check_settings(&cfg)?;
+    let path = crate::train::checkpoint::latest(&run)?;
+    let snap = Snapshot::read(&path)?;
+    snap.expect_run(&cfg.string("algo")?, &cfg.string("env")?)?;
+    let at = checkpoint_step(&snap)?;
+    let total = steps.unwrap_or(cfg.u64("run.steps")?);
+    if total < at {
+        return Err(Error::Config(format!(
+            "--steps {total} is before the checkpoint's step {at}; a run cannot be shortened"
+        )));
+    }
+    if total == at && run.file(crate::train::rundir::EVAL_FILE).exists() {
+        return Err(Error::Config(format!(
+            "{}: the run already finished at step {at}; pass --steps N to train it further",
+            run.path().display()
+        )));
+    }
+    // The new total reaches config.toml with the first log line, once the checkpoint loaded.
+    cfg.set("run.steps", total as i64)?;
+    let (device, warning) = Device::open(device)?;
+    eprintln!("swarmrl: device {}", device.describe());
+    if let Some(w) = warning {
+        eprintln!("{w}");
+    }
+    eprintln!("swarmrl: resuming {} from {} (step {at})", run.path().display(), path.display());
+    let eval =
+        crate::with_backend!(&device, be => train_or_resume(be, &cfg, &run, Some((&snap, &path))))?;
+    println!("{}", serde_json::to_string(&eval).map_err(|e| Error::Other(e.to_string()))?);
+    eprintln!("swarmrl: run written to {}", run.path().display());
+    Ok(())
+}
+
+fn checkpoint_step(snap: &Snapshot) -> Result<u64> {
+    snap.meta("step")?.parse().map_err(|_| snap.error("its step is not a number"))
+}
+
+/// Trains from the start, or from a checkpoint `(snapshot, its path)`.
+pub fn train_or_resume<B: Backend>(
+    be: &B,
+    cfg: &Config,
+    run: &RunDir,
+    resume: Option<(&Snapshot, &Path)>,
+) -> Result<EvalResult> {
     let algo = cfg.string("algo")?;
     let env_name = cfg.string("env")?;
     let seed = cfg.u64("run.seed")?;
@@ -89,8 +145,52 @@ pub fn train_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir) -> Result<EvalRe
     let obs_dim = env.observation_space().dim();
     let space = env.action_space().clone();
     let act_dim = space.dim();
+    let from = match resume {
+        Some((snap, _)) => Some(checkpoint_step(snap)?),
+        None => None,
+    };
+    let mut ckpt =
+        Checkpointer::new(run, cfg, from.unwrap_or(0), resume.map(|(_, p)| p.to_path_buf()))?;
+    let snap = resume.map(|(s, _)| s);
     if algo == "ppo" {
-        return train_ppo_on(be, cfg, run, env.as_mut(), eval_episodes, &randomization);
+        let mut ppo = Ppo::new(
+            be,
+            PpoConfig::from_config(cfg)?,
+            obs_dim,
+            act_dim,
+            env.num_envs(),
+            eval_episodes,
+            seed,
+        )?;
+        let label = format!("ppo {env_name} ×{}", env.num_envs());
+        let mut logs = RunLogs::resumed(run, steps, &label, "eval_return", from, cfg)?;
+        let spec = EvalSpec {
+            env: env_name.clone(),
+            episodes: eval_episodes,
+            seed: eval_seed(seed),
+            randomization: randomization.clone(),
+        };
+        ppo.train_with(
+            be,
+            env.as_mut(),
+            steps,
+            seed,
+            Some(&spec),
+            Some(&mut ckpt),
+            snap,
+            &mut |line| logs.write(line),
+        )?;
+        logs.finish();
+        write_policy(run, "ppo", &env_name, Activation::Tanh, &ppo.export(be)?, &space)?;
+        let eval = evaluate(
+            &mut |obs: &[f32], n: usize| ppo.act_deterministic(be, obs, n),
+            &env_name,
+            eval_episodes,
+            eval_seed(seed),
+            &randomization,
+        )?;
+        run.write_eval(&eval)?;
+        return Ok(eval);
     }
     let k = |name: &str| format!("{algo}.{name}");
     let lc = LoopConfig {
@@ -125,8 +225,11 @@ pub fn train_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir) -> Result<EvalRe
         }
     };
 
-    let mut logs = RunLogs::open(run, steps, &format!("{algo} {env_name}"), "episode_return")?;
-    offpolicy::train(be, agent.as_mut(), env.as_mut(), &lc, &mut |line| logs.write(line))?;
+    let mut logs =
+        RunLogs::resumed(run, steps, &format!("{algo} {env_name}"), "episode_return", from, cfg)?;
+    offpolicy::train(be, agent.as_mut(), env.as_mut(), &lc, Some(&mut ckpt), snap, &mut |line| {
+        logs.write(line)
+    })?;
     logs.finish();
 
     write_policy(run, &algo, &env_name, agent.hidden_activation(), &agent.export(be)?, &space)?;
@@ -145,54 +248,14 @@ pub fn train_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir) -> Result<EvalRe
     Ok(eval)
 }
 
-fn train_ppo_on<B: Backend>(
-    be: &B,
-    cfg: &Config,
-    run: &RunDir,
-    env: &mut dyn env::VecEnv,
-    eval_episodes: usize,
-    randomization: &Randomization,
-) -> Result<EvalResult> {
-    let env_name = cfg.string("env")?;
-    let seed = cfg.u64("run.seed")?;
-    let steps = cfg.u64("run.steps")?;
-    let space = env.action_space().clone();
-    let (obs_dim, act_dim) = (env.observation_space().dim(), space.dim());
-    let mut ppo = Ppo::new(
-        be,
-        PpoConfig::from_config(cfg)?,
-        obs_dim,
-        act_dim,
-        env.num_envs(),
-        eval_episodes,
-        seed,
-    )?;
-    let label = format!("ppo {env_name} ×{}", env.num_envs());
-    let mut logs = RunLogs::open(run, steps, &label, "eval_return")?;
-    let spec = EvalSpec {
-        env: env_name.clone(),
-        episodes: eval_episodes,
-        seed: eval_seed(seed),
-        randomization: randomization.clone(),
-    };
-    ppo.train(be, env, steps, seed, Some(&spec), &mut |line| logs.write(line))?;
-    logs.finish();
-    write_policy(run, "ppo", &env_name, Activation::Tanh, &ppo.export(be)?, &space)?;
-    let eval = evaluate(
-        &mut |obs: &[f32], n: usize| ppo.act_deterministic(be, obs, n),
-        &env_name,
-        eval_episodes,
-        eval_seed(seed),
-        randomization,
-    )?;
-    run.write_eval(&eval)?;
-    Ok(eval)
-}
-
 /// Where a run's log lines go: `metrics.jsonl`, TensorBoard events and the progress display.
 pub(crate) struct RunLogs {
-    metrics: crate::train::MetricsWriter,
-    events: crate::train::tensorboard::EventWriter,
+    run: RunDir,
+    /// Opened at the first line, so that a resume refused while loading its checkpoint leaves
+    /// the run directory exactly as it was.
+    files: Option<(crate::train::MetricsWriter, crate::train::tensorboard::EventWriter)>,
+    /// The checkpoint step and the effective config of a resumed run.
+    resumed_from: Option<(u64, Config)>,
     progress: Progress,
     shown: &'static str,
 }
@@ -200,17 +263,66 @@ pub(crate) struct RunLogs {
 impl RunLogs {
     /// `shown` is the return metric the progress line displays.
     pub(crate) fn open(run: &RunDir, steps: u64, label: &str, shown: &'static str) -> Result<Self> {
-        Ok(RunLogs {
-            metrics: run.metrics()?,
-            events: crate::train::tensorboard::EventWriter::create(run.path())?,
+        Self::start(run, steps, label, shown, None)
+    }
+
+    fn resumed(
+        run: &RunDir,
+        steps: u64,
+        label: &str,
+        shown: &'static str,
+        from: Option<u64>,
+        cfg: &Config,
+    ) -> Result<Self> {
+        Self::start(run, steps, label, shown, from.map(|s| (s, cfg.clone())))
+    }
+
+    /// The logs of a fresh run, or of one resumed from the checkpoint at `resumed_from`: the
+    /// lines a killed run wrote after that checkpoint are dropped from `metrics.jsonl` (the
+    /// resumed run writes them again, identically), and TensorBoard is told of the restart.
+    pub(crate) fn start(
+        run: &RunDir,
+        steps: u64,
+        label: &str,
+        shown: &'static str,
+        resumed_from: Option<(u64, Config)>,
+    ) -> Result<Self> {
+        let fresh = resumed_from.is_none();
+        let mut logs = RunLogs {
+            run: run.clone(),
+            files: None,
+            resumed_from,
             progress: Progress::new(steps, label),
             shown,
-        })
+        };
+        if fresh {
+            logs.files()?;
+        }
+        Ok(logs)
+    }
+
+    fn files(
+        &mut self,
+    ) -> Result<&mut (crate::train::MetricsWriter, crate::train::tensorboard::EventWriter)> {
+        if self.files.is_none() {
+            let metrics_path = self.run.file(crate::train::rundir::METRICS_FILE);
+            if let Some((step, cfg)) = &self.resumed_from {
+                self.run.write_config(cfg)?;
+                crate::train::rundir::truncate_metrics(&metrics_path, *step)?;
+            }
+            let mut events = crate::train::tensorboard::EventWriter::create(self.run.path())?;
+            if let Some((step, _)) = &self.resumed_from {
+                events.resumed_at(step + 1)?;
+            }
+            self.files = Some((self.run.metrics()?, events));
+        }
+        Ok(self.files.as_mut().expect("just opened"))
     }
 
     pub(crate) fn write(&mut self, line: &offpolicy::LogLine) -> Result<()> {
-        self.metrics.write(line.step, line.wall_s, &line.metrics)?;
-        self.events.scalars(line.step, &line.metrics)?;
+        let (metrics, events) = self.files()?;
+        metrics.write(line.step, line.wall_s, &line.metrics)?;
+        events.scalars(line.step, &line.metrics)?;
         let shown: Vec<(&str, f64)> = line
             .metrics
             .iter()
@@ -325,7 +437,8 @@ pub fn run_eval(run_dir: &Path, episodes: usize, seed: u64) -> Result<EvalResult
     )
 }
 
-/// The observation normaliser saved beside a policy, or the identity when there is none.
+/// The observation normaliser saved beside a policy, or no transform (not even the clip) when
+/// there is none, as during that policy's training.
 pub fn normalizer_from_state_dict(
     tensors: &[(String, Vec<usize>, Vec<f32>)],
     dim: usize,
@@ -337,8 +450,10 @@ pub fn normalizer_from_state_dict(
             .map(|t| t.2.iter().map(|&v| v as f64).collect())
     };
     match (get("obs_mean"), get("obs_var")) {
-        (Some(mean), Some(var)) => Normalizer { mean, var, count: 1.0, update: false },
-        _ => Normalizer::identity(dim),
+        (Some(mean), Some(var)) => {
+            Normalizer { mean, var, count: 1.0, update: false, clip: super::normalizer::CLIP }
+        }
+        _ => Normalizer::none(dim),
     }
 }
 

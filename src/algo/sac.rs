@@ -8,11 +8,12 @@
 
 use super::nets::{ActionInput, Critic};
 use super::replay::Batch;
-use super::{action_rows, Agent, Diagnostics};
+use super::{action_rows, load_buf, save_buf, Agent, Diagnostics};
 use crate::backend::{join, view, Activation, Backend, Bellman, TanhGaussian, View};
 use crate::error::Result;
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::stream;
+use crate::train::checkpoint::Snapshot;
 use crate::train::Config;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -384,5 +385,39 @@ impl<B: Backend> Agent<B> for Sac<B> {
 
     fn hidden_activation(&self) -> Activation {
         self.cfg.actor_activation
+    }
+
+    fn save(&self, be: &B, snap: &mut Snapshot) -> Result<()> {
+        let b = self.cfg.batch_size;
+        self.actor.save(be, snap, "actor")?;
+        self.actor_opt.save(be, snap, "actor.opt")?;
+        self.q1.save(be, snap, "q1")?;
+        self.q2.save(be, snap, "q2")?;
+        save_buf(be, snap, "log_alpha", &self.log_alpha, 1)?;
+        self.alpha_opt.save(be, snap, "log_alpha.opt")?;
+        save_buf(be, snap, "diag.losses", &self.losses, 2)?;
+        save_buf(be, snap, "diag.q_pi", &self.q_pi, 2 * b)?;
+        save_buf(be, snap, "diag.logp_pi", &self.logp_pi, b)?;
+        save_buf(be, snap, "diag.grad_stats", &self.grad_stats, 3)?;
+        snap.put_u64("noise_counter", self.noise_counter as u64);
+        snap.put_u64("updates", self.updates);
+        Ok(())
+    }
+
+    fn load(&mut self, be: &B, snap: &Snapshot) -> Result<()> {
+        let b = self.cfg.batch_size;
+        self.actor.load(be, snap, "actor")?;
+        self.actor_opt.load(be, snap, "actor.opt")?;
+        self.q1.load(be, snap, "q1")?;
+        self.q2.load(be, snap, "q2")?;
+        load_buf(be, snap, "log_alpha", &self.log_alpha, 1)?;
+        self.alpha_opt.load(be, snap, "log_alpha.opt")?;
+        load_buf(be, snap, "diag.losses", &self.losses, 2)?;
+        load_buf(be, snap, "diag.q_pi", &self.q_pi, 2 * b)?;
+        load_buf(be, snap, "diag.logp_pi", &self.logp_pi, b)?;
+        load_buf(be, snap, "diag.grad_stats", &self.grad_stats, 3)?;
+        self.noise_counter = snap.u64("noise_counter")? as u32;
+        self.updates = snap.u64("updates")?;
+        Ok(())
     }
 }

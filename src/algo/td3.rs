@@ -5,11 +5,12 @@
 
 use super::nets::{ActionInput, Critic};
 use super::replay::Batch;
-use super::{Agent, Diagnostics};
+use super::{load_buf, save_buf, Agent, Diagnostics};
 use crate::backend::{join, view, Activation, Backend, Bellman, RngKey, View};
 use crate::error::Result;
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::stream;
+use crate::train::checkpoint::Snapshot;
 use crate::train::Config;
 
 #[derive(Clone, Debug, PartialEq)]
@@ -328,6 +329,41 @@ impl<B: Backend> Agent<B> for Td3<B> {
 
     fn hidden_activation(&self) -> Activation {
         Activation::Relu
+    }
+
+    fn save(&self, be: &B, snap: &mut Snapshot) -> Result<()> {
+        let b = self.cfg.batch_size;
+        self.actor.save(be, snap, "actor")?;
+        self.actor_target.save(be, snap, "actor.target")?;
+        self.actor_opt.save(be, snap, "actor.opt")?;
+        self.q1.save(be, snap, "q1")?;
+        self.q2.save(be, snap, "q2")?;
+        save_buf(be, snap, "diag.losses", &self.losses, 2)?;
+        save_buf(be, snap, "diag.q_batch", &self.q_batch, 2 * b)?;
+        save_buf(be, snap, "diag.grad_stats", &self.grad_stats, 3)?;
+        snap.put_u64("noise_counter", self.noise_counter as u64);
+        snap.put_u64("updates", self.updates);
+        snap.put_f32("ou", self.ou.clone());
+        snap.put_stream("ou_rng", &self.ou_rng);
+        Ok(())
+    }
+
+    fn load(&mut self, be: &B, snap: &Snapshot) -> Result<()> {
+        let b = self.cfg.batch_size;
+        self.actor.load(be, snap, "actor")?;
+        self.actor_target.load(be, snap, "actor.target")?;
+        self.actor_opt.load(be, snap, "actor.opt")?;
+        self.q1.load(be, snap, "q1")?;
+        self.q2.load(be, snap, "q2")?;
+        load_buf(be, snap, "diag.losses", &self.losses, 2)?;
+        load_buf(be, snap, "diag.q_batch", &self.q_batch, 2 * b)?;
+        load_buf(be, snap, "diag.grad_stats", &self.grad_stats, 3)?;
+        self.noise_counter = snap.u64("noise_counter")? as u32;
+        self.updates = snap.u64("updates")?;
+        let n = self.ou.len();
+        self.ou.copy_from_slice(snap.f32("ou", n)?);
+        self.ou_rng = snap.stream("ou_rng")?;
+        Ok(())
     }
 
     fn episode_ended(&mut self, env: usize) {

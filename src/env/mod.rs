@@ -19,6 +19,7 @@ pub use registry::{make, ENV_NAMES};
 pub use vectorized::{Env, Vectorized};
 
 use crate::error::Result;
+use crate::train::checkpoint::Snapshot;
 
 /// A box space: per-dimension bounds, inclusive.
 #[derive(Clone, Debug, PartialEq)]
@@ -82,6 +83,21 @@ pub trait VecEnv: Send {
     /// to draw.
     fn bodies(&self, _env: usize) -> Vec<BodyShape> {
         Vec::new()
+    }
+    /// Writes everything the envs need to continue exactly where they are (states, episode
+    /// counters, RNG streams, the current observations) into `snap` under `prefix`.
+    fn save_state(&self, _snap: &mut Snapshot, _prefix: &str) -> Result<()> {
+        Err(crate::Error::Config(format!(
+            "env '{}' cannot be checkpointed (it does not implement VecEnv::save_state)",
+            self.name()
+        )))
+    }
+    /// Restores what [`VecEnv::save_state`] wrote; returns the current observations.
+    fn load_state(&mut self, _snap: &Snapshot, _prefix: &str) -> Result<Vec<f32>> {
+        Err(crate::Error::Config(format!(
+            "env '{}' cannot be restored from a checkpoint (it does not implement VecEnv::load_state)",
+            self.name()
+        )))
     }
 }
 

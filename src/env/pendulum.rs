@@ -30,6 +30,7 @@ use super::vectorized::{add_obs_noise, check_actions};
 use super::{BodyShape, BoxSpace, EpisodeEnd, Shape, Step, VecEnv};
 use crate::error::Result;
 use crate::rng::{stream, Stream};
+use crate::train::checkpoint::Snapshot;
 
 pub const G: f64 = 10.0;
 pub const M: f64 = 1.0;
@@ -422,6 +423,62 @@ impl VecEnv for PendulumVec {
     }
 
     /// The pole as a capsule from the pivot at the origin, in the x-y plane (θ = 0 points up).
+    fn save_state(&self, snap: &mut Snapshot, p: &str) -> Result<()> {
+        snap.put_f32(format!("{p}.theta"), self.theta.clone());
+        snap.put_f32(format!("{p}.theta_dot"), self.theta_dot.clone());
+        snap.put_u64s(format!("{p}.steps"), self.steps.iter().map(|&x| x as u64).collect());
+        snap.put_f64(format!("{p}.ret"), self.ret.clone());
+        let l = &self.lanes;
+        snap.put_f32(format!("{p}.torque_coef"), l.iter().map(|l| l.torque_coef).collect());
+        snap.put_f32(format!("{p}.noise_std"), l.iter().map(|l| l.noise_std).collect());
+        snap.put_u64s(
+            format!("{p}.lane"),
+            l.iter()
+                .flat_map(|l| {
+                    let (r, n) = (l.reset_rng, l.noise_rng);
+                    [
+                        ((l.latency as u64) << 8) | l.delay_head as u64,
+                        r.seed,
+                        ((r.stream as u64) << 32) | r.counter as u64,
+                        n.seed,
+                        ((n.stream as u64) << 32) | n.counter as u64,
+                    ]
+                })
+                .collect(),
+        );
+        snap.put_f32(format!("{p}.delay"), self.delay.clone());
+        snap.put_f32(format!("{p}.obs"), self.obs.clone());
+        Ok(())
+    }
+
+    fn load_state(&mut self, snap: &Snapshot, p: &str) -> Result<Vec<f32>> {
+        let n = self.theta.len();
+        self.theta.copy_from_slice(snap.f32(&format!("{p}.theta"), n)?);
+        self.theta_dot.copy_from_slice(snap.f32(&format!("{p}.theta_dot"), n)?);
+        for (s, &v) in self.steps.iter_mut().zip(snap.u64s(&format!("{p}.steps"), n)?) {
+            *s = v as u32;
+        }
+        self.ret.copy_from_slice(snap.f64(&format!("{p}.ret"), n)?);
+        let coef = snap.f32(&format!("{p}.torque_coef"), n)?;
+        let noise = snap.f32(&format!("{p}.noise_std"), n)?;
+        let lane = snap.u64s(&format!("{p}.lane"), 5 * n)?;
+        for (i, l) in self.lanes.iter_mut().enumerate() {
+            let v = &lane[5 * i..5 * i + 5];
+            l.torque_coef = coef[i];
+            l.noise_std = noise[i];
+            l.latency = (v[0] >> 8) as u8;
+            l.delay_head = v[0] as u8;
+            l.reset_rng = Stream { seed: v[1], stream: (v[2] >> 32) as u32, counter: v[2] as u32 };
+            l.noise_rng = Stream { seed: v[3], stream: (v[4] >> 32) as u32, counter: v[4] as u32 };
+        }
+        let d = self.delay.len();
+        self.delay.copy_from_slice(snap.f32(&format!("{p}.delay"), d)?);
+        self.obs.copy_from_slice(snap.f32(&format!("{p}.obs"), n * OBS_DIM)?);
+        self.final_obs.copy_from_slice(&self.obs);
+        self.finished.clear();
+        Ok(self.obs.clone())
+    }
+
     fn bodies(&self, env: usize) -> Vec<BodyShape> {
         let Some(&theta) = self.theta.get(env) else { return Vec::new() };
         let rot = glam::Quat::from_rotation_z(theta);

@@ -221,10 +221,10 @@ impl Randomization {
 /// straight through.
 #[derive(Clone, Debug)]
 pub struct DelayLine {
-    buffer: Vec<f32>,
+    pub(crate) buffer: Vec<f32>,
     act_dim: usize,
-    latency: usize,
-    head: usize,
+    pub(crate) latency: usize,
+    pub(crate) head: usize,
 }
 
 impl DelayLine {

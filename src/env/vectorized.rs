@@ -9,6 +9,7 @@ use super::randomize::{DelayLine, Randomization, Sample};
 use super::{BodyShape, BoxSpace, EpisodeEnd, Step, VecEnv};
 use crate::error::{Error, Result};
 use crate::rng::{stream, Stream};
+use crate::train::checkpoint::Snapshot;
 
 /// One environment: its dynamics and reward, nothing else.
 ///
@@ -95,7 +96,15 @@ struct Slot<E> {
     len: u32,
     /// Set by the step that ended an episode, gathered afterwards.
     ended: Option<EpisodeEnd>,
+    /// `reset_rng` as the current episode began, and the actions the env has applied since:
+    /// together they rebuild the env's exact state for a checkpoint, whatever the env holds
+    /// (a physics world has no other portable state).
+    episode_rng: Stream,
+    history: Vec<f32>,
 }
+
+/// One env's saved counters, action history and delay line.
+type Saved<'a> = (&'a [u64], &'a [f32], &'a [f32]);
 
 /// N copies of one [`Env`] as a [`VecEnv`].
 pub struct Vectorized<E> {
@@ -143,6 +152,8 @@ impl<E: Env + Send> Vectorized<E> {
                     ret: 0.0,
                     len: 0,
                     ended: None,
+                    episode_rng: Stream::new(seed, 0),
+                    history: Vec::new(),
                 }
             })
             .collect();
@@ -185,6 +196,8 @@ impl<E: Env + Send> Vectorized<E> {
 
 /// Starts a new episode in `slot`: new parameters, new state, empty delay line.
 fn begin_episode<E: Env>(slot: &mut Slot<E>, randomization: &Randomization, obs: &mut [f32]) {
+    slot.episode_rng = slot.reset_rng;
+    slot.history.clear();
     slot.params = randomization.sample(&mut slot.reset_rng);
     slot.env.set_params(&slot.params);
     slot.env.reset(&mut slot.reset_rng, obs);
@@ -213,6 +226,7 @@ fn step_one<E: Env>(
         *a = action[k].clamp(space.low[k], space.high[k]);
     }
     slot.delay.push(&mut slot.action);
+    slot.history.extend_from_slice(&slot.action);
     let (r, term) = slot.env.step(&slot.action, obs);
     add_obs_noise(obs, slot.params.obs_noise_std, &mut slot.noise_rng);
     slot.ret += r as f64;
@@ -311,6 +325,78 @@ impl<E: Env + Send> VecEnv for Vectorized<E> {
 
     fn finished_episodes(&self) -> &[EpisodeEnd] {
         &self.finished
+    }
+
+    fn save_state(&self, snap: &mut Snapshot, p: &str) -> Result<()> {
+        let pack = |s: &Stream| [s.seed, ((s.stream as u64) << 32) | s.counter as u64];
+        let mut counters = Vec::with_capacity(self.slots.len() * 9);
+        for s in &self.slots {
+            counters.extend(pack(&s.episode_rng));
+            counters.extend(pack(&s.reset_rng));
+            counters.extend(pack(&s.noise_rng));
+            counters.extend([s.len as u64, s.delay.latency as u64, s.delay.head as u64]);
+        }
+        snap.put_u64s(format!("{p}.counters"), counters);
+        snap.put_f64(format!("{p}.ret"), self.slots.iter().map(|s| s.ret).collect());
+        for (i, s) in self.slots.iter().enumerate() {
+            snap.put_f32(format!("{p}.{i}.history"), s.history.clone());
+            snap.put_f32(format!("{p}.{i}.delay"), s.delay.buffer.clone());
+        }
+        snap.put_f32(format!("{p}.obs"), self.obs.clone());
+        Ok(())
+    }
+
+    fn load_state(&mut self, snap: &Snapshot, p: &str) -> Result<Vec<f32>> {
+        let n = self.slots.len();
+        let (d, a) = (self.obs_dim, self.act_dim);
+        let counters = snap.u64s(&format!("{p}.counters"), 9 * n)?;
+        let ret = snap.f64(&format!("{p}.ret"), n)?;
+        let unpack =
+            |v: &[u64]| Stream { seed: v[0], stream: (v[1] >> 32) as u32, counter: v[1] as u32 };
+        let mut saved = Vec::with_capacity(n);
+        for i in 0..n {
+            let c = &counters[9 * i..9 * i + 9];
+            let history = snap.f32_any(&format!("{p}.{i}.history"))?;
+            if history.len() != c[6] as usize * a {
+                return Err(snap.error(format!(
+                    "env {i} has {} history values for an episode of {} steps",
+                    history.len(),
+                    c[6]
+                )));
+            }
+            let delay = snap.f32(&format!("{p}.{i}.delay"), c[7] as usize * a)?;
+            saved.push((c, history, delay));
+        }
+        let randomization = &self.randomization;
+        // Rebuild each env by replaying its episode from the stream it began with.
+        let rebuild = |(slot, (c, history, delay)): (&mut Slot<E>, &Saved)| {
+            let mut scratch = vec![0.0; d];
+            slot.reset_rng = unpack(&c[0..2]);
+            begin_episode(slot, randomization, &mut scratch);
+            for action in history.chunks(a) {
+                slot.env.step(action, &mut scratch);
+            }
+            slot.history = history.to_vec();
+            slot.reset_rng = unpack(&c[2..4]);
+            slot.noise_rng = unpack(&c[4..6]);
+            slot.len = c[6] as u32;
+            slot.delay.latency = c[7] as usize;
+            slot.delay.head = c[8] as usize;
+            slot.delay.buffer = delay.to_vec();
+            slot.ended = None;
+        };
+        if self.parallel {
+            self.slots.par_iter_mut().zip(saved.par_iter()).for_each(rebuild);
+        } else {
+            self.slots.iter_mut().zip(saved.iter()).for_each(rebuild);
+        }
+        for (slot, &r) in self.slots.iter_mut().zip(ret) {
+            slot.ret = r;
+        }
+        self.obs.copy_from_slice(snap.f32(&format!("{p}.obs"), n * d)?);
+        self.final_obs.copy_from_slice(&self.obs);
+        self.finished.clear();
+        Ok(self.obs.clone())
     }
 
     fn bodies(&self, env: usize) -> Vec<BodyShape> {

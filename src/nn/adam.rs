@@ -3,6 +3,7 @@
 
 use crate::backend::{AdamStep, Backend, View};
 use crate::error::{Error, Result};
+use crate::train::checkpoint::Snapshot;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdamConfig {
@@ -87,5 +88,22 @@ impl<B: Backend> Adam<B> {
             View::new(&self.v, 0, self.n),
             Some(ss),
         )
+    }
+
+    /// The moments, the step count and the learning rate (which PPO's schedule moves).
+    pub fn save(&self, be: &B, snap: &mut Snapshot, name: &str) -> Result<()> {
+        snap.put_f32(format!("{name}.m"), be.read(View::new(&self.m, 0, self.n))?);
+        snap.put_f32(format!("{name}.v"), be.read(View::new(&self.v, 0, self.n))?);
+        snap.put_u64(format!("{name}.t"), self.t as u64);
+        snap.put_f32(format!("{name}.lr"), vec![self.cfg.lr]);
+        Ok(())
+    }
+
+    pub fn load(&mut self, be: &B, snap: &Snapshot, name: &str) -> Result<()> {
+        be.write(View::new(&self.m, 0, self.n), snap.f32(&format!("{name}.m"), self.n)?)?;
+        be.write(View::new(&self.v, 0, self.n), snap.f32(&format!("{name}.v"), self.n)?)?;
+        self.t = snap.u64(&format!("{name}.t"))? as u32;
+        self.cfg.lr = snap.f32(&format!("{name}.lr"), 1)?[0];
+        Ok(())
     }
 }

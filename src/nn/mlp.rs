@@ -7,6 +7,7 @@
 use crate::backend::{Activation, Backend, Linear, View};
 use crate::error::{Error, Result};
 use crate::rng::Stream;
+use crate::train::checkpoint::Snapshot;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct MlpSpec {
@@ -161,6 +162,17 @@ impl<B: Backend> Mlp<B> {
     pub fn num_params(&self) -> usize {
         self.spec.num_params()
     }
+    /// Saves the parameters under `{name}.params`.
+    pub fn save(&self, be: &B, snap: &mut Snapshot, name: &str) -> Result<()> {
+        snap.put_f32(format!("{name}.params"), be.read(self.params_view())?);
+        Ok(())
+    }
+
+    /// Loads what [`Mlp::save`] wrote; a network of another shape is an error naming it.
+    pub fn load(&self, be: &B, snap: &Snapshot, name: &str) -> Result<()> {
+        be.write(self.params_view(), snap.f32(&format!("{name}.params"), self.num_params())?)
+    }
+
     pub fn params_view(&self) -> View<'_, B::Buffer> {
         View::new(&self.params, 0, self.num_params())
     }

@@ -6,6 +6,7 @@
 //! GPU was opened; [`TrainOptions::prepare`] then creates the run directory and writes the
 //! effective `config.toml`.
 
+pub mod checkpoint;
 pub mod config;
 pub mod eval;
 pub mod export;

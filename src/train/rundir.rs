@@ -246,6 +246,27 @@ fn json_number(x: f64) -> String {
     }
 }
 
+/// Keeps the lines of a metrics file up to and including `step` (and drops a last line cut short
+/// by a kill), rewriting it atomically; a missing file stays missing.
+pub fn truncate_metrics(path: impl AsRef<Path>, step: u64) -> Result<()> {
+    let path = path.as_ref();
+    if !path.exists() {
+        return Ok(());
+    }
+    let text = fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut kept = String::with_capacity(text.len());
+    for line in text.split_inclusive('\n').filter(|l| l.ends_with('\n')) {
+        let row: serde_json::Value = match serde_json::from_str(line) {
+            Ok(v) => v,
+            Err(_) => continue,
+        };
+        if row.get("step").and_then(|s| s.as_u64()).is_some_and(|s| s <= step) {
+            kept.push_str(line);
+        }
+    }
+    write_atomic(path, kept.as_bytes())
+}
+
 /// Reads a metrics file written by [`MetricsWriter`]. A last line cut short by a kill (no
 /// newline, not valid JSON) is skipped; any other bad line is an error naming the file and line.
 pub fn read_metrics(

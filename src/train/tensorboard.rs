@@ -72,8 +72,19 @@ impl EventWriter {
     pub fn create(dir: &Path) -> Result<Self> {
         let now =
             std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
-        let path = dir.join(format!("events.out.tfevents.{}.swarmrl", now.as_secs()));
-        let file = File::create(&path).map_err(|e| Error::io(&path, e))?;
+        // A resumed run adds a file beside the first; never truncate one already there.
+        let mut path = dir.join(format!("events.out.tfevents.{}.swarmrl", now.as_secs()));
+        for k in 2.. {
+            if !path.exists() {
+                break;
+            }
+            path = dir.join(format!("events.out.tfevents.{}.swarmrl-{k}", now.as_secs()));
+        }
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&path)
+            .map_err(|e| Error::io(&path, e))?;
         let mut w = EventWriter { file, path };
         w.record(&encode_event(now.as_secs_f64(), 0, Some("brain.Event:2"), &[]))?;
         Ok(w)
@@ -102,6 +113,19 @@ impl EventWriter {
             .unwrap_or_default()
             .as_secs_f64();
         self.record(&encode_event(wall, step, None, &finite))
+    }
+
+    /// Marks a restart at `step`: TensorBoard then drops the earlier files' points at `step` and
+    /// after, which a killed run wrote past its last checkpoint and the resumed run writes again.
+    /// `Event { int64 step = 2; SessionLog session_log = 6 }`, `SessionLog { START = 1 }`.
+    pub fn resumed_at(&mut self, step: u64) -> Result<()> {
+        let wall = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default()
+            .as_secs_f64();
+        let mut e = encode_event(wall, step, None, &[]);
+        bytes_field(&mut e, 6, &[0x08, 0x01]);
+        self.record(&e)
     }
 
     pub fn path(&self) -> &Path {

@@ -1,0 +1,446 @@
+//! Checkpoints resume exactly: a run killed with SIGKILL at a random moment and resumed ends
+//! with the same metrics (all but the wall-clock ones), the same parameters, optimiser state and
+//! RNG counters, and the same evaluation as a run that was never interrupted. Also: every way a
+//! checkpoint can be unusable is a one-line error naming the file.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use swarmrl::env::{self, Randomization};
+use swarmrl::rng::{stream, Stream};
+use swarmrl::train::checkpoint::Snapshot;
+
+const BIN: &str = env!("CARGO_BIN_EXE_swarmrl");
+
+struct Scratch(PathBuf);
+
+impl Scratch {
+    fn new(name: &str) -> Scratch {
+        let dir =
+            std::env::temp_dir().join(format!("swarmrl-resume-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Scratch(dir)
+    }
+    fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn swarmrl(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().expect("the swarmrl binary runs")
+}
+
+fn ok(out: Output) -> Output {
+    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    out
+}
+
+/// Exit code 2, one line on stderr naming `needle`, and no panic.
+fn bad_input(out: &Output, needle: &str) -> String {
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
+    assert!(!stderr.contains("panicked at"), "{stderr}");
+    let lines: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error: ")).collect();
+    assert_eq!(lines.len(), 1, "{stderr}");
+    assert!(lines[0].contains(needle), "expected '{needle}' in: {stderr}");
+    lines[0].to_string()
+}
+
+/// A pseudo-random delay, different on every run of the test (the moment of the kill).
+fn random_delay(max_ms: u64) -> Duration {
+    let nanos =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().subsec_nanos()
+            as u64;
+    let mut s = Stream::new(nanos ^ std::process::id() as u64, stream::TEST);
+    Duration::from_millis(s.below(max_ms as u32) as u64)
+}
+
+/// Starts `args` (writing to `dir`), waits for its first checkpoint, waits a random moment
+/// more, and kills it with SIGKILL. Returns the delay used.
+fn kill_midway(args: &[&str], dir: &Path, max_delay_ms: u64) -> Duration {
+    let mut child = Command::new(BIN)
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("the swarmrl binary starts");
+    let start = Instant::now();
+    let ckpts = dir.join("checkpoints");
+    while !std::fs::read_dir(&ckpts).map(|mut d| d.next().is_some()).unwrap_or(false) {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before its first checkpoint");
+        assert!(start.elapsed() < Duration::from_secs(120), "no checkpoint after 120 s");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let delay = random_delay(max_delay_ms);
+    std::thread::sleep(delay);
+    child.kill().unwrap(); // SIGKILL on Unix.
+    child.wait().unwrap();
+    assert!(
+        !dir.join("eval.json").exists(),
+        "the run finished before the kill (after {delay:?}); the test needs a longer run"
+    );
+    delay
+}
+
+/// metrics.jsonl without the fields that measure wall-clock time.
+fn metrics(dir: &Path) -> Vec<serde_json::Map<String, serde_json::Value>> {
+    let timing = ["wall_s", "steps_per_s", "updates_per_s", "rollout_s", "update_s"];
+    std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut row: serde_json::Map<_, _> = serde_json::from_str(l).unwrap();
+            row.retain(|k, _| !timing.contains(&k.as_str()));
+            row
+        })
+        .collect()
+}
+
+fn newest_checkpoint(dir: &Path) -> PathBuf {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir.join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "safetensors"))
+        .collect();
+    v.sort();
+    v.pop().expect("a checkpoint")
+}
+
+/// Every tensor of a safetensors file, as raw bytes (bitwise comparison), but `skip`.
+fn tensors(path: &Path, skip: &[&str]) -> BTreeMap<String, Vec<u8>> {
+    let bytes = std::fs::read(path).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    st.tensors()
+        .into_iter()
+        .filter(|(n, _)| !skip.contains(&n.as_str()))
+        .map(|(n, v)| (n, v.data().to_vec()))
+        .collect()
+}
+
+fn assert_same_run(a: &Path, b: &Path) {
+    let (ma, mb) = (metrics(a), metrics(b));
+    assert!(ma.len() > 3, "too few log lines to compare: {}", ma.len());
+    assert_eq!(ma.len(), mb.len(), "log lines");
+    for (i, (x, y)) in ma.iter().zip(&mb).enumerate() {
+        assert_eq!(x, y, "log line {i}");
+    }
+    let (ca, cb) = (newest_checkpoint(a), newest_checkpoint(b));
+    assert_eq!(ca.file_name(), cb.file_name());
+    let (ta, tb) = (tensors(&ca, &["loop.wall_s"]), tensors(&cb, &["loop.wall_s"]));
+    assert!(ta.len() > 10, "checkpoint holds {} arrays", ta.len());
+    assert_eq!(ta.keys().collect::<Vec<_>>(), tb.keys().collect::<Vec<_>>());
+    for (name, bytes) in &ta {
+        assert!(bytes == &tb[name], "checkpoint array '{name}' differs");
+    }
+    let (pa, pb) =
+        (tensors(&a.join("policy.safetensors"), &[]), tensors(&b.join("policy.safetensors"), &[]));
+    assert_eq!(pa, pb, "policy.safetensors");
+    assert_eq!(
+        std::fs::read_to_string(a.join("eval.json")).unwrap(),
+        std::fs::read_to_string(b.join("eval.json")).unwrap()
+    );
+}
+
+fn kill_and_resume(tag: &str, base: &[&str], max_delay_ms: u64) {
+    let tmp = Scratch::new(tag);
+    let (a, b) = (tmp.path("straight"), tmp.path("killed"));
+    let with_out = |dir: &Path| -> Vec<String> {
+        let mut v: Vec<String> = base.iter().map(|s| s.to_string()).collect();
+        v.extend(["--out".to_string(), dir.display().to_string()]);
+        v
+    };
+    let args_a = with_out(&a);
+    ok(swarmrl(&args_a.iter().map(String::as_str).collect::<Vec<_>>()));
+    let args_b = with_out(&b);
+    let delay =
+        kill_midway(&args_b.iter().map(String::as_str).collect::<Vec<_>>(), &b, max_delay_ms);
+    let killed_at = newest_checkpoint(&b);
+    let out = ok(swarmrl(&["resume", b.to_str().unwrap(), "--device", "cpu"]));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("resuming"), "{stderr}");
+    eprintln!(
+        "{tag}: killed {delay:?} after the first checkpoint; resumed from {}",
+        killed_at.display()
+    );
+    assert_same_run(&a, &b);
+}
+
+#[test]
+fn sac_resumes_bitwise_after_sigkill() {
+    kill_and_resume(
+        "sac",
+        &[
+            "train",
+            "--algo",
+            "sac",
+            "--env",
+            "pendulum",
+            "--steps",
+            "6000",
+            "--seed",
+            "11",
+            "--device",
+            "cpu",
+            "--set",
+            "run.checkpoint_every=700",
+            "--set",
+            "run.log_interval=300",
+            "--set",
+            "sac.learning_starts=400",
+            "--set",
+            "sac.hidden=[32,32]",
+            "--set",
+            "sac.buffer_size=2500",
+            "--set",
+            "run.eval_episodes=3",
+        ],
+        1500,
+    );
+}
+
+#[test]
+fn td3_with_ou_noise_resumes_bitwise_after_sigkill() {
+    kill_and_resume(
+        "ddpg",
+        &[
+            "train",
+            "--algo",
+            "ddpg",
+            "--env",
+            "pendulum",
+            "--steps",
+            "6000",
+            "--seed",
+            "12",
+            "--device",
+            "cpu",
+            "--set",
+            "run.checkpoint_every=900",
+            "--set",
+            "run.log_interval=250",
+            "--set",
+            "ddpg.learning_starts=300",
+            "--set",
+            "ddpg.hidden=[24,24]",
+            "--set",
+            "ddpg.noise=\"ou\"",
+            "--set",
+            "run.num_envs=3",
+            "--set",
+            "run.eval_episodes=3",
+        ],
+        1500,
+    );
+}
+
+#[test]
+fn ppo_resumes_bitwise_after_sigkill() {
+    kill_and_resume(
+        "ppo",
+        &[
+            "ppo",
+            "--env",
+            "pendulum",
+            "--envs",
+            "64",
+            "--steps",
+            "204800",
+            "--seed",
+            "13",
+            "--device",
+            "cpu",
+            "--set",
+            "run.checkpoint_every=10000",
+            "--set",
+            "ppo.minibatches=4",
+            "--set",
+            "ppo.hidden=[32,32]",
+            "--set",
+            "run.eval_episodes=4",
+        ],
+        2000,
+    );
+}
+
+/// The generic `Vectorized` envs (the Rapier robots) checkpoint by replaying the episode from
+/// its starting stream; stepping on after a restore must match stepping on without one.
+#[test]
+fn rapier_env_state_restores_exactly() {
+    for name in ["cheetah", "ant"] {
+        let r = Randomization::preset("shifted").unwrap();
+        let mut a = env::make(name, 3, 21, &r).unwrap();
+        let act_dim = a.action_space().dim();
+        let mut rng = Stream::new(5, stream::TEST);
+        let mut actions =
+            |n: usize| -> Vec<f32> { (0..n).map(|_| rng.uniform(-1.0, 1.0)).collect() };
+        let mut last = Vec::new();
+        for _ in 0..37 {
+            last = a.step(&actions(3 * act_dim)).unwrap().obs.to_vec();
+        }
+        let mut snap = Snapshot::new();
+        a.save_state(&mut snap, "env").unwrap();
+        let mut b = env::make(name, 3, 999, &r).unwrap();
+        assert_eq!(b.load_state(&snap, "env").unwrap(), last, "{name}: restored observations");
+        for t in 0..40 {
+            let act = actions(3 * act_dim);
+            let sa = a.step(&act).unwrap();
+            let (oa, ra) = (sa.obs.to_vec(), sa.reward.to_vec());
+            let sb = b.step(&act).unwrap();
+            assert_eq!(
+                oa.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                sb.obs.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                "{name}: step {t} after restore"
+            );
+            assert_eq!(ra, sb.reward.to_vec());
+            last = oa;
+        }
+        assert!(last.iter().any(|&x| x != 0.0));
+    }
+}
+
+fn tiny_sac(dir: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "train",
+        "--algo",
+        "sac",
+        "--env",
+        "pendulum",
+        "--steps",
+        "1200",
+        "--seed",
+        "3",
+        "--device",
+        "cpu",
+        "--out",
+        dir.to_str().unwrap(),
+        "--set",
+        "run.checkpoint_every=500",
+        "--set",
+        "sac.learning_starts=300",
+        "--set",
+        "sac.hidden=[16,16]",
+        "--set",
+        "run.eval_episodes=2",
+    ];
+    args.extend_from_slice(extra);
+    swarmrl(&args)
+}
+
+#[test]
+fn unusable_checkpoints_are_one_line_errors_naming_the_file() {
+    let tmp = Scratch::new("bad");
+    let run = tmp.path("run");
+    ok(tiny_sac(&run, &[]));
+    let dir = run.to_str().unwrap();
+    let resume = || swarmrl(&["resume", dir, "--device", "cpu"]);
+    bad_input(&resume(), "already finished at step 1200");
+
+    let newest = newest_checkpoint(&run);
+    let name = newest.file_name().unwrap().to_str().unwrap().to_string();
+    let good = std::fs::read(&newest).unwrap();
+    std::fs::write(&newest, &good[..good.len() / 2]).unwrap();
+    let line = bad_input(&resume(), "truncated");
+    assert!(line.contains(&name), "{line}");
+
+    let mut flipped = good.clone();
+    let at = good.len() - 17;
+    flipped[at] ^= 0x04;
+    std::fs::write(&newest, &flipped).unwrap();
+    let line = bad_input(&resume(), "checksum does not match");
+    assert!(line.contains(&name), "{line}");
+
+    // A policy export is a safetensors file too, but not a checkpoint.
+    std::fs::copy(run.join("policy.safetensors"), &newest).unwrap();
+    bad_input(&resume(), "not a swarmrl-checkpoint-1 file");
+    std::fs::write(&newest, &good).unwrap();
+
+    // Another network shape: the config asks for [24, 24], the checkpoint holds [16, 16].
+    let config = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    let wider = config.replace("hidden = [16, 16]", "hidden = [24, 24]");
+    assert_ne!(wider, config);
+    std::fs::write(run.join("config.toml"), &wider).unwrap();
+    let before = std::fs::read(run.join("metrics.jsonl")).unwrap();
+    let files = std::fs::read_dir(&run).unwrap().count();
+    bad_input(
+        &swarmrl(&["resume", dir, "--steps", "1500", "--device", "cpu"]),
+        "another network shape",
+    );
+    assert_eq!(
+        std::fs::read(run.join("metrics.jsonl")).unwrap(),
+        before,
+        "a refused resume changes nothing"
+    );
+    assert_eq!(std::fs::read_dir(&run).unwrap().count(), files);
+    std::fs::write(run.join("config.toml"), &config).unwrap();
+
+    // Another algorithm's checkpoint.
+    let ppo = tmp.path("ppo");
+    ok(swarmrl(&[
+        "ppo",
+        "--env",
+        "pendulum",
+        "--envs",
+        "16",
+        "--steps",
+        "512",
+        "--device",
+        "cpu",
+        "--out",
+        ppo.to_str().unwrap(),
+        "--set",
+        "ppo.minibatches=2",
+        "--set",
+        "run.eval_episodes=2",
+    ]));
+    let foreign = run.join("checkpoints/step-000000009999.safetensors");
+    std::fs::copy(newest_checkpoint(&ppo), &foreign).unwrap();
+    bad_input(&resume(), "written by ppo on pendulum, and this run is sac on pendulum");
+    std::fs::remove_file(&foreign).unwrap();
+
+    // The good checkpoint, extended by 300 steps, resumes.
+    ok(swarmrl(&["resume", dir, "--steps", "1500", "--device", "cpu"]));
+    assert_eq!(metrics(&run).last().unwrap()["step"], 1500);
+
+    std::fs::remove_dir_all(run.join("checkpoints")).unwrap();
+    bad_input(&resume(), "no checkpoint to resume from");
+}
+
+#[test]
+fn nan_stops_naming_the_step_and_keeps_the_last_good_checkpoint() {
+    let tmp = Scratch::new("nan");
+    let run = tmp.path("run");
+    let out = tiny_sac(
+        &run,
+        &[
+            "--set",
+            "sac.lr=1e25",
+            "--set",
+            "sac.learning_starts=1000",
+            "--set",
+            "run.log_interval=200",
+        ],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_ne!(out.status.code(), Some(0), "{stderr}");
+    assert!(!stderr.contains("panicked at"), "{stderr}");
+    let line = stderr.lines().find(|l| l.starts_with("error: ")).expect("an error line");
+    assert!(line.contains("at step 1000: training stopped"), "{line}");
+    assert!(
+        line.contains("the last good checkpoint is") && line.contains("step-000000000500"),
+        "{line}"
+    );
+    let kept = newest_checkpoint(&run);
+    assert!(kept.ends_with("step-000000000500.safetensors"), "{}", kept.display());
+    let snap = Snapshot::read(&kept).unwrap();
+    assert_eq!(snap.first_non_finite(), None);
+    assert!(metrics(&run).len() >= 2, "the metrics before the failure are kept");
+}
