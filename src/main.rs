@@ -336,10 +336,12 @@ fn run(command: Command) -> Result<()> {
                     eprintln!("swarmrl: wrote {}", out.display());
                     Ok(())
                 }
-                "onnx" => Err(Error::Config(
-                    "ONNX export is not available in this build yet; use --format safetensors"
-                        .into(),
-                )),
+                "onnx" => {
+                    let out = args.out.unwrap_or_else(|| run.file("policy.onnx"));
+                    train::onnx::export_run(&run, &out)?;
+                    eprintln!("swarmrl: wrote {}", out.display());
+                    Ok(())
+                }
                 other => Err(Error::Config(format!(
                     "unknown export format '{other}' (expected safetensors or onnx)"
                 ))),

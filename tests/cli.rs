@@ -220,8 +220,9 @@ fn a_tiny_run_evaluates_exports_and_plots() {
     let exp = swarmrl(&["export", "run", "--out", "actor.safetensors"], &tmp);
     assert!(exp.status.success(), "{}", String::from_utf8_lossy(&exp.stderr));
     assert!(tmp.0.join("actor.safetensors").metadata().unwrap().len() > 100);
-    let line = fails(&swarmrl(&["export", "run", "--format", "onnx"], &tmp), 2, true);
-    assert!(line.contains("ONNX"), "{line}");
+    let onnx = swarmrl(&["export", "run", "--format", "onnx", "--out", "p.onnx"], &tmp);
+    assert!(onnx.status.success(), "{}", String::from_utf8_lossy(&onnx.stderr));
+    assert!(tmp.0.join("p.onnx").metadata().unwrap().len() > 100);
     let line = fails(&swarmrl(&["export", "run", "--format", "tflite"], &tmp), 2, true);
     assert!(line.contains("unknown export format"), "{line}");
     let plot = swarmrl(&["plot", "run", "--metric", "critic_loss", "--out", "p.png"], &tmp);

@@ -11,6 +11,7 @@ pub mod config;
 pub mod eval;
 pub mod export;
 pub mod main_job;
+pub mod onnx;
 pub mod plot;
 pub mod progress;
 pub mod rundir;
