@@ -12,6 +12,8 @@ use swarmrl::env::{self, Randomization};
 use swarmrl::rng::{stream, Stream};
 use swarmrl::train::checkpoint::Snapshot;
 
+mod common;
+
 const BIN: &str = env!("CARGO_BIN_EXE_swarmrl");
 
 struct Scratch(PathBuf);
@@ -443,4 +445,54 @@ fn nan_stops_naming_the_step_and_keeps_the_last_good_checkpoint() {
     let snap = Snapshot::read(&kept).unwrap();
     assert_eq!(snap.first_non_finite(), None);
     assert!(metrics(&run).len() >= 2, "the metrics before the failure are kept");
+}
+
+#[test]
+fn a_gpu_lost_mid_run_stops_cleanly_and_resumes_on_the_cpu() {
+    if common::gpu().is_none() {
+        return;
+    }
+    let tmp = Scratch::new("gpulost");
+    let run = tmp.path("run");
+    let out = Command::new(BIN)
+        .args([
+            "train",
+            "--algo",
+            "sac",
+            "--env",
+            "pendulum",
+            "--steps",
+            "900",
+            "--seed",
+            "3",
+            "--device",
+            "gpu",
+            "--out",
+            run.to_str().unwrap(),
+            "--set",
+            "run.checkpoint_every=300",
+            "--set",
+            "sac.learning_starts=500",
+            "--set",
+            "sac.utd=0.25",
+            "--set",
+            "sac.hidden=[16,16]",
+            "--set",
+            "run.eval_episodes=2",
+        ])
+        .env("SWARMRL_INJECT_GPU_LOSS", "150")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(!stderr.contains("panicked at"), "{stderr}");
+    let line = stderr.lines().find(|l| l.starts_with("error: GPU")).expect("a GPU error line");
+    assert!(line.contains("device lost") && line.contains("--device cpu"), "{line}");
+    assert!(line.contains("the last checkpoint") && line.contains("is kept"), "{line}");
+    assert!(!run.join("eval.json").exists());
+    let before = metrics(&run).len();
+    ok(swarmrl(&["resume", run.to_str().unwrap(), "--device", "cpu"]));
+    let rows = metrics(&run);
+    assert!(rows.len() > before && rows.last().unwrap()["step"] == 900);
+    assert!(run.join("eval.json").exists());
 }

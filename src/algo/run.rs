@@ -29,7 +29,8 @@ pub fn run_train(opts: &TrainOptions) -> Result<()> {
     if let Some(w) = warning {
         eprintln!("{w}");
     }
-    let eval = crate::with_backend!(&device, be => train_on(be, &cfg, &run))?;
+    let eval = crate::with_backend!(&device, be => train_on(be, &cfg, &run))
+        .map_err(|e| resume_hint(e, &run))?;
     println!("{}", serde_json::to_string(&eval).map_err(|e| Error::Other(e.to_string()))?);
     eprintln!("swarmrl: run written to {}", run.path().display());
     Ok(())
@@ -121,6 +122,23 @@ pub fn run_resume(
     println!("{}", serde_json::to_string(&eval).map_err(|e| Error::Other(e.to_string()))?);
     eprintln!("swarmrl: run written to {}", run.path().display());
     Ok(())
+}
+
+/// A GPU that failed mid-run leaves the checkpoints behind; say how to go on without it.
+fn resume_hint(e: Error, run: &RunDir) -> Error {
+    match e {
+        Error::Gpu(msg) => {
+            let kept = match crate::train::checkpoint::latest(run) {
+                Ok(p) => format!("the last checkpoint, {}, is kept", p.display()),
+                Err(_) => "no checkpoint was written yet".to_string(),
+            };
+            Error::Gpu(format!(
+                "{msg}; training stopped and {kept}: continue with `swarmrl resume {} --device cpu`",
+                run.path().display()
+            ))
+        }
+        other => other,
+    }
 }
 
 fn checkpoint_step(snap: &Snapshot) -> Result<u64> {

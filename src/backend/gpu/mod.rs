@@ -77,6 +77,9 @@ pub struct GpuBackend {
     rec: Mutex<Recording>,
     error: Arc<Mutex<Option<String>>>,
     next_id: AtomicU64,
+    /// `SWARMRL_INJECT_GPU_LOSS=N`: report the device lost at the N-th submission, through the
+    /// same path as a real loss, so the tests can check that a run stops cleanly and resumes.
+    inject_loss_at: Option<u64>,
 }
 
 /// Splits a workgroup count over x and y when it exceeds the per-dimension limit; kernels
@@ -221,6 +224,9 @@ impl GpuBackend {
             rec: Mutex::new(Recording::default()),
             error,
             next_id: AtomicU64::new(1),
+            inject_loss_at: std::env::var("SWARMRL_INJECT_GPU_LOSS")
+                .ok()
+                .and_then(|v| v.parse().ok()),
         })
     }
 
@@ -367,6 +373,12 @@ impl GpuBackend {
             self.queue.submit([encoder.finish()]);
             rec.params.clear();
             rec.submissions += 1;
+            if self.inject_loss_at == Some(rec.submissions) {
+                let mut e = self.error.lock().unwrap_or_else(|p| p.into_inner());
+                e.get_or_insert_with(|| {
+                    "GPU device lost: injected by SWARMRL_INJECT_GPU_LOSS".into()
+                });
+            }
         }
         self.check_error()
     }
