@@ -4,8 +4,8 @@
 
 use std::process::Command;
 
-#[test]
-fn tensorboard_reads_the_run() {
+/// A Python with the `tensorboard` package, if there is one.
+fn tensorboard_python() -> Option<String> {
     let python =
         std::env::var("PEER_PYTHON").unwrap_or_else(|_| "/tmp/peer-venv/bin/python".into());
     let has_tb = Command::new(&python)
@@ -15,8 +15,56 @@ fn tensorboard_reads_the_run() {
         .unwrap_or(false);
     if !has_tb {
         eprintln!("skipping: no Python with tensorboard at {python}");
-        return;
+        return None;
     }
+    Some(python)
+}
+
+/// The steps of `tag` as TensorBoard's `EventAccumulator` reads the run directory `dir`.
+fn steps_read(python: &str, dir: &std::path::Path, tag: &str) -> String {
+    let script = "import sys\n\
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator\n\
+ea = EventAccumulator(sys.argv[1]); ea.Reload()\n\
+print(' '.join(str(e.step) for e in ea.Scalars(sys.argv[2])))\n";
+    let read = Command::new(python).args(["-c", script]).arg(dir).arg(tag).output().unwrap();
+    assert!(read.status.success(), "{}", String::from_utf8_lossy(&read.stderr));
+    String::from_utf8_lossy(&read.stdout).trim().to_string()
+}
+
+/// A resumed run repeats the steps after its checkpoint in a second event file; TensorBoard
+/// must show each step once.
+#[test]
+fn tensorboard_shows_a_resumed_run_once() {
+    let Some(python) = tensorboard_python() else { return };
+    let dir = std::env::temp_dir().join(format!("swarmrl-tb-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let bin = env!("CARGO_BIN_EXE_swarmrl");
+    let out = Command::new(bin)
+        .args(["train", "--algo", "td3", "--env", "pendulum", "--steps", "800", "--device", "cpu"])
+        .args(["--set", "td3.learning_starts=200", "--set", "run.log_interval=200"])
+        .args(["--set", "run.checkpoint_every=400", "--set", "run.checkpoint_keep=2"])
+        .args(["--set", "td3.hidden=[8]", "--set", "run.eval_episodes=1", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // As if killed after writing the last lines but before the last checkpoint.
+    std::fs::remove_file(dir.join("checkpoints/step-000000000800.safetensors")).unwrap();
+    std::fs::remove_file(dir.join("eval.json")).unwrap();
+    let out = Command::new(bin).args(["resume", "--device", "cpu"]).arg(&dir).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let files = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().contains("tfevents"))
+        .count();
+    assert_eq!(files, 2, "the resumed run adds an event file");
+    assert_eq!(steps_read(&python, &dir, "critic_loss"), "200 400 600 800");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn tensorboard_reads_the_run() {
+    let Some(python) = tensorboard_python() else { return };
     let dir = std::env::temp_dir().join(format!("swarmrl-tb-run-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let out = Command::new(env!("CARGO_BIN_EXE_swarmrl"))
@@ -27,13 +75,7 @@ fn tensorboard_reads_the_run() {
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let script = "import sys\n\
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator\n\
-ea = EventAccumulator(sys.argv[1]); ea.Reload()\n\
-print(' '.join(str(e.step) for e in ea.Scalars('critic_loss')))\n";
-    let read = Command::new(&python).args(["-c", script]).arg(&dir).output().unwrap();
-    assert!(read.status.success(), "{}", String::from_utf8_lossy(&read.stderr));
-    let steps = String::from_utf8_lossy(&read.stdout).trim().to_string();
+    let steps = steps_read(&python, &dir, "critic_loss");
     assert_eq!(steps, "200 400 600 800", "critic_loss steps as TensorBoard reads them");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -117,14 +117,14 @@ impl EventWriter {
 
     /// Marks a restart at `step`: TensorBoard then drops the earlier files' points at `step` and
     /// after, which a killed run wrote past its last checkpoint and the resumed run writes again.
-    /// `Event { int64 step = 2; SessionLog session_log = 6 }`, `SessionLog { START = 1 }`.
+    /// `Event { int64 step = 2; SessionLog session_log = 7 }`, `SessionLog { status = START (1) }`.
     pub fn resumed_at(&mut self, step: u64) -> Result<()> {
         let wall = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .unwrap_or_default()
             .as_secs_f64();
         let mut e = encode_event(wall, step, None, &[]);
-        bytes_field(&mut e, 6, &[0x08, 0x01]);
+        bytes_field(&mut e, 7, &[0x08, 0x01]);
         self.record(&e)
     }
 
