@@ -1,7 +1,9 @@
 //! The CPU backend: the oracle every GPU kernel is tested against, and fast in its own right.
-//! Matrix products go through `matrixmultiply`'s sgemm (measured against `gemm` 0.19 on this
-//! machine: 185 vs 114 GFLOP/s at 256³ on 2 threads), which takes arbitrary strides, so the
-//! transposes of the backward pass cost nothing. Elementwise work splits over rayon when large.
+//! Matrix products go through the `gemm` crate (0.19 with its `x86-v4` AVX-512 kernels), which
+//! takes arbitrary strides, so the transposes of the backward pass cost nothing. Measured
+//! against `matrixmultiply` 0.3 on the 2-core AVX-512 reference machine, one thread each: 165 vs
+//! 134 GFLOP/s at 256³, 38 vs 4.3 for a 256×256 matrix-vector product (a critic's output layer),
+//! 156 vs 113 for PPO's 2048×64×64; with both threads at 4096×1024², 245 against 113 for one. Elementwise work splits over rayon when large.
 //!
 //! Results are a pure function of the inputs: no op reduces in a thread-dependent order, so
 //! reruns with the same seed are bitwise identical.
@@ -100,26 +102,15 @@ fn disjoint(op: &'static str, outputs: &[&Raw], inputs: &[&Raw]) -> Result<()> {
     Ok(())
 }
 
-/// Below this many multiply-adds a product runs on one thread: at 256³ one thread ran 113
-/// GFLOP/s and two 98 on the 2-core reference machine (each half repacks all of B). Small
-/// networks use the cores through independent work instead (`backend::join`).
+/// Below this many multiply-adds a product runs on one thread: small networks use the cores
+/// through independent work instead (`backend::join`, the twin critics one per core), and
+/// splitting a 256³ product over two threads ran slower than one (gemm 0.19: 165 GFLOP/s on
+/// one thread, 103 on two, on the 2-core reference machine).
 const PAR_GEMM_MACS: usize = 1 << 25;
 
-#[derive(Clone, Copy)]
-struct Ptrs {
-    a: *const f32,
-    b: *const f32,
-    c: *mut f32,
-}
-// SAFETY: each thread writes a disjoint block of C and only reads A and B.
-unsafe impl Send for Ptrs {}
-unsafe impl Sync for Ptrs {}
-
 /// `c = A·B + beta · c`, with `A: [m, k]` and `B: [k, n]` given by element strides and `c`
-/// row-major with row stride `n`. Large products split over rayon's threads by blocks of rows
-/// of C (or of columns, when C has few rows), each block one single-threaded sgemm: all
-/// threading goes through one pool, since matrixmultiply's own pool and rayon's, spinning
-/// against each other on two cores, spent 40% of a PPO update in the scheduler.
+/// row-major with row stride `n`, through the `gemm` crate (its AVX-512 kernels where the CPU has
+/// them). Large products split over rayon's pool, the one pool all CPU work shares.
 #[allow(clippy::too_many_arguments)]
 unsafe fn sgemm(
     m: usize,
@@ -135,77 +126,33 @@ unsafe fn sgemm(
     c: *mut f32,
 ) {
     let threads = rayon::current_num_threads();
-    let p = Ptrs { a, b, c };
-    if threads < 2 || m * k * n < PAR_GEMM_MACS {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            1.0,
-            a,
-            rsa as isize,
-            csa as isize,
-            b,
-            rsb as isize,
-            csb as isize,
-            beta,
-            c,
-            n as isize,
-            1,
-        );
-        return;
-    }
-    if m >= 16 * threads {
-        let rows = m.div_ceil(threads);
-        (0..threads).into_par_iter().for_each(|t| {
-            let r0 = t * rows;
-            if r0 < m {
-                let r = rows.min(m - r0);
-                let q = p;
-                matrixmultiply::sgemm(
-                    r,
-                    k,
-                    n,
-                    1.0,
-                    q.a.add(r0 * rsa),
-                    rsa as isize,
-                    csa as isize,
-                    q.b,
-                    rsb as isize,
-                    csb as isize,
-                    beta,
-                    q.c.add(r0 * n),
-                    n as isize,
-                    1,
-                );
-            }
-        });
+    let par = if threads < 2 || m * k * n < PAR_GEMM_MACS {
+        gemm::Parallelism::None
     } else {
-        let cols = n.div_ceil(threads);
-        (0..threads).into_par_iter().for_each(|t| {
-            let c0 = t * cols;
-            if c0 < n {
-                let w = cols.min(n - c0);
-                let q = p;
-                matrixmultiply::sgemm(
-                    m,
-                    k,
-                    w,
-                    1.0,
-                    q.a,
-                    rsa as isize,
-                    csa as isize,
-                    q.b.add(c0 * csb),
-                    rsb as isize,
-                    csb as isize,
-                    beta,
-                    q.c.add(c0),
-                    n as isize,
-                    1,
-                );
-            }
-        });
-    }
+        gemm::Parallelism::Rayon(threads)
+    };
+    // gemm's `alpha` scales the destination and its `beta` the product.
+    gemm::gemm(
+        m,
+        n,
+        k,
+        c,
+        1,
+        n as isize,
+        beta != 0.0,
+        a,
+        csa as isize,
+        rsa as isize,
+        b,
+        csb as isize,
+        rsb as isize,
+        beta,
+        1.0,
+        false,
+        false,
+        false,
+        par,
+    );
 }
 
 fn par_rows(data: &mut [f32], row: usize, f: impl Fn(usize, &mut [f32]) + Sync + Send) {
@@ -231,7 +178,7 @@ impl Backend for CpuBackend {
     }
 
     fn describe(&self) -> String {
-        format!("cpu ({} threads, matrixmultiply sgemm on rayon)", self.threads)
+        format!("cpu ({} threads, gemm sgemm on rayon)", self.threads)
     }
 
     fn zeros(&self, len: usize) -> Result<CpuBuffer> {
