@@ -720,6 +720,7 @@ impl Backend for CpuBackend {
 }
 
 /// `dz ← dz ⊙ act'(z)`, with act' written through the output y (see `Activation`).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn act_grad(act: super::Activation, dz: &mut [f32], y: &[f32]) {
     use super::Activation::*;
     let it = dz.iter_mut().zip(y);
@@ -734,6 +735,13 @@ fn act_grad(act: super::Activation, dz: &mut [f32], y: &[f32]) {
 /// `row ← act(row + bias)`. The match sits outside the loop and the transcendental functions are
 /// the polynomial ones below, so each arm vectorises: libm's `tanhf` took over 60% of a PPO
 /// update's time.
+///
+/// The elementwise loops (this one, [`act_grad`], [`adam_loop`]) are compiled three times, for
+/// baseline x86-64, AVX2 + FMA and AVX-512, and the widest the CPU has is chosen at run time
+/// (`multiversion`): built for baseline x86-64 alone they ran 4 floats wide, and the tanh layers
+/// took 38% of a PPO run. Rust never fuses a multiply and an add by itself, and each IEEE
+/// operation rounds the same at every width, so every version computes the same bits.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn activate_bias(act: super::Activation, row: &mut [f32], bias: &[f32]) {
     use super::Activation::*;
     let it = row.iter_mut().zip(bias);
@@ -884,6 +892,15 @@ impl AdamConsts {
         // Constants hoisted and slices zipped, so the loop has no bounds checks and vectorises.
         let (b1, b2, wd, eps) = (self.s.beta1, self.s.beta2, self.s.weight_decay, self.s.eps);
         let (step, clip, inv_bc2) = (self.s.lr / self.bc1, self.clip, 1.0 / self.bc2_sqrt);
+        adam_loop([b1, b2, wd, eps, step, clip, inv_bc2], p, g, m, v);
+    }
+}
+
+/// Adam's elementwise loop, for [`AdamConsts::apply`], multiversioned like [`activate_bias`].
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn adam_loop(c: [f32; 7], p: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32]) {
+    let [b1, b2, wd, eps, step, clip, inv_bc2] = c;
+    {
         for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
             let gi = g * clip + wd * *p;
             // Moments of parameters whose gradient has gone to zero (dead ReLUs) decay into
