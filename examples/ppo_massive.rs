@@ -25,6 +25,7 @@ fn main() -> swarmrl::Result<()> {
         episodes: 10,
         seed: eval_seed(seed),
         randomization: Randomization::none(),
+        every: 1,
     };
     swarmrl::with_backend!(&device, be => {
         let mut ppo = Ppo::new(be, ppo_cfg, 3, 1, envs, 10, seed)?;

@@ -89,6 +89,7 @@ fn train<B: Backend>(
         episodes: 10,
         seed: eval_seed(4),
         randomization: Randomization::none(),
+        every: 1,
     };
     let mut curve = Vec::new();
     ppo.train(be, e.as_mut(), steps, 4, Some(&spec), &mut |line| {

@@ -247,6 +247,7 @@ pub fn finetune_on<B: Backend>(
     ft_cfg.actor_hidden = Some(pre.hidden.clone());
     ft_cfg.actor_activation = pre.activation;
     ft_cfg.init_alpha = cfg.positive_f32("finetune.init_alpha")?;
+    ft_cfg.lr = cfg.positive_f32("finetune.lr")?;
     ft_cfg.actor_warmup = cfg.u64("finetune.critic_warmup")?;
     let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, num_envs.max(episodes), seed)?;
     be.write(tuned.actor.params_view(), &pre.actor_params)?;

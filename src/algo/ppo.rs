@@ -93,6 +93,10 @@ pub struct EvalSpec {
     pub episodes: usize,
     pub seed: u64,
     pub randomization: crate::env::Randomization,
+    /// Evaluate at the first iteration past each multiple of this many env steps, and at the
+    /// end (1: every iteration). A locomotion episode is 1000 steps, which would otherwise cost
+    /// more than the iteration itself.
+    pub every: u64,
 }
 
 /// The policy and value networks, with the normaliser they were trained with.
@@ -579,7 +583,11 @@ impl<B: Backend> Ppo<B> {
                 m.push(("episode_length", stats.iter().map(|s| s.1 as f64).sum::<f64>() / k));
                 stats.clear();
             }
-            if let Some(spec) = eval {
+            let due = |spec: &EvalSpec| {
+                let every = spec.every.max(1);
+                step >= steps || step / every > (step - (n * self.cfg.rollout) as u64) / every
+            };
+            if let Some(spec) = eval.filter(|s| due(s)) {
                 let r = super::run::evaluate(
                     &mut |obs: &[f32], rows: usize| self.act_deterministic(be, obs, rows),
                     &spec.env,

@@ -187,6 +187,7 @@ pub fn train_or_resume<B: Backend>(
             episodes: eval_episodes,
             seed: eval_seed(seed),
             randomization: randomization.clone(),
+            every: cfg.u64("run.log_interval")?,
         };
         ppo.train_with(
             be,
