@@ -321,3 +321,18 @@ fn bad_training_settings_are_one_line_errors() {
         );
     }
 }
+
+#[test]
+fn an_unwritable_run_directory_is_one_line_naming_it() {
+    let tmp = Scratch::new("unwritable");
+    // /proc refuses new entries even to root (CI runs as root, so permissions would not).
+    let out = swarmrl(
+        &["train", "--algo", "sac", "--env", "pendulum", "--steps", "100", "--device", "cpu"]
+            .into_iter()
+            .chain(["--out", "/proc/swarmrl-cannot-write/run"])
+            .collect::<Vec<_>>(),
+        &tmp,
+    );
+    let line = fails(&out, 1, true);
+    assert!(line.contains("/proc/swarmrl-cannot-write"), "{line}");
+}

@@ -209,6 +209,7 @@ pub fn train_or_resume<B: Backend>(
             &randomization,
         )?;
         run.write_eval(&eval)?;
+        write_curves(run, "eval_return");
         return Ok(eval);
     }
     let k = |name: &str| format!("{algo}.{name}");
@@ -264,7 +265,21 @@ pub fn train_or_resume<B: Backend>(
         &randomization,
     )?;
     run.write_eval(&eval)?;
+    write_curves(run, "episode_return");
     Ok(eval)
+}
+
+/// The learning curves of a finished run, `<metric>_vs_steps.png` and `_vs_wall.png`. A run too
+/// short to have any value of `metric` gets none, with a note; the run itself is complete.
+fn write_curves(run: &RunDir, metric: &str) {
+    for (x, name) in [("step", "steps"), ("wall_s", "wall")] {
+        let out = run.file(&format!("{metric}_vs_{name}.png"));
+        if let Err(e) = crate::train::plot::plot_runs(&[run.path().to_path_buf()], x, metric, &out)
+        {
+            eprintln!("swarmrl: no learning curve drawn ({e})");
+            return;
+        }
+    }
 }
 
 /// Where a run's log lines go: `metrics.jsonl`, TensorBoard events and the progress display.
