@@ -166,6 +166,11 @@ fn kill_and_resume(tag: &str, base: &[&str], max_delay_ms: u64) {
     let delay =
         kill_midway(&args_b.iter().map(String::as_str).collect::<Vec<_>>(), &b, max_delay_ms);
     let killed_at = newest_checkpoint(&b);
+    // A kill after the last checkpoint (during the final evaluation) would resume nothing.
+    let total: u64 = base[base.iter().position(|a| *a == "--steps").unwrap() + 1].parse().unwrap();
+    let name = killed_at.file_name().unwrap().to_string_lossy().into_owned();
+    let at: u64 = name["step-".len()..name.len() - ".safetensors".len()].parse().unwrap();
+    assert!(at < total, "killed after the last checkpoint ({name}); the test needs a longer run");
     let out = ok(swarmrl(&["resume", b.to_str().unwrap(), "--device", "cpu"]));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("resuming"), "{stderr}");
@@ -269,7 +274,7 @@ fn ppo_resumes_bitwise_after_sigkill() {
             "--set",
             "run.eval_episodes=4",
         ],
-        2000,
+        800,
     );
 }
 
@@ -495,4 +500,33 @@ fn a_gpu_lost_mid_run_stops_cleanly_and_resumes_on_the_cpu() {
     let rows = metrics(&run);
     assert!(rows.len() > before && rows.last().unwrap()["step"] == 900);
     assert!(run.join("eval.json").exists());
+}
+
+/// A finished run extended with `resume --steps`, killed before its first new log line, then
+/// resumed plainly: the checkpoint remembers the extended total, and the stale `eval.json` of
+/// the first total does not count as finished.
+#[test]
+fn an_extension_killed_midway_resumes_to_its_new_total() {
+    let tmp = Scratch::new("extend");
+    let run = tmp.path("run");
+    ok(tiny_sac(&run, &["--set", "run.log_interval=5000"]));
+    let dir = run.to_str().unwrap();
+    let mut child = Command::new(BIN)
+        .args(["resume", dir, "--steps", "4000", "--device", "cpu"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let first_new = run.join("checkpoints/step-000000001500.safetensors");
+    let start = Instant::now();
+    while !first_new.exists() {
+        assert!(child.try_wait().unwrap().is_none(), "the extension ended before step 1500");
+        assert!(start.elapsed() < Duration::from_secs(120));
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    ok(swarmrl(&["resume", dir, "--device", "cpu"]));
+    assert_eq!(metrics(&run).last().unwrap()["step"], 4000);
+    assert!(newest_checkpoint(&run).ends_with("step-000000004000.safetensors"));
 }

@@ -211,7 +211,11 @@ pub fn train<B: Backend>(
 
         let wall_s = st8.wall_before + started.elapsed().as_secs_f64();
         if step >= st8.next_log || step >= lc.steps {
-            st8.next_log += lc.log_interval;
+            // The forced last line leaves the schedule alone, so that a run extended with
+            // `resume --steps` logs where an uninterrupted longer run would.
+            while st8.next_log <= step {
+                st8.next_log += lc.log_interval;
+            }
             let mut d =
                 if agent.updates() > 0 { agent.diagnostics(be)? } else { Diagnostics::new() };
             if let Some((name, v)) = d.values.iter().find(|(_, v)| !v.is_finite()) {

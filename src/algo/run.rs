@@ -97,13 +97,16 @@ pub fn run_resume(
     let snap = Snapshot::read(&path)?;
     snap.expect_run(&cfg.string("algo")?, &cfg.string("env")?)?;
     let at = checkpoint_step(&snap)?;
-    let total = steps.unwrap_or(cfg.u64("run.steps")?);
+    // The total the checkpointed run was heading for: config.toml learns of a `--steps`
+    // extension only at its first log line, and a kill may come between the two.
+    let planned = snap.meta("steps").ok().and_then(|s| s.parse().ok());
+    let total = steps.or(planned).unwrap_or(cfg.u64("run.steps")?);
     if total < at {
         return Err(Error::Config(format!(
             "--steps {total} is before the checkpoint's step {at}; a run cannot be shortened"
         )));
     }
-    if total == at && run.file(crate::train::rundir::EVAL_FILE).exists() {
+    if total == at && evaluated_after(&run, &path) {
         return Err(Error::Config(format!(
             "{}: the run already finished at step {at}; pass --steps N to train it further",
             run.path().display()
@@ -118,10 +121,21 @@ pub fn run_resume(
     }
     eprintln!("swarmrl: resuming {} from {} (step {at})", run.path().display(), path.display());
     let eval =
-        crate::with_backend!(&device, be => train_or_resume(be, &cfg, &run, Some((&snap, &path))))?;
+        crate::with_backend!(&device, be => train_or_resume(be, &cfg, &run, Some((&snap, &path))))
+            .map_err(|e| resume_hint(e, &run))?;
     println!("{}", serde_json::to_string(&eval).map_err(|e| Error::Other(e.to_string()))?);
     eprintln!("swarmrl: run written to {}", run.path().display());
     Ok(())
+}
+
+/// Whether `eval.json` was written after `checkpoint`: the run finished from it. An older
+/// `eval.json` is that of the total a `--steps` extension went past.
+fn evaluated_after(run: &RunDir, checkpoint: &Path) -> bool {
+    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    match (modified(&run.file(crate::train::rundir::EVAL_FILE)), modified(checkpoint)) {
+        (Some(e), Some(c)) => e >= c,
+        _ => false,
+    }
 }
 
 /// A GPU that failed mid-run leaves the checkpoints behind; say how to go on without it.

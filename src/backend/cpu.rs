@@ -5,8 +5,10 @@
 //! 134 GFLOP/s at 256³, 38 vs 4.3 for a 256×256 matrix-vector product (a critic's output layer),
 //! 156 vs 113 for PPO's 2048×64×64; with both threads at 4096×1024², 245 against 113 for one. Elementwise work splits over rayon when large.
 //!
-//! Results are a pure function of the inputs: no op reduces in a thread-dependent order, so
-//! reruns with the same seed are bitwise identical.
+//! Results are a pure function of the inputs on one machine: no op reduces in a
+//! thread-dependent order, so reruns with the same seed are bitwise identical. (The GEMM's
+//! blocking follows the CPU's caches and instruction set, so another machine may round
+//! differently: a checkpoint resumes bitwise on the machine that wrote it.)
 
 use std::cell::UnsafeCell;
 use std::sync::Arc;

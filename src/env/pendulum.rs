@@ -468,6 +468,9 @@ impl VecEnv for PendulumVec {
             l.noise_std = noise[i];
             l.latency = (v[0] >> 8) as u8;
             l.delay_head = v[0] as u8;
+            if l.latency as u32 > MAX_LATENCY || (l.latency > 0 && l.delay_head >= l.latency) {
+                return Err(snap.error(format!("env {i}'s action delay line is out of range")));
+            }
             l.reset_rng = Stream { seed: v[1], stream: (v[2] >> 32) as u32, counter: v[2] as u32 };
             l.noise_rng = Stream { seed: v[3], stream: (v[4] >> 32) as u32, counter: v[4] as u32 };
         }

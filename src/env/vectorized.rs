@@ -364,6 +364,9 @@ impl<E: Env + Send> VecEnv for Vectorized<E> {
                     c[6]
                 )));
             }
+            if c[7] > crate::env::randomize::MAX_LATENCY as u64 || (c[7] > 0 && c[8] >= c[7]) {
+                return Err(snap.error(format!("env {i}'s action delay line is out of range")));
+            }
             let delay = snap.f32(&format!("{p}.{i}.delay"), c[7] as usize * a)?;
             saved.push((c, history, delay));
         }

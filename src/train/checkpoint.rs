@@ -174,6 +174,7 @@ impl Snapshot {
     pub fn first_non_finite(&self) -> Option<&str> {
         self.data.iter().find_map(|(name, d)| match d {
             Data::F32(v) if v.iter().any(|x| !x.is_finite()) => Some(name.as_str()),
+            Data::F64(v) if v.iter().any(|x| !x.is_finite()) => Some(name.as_str()),
             _ => None,
         })
     }
@@ -184,8 +185,13 @@ impl Snapshot {
         Error::Config(format!("{src}: cannot resume from this checkpoint: {why}"))
     }
 
+    /// Over every array and every metadata entry (the step, algorithm and env a resume trusts).
     fn checksum(&self) -> u32 {
         let mut crc = 0u32;
+        for (k, v) in self.meta.iter().filter(|(k, _)| *k != "format" && *k != "crc32c") {
+            crc = crc32c::crc32c_append(crc, k.as_bytes());
+            crc = crc32c::crc32c_append(crc, v.as_bytes());
+        }
         for (name, d) in &self.data {
             crc = crc32c::crc32c_append(crc, name.as_bytes());
             crc = crc32c::crc32c_append(crc, &d.bytes());
@@ -307,6 +313,16 @@ impl Checkpointer {
         meta.insert("algo".to_string(), cfg.string("algo")?);
         meta.insert("env".to_string(), cfg.string("env")?);
         meta.insert("seed".to_string(), cfg.u64("run.seed")?.to_string());
+        meta.insert("steps".to_string(), cfg.u64("run.steps")?.to_string());
+        // A kill inside write_atomic leaves its temporary file; it is never a checkpoint.
+        if let Ok(entries) = fs::read_dir(run.file(DIR)) {
+            for e in entries.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if name.starts_with(".step-") && name.contains(".tmp") {
+                    let _ = fs::remove_file(e.path());
+                }
+            }
+        }
         let next = from_step.checked_div(every).map_or(u64::MAX, |k| (k + 1) * every);
         Ok(Checkpointer {
             dir: run.file(DIR),
