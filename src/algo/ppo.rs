@@ -143,7 +143,7 @@ impl<B: Backend> Ppo<B> {
         seed: u64,
     ) -> Result<Self> {
         let batch = num_envs * cfg.rollout;
-        if batch % cfg.minibatches != 0 {
+        if !batch.is_multiple_of(cfg.minibatches) {
             return Err(Error::Config(format!(
                 "ppo.minibatches ({}) must divide the rollout of {num_envs} envs × {} steps = {batch}",
                 cfg.minibatches, cfg.rollout

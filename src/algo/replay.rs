@@ -189,12 +189,12 @@ impl<B: Backend> Replay<B> {
             b,
             View::new(&batch.act, 0, b * self.act_dim),
         )?;
-        be.gather_rows(key, f, 1, view(&self.reward, f * 1), b, View::new(&batch.reward, 0, b))?;
+        be.gather_rows(key, f, 1, view(&self.reward, f), b, View::new(&batch.reward, 0, b))?;
         be.gather_rows(
             key,
             f,
             1,
-            view(&self.terminated, f * 1),
+            view(&self.terminated, f),
             b,
             View::new(&batch.terminated, 0, b),
         )?;

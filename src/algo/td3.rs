@@ -269,7 +269,7 @@ impl<B: Backend> Agent<B> for Td3<B> {
         self.updates += 1;
 
         // Every d steps: ∇_φ J = N⁻¹ Σ ∇_a Q_θ1(s, a)|a=μ(s) ∇_φ μ(s), then the targets.
-        if self.updates % c.policy_delay as u64 == 0 {
+        if self.updates.is_multiple_of(c.policy_delay as u64) {
             self.actor.forward(be, obs, b, &mut self.actor_cache)?;
             self.q1.set_input(be, obs, self.actor_cache.output(), b)?;
             self.q1.forward(be, b)?;
