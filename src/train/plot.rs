@@ -25,6 +25,10 @@ fn fonts() {
 
 /// Draws `series` on one chart, with an optional horizontal reference line (e.g. a zero-shot
 /// return), and writes a PNG to `path` atomically.
+/// The labels of the two edges of the across-seeds band, which [`line_chart`] shades.
+const BAND_LO: &str = "mean − std";
+const BAND_HI: &str = "mean + std";
+
 pub fn line_chart(
     path: &Path,
     title: &str,
@@ -81,14 +85,33 @@ pub fn line_chart(
             RGBColor(214, 39, 40),
             RGBColor(148, 103, 189),
         ];
-        for (i, s) in series.iter().enumerate() {
-            let c = palette[i % palette.len()];
+        // Across seeds (see `plot_runs`): the band between mean − std and mean + std is shaded
+        // and the mean drawn thick in black, so neither is mistaken for one of the runs.
+        let find = |label: &str| series.iter().find(|s| s.label == label);
+        if let (Some(lo), Some(hi)) = (find(BAND_LO), find(BAND_HI)) {
+            let outline: Vec<(f64, f64)> =
+                lo.points.iter().chain(hi.points.iter().rev()).copied().collect();
+            let grey = RGBColor(120, 120, 120).mix(0.25).filled();
             chart
-                .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
+                .draw_series(std::iter::once(Polygon::new(outline, grey)))
+                .map_err(|e| err(&e))?
+                .label("mean ± std")
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], grey));
+        }
+        let mut runs = 0;
+        for s in series.iter().filter(|s| s.label != BAND_LO && s.label != BAND_HI) {
+            let (c, width) = if s.label == "mean" {
+                (RGBColor(0, 0, 0), 3)
+            } else {
+                runs += 1;
+                (palette[(runs - 1) % palette.len()], 2)
+            };
+            chart
+                .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(width)))
                 .map_err(|e| err(&e))?
                 .label(s.label.clone())
                 .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(width))
                 });
         }
         if let Some((label, v)) = hline {
@@ -178,8 +201,8 @@ pub fn plot_runs(runs: &[std::path::PathBuf], x: &str, metric: &str, out: &Path)
         }
         if !mean.is_empty() {
             series.push(Series { label: "mean".into(), points: mean });
-            series.push(Series { label: "mean − std".into(), points: lo });
-            series.push(Series { label: "mean + std".into(), points: hi });
+            series.push(Series { label: BAND_LO.into(), points: lo });
+            series.push(Series { label: BAND_HI.into(), points: hi });
         }
     }
     let x_label = if x == "step" { "env steps" } else { "seconds" };
