@@ -530,3 +530,77 @@ fn an_extension_killed_midway_resumes_to_its_new_total() {
     assert_eq!(metrics(&run).last().unwrap()["step"], 4000);
     assert!(newest_checkpoint(&run).ends_with("step-000000004000.safetensors"));
 }
+
+/// The fine-tune stage checkpoints both of its SAC runs; killed and resumed, its comparison and
+/// both policies are those of an uninterrupted fine-tune.
+#[test]
+fn finetune_resumes_bitwise_after_sigkill() {
+    let tmp = Scratch::new("finetune");
+    let ppo = tmp.path("ppo");
+    ok(swarmrl(&[
+        "ppo",
+        "--env",
+        "pendulum",
+        "--envs",
+        "16",
+        "--steps",
+        "1024",
+        "--device",
+        "cpu",
+        "--out",
+        ppo.to_str().unwrap(),
+        "--set",
+        "ppo.minibatches=2",
+        "--set",
+        "ppo.hidden=[16,16]",
+        "--set",
+        "run.eval_episodes=2",
+    ]));
+    let args = |out: &Path| -> Vec<String> {
+        [
+            "finetune",
+            "--from",
+            ppo.to_str().unwrap(),
+            "--preset",
+            "shifted",
+            "--steps",
+            "2500",
+            "--seed",
+            "4",
+            "--device",
+            "cpu",
+            "--out",
+            out.to_str().unwrap(),
+            "--set",
+            "sac.hidden=[16,16]",
+            "--set",
+            "finetune.learning_starts=300",
+            "--set",
+            "finetune.critic_warmup=100",
+            "--set",
+            "run.checkpoint_every=300",
+            "--set",
+            "run.eval_episodes=2",
+            "--set",
+            "run.log_interval=250",
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    let (a, b) = (tmp.path("straight"), tmp.path("killed"));
+    let args_a = args(&a);
+    ok(swarmrl(&args_a.iter().map(String::as_str).collect::<Vec<_>>()));
+    let args_b = args(&b);
+    let delay = kill_midway(&args_b.iter().map(String::as_str).collect::<Vec<_>>(), &b, 400);
+    assert!(!b.join("comparison.json").exists(), "finished before the kill ({delay:?})");
+    ok(swarmrl(&["resume", b.to_str().unwrap(), "--device", "cpu"]));
+    let cmp = |p: &Path| std::fs::read_to_string(p.join("comparison.json")).unwrap();
+    assert_eq!(cmp(&a), cmp(&b));
+    for sub in ["", "scratch"] {
+        let (pa, pb) =
+            (a.join(sub).join("policy.safetensors"), b.join(sub).join("policy.safetensors"));
+        assert_eq!(tensors(&pa, &[]), tensors(&pb, &[]), "{sub} policy");
+        assert_eq!(metrics(&a.join(sub)), metrics(&b.join(sub)), "{sub} metrics");
+    }
+    bad_input(&swarmrl(&["resume", b.to_str().unwrap(), "--device", "cpu"]), "already finished");
+}

@@ -24,6 +24,7 @@ use super::Agent;
 use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, View};
 use crate::env::{self, Randomization};
 use crate::error::{Error, Result};
+use crate::train::checkpoint::{Checkpointer, Snapshot};
 use crate::train::{read_safetensors, Config, EvalResult, RunDir, DEFAULTS};
 
 #[derive(Clone, Debug)]
@@ -143,6 +144,11 @@ pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
     cfg.set("algo", "sac")?;
     cfg.set("env", pre.env.as_str())?;
     cfg.set("run.seed", opts.seed as i64)?;
+    // What `swarmrl resume` needs to tell a fine-tune run from a plain SAC run and redo it.
+    let from = std::fs::canonicalize(&opts.from).unwrap_or_else(|_| opts.from.clone());
+    cfg.set("finetune.from", from.display().to_string().as_str())?;
+    let steps = cfg.u64("finetune.steps")?;
+    cfg.set("run.steps", steps as i64)?;
     let run = RunDir::create(&opts.out, opts.force)?;
     run.write_config(&cfg)?;
     let (device, warning) = Device::open(opts.device)?;
@@ -150,7 +156,7 @@ pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
     if let Some(w) = warning {
         eprintln!("{w}");
     }
-    let report = crate::with_backend!(&device, be => finetune_on(be, &cfg, &run, &pre))?;
+    let report = crate::with_backend!(&device, be => finetune_on(be, &cfg, &run, &pre, false))?;
     crate::train::write_atomic(
         run.file("comparison.json"),
         serde_json::to_string_pretty(&report).map_err(|e| Error::Other(e.to_string()))?.as_bytes(),
@@ -158,11 +164,14 @@ pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
     Ok(report)
 }
 
+/// Runs the three-way comparison in `run`; with `resuming`, each SAC stage continues from its
+/// newest checkpoint (or keeps its result if it had finished).
 pub fn finetune_on<B: Backend>(
     be: &B,
     cfg: &Config,
     run: &RunDir,
     pre: &Pretrained,
+    resuming: bool,
 ) -> Result<FinetuneReport> {
     let seed = cfg.u64("run.seed")?;
     let steps = cfg.u64("finetune.steps")?;
@@ -220,8 +229,14 @@ pub fn finetune_on<B: Backend>(
     };
 
     // SAC from scratch, with its own recipe, in a sub-directory.
-    let scratch_run = RunDir::create(run.path().join("scratch"), true)?;
-    scratch_run.write_config(cfg)?;
+    let scratch_dir = run.path().join("scratch");
+    let scratch_run = if resuming && scratch_dir.join("config.toml").exists() {
+        RunDir::open(&scratch_dir)?
+    } else {
+        let r = RunDir::create(&scratch_dir, true)?;
+        r.write_config(cfg)?;
+        r
+    };
     let mut scratch =
         Sac::new(be, base.clone(), pre.obs_dim, pre.act_dim, num_envs.max(episodes), seed)?;
     let scratch_lc = lc(false, None, cfg.u64("sac.learning_starts")?.min(steps));
@@ -236,6 +251,8 @@ pub fn finetune_on<B: Backend>(
         episodes,
         None,
         &space,
+        cfg,
+        resuming,
     )?;
     eprintln!(
         "swarmrl: SAC from scratch, {steps} steps: {:.1} ± {:.1}",
@@ -263,6 +280,8 @@ pub fn finetune_on<B: Backend>(
         episodes,
         Some(&pre.norm),
         &space,
+        cfg,
+        resuming,
     )?;
     eprintln!(
         "swarmrl: SAC fine-tuned, {steps} steps: {:.1} ± {:.1}",
@@ -279,6 +298,28 @@ pub fn finetune_on<B: Backend>(
     })
 }
 
+/// `swarmrl resume` of a fine-tune run: the pretrained policy is loaded again from
+/// `finetune.from`, and each stage continues where it stopped.
+pub fn resume_finetune(run: &RunDir, cfg: &Config, device: DeviceChoice) -> Result<()> {
+    let from = PathBuf::from(cfg.string("finetune.from")?);
+    let pre = load_pretrained(&from)?;
+    let (device, warning) = Device::open(device)?;
+    eprintln!("swarmrl: device {}", device.describe());
+    if let Some(w) = warning {
+        eprintln!("{w}");
+    }
+    eprintln!(
+        "swarmrl: resuming the fine-tune run {} (from {})",
+        run.path().display(),
+        from.display()
+    );
+    let report = crate::with_backend!(&device, be => finetune_on(be, cfg, run, &pre, true))?;
+    let json = serde_json::to_string_pretty(&report).map_err(|e| Error::Other(e.to_string()))?;
+    crate::train::write_atomic(run.file("comparison.json"), json.as_bytes())?;
+    println!("{json}");
+    Ok(())
+}
+
 #[allow(clippy::too_many_arguments)]
 fn train_and_eval<B: Backend>(
     be: &B,
@@ -291,12 +332,40 @@ fn train_and_eval<B: Backend>(
     episodes: usize,
     norm: Option<&Normalizer>,
     space: &env::BoxSpace,
+    cfg: &Config,
+    resuming: bool,
 ) -> Result<EvalResult> {
+    // A resumed stage that had finished keeps its result; one that had a checkpoint continues
+    // from it; one killed before its first checkpoint starts again (its log lines are dropped).
+    let latest = if resuming { crate::train::checkpoint::latest(run).ok() } else { None };
+    if resuming {
+        if let Some(p) = &latest {
+            if super::run::evaluated_after(run, p) {
+                return run.read_eval();
+            }
+        }
+    }
+    let snap = match &latest {
+        Some(p) => {
+            let s = Snapshot::read(p)?;
+            s.expect_run("sac", env_name)?;
+            Some(s)
+        }
+        None => None,
+    };
+    let from = match &snap {
+        Some(s) => Some(super::run::checkpoint_step(s)?),
+        None if resuming => Some(0),
+        None => None,
+    };
+    let mut ckpt = Checkpointer::new(run, cfg, from.unwrap_or(0), latest.clone())?;
     let mut env = env::make(env_name, num_envs, lc.seed, randomization)?;
     let obs_dim = env.observation_space().dim();
     let label = format!("sac {env_name} ({})", run.path().display());
-    let mut logs = RunLogs::open(run, lc.steps, &label, "episode_return")?;
-    offpolicy::train(be, agent, env.as_mut(), lc, None, None, &mut |line| logs.write(line))?;
+    let mut logs = RunLogs::resumed(run, lc.steps, &label, "episode_return", from, cfg)?;
+    offpolicy::train(be, agent, env.as_mut(), lc, Some(&mut ckpt), snap.as_ref(), &mut |line| {
+        logs.write(line)
+    })?;
     logs.finish();
     let mut sd = agent.export(be)?;
     if let Some(n) = norm {

@@ -92,6 +92,20 @@ pub fn run_resume(
 ) -> Result<()> {
     let run = RunDir::open(dir)?;
     let mut cfg = run.read_config(crate::train::DEFAULTS)?;
+    if !cfg.string("finetune.from")?.is_empty() {
+        if steps.is_some() {
+            return Err(Error::Config(
+                "--steps cannot extend a fine-tune run (its budget is finetune.steps)".into(),
+            ));
+        }
+        if run.file("comparison.json").exists() {
+            return Err(Error::Config(format!(
+                "{}: the fine-tune run already finished (comparison.json exists)",
+                run.path().display()
+            )));
+        }
+        return super::finetune::resume_finetune(&run, &cfg, device);
+    }
     check_settings(&cfg)?;
     let path = crate::train::checkpoint::latest(&run)?;
     let snap = Snapshot::read(&path)?;
@@ -130,7 +144,7 @@ pub fn run_resume(
 
 /// Whether `eval.json` was written after `checkpoint`: the run finished from it. An older
 /// `eval.json` is that of the total a `--steps` extension went past.
-fn evaluated_after(run: &RunDir, checkpoint: &Path) -> bool {
+pub(crate) fn evaluated_after(run: &RunDir, checkpoint: &Path) -> bool {
     let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
     match (modified(&run.file(crate::train::rundir::EVAL_FILE)), modified(checkpoint)) {
         (Some(e), Some(c)) => e >= c,
@@ -155,7 +169,7 @@ fn resume_hint(e: Error, run: &RunDir) -> Error {
     }
 }
 
-fn checkpoint_step(snap: &Snapshot) -> Result<u64> {
+pub(crate) fn checkpoint_step(snap: &Snapshot) -> Result<u64> {
     snap.meta("step")?.parse().map_err(|_| snap.error("its step is not a number"))
 }
 
@@ -309,12 +323,7 @@ pub(crate) struct RunLogs {
 }
 
 impl RunLogs {
-    /// `shown` is the return metric the progress line displays.
-    pub(crate) fn open(run: &RunDir, steps: u64, label: &str, shown: &'static str) -> Result<Self> {
-        Self::start(run, steps, label, shown, None)
-    }
-
-    fn resumed(
+    pub(crate) fn resumed(
         run: &RunDir,
         steps: u64,
         label: &str,
