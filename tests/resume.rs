@@ -604,3 +604,71 @@ fn finetune_resumes_bitwise_after_sigkill() {
     }
     bad_input(&swarmrl(&["resume", b.to_str().unwrap(), "--device", "cpu"]), "already finished");
 }
+
+/// A full disk: the run stops with one line naming the file it could not write, and what it had
+/// written stays whole. Needs a small tmpfs, so root (as CI runs); elsewhere it says it skipped.
+#[test]
+fn a_full_disk_stops_with_one_line_and_keeps_what_was_written() {
+    let tmp = Scratch::new("full");
+    let mnt = tmp.path("disk");
+    std::fs::create_dir_all(&mnt).unwrap();
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=64k", "tmpfs"])
+        .arg(&mnt)
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if !mounted {
+        eprintln!("skipping: cannot mount a small tmpfs here (needs root)");
+        return;
+    }
+    struct Unmount(PathBuf);
+    impl Drop for Unmount {
+        fn drop(&mut self) {
+            let _ = Command::new("umount").arg(&self.0).output();
+        }
+    }
+    let _guard = Unmount(mnt.clone());
+    let run = mnt.join("run");
+    let out = swarmrl(&[
+        "train",
+        "--algo",
+        "sac",
+        "--env",
+        "pendulum",
+        "--steps",
+        "2000",
+        "--device",
+        "cpu",
+        "--out",
+        run.to_str().unwrap(),
+        "--set",
+        "sac.hidden=[64,64]",
+        "--set",
+        "sac.learning_starts=200",
+        "--set",
+        "run.checkpoint_every=500",
+        "--set",
+        "run.log_interval=100",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(!stderr.contains("panicked at"), "{stderr}");
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error: ")).collect();
+    assert_eq!(errors.len(), 1, "{stderr}");
+    assert!(errors[0].contains("No space left on device"), "{}", errors[0]);
+    assert!(errors[0].contains(run.to_str().unwrap()), "the message names the file: {}", errors[0]);
+    // What was written before is whole: the config parses, every metrics line parses, and no
+    // half-written checkpoint or temporary file is left.
+    std::fs::read_to_string(run.join("config.toml")).unwrap().parse::<toml::Table>().unwrap();
+    let text = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap();
+    assert!(text.lines().count() >= 3);
+    for line in text.lines() {
+        serde_json::from_str::<serde_json::Value>(line).unwrap();
+    }
+    if let Ok(entries) = std::fs::read_dir(run.join("checkpoints")) {
+        let names: Vec<String> =
+            entries.map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        assert!(names.iter().all(|n| !n.contains(".tmp")), "{names:?}");
+    }
+}
