@@ -46,15 +46,24 @@ fn ok(out: Output) -> Output {
     out
 }
 
-/// Exit code 2, one line on stderr naming `needle`, and no panic.
-fn bad_input(out: &Output, needle: &str) -> String {
+/// Exit code `code`, exactly one `error: ` line on stderr, containing `needle`, and no panic.
+fn fails_with(out: &Output, code: i32, needle: &str) -> String {
     let stderr = String::from_utf8_lossy(&out.stderr).to_string();
-    assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
+    assert_eq!(out.status.code(), Some(code), "stderr: {stderr}");
     assert!(!stderr.contains("panicked at"), "{stderr}");
-    let lines: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error: ")).collect();
+    // Lavapipe's own harmless "error: XDG_RUNTIME_DIR is invalid" lines are not swarmrl's.
+    let lines: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("error: ") && !l.contains("XDG_RUNTIME_DIR"))
+        .collect();
     assert_eq!(lines.len(), 1, "{stderr}");
     assert!(lines[0].contains(needle), "expected '{needle}' in: {stderr}");
     lines[0].to_string()
+}
+
+/// Bad input: exit code 2.
+fn bad_input(out: &Output, needle: &str) -> String {
+    fails_with(out, 2, needle)
 }
 
 /// A pseudo-random delay, different on every run of the test (the moment of the kill).
@@ -436,11 +445,7 @@ fn nan_stops_naming_the_step_and_keeps_the_last_good_checkpoint() {
             "run.log_interval=200",
         ],
     );
-    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
-    assert_ne!(out.status.code(), Some(0), "{stderr}");
-    assert!(!stderr.contains("panicked at"), "{stderr}");
-    let line = stderr.lines().find(|l| l.starts_with("error: ")).expect("an error line");
-    assert!(line.contains("at step 1000: training stopped"), "{line}");
+    let line = fails_with(&out, 1, "at step 1000: training stopped");
     assert!(
         line.contains("the last good checkpoint is") && line.contains("step-000000000500"),
         "{line}"
@@ -488,11 +493,8 @@ fn a_gpu_lost_mid_run_stops_cleanly_and_resumes_on_the_cpu() {
         .env("SWARMRL_INJECT_GPU_LOSS", "150")
         .output()
         .unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(!stderr.contains("panicked at"), "{stderr}");
-    let line = stderr.lines().find(|l| l.starts_with("error: GPU")).expect("a GPU error line");
-    assert!(line.contains("device lost") && line.contains("--device cpu"), "{line}");
+    let line = fails_with(&out, 1, "error: GPU error: GPU device lost");
+    assert!(line.contains("--device cpu"), "{line}");
     assert!(line.contains("the last checkpoint") && line.contains("is kept"), "{line}");
     assert!(!run.join("eval.json").exists());
     let before = metrics(&run).len();
@@ -651,13 +653,8 @@ fn a_full_disk_stops_with_one_line_and_keeps_what_was_written() {
         "--set",
         "run.log_interval=100",
     ]);
-    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(!stderr.contains("panicked at"), "{stderr}");
-    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error: ")).collect();
-    assert_eq!(errors.len(), 1, "{stderr}");
-    assert!(errors[0].contains("No space left on device"), "{}", errors[0]);
-    assert!(errors[0].contains(run.to_str().unwrap()), "the message names the file: {}", errors[0]);
+    let line = fails_with(&out, 1, "No space left on device");
+    assert!(line.contains(run.to_str().unwrap()), "the message names the file: {line}");
     // What was written before is whole: the config parses, every metrics line parses, and no
     // half-written checkpoint or temporary file is left.
     std::fs::read_to_string(run.join("config.toml")).unwrap().parse::<toml::Table>().unwrap();
