@@ -88,6 +88,14 @@ impl Stream {
     pub fn new(seed: u64, stream: u32) -> Self {
         Stream { seed, stream, counter: 0 }
     }
+    /// The state as two u64 words, for checkpoints.
+    pub fn to_words(&self) -> [u64; 2] {
+        [self.seed, ((self.stream as u64) << 32) | self.counter as u64]
+    }
+    /// The inverse of [`Stream::to_words`].
+    pub fn from_words(w: [u64; 2]) -> Self {
+        Stream { seed: w[0], stream: (w[1] >> 32) as u32, counter: w[1] as u32 }
+    }
     #[inline]
     pub fn next4(&mut self) -> [u32; 4] {
         let h = hash(self.seed, self.stream, self.counter);

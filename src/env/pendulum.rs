@@ -435,14 +435,8 @@ impl VecEnv for PendulumVec {
             format!("{p}.lane"),
             l.iter()
                 .flat_map(|l| {
-                    let (r, n) = (l.reset_rng, l.noise_rng);
-                    [
-                        ((l.latency as u64) << 8) | l.delay_head as u64,
-                        r.seed,
-                        ((r.stream as u64) << 32) | r.counter as u64,
-                        n.seed,
-                        ((n.stream as u64) << 32) | n.counter as u64,
-                    ]
+                    let ([r0, r1], [n0, n1]) = (l.reset_rng.to_words(), l.noise_rng.to_words());
+                    [((l.latency as u64) << 8) | l.delay_head as u64, r0, r1, n0, n1]
                 })
                 .collect(),
         );
@@ -471,8 +465,8 @@ impl VecEnv for PendulumVec {
             if l.latency as u32 > MAX_LATENCY || (l.latency > 0 && l.delay_head >= l.latency) {
                 return Err(snap.error(format!("env {i}'s action delay line is out of range")));
             }
-            l.reset_rng = Stream { seed: v[1], stream: (v[2] >> 32) as u32, counter: v[2] as u32 };
-            l.noise_rng = Stream { seed: v[3], stream: (v[4] >> 32) as u32, counter: v[4] as u32 };
+            l.reset_rng = Stream::from_words([v[1], v[2]]);
+            l.noise_rng = Stream::from_words([v[3], v[4]]);
         }
         let d = self.delay.len();
         self.delay.copy_from_slice(snap.f32(&format!("{p}.delay"), d)?);

@@ -328,12 +328,11 @@ impl<E: Env + Send> VecEnv for Vectorized<E> {
     }
 
     fn save_state(&self, snap: &mut Snapshot, p: &str) -> Result<()> {
-        let pack = |s: &Stream| [s.seed, ((s.stream as u64) << 32) | s.counter as u64];
         let mut counters = Vec::with_capacity(self.slots.len() * 9);
         for s in &self.slots {
-            counters.extend(pack(&s.episode_rng));
-            counters.extend(pack(&s.reset_rng));
-            counters.extend(pack(&s.noise_rng));
+            counters.extend(s.episode_rng.to_words());
+            counters.extend(s.reset_rng.to_words());
+            counters.extend(s.noise_rng.to_words());
             counters.extend([s.len as u64, s.delay.latency as u64, s.delay.head as u64]);
         }
         snap.put_u64s(format!("{p}.counters"), counters);
@@ -351,8 +350,7 @@ impl<E: Env + Send> VecEnv for Vectorized<E> {
         let (d, a) = (self.obs_dim, self.act_dim);
         let counters = snap.u64s(&format!("{p}.counters"), 9 * n)?;
         let ret = snap.f64(&format!("{p}.ret"), n)?;
-        let unpack =
-            |v: &[u64]| Stream { seed: v[0], stream: (v[1] >> 32) as u32, counter: v[1] as u32 };
+        let unpack = |v: &[u64]| Stream::from_words([v[0], v[1]]);
         let mut saved = Vec::with_capacity(n);
         for i in 0..n {
             let c = &counters[9 * i..9 * i + 9];

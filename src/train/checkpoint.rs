@@ -88,7 +88,7 @@ impl Snapshot {
         self.put_f64(name, vec![v]);
     }
     pub fn put_stream(&mut self, name: impl Into<String>, s: &Stream) {
-        self.put_u64s(name, vec![s.seed, ((s.stream as u64) << 32) | s.counter as u64]);
+        self.put_u64s(name, s.to_words().to_vec());
     }
     pub fn put_meta(&mut self, key: &str, value: impl Into<String>) {
         self.meta.insert(key.to_string(), value.into());
@@ -160,7 +160,7 @@ impl Snapshot {
     }
     pub fn stream(&self, name: &str) -> Result<Stream> {
         let v = self.u64s(name, 2)?;
-        Ok(Stream { seed: v[0], stream: (v[1] >> 32) as u32, counter: v[1] as u32 })
+        Ok(Stream::from_words([v[0], v[1]]))
     }
     pub fn meta(&self, key: &str) -> Result<&str> {
         self.meta
