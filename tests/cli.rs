@@ -1,28 +1,13 @@
 //! The CLI's failure modes: each bad invocation exits with the right code and says what is
 //! wrong in one line, without a panic. No test here trains, so the suite runs in a second.
 
-use std::path::PathBuf;
 use std::process::{Command, Output};
 
+mod common;
+
+use common::Scratch;
+
 const BIN: &str = env!("CARGO_BIN_EXE_swarmrl");
-
-/// A scratch directory for one test, removed on drop.
-struct Scratch(PathBuf);
-
-impl Scratch {
-    fn new(name: &str) -> Scratch {
-        let dir = std::env::temp_dir().join(format!("swarmrl-cli-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        Scratch(dir)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn swarmrl(args: &[&str], cwd: &Scratch) -> Output {
     Command::new(BIN).args(args).current_dir(&cwd.0).output().expect("the swarmrl binary runs")

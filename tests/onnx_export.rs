@@ -19,6 +19,10 @@ use swarmrl::train::onnx::proto::{type_proto, ModelProto, NodeProto, TensorProto
 use swarmrl::train::onnx::{decode_model, BATCH_DIM, INPUT_NAME, OUTPUT_NAME};
 use swarmrl::train::{read_safetensors, NamedTensor};
 
+mod common;
+
+use common::Scratch;
+
 const BIN: &str = env!("CARGO_BIN_EXE_swarmrl");
 const TOL: f32 = 1e-5;
 
@@ -44,23 +48,6 @@ except ImportError:
     checker = "no onnx package for onnx.checker"
 print(f"onnxruntime {ort.__version__}, {checker}")
 "#;
-
-struct Scratch(PathBuf);
-
-impl Scratch {
-    fn new(name: &str) -> Scratch {
-        let dir = std::env::temp_dir().join(format!("swarmrl-onnx-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        Scratch(dir)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn swarmrl(args: &[&str], cwd: &Path) -> Output {
     let out = Command::new(BIN).args(args).current_dir(cwd).output().expect("swarmrl runs");

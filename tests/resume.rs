@@ -14,28 +14,9 @@ use swarmrl::train::checkpoint::Snapshot;
 
 mod common;
 
+use common::Scratch;
+
 const BIN: &str = env!("CARGO_BIN_EXE_swarmrl");
-
-struct Scratch(PathBuf);
-
-impl Scratch {
-    fn new(name: &str) -> Scratch {
-        let dir =
-            std::env::temp_dir().join(format!("swarmrl-resume-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        Scratch(dir)
-    }
-    fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 fn swarmrl(args: &[&str]) -> Output {
     Command::new(BIN).args(args).output().expect("the swarmrl binary runs")
@@ -323,6 +304,29 @@ fn rapier_env_state_restores_exactly() {
     }
 }
 
+/// A PPO run small enough to be a fine-tune's source or a foreign checkpoint.
+fn tiny_ppo(dir: &Path) -> Output {
+    swarmrl(&[
+        "ppo",
+        "--env",
+        "pendulum",
+        "--envs",
+        "16",
+        "--steps",
+        "1024",
+        "--device",
+        "cpu",
+        "--out",
+        dir.to_str().unwrap(),
+        "--set",
+        "ppo.minibatches=2",
+        "--set",
+        "ppo.hidden=[16,16]",
+        "--set",
+        "run.eval_episodes=2",
+    ])
+}
+
 fn tiny_sac(dir: &Path, extra: &[&str]) -> Output {
     let mut args = vec![
         "train",
@@ -400,23 +404,7 @@ fn unusable_checkpoints_are_one_line_errors_naming_the_file() {
 
     // Another algorithm's checkpoint.
     let ppo = tmp.path("ppo");
-    ok(swarmrl(&[
-        "ppo",
-        "--env",
-        "pendulum",
-        "--envs",
-        "16",
-        "--steps",
-        "512",
-        "--device",
-        "cpu",
-        "--out",
-        ppo.to_str().unwrap(),
-        "--set",
-        "ppo.minibatches=2",
-        "--set",
-        "run.eval_episodes=2",
-    ]));
+    ok(tiny_ppo(&ppo));
     let foreign = run.join("checkpoints/step-000000009999.safetensors");
     std::fs::copy(newest_checkpoint(&ppo), &foreign).unwrap();
     bad_input(&resume(), "written by ppo on pendulum, and this run is sac on pendulum");
@@ -539,25 +527,7 @@ fn an_extension_killed_midway_resumes_to_its_new_total() {
 fn finetune_resumes_bitwise_after_sigkill() {
     let tmp = Scratch::new("finetune");
     let ppo = tmp.path("ppo");
-    ok(swarmrl(&[
-        "ppo",
-        "--env",
-        "pendulum",
-        "--envs",
-        "16",
-        "--steps",
-        "1024",
-        "--device",
-        "cpu",
-        "--out",
-        ppo.to_str().unwrap(),
-        "--set",
-        "ppo.minibatches=2",
-        "--set",
-        "ppo.hidden=[16,16]",
-        "--set",
-        "run.eval_episodes=2",
-    ]));
+    ok(tiny_ppo(&ppo));
     let args = |out: &Path| -> Vec<String> {
         [
             "finetune",

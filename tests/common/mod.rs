@@ -1,6 +1,7 @@
-//! Shared by the test suites: one suite, instantiated per backend.
+//! Shared by the test suites: one suite, instantiated per backend, and scratch directories.
 #![allow(dead_code)]
 
+use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use swarmrl::backend::{CpuBackend, GpuBackend};
@@ -66,4 +67,30 @@ pub fn assert_close(what: &str, got: &[f32], want: &[f64], tol: f64) {
 
 pub fn to_f64(v: &[f32]) -> Vec<f64> {
     v.iter().map(|&x| x as f64).collect()
+}
+
+/// A fresh directory for one test, `swarmrl-<suite>-<name>-<pid>` under the system temp dir,
+/// removed on drop. The suite is the test crate's name, so tests of different suites never meet.
+pub struct Scratch(pub PathBuf);
+
+impl Scratch {
+    pub fn new(name: &str) -> Scratch {
+        let suite = env!("CARGO_CRATE_NAME");
+        let dir =
+            std::env::temp_dir().join(format!("swarmrl-{suite}-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Scratch(dir)
+    }
+
+    /// `name` inside the directory.
+    pub fn path(&self, name: &str) -> PathBuf {
+        self.0.join(name)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
