@@ -362,7 +362,7 @@ fn train_and_eval<B: Backend>(
     let mut env = env::make(env_name, num_envs, lc.seed, randomization)?;
     let obs_dim = env.observation_space().dim();
     let label = format!("sac {env_name} ({})", run.path().display());
-    let mut logs = RunLogs::resumed(run, lc.steps, &label, "episode_return", from, cfg)?;
+    let mut logs = RunLogs::start(run, lc.steps, &label, "episode_return", from, cfg)?;
     offpolicy::train(be, agent, env.as_mut(), lc, Some(&mut ckpt), snap.as_ref(), &mut |line| {
         logs.write(line)
     })?;

@@ -209,7 +209,7 @@ pub fn train_or_resume<B: Backend>(
             seed,
         )?;
         let label = format!("ppo {env_name} ×{}", env.num_envs());
-        let mut logs = RunLogs::resumed(run, steps, &label, "eval_return", from, cfg)?;
+        let mut logs = RunLogs::start(run, steps, &label, "eval_return", from, cfg)?;
         let spec = EvalSpec {
             env: env_name.clone(),
             episodes: eval_episodes,
@@ -274,7 +274,7 @@ pub fn train_or_resume<B: Backend>(
     };
 
     let mut logs =
-        RunLogs::resumed(run, steps, &format!("{algo} {env_name}"), "episode_return", from, cfg)?;
+        RunLogs::start(run, steps, &format!("{algo} {env_name}"), "episode_return", from, cfg)?;
     offpolicy::train(be, agent.as_mut(), env.as_mut(), &lc, Some(&mut ckpt), snap, &mut |line| {
         logs.write(line)
     })?;
@@ -323,7 +323,11 @@ pub(crate) struct RunLogs {
 }
 
 impl RunLogs {
-    pub(crate) fn resumed(
+    /// The logs of a fresh run (`from` is `None`), or of one resumed from the checkpoint at step
+    /// `from` with the effective `cfg`: the lines a killed run wrote after that checkpoint are
+    /// dropped from `metrics.jsonl` (the resumed run writes them again, identically), and
+    /// TensorBoard is told of the restart.
+    pub(crate) fn start(
         run: &RunDir,
         steps: u64,
         label: &str,
@@ -331,28 +335,14 @@ impl RunLogs {
         from: Option<u64>,
         cfg: &Config,
     ) -> Result<Self> {
-        Self::start(run, steps, label, shown, from.map(|s| (s, cfg.clone())))
-    }
-
-    /// The logs of a fresh run, or of one resumed from the checkpoint at `resumed_from`: the
-    /// lines a killed run wrote after that checkpoint are dropped from `metrics.jsonl` (the
-    /// resumed run writes them again, identically), and TensorBoard is told of the restart.
-    pub(crate) fn start(
-        run: &RunDir,
-        steps: u64,
-        label: &str,
-        shown: &'static str,
-        resumed_from: Option<(u64, Config)>,
-    ) -> Result<Self> {
-        let fresh = resumed_from.is_none();
         let mut logs = RunLogs {
             run: run.clone(),
             files: None,
-            resumed_from,
+            resumed_from: from.map(|s| (s, cfg.clone())),
             progress: Progress::new(steps, label),
             shown,
         };
-        if fresh {
+        if from.is_none() {
             logs.files()?;
         }
         Ok(logs)
