@@ -130,6 +130,7 @@ fn bench_backend<B: Backend>(
                     View::new(&m, 0, np),
                     View::new(&v, 0, np),
                     Some(View::new(&ss, 0, 1)),
+                    None,
                 )
                 .unwrap()
             });

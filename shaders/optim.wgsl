@@ -4,7 +4,9 @@
 //   g ← clip · g + λθ,  m ← β₁m + (1−β₁)g,  v ← β₂v + (1−β₂)g²,
 //   θ ← θ − (lr / (1−β₁ᵗ)) · m / (√v / √(1−β₂ᵗ) + ε),
 //   with clip = min(1, max_norm / (√Σg² + 1e-6)) as torch.nn.utils.clip_grad_norm_ when enabled.
-//   Bindings: 0 params, 1 θ, 2 g, 3 m, 4 v, 5 Σg² (one element; read only when clipping).
+//   With lr_dev set, lr is the device scalar lr[lr_off] (PPO's KL schedule moves it on the
+//   device) and the step is lr / bc1.
+//   Bindings: 0 params, 1 θ, 2 g, 3 m, 4 v, 5 Σg² (one element; read only when clipping), 6 lr.
 // polyak: θ⁻ ← τθ + (1−τ)θ⁻ (Lillicrap et al. 2015, Algorithm 1). Bindings: 0 params, 1 θ, 2 θ⁻.
 
 override WG: u32 = 256u;
@@ -13,7 +15,8 @@ struct AdamParams {
     n: u32, p_off: u32, g_off: u32, m_off: u32,
     v_off: u32, ss_off: u32, clip: u32, _pad: u32,
     lr_bc1: f32, beta1: f32, beta2: f32, eps: f32,
-    weight_decay: f32, bc2_sqrt: f32, max_norm: f32, _pad2: f32,
+    weight_decay: f32, bc2_sqrt: f32, max_norm: f32, bc1: f32,
+    lr_dev: u32, lr_off: u32, _pad3: u32, _pad4: u32,
 }
 @group(0) @binding(0) var<uniform> ap: AdamParams;
 @group(0) @binding(1) var<storage, read_write> theta: array<f32>;
@@ -21,6 +24,7 @@ struct AdamParams {
 @group(0) @binding(3) var<storage, read_write> m1: array<f32>;
 @group(0) @binding(4) var<storage, read_write> m2: array<f32>;
 @group(0) @binding(5) var<storage, read_write> sumsq: array<f32>;
+@group(0) @binding(6) var<storage, read_write> lr_buf: array<f32>;
 
 @compute @workgroup_size(WG)
 fn adam(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -34,7 +38,9 @@ fn adam(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let v = ap.beta2 * m2[ap.v_off + i] + (1.0 - ap.beta2) * g * g;
     m1[ap.m_off + i] = m;
     m2[ap.v_off + i] = v;
-    theta[ap.p_off + i] = p - ap.lr_bc1 * m / (sqrt(v) / ap.bc2_sqrt + ap.eps);
+    var step = ap.lr_bc1;
+    if ap.lr_dev != 0u { step = lr_buf[ap.lr_off] / ap.bc1; }
+    theta[ap.p_off + i] = p - step * m / (sqrt(v) / ap.bc2_sqrt + ap.eps);
 }
 
 struct PolyakParams {

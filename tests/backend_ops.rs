@@ -226,6 +226,9 @@ fn adam_matches_closed_form<B: Backend>(be: &B) {
         let gb = be.zeros(n).unwrap();
         let ss = be.zeros(1).unwrap();
         let (lr, b1, b2, eps) = (1e-2f64, 0.9f64, 0.999f64, 1e-8f64);
+        // Even steps take the learning rate from a device scalar (PPO's KL schedule) and give
+        // `step.lr` a wrong value, so an op that ignored the scalar would fail.
+        let lr_dev = be.upload(&[0.0, lr as f32]).unwrap();
         let mut p: Vec<f64> = to_f64(&p0);
         let mut m = vec![0.0f64; n];
         let mut v = vec![0.0f64; n];
@@ -233,8 +236,9 @@ fn adam_matches_closed_form<B: Backend>(be: &B) {
             let g = rand_vec(n, -1.0, 1.0, 90 + t + 10 * ci as u32);
             be.write(View::new(&gb, 0, n), &g).unwrap();
             be.sum_squares(View::new(&gb, 0, n), View::new(&ss, 0, 1)).unwrap();
+            let on_device = t % 2 == 0;
             let step = AdamStep {
-                lr: lr as f32,
+                lr: if on_device { 123.0 } else { lr as f32 },
                 beta1: b1 as f32,
                 beta2: b2 as f32,
                 eps: eps as f32,
@@ -249,6 +253,7 @@ fn adam_matches_closed_form<B: Backend>(be: &B) {
                 View::new(&mb, 0, n),
                 View::new(&vb, 0, n),
                 Some(View::new(&ss, 0, 1)),
+                on_device.then(|| View::new(&lr_dev, 1, 1)),
             )
             .unwrap();
             let norm = g.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
@@ -583,6 +588,7 @@ fn rl_ops_match_reference<B: Backend>(be: &B) {
 }
 
 backend_suite!(
+    ppo_ops_match_reference,
     rl_ops_match_reference,
     linear_forward_matches_reference,
     linear_backward_matches_reference,
@@ -620,4 +626,288 @@ fn gpu_timestamps_measure_passes() {
     let one = run(2);
     let many = run(40);
     assert!(one > 0.0 && many > one, "timestamps: 2 passes {one} s, 40 passes {many} s");
+}
+
+/// PPO's loss in f64, written from the paper independently of `ppo_math`: per row the clipped
+/// surrogate of the Gaussian log-ratio at u = μ₀ + σ₀ξ, and the entropy bonus, over `rows`.
+fn ppo_objective64(
+    heads: &[f64],
+    old: &[f32],
+    xi: &[f32],
+    adv: &[f32],
+    a: usize,
+    clip: f64,
+    ent: f64,
+) -> (f64, Vec<(f64, f64, f64)>) {
+    let rows = adv.len();
+    let mut total = 0.0;
+    let mut per_row = vec![];
+    for j in 0..rows {
+        let (mut lr, mut kl) = (0.0, 0.0);
+        for d in 0..a {
+            let (mu, ls) = (heads[j * 2 * a + d], heads[j * 2 * a + a + d].clamp(-20.0, 2.0));
+            let (mu0, ls0) =
+                (old[j * 2 * a + d] as f64, (old[j * 2 * a + a + d] as f64).clamp(-20.0, 2.0));
+            let u = mu0 + ls0.exp() * xi[j * a + d] as f64;
+            // log N(u; μ, σ) − log N(u; μ₀, σ₀)
+            lr += -0.5 * ((u - mu) / ls.exp()).powi(2) - ls
+                + 0.5 * (xi[j * a + d] as f64).powi(2)
+                + ls0;
+            kl += ls - ls0 + ((2.0 * ls0).exp() + (mu0 - mu).powi(2)) / (2.0 * (2.0 * ls).exp())
+                - 0.5;
+            total -= ent * ls / rows as f64;
+        }
+        let ratio = lr.exp();
+        let adv = adv[j] as f64;
+        let (un, cl) = (ratio * adv, ratio.clamp(1.0 - clip, 1.0 + clip) * adv);
+        total += -un.min(cl) / rows as f64;
+        per_row.push((-un.min(cl), kl, (un > cl) as u8 as f64));
+    }
+    (total, per_row)
+}
+
+/// The PPO ops against f64: the policy and value losses and their gradients by central
+/// differences, GAE against `Ppo::gae`, the normaliser against `Normalizer`, and the small ones.
+fn ppo_ops_match_reference<B: Backend>(be: &B) {
+    use swarmrl::algo::normalizer::Normalizer;
+    use swarmrl::algo::ppo::Ppo;
+    use swarmrl::backend::{Gae, PpoPolicyLoss, PpoValueLoss};
+
+    // gather_index: a permutation's rows, odd width.
+    let (rows_src, cols) = (37, 5);
+    let src = rand_vec(rows_src * cols, -1.0, 1.0, 300);
+    let idx: Vec<u32> = (0..23).map(|i| (i * 7 + 3) % rows_src as u32).collect();
+    let sb = be.upload(&src).unwrap();
+    let ib = be.upload(bytemuck::cast_slice(&idx)).unwrap();
+    let db = be.zeros(23 * cols).unwrap();
+    be.gather_index(
+        cols,
+        View::new(&ib, 0, 23),
+        View::new(&sb, 0, src.len()),
+        View::new(&db, 0, 23 * cols),
+    )
+    .unwrap();
+    let want: Vec<f64> = idx
+        .iter()
+        .flat_map(|&r| src[r as usize * cols..(r as usize + 1) * cols].iter().map(|&v| v as f64))
+        .collect();
+    assert_close("gather_index", &be.read(View::new(&db, 0, 23 * cols)).unwrap(), &want, 0.0);
+
+    // standardize, longer than one workgroup's stride.
+    for n in [3usize, 700] {
+        let x = rand_vec(n, -3.0, 5.0, 301 + n as u32);
+        let xb = be.upload(&x).unwrap();
+        be.standardize(View::new(&xb, 0, n)).unwrap();
+        let m = x.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
+        let s = (x.iter().map(|&v| (v as f64 - m).powi(2)).sum::<f64>() / n as f64).sqrt();
+        let want: Vec<f64> = x.iter().map(|&v| (v as f64 - m) / (s + 1e-8)).collect();
+        assert_close(
+            &format!("standardize n={n}"),
+            &be.read(View::new(&xb, 0, n)).unwrap(),
+            &want,
+            1e-5,
+        );
+    }
+
+    // GAE over 3 envs × 5 steps with dones, against the f64 host version.
+    let (n, t_max) = (3, 5);
+    let reward = rand_vec(n * t_max, -2.0, 1.0, 310);
+    let value = rand_vec(n * t_max, -1.0, 1.0, 311);
+    let last = rand_vec(n, -1.0, 1.0, 312);
+    let done: Vec<f32> = (0..n * t_max).map(|i| (i % 4 == 1) as u8 as f32).collect();
+    let bufs: Vec<_> =
+        [&reward, &value, &done, &last].iter().map(|v| be.upload(v).unwrap()).collect();
+    let (ab, rb) = (be.zeros(n * t_max).unwrap(), be.zeros(n * t_max).unwrap());
+    let whole = |b| View::new(b, 0, n * t_max);
+    be.gae(
+        Gae { envs: n, gamma: 0.97, lambda: 0.9 },
+        whole(&bufs[0]),
+        whole(&bufs[1]),
+        whole(&bufs[2]),
+        View::new(&bufs[3], 0, n),
+        whole(&ab),
+        whole(&rb),
+    )
+    .unwrap();
+    let (adv, ret) = Ppo::<B>::gae(
+        &to_f64(&reward),
+        &to_f64(&value),
+        &done.iter().map(|&d| d != 0.0).collect::<Vec<_>>(),
+        &to_f64(&last),
+        n,
+        0.97,
+        0.9,
+    );
+    assert_close("gae advantages", &be.read(whole(&ab)).unwrap(), &adv, 1e-5);
+    assert_close("gae returns", &be.read(whole(&rb)).unwrap(), &ret, 1e-5);
+
+    // The clipped surrogate: rows where the ratio is clipped and rows where it is not, log σ
+    // inside and outside its clamp.
+    let (rows, a) = (41, 3);
+    let old = rand_vec(rows * 2 * a, -0.6, 0.6, 320);
+    let mut heads: Vec<f32> =
+        old.iter().zip(rand_vec(rows * 2 * a, -0.25, 0.25, 321)).map(|(o, d)| o + d).collect();
+    heads[a] = 2.5; // log σ above the clamp: no gradient there.
+    let xi = rand_vec(rows * a, -2.0, 2.0, 322);
+    let adv = rand_vec(rows, -2.0, 2.0, 323);
+    let p = PpoPolicyLoss { rows, dim: a, clip: 0.2, ent_coef: 0.05 };
+    let hb = be.upload(&heads).unwrap();
+    let ob = be.upload(&old).unwrap();
+    let xb = be.upload(&xi).unwrap();
+    let advb = be.upload(&adv).unwrap();
+    let gb = be.zeros(rows * 2 * a).unwrap();
+    let stb = be.zeros(rows * 3).unwrap();
+    be.ppo_policy_loss(
+        p,
+        View::new(&hb, 0, rows * 2 * a),
+        View::new(&ob, 0, rows * 2 * a),
+        View::new(&xb, 0, rows * a),
+        View::new(&advb, 0, rows),
+        View::new(&gb, 0, rows * 2 * a),
+        View::new(&stb, 0, rows * 3),
+    )
+    .unwrap();
+    let h64 = to_f64(&heads);
+    let (_, per_row) = ppo_objective64(&h64, &old, &xi, &adv, a, 0.2, 0.05);
+    let stats = be.read(View::new(&stb, 0, rows * 3)).unwrap();
+    let want: Vec<f64> = per_row.iter().flat_map(|&(l, k, c)| [l, k, c]).collect();
+    assert_close("ppo policy loss, KL, clipped", &stats, &want, 2e-5);
+    let clipped = per_row.iter().filter(|r| r.2 == 1.0).count();
+    assert!(
+        clipped > 0 && clipped < rows,
+        "{clipped} of {rows} rows clipped: both cases must occur"
+    );
+    let grad = be.read(View::new(&gb, 0, rows * 2 * a)).unwrap();
+    let h = 1e-6;
+    let fd: Vec<f64> = (0..rows * 2 * a)
+        .map(|i| {
+            let (mut up, mut dn) = (h64.clone(), h64.clone());
+            up[i] += h;
+            dn[i] -= h;
+            let f = |x: &[f64]| ppo_objective64(x, &old, &xi, &adv, a, 0.2, 0.05).0;
+            (f(&up) - f(&dn)) / (2.0 * h)
+        })
+        .collect();
+    // Gradients are O(1/rows): compare them scaled by rows.
+    let scaled: Vec<f32> = grad.iter().map(|g| g * rows as f32).collect();
+    let fd_scaled: Vec<f64> = fd.iter().map(|g| g * rows as f64).collect();
+    assert_close("ppo policy gradient vs finite differences", &scaled, &fd_scaled, 1e-4);
+    assert_eq!(grad[a], 0.0, "clamped log σ passes no gradient");
+
+    // The value loss, plain and clipped, by finite differences.
+    let m = 29;
+    let v = rand_vec(m, -1.0, 1.0, 330);
+    let ret = rand_vec(m, -1.0, 1.0, 331);
+    let v_old: Vec<f32> = v.iter().zip(rand_vec(m, -0.5, 0.5, 332)).map(|(a, b)| a + b).collect();
+    for clip in [None, Some(0.2f32)] {
+        let loss64 = |vv: &[f64]| -> Vec<f64> {
+            (0..m)
+                .map(|i| {
+                    let plain = 0.5 * (vv[i] - ret[i] as f64).powi(2);
+                    match clip {
+                        None => plain,
+                        Some(c) => {
+                            let vc = v_old[i] as f64
+                                + (vv[i] - v_old[i] as f64).clamp(-c as f64, c as f64);
+                            plain.max(0.5 * (vc - ret[i] as f64).powi(2))
+                        }
+                    }
+                })
+                .collect()
+        };
+        let [vb, rb, ob] = [&v, &ret, &v_old].map(|x| be.upload(x).unwrap());
+        let (gb, lb) = (be.zeros(m).unwrap(), be.zeros(m).unwrap());
+        be.ppo_value_loss(
+            PpoValueLoss { rows: m, clip, coef: 0.5 },
+            View::new(&vb, 0, m),
+            View::new(&rb, 0, m),
+            View::new(&ob, 0, m),
+            View::new(&gb, 0, m),
+            View::new(&lb, 0, m),
+        )
+        .unwrap();
+        let v64 = to_f64(&v);
+        assert_close(
+            &format!("value loss clip={clip:?}"),
+            &be.read(View::new(&lb, 0, m)).unwrap(),
+            &loss64(&v64),
+            1e-5,
+        );
+        let fd: Vec<f64> = (0..m)
+            .map(|i| {
+                let (mut up, mut dn) = (v64.clone(), v64.clone());
+                up[i] += 1e-6;
+                dn[i] -= 1e-6;
+                0.5 * (loss64(&up)[i] - loss64(&dn)[i]) / 2e-6 // coef / rows · ∂, × rows below
+            })
+            .collect();
+        let got: Vec<f32> =
+            be.read(View::new(&gb, 0, m)).unwrap().iter().map(|g| g * m as f32).collect();
+        assert_close(&format!("value gradient clip={clip:?}"), &got, &fd, 1e-4);
+    }
+
+    // Bootstrapping: truncated-only rows add γV(s_final); terminated ones never do.
+    let k = 8;
+    let r = rand_vec(k, -1.0, 1.0, 340);
+    let vf = rand_vec(k, 1.0, 2.0, 341);
+    let term: Vec<f32> = (0..k).map(|i| (i % 4 == 3) as u8 as f32).collect();
+    let trunc: Vec<f32> = (0..k).map(|i| (i % 2 == 1) as u8 as f32).collect();
+    let [rb, mb, tb, vb] = [&r, &term, &trunc, &vf].map(|x| be.upload(x).unwrap());
+    let (orb, odb) = (be.zeros(k).unwrap(), be.zeros(k).unwrap());
+    let w = |b| View::new(b, 0, k);
+    be.bootstrap_reward(0.9, w(&rb), w(&mb), w(&tb), w(&vb), w(&orb), w(&odb)).unwrap();
+    let want_r: Vec<f64> = (0..k)
+        .map(|i| r[i] as f64 + if i % 2 == 1 && i % 4 != 3 { 0.9 * vf[i] as f64 } else { 0.0 })
+        .collect();
+    assert_close("bootstrap reward", &be.read(w(&orb)).unwrap(), &want_r, 1e-6);
+    let want_d: Vec<f64> = (0..k).map(|i| (i % 2 == 1) as u8 as f64).collect();
+    assert_close("bootstrap done", &be.read(w(&odb)).unwrap(), &want_d, 0.0);
+
+    // The running normaliser over three batches (one taller than a workgroup), then normalize.
+    let d = 4;
+    let mut host = Normalizer::new(d);
+    let st: Vec<f32> = std::iter::once(host.count as f32).chain([0.0; 4]).chain([1.0; 4]).collect();
+    let sb = be.upload(&st).unwrap();
+    for (i, rows) in [5usize, 300, 1].into_iter().enumerate() {
+        let x = rand_vec(rows * d, -2.0 + i as f32, 3.0, 350 + i as u32);
+        let xb = be.upload(&x).unwrap();
+        be.moments_update(rows, d, View::new(&xb, 0, rows * d), View::new(&sb, 0, 1 + 2 * d))
+            .unwrap();
+        host.observe(&x);
+    }
+    let want: Vec<f64> = std::iter::once(host.count)
+        .chain(host.mean.iter().copied())
+        .chain(host.var.iter().copied())
+        .collect();
+    assert_close("moments_update", &be.read(View::new(&sb, 0, 1 + 2 * d)).unwrap(), &want, 1e-5);
+    let x = rand_vec(6 * d, -30.0, 30.0, 360);
+    let (xb, yb) = (be.upload(&x).unwrap(), be.zeros(6 * d).unwrap());
+    be.normalize_rows(
+        d,
+        10.0,
+        View::new(&sb, 0, 1 + 2 * d),
+        View::new(&xb, 0, 6 * d),
+        View::new(&yb, 0, 6 * d),
+    )
+    .unwrap();
+    let want = to_f64(&host.normalize(&x));
+    assert_close("normalize_rows", &be.read(View::new(&yb, 0, 6 * d)).unwrap(), &want, 1e-5);
+    assert!(want.iter().any(|v| v.abs() == 10.0), "the clip must be exercised");
+
+    // The KL rule: above 2·target lowers lr, below target/2 raises it, zero leaves it.
+    for (kl, lr, want) in [
+        (0.05f32, 1e-3f32, 1e-3 / 1.5),
+        (0.001, 1e-3, 1.5e-3),
+        (0.0, 1e-3, 1e-3),
+        (0.05, 1e-5, 1e-5),
+    ] {
+        let (kb, lb) = (be.upload(&[kl]).unwrap(), be.upload(&[lr]).unwrap());
+        be.kl_adapt(0.01, View::new(&kb, 0, 1), View::new(&lb, 0, 1)).unwrap();
+        assert_close(
+            &format!("kl_adapt kl={kl}"),
+            &be.read(View::new(&lb, 0, 1)).unwrap(),
+            &[want],
+            1e-6,
+        );
+    }
 }

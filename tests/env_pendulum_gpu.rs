@@ -181,3 +181,59 @@ fn reset_restarts_every_episode_and_bad_inputs_are_errors() {
     assert!(matches!(env.set_state(&[0.0; 4], &[0.0; 5]), Err(swarmrl::Error::Env(_))));
     assert!(matches!(PendulumGpu::new(gpu, 0, 0), Err(swarmrl::Error::Config(_))));
 }
+
+/// A checkpoint of the GPU pendulum is `PendulumVec`'s: saved mid-episode, it restores into a
+/// fresh GPU env and into the CPU env, and all three then step alike, through the time limit's
+/// auto-reset (which draws from the restored reset streams).
+#[test]
+fn checkpoints_restore_on_either_backend() {
+    use swarmrl::env::DeviceEnv;
+    use swarmrl::train::checkpoint::Snapshot;
+    let Some(gpu) = common::gpu() else { return };
+    let (n, seed) = (33, 5);
+    let mut env = PendulumGpu::new(gpu, n, seed).unwrap();
+    let actions = gpu.zeros(n).unwrap();
+    let mut rng = Stream::new(2, stream::TEST);
+    let act = |rng: &mut Stream| -> Vec<f32> { (0..n).map(|_| rng.uniform(-1.0, 1.0)).collect() };
+    for _ in 0..150 {
+        gpu.write(View::new(&actions, 0, n), &act(&mut rng)).unwrap();
+        DeviceEnv::step(&mut env, gpu, View::new(&actions, 0, n)).unwrap();
+    }
+    let mut snap = Snapshot::new();
+    env.save_state(gpu, &mut snap, "env").unwrap();
+
+    let mut restored = PendulumGpu::new(gpu, n, seed).unwrap();
+    restored.load_state(gpu, &snap, "env").unwrap();
+    let mut cpu = PendulumVec::new(n, seed, Randomization::none()).unwrap();
+    cpu.reset(seed);
+    let cpu_obs = cpu.load_state(&snap, "env").unwrap();
+    let obs = gpu.read(View::new(env.obs(), 0, 3 * n)).unwrap();
+    assert_eq!(gpu.read(View::new(restored.obs(), 0, 3 * n)).unwrap(), obs);
+    assert_eq!(cpu_obs, obs);
+    let mut ends = 0;
+    for t in 0..100 {
+        let a = act(&mut rng);
+        gpu.write(View::new(&actions, 0, n), &a).unwrap();
+        DeviceEnv::step(&mut env, gpu, View::new(&actions, 0, n)).unwrap();
+        DeviceEnv::step(&mut restored, gpu, View::new(&actions, 0, n)).unwrap();
+        let torques: Vec<f32> = a.iter().map(|x| 2.0 * x).collect();
+        let want = cpu.step(&torques).unwrap();
+        let (g, r) = (env.read_step().unwrap(), restored.read_step().unwrap());
+        assert_eq!(g, r, "step {t}: the restored GPU env diverged");
+        assert_close("obs after restore", t, &g.obs, want.obs, 1e-4);
+        ends += g.finished.len();
+        for (e, c) in g.finished.iter().zip(cpu.finished_episodes()) {
+            assert_eq!((e.env, e.len), (c.env, c.len));
+            assert!((e.ret - c.ret).abs() <= 1e-3 * c.ret.abs(), "step {t}: {e:?} vs {c:?}");
+        }
+    }
+    assert_eq!(ends, n, "every env crosses its time limit after the restore");
+
+    // A randomised CPU env's checkpoint is refused by the GPU pendulum, with the way out.
+    let mut dr = PendulumVec::new(n, seed, Randomization::preset("shifted").unwrap()).unwrap();
+    dr.reset(seed);
+    let mut snap = Snapshot::new();
+    dr.save_state(&mut snap, "env").unwrap();
+    let e = restored.load_state(gpu, &snap, "env").unwrap_err().to_string();
+    assert!(e.contains("--device cpu"), "{e}");
+}

@@ -164,3 +164,71 @@ fn main_job_runs_on_a_tiny_budget() {
     assert!(md.contains("PPO zero-shot") && md.contains("SAC fine-tuned"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+type Metrics = Vec<(&'static str, f64)>;
+
+/// One PPO run on any device env, returning each iteration's metrics and the final actor.
+fn train_on<B: Backend>(
+    be: &B,
+    cfg: PpoConfig,
+    env: &mut dyn swarmrl::env::DeviceEnv<B>,
+    steps: u64,
+) -> (Vec<Metrics>, Vec<f32>) {
+    let n = env.num_envs();
+    let mut ppo = Ppo::new(be, cfg, 3, 1, n, 1, 4).unwrap();
+    let mut lines = Vec::new();
+    ppo.train_on(be, env, steps, 4, None, None, None, &mut |line| {
+        lines.push(line.metrics.clone());
+        Ok(())
+    })
+    .unwrap();
+    (lines, be.read(ppo.actor.params_view()).unwrap())
+}
+
+/// With Pendulum resident on the GPU, a PPO iteration (rollout, GAE, update) reads back once,
+/// its report; and it trains as PPO on the CPU with the host env does from the same seed,
+/// through the time limit's truncations and the KL-adaptive learning rate.
+#[test]
+fn ppo_on_the_resident_pendulum_reads_back_once_per_iteration() {
+    let Some(gpu) = common::gpu() else { return };
+    let mut cfg = config(vec![16, 16], 4);
+    cfg.target_kl = Some(0.01);
+    cfg.clip_value = true;
+    let (envs, iters) = (64usize, 14u64);
+    let steps = iters * envs as u64 * 16;
+    let mut dev = gpu.resident_env("pendulum", envs, 4).unwrap().expect("pendulum is resident");
+    let before = gpu.read_backs();
+    let (gpu_lines, gpu_actor) = train_on(gpu, cfg.clone(), dev.as_mut(), steps);
+    // The helper's final read of the actor is the one more.
+    assert_eq!(gpu.read_backs() - before, iters + 1, "one read-back per iteration");
+
+    let cpu = common::cpu();
+    let mut host = env::make("pendulum", envs, 4, &Randomization::none()).unwrap();
+    let mut host_env = swarmrl::env::HostEnv::new(&cpu, host.as_mut()).unwrap();
+    let (cpu_lines, cpu_actor) = train_on(&cpu, cfg, &mut host_env, steps);
+    assert_eq!(gpu_lines.len(), cpu_lines.len());
+    let get = |l: &[(&str, f64)], k: &str| l.iter().find(|m| m.0 == k).map(|m| m.1);
+    // Float rounding differs between the backends and chaos amplifies it: the first iterations
+    // agree to 1e-4 or so (checked to 2e-3), later ones drift apart as any two PPO runs would.
+    for (i, (g, c)) in gpu_lines.iter().zip(&cpu_lines).enumerate() {
+        for k in ["policy_loss", "value_loss", "approx_kl", "lr", "action_std", "episode_return"] {
+            let (gv, cv) = (get(g, k), get(c, k));
+            assert_eq!(gv.is_some(), cv.is_some(), "iteration {i}: {k} logged on one side only");
+            let tol = if k == "episode_return" {
+                5e-2
+            } else if i < 5 {
+                2e-3
+            } else {
+                continue;
+            };
+            if let (Some(gv), Some(cv)) = (gv, cv) {
+                eprintln!("iteration {i}: {k} gpu {gv} cpu {cv}");
+                assert!((gv - cv).abs() <= tol * cv.abs(), "iteration {i}: {k} gpu {gv} cpu {cv}");
+            }
+        }
+    }
+    let episodes = gpu_lines.iter().filter(|l| get(l, "episode_return").is_some()).count();
+    assert!(episodes > 0, "the run must reach the time limit");
+    let worst = gpu_actor.iter().zip(&cpu_actor).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    eprintln!("resident GPU vs host CPU: worst actor difference {worst:.2e}");
+}

@@ -16,15 +16,15 @@ use std::time::Instant;
 
 use super::normalizer::Normalizer;
 use super::offpolicy::LogLine;
-use crate::backend::{join, view, Activation, Backend, TanhGaussian, View};
-use crate::env::VecEnv;
+use crate::backend::{
+    join, view, Activation, Backend, Gae, PpoPolicyLoss, PpoValueLoss, TanhGaussian, View,
+};
+use crate::env::{DeviceEnv, HostEnv, VecEnv};
 use crate::error::{Error, Result};
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::{stream, Stream};
 use crate::train::checkpoint::{Checkpointer, Snapshot};
 use crate::train::Config;
-
-const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_7;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct PpoConfig {
@@ -99,7 +99,8 @@ pub struct EvalSpec {
     pub every: u64,
 }
 
-/// The policy and value networks, with the normaliser they were trained with.
+/// The policy and value networks, with the normaliser they were trained with, and the device
+/// buffers of one rollout.
 pub struct Ppo<B: Backend> {
     pub cfg: PpoConfig,
     pub obs_dim: usize,
@@ -108,27 +109,106 @@ pub struct Ppo<B: Backend> {
     pub critic: Mlp<B>,
     pub actor_opt: Adam<B>,
     pub critic_opt: Adam<B>,
+    /// The host copy of the normaliser, refreshed from the device after every iteration: it
+    /// is what evaluation, checkpoints and exports see.
     pub norm: Normalizer,
     actor_cache: Cache<B>,
     critic_cache: Cache<B>,
+    /// Evaluation's observations (`act_deterministic`).
     obs_buf: B::Buffer,
-    act_buf: B::Buffer,
-    logp_buf: B::Buffer,
-    xi_buf: B::Buffer,
+    roll: RolloutBuffers<B>,
     seed: u64,
     noise_counter: u32,
 }
 
-/// One rollout, host side, time-major: row t·N + e is env e at step t.
-struct Rollout {
-    obs: Vec<f32>,
-    u: Vec<f32>,
-    mu: Vec<f32>,
-    log_std: Vec<f32>,
-    logp: Vec<f64>,
-    reward: Vec<f64>,
-    done: Vec<bool>,
-    value: Vec<f64>,
+/// One rollout on the device, time-major (row t·N + e is env e at step t), with the minibatch
+/// scratch and the report read back once per iteration.
+struct RolloutBuffers<B: Backend> {
+    n: usize,
+    /// Normalised observations `[T·N, obs]`, as the networks saw them.
+    obs: B::Buffer,
+    /// The old policy's `[μ, log σ]` `[T·N, 2A]` and its noise ξ `[T·N, A]`: u = μ + σξ.
+    heads: B::Buffer,
+    noise: B::Buffer,
+    /// r (plus γV(s_final) at truncations), done, V, then Â and R from GAE: `[T·N]` each.
+    reward: B::Buffer,
+    done: B::Buffer,
+    value: B::Buffer,
+    adv: B::Buffer,
+    ret: B::Buffer,
+    /// An epoch's permutation, as u32 bit patterns.
+    idx: B::Buffer,
+    /// Per-step scratch: the normalised final observations, the actions, log π.
+    final_obs: B::Buffer,
+    action: B::Buffer,
+    logp: B::Buffer,
+    mb_obs: B::Buffer,
+    mb_heads: B::Buffer,
+    mb_noise: B::Buffer,
+    mb_adv: B::Buffer,
+    mb_ret: B::Buffer,
+    mb_value: B::Buffer,
+    policy_stats: B::Buffer,
+    value_loss: B::Buffer,
+    /// Everything the host needs after an iteration, in one buffer so that it is one read:
+    /// see the `REPORT_*` offsets.
+    report: B::Buffer,
+}
+
+type Metrics = Vec<(&'static str, f64)>;
+
+/// The report's layout: per minibatch (policy loss, KL, clip fraction, value loss), the
+/// learning rate, per rollout step (Σ return, Σ length, episodes ended), the normaliser's
+/// moments `[count, mean, var]`, and the rollout's mean `[μ, log σ]`.
+struct ReportLayout {
+    stats: usize,
+    lr: usize,
+    episodes: usize,
+    norm: usize,
+    heads_mean: usize,
+    len: usize,
+}
+
+impl<B: Backend> RolloutBuffers<B> {
+    fn new(be: &B, cfg: &PpoConfig, od: usize, a: usize, n: usize) -> Result<Self> {
+        let total = n * cfg.rollout;
+        let mb = total / cfg.minibatches;
+        Ok(RolloutBuffers {
+            n,
+            obs: be.zeros(total * od)?,
+            heads: be.zeros(total * 2 * a)?,
+            noise: be.zeros(total * a)?,
+            reward: be.zeros(total)?,
+            done: be.zeros(total)?,
+            value: be.zeros(total)?,
+            adv: be.zeros(total)?,
+            ret: be.zeros(total)?,
+            idx: be.zeros(total)?,
+            final_obs: be.zeros(n * od)?,
+            action: be.zeros(n * a)?,
+            logp: be.zeros(n)?,
+            mb_obs: be.zeros(mb * od)?,
+            mb_heads: be.zeros(mb * 2 * a)?,
+            mb_noise: be.zeros(mb * a)?,
+            mb_adv: be.zeros(mb)?,
+            mb_ret: be.zeros(mb)?,
+            mb_value: be.zeros(mb)?,
+            policy_stats: be.zeros(mb * 3)?,
+            value_loss: be.zeros(mb)?,
+            report: be.zeros(ReportLayout::new(cfg, od, a).len)?,
+        })
+    }
+}
+
+impl ReportLayout {
+    fn new(cfg: &PpoConfig, obs_dim: usize, act_dim: usize) -> Self {
+        let stats = 0;
+        let lr = stats + 4 * cfg.epochs * cfg.minibatches;
+        let episodes = lr + 1;
+        let norm = episodes + 3 * cfg.rollout;
+        let heads_mean = norm + 1 + 2 * obs_dim;
+        ReportLayout { stats, lr, episodes, norm, heads_mean, len: heads_mean + 2 * act_dim }
+    }
 }
 
 impl<B: Backend> Ppo<B> {
@@ -196,15 +276,42 @@ impl<B: Backend> Ppo<B> {
                 Normalizer::identity(obs_dim)
             },
             obs_buf: be.zeros(rows * obs_dim)?,
-            act_buf: be.zeros(rows * act_dim)?,
-            logp_buf: be.zeros(rows)?,
-            xi_buf: be.zeros(rows * act_dim)?,
+            roll: RolloutBuffers::new(be, &cfg, obs_dim, act_dim, num_envs)?,
             cfg,
             obs_dim,
             act_dim,
             seed,
             noise_counter: 0,
         })
+        .and_then(|ppo| {
+            ppo.upload_state(be)?;
+            Ok(ppo)
+        })
+    }
+
+    fn layout(&self) -> ReportLayout {
+        ReportLayout::new(&self.cfg, self.obs_dim, self.act_dim)
+    }
+
+    fn report(&self, off: usize, len: usize) -> View<'_, B::Buffer> {
+        View::new(&self.roll.report, off, len)
+    }
+
+    fn norm_state(&self) -> View<'_, B::Buffer> {
+        self.report(self.layout().norm, 1 + 2 * self.obs_dim)
+    }
+
+    /// Writes the host normaliser and the learning rate into the device report.
+    fn upload_state(&self, be: &B) -> Result<()> {
+        let l = self.layout();
+        be.write(self.report(l.lr, 1), &[self.actor_opt.cfg.lr])?;
+        let n = &self.norm;
+        let state: Vec<f32> = std::iter::once(n.count)
+            .chain(n.mean.iter().copied())
+            .chain(n.var.iter().copied())
+            .map(|v| v as f32)
+            .collect();
+        be.write(self.norm_state(), &state)
     }
 
     /// μ and log σ for normalised observations `obs` (`rows` of them), read to the host.
@@ -212,12 +319,6 @@ impl<B: Backend> Ppo<B> {
         be.write(view(&self.obs_buf, obs.len()), obs)?;
         self.actor.forward(be, view(&self.obs_buf, obs.len()), rows, &mut self.actor_cache)?;
         be.read(self.actor_cache.output())
-    }
-
-    fn values(&mut self, be: &B, obs: &[f32], rows: usize) -> Result<Vec<f64>> {
-        be.write(view(&self.obs_buf, obs.len()), obs)?;
-        self.critic.forward(be, view(&self.obs_buf, obs.len()), rows, &mut self.critic_cache)?;
-        Ok(be.read(self.critic_cache.output())?.into_iter().map(|v| v as f64).collect())
     }
 
     /// Deterministic actions tanh(μ(s)) for raw observations.
@@ -232,98 +333,82 @@ impl<B: Backend> Ppo<B> {
             .collect())
     }
 
-    /// Samples a ~ π(·|s) on the device; returns (a, ξ, μ‖log σ) for `rows` normalised obs.
-    fn sample(
-        &mut self,
-        be: &B,
-        obs: &[f32],
-        rows: usize,
-    ) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
-        let out = self.heads(be, obs, rows)?;
-        let a = self.act_dim;
-        let d = TanhGaussian {
-            batch: rows,
-            dim: a,
-            log_std_min: -20.0,
-            log_std_max: 2.0,
-            seed: self.seed,
-            stream: stream::EXPLORE,
-            counter: self.noise_counter,
-        };
-        self.noise_counter = self.noise_counter.wrapping_add((rows * a) as u32);
-        be.tanh_gaussian_sample(
-            d,
-            self.actor_cache.output(),
-            view(&self.act_buf, rows * a),
-            view(&self.logp_buf, rows),
-            view(&self.xi_buf, rows * a),
-        )?;
-        Ok((be.read(view(&self.act_buf, rows * a))?, be.read(view(&self.xi_buf, rows * a))?, out))
-    }
-
-    fn collect(
-        &mut self,
-        be: &B,
-        env: &mut dyn VecEnv,
-        obs: &mut Vec<f32>,
-        stats: &mut Vec<(f64, u32)>,
-    ) -> Result<(Rollout, Vec<f64>)> {
-        let (n, a, t_max) = (env.num_envs(), self.act_dim, self.cfg.rollout);
-        let space = env.action_space().clone();
-        let mut r = Rollout {
-            obs: vec![],
-            u: vec![],
-            mu: vec![],
-            log_std: vec![],
-            logp: vec![],
-            reward: vec![],
-            done: vec![],
-            value: vec![],
-        };
-        for _ in 0..t_max {
-            self.norm.observe(obs);
-            let o = self.norm.normalize(obs);
-            let v = self.values(be, &o, n)?;
-            let (act, xi, out) = self.sample(be, &o, n)?;
-            for e in 0..n {
-                let mut lp = 0.0f64;
-                for i in 0..a {
-                    let mu = out[e * 2 * a + i];
-                    let ls = out[e * 2 * a + a + i].clamp(-20.0, 2.0);
-                    let x = xi[e * a + i];
-                    r.mu.push(mu);
-                    r.log_std.push(ls);
-                    r.u.push(mu + ls.exp() * x);
-                    lp += -0.5 * (x as f64).powi(2) - ls as f64 - HALF_LOG_2PI;
-                }
-                r.logp.push(lp);
+    /// One rollout of `cfg.rollout` steps of every env, recorded on the device, then GAE(λ).
+    fn collect(&mut self, be: &B, env: &mut dyn DeviceEnv<B>) -> Result<()> {
+        let (n, od, a) = (self.roll.n, self.obs_dim, self.act_dim);
+        let l = self.layout();
+        let ns = View::new(&self.roll.report, l.norm, 1 + 2 * od);
+        let clip = self.norm.clip;
+        let r = &self.roll;
+        for t in 0..self.cfg.rollout {
+            if self.norm.update {
+                be.moments_update(n, od, env.obs(), ns)?;
             }
-            let st = env.step(&super::scale_actions(&act, &space))?;
-            let mut reward: Vec<f64> = st.reward.iter().map(|&x| x as f64).collect();
+            let obs = View::new(&r.obs, t * n * od, n * od);
+            be.normalize_rows(od, clip, ns, env.obs(), obs)?;
+            self.critic.forward(be, obs, n, &mut self.critic_cache)?;
+            be.copy(self.critic_cache.output(), View::new(&r.value, t * n, n))?;
+            self.actor.forward(be, obs, n, &mut self.actor_cache)?;
+            be.copy(self.actor_cache.output(), View::new(&r.heads, t * n * 2 * a, n * 2 * a))?;
+            let d = TanhGaussian {
+                batch: n,
+                dim: a,
+                log_std_min: -20.0,
+                log_std_max: 2.0,
+                seed: self.seed,
+                stream: stream::EXPLORE,
+                counter: self.noise_counter,
+            };
+            self.noise_counter = self.noise_counter.wrapping_add((n * a) as u32);
+            be.tanh_gaussian_sample(
+                d,
+                self.actor_cache.output(),
+                view(&r.action, n * a),
+                view(&r.logp, n),
+                View::new(&r.noise, t * n * a, n * a),
+            )?;
+            env.step(be, view(&r.action, n * a))?;
             // Truncated episodes bootstrap from V(s_final): r + γ V(s_final), then end.
-            let truncated: Vec<usize> =
-                (0..n).filter(|&e| st.truncated[e] && !st.terminated[e]).collect();
-            if !truncated.is_empty() {
-                let finals = self.norm.normalize(st.final_obs);
-                let vf = self.values(be, &finals, n)?;
-                for &e in &truncated {
-                    reward[e] += self.cfg.gamma * vf[e];
-                }
-            }
-            r.obs.extend_from_slice(&o);
-            r.value.extend(v);
-            r.reward.extend(reward);
-            r.done.extend((0..n).map(|e| st.terminated[e] || st.truncated[e]));
-            obs.copy_from_slice(st.obs);
-            stats.extend(env.finished_episodes().iter().map(|e| (e.ret, e.len)));
+            be.normalize_rows(od, clip, ns, env.final_obs(), view(&r.final_obs, n * od))?;
+            self.critic.forward(be, view(&r.final_obs, n * od), n, &mut self.critic_cache)?;
+            let step = |buf| View::new(buf, t * n, n);
+            be.bootstrap_reward(
+                self.cfg.gamma as f32,
+                env.reward(),
+                env.terminated(),
+                env.truncated(),
+                self.critic_cache.output(),
+                step(&r.reward),
+                step(&r.done),
+            )?;
+            let ep = l.episodes + 3 * t;
+            be.column_sums(env.episode_end(), n, 2, 1.0, View::new(&r.report, ep, 2))?;
+            be.column_sums(step(&r.done), n, 1, 1.0, View::new(&r.report, ep + 2, 1))?;
         }
-        let last = self.norm.normalize(obs);
-        let last_v = self.values(be, &last, n)?;
-        Ok((r, last_v))
+        be.normalize_rows(od, clip, ns, env.obs(), view(&r.final_obs, n * od))?;
+        self.critic.forward(be, view(&r.final_obs, n * od), n, &mut self.critic_cache)?;
+        let total = n * self.cfg.rollout;
+        be.gae(
+            Gae { envs: n, gamma: self.cfg.gamma as f32, lambda: self.cfg.gae_lambda as f32 },
+            view(&r.reward, total),
+            view(&r.value, total),
+            view(&r.done, total),
+            self.critic_cache.output(),
+            view(&r.adv, total),
+            view(&r.ret, total),
+        )?;
+        be.column_sums(
+            view(&r.heads, total * 2 * a),
+            total,
+            2 * a,
+            1.0 / total as f32,
+            View::new(&r.report, l.heads_mean, 2 * a),
+        )
     }
 
-    /// GAE(λ) (Schulman et al. 2016, eq. 16): Â_t = Σ (γλ)^l δ_{t+l},
-    /// δ_t = r_t + γ(1 − done_t)V(s_{t+1}) − V(s_t). Returns (advantages, returns).
+    /// GAE(λ) on the host in f64, the oracle `Backend::gae` is tested against (Schulman et al.
+    /// 2016, eq. 16): Â_t = Σ (γλ)^l δ_{t+l}, δ_t = r_t + γ(1 − done_t)V(s_{t+1}) − V(s_t).
+    /// Returns (advantages, returns).
     pub fn gae(
         reward: &[f64],
         value: &[f64],
@@ -350,92 +435,63 @@ impl<B: Backend> Ppo<B> {
         (adv, ret)
     }
 
-    fn update(
-        &mut self,
-        be: &B,
-        r: &Rollout,
-        adv: &[f64],
-        ret: &[f64],
-        rng: &mut Stream,
-    ) -> Result<Vec<(&'static str, f64)>> {
-        let total = adv.len();
+    /// Epochs × minibatches of the clipped surrogate and the value loss, on the device: the
+    /// host draws each epoch's permutation and uploads it, and nothing is read back.
+    fn update(&mut self, be: &B, rng: &mut Stream) -> Result<()> {
+        let total = self.roll.n * self.cfg.rollout;
         let mb = total / self.cfg.minibatches;
         let (a, od) = (self.act_dim, self.obs_dim);
         let c = self.cfg.clone();
-        let (mut sum_pl, mut sum_vl, mut sum_kl, mut sum_clip, mut k) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        let mut idx: Vec<usize> = (0..total).collect();
+        let l = self.layout();
+        let r = &self.roll;
+        let lr = View::new(&r.report, l.lr, 1);
+        let mut idx: Vec<u32> = (0..total as u32).collect();
+        let mut k = 0;
         for _ in 0..c.epochs {
             // Fisher–Yates with the run's minibatch stream.
             for i in (1..total).rev() {
                 idx.swap(i, rng.below(i as u32 + 1) as usize);
             }
-            for chunk in idx.chunks(mb) {
-                let obs: Vec<f32> = chunk
-                    .iter()
-                    .flat_map(|&i| r.obs[i * od..(i + 1) * od].iter().copied())
-                    .collect();
-                let mut advs: Vec<f64> = chunk.iter().map(|&i| adv[i]).collect();
+            be.write(view(&r.idx, total), bytemuck::cast_slice(&idx))?;
+            for m in 0..c.minibatches {
+                let iv = View::new(&r.idx, m * mb, mb);
+                be.gather_index(od, iv, view(&r.obs, total * od), view(&r.mb_obs, mb * od))?;
+                be.gather_index(
+                    2 * a,
+                    iv,
+                    view(&r.heads, total * 2 * a),
+                    view(&r.mb_heads, mb * 2 * a),
+                )?;
+                be.gather_index(a, iv, view(&r.noise, total * a), view(&r.mb_noise, mb * a))?;
+                be.gather_index(1, iv, view(&r.adv, total), view(&r.mb_adv, mb))?;
+                be.gather_index(1, iv, view(&r.ret, total), view(&r.mb_ret, mb))?;
+                be.gather_index(1, iv, view(&r.value, total), view(&r.mb_value, mb))?;
                 if c.normalize_advantages && mb > 1 {
-                    let m = advs.iter().sum::<f64>() / mb as f64;
-                    let s = (advs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / mb as f64).sqrt();
-                    advs.iter_mut().for_each(|x| *x = (*x - m) / (s + 1e-8));
+                    be.standardize(view(&r.mb_adv, mb))?;
                 }
-                be.write(view(&self.obs_buf, mb * od), &obs)?;
-                let obs_v = view(&self.obs_buf, mb * od);
+                let obs_v = view(&r.mb_obs, mb * od);
                 let (actor, actor_cache, actor_opt) =
                     (&mut self.actor, &mut self.actor_cache, &mut self.actor_opt);
                 let (critic, critic_cache, critic_opt) =
                     (&mut self.critic, &mut self.critic_cache, &mut self.critic_opt);
-                let advs = &advs;
                 // The policy and value updates touch disjoint networks: one core each on the CPU.
-                let policy = || -> Result<(f64, f64, f64)> {
+                let policy = || -> Result<()> {
                     // L = −E[min(ρÂ, clip(ρ, 1−ε, 1+ε)Â)] − c_ent·H (paper eq. 7, 9).
                     actor.forward(be, obs_v, mb, actor_cache)?;
-                    let out = be.read(actor_cache.output())?;
-                    let mut grad = vec![0.0f32; mb * 2 * a];
-                    let (mut pl, mut kl, mut clipped) = (0.0, 0.0, 0.0);
-                    for (j, &i) in chunk.iter().enumerate() {
-                        let mut logp = 0.0;
-                        let mut kl_j = 0.0;
-                        for d in 0..a {
-                            let mu = out[j * 2 * a + d] as f64;
-                            let ls = (out[j * 2 * a + a + d] as f64).clamp(-20.0, 2.0);
-                            let u = r.u[i * a + d] as f64;
-                            let z = (u - mu) / ls.exp();
-                            logp += -0.5 * z * z - ls - HALF_LOG_2PI;
-                            let (mu0, ls0) = (r.mu[i * a + d] as f64, r.log_std[i * a + d] as f64);
-                            // KL(π_old ‖ π_new) of the Gaussians, as RSL-RL's schedule measures it.
-                            kl_j += ls - ls0
-                                + ((2.0 * ls0).exp() + (mu0 - mu).powi(2))
-                                    / (2.0 * (2.0 * ls).exp())
-                                - 0.5;
-                        }
-                        let ratio = (logp - r.logp[i]).exp();
-                        let adv_j = advs[j];
-                        let unclipped = ratio * adv_j;
-                        let clipped_v = ratio.clamp(1.0 - c.clip, 1.0 + c.clip) * adv_j;
-                        pl -= unclipped.min(clipped_v);
-                        // The gradient flows only where the unclipped term is the minimum.
-                        let g_logp =
-                            if unclipped <= clipped_v { -adv_j * ratio / mb as f64 } else { 0.0 };
-                        clipped += (unclipped > clipped_v) as u32 as f64;
-                        kl += kl_j;
-                        for d in 0..a {
-                            let mu = out[j * 2 * a + d] as f64;
-                            let raw_ls = out[j * 2 * a + a + d] as f64;
-                            let ls = raw_ls.clamp(-20.0, 2.0);
-                            let z = (r.u[i * a + d] as f64 - mu) / ls.exp();
-                            // ∂log N(u; μ, σ)/∂μ = z/σ, ∂/∂log σ = z² − 1; the entropy Σ log σ + const.
-                            grad[j * 2 * a + d] = (g_logp * z / ls.exp()) as f32;
-                            let g_ls = if (-20.0..=2.0).contains(&raw_ls) {
-                                g_logp * (z * z - 1.0) - c.ent_coef / mb as f64
-                            } else {
-                                0.0
-                            };
-                            grad[j * 2 * a + a + d] = g_ls as f32;
-                        }
-                    }
-                    be.write(actor_cache.output_grad(), &grad)?;
+                    be.ppo_policy_loss(
+                        PpoPolicyLoss {
+                            rows: mb,
+                            dim: a,
+                            clip: c.clip as f32,
+                            ent_coef: c.ent_coef as f32,
+                        },
+                        actor_cache.output(),
+                        view(&r.mb_heads, mb * 2 * a),
+                        view(&r.mb_noise, mb * a),
+                        view(&r.mb_adv, mb),
+                        actor_cache.output_grad(),
+                        view(&r.policy_stats, mb * 3),
+                    )?;
                     actor.backward(be, obs_v, actor_cache, None, false)?;
                     if !c.state_dependent_std {
                         let last = *actor.layers.last().expect("an MLP has a layer");
@@ -444,69 +500,94 @@ impl<B: Backend> Ppo<B> {
                             0.0,
                         )?;
                     }
-                    actor_opt.step(be, actor.params_view(), actor.grads_view())?;
-                    Ok((pl, kl, clipped))
+                    actor_opt.step_with(be, actor.params_view(), actor.grads_view(), Some(lr))
                 };
-                let value = || -> Result<f64> {
+                let value = || -> Result<()> {
                     // c_v · ½(V − R)², optionally clipped around V_old (PPO2).
                     critic.forward(be, obs_v, mb, critic_cache)?;
-                    let v: Vec<f64> =
-                        be.read(critic_cache.output())?.into_iter().map(|x| x as f64).collect();
-                    let mut vgrad = vec![0.0f32; mb];
-                    let mut vl = 0.0;
-                    for (j, &i) in chunk.iter().enumerate() {
-                        let target = ret[i];
-                        let d = v[j] - target;
-                        let mut g = d;
-                        let mut loss = 0.5 * d * d;
-                        if c.clip_value {
-                            let v_clip = r.value[i] + (v[j] - r.value[i]).clamp(-c.clip, c.clip);
-                            let dc = v_clip - target;
-                            if 0.5 * dc * dc > loss {
-                                loss = 0.5 * dc * dc;
-                                let inside = (v[j] - r.value[i]).abs() < c.clip;
-                                g = if inside { dc } else { 0.0 };
-                            }
-                        }
-                        vl += loss;
-                        vgrad[j] = (c.vf_coef * g / mb as f64) as f32;
-                    }
-                    be.write(critic_cache.output_grad(), &vgrad)?;
+                    be.ppo_value_loss(
+                        PpoValueLoss {
+                            rows: mb,
+                            clip: c.clip_value.then_some(c.clip as f32),
+                            coef: c.vf_coef as f32,
+                        },
+                        critic_cache.output(),
+                        view(&r.mb_ret, mb),
+                        view(&r.mb_value, mb),
+                        critic_cache.output_grad(),
+                        view(&r.value_loss, mb),
+                    )?;
                     critic.backward(be, obs_v, critic_cache, None, false)?;
-                    critic_opt.step(be, critic.params_view(), critic.grads_view())?;
-                    Ok(vl)
+                    critic_opt.step_with(be, critic.params_view(), critic.grads_view(), Some(lr))
                 };
                 let (p_res, v_res) = join(be, policy, value);
-                let (pl, kl, clipped) = p_res?;
-                let vl = v_res?;
-
-                let kl_mean = kl / mb as f64;
+                p_res?;
+                v_res?;
+                let slot = l.stats + 4 * k;
+                let inv = 1.0 / mb as f32;
+                be.column_sums(
+                    view(&r.policy_stats, mb * 3),
+                    mb,
+                    3,
+                    inv,
+                    View::new(&r.report, slot, 3),
+                )?;
+                be.column_sums(
+                    view(&r.value_loss, mb),
+                    mb,
+                    1,
+                    inv,
+                    View::new(&r.report, slot + 3, 1),
+                )?;
                 if let Some(target) = c.target_kl {
-                    let lr = &mut self.actor_opt.cfg.lr;
-                    if kl_mean > 2.0 * target {
-                        *lr = (*lr / 1.5).max(1e-5);
-                    } else if kl_mean < target / 2.0 && kl_mean > 0.0 {
-                        *lr = (*lr * 1.5).min(1e-2);
-                    }
-                    self.critic_opt.cfg.lr = *lr;
+                    be.kl_adapt(target as f32, View::new(&r.report, slot + 1, 1), lr)?;
                 }
-                sum_pl += pl / mb as f64;
-                sum_vl += vl / mb as f64;
-                sum_kl += kl_mean;
-                sum_clip += clipped / mb as f64;
-                k += 1.0;
+                k += 1;
             }
         }
+        Ok(())
+    }
+
+    /// Reads the iteration's report (one read-back), refreshes the host normaliser and the
+    /// optimisers' learning rate from it, and returns the log metrics and the episodes'
+    /// (Σ return, Σ length, count).
+    fn read_report(&mut self, be: &B) -> Result<(Metrics, [f64; 3])> {
+        let l = self.layout();
+        let rep = be.read(self.report(0, l.len))?;
+        let k = (self.cfg.epochs * self.cfg.minibatches) as f64;
+        let mean = |c: usize| {
+            rep[l.stats..l.lr].iter().skip(c).step_by(4).map(|&v| v as f64).sum::<f64>() / k
+        };
+        let lr = rep[l.lr];
+        self.actor_opt.cfg.lr = lr;
+        self.critic_opt.cfg.lr = lr;
+        let od = self.obs_dim;
+        let ns = &rep[l.norm..l.norm + 1 + 2 * od];
+        self.norm.count = ns[0] as f64;
+        for j in 0..od {
+            self.norm.mean[j] = ns[1 + j] as f64;
+            self.norm.var[j] = ns[1 + od + j] as f64;
+        }
+        let mut ep = [0.0f64; 3];
+        for t in rep[l.episodes..l.norm].chunks_exact(3) {
+            for (e, &v) in ep.iter_mut().zip(t) {
+                *e += v as f64;
+            }
+        }
+        let a = self.act_dim;
         let mean_log_std =
-            r.log_std.iter().map(|&v| v as f64).sum::<f64>() / r.log_std.len() as f64;
-        Ok(vec![
-            ("policy_loss", sum_pl / k),
-            ("value_loss", sum_vl / k),
-            ("approx_kl", sum_kl / k),
-            ("clip_fraction", sum_clip / k),
-            ("lr", self.actor_opt.cfg.lr as f64),
-            ("action_std", mean_log_std.exp()),
-        ])
+            rep[l.heads_mean + a..l.len].iter().map(|&v| v as f64).sum::<f64>() / a as f64;
+        Ok((
+            vec![
+                ("policy_loss", mean(0)),
+                ("value_loss", mean(3)),
+                ("approx_kl", mean(1)),
+                ("clip_fraction", mean(2)),
+                ("lr", lr as f64),
+                ("action_std", mean_log_std.exp()),
+            ],
+            ep,
+        ))
     }
 
     /// Trains for `steps` env steps (all envs together). With `eval`, each log line also carries
@@ -525,7 +606,7 @@ impl<B: Backend> Ppo<B> {
     }
 
     /// [`Ppo::train`], writing checkpoints through `ckpt` after the iterations it asks for, and
-    /// continuing from `resume` when given.
+    /// continuing from `resume` when given. The env is a host one, seen through [`HostEnv`].
     #[allow(clippy::too_many_arguments)]
     pub fn train_with(
         &mut self,
@@ -534,39 +615,59 @@ impl<B: Backend> Ppo<B> {
         steps: u64,
         seed: u64,
         eval: Option<&EvalSpec>,
+        ckpt: Option<&mut Checkpointer>,
+        resume: Option<&Snapshot>,
+        on_log: &mut dyn FnMut(&LogLine) -> Result<()>,
+    ) -> Result<()> {
+        let mut env = HostEnv::new(be, env)?;
+        self.train_on(be, &mut env, steps, seed, eval, ckpt, resume, on_log)
+    }
+
+    /// [`Ppo::train_with`] on any [`DeviceEnv`]: with one resident on the device (Pendulum on
+    /// the GPU), the rollout, GAE and the update read nothing back until the iteration's report.
+    #[allow(clippy::too_many_arguments)]
+    pub fn train_on(
+        &mut self,
+        be: &B,
+        env: &mut dyn DeviceEnv<B>,
+        steps: u64,
+        seed: u64,
+        eval: Option<&EvalSpec>,
         mut ckpt: Option<&mut Checkpointer>,
         resume: Option<&Snapshot>,
         on_log: &mut dyn FnMut(&LogLine) -> Result<()>,
     ) -> Result<()> {
         let n = env.num_envs();
-        let mut obs = env.reset(seed).to_vec();
+        if n != self.roll.n || env.observation_space().dim() != self.obs_dim {
+            return Err(Error::Config(format!(
+                "PPO was built for {} envs of {} observations, the env has {n} of {}",
+                self.roll.n,
+                self.obs_dim,
+                env.observation_space().dim()
+            )));
+        }
+        env.reset(be, seed)?;
         let mut rng = Stream::new(seed, stream::MINIBATCH);
         let mut step = 0u64;
         let mut wall_before = 0.0;
-        let mut stats: Vec<(f64, u32)> = Vec::new();
         if let Some(snap) = resume {
             self.load(be, snap)?;
-            obs = env.load_state(snap, "env")?;
+            env.load_state(be, snap, "env")?;
             step = snap.u64("loop.step")?;
             wall_before = snap.float("loop.wall_s")?;
             rng = snap.stream("loop.minibatch_rng")?;
         }
+        let per_iter = (n * self.cfg.rollout) as u64;
         let started = Instant::now();
         while step < steps {
             let t0 = Instant::now();
-            let (r, last_v) = self.collect(be, env, &mut obs, &mut stats)?;
+            self.collect(be, env)?;
+            // On the GPU the rollout is only recorded by now; rollout_s then measures recording
+            // and the rest lands in update_s.
             let t_roll = t0.elapsed().as_secs_f64();
-            let (adv, ret) = Self::gae(
-                &r.reward,
-                &r.value,
-                &r.done,
-                &last_v,
-                n,
-                self.cfg.gamma,
-                self.cfg.gae_lambda,
-            );
-            let mut m = self.update(be, &r, &adv, &ret, &mut rng)?;
-            step += (n * self.cfg.rollout) as u64;
+            self.update(be, &mut rng)?;
+            let (mut m, ep) = self.read_report(be)?;
+            step += per_iter;
             if let Some((name, v)) = m.iter().find(|(_, v)| !v.is_finite()) {
                 let last = ckpt.as_ref().map(|c| c.last_good()).unwrap_or_default();
                 return Err(Error::Other(format!(
@@ -574,18 +675,16 @@ impl<B: Backend> Ppo<B> {
                 )));
             }
             let dt = t0.elapsed().as_secs_f64();
-            m.push(("steps_per_s", (n * self.cfg.rollout) as f64 / dt));
+            m.push(("steps_per_s", per_iter as f64 / dt));
             m.push(("rollout_s", t_roll));
             m.push(("update_s", dt - t_roll));
-            if !stats.is_empty() {
-                let k = stats.len() as f64;
-                m.push(("episode_return", stats.iter().map(|s| s.0).sum::<f64>() / k));
-                m.push(("episode_length", stats.iter().map(|s| s.1 as f64).sum::<f64>() / k));
-                stats.clear();
+            if ep[2] > 0.0 {
+                m.push(("episode_return", ep[0] / ep[2]));
+                m.push(("episode_length", ep[1] / ep[2]));
             }
             let due = |spec: &EvalSpec| {
                 let every = spec.every.max(1);
-                step >= steps || step / every > (step - (n * self.cfg.rollout) as u64) / every
+                step >= steps || step / every > (step - per_iter) / every
             };
             if let Some(spec) = eval.filter(|s| due(s)) {
                 let r = super::run::evaluate(
@@ -601,10 +700,10 @@ impl<B: Backend> Ppo<B> {
             on_log(&LogLine { step, wall_s, metrics: m })?;
             if let Some(c) = ckpt.as_deref_mut() {
                 if c.due(step) || step >= steps {
-                    // Episode statistics were just logged and cleared, so only counters remain.
+                    // Episode statistics were just logged, so only counters remain.
                     let mut snap = Snapshot::new();
                     self.save(be, &mut snap)?;
-                    env.save_state(&mut snap, "env")?;
+                    env.save_state(be, &mut snap, "env")?;
                     snap.put_u64("loop.step", step);
                     snap.put_float("loop.wall_s", wall_s);
                     snap.put_stream("loop.minibatch_rng", &rng);
@@ -634,7 +733,7 @@ impl<B: Backend> Ppo<B> {
         self.critic_opt.load(be, snap, "critic.opt")?;
         self.norm.load(snap, "obs_norm")?;
         self.noise_counter = snap.u64("noise_counter")? as u32;
-        Ok(())
+        self.upload_state(be)
     }
 
     /// The deterministic policy for export: the μ head as an `nn.Sequential` state_dict, plus

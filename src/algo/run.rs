@@ -217,16 +217,38 @@ pub fn train_or_resume<B: Backend>(
             randomization: randomization.clone(),
             every: cfg.u64("run.log_interval")?,
         };
-        ppo.train_with(
-            be,
-            env.as_mut(),
-            steps,
-            seed,
-            Some(&spec),
-            Some(&mut ckpt),
-            snap,
-            &mut |line| logs.write(line),
-        )?;
+        // Where the device has the env itself (Pendulum on the GPU), the whole iteration stays
+        // there; domain randomisation lives only in the host envs.
+        let resident = if randomization.is_none() {
+            be.resident_env(&env_name, env.num_envs(), seed)?
+        } else {
+            None
+        };
+        match resident {
+            Some(mut dev_env) => {
+                eprintln!("{env_name}: {} envs resident on the device", env.num_envs());
+                ppo.train_on(
+                    be,
+                    dev_env.as_mut(),
+                    steps,
+                    seed,
+                    Some(&spec),
+                    Some(&mut ckpt),
+                    snap,
+                    &mut |line| logs.write(line),
+                )?
+            }
+            None => ppo.train_with(
+                be,
+                env.as_mut(),
+                steps,
+                seed,
+                Some(&spec),
+                Some(&mut ckpt),
+                snap,
+                &mut |line| logs.write(line),
+            )?,
+        }
         logs.finish();
         write_policy(run, "ppo", &env_name, Activation::Tanh, &ppo.export(be)?, &space)?;
         let eval = evaluate(

@@ -16,8 +16,8 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use super::{
-    check_columns, check_gather, check_view, tanh_gaussian_math as tg, AdamStep, Backend,
-    BackendKind, Bellman, Linear, RngKey, TanhGaussian, View,
+    check_columns, check_gather, check_view, ppo_math, tanh_gaussian_math as tg, AdamStep, Backend,
+    BackendKind, Bellman, Gae, Linear, PpoPolicyLoss, PpoValueLoss, RngKey, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 use crate::rng;
@@ -388,9 +388,15 @@ impl Backend for CpuBackend {
         m: View<CpuBuffer>,
         v: View<CpuBuffer>,
         grad_sumsq: Option<View<CpuBuffer>>,
+        lr: Option<View<CpuBuffer>>,
     ) -> Result<()> {
         const OP: &str = "adam";
         let n = params.len;
+        let mut s = s;
+        if let Some(lr) = lr {
+            let r = Raw::of(OP, "lr", lr, 1)?;
+            s.lr = unsafe { r.slice() }[0];
+        }
         let pr = Raw::of(OP, "params", params, n)?;
         let gr = Raw::of(OP, "grads", grads, n)?;
         let mr = Raw::of(OP, "first moment m", m, n)?;
@@ -717,6 +723,238 @@ impl Backend for CpuBackend {
                 out[r * 2 * a + a + i] = ls_g;
             }
         }
+        Ok(())
+    }
+
+    fn gather_index(
+        &self,
+        cols: usize,
+        idx: View<CpuBuffer>,
+        src: View<CpuBuffer>,
+        dst: View<CpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "gather_index";
+        let rows = idx.len;
+        let ir = Raw::of(OP, "idx", idx, rows)?;
+        let sr = Raw::of(OP, "src", src, src.len)?;
+        let dr = Raw::of(OP, "dst", dst, rows * cols)?;
+        disjoint(OP, &[&dr], &[&ir, &sr])?;
+        let (ids, srcs, out) = unsafe { (ir.slice(), sr.slice(), dr.slice_mut()) };
+        for (r, &i) in ids.iter().enumerate() {
+            let row = i.to_bits() as usize;
+            if (row + 1) * cols > srcs.len() {
+                return Err(Error::shape(
+                    OP,
+                    format!("row {row} is outside a source of {} rows", srcs.len() / cols.max(1)),
+                ));
+            }
+            out[r * cols..(r + 1) * cols].copy_from_slice(&srcs[row * cols..(row + 1) * cols]);
+        }
+        Ok(())
+    }
+
+    fn standardize(&self, x: View<CpuBuffer>) -> Result<()> {
+        let xr = Raw::of("standardize", "x", x, x.len)?;
+        let xs = unsafe { xr.slice_mut() };
+        let n = xs.len() as f32;
+        let mean = xs.iter().sum::<f32>() / n;
+        let var = xs.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+        let inv = 1.0 / (var.sqrt() + 1e-8);
+        xs.iter_mut().for_each(|v| *v = (*v - mean) * inv);
+        Ok(())
+    }
+
+    fn gae(
+        &self,
+        g: Gae,
+        reward: View<CpuBuffer>,
+        value: View<CpuBuffer>,
+        done: View<CpuBuffer>,
+        last_value: View<CpuBuffer>,
+        adv: View<CpuBuffer>,
+        ret: View<CpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "gae";
+        let (n, total) = (g.envs, reward.len);
+        if n == 0 || !total.is_multiple_of(n) {
+            return Err(Error::shape(OP, format!("{total} rewards are not [T, {n}]")));
+        }
+        let rr = Raw::of(OP, "reward", reward, total)?;
+        let vr = Raw::of(OP, "value", value, total)?;
+        let dr = Raw::of(OP, "done", done, total)?;
+        let lr = Raw::of(OP, "last_value", last_value, n)?;
+        let ar = Raw::of(OP, "adv", adv, total)?;
+        let tr = Raw::of(OP, "ret", ret, total)?;
+        disjoint(OP, &[&ar, &tr], &[&rr, &vr, &dr, &lr])?;
+        let (r, v, d, last) = unsafe { (rr.slice(), vr.slice(), dr.slice(), lr.slice()) };
+        let (a, rt) = unsafe { (ar.slice_mut(), tr.slice_mut()) };
+        let t_max = total / n;
+        for (e, &last_v) in last.iter().enumerate() {
+            let mut next_adv = 0.0f32;
+            for t in (0..t_max).rev() {
+                let i = t * n + e;
+                let next_v = if t + 1 == t_max { last_v } else { v[i + n] };
+                let live = 1.0 - d[i];
+                let delta = r[i] + g.gamma * live * next_v - v[i];
+                next_adv = delta + g.gamma * g.lambda * live * next_adv;
+                a[i] = next_adv;
+                rt[i] = next_adv + v[i];
+            }
+        }
+        Ok(())
+    }
+
+    fn ppo_policy_loss(
+        &self,
+        p: PpoPolicyLoss,
+        heads: View<CpuBuffer>,
+        old_heads: View<CpuBuffer>,
+        noise: View<CpuBuffer>,
+        adv: View<CpuBuffer>,
+        grad: View<CpuBuffer>,
+        stats: View<CpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "ppo_policy_loss";
+        let (rows, a) = (p.rows, p.dim);
+        let hr = Raw::of(OP, "heads", heads, rows * 2 * a)?;
+        let or = Raw::of(OP, "old_heads", old_heads, rows * 2 * a)?;
+        let nr = Raw::of(OP, "noise", noise, rows * a)?;
+        let ar = Raw::of(OP, "adv", adv, rows)?;
+        let gr = Raw::of(OP, "grad", grad, rows * 2 * a)?;
+        let sr = Raw::of(OP, "stats", stats, rows * 3)?;
+        disjoint(OP, &[&gr, &sr], &[&hr, &or, &nr, &ar])?;
+        let (h, o, xi, adv) = unsafe { (hr.slice(), or.slice(), nr.slice(), ar.slice()) };
+        let (g, st) = unsafe { (gr.slice_mut(), sr.slice_mut()) };
+        for j in 0..rows {
+            let (loss, kl, clipped) = ppo_math::policy_row(
+                &p,
+                &h[j * 2 * a..(j + 1) * 2 * a],
+                &o[j * 2 * a..(j + 1) * 2 * a],
+                &xi[j * a..(j + 1) * a],
+                adv[j],
+                &mut g[j * 2 * a..(j + 1) * 2 * a],
+            );
+            st[3 * j..3 * j + 3].copy_from_slice(&[loss, kl, clipped]);
+        }
+        Ok(())
+    }
+
+    fn ppo_value_loss(
+        &self,
+        p: PpoValueLoss,
+        value: View<CpuBuffer>,
+        ret: View<CpuBuffer>,
+        old_value: View<CpuBuffer>,
+        grad: View<CpuBuffer>,
+        loss: View<CpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "ppo_value_loss";
+        let n = p.rows;
+        let vr = Raw::of(OP, "value", value, n)?;
+        let rr = Raw::of(OP, "ret", ret, n)?;
+        let or = Raw::of(OP, "old_value", old_value, n)?;
+        let gr = Raw::of(OP, "grad", grad, n)?;
+        let lr = Raw::of(OP, "loss", loss, n)?;
+        disjoint(OP, &[&gr, &lr], &[&vr, &rr, &or])?;
+        let (v, r, o) = unsafe { (vr.slice(), rr.slice(), or.slice()) };
+        let (g, l) = unsafe { (gr.slice_mut(), lr.slice_mut()) };
+        for i in 0..n {
+            let (li, gi) = ppo_math::value_row(p.clip, v[i], r[i], o[i]);
+            l[i] = li;
+            g[i] = p.coef * gi / n as f32;
+        }
+        Ok(())
+    }
+
+    fn bootstrap_reward(
+        &self,
+        gamma: f32,
+        reward: View<CpuBuffer>,
+        terminated: View<CpuBuffer>,
+        truncated: View<CpuBuffer>,
+        final_value: View<CpuBuffer>,
+        out_reward: View<CpuBuffer>,
+        out_done: View<CpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "bootstrap_reward";
+        let n = reward.len;
+        let rr = Raw::of(OP, "reward", reward, n)?;
+        let mr = Raw::of(OP, "terminated", terminated, n)?;
+        let tr = Raw::of(OP, "truncated", truncated, n)?;
+        let vr = Raw::of(OP, "final_value", final_value, n)?;
+        let orr = Raw::of(OP, "out_reward", out_reward, n)?;
+        let odr = Raw::of(OP, "out_done", out_done, n)?;
+        disjoint(OP, &[&orr, &odr], &[&rr, &mr, &tr, &vr])?;
+        let (r, term, trunc, v) = unsafe { (rr.slice(), mr.slice(), tr.slice(), vr.slice()) };
+        let (out_r, out_d) = unsafe { (orr.slice_mut(), odr.slice_mut()) };
+        for i in 0..n {
+            let (te, tu) = (term[i] != 0.0, trunc[i] != 0.0);
+            out_r[i] = if tu && !te { r[i] + gamma * v[i] } else { r[i] };
+            out_d[i] = (te || tu) as u32 as f32;
+        }
+        Ok(())
+    }
+
+    fn moments_update(
+        &self,
+        rows: usize,
+        cols: usize,
+        x: View<CpuBuffer>,
+        state: View<CpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "moments_update";
+        let xr = Raw::of(OP, "x", x, rows * cols)?;
+        let sr = Raw::of(OP, "state", state, 1 + 2 * cols)?;
+        disjoint(OP, &[&sr], &[&xr])?;
+        let (xs, st) = unsafe { (xr.slice(), sr.slice_mut()) };
+        if rows == 0 {
+            return Ok(());
+        }
+        let (count, nb) = (st[0], rows as f32);
+        let total = count + nb;
+        for j in 0..cols {
+            let bmean = (0..rows).map(|r| xs[r * cols + j]).sum::<f32>() / nb;
+            let bvar = (0..rows).map(|r| (xs[r * cols + j] - bmean).powi(2)).sum::<f32>() / nb;
+            let delta = bmean - st[1 + j];
+            let m2 = st[1 + cols + j] * count + bvar * nb + delta * delta * count * nb / total;
+            st[1 + j] += delta * nb / total;
+            st[1 + cols + j] = m2 / total;
+        }
+        st[0] = total;
+        Ok(())
+    }
+
+    fn normalize_rows(
+        &self,
+        cols: usize,
+        clip: f32,
+        state: View<CpuBuffer>,
+        x: View<CpuBuffer>,
+        y: View<CpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "normalize_rows";
+        if cols == 0 || !x.len.is_multiple_of(cols) {
+            return Err(Error::shape(OP, format!("{} values are not rows of {cols}", x.len)));
+        }
+        let sr = Raw::of(OP, "state", state, 1 + 2 * cols)?;
+        let xr = Raw::of(OP, "x", x, x.len)?;
+        let yr = Raw::of(OP, "y", y, x.len)?;
+        disjoint(OP, &[&yr], &[&sr, &xr])?;
+        let (st, xs, ys) = unsafe { (sr.slice(), xr.slice(), yr.slice_mut()) };
+        for (i, (y, &v)) in ys.iter_mut().zip(xs).enumerate() {
+            let j = i % cols;
+            *y = ((v - st[1 + j]) / (st[1 + cols + j] + 1e-8).sqrt()).clamp(-clip, clip);
+        }
+        Ok(())
+    }
+
+    fn kl_adapt(&self, target: f32, kl: View<CpuBuffer>, lr: View<CpuBuffer>) -> Result<()> {
+        const OP: &str = "kl_adapt";
+        let kr = Raw::of(OP, "kl", kl, 1)?;
+        let lrr = Raw::of(OP, "lr", lr, 1)?;
+        disjoint(OP, &[&lrr], &[&kr])?;
+        let (k, l) = unsafe { (kr.slice()[0], lrr.slice_mut()) };
+        l[0] = ppo_math::kl_lr(target, k, l[0]);
         Ok(())
     }
 }

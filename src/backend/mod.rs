@@ -186,6 +186,44 @@ pub struct Bellman {
     pub entropy: bool,
 }
 
+/// PPO's clipped surrogate on one minibatch (Schulman et al. 2017, eq. 7) for the tanh-squashed
+/// Gaussian policy of `algo::ppo`. The old policy's heads `[μ₀, log σ₀]` and its noise ξ give
+/// the stored pre-squash action u = μ₀ + σ₀ξ and log π_old(u) = Σ −½ξ² − log σ₀ − ½log 2π (the
+/// tanh Jacobian cancels in the ratio). Per row: ρ = π(u)/π_old(u), the loss
+/// −min(ρÂ, clip(ρ, 1−ε, 1+ε)Â), and its gradient with respect to `[μ, log σ]`, scaled by 1/rows,
+/// with the entropy bonus −c_ent·Σ log σ / rows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PpoPolicyLoss {
+    pub rows: usize,
+    pub dim: usize,
+    /// ε.
+    pub clip: f32,
+    pub ent_coef: f32,
+}
+
+/// PPO's value loss `½(V − R)²` per row (optionally the PPO2 clipped form around the old value),
+/// with its gradient `coef · ∂/∂V / rows`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PpoValueLoss {
+    pub rows: usize,
+    /// Clip V to ±this around the rollout's value before taking the larger loss.
+    pub clip: Option<f32>,
+    pub coef: f32,
+}
+
+/// GAE(λ) over a time-major rollout of `envs` envs (Schulman et al. 2016, eq. 16).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Gae {
+    pub envs: usize,
+    pub gamma: f32,
+    pub lambda: f32,
+}
+
+/// RSL-RL's adaptive learning rate (Rudin et al. 2022): ÷1.5 when the minibatch's KL exceeds
+/// 2·target, ×1.5 below target/2, kept within these bounds.
+pub const KL_LR_MIN: f32 = 1e-5;
+pub const KL_LR_MAX: f32 = 1e-2;
+
 /// Which backend a value lives on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BackendKind {
@@ -200,6 +238,22 @@ pub trait Backend: Send + Sync {
     type Buffer: Send + Sync;
 
     fn kind(&self) -> BackendKind;
+
+    /// An env of this name whose state lives on this device, where the backend has one
+    /// (Pendulum on the GPU): an on-device algorithm then reads nothing back per step. Only
+    /// nominal parameters: callers use it when no domain randomisation is asked for.
+    fn resident_env<'a>(
+        &'a self,
+        _name: &str,
+        _num_envs: usize,
+        _seed: u64,
+    ) -> Result<Option<Box<dyn crate::env::DeviceEnv<Self> + 'a>>>
+    where
+        Self: Sized,
+    {
+        Ok(None)
+    }
+
     /// One line naming the device and adapter, printed at start.
     fn describe(&self) -> String;
 
@@ -255,7 +309,9 @@ pub trait Backend: Send + Sync {
     fn sum_squares(&self, x: View<Self::Buffer>, out: View<Self::Buffer>) -> Result<()>;
 
     /// One bias-corrected Adam step over a flat parameter view. `grad_sumsq` is required when
-    /// `step.max_grad_norm` is set.
+    /// `step.max_grad_norm` is set. With `lr`, the learning rate is the device scalar `lr[0]`
+    /// (PPO's KL schedule moves it without a read-back) and `step.lr` is ignored.
+    #[allow(clippy::too_many_arguments)]
     fn adam(
         &self,
         step: AdamStep,
@@ -264,6 +320,7 @@ pub trait Backend: Send + Sync {
         m: View<Self::Buffer>,
         v: View<Self::Buffer>,
         grad_sumsq: Option<View<Self::Buffer>>,
+        lr: Option<View<Self::Buffer>>,
     ) -> Result<()>;
 
     /// Polyak averaging `target ← τ·source + (1−τ)·target` (Lillicrap et al. 2015, Alg. 1).
@@ -394,6 +451,105 @@ pub trait Backend: Send + Sync {
         d_log_prob: View<Self::Buffer>,
         d_mean_log_std: View<Self::Buffer>,
     ) -> Result<()>;
+
+    // PPO on the device: the rollout, GAE and the update as ops, so nothing is read back per
+    // step (`algo::ppo`).
+
+    /// `dst[r, :] = src[idx_r, :]` for `r < idx.len`, where `idx` holds row numbers as `u32` bit
+    /// patterns (`f32::from_bits`): a minibatch drawn without replacement by a host permutation.
+    fn gather_index(
+        &self,
+        cols: usize,
+        idx: View<Self::Buffer>,
+        src: View<Self::Buffer>,
+        dst: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// In place: `x ← (x − mean(x)) / (std(x) + 1e-8)`, the population std (advantage
+    /// normalisation).
+    fn standardize(&self, x: View<Self::Buffer>) -> Result<()>;
+
+    /// GAE(λ): `δ_t = r_t + γ(1 − done_t)V_{t+1} − V_t`, `Â_t = δ_t + γλ(1 − done_t)Â_{t+1}`,
+    /// over time-major `[T, envs]` views, with `last_value [envs]` for V_T; writes the
+    /// advantages and the returns `Â + V`. `done` is 1.0 where the episode ended at that step
+    /// (a truncated step's reward already holds γV(s_final)).
+    #[allow(clippy::too_many_arguments)]
+    fn gae(
+        &self,
+        g: Gae,
+        reward: View<Self::Buffer>,
+        value: View<Self::Buffer>,
+        done: View<Self::Buffer>,
+        last_value: View<Self::Buffer>,
+        adv: View<Self::Buffer>,
+        ret: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// See [`PpoPolicyLoss`]. `heads`, `old_heads`: `[rows, 2A]`; `noise`: `[rows, A]`;
+    /// `adv`: `[rows]`; writes `grad [rows, 2A]` and `stats [rows, 3]` = (loss, KL(π_old ‖ π),
+    /// clipped as 0/1).
+    #[allow(clippy::too_many_arguments)]
+    fn ppo_policy_loss(
+        &self,
+        p: PpoPolicyLoss,
+        heads: View<Self::Buffer>,
+        old_heads: View<Self::Buffer>,
+        noise: View<Self::Buffer>,
+        adv: View<Self::Buffer>,
+        grad: View<Self::Buffer>,
+        stats: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// See [`PpoValueLoss`]; writes `grad [rows]` and the per-row `loss [rows]`.
+    #[allow(clippy::too_many_arguments)]
+    fn ppo_value_loss(
+        &self,
+        p: PpoValueLoss,
+        value: View<Self::Buffer>,
+        ret: View<Self::Buffer>,
+        old_value: View<Self::Buffer>,
+        grad: View<Self::Buffer>,
+        loss: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// Bootstrapping at time limits: `out_reward = r + γ·V(s_final)` where the step truncated
+    /// and did not terminate, else `r`; `out_done = terminated ∨ truncated` (1.0 / 0.0).
+    #[allow(clippy::too_many_arguments)]
+    fn bootstrap_reward(
+        &self,
+        gamma: f32,
+        reward: View<Self::Buffer>,
+        terminated: View<Self::Buffer>,
+        truncated: View<Self::Buffer>,
+        final_value: View<Self::Buffer>,
+        out_reward: View<Self::Buffer>,
+        out_done: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// Merges the rows of `x: [rows, cols]` into running moments `state = [count, mean (cols),
+    /// var (cols)]` by Chan et al.'s parallel update, as `algo::normalizer::Normalizer::observe`.
+    fn moments_update(
+        &self,
+        rows: usize,
+        cols: usize,
+        x: View<Self::Buffer>,
+        state: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// `y = clamp((x − mean) / √(var + 1e-8), −clip, clip)` per column, with `state` as in
+    /// [`Backend::moments_update`].
+    fn normalize_rows(
+        &self,
+        cols: usize,
+        clip: f32,
+        state: View<Self::Buffer>,
+        x: View<Self::Buffer>,
+        y: View<Self::Buffer>,
+    ) -> Result<()>;
+
+    /// RSL-RL's learning-rate rule on the device scalar `lr[0]` from the KL in `kl[0]` (see
+    /// [`KL_LR_MIN`]); a KL of zero leaves it.
+    fn kl_adapt(&self, target: f32, kl: View<Self::Buffer>, lr: View<Self::Buffer>) -> Result<()>;
 }
 
 /// Runs two independent pieces of work, on two cores when the backend is the CPU (the twin
@@ -473,4 +629,84 @@ pub mod tanh_gaussian_math {
         x.max(0.0) + (-x.abs()).exp().ln_1p()
     }
     pub const HALF_LOG_2PI: f32 = 0.918_938_5;
+}
+
+/// PPO's per-row maths, shared by the CPU backend and the tests; `shaders/ppo.wgsl` computes the
+/// same expressions in the same order.
+pub mod ppo_math {
+    use super::tanh_gaussian_math::HALF_LOG_2PI;
+    use super::PpoPolicyLoss;
+
+    /// One row of [`PpoPolicyLoss`]: writes `grad [2A]` and returns (loss, KL, clipped).
+    pub fn policy_row(
+        p: &PpoPolicyLoss,
+        heads: &[f32],
+        old: &[f32],
+        xi: &[f32],
+        adv: f32,
+        grad: &mut [f32],
+    ) -> (f32, f32, f32) {
+        let a = p.dim;
+        let (mut logp, mut logp_old, mut kl) = (0.0f32, 0.0f32, 0.0f32);
+        for d in 0..a {
+            let mu = heads[d];
+            let ls = heads[a + d].clamp(-20.0, 2.0);
+            let (mu0, ls0) = (old[d], old[a + d].clamp(-20.0, 2.0));
+            let u = mu0 + ls0.exp() * xi[d];
+            let z = (u - mu) / ls.exp();
+            logp += -0.5 * z * z - ls - HALF_LOG_2PI;
+            logp_old += -0.5 * xi[d] * xi[d] - ls0 - HALF_LOG_2PI;
+            // KL(π_old ‖ π) of the Gaussians, as RSL-RL's schedule measures it.
+            let dm = mu0 - mu;
+            kl += ls - ls0 + ((2.0 * ls0).exp() + dm * dm) / (2.0 * (2.0 * ls).exp()) - 0.5;
+        }
+        let ratio = (logp - logp_old).exp();
+        let unclipped = ratio * adv;
+        let clipped = ratio.clamp(1.0 - p.clip, 1.0 + p.clip) * adv;
+        // The gradient flows only where the unclipped term is the minimum.
+        let rows = p.rows as f32;
+        let g_logp = if unclipped <= clipped { -adv * ratio / rows } else { 0.0 };
+        for d in 0..a {
+            let mu = heads[d];
+            let raw_ls = heads[a + d];
+            let ls = raw_ls.clamp(-20.0, 2.0);
+            let (mu0, ls0) = (old[d], old[a + d].clamp(-20.0, 2.0));
+            let sigma = ls.exp();
+            let z = (mu0 + ls0.exp() * xi[d] - mu) / sigma;
+            // ∂log N(u; μ, σ)/∂μ = z/σ, ∂/∂log σ = z² − 1; the entropy is Σ log σ + const.
+            grad[d] = g_logp * z / sigma;
+            grad[a + d] = if (-20.0..=2.0).contains(&raw_ls) {
+                g_logp * (z * z - 1.0) - p.ent_coef / rows
+            } else {
+                0.0
+            };
+        }
+        (-unclipped.min(clipped), kl, (unclipped > clipped) as u32 as f32)
+    }
+
+    /// One row of [`super::PpoValueLoss`]: (loss, ∂loss/∂V before scaling).
+    pub fn value_row(clip: Option<f32>, v: f32, ret: f32, v_old: f32) -> (f32, f32) {
+        let d = v - ret;
+        let (mut loss, mut g) = (0.5 * d * d, d);
+        if let Some(c) = clip {
+            let dv = v - v_old;
+            let dc = v_old + dv.clamp(-c, c) - ret;
+            if 0.5 * dc * dc > loss {
+                loss = 0.5 * dc * dc;
+                g = if dv.abs() < c { dc } else { 0.0 };
+            }
+        }
+        (loss, g)
+    }
+
+    /// RSL-RL's rule (see [`super::KL_LR_MIN`]).
+    pub fn kl_lr(target: f32, kl: f32, lr: f32) -> f32 {
+        if kl > 2.0 * target {
+            (lr / 1.5).max(super::KL_LR_MIN)
+        } else if kl < target / 2.0 && kl > 0.0 {
+            (lr * 1.5).min(super::KL_LR_MAX)
+        } else {
+            lr
+        }
+    }
 }

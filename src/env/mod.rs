@@ -8,12 +8,14 @@
 pub mod registry;
 mod vectorized;
 
+pub mod device_env;
 pub mod pendulum;
 pub mod pendulum_gpu;
 pub mod randomize;
 pub mod rapier;
 pub mod render;
 
+pub use device_env::{DeviceEnv, HostEnv};
 pub use randomize::{Randomization, Range};
 pub use registry::{make, ENV_NAMES};
 pub use vectorized::{Env, Vectorized};

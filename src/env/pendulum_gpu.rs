@@ -22,13 +22,16 @@ use std::collections::HashMap;
 
 use bytemuck::{Pod, Zeroable};
 
-use super::pendulum::{sin_cos_pi, MAX_EPISODE_STEPS, OBS_DIM};
-use super::EpisodeEnd;
+use super::device_env::DeviceEnv;
+use super::pendulum::{sin_cos_pi, MAX_EPISODE_STEPS, MAX_TORQUE, OBS_DIM};
+use super::randomize::MAX_LATENCY;
+use super::{BoxSpace, EpisodeEnd};
 use crate::backend::gpu::kernels::WORKGROUP;
 use crate::backend::gpu::GpuBuffer;
 use crate::backend::{Backend, GpuBackend, View};
 use crate::error::{Error, Result};
 use crate::rng::{stream, Stream};
+use crate::train::checkpoint::Snapshot;
 
 // rng.wgsl is prepended as the backend's kernels do (`backend::gpu::kernels::ShaderFile`); that
 // table is private to the backend, so the pendulum's pipeline includes the file itself.
@@ -104,6 +107,11 @@ pub struct PendulumGpu<'g> {
     /// One bind group per action buffer seen: everything else bound is owned here.
     bind_groups: HashMap<wgpu::Buffer, wgpu::BindGroup>,
     groups: (u32, u32),
+    /// Torques scaled from [−1, 1] actions, for [`DeviceEnv::step`].
+    torques: GpuBuffer,
+    seed: u64,
+    observation_space: BoxSpace,
+    action_space: BoxSpace,
 }
 
 fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
@@ -202,6 +210,10 @@ impl<'g> PendulumGpu<'g> {
             episode_end: gpu.zeros(num_envs * 2)?,
             bind_groups: HashMap::new(),
             groups,
+            torques: gpu.zeros(num_envs)?,
+            seed,
+            observation_space: BoxSpace::new(vec![-1.0, -1.0, -8.0], vec![1.0, 1.0, 8.0]),
+            action_space: BoxSpace::uniform(1, -MAX_TORQUE as f32, MAX_TORQUE as f32),
         };
         env.reset(seed)?;
         Ok(env)
@@ -215,6 +227,7 @@ impl<'g> PendulumGpu<'g> {
     /// `PendulumVec::reset` draws it, and zeroes the reward and done masks.
     pub fn reset(&mut self, seed: u64) -> Result<()> {
         let n = self.n;
+        self.seed = seed;
         let mut state = vec![State::zeroed(); n];
         let mut obs = vec![0.0f32; n * OBS_DIM];
         for (i, (s, o)) in state.iter_mut().zip(obs.chunks_exact_mut(OBS_DIM)).enumerate() {
@@ -398,5 +411,116 @@ impl<'g> PendulumGpu<'g> {
     fn read_state(&self) -> Result<Vec<State>> {
         let words = self.gpu.read(View::new(&self.state, 0, self.n * STATE_WORDS))?;
         Ok(bytemuck::cast_slice::<f32, State>(&words).to_vec())
+    }
+}
+
+/// The checkpoint layout is `PendulumVec`'s (nominal parameters, no delay line), so a run
+/// checkpointed on the GPU resumes on the CPU and back.
+impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
+    fn num_envs(&self) -> usize {
+        self.n
+    }
+    fn observation_space(&self) -> &BoxSpace {
+        &self.observation_space
+    }
+    fn action_space(&self) -> &BoxSpace {
+        &self.action_space
+    }
+    fn reset(&mut self, _be: &GpuBackend, seed: u64) -> Result<()> {
+        PendulumGpu::reset(self, seed)
+    }
+    fn step(&mut self, be: &GpuBackend, actions: View<GpuBuffer>) -> Result<()> {
+        // lo + ½(a + 1)(hi − lo) with symmetric bounds is max_torque·a; the shader clips.
+        be.affine(MAX_TORQUE as f32, 0.0, actions, View::new(&self.torques, 0, self.n))?;
+        let torques = GpuBuffer::clone_handle(&self.torques);
+        PendulumGpu::step(self, &torques)
+    }
+    fn obs(&self) -> View<'_, GpuBuffer> {
+        View::new(&self.obs, 0, self.n * OBS_DIM)
+    }
+    fn final_obs(&self) -> View<'_, GpuBuffer> {
+        View::new(&self.final_obs, 0, self.n * OBS_DIM)
+    }
+    fn reward(&self) -> View<'_, GpuBuffer> {
+        View::new(&self.reward, 0, self.n)
+    }
+    fn terminated(&self) -> View<'_, GpuBuffer> {
+        View::new(&self.terminated, 0, self.n)
+    }
+    fn truncated(&self) -> View<'_, GpuBuffer> {
+        View::new(&self.truncated, 0, self.n)
+    }
+    fn episode_end(&self) -> View<'_, GpuBuffer> {
+        View::new(&self.episode_end, 0, 2 * self.n)
+    }
+
+    fn save_state(&self, _be: &GpuBackend, snap: &mut Snapshot, p: &str) -> Result<()> {
+        let state = self.read_state()?;
+        let n = self.n;
+        snap.put_f32(format!("{p}.theta"), state.iter().map(|s| s.theta).collect());
+        snap.put_f32(format!("{p}.theta_dot"), state.iter().map(|s| s.theta_dot).collect());
+        snap.put_u64s(format!("{p}.steps"), state.iter().map(|s| s.steps as u64).collect());
+        snap.put_f64(format!("{p}.ret"), state.iter().map(|s| s.ret as f64).collect());
+        snap.put_f32(format!("{p}.torque_coef"), state.iter().map(|s| s.torque_coef).collect());
+        snap.put_f32(format!("{p}.noise_std"), vec![0.0; n]);
+        let lanes = state
+            .iter()
+            .enumerate()
+            .flat_map(|(i, s)| {
+                let reset = Stream {
+                    seed: self.seed,
+                    stream: stream::ENV_RESET + i as u32,
+                    counter: s.counter,
+                };
+                let [r0, r1] = reset.to_words();
+                // No delay line; the observation-noise stream is unused at nominal parameters.
+                let [n0, n1] = Stream::new(self.seed, stream::ENV_NOISE + i as u32).to_words();
+                [0, r0, r1, n0, n1]
+            })
+            .collect();
+        snap.put_u64s(format!("{p}.lane"), lanes);
+        snap.put_f32(format!("{p}.delay"), vec![0.0; n * MAX_LATENCY as usize]);
+        snap.put_f32(format!("{p}.obs"), self.gpu.read(View::new(&self.obs, 0, n * OBS_DIM))?);
+        Ok(())
+    }
+
+    fn load_state(&mut self, _be: &GpuBackend, snap: &Snapshot, p: &str) -> Result<()> {
+        let n = self.n;
+        let theta = snap.f32(&format!("{p}.theta"), n)?;
+        let theta_dot = snap.f32(&format!("{p}.theta_dot"), n)?;
+        let steps = snap.u64s(&format!("{p}.steps"), n)?;
+        let ret = snap.f64(&format!("{p}.ret"), n)?;
+        let coef = snap.f32(&format!("{p}.torque_coef"), n)?;
+        let noise = snap.f32(&format!("{p}.noise_std"), n)?;
+        let lane = snap.u64s(&format!("{p}.lane"), 5 * n)?;
+        let mut state = vec![State::zeroed(); n];
+        for (i, s) in state.iter_mut().enumerate() {
+            let reset = Stream::from_words([lane[5 * i + 1], lane[5 * i + 2]]);
+            // Nominal torque coefficient 3 = 3/(m l²); the GPU env draws no parameters at reset.
+            let nominal = coef[i] == 3.0 && noise[i] == 0.0 && lane[5 * i] == 0;
+            if !nominal || reset.seed != self.seed {
+                return Err(snap.error(format!(
+                    "env {i} has domain randomisation or another seed, which the GPU pendulum \
+                     does not model: resume this run with --device cpu"
+                )));
+            }
+            *s = State {
+                theta: theta[i],
+                theta_dot: theta_dot[i],
+                steps: steps[i] as u32,
+                ret: ret[i] as f32,
+                counter: reset.counter,
+                torque_coef: coef[i],
+                _pad: [0; 2],
+            };
+        }
+        let obs = snap.f32(&format!("{p}.obs"), n * OBS_DIM)?;
+        let g = self.gpu;
+        g.write(View::new(&self.state, 0, n * STATE_WORDS), bytemuck::cast_slice(&state))?;
+        g.write(View::new(&self.obs, 0, n * OBS_DIM), obs)?;
+        for buf in [&self.reward, &self.terminated, &self.truncated, &self.episode_end] {
+            g.fill(View::new(buf, 0, g.len(buf)), 0.0)?;
+        }
+        Ok(())
     }
 }

@@ -62,6 +62,18 @@ impl<B: Backend> Adam<B> {
 
     /// One step. Always records Σg² (one extra reduction) so the gradient norm can be logged.
     pub fn step(&mut self, be: &B, params: View<B::Buffer>, grads: View<B::Buffer>) -> Result<()> {
+        self.step_with(be, params, grads, None)
+    }
+
+    /// [`Adam::step`] with the learning rate read from the device scalar `lr[0]` when given
+    /// (PPO's KL schedule), instead of `cfg.lr`.
+    pub fn step_with(
+        &mut self,
+        be: &B,
+        params: View<B::Buffer>,
+        grads: View<B::Buffer>,
+        lr: Option<View<B::Buffer>>,
+    ) -> Result<()> {
         if params.len != self.n || grads.len != self.n {
             return Err(Error::shape(
                 "Adam::step",
@@ -87,6 +99,7 @@ impl<B: Backend> Adam<B> {
             View::new(&self.m, 0, self.n),
             View::new(&self.v, 0, self.n),
             Some(ss),
+            lr,
         )
     }
 

@@ -15,6 +15,7 @@ const OPTIM: &str = include_str!("../../../shaders/optim.wgsl");
 const ELEMENTWISE: &str = include_str!("../../../shaders/elementwise.wgsl");
 const TANH_GAUSSIAN: &str = include_str!("../../../shaders/tanh_gaussian.wgsl");
 const RL: &str = include_str!("../../../shaders/rl.wgsl");
+const PPO: &str = include_str!("../../../shaders/ppo.wgsl");
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ShaderFile {
@@ -24,10 +25,12 @@ pub enum ShaderFile {
     Elementwise,
     TanhGaussian,
     Rl,
+    Ppo,
 }
 
 impl ShaderFile {
-    pub const ALL: [ShaderFile; 6] = [
+    pub const ALL: [ShaderFile; 7] = [
+        ShaderFile::Ppo,
         ShaderFile::Rl,
         ShaderFile::Linear,
         ShaderFile::Reduce,
@@ -43,6 +46,7 @@ impl ShaderFile {
             ShaderFile::Elementwise => "shaders/elementwise.wgsl",
             ShaderFile::TanhGaussian => "shaders/tanh_gaussian.wgsl",
             ShaderFile::Rl => "shaders/rl.wgsl",
+            ShaderFile::Ppo => "shaders/ppo.wgsl",
         }
     }
     pub fn source(self) -> String {
@@ -53,6 +57,7 @@ impl ShaderFile {
             ShaderFile::Elementwise => format!("{RNG}\n{ELEMENTWISE}"),
             ShaderFile::TanhGaussian => format!("{RNG}\n{TANH_GAUSSIAN}"),
             ShaderFile::Rl => format!("{RNG}\n{RL}"),
+            ShaderFile::Ppo => PPO.to_string(),
         }
     }
 }
@@ -82,10 +87,30 @@ pub enum Kernel {
     AddNoise,
     FillExp,
     ScalarStats,
+    GatherIndex,
+    Standardize,
+    Gae,
+    PolicyLoss,
+    ValueLoss,
+    Bootstrap,
+    MomentsUpdate,
+    MomentsCount,
+    NormalizeRows,
+    KlAdapt,
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 23] = [
+    pub const ALL: [Kernel; 33] = [
+        Kernel::GatherIndex,
+        Kernel::Standardize,
+        Kernel::Gae,
+        Kernel::PolicyLoss,
+        Kernel::ValueLoss,
+        Kernel::Bootstrap,
+        Kernel::MomentsUpdate,
+        Kernel::MomentsCount,
+        Kernel::NormalizeRows,
+        Kernel::KlAdapt,
         Kernel::GatherRows,
         Kernel::CopyCols,
         Kernel::Bellman,
@@ -120,7 +145,7 @@ impl Kernel {
             Kernel::ColumnSums => (Reduce, "column_sums", 2),
             Kernel::SumSqPartial => (Reduce, "sumsq_partial", 3),
             Kernel::SumFinal => (Reduce, "sum_final", 2),
-            Kernel::Adam => (Optim, "adam", 5),
+            Kernel::Adam => (Optim, "adam", 6),
             Kernel::Polyak => (Optim, "polyak", 2),
             Kernel::MseGrad => (Elementwise, "mse_grad", 3),
             Kernel::Clamp => (Elementwise, "clamp_values", 1),
@@ -138,6 +163,16 @@ impl Kernel {
             Kernel::AddNoise => (Rl, "add_noise", 1),
             Kernel::FillExp => (Rl, "fill_exp", 2),
             Kernel::ScalarStats => (Rl, "scalar_stats", 2),
+            Kernel::GatherIndex => (Ppo, "gather_index", 3),
+            Kernel::Standardize => (Ppo, "standardize", 1),
+            Kernel::Gae => (Ppo, "gae", 6),
+            Kernel::PolicyLoss => (Ppo, "policy_loss", 6),
+            Kernel::ValueLoss => (Ppo, "value_loss", 5),
+            Kernel::Bootstrap => (Ppo, "bootstrap", 6),
+            Kernel::MomentsUpdate => (Ppo, "moments_update", 2),
+            Kernel::MomentsCount => (Ppo, "moments_count", 2),
+            Kernel::NormalizeRows => (Ppo, "normalize_rows", 3),
+            Kernel::KlAdapt => (Ppo, "kl_adapt", 2),
         }
     }
 
@@ -150,6 +185,10 @@ impl Kernel {
                 | Kernel::SumSqPartial
                 | Kernel::SumFinal
                 | Kernel::ScalarStats
+                | Kernel::Standardize
+                | Kernel::MomentsUpdate
+                | Kernel::MomentsCount
+                | Kernel::KlAdapt
         )
     }
 }
@@ -230,7 +269,10 @@ pub struct AdamParams {
     pub weight_decay: f32,
     pub bc2_sqrt: f32,
     pub max_norm: f32,
-    pub _pad2: f32,
+    pub bc1: f32,
+    pub lr_dev: u32,
+    pub lr_off: u32,
+    pub _pad3: [u32; 2],
 }
 
 #[repr(C)]

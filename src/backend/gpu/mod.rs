@@ -13,8 +13,8 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use bytemuck::Pod;
 
 use super::{
-    check_columns, check_gather, check_view, AdamStep, Backend, BackendKind, Bellman, Linear,
-    RngKey, TanhGaussian, View,
+    check_columns, check_gather, check_view, AdamStep, Backend, BackendKind, Bellman, Gae, Linear,
+    PpoPolicyLoss, PpoValueLoss, RngKey, TanhGaussian, View, KL_LR_MAX, KL_LR_MIN,
 };
 use crate::error::{Error, Result};
 use kernels::*;
@@ -37,6 +37,10 @@ pub struct GpuBuffer {
 impl GpuBuffer {
     pub fn raw(&self) -> &wgpu::Buffer {
         &self.buf
+    }
+    /// A second handle to the same buffer.
+    pub(crate) fn clone_handle(&self) -> GpuBuffer {
+        GpuBuffer { id: self.id, buf: self.buf.clone(), len: self.len }
     }
 }
 
@@ -80,6 +84,9 @@ pub struct GpuBackend {
     /// `SWARMRL_INJECT_GPU_LOSS=N`: report the device lost at the N-th submission, through the
     /// same path as a real loss, so the tests can check that a run stops cleanly and resumes.
     inject_loss_at: Option<u64>,
+    /// Reads back to the host since start: the tests check that an on-device PPO iteration
+    /// makes one.
+    reads: AtomicU64,
 }
 
 /// Splits a workgroup count over x and y when it exceeds the per-dimension limit; kernels
@@ -227,7 +234,13 @@ impl GpuBackend {
             inject_loss_at: std::env::var("SWARMRL_INJECT_GPU_LOSS")
                 .ok()
                 .and_then(|v| v.parse().ok()),
+            reads: AtomicU64::new(0),
         })
+    }
+
+    /// Reads back to the host since start.
+    pub fn read_backs(&self) -> u64 {
+        self.reads.load(Ordering::Relaxed)
     }
 
     pub fn adapter_info(&self) -> &wgpu::AdapterInfo {
@@ -588,6 +601,20 @@ fn view_ok(op: &'static str, what: &str, v: View<GpuBuffer>, want: usize) -> Res
 impl Backend for GpuBackend {
     type Buffer = GpuBuffer;
 
+    fn resident_env<'a>(
+        &'a self,
+        name: &str,
+        num_envs: usize,
+        seed: u64,
+    ) -> Result<Option<Box<dyn crate::env::DeviceEnv<Self> + 'a>>> {
+        Ok(match name {
+            "pendulum" => {
+                Some(Box::new(crate::env::pendulum_gpu::PendulumGpu::new(self, num_envs, seed)?))
+            }
+            _ => None,
+        })
+    }
+
     fn kind(&self) -> BackendKind {
         BackendKind::Gpu
     }
@@ -632,6 +659,7 @@ impl Backend for GpuBackend {
         if src.len == 0 {
             return Ok(Vec::new());
         }
+        self.reads.fetch_add(1, Ordering::Relaxed);
         let bytes = (src.len * 4) as u64;
         let mut rec = self.lock();
         self.submit_locked(&mut rec)?;
@@ -866,6 +894,7 @@ impl Backend for GpuBackend {
         m: View<GpuBuffer>,
         v: View<GpuBuffer>,
         grad_sumsq: Option<View<GpuBuffer>>,
+        lr: Option<View<GpuBuffer>>,
     ) -> Result<()> {
         const OP: &str = "adam";
         let n = params.len;
@@ -900,9 +929,13 @@ impl Backend for GpuBackend {
             weight_decay: s.weight_decay,
             bc2_sqrt: (1.0 - s.beta2.powi(t)).sqrt(),
             max_norm: s.max_grad_norm.unwrap_or(0.0),
-            _pad2: 0.0,
+            bc1: 1.0 - s.beta1.powi(t),
+            lr_dev: lr.is_some() as u32,
+            lr_off: lr.map_or(Ok(0), |l| view_ok(OP, "lr", l, 1))?,
+            _pad3: [0; 2],
         };
-        self.linear1d(Kernel::Adam, n, &p, &[params.buf, grads.buf, m.buf, v.buf, ss_buf])
+        let lr_buf = lr.map_or(grads.buf, |l| l.buf);
+        self.linear1d(Kernel::Adam, n, &p, &[params.buf, grads.buf, m.buf, v.buf, ss_buf, lr_buf])
     }
 
     fn polyak(&self, tau: f32, source: View<GpuBuffer>, target: View<GpuBuffer>) -> Result<()> {
@@ -1232,6 +1265,254 @@ impl Backend for GpuBackend {
             d_mean_log_std.buf,
         ];
         self.linear1d(Kernel::TanhGaussianBackward, d.batch * d.dim, &p, &bufs)
+    }
+
+    fn gather_index(
+        &self,
+        cols: usize,
+        idx: View<GpuBuffer>,
+        src: View<GpuBuffer>,
+        dst: View<GpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "gather_index";
+        let rows = idx.len;
+        if cols == 0 || !src.len.is_multiple_of(cols) {
+            return Err(Error::shape(OP, format!("a source of {} is not rows of {cols}", src.len)));
+        }
+        let p = RlParams {
+            n: u32_of(OP, rows * cols)?,
+            cols: u32_of(OP, cols)?,
+            filled: u32_of(OP, src.len / cols)?,
+            o: [
+                view_ok(OP, "idx", idx, rows)?,
+                view_ok(OP, "src", src, src.len)?,
+                view_ok(OP, "dst", dst, rows * cols)?,
+                0,
+                0,
+                0,
+                0,
+            ],
+            ..Default::default()
+        };
+        self.linear1d(Kernel::GatherIndex, rows * cols, &p, &[idx.buf, src.buf, dst.buf])
+    }
+
+    fn standardize(&self, x: View<GpuBuffer>) -> Result<()> {
+        const OP: &str = "standardize";
+        if x.len == 0 {
+            return Ok(());
+        }
+        let p = RlParams {
+            n: u32_of(OP, x.len)?,
+            o: [view_ok(OP, "x", x, x.len)?, 0, 0, 0, 0, 0, 0],
+            ..Default::default()
+        };
+        self.record(Kernel::Standardize, &p, &[x.buf], (1, 1))
+    }
+
+    fn gae(
+        &self,
+        g: Gae,
+        reward: View<GpuBuffer>,
+        value: View<GpuBuffer>,
+        done: View<GpuBuffer>,
+        last_value: View<GpuBuffer>,
+        adv: View<GpuBuffer>,
+        ret: View<GpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "gae";
+        let (n, total) = (g.envs, reward.len);
+        if n == 0 || !total.is_multiple_of(n) {
+            return Err(Error::shape(OP, format!("{total} rewards are not [T, {n}]")));
+        }
+        let p = RlParams {
+            n: u32_of(OP, n)?,
+            filled: u32_of(OP, total / n)?,
+            o: [
+                view_ok(OP, "reward", reward, total)?,
+                view_ok(OP, "value", value, total)?,
+                view_ok(OP, "done", done, total)?,
+                view_ok(OP, "last_value", last_value, n)?,
+                view_ok(OP, "adv", adv, total)?,
+                view_ok(OP, "ret", ret, total)?,
+                0,
+            ],
+            f: [g.gamma, g.lambda, 0.0, 0.0],
+            ..Default::default()
+        };
+        let bufs = [reward.buf, value.buf, done.buf, last_value.buf, adv.buf, ret.buf];
+        self.linear1d(Kernel::Gae, n, &p, &bufs)
+    }
+
+    fn ppo_policy_loss(
+        &self,
+        p: PpoPolicyLoss,
+        heads: View<GpuBuffer>,
+        old_heads: View<GpuBuffer>,
+        noise: View<GpuBuffer>,
+        adv: View<GpuBuffer>,
+        grad: View<GpuBuffer>,
+        stats: View<GpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "ppo_policy_loss";
+        let (rows, a) = (p.rows, p.dim);
+        let q = RlParams {
+            n: u32_of(OP, rows)?,
+            cols: u32_of(OP, a)?,
+            o: [
+                view_ok(OP, "heads", heads, rows * 2 * a)?,
+                view_ok(OP, "old_heads", old_heads, rows * 2 * a)?,
+                view_ok(OP, "noise", noise, rows * a)?,
+                view_ok(OP, "adv", adv, rows)?,
+                view_ok(OP, "grad", grad, rows * 2 * a)?,
+                view_ok(OP, "stats", stats, rows * 3)?,
+                0,
+            ],
+            f: [p.clip, p.ent_coef, 0.0, 0.0],
+            ..Default::default()
+        };
+        let bufs = [heads.buf, old_heads.buf, noise.buf, adv.buf, grad.buf, stats.buf];
+        self.linear1d(Kernel::PolicyLoss, rows, &q, &bufs)
+    }
+
+    fn ppo_value_loss(
+        &self,
+        p: PpoValueLoss,
+        value: View<GpuBuffer>,
+        ret: View<GpuBuffer>,
+        old_value: View<GpuBuffer>,
+        grad: View<GpuBuffer>,
+        loss: View<GpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "ppo_value_loss";
+        let n = p.rows;
+        let q = RlParams {
+            n: u32_of(OP, n)?,
+            flags: p.clip.is_some() as u32,
+            o: [
+                view_ok(OP, "value", value, n)?,
+                view_ok(OP, "ret", ret, n)?,
+                view_ok(OP, "old_value", old_value, n)?,
+                view_ok(OP, "grad", grad, n)?,
+                view_ok(OP, "loss", loss, n)?,
+                0,
+                0,
+            ],
+            f: [p.clip.unwrap_or(0.0), p.coef, 0.0, 0.0],
+            ..Default::default()
+        };
+        let bufs = [value.buf, ret.buf, old_value.buf, grad.buf, loss.buf];
+        self.linear1d(Kernel::ValueLoss, n, &q, &bufs)
+    }
+
+    fn bootstrap_reward(
+        &self,
+        gamma: f32,
+        reward: View<GpuBuffer>,
+        terminated: View<GpuBuffer>,
+        truncated: View<GpuBuffer>,
+        final_value: View<GpuBuffer>,
+        out_reward: View<GpuBuffer>,
+        out_done: View<GpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "bootstrap_reward";
+        let n = reward.len;
+        let q = RlParams {
+            n: u32_of(OP, n)?,
+            o: [
+                view_ok(OP, "reward", reward, n)?,
+                view_ok(OP, "terminated", terminated, n)?,
+                view_ok(OP, "truncated", truncated, n)?,
+                view_ok(OP, "final_value", final_value, n)?,
+                view_ok(OP, "out_reward", out_reward, n)?,
+                view_ok(OP, "out_done", out_done, n)?,
+                0,
+            ],
+            f: [gamma, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        let bufs = [
+            reward.buf,
+            terminated.buf,
+            truncated.buf,
+            final_value.buf,
+            out_reward.buf,
+            out_done.buf,
+        ];
+        self.linear1d(Kernel::Bootstrap, n, &q, &bufs)
+    }
+
+    fn moments_update(
+        &self,
+        rows: usize,
+        cols: usize,
+        x: View<GpuBuffer>,
+        state: View<GpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "moments_update";
+        let q = RlParams {
+            n: u32_of(OP, rows)?,
+            cols: u32_of(OP, cols)?,
+            o: [
+                view_ok(OP, "x", x, rows * cols)?,
+                view_ok(OP, "state", state, 1 + 2 * cols)?,
+                0,
+                0,
+                0,
+                0,
+                0,
+            ],
+            ..Default::default()
+        };
+        if rows == 0 || cols == 0 {
+            return Ok(());
+        }
+        let groups = u32_of(OP, cols)?;
+        if groups > MAX_GROUPS {
+            return Err(Error::shape(OP, format!("{cols} columns exceed the dispatch grid")));
+        }
+        self.record(Kernel::MomentsUpdate, &q, &[x.buf, state.buf], (groups, 1))?;
+        self.record(Kernel::MomentsCount, &q, &[x.buf, state.buf], (1, 1))
+    }
+
+    fn normalize_rows(
+        &self,
+        cols: usize,
+        clip: f32,
+        state: View<GpuBuffer>,
+        x: View<GpuBuffer>,
+        y: View<GpuBuffer>,
+    ) -> Result<()> {
+        const OP: &str = "normalize_rows";
+        if cols == 0 || !x.len.is_multiple_of(cols) {
+            return Err(Error::shape(OP, format!("{} values are not rows of {cols}", x.len)));
+        }
+        let q = RlParams {
+            n: u32_of(OP, x.len)?,
+            cols: u32_of(OP, cols)?,
+            o: [
+                view_ok(OP, "state", state, 1 + 2 * cols)?,
+                view_ok(OP, "x", x, x.len)?,
+                view_ok(OP, "y", y, x.len)?,
+                0,
+                0,
+                0,
+                0,
+            ],
+            f: [clip, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        self.linear1d(Kernel::NormalizeRows, x.len, &q, &[state.buf, x.buf, y.buf])
+    }
+
+    fn kl_adapt(&self, target: f32, kl: View<GpuBuffer>, lr: View<GpuBuffer>) -> Result<()> {
+        const OP: &str = "kl_adapt";
+        let q = RlParams {
+            o: [view_ok(OP, "kl", kl, 1)?, view_ok(OP, "lr", lr, 1)?, 0, 0, 0, 0, 0],
+            f: [target, KL_LR_MIN, KL_LR_MAX, 0.0],
+            ..Default::default()
+        };
+        self.record(Kernel::KlAdapt, &q, &[kl.buf, lr.buf], (1, 1))
     }
 }
 

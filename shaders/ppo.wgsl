@@ -1,0 +1,249 @@
+// ppo.wgsl: PPO's rollout bookkeeping and losses on the device (src/algo/ppo.rs), so that with an
+// env resident on the GPU nothing is read back per step. The per-row maths is that of
+// `backend::ppo_math` on the CPU, in the same order; parameters share rl.wgsl's block layout.
+// Bindings: 0 params, then storage b1..b7 as each kernel's comment lists.
+//
+// gather_index: dst[r, :] = src[idx_r, :], idx_r the u32 bits of idx[r] (a minibatch drawn
+//   without replacement). n = rows·cols, filled = source rows. b1 idx, b2 src, b3 dst.
+// standardize: x ← (x − mean) / (std + 1e-8) in place, one workgroup. n = len. b1 x.
+// gae: one thread per env, backward over T = filled steps (Schulman et al. 2016, eq. 16).
+//   f0 γ, f1 λ. b1 r, b2 V, b3 done, b4 V_T, b5 Â, b6 R = Â + V.
+// policy_loss: one thread per row: the clipped surrogate of the tanh-Gaussian policy and its
+//   gradient (Schulman et al. 2017, eq. 7). cols = A, f0 ε, f1 c_ent. b1 heads, b2 old heads,
+//   b3 ξ, b4 Â, b5 grad, b6 stats (loss, KL, clipped).
+// value_loss: ½(V − R)², flags bit 0 the PPO2 clip of V around V_old by f0; f1 the coefficient.
+//   b1 V, b2 R, b3 V_old, b4 grad, b5 loss.
+// bootstrap: r + γV(s_final) where truncated and not terminated; done = terminated ∨ truncated.
+//   f0 γ. b1 r, b2 terminated, b3 truncated, b4 V(s_final), b5 out r, b6 out done.
+// moments_update: one workgroup per column j: the batch mean and variance of x[:, j], merged
+//   into state = [count, mean (cols), var (cols)] by Chan et al.'s update; moments_count then
+//   adds the rows to the count (a second dispatch, since every column reads the old count).
+//   n = rows. b1 x, b2 state.
+// normalize_rows: y = clamp((x − mean)/√(var + 1e-8), ±f0). b1 state, b2 x, b3 y.
+// kl_adapt: RSL-RL's rule on lr[0] from kl[0], bounds f1..f2; f0 the target. b1 kl, b2 lr.
+
+override WG: u32 = 256u;
+const HALF_LOG_2PI: f32 = 0.9189385;
+
+struct RlParams {
+    n: u32, cols: u32, filled: u32, flags: u32,
+    o0: u32, o1: u32, o2: u32, o3: u32,
+    o4: u32, o5: u32, o6: u32, width: u32,
+    f0: f32, f1: f32, f2: f32, f3: f32,
+    seed_lo: u32, seed_hi: u32, stream: u32, counter: u32,
+    dst_cols: u32, dst_col: u32, src_col: u32, _pad: u32,
+}
+@group(0) @binding(0) var<uniform> q: RlParams;
+@group(0) @binding(1) var<storage, read_write> b1: array<f32>;
+@group(0) @binding(2) var<storage, read_write> b2: array<f32>;
+@group(0) @binding(3) var<storage, read_write> b3: array<f32>;
+@group(0) @binding(4) var<storage, read_write> b4: array<f32>;
+@group(0) @binding(5) var<storage, read_write> b5: array<f32>;
+@group(0) @binding(6) var<storage, read_write> b6: array<f32>;
+
+fn idx(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    return gid.x + gid.y * nwg.x * WG;
+}
+
+@compute @workgroup_size(WG)
+fn gather_index(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let e = idx(gid, nwg);
+    if e >= q.n { return; }
+    let r = e / q.cols;
+    let c = e % q.cols;
+    // Rows are host-made; one past the end would read another view's data, so it reads row 0.
+    var row = bitcast<u32>(b1[q.o0 + r]);
+    if row >= q.filled { row = 0u; }
+    b3[q.o2 + e] = b2[q.o1 + row * q.cols + c];
+}
+
+const RED: u32 = 256u;
+var<workgroup> partial: array<f32, RED>;
+
+// The tree sum of `partial`, left in partial[0]; every thread must call it.
+fn reduce_partial(t: u32) {
+    for (var s = RED / 2u; s > 0u; s = s / 2u) {
+        workgroupBarrier();
+        if t < s { partial[t] += partial[t + s]; }
+    }
+    workgroupBarrier();
+}
+
+@compute @workgroup_size(RED)
+fn standardize(@builtin(local_invocation_id) lid: vec3<u32>) {
+    let t = lid.x;
+    let n = q.n;
+    var s = 0.0;
+    for (var i = t; i < n; i += RED) { s += b1[q.o0 + i]; }
+    partial[t] = s;
+    reduce_partial(t);
+    let mean = partial[0] / f32(n);
+    workgroupBarrier();
+    var v = 0.0;
+    for (var i = t; i < n; i += RED) {
+        let d = b1[q.o0 + i] - mean;
+        v += d * d;
+    }
+    partial[t] = v;
+    reduce_partial(t);
+    let inv = 1.0 / (sqrt(partial[0] / f32(n)) + 1e-8);
+    for (var i = t; i < n; i += RED) { b1[q.o0 + i] = (b1[q.o0 + i] - mean) * inv; }
+}
+
+@compute @workgroup_size(WG)
+fn gae(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let e = idx(gid, nwg);
+    let n = q.n;
+    if e >= n { return; }
+    var next_adv = 0.0;
+    for (var k = 0u; k < q.filled; k++) {
+        let t = q.filled - 1u - k;
+        let i = t * n + e;
+        var next_v = b4[q.o3 + e];
+        if t + 1u < q.filled { next_v = b2[q.o1 + i + n]; }
+        let live = 1.0 - b3[q.o2 + i];
+        let delta = b1[q.o0 + i] + q.f0 * live * next_v - b2[q.o1 + i];
+        next_adv = delta + q.f0 * q.f1 * live * next_adv;
+        b5[q.o4 + i] = next_adv;
+        b6[q.o5 + i] = next_adv + b2[q.o1 + i];
+    }
+}
+
+@compute @workgroup_size(WG)
+fn policy_loss(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let j = idx(gid, nwg);
+    if j >= q.n { return; }
+    let a = q.cols;
+    let h = q.o0 + j * 2u * a;
+    let o = q.o1 + j * 2u * a;
+    let x = q.o2 + j * a;
+    var logp = 0.0;
+    var logp_old = 0.0;
+    var kl = 0.0;
+    for (var d = 0u; d < a; d++) {
+        let mu = b1[h + d];
+        let ls = clamp(b1[h + a + d], -20.0, 2.0);
+        let mu0 = b2[o + d];
+        let ls0 = clamp(b2[o + a + d], -20.0, 2.0);
+        let xi = b3[x + d];
+        let z = (mu0 + exp(ls0) * xi - mu) / exp(ls);
+        logp += -0.5 * z * z - ls - HALF_LOG_2PI;
+        logp_old += -0.5 * xi * xi - ls0 - HALF_LOG_2PI;
+        let dm = mu0 - mu;
+        kl += ls - ls0 + (exp(2.0 * ls0) + dm * dm) / (2.0 * exp(2.0 * ls)) - 0.5;
+    }
+    let adv = b4[q.o3 + j];
+    let ratio = exp(logp - logp_old);
+    let unclipped = ratio * adv;
+    let clipped = clamp(ratio, 1.0 - q.f0, 1.0 + q.f0) * adv;
+    let rows = f32(q.n);
+    let g_logp = select(0.0, -adv * ratio / rows, unclipped <= clipped);
+    let g = q.o4 + j * 2u * a;
+    for (var d = 0u; d < a; d++) {
+        let mu = b1[h + d];
+        let raw_ls = b1[h + a + d];
+        let ls = clamp(raw_ls, -20.0, 2.0);
+        let mu0 = b2[o + d];
+        let ls0 = clamp(b2[o + a + d], -20.0, 2.0);
+        let sigma = exp(ls);
+        let z = (mu0 + exp(ls0) * b3[x + d] - mu) / sigma;
+        b5[g + d] = g_logp * z / sigma;
+        let inside = raw_ls >= -20.0 && raw_ls <= 2.0;
+        b5[g + a + d] = select(0.0, g_logp * (z * z - 1.0) - q.f1 / rows, inside);
+    }
+    let s = q.o5 + 3u * j;
+    b6[s] = -min(unclipped, clipped);
+    b6[s + 1u] = kl;
+    b6[s + 2u] = select(0.0, 1.0, unclipped > clipped);
+}
+
+@compute @workgroup_size(WG)
+fn value_loss(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = idx(gid, nwg);
+    if i >= q.n { return; }
+    let v = b1[q.o0 + i];
+    let ret = b2[q.o1 + i];
+    let d = v - ret;
+    var loss = 0.5 * d * d;
+    var g = d;
+    if (q.flags & 1u) != 0u {
+        let v_old = b3[q.o2 + i];
+        let dv = v - v_old;
+        let dc = v_old + clamp(dv, -q.f0, q.f0) - ret;
+        if 0.5 * dc * dc > loss {
+            loss = 0.5 * dc * dc;
+            g = select(0.0, dc, abs(dv) < q.f0);
+        }
+    }
+    b4[q.o3 + i] = q.f1 * g / f32(q.n);
+    b5[q.o4 + i] = loss;
+}
+
+@compute @workgroup_size(WG)
+fn bootstrap(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = idx(gid, nwg);
+    if i >= q.n { return; }
+    let te = b2[q.o1 + i] != 0.0;
+    let tu = b3[q.o2 + i] != 0.0;
+    let r = b1[q.o0 + i];
+    b5[q.o4 + i] = select(r, r + q.f0 * b4[q.o3 + i], tu && !te);
+    b6[q.o5 + i] = select(0.0, 1.0, te || tu);
+}
+
+@compute @workgroup_size(RED)
+fn moments_update(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
+    let t = lid.x;
+    let j = wid.x;
+    let rows = q.n;
+    let cols = q.cols;
+    let nb = f32(rows);
+    var s = 0.0;
+    for (var r = t; r < rows; r += RED) { s += b1[q.o0 + r * cols + j]; }
+    partial[t] = s;
+    reduce_partial(t);
+    let bmean = partial[0] / nb;
+    workgroupBarrier();
+    var v = 0.0;
+    for (var r = t; r < rows; r += RED) {
+        let d = b1[q.o0 + r * cols + j] - bmean;
+        v += d * d;
+    }
+    partial[t] = v;
+    reduce_partial(t);
+    if t == 0u {
+        let bvar = partial[0] / nb;
+        let count = b2[q.o1];
+        let total = count + nb;
+        let mean = b2[q.o1 + 1u + j];
+        let delta = bmean - mean;
+        let m2 = b2[q.o1 + 1u + cols + j] * count + bvar * nb + delta * delta * count * nb / total;
+        b2[q.o1 + 1u + j] = mean + delta * nb / total;
+        b2[q.o1 + 1u + cols + j] = m2 / total;
+    }
+}
+
+@compute @workgroup_size(1)
+fn moments_count() {
+    b2[q.o1] += f32(q.n);
+}
+
+@compute @workgroup_size(WG)
+fn normalize_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = idx(gid, nwg);
+    if i >= q.n { return; }
+    let j = i % q.cols;
+    let mean = b1[q.o0 + 1u + j];
+    let var_ = b1[q.o0 + 1u + q.cols + j];
+    b3[q.o2 + i] = clamp((b2[q.o1 + i] - mean) / sqrt(var_ + 1e-8), -q.f0, q.f0);
+}
+
+@compute @workgroup_size(1)
+fn kl_adapt() {
+    let kl = b1[q.o0];
+    let lr = b2[q.o1];
+    if kl > 2.0 * q.f0 {
+        b2[q.o1] = max(lr / 1.5, q.f1);
+    } else if kl < q.f0 / 2.0 && kl > 0.0 {
+        b2[q.o1] = min(lr * 1.5, q.f2);
+    }
+}
