@@ -35,7 +35,18 @@ for t in backend_ops mlp algo_correctness algo_oracle env_pendulum_gpu; do
   # Test binaries look for fixtures relative to the crate root, which is the current directory.
   timeout 120 "$BIN/$t" --test-threads 4 2>&1 | grep -E "^test result|FAILED|panicked" || true
 done
-timeout 120 "$BIN/ppo" ppo_gpu_and_cpu_agree 2>&1 | grep -E "^test result|FAILED|panicked" || true
+for t in ppo_gpu_and_cpu_agree ppo_on_the_resident_pendulum; do
+  timeout 120 "$BIN/ppo" "$t" 2>&1 | grep -E "^test result|FAILED|panicked" || true
+done
+echo "== PPO, pendulum, 4096 envs x 16 steps, 1M env steps: resident on the GPU, then the CPU backend =="
+for d in gpu cpu; do
+  s=$(date +%s.%N)
+  timeout 150 "$BIN/swarmrl" ppo --env pendulum --envs 4096 --steps 1048576 --seed 0 --device $d \
+    --set run.log_interval=1048576 --out "/tmp/ppo-$d" --force >/dev/null 2>"/tmp/ppo-$d.err" \
+    || { echo "ppo --device $d failed:"; tail -3 "/tmp/ppo-$d.err"; }
+  e=$(date +%s.%N)
+  awk -v s="$s" -v e="$e" -v d="$d" 'BEGIN { printf "ppo %s: %.1f s, %.0f env-steps/s\n", d, e - s, 1048576 / (e - s) }'
+done
 echo "== benchmarks =="
 timeout 150 "$BIN/shaders" 2>/dev/null
 timeout 60 "$BIN/envs" 2>/dev/null | grep -Ei "gpu|num_envs|---" || true

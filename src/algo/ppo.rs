@@ -368,16 +368,22 @@ impl<B: Backend> Ppo<B> {
                 View::new(&r.noise, t * n * a, n * a),
             )?;
             env.step(be, view(&r.action, n * a))?;
-            // Truncated episodes bootstrap from V(s_final): r + γ V(s_final), then end.
-            be.normalize_rows(od, clip, ns, env.final_obs(), view(&r.final_obs, n * od))?;
-            self.critic.forward(be, view(&r.final_obs, n * od), n, &mut self.critic_cache)?;
+            // Truncated episodes bootstrap from V(s_final): r + γ V(s_final), then end. Where
+            // the host knows no episode was truncated, V(s_final) is not needed.
             let step = |buf| View::new(buf, t * n, n);
+            let final_value = if env.any_truncated().unwrap_or(true) {
+                be.normalize_rows(od, clip, ns, env.final_obs(), view(&r.final_obs, n * od))?;
+                self.critic.forward(be, view(&r.final_obs, n * od), n, &mut self.critic_cache)?;
+                self.critic_cache.output()
+            } else {
+                step(&r.value) // Read by no env: none truncated.
+            };
             be.bootstrap_reward(
                 self.cfg.gamma as f32,
                 env.reward(),
                 env.terminated(),
                 env.truncated(),
-                self.critic_cache.output(),
+                final_value,
                 step(&r.reward),
                 step(&r.done),
             )?;

@@ -37,6 +37,11 @@ pub trait DeviceEnv<B: Backend> {
     /// `(return, length)` per env where the last step ended an episode, else `(0, 0)`:
     /// `[num_envs, 2]`.
     fn episode_end(&self) -> View<'_, B::Buffer>;
+    /// Whether the last step truncated any episode, where the host knows without a read-back
+    /// (`None` for a resident env): a bootstrap value that no env needs is then not computed.
+    fn any_truncated(&self) -> Option<bool> {
+        None
+    }
     fn save_state(&self, be: &B, snap: &mut Snapshot, prefix: &str) -> Result<()>;
     /// Restores what [`DeviceEnv::save_state`] wrote, after a [`DeviceEnv::reset`] with the
     /// run's seed.
@@ -54,6 +59,7 @@ pub struct HostEnv<'e, B: Backend> {
     episode_end: B::Buffer,
     n: usize,
     od: usize,
+    any_truncated: bool,
 }
 
 impl<'e, B: Backend> HostEnv<'e, B> {
@@ -69,6 +75,7 @@ impl<'e, B: Backend> HostEnv<'e, B> {
             env,
             n,
             od,
+            any_truncated: false,
         })
     }
 
@@ -111,6 +118,7 @@ impl<B: Backend> DeviceEnv<B> for HostEnv<'_, B> {
         let a = be.read(actions)?;
         let scaled = crate::algo::scale_actions(&a, self.env.action_space());
         let st = self.env.step(&scaled)?;
+        self.any_truncated = st.truncated.iter().zip(st.terminated).any(|(&tu, &te)| tu && !te);
         let (n, od) = (self.n, self.od);
         be.write(view(&self.obs, n * od), st.obs)?;
         be.write(view(&self.final_obs, n * od), st.final_obs)?;
@@ -142,6 +150,10 @@ impl<B: Backend> DeviceEnv<B> for HostEnv<'_, B> {
     }
     fn episode_end(&self) -> View<'_, B::Buffer> {
         view(&self.episode_end, 2 * self.n)
+    }
+
+    fn any_truncated(&self) -> Option<bool> {
+        Some(self.any_truncated)
     }
 
     fn save_state(&self, _be: &B, snap: &mut Snapshot, prefix: &str) -> Result<()> {
