@@ -11,6 +11,11 @@
 //!
 //! Time limits bootstrap: at a truncation, γ·V(s_final) is added to the reward before GAE, and
 //! only a true termination cuts the return to zero (CleanRL's PPO treats both as termination).
+//!
+//! An iteration is recorded as backend ops end to end (`collect`, `update`): with an env
+//! resident on the device (`env::DeviceEnv`), the host uploads each epoch's permutation and
+//! reads one report per iteration, and nothing else crosses. The CPU backend runs the same ops,
+//! so both devices train the same way.
 
 use std::time::Instant;
 
