@@ -1,19 +1,21 @@
 #!/usr/bin/env bash
 # PPO on the Rapier robots, 3 seeds each: return against env steps and against wall-clock,
 # mean ± std over the seeds (swarmrl plot), and each seed's final deterministic evaluation.
-#   bash benches/ppo_locomotion.sh [cheetah_steps] [ant_steps]
+#   bash benches/ppo_locomotion.sh [cheetah_steps] [ant_steps] [hopper_steps]
 # Settings in the manner of RSL-RL's locomotion configs scaled to a 2-core machine: 64 envs ×
 # 32-step rollouts, 5 epochs of 4 minibatches, adaptive-KL lr from 3e-4, [128, 128] tanh.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cheetah_steps=${1:-1000000}
 ant_steps=${2:-500000}
+hopper_steps=${3:-0}
 cargo build --release --quiet
 BIN=target/release/swarmrl
 out=${OUT:-runs/ppo-locomotion}
 mkdir -p "$out"
-for env in cheetah ant; do
-  steps=$cheetah_steps; [ "$env" = ant ] && steps=$ant_steps
+for env in cheetah ant hopper; do
+  steps=$cheetah_steps; [ "$env" = ant ] && steps=$ant_steps; [ "$env" = hopper ] && steps=$hopper_steps
+  [ "$steps" -gt 0 ] || continue
   dirs=()
   for seed in 1 2 3; do
     dir="$out/$env-$seed"

@@ -210,6 +210,9 @@ struct PlotArgs {
     x: String,
     #[arg(long, value_name = "FILE", default_value = "plot.png")]
     out: PathBuf,
+    /// The runs are different configurations, not seeds of one: no mean ± std band
+    #[arg(long)]
+    compare: bool,
 }
 
 fn env_help() -> String {
@@ -355,9 +358,13 @@ fn run(command: Command) -> Result<()> {
             println!("{report}");
             Ok(())
         }
-        Command::Plot(args) => {
-            swarmrl::train::plot::plot_runs(&args.runs, &args.x, &args.metric, &args.out)
-        }
+        Command::Plot(args) => swarmrl::train::plot::plot_runs(
+            &args.runs,
+            &args.x,
+            &args.metric,
+            &args.out,
+            args.compare,
+        ),
     }
 }
 

@@ -5,12 +5,13 @@ mod env_common;
 
 use swarmrl::env::rapier::ant::{self, Ant, Start};
 use swarmrl::env::rapier::cheetah::{self, Cheetah};
+use swarmrl::env::rapier::hopper::{self, Hopper};
 use swarmrl::env::{make, Randomization, VecEnv, Vectorized};
 use swarmrl::rng::{stream, Stream};
 
 #[test]
 fn same_seed_same_trajectory() {
-    for name in ["cheetah", "ant"] {
+    for name in ["cheetah", "ant", "hopper"] {
         let run = |seed| env_common::rollout(name, 3, seed, 60, &Randomization::default_ranges());
         assert_eq!(run(5), run(5), "{name}");
         assert_ne!(run(5), run(6), "{name}");
@@ -147,6 +148,61 @@ fn observation_layouts_match_the_docs() {
     let after = env.step(&a).unwrap().obs.to_vec();
     assert!(after[19 + 2] > 1.0, "hip 1 velocity {}", after[19 + 2]);
     assert!(after[5 + 2] > obs[5 + 2], "hip 1 angle {} -> {}", obs[5 + 2], after[5 + 2]);
+}
+
+#[test]
+fn hopper_random_actions_stay_finite_and_bounded() {
+    // Hopper-v5 clips the observed velocities to ±10; the health check sees them unclipped.
+    random_actions_stay_finite_and_bounded("hopper", 40, 5..11);
+}
+
+#[test]
+fn hopper_contract() {
+    env_common::check_contract("hopper", 3, 8);
+}
+
+/// The documented layout: rootz starts at 1.25 ± the reset noise and rootangle near 0; with
+/// zero torque the hopper falls over and the episode terminates by the health check (never by
+/// truncation), well before the time limit; a torque on the thigh turns it into its range
+/// [−2.618, 0] (it starts at the upper limit, so a positive torque would meet the stop).
+#[test]
+fn hopper_layout_and_termination() {
+    let mut env = make("hopper", 1, 7, &Randomization::none()).unwrap();
+    assert_eq!(env.observation_space().dim(), hopper::OBS_DIM);
+    assert_eq!(env.action_space().dim(), hopper::ACT_DIM);
+    let obs = env.reset(7).to_vec();
+    assert!((obs[0] - hopper::TORSO_HEIGHT).abs() <= 0.006, "rootz {}", obs[0]);
+    assert!(obs[1].abs() <= 0.006 && obs[2..5].iter().all(|a| a.abs() <= 0.006), "{obs:?}");
+    let mut a = [0.0; 3];
+    a[0] = -1.0;
+    let after = env.step(&a).unwrap().obs.to_vec();
+    assert!(after[8] < -0.5, "thigh velocity {} under −1 thigh torque", after[8]);
+    assert!(after[2] < obs[2], "thigh angle {} -> {}", obs[2], after[2]);
+    // Standing on its flat foot with straight joints at their stops, the passive hopper stays up
+    // and earns the healthy bonus; folding the hip with full torque tips the torso past 0.2 rad.
+    let mut env = make("hopper", 1, 3, &Randomization::none()).unwrap();
+    for t in 1..=100 {
+        let st = env.step(&[0.0; 3]).unwrap();
+        assert!(!st.terminated[0] && !st.truncated[0], "step {t}: a standing hopper ended");
+        assert!((st.reward[0] - 1.0).abs() < 0.5, "step {t}: reward {}", st.reward[0]);
+    }
+    let mut ended = None;
+    for t in 1..=900 {
+        let st = env.step(&[-1.0, 0.0, 0.0]).unwrap();
+        assert!(!st.truncated[0], "step {t}: truncated before the time limit");
+        if st.terminated[0] {
+            let f = st.final_obs;
+            assert!(
+                f[0] <= hopper::HEALTHY_Z_MIN || f[1].abs() >= hopper::HEALTHY_ANGLE,
+                "terminated while healthy: {f:?}"
+            );
+            ended = Some(t);
+            break;
+        }
+    }
+    let t = ended.expect("a hopper folding its hip falls over");
+    assert!(t < 300, "fell only after {t} steps");
+    let _ = Hopper::new();
 }
 
 #[test]

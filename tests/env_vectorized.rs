@@ -98,6 +98,6 @@ fn errors_name_the_env_and_index() {
         Err(swarmrl::Error::Config(_))
     ));
     assert!(
-        matches!(swarmrl::env::make("hopper", 1, 0, &Randomization::none()), Err(swarmrl::Error::Env(ref m)) if m.contains("pendulum, cheetah, ant"))
+        matches!(swarmrl::env::make("walker2d", 1, 0, &Randomization::none()), Err(swarmrl::Error::Env(ref m)) if m.contains("pendulum, cheetah, ant, hopper"))
     );
 }

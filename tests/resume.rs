@@ -272,7 +272,7 @@ fn ppo_resumes_bitwise_after_sigkill() {
 /// its starting stream; stepping on after a restore must match stepping on without one.
 #[test]
 fn rapier_env_state_restores_exactly() {
-    for name in ["cheetah", "ant"] {
+    for name in ["cheetah", "ant", "hopper"] {
         let r = Randomization::preset("shifted").unwrap();
         let mut a = env::make(name, 3, 21, &r).unwrap();
         let act_dim = a.action_space().dim();

@@ -324,7 +324,8 @@ pub fn train_or_resume<B: Backend>(
 fn write_curves(run: &RunDir, metric: &str) {
     for (x, name) in [("step", "steps"), ("wall_s", "wall")] {
         let out = run.file(&format!("{metric}_vs_{name}.png"));
-        if let Err(e) = crate::train::plot::plot_runs(&[run.path().to_path_buf()], x, metric, &out)
+        if let Err(e) =
+            crate::train::plot::plot_runs(&[run.path().to_path_buf()], x, metric, &out, false)
         {
             eprintln!("swarmrl: no learning curve drawn ({e})");
             return;

@@ -1,12 +1,12 @@
 //! Envs by name, for the CLI and configs.
 
 use super::pendulum::PendulumVec;
-use super::rapier::{ant::Ant, cheetah::Cheetah};
+use super::rapier::{ant::Ant, cheetah::Cheetah, hopper::Hopper};
 use super::{Randomization, VecEnv, Vectorized};
 use crate::error::{Error, Result};
 
 /// Every name [`make`] accepts.
-pub const ENV_NAMES: &[&str] = &["pendulum", "cheetah", "ant"];
+pub const ENV_NAMES: &[&str] = &["pendulum", "cheetah", "ant", "hopper"];
 
 /// `num_envs` copies of the env `name`, randomised by `randomization` and already reset with
 /// `seed`. An unknown name, zero envs or an invalid randomisation range is an error.
@@ -21,6 +21,7 @@ pub fn make(
         "pendulum" => Box::new(PendulumVec::new(num_envs, seed, r)?),
         "cheetah" => Box::new(Vectorized::new(name, num_envs, seed, r, |_| Cheetah::new())?),
         "ant" => Box::new(Vectorized::new(name, num_envs, seed, r, |_| Ant::new())?),
+        "hopper" => Box::new(Vectorized::new(name, num_envs, seed, r, |_| Hopper::new())?),
         _ => {
             return Err(Error::Env(format!(
                 "unknown env `{name}`; known envs: {}",

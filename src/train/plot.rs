@@ -165,9 +165,16 @@ pub fn metric_series(
     rows.iter().filter_map(|r| Some((r.get(x)?.as_f64()?, r.get(metric)?.as_f64()?))).collect()
 }
 
-/// `swarmrl plot`: one curve per run, and with several runs their mean ± one standard deviation
-/// at the x values they share (seeds of one configuration log at the same steps).
-pub fn plot_runs(runs: &[std::path::PathBuf], x: &str, metric: &str, out: &Path) -> Result<()> {
+/// `swarmrl plot`: one curve per run, and with several runs (seeds of one configuration, which
+/// log at the same steps) their mean ± one standard deviation at the x values they share,
+/// unless `compare` says the runs are different configurations.
+pub fn plot_runs(
+    runs: &[std::path::PathBuf],
+    x: &str,
+    metric: &str,
+    out: &Path,
+    compare: bool,
+) -> Result<()> {
     if !matches!(x, "step" | "wall_s") {
         return Err(Error::Config(format!("--x must be step or wall_s, got '{x}'")));
     }
@@ -183,7 +190,7 @@ pub fn plot_runs(runs: &[std::path::PathBuf], x: &str, metric: &str, out: &Path)
         }
         series.push(Series { label: dir.display().to_string(), points });
     }
-    if series.len() > 1 && x == "step" {
+    if series.len() > 1 && x == "step" && !compare {
         let mut mean = Vec::new();
         let (mut lo, mut hi) = (Vec::new(), Vec::new());
         for &(sx, _) in &series[0].points {

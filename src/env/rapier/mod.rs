@@ -17,6 +17,7 @@
 
 pub mod ant;
 pub mod cheetah;
+pub mod hopper;
 
 use rapier3d::prelude::*;
 
