@@ -1,7 +1,7 @@
 // ppo.wgsl: PPO's rollout bookkeeping and losses on the device (src/algo/ppo.rs), so that with an
 // env resident on the GPU nothing is read back per step. The per-row maths is that of
-// `backend::ppo_math` on the CPU, in the same order; parameters share rl.wgsl's block layout.
-// Bindings: 0 params, then storage b1..b7 as each kernel's comment lists.
+// `backend::ppo_math` on the CPU, in the same order. Prepended with rl_common.wgsl (the
+// parameter block and bindings); storage b1..b6 as each kernel's comment lists.
 //
 // gather_index: dst[r, :] = src[idx_r, :], idx_r the u32 bits of idx[r] (a minibatch drawn
 //   without replacement). n = rows·cols, filled = source rows. b1 idx, b2 src, b3 dst.
@@ -22,28 +22,7 @@
 // normalize_rows: y = clamp((x − mean)/√(var + 1e-8), ±f0). b1 state, b2 x, b3 y.
 // kl_adapt: RSL-RL's rule on lr[0] from kl[0], bounds f1..f2; f0 the target. b1 kl, b2 lr.
 
-override WG: u32 = 256u;
 const HALF_LOG_2PI: f32 = 0.9189385;
-
-struct RlParams {
-    n: u32, cols: u32, filled: u32, flags: u32,
-    o0: u32, o1: u32, o2: u32, o3: u32,
-    o4: u32, o5: u32, o6: u32, width: u32,
-    f0: f32, f1: f32, f2: f32, f3: f32,
-    seed_lo: u32, seed_hi: u32, stream: u32, counter: u32,
-    dst_cols: u32, dst_col: u32, src_col: u32, _pad: u32,
-}
-@group(0) @binding(0) var<uniform> q: RlParams;
-@group(0) @binding(1) var<storage, read_write> b1: array<f32>;
-@group(0) @binding(2) var<storage, read_write> b2: array<f32>;
-@group(0) @binding(3) var<storage, read_write> b3: array<f32>;
-@group(0) @binding(4) var<storage, read_write> b4: array<f32>;
-@group(0) @binding(5) var<storage, read_write> b5: array<f32>;
-@group(0) @binding(6) var<storage, read_write> b6: array<f32>;
-
-fn idx(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return gid.x + gid.y * nwg.x * WG;
-}
 
 @compute @workgroup_size(WG)
 fn gather_index(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {

@@ -1,5 +1,6 @@
-// rl.wgsl: the small fused pieces of the off-policy updates. Prepended with rng.wgsl.
-// All kernels are one thread per element (or per row), bindings 0 params, then storage.
+// rl.wgsl: the small fused pieces of the off-policy updates. Prepended with rng.wgsl and
+// rl_common.wgsl (the parameter block and bindings b1..b7). All kernels are one thread per
+// element (or per row), bindings 0 params, then storage.
 //
 // gather_rows: dst[r, :] = src[idx_r, :], idx_r = (hash(seed, stream, counter + r).x · filled) >> 32,
 //   i.e. uniform replay sampling with replacement (multiply-shift, as `rng::Stream::below`);
@@ -20,28 +21,6 @@
 //   gradient-norm mean and variance over a log interval without a read-back per step.
 //   Bindings: 1 src, 2 acc.
 
-override WG: u32 = 256u;
-
-struct RlParams {
-    n: u32, cols: u32, filled: u32, flags: u32,
-    o0: u32, o1: u32, o2: u32, o3: u32,
-    o4: u32, o5: u32, o6: u32, width: u32,
-    f0: f32, f1: f32, f2: f32, f3: f32,
-    seed_lo: u32, seed_hi: u32, stream: u32, counter: u32,
-    dst_cols: u32, dst_col: u32, src_col: u32, _pad: u32,
-}
-@group(0) @binding(0) var<uniform> q: RlParams;
-@group(0) @binding(1) var<storage, read_write> b1: array<f32>;
-@group(0) @binding(2) var<storage, read_write> b2: array<f32>;
-@group(0) @binding(3) var<storage, read_write> b3: array<f32>;
-@group(0) @binding(4) var<storage, read_write> b4: array<f32>;
-@group(0) @binding(5) var<storage, read_write> b5: array<f32>;
-@group(0) @binding(6) var<storage, read_write> b6: array<f32>;
-@group(0) @binding(7) var<storage, read_write> b7: array<f32>;
-
-fn idx(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return gid.x + gid.y * nwg.x * WG;
-}
 
 // (x · n) >> 32 without 64-bit integers.
 fn mul_hi(x: u32, n: u32) -> u32 {

@@ -219,36 +219,25 @@ pub fn train_or_resume<B: Backend>(
         };
         // Where the device has the env itself (Pendulum on the GPU), the whole iteration stays
         // there; domain randomisation lives only in the host envs.
-        let resident = if randomization.is_none() {
+        let mut resident = if randomization.is_none() {
             be.resident_env(&env_name, env.num_envs(), seed)?
         } else {
             None
         };
-        match resident {
-            Some(mut dev_env) => {
+        let mut host;
+        let dev_env: &mut dyn crate::env::DeviceEnv<B> = match resident {
+            Some(ref mut d) => {
                 eprintln!("{env_name}: {} envs resident on the device", env.num_envs());
-                ppo.train_on(
-                    be,
-                    dev_env.as_mut(),
-                    steps,
-                    seed,
-                    Some(&spec),
-                    Some(&mut ckpt),
-                    snap,
-                    &mut |line| logs.write(line),
-                )?
+                d.as_mut()
             }
-            None => ppo.train_with(
-                be,
-                env.as_mut(),
-                steps,
-                seed,
-                Some(&spec),
-                Some(&mut ckpt),
-                snap,
-                &mut |line| logs.write(line),
-            )?,
-        }
+            None => {
+                host = crate::env::HostEnv::new(be, env.as_mut())?;
+                &mut host
+            }
+        };
+        ppo.train_on(be, dev_env, steps, seed, Some(&spec), Some(&mut ckpt), snap, &mut |line| {
+            logs.write(line)
+        })?;
         logs.finish();
         write_policy(run, "ppo", &env_name, Activation::Tanh, &ppo.export(be)?, &space)?;
         let eval = evaluate(

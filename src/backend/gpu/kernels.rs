@@ -1,5 +1,6 @@
 //! The WGSL kernels, by typed key. Each shader file is `include_str!`-ed once here; files that
-//! draw random numbers get `shaders/rng.wgsl` prepended.
+//! draw random numbers get `shaders/rng.wgsl` prepended, and the RL kernels
+//! `shaders/rl_common.wgsl`.
 
 /// Threads per workgroup for the one-dimensional kernels (the shaders' `override WG`).
 pub const WORKGROUP: u32 = 256;
@@ -14,6 +15,7 @@ const REDUCE: &str = include_str!("../../../shaders/reduce.wgsl");
 const OPTIM: &str = include_str!("../../../shaders/optim.wgsl");
 const ELEMENTWISE: &str = include_str!("../../../shaders/elementwise.wgsl");
 const TANH_GAUSSIAN: &str = include_str!("../../../shaders/tanh_gaussian.wgsl");
+const RL_COMMON: &str = include_str!("../../../shaders/rl_common.wgsl");
 const RL: &str = include_str!("../../../shaders/rl.wgsl");
 const PPO: &str = include_str!("../../../shaders/ppo.wgsl");
 
@@ -56,8 +58,8 @@ impl ShaderFile {
             ShaderFile::Optim => OPTIM.to_string(),
             ShaderFile::Elementwise => format!("{RNG}\n{ELEMENTWISE}"),
             ShaderFile::TanhGaussian => format!("{RNG}\n{TANH_GAUSSIAN}"),
-            ShaderFile::Rl => format!("{RNG}\n{RL}"),
-            ShaderFile::Ppo => PPO.to_string(),
+            ShaderFile::Rl => format!("{RNG}\n{RL_COMMON}\n{RL}"),
+            ShaderFile::Ppo => format!("{RL_COMMON}\n{PPO}"),
         }
     }
 }

@@ -31,7 +31,9 @@
 
 use rapier3d::prelude::*;
 
-use super::{capsule, new_world, Actuator, Robot, DENSITY};
+use super::{
+    capsule, free_planar_root, new_world, planar_root, planar_state, Actuator, Robot, DENSITY,
+};
 use crate::env::randomize::Sample;
 use crate::env::vectorized::Env;
 use crate::env::{BodyShape, BoxSpace};
@@ -94,16 +96,7 @@ impl Cheetah {
 
     /// `(x, y, angle)` of the torso's planar joint and their velocities.
     pub fn root_state(&self) -> ([f32; 3], [f32; 3]) {
-        let (mb, link) = self
-            .robot
-            .world
-            .multibody_joints
-            .get(self.root)
-            .expect("the root joint lives as long as the robot");
-        let link = mb.link(link).expect("the link of a live joint exists");
-        let q = link.joint().coords();
-        let v = mb.joint_velocity(link);
-        ([q[0], q[1], q[5]], [v[0], v[1], v[2]])
+        planar_state(&self.robot.world, self.root)
     }
 
     /// The torso's world x, m.
@@ -144,14 +137,7 @@ fn build(params: &Sample, rng: Option<&mut Stream>) -> (Robot, MultibodyJointHan
         capsule(v([0.5, 0.0]), v([0.7, 0.2]), RADIUS, density, friction),
         Some(torso),
     );
-    let planar = GenericJointBuilder::new(
-        JointAxesMask::LIN_Z | JointAxesMask::ANG_X | JointAxesMask::ANG_Y,
-    )
-    .local_anchor1(torso_pos)
-    .build();
-    let root = world
-        .insert_multibody_joint(anchor, torso, planar)
-        .expect("anchor → torso is a valid chain");
+    let root = planar_root(&mut world, anchor, torso, torso_pos);
 
     let mut handles = vec![torso];
     let mut positions = vec![torso_pos];
@@ -181,12 +167,7 @@ fn build(params: &Sample, rng: Option<&mut Stream>) -> (Robot, MultibodyJointHan
         None => (0.0, 0.0, &mut no_noise),
     };
     robot.finish(&hinge_params, 0.1, params.joint_damping, pos_noise, vel_noise, rng);
-    // The root's own dofs get no default damping: the torso moves freely in the plane.
-    let (mb, link) = robot.world.multibody_joints.get_mut(root).expect("just created");
-    let dof = mb.link(link).expect("live").assembly_id();
-    for k in 0..3 {
-        mb.damping_mut()[dof + k] = 0.0;
-    }
+    free_planar_root(&mut robot.world, root);
     (robot, root)
 }
 

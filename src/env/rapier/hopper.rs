@@ -29,7 +29,9 @@
 
 use rapier3d::prelude::*;
 
-use super::{capsule, new_world, Actuator, Robot, DENSITY};
+use super::{
+    capsule, free_planar_root, new_world, planar_root, planar_state, Actuator, Robot, DENSITY,
+};
 use crate::env::randomize::Sample;
 use crate::env::vectorized::Env;
 use crate::env::{BodyShape, BoxSpace};
@@ -101,16 +103,8 @@ impl Hopper {
 
     /// `(x, height, angle)` of the torso's planar joint, height absolute, and their velocities.
     pub fn root_state(&self) -> ([f32; 3], [f32; 3]) {
-        let (mb, link) = self
-            .robot
-            .world
-            .multibody_joints
-            .get(self.root)
-            .expect("the root joint lives as long as the robot");
-        let link = mb.link(link).expect("the link of a live joint exists");
-        let q = link.joint().coords();
-        let v = mb.joint_velocity(link);
-        ([q[0], TORSO_HEIGHT + q[1], q[5]], [v[0], v[1], v[2]])
+        let (q, v) = planar_state(&self.robot.world, self.root);
+        ([q[0], TORSO_HEIGHT + q[1], q[2]], v)
     }
 
     fn torso_x(&self) -> f32 {
@@ -158,14 +152,7 @@ fn build(params: &Sample, rng: Option<&mut Stream>) -> (Robot, MultibodyJointHan
         link_capsule(v([0.0, 0.2]), v([0.0, -0.2]), 0.05, density, friction),
         Some(torso),
     );
-    let planar = GenericJointBuilder::new(
-        JointAxesMask::LIN_Z | JointAxesMask::ANG_X | JointAxesMask::ANG_Y,
-    )
-    .local_anchor1(torso_pos)
-    .build();
-    let root = world
-        .insert_multibody_joint(anchor, torso, planar)
-        .expect("anchor → torso is a valid chain");
+    let root = planar_root(&mut world, anchor, torso, torso_pos);
     let (mut parent, mut parent_y) = (torso, TORSO_HEIGHT);
     let mut actuators = Vec::with_capacity(ACT_DIM);
     for link in &LINKS {
@@ -199,11 +186,7 @@ fn build(params: &Sample, rng: Option<&mut Stream>) -> (Robot, MultibodyJointHan
     // uniform's standard deviation, (2·0.005)/√12.
     let vel_sigma = noise / 3f32.sqrt();
     robot.finish(&[(0.0, DAMPING); ACT_DIM], ARMATURE, params.joint_damping, noise, vel_sigma, rng);
-    let (mb, link) = robot.world.multibody_joints.get_mut(root).expect("just created");
-    let dof = mb.link(link).expect("live").assembly_id();
-    for k in 0..3 {
-        mb.damping_mut()[dof + k] = 0.0;
-    }
+    free_planar_root(&mut robot.world, root);
     (robot, root)
 }
 

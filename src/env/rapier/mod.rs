@@ -58,6 +58,43 @@ pub fn new_world(dt: f32, friction: f32) -> PhysicsWorld {
     world
 }
 
+/// The torso's planar root: a 3-dof joint (slide x, slide y, hinge about z) from the fixed
+/// `anchor` to the torso at `pos`, so the out-of-plane dofs do not exist rather than being
+/// constrained. Call [`free_planar_root`] once the robot is finished.
+pub fn planar_root(
+    world: &mut PhysicsWorld,
+    anchor: RigidBodyHandle,
+    torso: RigidBodyHandle,
+    pos: Vector,
+) -> MultibodyJointHandle {
+    let planar = GenericJointBuilder::new(
+        JointAxesMask::LIN_Z | JointAxesMask::ANG_X | JointAxesMask::ANG_Y,
+    )
+    .local_anchor1(pos)
+    .build();
+    world.insert_multibody_joint(anchor, torso, planar).expect("anchor → torso is a valid chain")
+}
+
+/// Clears the planar root's default damping: the torso moves freely in the plane.
+pub fn free_planar_root(world: &mut PhysicsWorld, root: MultibodyJointHandle) {
+    let (mb, link) = world.multibody_joints.get_mut(root).expect("the root joint exists");
+    let dof = mb.link(link).expect("the link of a live joint exists").assembly_id();
+    for k in 0..3 {
+        mb.damping_mut()[dof + k] = 0.0;
+    }
+}
+
+/// `(x, y, angle)` of a planar root's coordinates, relative to where it was built, and their
+/// velocities.
+pub fn planar_state(world: &PhysicsWorld, root: MultibodyJointHandle) -> ([f32; 3], [f32; 3]) {
+    let (mb, link) =
+        world.multibody_joints.get(root).expect("the root joint lives as long as the robot");
+    let link = mb.link(link).expect("the link of a live joint exists");
+    let q = link.joint().coords();
+    let v = mb.joint_velocity(link);
+    ([q[0], q[1], q[5]], [v[0], v[1], v[2]])
+}
+
 /// A capsule collider between two points of its body's frame.
 pub fn capsule(a: Vector, b: Vector, radius: f32, density: f32, friction: f32) -> Collider {
     ColliderBuilder::capsule_from_endpoints(a, b, radius)
