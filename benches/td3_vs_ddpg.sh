@@ -26,7 +26,9 @@ run ablation-twin-delay "${fixes[@]}" --set td3.target_noise=false
 "$BIN" plot "$out"/ddpg-{1,2,3} --out "$out/ddpg-return.png"
 "$BIN" plot "$out"/td3-{1,2,3} --out "$out/td3-return.png"
 abl=("$out/ablation-none" "$out/ablation-twin" "$out/ablation-twin-delay" "$out/td3-1")
-for m in episode_return twin_gap critic_grad_norm_var; do
-  "$BIN" plot "${abl[@]}" --compare --metric "$m" --out "$out/ablation-$m.png" || true
+for m in episode_return critic_grad_norm_var; do
+  "$BIN" plot "${abl[@]}" --compare --metric "$m" --out "$out/ablation-$m.png"
 done
+# A single critic has no twin gap.
+"$BIN" plot "${abl[@]:1}" --compare --metric twin_gap --out "$out/ablation-twin_gap.png"
 python3 benches/td3_vs_ddpg_table.py "$out"
