@@ -268,7 +268,7 @@ impl<B: Backend> Ppo<B> {
         let mut opt = AdamConfig::new(cfg.lr);
         opt.eps = 1e-5; // SB3's PPO and RSL-RL.
         opt.max_grad_norm = Some(cfg.max_grad_norm);
-        Ok(Ppo {
+        let ppo = Ppo {
             actor_opt: Adam::new(be, opt, actor.num_params())?,
             critic_opt: Adam::new(be, opt, critic.num_params())?,
             actor_cache: actor.cache(be, rows)?,
@@ -287,11 +287,10 @@ impl<B: Backend> Ppo<B> {
             act_dim,
             seed,
             noise_counter: 0,
-        })
-        .and_then(|ppo| {
-            ppo.upload_state(be)?;
-            Ok(ppo)
-        })
+        };
+        // The device's learning rate and normaliser start from the host's.
+        ppo.upload_state(be)?;
+        Ok(ppo)
     }
 
     fn layout(&self) -> ReportLayout {

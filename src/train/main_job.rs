@@ -116,6 +116,7 @@ impl MainJob {
             "env steps",
             "return",
             &[Series { label: "PPO".into(), points: eval_curve.clone() }],
+            None,
             Some(("-200", -200.0)),
         )?;
         line_chart(
@@ -124,6 +125,7 @@ impl MainJob {
             "seconds",
             "return",
             &[Series { label: "PPO".into(), points: wall_curve.clone() }],
+            None,
             Some(("-200", -200.0)),
         )?;
 
@@ -145,6 +147,7 @@ impl MainJob {
                     points: metric_series(&scratch, "step", "episode_return"),
                 },
             ],
+            None,
             Some(("PPO zero-shot", ft.ppo_zero_shot.mean)),
         )?;
         self.render_gif(&ft_dir.join("policy.safetensors"), &self.root.join("final_policy.gif"))?;

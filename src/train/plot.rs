@@ -23,22 +23,29 @@ fn fonts() {
     });
 }
 
-/// Draws `series` on one chart, with an optional horizontal reference line (e.g. a zero-shot
-/// return), and writes a PNG to `path` atomically.
-/// The labels of the two edges of the across-seeds band, which [`line_chart`] shades.
-const BAND_LO: &str = "mean − std";
-const BAND_HI: &str = "mean + std";
+/// The mean of several seeds with its ± one standard deviation edges, at shared x values.
+pub struct Band {
+    pub mean: Vec<(f64, f64)>,
+    pub lo: Vec<(f64, f64)>,
+    pub hi: Vec<(f64, f64)>,
+}
 
+/// Draws `series` on one chart, with an optional across-seeds `band` (shaded, its mean thick
+/// in black) and an optional horizontal reference line (e.g. a zero-shot return), and writes a
+/// PNG to `path` atomically.
 pub fn line_chart(
     path: &Path,
     title: &str,
     x_label: &str,
     y_label: &str,
     series: &[Series],
+    band: Option<&Band>,
     hline: Option<(&str, f64)>,
 ) -> Result<()> {
     fonts();
-    let pts: Vec<&(f64, f64)> = series.iter().flat_map(|s| s.points.iter()).collect();
+    let band_pts = band.into_iter().flat_map(|b| b.lo.iter().chain(&b.hi));
+    let pts: Vec<&(f64, f64)> =
+        series.iter().flat_map(|s| s.points.iter()).chain(band_pts).collect();
     if pts.is_empty() {
         return Err(Error::Other(format!("{}: nothing to plot", path.display())));
     }
@@ -85,12 +92,10 @@ pub fn line_chart(
             RGBColor(214, 39, 40),
             RGBColor(148, 103, 189),
         ];
-        // Across seeds (see `plot_runs`): the band between mean − std and mean + std is shaded
-        // and the mean drawn thick in black, so neither is mistaken for one of the runs.
-        let find = |label: &str| series.iter().find(|s| s.label == label);
-        if let (Some(lo), Some(hi)) = (find(BAND_LO), find(BAND_HI)) {
-            let outline: Vec<(f64, f64)> =
-                lo.points.iter().chain(hi.points.iter().rev()).copied().collect();
+        // The band is shaded and its mean drawn thick in black, so neither is mistaken for one
+        // of the runs.
+        if let Some(b) = band {
+            let outline: Vec<(f64, f64)> = b.lo.iter().chain(b.hi.iter().rev()).copied().collect();
             let grey = RGBColor(120, 120, 120).mix(0.25).filled();
             chart
                 .draw_series(std::iter::once(Polygon::new(outline, grey)))
@@ -98,18 +103,16 @@ pub fn line_chart(
                 .label("mean ± std")
                 .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], grey));
         }
-        let mut runs = 0;
-        for s in series.iter().filter(|s| s.label != BAND_LO && s.label != BAND_HI) {
-            let (c, width) = if s.label == "mean" {
-                (RGBColor(0, 0, 0), 3)
-            } else {
-                runs += 1;
-                (palette[(runs - 1) % palette.len()], 2)
-            };
+        let styled = series
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (s.label.as_str(), &s.points, palette[i % palette.len()], 2))
+            .chain(band.map(|b| ("mean", &b.mean, RGBColor(0, 0, 0), 3)));
+        for (label, points, c, width) in styled {
             chart
-                .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(width)))
+                .draw_series(LineSeries::new(points.iter().copied(), c.stroke_width(width)))
                 .map_err(|e| err(&e))?
-                .label(s.label.clone())
+                .label(label.to_string())
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(width))
                 });
@@ -190,6 +193,7 @@ pub fn plot_runs(
         }
         series.push(Series { label: dir.display().to_string(), points });
     }
+    let mut band = None;
     if series.len() > 1 && x == "step" && !compare {
         let mut mean = Vec::new();
         let (mut lo, mut hi) = (Vec::new(), Vec::new());
@@ -207,13 +211,11 @@ pub fn plot_runs(
             }
         }
         if !mean.is_empty() {
-            series.push(Series { label: "mean".into(), points: mean });
-            series.push(Series { label: BAND_LO.into(), points: lo });
-            series.push(Series { label: BAND_HI.into(), points: hi });
+            band = Some(Band { mean, lo, hi });
         }
     }
     let x_label = if x == "step" { "env steps" } else { "seconds" };
-    line_chart(out, metric, x_label, metric, &series, None)?;
+    line_chart(out, metric, x_label, metric, &series, band.as_ref(), None)?;
     eprintln!("swarmrl: wrote {}", out.display());
     Ok(())
 }
