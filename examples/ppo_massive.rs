@@ -1,12 +1,12 @@
 //! PPO over 4096 pendulums in lockstep, through the library: the API behind `swarmrl ppo`.
-//! On a GPU the pendulums live on the device (`Backend::resident_env`) and an iteration reads
-//! nothing back but its report; elsewhere the host env is stepped through `env::HostEnv`.
+//! On a GPU the pendulums live on the device (`env::on_device`) and an iteration reads nothing
+//! back but its report; elsewhere the host env is stepped through `env::HostEnv`.
 //!
 //! `cargo run --release --example ppo_massive`
 
 use swarmrl::algo::ppo::{EvalSpec, Ppo, PpoConfig};
 use swarmrl::algo::run::eval_seed;
-use swarmrl::backend::{Backend, Device, DeviceChoice};
+use swarmrl::backend::{Device, DeviceChoice};
 use swarmrl::env::{self, Randomization};
 use swarmrl::train::{Config, DEFAULTS};
 
@@ -31,16 +31,8 @@ fn main() -> swarmrl::Result<()> {
     };
     swarmrl::with_backend!(&device, be => {
         let mut ppo = Ppo::new(be, ppo_cfg, 3, 1, envs, 10, seed)?;
-        let mut resident = be.resident_env("pendulum", envs, seed)?;
-        let mut host;
-        let env: &mut dyn env::DeviceEnv<_> = match resident {
-            Some(ref mut on_device) => on_device.as_mut(),
-            None => {
-                host = env::HostEnv::new(be, vec_env.as_mut())?;
-                &mut host
-            }
-        };
-        ppo.train_on(be, env, 1_000_000, seed, Some(&eval), None, None, &mut |line| {
+        let mut env = env::on_device(be, vec_env.as_mut(), seed, &Randomization::none())?;
+        ppo.train_on(be, env.as_mut(), 1_000_000, seed, Some(&eval), None, None, &mut |line| {
             let get = |k: &str| line.metrics.iter().find(|m| m.0 == k).map_or(f64::NAN, |m| m.1);
             println!("step {:>8}  eval {:>7.1}  {:>6.0} env-steps/s", line.step, get("eval_return"), get("steps_per_s"));
             Ok(())

@@ -218,26 +218,18 @@ pub fn train_or_resume<B: Backend>(
             every: cfg.u64("run.log_interval")?,
         };
         // Where the device has the env itself (Pendulum on the GPU), the whole iteration stays
-        // there; domain randomisation lives only in the host envs.
-        let mut resident = if randomization.is_none() {
-            be.resident_env(&env_name, env.num_envs(), seed)?
-        } else {
-            None
-        };
-        let mut host;
-        let dev_env: &mut dyn crate::env::DeviceEnv<B> = match resident {
-            Some(ref mut d) => {
-                eprintln!("{env_name}: {} envs resident on the device", env.num_envs());
-                d.as_mut()
-            }
-            None => {
-                host = crate::env::HostEnv::new(be, env.as_mut())?;
-                &mut host
-            }
-        };
-        ppo.train_on(be, dev_env, steps, seed, Some(&spec), Some(&mut ckpt), snap, &mut |line| {
-            logs.write(line)
-        })?;
+        // there.
+        let mut dev_env = crate::env::on_device(be, env.as_mut(), seed, &randomization)?;
+        ppo.train_on(
+            be,
+            dev_env.as_mut(),
+            steps,
+            seed,
+            Some(&spec),
+            Some(&mut ckpt),
+            snap,
+            &mut |line| logs.write(line),
+        )?;
         logs.finish();
         write_policy(run, "ppo", &env_name, Activation::Tanh, &ppo.export(be)?, &space)?;
         let eval = evaluate(

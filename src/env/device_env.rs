@@ -11,7 +11,7 @@
 //! Semantics are [`VecEnv`]'s: terminated and truncated are kept apart, a finished env resets
 //! itself, and `final_obs` holds the observation the step reached before that reset.
 
-use super::{BoxSpace, VecEnv};
+use super::{BoxSpace, Randomization, VecEnv};
 use crate::backend::{view, Backend, View};
 use crate::error::Result;
 use crate::train::checkpoint::Snapshot;
@@ -46,6 +46,24 @@ pub trait DeviceEnv<B: Backend> {
     /// Restores what [`DeviceEnv::save_state`] wrote, after a [`DeviceEnv::reset`] with the
     /// run's seed.
     fn load_state(&mut self, be: &B, snap: &Snapshot, prefix: &str) -> Result<()>;
+}
+
+/// `env` seen through backend buffers: the backend's resident copy of it (same name, count and
+/// seed) where it has one and `randomization` asks for none, which lives only in the host envs;
+/// otherwise `env` itself through [`HostEnv`].
+pub fn on_device<'a, B: Backend>(
+    be: &'a B,
+    env: &'a mut dyn VecEnv,
+    seed: u64,
+    randomization: &Randomization,
+) -> Result<Box<dyn DeviceEnv<B> + 'a>> {
+    if randomization.is_none() {
+        if let Some(resident) = be.resident_env(env.name(), env.num_envs(), seed)? {
+            eprintln!("{}: {} envs resident on the device", env.name(), env.num_envs());
+            return Ok(resident);
+        }
+    }
+    Ok(Box::new(HostEnv::new(be, env)?))
 }
 
 /// A host [`VecEnv`] seen through backend buffers.

@@ -15,7 +15,7 @@ pub mod randomize;
 pub mod rapier;
 pub mod render;
 
-pub use device_env::{DeviceEnv, HostEnv};
+pub use device_env::{on_device, DeviceEnv, HostEnv};
 pub use randomize::{Randomization, Range};
 pub use registry::{make, ENV_NAMES};
 pub use vectorized::{Env, Vectorized};
