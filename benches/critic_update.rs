@@ -62,6 +62,7 @@ fn bench_twin(be: &CpuBackend, sizes: &[usize], batch: usize, iters: usize) -> (
 }
 
 fn main() {
+    swarmrl::backend::init_thread_pool();
     let be = CpuBackend::new();
     println!("# swarmrl critic update on {}", be.describe());
     for (sizes, batch, iters) in [

@@ -78,6 +78,7 @@ fn gpu_rows() {
 }
 
 fn main() {
+    swarmrl::backend::init_thread_pool();
     let threads = rayon::current_num_threads();
     println!("rayon threads: {threads}");
     println!(

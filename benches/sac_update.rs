@@ -13,6 +13,7 @@ use swarmrl::backend::{Backend, CpuBackend};
 use swarmrl::rng::{stream, Stream};
 
 fn main() {
+    swarmrl::backend::init_thread_pool();
     let be = CpuBackend::new();
     for (obs, act, hidden) in [(3usize, 1usize, vec![256usize, 256]), (17, 6, vec![256, 256])] {
         let cfg = SacConfig {

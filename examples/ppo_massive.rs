@@ -11,6 +11,7 @@ use swarmrl::env::{self, Randomization};
 use swarmrl::train::{Config, DEFAULTS};
 
 fn main() -> swarmrl::Result<()> {
+    swarmrl::backend::init_thread_pool();
     // The defaults with the Pendulum recipe (γ 0.9, lr 1e-3, 16 steps × 32 minibatches).
     let mut cfg = Config::from_toml_str(DEFAULTS)?;
     let (name, recipe) = swarmrl::train::recipe("ppo", "pendulum").expect("pendulum has a recipe");

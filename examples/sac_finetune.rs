@@ -10,6 +10,7 @@ use swarmrl::algo::finetune::{run_finetune, FinetuneOptions};
 use swarmrl::backend::DeviceChoice;
 
 fn main() -> swarmrl::Result<()> {
+    swarmrl::backend::init_thread_pool();
     let from = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "runs/pendulum-ppo".into()));
     let opts = FinetuneOptions {
         from,

@@ -221,6 +221,7 @@ fn env_help() -> String {
 
 fn main() -> ExitCode {
     install_panic_hook();
+    swarmrl::backend::init_thread_pool();
     // clap prints its own usage errors and exits 2, and prints --help/--version and exits 0.
     let cli = Cli::parse();
     let result = match cli.command {

@@ -10,7 +10,7 @@ pub mod cpu;
 pub mod device;
 pub mod gpu;
 
-pub use cpu::CpuBackend;
+pub use cpu::{init_thread_pool, CpuBackend};
 pub use device::{Device, DeviceChoice};
 pub use gpu::GpuBackend;
 
