@@ -466,26 +466,28 @@ impl<B: Backend> Ppo<B> {
             for m in 0..c.minibatches {
                 let iv = View::new(&r.idx, m * mb, mb);
                 be.gather_index(od, iv, view(&r.obs, total * od), view(&r.mb_obs, mb * od))?;
-                be.gather_index(
-                    2 * a,
-                    iv,
-                    view(&r.heads, total * 2 * a),
-                    view(&r.mb_heads, mb * 2 * a),
-                )?;
-                be.gather_index(a, iv, view(&r.noise, total * a), view(&r.mb_noise, mb * a))?;
-                be.gather_index(1, iv, view(&r.adv, total), view(&r.mb_adv, mb))?;
-                be.gather_index(1, iv, view(&r.ret, total), view(&r.mb_ret, mb))?;
-                be.gather_index(1, iv, view(&r.value, total), view(&r.mb_value, mb))?;
-                if c.normalize_advantages && mb > 1 {
-                    be.standardize(view(&r.mb_adv, mb))?;
-                }
                 let obs_v = view(&r.mb_obs, mb * od);
                 let (actor, actor_cache, actor_opt) =
                     (&mut self.actor, &mut self.actor_cache, &mut self.actor_opt);
                 let (critic, critic_cache, critic_opt) =
                     (&mut self.critic, &mut self.critic_cache, &mut self.critic_opt);
                 // The policy and value updates touch disjoint networks: one core each on the CPU.
+                // Each side gathers and sums its own minibatch columns, so that little runs on
+                // one core between the joins.
+                let slot = l.stats + 4 * k;
+                let inv = 1.0 / mb as f32;
                 let policy = || -> Result<()> {
+                    be.gather_index(
+                        2 * a,
+                        iv,
+                        view(&r.heads, total * 2 * a),
+                        view(&r.mb_heads, mb * 2 * a),
+                    )?;
+                    be.gather_index(a, iv, view(&r.noise, total * a), view(&r.mb_noise, mb * a))?;
+                    be.gather_index(1, iv, view(&r.adv, total), view(&r.mb_adv, mb))?;
+                    if c.normalize_advantages && mb > 1 {
+                        be.standardize(view(&r.mb_adv, mb))?;
+                    }
                     // L = −E[min(ρÂ, clip(ρ, 1−ε, 1+ε)Â)] − c_ent·H (paper eq. 7, 9).
                     actor.forward(be, obs_v, mb, actor_cache)?;
                     be.ppo_policy_loss(
@@ -510,9 +512,18 @@ impl<B: Backend> Ppo<B> {
                             0.0,
                         )?;
                     }
-                    actor_opt.step_with(be, actor.params_view(), actor.grads_view(), Some(lr))
+                    actor_opt.step_with(be, actor.params_view(), actor.grads_view(), Some(lr))?;
+                    be.column_sums(
+                        view(&r.policy_stats, mb * 3),
+                        mb,
+                        3,
+                        inv,
+                        View::new(&r.report, slot, 3),
+                    )
                 };
                 let value = || -> Result<()> {
+                    be.gather_index(1, iv, view(&r.ret, total), view(&r.mb_ret, mb))?;
+                    be.gather_index(1, iv, view(&r.value, total), view(&r.mb_value, mb))?;
                     // c_v · ½(V − R)², optionally clipped around V_old (PPO2).
                     critic.forward(be, obs_v, mb, critic_cache)?;
                     be.ppo_value_loss(
@@ -528,27 +539,19 @@ impl<B: Backend> Ppo<B> {
                         view(&r.value_loss, mb),
                     )?;
                     critic.backward(be, obs_v, critic_cache, None, false)?;
-                    critic_opt.step_with(be, critic.params_view(), critic.grads_view(), Some(lr))
+                    critic_opt.step_with(be, critic.params_view(), critic.grads_view(), Some(lr))?;
+                    be.column_sums(
+                        view(&r.value_loss, mb),
+                        mb,
+                        1,
+                        inv,
+                        View::new(&r.report, slot + 3, 1),
+                    )
                 };
                 let (p_res, v_res) = join(be, policy, value);
                 p_res?;
                 v_res?;
-                let slot = l.stats + 4 * k;
-                let inv = 1.0 / mb as f32;
-                be.column_sums(
-                    view(&r.policy_stats, mb * 3),
-                    mb,
-                    3,
-                    inv,
-                    View::new(&r.report, slot, 3),
-                )?;
-                be.column_sums(
-                    view(&r.value_loss, mb),
-                    mb,
-                    1,
-                    inv,
-                    View::new(&r.report, slot + 3, 1),
-                )?;
+                // After both: it sets the lr that both optimisers read at the next minibatch.
                 if let Some(target) = c.target_kl {
                     be.kl_adapt(target as f32, View::new(&r.report, slot + 1, 1), lr)?;
                 }
