@@ -1036,7 +1036,7 @@ pub(crate) fn fast_exp(y: f32) -> f32 {
 
 /// tanh x as x·P(x²)/Q(x²), P of degree 6 and Q of degree 3 in x², for |x| ≤ 9 (beyond, tanh
 /// rounds to ±1 in f32). The coefficients were fitted here by iteratively reweighted least
-/// squares on the relative error (f64 approximation error 1.5e-7; evaluated in f32, 3.8e-7
+/// squares on the relative error by `scripts/fit_tanh.py` (f64 approximation error 1.5e-7; in f32, 3.8e-7
 /// relative, 6 ulps, tested below). It replaced sign(x)·(1 − e^(−2|x|))/(1 + e^(−2|x|)): one
 /// division and about 25 operations instead of one division, an exponential and 45, which took
 /// PPO's tanh layers from 22% to 12% of a run. The result is clamped to [−1, 1], so 1 − y² (the
