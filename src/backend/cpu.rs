@@ -1034,13 +1034,13 @@ pub(crate) fn fast_exp(y: f32) -> f32 {
     f32::from_bits(((k + 127) << 23) as u32) * p
 }
 
-/// tanh x as x·P(x²)/Q(x²), P of degree 6 and Q of degree 3 in x², for |x| ≤ 9 (beyond, tanh
-/// rounds to ±1 in f32). The coefficients were fitted here by iteratively reweighted least
-/// squares on the relative error by `scripts/fit_tanh.py` (f64 approximation error 1.5e-7; in f32, 3.8e-7
-/// relative, 6 ulps, tested below). It replaced sign(x)·(1 − e^(−2|x|))/(1 + e^(−2|x|)): one
-/// division and about 25 operations instead of one division, an exponential and 45, which took
-/// PPO's tanh layers from 22% to 12% of a run. The result is clamped to [−1, 1], so 1 − y² (the
-/// backward pass) is never negative.
+/// tanh x as x·P(x²)/Q(x²), P of degree 6 and Q of degree 3 in x², for |x| < 9 (beyond, tanh
+/// rounds to ±1 in f32). `scripts/fit_tanh.py` fitted the coefficients by iteratively
+/// reweighted least squares on the relative error: 1.5e-7 in f64, 3.8e-7 (6 ulps) evaluated in
+/// f32, tested below. It replaced sign(x)·(1 − e^(−2|x|))/(1 + e^(−2|x|)): one division and
+/// about 25 operations instead of one division, an exponential and 45, which took PPO's tanh
+/// layers from 22% to 12% of a run. The result is clamped to [−1, 1], so 1 − y² (the backward
+/// pass) is never negative.
 #[inline(always)]
 pub(crate) fn fast_tanh(x: f32) -> f32 {
     const P: [f32; 7] = [
