@@ -760,7 +760,11 @@ impl Backend for CpuBackend {
                     format!("row {row} is outside a source of {} rows", srcs.len() / cols.max(1)),
                 ));
             }
-            out[r * cols..(r + 1) * cols].copy_from_slice(&srcs[row * cols..(row + 1) * cols]);
+            // Rows of PPO's minibatch are 1–6 floats: an element loop, where copy_from_slice
+            // called memcpy per row and took 6% of a PPO run.
+            for (o, &v) in out[r * cols..(r + 1) * cols].iter_mut().zip(&srcs[row * cols..]) {
+                *o = v;
+            }
         }
         Ok(())
     }
