@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Stable-Baselines3 beside swarmrl on Pendulum, one after the other on the same machine:
 # SAC (RL Zoo recipe, 20k steps) and PPO (1024 envs x 16 steps, [64, 64], 10 epochs, 1M steps).
-# Prints wall-clock, env steps/s, deterministic evaluation and the throughput ratio.
-#   bash benches/sb3_compare.sh [sac|ppo|all]
+# Prints the wall-clock, env steps/s and deterministic evaluation of each run.
+#   [SEEDS="0 1 2"] bash benches/sb3_compare.sh [sac|ppo|all]   (PPO runs every seed in SEEDS)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 what=${1:-all}
@@ -18,8 +18,14 @@ if [ "$what" = sac ] || [ "$what" = all ]; then
   "$PY" ../shared/peers/sb3_sac.py sac 20000 0 2 | tail -1
 fi
 if [ "$what" = ppo ] || [ "$what" = all ]; then
-  # Fixed lr, as SB3 runs it (the recipe otherwise uses the adaptive-KL schedule).
-  t=$(timed $BIN ppo --env pendulum --envs 1024 --steps 1000000 --seed 0 --device cpu --set ppo.target_kl=0 --set run.log_interval=16384 --set run.eval_episodes=20 --out "$out/ppo" --force)
-  echo "swarmrl ppo pendulum 1024 envs x 16, 1M steps: wall=${t}s sps=$(python3 -c "print(round(1000000 / $t))") eval=$(python3 benches/eval_summary.py "$out/ppo/eval.json")"
-  "$PY" ../shared/peers/sb3_ppo.py 1024 16 1000000 | tail -1
+  # Per seed, one after the other: swarmrl as SB3 runs it (lr fixed at 1e-3, no observation
+  # normaliser), swarmrl with its recipe (adaptive-KL lr, running normaliser), then SB3.
+  for seed in ${SEEDS:-0}; do
+    for variant in as-sb3 recipe; do
+      v=(); [ $variant = as-sb3 ] && v=(--set ppo.target_kl=0 --set ppo.normalize_obs=false)
+      t=$(timed $BIN ppo --env pendulum --envs 1024 --steps 1000000 --seed "$seed" --device cpu "${v[@]}" --set run.log_interval=16384 --set run.eval_episodes=20 --out "$out/ppo-$variant-$seed" --force)
+      echo "swarmrl ppo pendulum 1024 envs x 16, 1M steps, $variant, seed $seed: wall=${t}s sps=$(python3 -c "print(round(1000000 / $t))") eval=$(python3 benches/eval_summary.py "$out/ppo-$variant-$seed/eval.json")"
+    done
+    "$PY" benches/sb3_ppo_seeds.py 1024 16 1000000 "$seed" | tail -1
+  done
 fi
