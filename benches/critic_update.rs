@@ -10,7 +10,7 @@ use swarmrl::backend::{Activation, Backend, CpuBackend, View};
 use swarmrl::nn::{Adam, AdamConfig, Init, Mlp, MlpSpec};
 use swarmrl::rng;
 
-fn bench<B: Backend>(be: &B, sizes: &[usize], batch: usize, iters: usize) -> (f64, f64) {
+fn bench<B: Backend>(be: &B, sizes: &[usize], batch: usize, iters: usize) -> Timing {
     let spec = MlpSpec::new(sizes, Activation::Relu, Activation::Identity);
     let net = Mlp::new(be, spec.clone(), Init::TorchDefault, 0, rng::stream::INIT).unwrap();
     let mut opt = Adam::new(be, AdamConfig::new(3e-4), net.num_params()).unwrap();
@@ -36,14 +36,29 @@ fn bench<B: Backend>(be: &B, sizes: &[usize], batch: usize, iters: usize) -> (f6
         step();
     }
     be.read(View::new(&loss, 0, 1)).unwrap();
-    let t = Instant::now();
-    for _ in 0..iters {
-        step();
-    }
+    // The CPU backend runs synchronously, so each step can be timed alone. The mean is what
+    // the PyTorch script reports; the median also shows, as it ignores the bursts of a
+    // shared machine that the mean takes in.
+    let mut times: Vec<f64> = (0..iters)
+        .map(|_| {
+            let t = Instant::now();
+            step();
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
     be.read(View::new(&loss, 0, 1)).unwrap();
-    let dt = t.elapsed().as_secs_f64() / iters as f64;
+    let mean = times.iter().sum::<f64>() / iters as f64;
+    times.sort_by(f64::total_cmp);
+    let median = times[iters / 2];
     let flops: f64 = sizes.windows(2).map(|w| 6.0 * batch as f64 * w[0] as f64 * w[1] as f64).sum();
-    (dt * 1e3, flops / dt / 1e9)
+    Timing { mean_ms: mean * 1e3, gflops: flops / mean / 1e9, median_ms: median * 1e3, median_gflops: flops / median / 1e9 }
+}
+
+struct Timing {
+    mean_ms: f64,
+    gflops: f64,
+    median_ms: f64,
+    median_gflops: f64,
 }
 
 /// Two independent critic updates (SAC's and TD3's twin critics), one per core through
@@ -69,16 +84,19 @@ fn main() {
         (vec![4, 256, 256, 1], 256, 300),
         (vec![23, 256, 256, 1], 256, 300),
         (vec![17, 400, 300, 6], 256, 300),
-        (vec![64, 1024, 1024, 1024, 1], 4096, 10),
+        (vec![64, 1024, 1024, 1024, 1], 4096, 21),
         // PPO's [64, 64] networks on a 2048-sample minibatch.
         (vec![3, 64, 64, 2], 2048, 300),
     ] {
-        let (ms, gf) = bench(&be, &sizes, batch, iters);
+        let t = bench(&be, &sizes, batch, iters);
         let name: Vec<String> = sizes.iter().map(|s| s.to_string()).collect();
         println!(
-            "swarmrl mlp {} batch={batch}: {:.0} us/step, {gf:.1} GFLOP/s",
+            "swarmrl mlp {} batch={batch}: {:.0} us/step, {:.1} GFLOP/s (median step {:.0} us, {:.1} GFLOP/s)",
             name.join("-"),
-            ms * 1e3
+            t.mean_ms * 1e3,
+            t.gflops,
+            t.median_ms * 1e3,
+            t.median_gflops
         );
         if batch == 256 {
             let (ms, gf) = bench_twin(&be, &sizes, batch, iters);

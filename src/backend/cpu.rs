@@ -1106,15 +1106,40 @@ pub(crate) fn tanh_gaussian_grad(
 }
 
 /// Column sums in a fixed order (rows ascending), so results do not depend on thread count.
+/// Column sums of a row-major `[rows, cols]` matrix into `out` (scaled, or added to it).
+/// Large matrices are summed in fixed blocks of rows, one block per task, and the block sums
+/// added in block order, so the result does not depend on the number of threads.
 fn column_sums_into(x: &[f32], rows: usize, cols: usize, scale: f32, out: &mut [f32], acc: bool) {
-    let mut sums = vec![0.0f32; cols];
-    for r in 0..rows {
-        for (s, &v) in sums.iter_mut().zip(&x[r * cols..(r + 1) * cols]) {
-            *s += v;
+    let sums = if rows * cols >= PAR_MIN && cols > 0 {
+        let block = (PAR_MIN / 4 / cols).max(1) * cols;
+        let partials: Vec<Vec<f32>> = x[..rows * cols]
+            .par_chunks(block)
+            .map(|c| {
+                let mut s = vec![0.0f32; cols];
+                add_rows(&mut s, c);
+                s
+            })
+            .collect();
+        let mut sums = vec![0.0f32; cols];
+        for p in &partials {
+            sums.iter_mut().zip(p).for_each(|(s, v)| *s += v);
         }
-    }
+        sums
+    } else {
+        let mut sums = vec![0.0f32; cols];
+        add_rows(&mut sums, &x[..rows * cols]);
+        sums
+    };
     for (o, s) in out.iter_mut().zip(sums) {
         *o = if acc { *o + scale * s } else { scale * s };
+    }
+}
+
+/// `sums += Σ rows of x`, each column summed top to bottom (the same order at every width).
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn add_rows(sums: &mut [f32], x: &[f32]) {
+    for row in x.chunks_exact(sums.len()) {
+        sums.iter_mut().zip(row).for_each(|(s, v)| *s += v);
     }
 }
 
