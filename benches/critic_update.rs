@@ -51,7 +51,12 @@ fn bench<B: Backend>(be: &B, sizes: &[usize], batch: usize, iters: usize) -> Tim
     times.sort_by(f64::total_cmp);
     let median = times[iters / 2];
     let flops: f64 = sizes.windows(2).map(|w| 6.0 * batch as f64 * w[0] as f64 * w[1] as f64).sum();
-    Timing { mean_ms: mean * 1e3, gflops: flops / mean / 1e9, median_ms: median * 1e3, median_gflops: flops / median / 1e9 }
+    Timing {
+        mean_ms: mean * 1e3,
+        gflops: flops / mean / 1e9,
+        median_ms: median * 1e3,
+        median_gflops: flops / median / 1e9,
+    }
 }
 
 struct Timing {

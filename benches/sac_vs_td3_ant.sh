@@ -16,12 +16,15 @@ BIN=target/release/swarmrl
 mkdir -p "$out"
 interval=$(( steps / 100 > 1000 ? steps / 100 : 1000 ))
 common=(--env ant --steps "$steps" --device cpu --set run.eval_episodes=10 --set "run.log_interval=$interval")
-# A finished run is kept; an interrupted one resumes from its last checkpoint.
+# A finished run of at least STEPS is kept; a shorter finished run is extended to STEPS, and an
+# interrupted one resumes, both from their last checkpoint.
 run() {
   local name=$1; shift
-  if [ -f "$out/$name/eval.json" ]; then return; fi
+  local done_steps
+  done_steps=$(awk '/^\[/ { sec = $0 } sec == "[run]" && /^steps = / { print $3 }' "$out/$name/config.toml" 2>/dev/null)
+  if [ -f "$out/$name/eval.json" ] && [ "${done_steps:-0}" -ge "$steps" ]; then return; fi
   if [ -d "$out/$name/checkpoints" ]; then
-    "$BIN" resume "$out/$name" --device cpu >>"$out/$name.log" 2>&1
+    "$BIN" resume "$out/$name" --device cpu --steps "$steps" >>"$out/$name.log" 2>&1
   else
     "$BIN" train "$@" "${common[@]}" --out "$out/$name" --force >"$out/$name.log" 2>&1
   fi

@@ -539,7 +539,12 @@ impl<B: Backend> Ppo<B> {
                         view(&r.value_loss, mb),
                     )?;
                     critic.backward(be, obs_v, critic_cache, None, false)?;
-                    critic_opt.step_with(be, critic.params_view(), critic.grads_view(), Some(lr))?;
+                    critic_opt.step_with(
+                        be,
+                        critic.params_view(),
+                        critic.grads_view(),
+                        Some(lr),
+                    )?;
                     be.column_sums(
                         view(&r.value_loss, mb),
                         mb,

@@ -19,6 +19,9 @@ pub struct Progress {
     total: u64,
     label: String,
     started: Instant,
+    /// The first step reported and when: a resumed run starts far from 0, and its rate and ETA
+    /// count only the steps run since.
+    origin: Option<(u64, Instant)>,
     sink: Sink,
 }
 
@@ -53,7 +56,13 @@ impl Progress {
         } else {
             return Progress::plain(total_steps, label, Box::new(std::io::stderr()));
         };
-        Progress { total: total_steps, label: label.to_string(), started: Instant::now(), sink }
+        Progress {
+            total: total_steps,
+            label: label.to_string(),
+            started: Instant::now(),
+            origin: None,
+            sink,
+        }
     }
 
     /// Plain-line progress written to `out` (the non-terminal mode, for tests and logs).
@@ -63,7 +72,13 @@ impl Progress {
         } else {
             Sink::Plain { out, throttle: Throttle::new(Instant::now()), last_step: 0 }
         };
-        Progress { total: total_steps, label: label.to_string(), started: Instant::now(), sink }
+        Progress {
+            total: total_steps,
+            label: label.to_string(),
+            started: Instant::now(),
+            origin: None,
+            sink,
+        }
     }
 
     /// Reports that `step` env steps are done, with the latest metrics: `"return"` or
@@ -71,17 +86,23 @@ impl Progress {
     /// ends, shown as `-`) and `"sps"` or `"steps_per_s"` (env steps per second) are shown
     /// specially, any other metric as `name value`.
     pub fn update(&mut self, step: u64, metrics: &[(&str, f64)]) {
-        let elapsed = self.started.elapsed();
+        let first = self.origin.is_none();
+        let (from, since) = *self.origin.get_or_insert((step, Instant::now()));
         match &mut self.sink {
             Sink::Silent => {}
             Sink::Bar(bar) => {
                 bar.set_position(step.min(self.total));
+                if first {
+                    // The jump to a resumed run's step is not progress made at some rate.
+                    bar.reset_eta();
+                }
                 bar.set_message(format_metrics(metrics));
             }
             Sink::Plain { out, throttle, last_step } => {
                 *last_step = step;
                 if throttle.due(Instant::now(), step, self.total) {
-                    let line = plain_line(&self.label, step, self.total, elapsed, metrics);
+                    let run = (step.saturating_sub(from), since.elapsed());
+                    let line = plain_line(&self.label, step, self.total, run, metrics);
                     // Progress is best effort: a closed stderr must not stop training.
                     let _ = writeln!(out, "{line}");
                 }
@@ -97,9 +118,15 @@ impl Progress {
             Sink::Silent => {}
             Sink::Bar(bar) => bar.finish(),
             Sink::Plain { out, last_step, .. } => {
+                let resumed = match self.origin {
+                    Some((from, _)) if from > 0 => {
+                        format!(" ({} since the resume at {from})", *last_step - from)
+                    }
+                    _ => String::new(),
+                };
                 let _ = writeln!(
                     out,
-                    "{}: done, {} steps in {}",
+                    "{}: done, {} steps{resumed} in {}",
                     self.label,
                     last_step,
                     format_duration(elapsed)
@@ -145,12 +172,13 @@ impl Throttle {
     }
 }
 
-/// `sac pendulum: 12000/100000 (12%), 4.1k steps/s, return -812.3, ETA 21s`.
+/// `sac pendulum: 12000/100000 (12%), 4.1k steps/s, return -812.3, ETA 21s`. The ETA extrapolates
+/// `run`: the steps made since the first report and the time they took.
 fn plain_line(
     label: &str,
     step: u64,
     total: u64,
-    elapsed: Duration,
+    run: (u64, Duration),
     metrics: &[(&str, f64)],
 ) -> String {
     let pct = step.min(total) as f64 * 100.0 / total as f64;
@@ -160,8 +188,8 @@ fn plain_line(
         line.push_str(", ");
         line.push_str(&shown);
     }
-    if step > 0 && step < total {
-        let eta = elapsed.mul_f64((total - step) as f64 / step as f64);
+    if run.0 > 0 && step < total {
+        let eta = run.1.mul_f64((total - step) as f64 / run.0 as f64);
         line.push_str(&format!(", ETA {}", format_duration(eta)));
     }
     line
@@ -276,6 +304,25 @@ mod tests {
             lines[9].starts_with("sac pendulum: 1000/1000 (100%)") && !lines[9].contains("ETA")
         );
         assert!(lines[10].starts_with("sac pendulum: done, 1000 steps in"), "{}", lines[10]);
+    }
+
+    #[test]
+    fn a_resumed_run_estimates_from_the_steps_since_the_resume() {
+        // 100 steps in 10 s after resuming at 5000 of 10000: 4900 to go, 490 s, not the
+        // 10 s × 4900 / 5100 that counting from step 0 would give.
+        let line = plain_line("sac ant", 5100, 10_000, (100, Duration::from_secs(10)), &[]);
+        assert!(
+            line.ends_with(&format!("ETA {}", format_duration(Duration::from_secs(490)))),
+            "{line}"
+        );
+        let out = Shared::default();
+        let mut p = Progress::plain(1000, "sac ant", Box::new(out.clone()));
+        p.update(400, &[]);
+        p.update(1000, &[]);
+        p.finish();
+        let text = out.text();
+        assert!(!text.lines().next().unwrap().contains("ETA"), "no rate yet: {text}");
+        assert!(text.contains("done, 1000 steps (600 since the resume at 400) in"), "{text}");
     }
 
     #[test]
