@@ -56,13 +56,7 @@ impl Progress {
         } else {
             return Progress::plain(total_steps, label, Box::new(std::io::stderr()));
         };
-        Progress {
-            total: total_steps,
-            label: label.to_string(),
-            started: Instant::now(),
-            origin: None,
-            sink,
-        }
+        Progress::with_sink(total_steps, label, sink)
     }
 
     /// Plain-line progress written to `out` (the non-terminal mode, for tests and logs).
@@ -72,13 +66,11 @@ impl Progress {
         } else {
             Sink::Plain { out, throttle: Throttle::new(Instant::now()), last_step: 0 }
         };
-        Progress {
-            total: total_steps,
-            label: label.to_string(),
-            started: Instant::now(),
-            origin: None,
-            sink,
-        }
+        Progress::with_sink(total_steps, label, sink)
+    }
+
+    fn with_sink(total: u64, label: &str, sink: Sink) -> Progress {
+        Progress { total, label: label.to_string(), started: Instant::now(), origin: None, sink }
     }
 
     /// Reports that `step` env steps are done, with the latest metrics: `"return"` or
