@@ -22,7 +22,13 @@ run() {
   local name=$1; shift
   local done_steps
   done_steps=$(awk '/^\[/ { sec = $0 } sec == "[run]" && /^steps = / { print $3 }' "$out/$name/config.toml" 2>/dev/null)
-  if [ -f "$out/$name/eval.json" ] && [ "${done_steps:-0}" -ge "$steps" ]; then return; fi
+  # eval.json older than the newest checkpoint belongs to a total an extension went past.
+  local newest
+  newest=$(ls -t "$out/$name"/checkpoints/* 2>/dev/null | head -1)
+  if [ -f "$out/$name/eval.json" ] && [ "${done_steps:-0}" -ge "$steps" ] \
+      && { [ -z "$newest" ] || [ "$out/$name/eval.json" -nt "$newest" ]; }; then
+    return
+  fi
   if [ -d "$out/$name/checkpoints" ]; then
     "$BIN" resume "$out/$name" --device cpu --steps "$steps" >>"$out/$name.log" 2>&1
   else
