@@ -493,13 +493,14 @@ fn a_gpu_lost_mid_run_stops_cleanly_and_resumes_on_the_cpu() {
 }
 
 /// A finished run extended with `resume --steps`, killed before its first new log line, then
-/// resumed plainly: the checkpoint remembers the extended total, and the stale `eval.json` of
-/// the first total does not count as finished.
+/// resumed plainly: the checkpoint remembers the extended total, and the first total's
+/// evaluation is kept under its step instead of standing as the run's `eval.json`.
 #[test]
 fn an_extension_killed_midway_resumes_to_its_new_total() {
     let tmp = Scratch::new("extend");
     let run = tmp.path("run");
     ok(tiny_sac(&run, &["--set", "run.log_interval=5000"]));
+    let first_eval = std::fs::read(run.join("eval.json")).unwrap();
     let dir = run.to_str().unwrap();
     let mut child = Command::new(BIN)
         .args(["resume", dir, "--steps", "4000", "--device", "cpu"])
@@ -516,9 +517,13 @@ fn an_extension_killed_midway_resumes_to_its_new_total() {
     }
     child.kill().unwrap();
     child.wait().unwrap();
+    let kept = run.join("eval-step-000000001200.json");
+    assert_eq!(std::fs::read(&kept).unwrap(), first_eval, "the first total's evaluation is kept");
+    assert!(!run.join("eval.json").exists(), "no eval.json claims the unfinished extension");
     ok(swarmrl(&["resume", dir, "--device", "cpu"]));
     assert_eq!(metrics(&run).last().unwrap()["step"], 4000);
     assert!(newest_checkpoint(&run).ends_with("step-000000004000.safetensors"));
+    assert!(run.join("eval.json").exists() && kept.exists());
 }
 
 /// The fine-tune stage checkpoints both of its SAC runs; killed and resumed, its comparison and

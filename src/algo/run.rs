@@ -134,6 +134,14 @@ pub fn run_resume(
         eprintln!("{w}");
     }
     eprintln!("swarmrl: resuming {} from {} (step {at})", run.path().display(), path.display());
+    let eval_file = run.file(crate::train::rundir::EVAL_FILE);
+    if total > at && evaluated_after(&run, &path) {
+        // The run had finished at `at`: its evaluation is kept beside the run, under its step,
+        // rather than left as eval.json where it would read as the new total's.
+        let kept = run.file(&format!("eval-step-{at:012}.json"));
+        std::fs::rename(&eval_file, &kept).map_err(|e| Error::io(&eval_file, e))?;
+        eprintln!("swarmrl: the evaluation at step {at} is kept as {}", kept.display());
+    }
     let eval =
         crate::with_backend!(&device, be => train_or_resume(be, &cfg, &run, Some((&snap, &path))))
             .map_err(|e| resume_hint(e, &run))?;
