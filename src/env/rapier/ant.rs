@@ -2,7 +2,7 @@
 //!
 //! - **Body.** A ball torso (radius 0.25 m) carrying four hip struts (capsules 0.28 m long
 //!   along the diagonals, radius 0.08 m); each leg is a thigh (0.28 m, outward) and a shin
-//!   (0.4 m outward and 0.4 m down) of the same radius. Density 1000 kg/m³. The torso starts
+//!   (0.4 m outward and 0.4 m down) of the same radius. Density 5 kg/m³ (the XML's). The torso starts
 //!   0.75 m above the floor.
 //! - **Free-floating.** The torso is the multibody's dynamic root (6 dofs).
 //! - **Timing.** Physics dt = 0.01 s, frame skip 5: one env step is 0.05 s (as MuJoCo's).
@@ -10,7 +10,7 @@
 //!   315° about y from +x. Hips turn about the vertical (range ±0.52 rad, 30°); ankles about
 //!   the horizontal axis across the leg (range ±0.35 rad about the 45° rest pose, so the
 //!   shin spans 25°–65° below horizontal, near the XML's 30°–70°). Gear 150 N·m per unit
-//!   action everywhere; damping 1 N·m·s/rad, no spring, armature 0.1 kg·m².
+//!   action everywhere; damping 1 N·m·s/rad, no spring, armature 1 kg·m² (the XML's).
 //! - **Observation** (27): `[torso y, torso quaternion (w, x, y, z), 8 joint angles, torso
 //!   linear velocity (3), torso angular velocity (3), 8 joint velocities]`, world frame,
 //!   y up: Gymnasium's `qpos[2:]` then `qvel`, without contact forces.
@@ -26,7 +26,7 @@
 
 use rapier3d::prelude::*;
 
-use super::{capsule, new_world, Actuator, Robot, DENSITY};
+use super::{capsule, new_world, Actuator, Robot};
 use crate::env::randomize::Sample;
 use crate::env::vectorized::Env;
 use crate::env::{BodyShape, BoxSpace};
@@ -49,6 +49,12 @@ pub const ANKLE_RANGE: [f32; 2] = [-0.35, 0.35];
 const LEG_RADIUS: f32 = 0.08;
 const TORSO_RADIUS: f32 = 0.25;
 const HIP_DAMPING: f32 = 1.0;
+/// `ant.xml`'s geom density (kg/m³): its robot weighs under a kilogram against gear 150. At
+/// water's 1000, 200 times heavier, no open-loop gait moved it more than 0.1 m/s, and PPO, SAC
+/// and TD3 all learned only to stand.
+pub const DENSITY: f32 = 5.0;
+/// `ant.xml`'s joint armature (kg·m²): the rotor inertia that keeps the light legs stable.
+const ARMATURE: f32 = 1.0;
 
 /// How the torso starts: upright, or upside down (for testing termination).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -173,7 +179,7 @@ fn build(params: &Sample, start: Start, noise: f32, rng: &mut Stream) -> Robot {
     }
     let mut robot = Robot { world, torso, actuators, gain: params.actuator_gain };
     let hinge_params = [(0.0, HIP_DAMPING); ACT_DIM];
-    robot.finish(&hinge_params, 0.1, params.joint_damping, noise, noise, rng);
+    robot.finish(&hinge_params, ARMATURE, params.joint_damping, noise, noise, rng);
     robot
 }
 
