@@ -21,10 +21,10 @@ common=(--env ant --steps "$steps" --device cpu --set run.eval_episodes=10 --set
 run() {
   local name=$1; shift
   local done_steps
-  done_steps=$(awk '/^\[/ { sec = $0 } sec == "[run]" && /^steps = / { print $3 }' "$out/$name/config.toml" 2>/dev/null)
+  done_steps=$(awk '/^\[/ { sec = $0 } sec == "[run]" && /^steps = / { print $3 }' "$out/$name/config.toml" 2>/dev/null || true)
   # eval.json older than the newest checkpoint belongs to a total an extension went past.
   local newest
-  newest=$(ls -t "$out/$name"/checkpoints/* 2>/dev/null | head -1)
+  newest=$(ls -t "$out/$name"/checkpoints/* 2>/dev/null | head -1 || true)
   if [ -f "$out/$name/eval.json" ] && [ "${done_steps:-0}" -ge "$steps" ] \
       && { [ -z "$newest" ] || [ "$out/$name/eval.json" -nt "$newest" ]; }; then
     return
