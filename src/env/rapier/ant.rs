@@ -2,8 +2,8 @@
 //!
 //! - **Body.** A ball torso (radius 0.25 m) carrying four hip struts (capsules 0.28 m long
 //!   along the diagonals, radius 0.08 m); each leg is a thigh (0.28 m, outward) and a shin
-//!   (0.4 m outward and 0.4 m down) of the same radius. Density 5 kg/m³ (the XML's). The torso starts
-//!   0.75 m above the floor.
+//!   (0.4 m outward and 0.4 m down) of the same radius. Density 5 kg/m³ (the XML's). The
+//!   torso starts 0.75 m above the floor.
 //! - **Free-floating.** The torso is the multibody's dynamic root (6 dofs).
 //! - **Timing.** Physics dt = 0.01 s, frame skip 5: one env step is 0.05 s (as MuJoCo's).
 //! - **Joints**, in action order `[hip₀, ankle₀, hip₁, ankle₁, …]`, legs at 45°, 135°, 225°,
@@ -49,9 +49,10 @@ pub const ANKLE_RANGE: [f32; 2] = [-0.35, 0.35];
 const LEG_RADIUS: f32 = 0.08;
 const TORSO_RADIUS: f32 = 0.25;
 const HIP_DAMPING: f32 = 1.0;
-/// `ant.xml`'s geom density (kg/m³): its robot weighs under a kilogram against gear 150. At
-/// water's 1000, 200 times heavier, no open-loop gait moved it more than 0.1 m/s, and PPO, SAC
-/// and TD3 all learned only to stand.
+/// `ant.xml`'s geom density (kg/m³), which overrides MuJoCo's default (`rapier::DENSITY`, the
+/// cheetah's and hopper's): its robot weighs under a kilogram against gear 150. At the default
+/// 1000, 200 times heavier, no gait of a small open-loop grid moved it faster than 0.08 m/s,
+/// and PPO, SAC and TD3 all learned only to stand.
 pub const DENSITY: f32 = 5.0;
 /// `ant.xml`'s joint armature (kg·m²): the rotor inertia that keeps the light legs stable.
 const ARMATURE: f32 = 1.0;
