@@ -64,8 +64,8 @@ impl Default for CpuBackend {
 /// updates) through [`super::join`]; from a thread outside the pool each join is injected
 /// into it and the caller sleeps on a latch, three thread wake-ups per join. Measured on the
 /// 2-core reference machine: PPO's update (320 minibatch joins) went from 161 to 140 ms an
-/// iteration, and 2000 SAC updates from 13.5 to 11.2 s. Later calls, or a pool already
-/// built, leave things as they are.
+/// iteration, and a 3000-step SAC run (2000 updates) from 13.5 to 11.2 s. Later calls, or a
+/// pool already built, leave things as they are.
 pub fn init_thread_pool() {
     let _ = rayon::ThreadPoolBuilder::new().use_current_thread().build_global();
 }
