@@ -11,8 +11,20 @@ use swarmrl::rng;
 
 const ACTS: [Activation; 4] =
     [Activation::Identity, Activation::Relu, Activation::Tanh, Activation::Elu];
-const SHAPES: [(usize, usize, usize); 5] =
-    [(1, 1, 1), (7, 13, 5), (65, 70, 130), (3, 1, 200), (130, 257, 3)];
+/// (batch, inputs, outputs). Inputs of 1 to 4, or one output, take the CPU's thin
+/// weight-gradient path; 37 outputs (or 70 inputs) leave it a part block, and 1029 rows a long
+/// batch sum.
+const SHAPES: [(usize, usize, usize); 9] = [
+    (1, 1, 1),
+    (7, 13, 5),
+    (65, 70, 130),
+    (3, 1, 200),
+    (130, 257, 3),
+    (1029, 3, 37),
+    (50, 4, 16),
+    (9, 2, 65),
+    (77, 70, 1),
+];
 
 fn act64(a: Activation, z: f64) -> f64 {
     match a {

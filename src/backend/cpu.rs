@@ -169,18 +169,20 @@ unsafe fn sgemm(
     );
 }
 
-fn par_rows(data: &mut [f32], row: usize, f: impl Fn(usize, &mut [f32]) + Sync + Send) {
-    if data.len() >= PAR_MIN && row > 0 {
+/// `f(first_row, block)` over blocks of whole rows of `data`, in parallel when it is large.
+/// Each call covers many rows, so that the multiversioned loops inside pay their dispatch once
+/// a block rather than once a row (per-row calls cost PPO's 64-wide tanh layers 20%).
+fn par_row_blocks(data: &mut [f32], row: usize, f: impl Fn(usize, &mut [f32]) + Sync + Send) {
+    if row == 0 {
+        return;
+    }
+    if data.len() >= PAR_MIN {
         let rows_per = (PAR_MIN / row).max(1);
-        data.par_chunks_mut(rows_per * row).enumerate().for_each(|(ci, chunk)| {
-            for (ri, r) in chunk.chunks_mut(row).enumerate() {
-                f(ci * rows_per + ri, r);
-            }
-        });
-    } else if row > 0 {
-        for (ri, r) in data.chunks_mut(row).enumerate() {
-            f(ri, r);
-        }
+        data.par_chunks_mut(rows_per * row)
+            .enumerate()
+            .for_each(|(ci, chunk)| f(ci * rows_per, chunk));
+    } else {
+        f(0, data);
     }
 }
 
@@ -273,7 +275,7 @@ impl Backend for CpuBackend {
         }
         // Bias and activation in one pass over y, while it is still in cache.
         let act = l.act;
-        par_rows(ys, l.out, |_, row| activate_bias(act, row, bs));
+        par_row_blocks(ys, l.out, |_, rows| activate_bias(act, rows, bs));
         Ok(())
     }
 
@@ -316,11 +318,20 @@ impl Backend for CpuBackend {
         let (dz, ys) = unsafe { (dyr.slice_mut(), yr.slice()) };
         let act = l.act;
         if act != super::Activation::Identity {
-            par_rows(dz, l.out, |r, row| act_grad(act, row, &ys[r * l.out..(r + 1) * l.out]));
+            par_row_blocks(dz, l.out, |r, rows| {
+                act_grad(act, rows, &ys[r * l.out..r * l.out + rows.len()])
+            });
         }
         let beta = if accumulate { 1.0 } else { 0.0 };
         unsafe {
-            if let Some((dwr, _)) = &g {
+            let (dzs, xs) = (&dz[..l.batch * l.out], xr.slice());
+            let small_in = (1..=SMALL_INP).contains(&l.inp);
+            if let (Some((dwr, _)), true) = (&g, small_in) {
+                thin_weight_grad(dzs, xs, l.inp, l.out, dwr.slice_mut(), accumulate, false);
+            } else if let (Some((dwr, _)), true) = (&g, l.out == 1) {
+                // A single output row: dWᵀ is dW, so the roles of x and dz swap.
+                thin_weight_grad(xs, dzs, 1, l.inp, dwr.slice_mut(), accumulate, true);
+            } else if let Some((dwr, _)) = &g {
                 // dW = dzᵀ · x: dzᵀ element (o, b) sits at b·out + o.
                 sgemm(
                     l.out,
@@ -988,27 +999,30 @@ fn act_grad(act: super::Activation, dz: &mut [f32], y: &[f32]) {
     }
 }
 
-/// `row ← act(row + bias)`. The match sits outside the loop and the transcendental functions are
-/// the polynomial ones below, so each arm vectorises: libm's `tanhf` took over 60% of a PPO
-/// update's time.
+/// `row ← act(row + bias)` for every row of `rows`. The match sits outside the loop and the
+/// transcendental functions are the polynomial ones below, so each arm vectorises: libm's
+/// `tanhf` took over 60% of a PPO update's time.
 ///
 /// The elementwise loops (this one, [`act_grad`], [`adam_loop`]) are compiled three times, for
 /// baseline x86-64, AVX2 + FMA and AVX-512, and the widest the CPU has is chosen at run time
 /// (`multiversion`): built for baseline x86-64 alone they ran 4 floats wide, and the tanh layers
 /// took 38% of a PPO run. Rust never fuses a multiply and an add by itself, and each IEEE
-/// operation rounds the same at every width, so every version computes the same bits.
+/// operation (the explicit `mul_add` included) rounds the same at every width, so every version
+/// computes the same bits.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn activate_bias(act: super::Activation, row: &mut [f32], bias: &[f32]) {
+fn activate_bias(act: super::Activation, rows: &mut [f32], bias: &[f32]) {
     use super::Activation::*;
-    let it = row.iter_mut().zip(bias);
-    match act {
-        Identity => it.for_each(|(v, b)| *v += b),
-        Relu => it.for_each(|(v, b)| *v = (*v + b).max(0.0)),
-        Tanh => it.for_each(|(v, b)| *v = fast_tanh(*v + b)),
-        Elu => it.for_each(|(v, b)| {
-            let z = *v + b;
-            *v = if z > 0.0 { z } else { fast_exp(z) - 1.0 }
-        }),
+    for row in rows.chunks_exact_mut(bias.len()) {
+        let it = row.iter_mut().zip(bias);
+        match act {
+            Identity => it.for_each(|(v, b)| *v += b),
+            Relu => it.for_each(|(v, b)| *v = (*v + b).max(0.0)),
+            Tanh => it.for_each(|(v, b)| *v = fast_tanh(*v + b)),
+            Elu => it.for_each(|(v, b)| {
+                let z = *v + b;
+                *v = if z > 0.0 { z } else { fast_exp(z) - 1.0 }
+            }),
+        }
     }
 }
 
@@ -1057,9 +1071,13 @@ pub(crate) fn fast_tanh(x: f32) -> f32 {
         -1.007_279_7e-13,
     ];
     const Q: [f32; 4] = [1.0, 0.464_423_78, 0.024_606_612, 2.587_089e-4];
+    // Horner's rule in fused multiply-adds: half the operations of separate ones, and a third
+    // less time for a tanh layer (measured over 4096 × 64). Outside the multiversioned loops
+    // (the unit test) `mul_add` is libm's `fmaf`, slow but the same bits.
     let t = x * x;
-    let p = P[0] + t * (P[1] + t * (P[2] + t * (P[3] + t * (P[4] + t * (P[5] + t * P[6])))));
-    let q = Q[0] + t * (Q[1] + t * (Q[2] + t * Q[3]));
+    let p = P[6].mul_add(t, P[5]).mul_add(t, P[4]).mul_add(t, P[3]);
+    let p = p.mul_add(t, P[2]).mul_add(t, P[1]).mul_add(t, P[0]);
+    let q = Q[3].mul_add(t, Q[2]).mul_add(t, Q[1]).mul_add(t, Q[0]);
     // Past 9 the polynomials would overflow to inf/inf; the select keeps ±1 exact there.
     if x.abs() >= 9.0 {
         1.0f32.copysign(x)
@@ -1132,6 +1150,74 @@ fn column_sums_into(x: &[f32], rows: usize, cols: usize, scale: f32, out: &mut [
     };
     for (o, s) in out.iter_mut().zip(sums) {
         *o = if acc { *o + scale * s } else { scale * s };
+    }
+}
+
+/// The widest input [`thin_weight_grad`] takes: observation layers of the small tasks
+/// (Pendulum's 3, its critic's 3 + 1).
+const SMALL_INP: usize = 4;
+
+/// `dW (+)= dzᵀ·x` where x has `k` ≤ [`SMALL_INP`] columns and dz has `n`, each element summed
+/// over the batch top to bottom; dW is [n, k] row-major, or [k, n] with `kn`. `gemm` computes
+/// these shapes at under a tenth of its usual rate: measured at 119 µs for a 4096-row minibatch
+/// of PPO's 3 → 64 layer, against 242 µs for the 64 → 64 layer's 21 times the work, and its
+/// one-output heads (n = 1 after the swap) ran one float of each 16-wide register. Here each
+/// block of 16 columns of dz keeps its k × 16 sums in registers over the whole batch.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn thin_weight_grad(
+    dz: &[f32],
+    x: &[f32],
+    k: usize,
+    n: usize,
+    dw: &mut [f32],
+    acc: bool,
+    kn: bool,
+) {
+    match k {
+        1 => thin_blocks::<1>(dz, x, n, dw, acc, kn),
+        2 => thin_blocks::<2>(dz, x, n, dw, acc, kn),
+        3 => thin_blocks::<3>(dz, x, n, dw, acc, kn),
+        4 => thin_blocks::<4>(dz, x, n, dw, acc, kn),
+        _ => unreachable!("thin_weight_grad takes 1 to {SMALL_INP} columns, not {k}"),
+    }
+}
+
+#[inline(always)]
+fn thin_blocks<const K: usize>(
+    dz: &[f32],
+    x: &[f32],
+    n: usize,
+    dw: &mut [f32],
+    acc: bool,
+    kn: bool,
+) {
+    const W: usize = 16;
+    let batch = if n == 0 { 0 } else { dz.len() / n };
+    let mut o0 = 0;
+    while o0 < n {
+        let width = W.min(n - o0);
+        let mut sums = [[0.0f32; W]; K];
+        if width == W {
+            for (zr, xr) in dz.chunks_exact(n).zip(x.chunks_exact(K)).take(batch) {
+                let z: &[f32; W] = zr[o0..o0 + W].try_into().unwrap();
+                for (s, &xi) in sums.iter_mut().zip(xr) {
+                    s.iter_mut().zip(z).for_each(|(s, &zv)| *s += xi * zv);
+                }
+            }
+        } else {
+            for (zr, xr) in dz.chunks_exact(n).zip(x.chunks_exact(K)).take(batch) {
+                for (s, &xi) in sums.iter_mut().zip(xr) {
+                    s.iter_mut().zip(&zr[o0..o0 + width]).for_each(|(s, &zv)| *s += xi * zv);
+                }
+            }
+        }
+        for (i, s) in sums.iter().enumerate() {
+            for (j, &v) in s[..width].iter().enumerate() {
+                let d = &mut dw[if kn { i * n + o0 + j } else { (o0 + j) * K + i }];
+                *d = if acc { *d + v } else { v };
+            }
+        }
+        o0 += W;
     }
 }
 
