@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Stable-Baselines3 beside swarmrl on Pendulum, one after the other on the same machine:
-# SAC (RL Zoo recipe, 20k steps) and PPO (1024 envs x 16 steps, [64, 64], 10 epochs, 1M steps).
+# SAC (RL Zoo recipe, 20k steps) and PPO (1024 envs x 16 steps, [64, 64], 1M steps; 32 minibatches
+# x 10 epochs as the peer script runs it, and RSL-RL's 4 x 5 on both sides).
 # Prints the wall-clock, env steps/s and deterministic evaluation of each run.
 #   [SEEDS="0 1 2"] bash benches/sb3_compare.sh [sac|ppo|all]   (PPO runs every seed in SEEDS)
 set -euo pipefail
@@ -18,14 +19,23 @@ if [ "$what" = sac ] || [ "$what" = all ]; then
   "$PY" ../shared/peers/sb3_sac.py sac 20000 0 2 | tail -1
 fi
 if [ "$what" = ppo ] || [ "$what" = all ]; then
-  # Per seed, one after the other: swarmrl as SB3 runs it (lr fixed at 1e-3, no observation
-  # normaliser), swarmrl with its recipe (adaptive-KL lr, running normaliser), then SB3.
+  # Per seed, one after the other:
+  #   as-sb3   swarmrl with SB3's settings: 32 minibatches x 10 epochs, lr fixed at 1e-3, no
+  #            observation normaliser;
+  #   4x5      the same but for RSL-RL's minibatching, 4 minibatches x 5 epochs;
+  #   recipe   the pendulum config as it ships (adaptive-KL lr, running normaliser, 32 x 10);
+  # then SB3 at 32 x 10 and at 4 x 5.
   for seed in ${SEEDS:-0}; do
-    for variant in as-sb3 recipe; do
-      v=(); [ $variant = as-sb3 ] && v=(--set ppo.target_kl=0 --set ppo.normalize_obs=false)
+    for variant in as-sb3 4x5 recipe; do
+      case $variant in
+        as-sb3) v=(--set ppo.target_kl=0 --set ppo.normalize_obs=false) ;;
+        4x5) v=(--set ppo.target_kl=0 --set ppo.normalize_obs=false --set ppo.minibatches=4 --set ppo.epochs=5) ;;
+        recipe) v=() ;;
+      esac
       t=$(timed $BIN ppo --env pendulum --envs 1024 --steps 1000000 --seed "$seed" --device cpu "${v[@]}" --set run.log_interval=16384 --set run.eval_episodes=20 --out "$out/ppo-$variant-$seed" --force)
       echo "swarmrl ppo pendulum 1024 envs x 16, 1M steps, $variant, seed $seed: wall=${t}s sps=$(python3 -c "print(round(1000000 / $t))") eval=$(python3 benches/eval_summary.py "$out/ppo-$variant-$seed/eval.json")"
     done
     "$PY" benches/sb3_ppo_seeds.py 1024 16 1000000 "$seed" | tail -1
+    "$PY" benches/sb3_ppo_seeds.py 1024 16 1000000 "$seed" 4 5 | tail -1
   done
 fi

@@ -84,6 +84,11 @@ struct Raw {
     len: usize,
 }
 
+// SAFETY: a Raw is a bounds-checked view that ops turn into slices only after `disjoint` has
+// checked that no output aliases another view of the call; sharing it between the two halves
+// of a join is then no different from sharing the slices.
+unsafe impl Sync for Raw {}
+
 impl Raw {
     fn of(op: &'static str, what: &str, v: View<CpuBuffer>, want: usize) -> Result<Raw> {
         check_view(op, what, v.off, v.len, v.buf.len(), want)?;
@@ -95,6 +100,10 @@ impl Raw {
     /// SAFETY: the caller has checked via `disjoint` that no mutable view aliases this one.
     unsafe fn slice<'a>(&self) -> &'a [f32] {
         std::slice::from_raw_parts(self.ptr.add(self.off), self.len)
+    }
+    /// The view's first element, through `&self` so that closures capture the whole view.
+    unsafe fn at(&self) -> *mut f32 {
+        self.ptr.add(self.off)
     }
     unsafe fn slice_mut<'a>(&self) -> &'a mut [f32] {
         std::slice::from_raw_parts_mut(self.ptr.add(self.off), self.len)
@@ -115,6 +124,10 @@ fn disjoint(op: &'static str, outputs: &[&Raw], inputs: &[&Raw]) -> Result<()> {
     }
     Ok(())
 }
+
+/// From this many multiply-adds a layer's dW and dx are computed at once on two threads;
+/// below it the join costs more than it saves.
+const SPLIT_BACKWARD_MACS: usize = 1 << 18;
 
 /// Below this many multiply-adds a product runs on one thread: small networks use the cores
 /// through independent work instead (`backend::join`, the twin critics one per core), and
@@ -323,49 +336,39 @@ impl Backend for CpuBackend {
             });
         }
         let beta = if accumulate { 1.0 } else { 0.0 };
-        unsafe {
-            let (dzs, xs) = (&dz[..l.batch * l.out], xr.slice());
-            let small_in = (1..=SMALL_INP).contains(&l.inp);
-            if let (Some((dwr, _)), true) = (&g, small_in) {
-                thin_weight_grad(dzs, xs, l.inp, l.out, dwr.slice_mut(), accumulate, false);
-            } else if let (Some((dwr, _)), true) = (&g, l.out == 1) {
+        let dz: &[f32] = &dz[..l.batch * l.out];
+        let weight_grads = || unsafe {
+            let Some((dwr, dbr)) = &g else { return };
+            let xs = xr.slice();
+            if (1..=SMALL_INP).contains(&l.inp) {
+                thin_weight_grad(dz, xs, l.inp, l.out, dwr.slice_mut(), accumulate, false);
+            } else if l.out == 1 {
                 // A single output row: dWᵀ is dW, so the roles of x and dz swap.
-                thin_weight_grad(xs, dzs, 1, l.inp, dwr.slice_mut(), accumulate, true);
-            } else if let Some((dwr, _)) = &g {
+                thin_weight_grad(xs, dz, 1, l.inp, dwr.slice_mut(), accumulate, true);
+            } else {
                 // dW = dzᵀ · x: dzᵀ element (o, b) sits at b·out + o.
-                sgemm(
-                    l.out,
-                    l.batch,
-                    l.inp,
-                    dyr.ptr.add(dyr.off),
-                    1,
-                    l.out,
-                    xr.ptr.add(xr.off),
-                    l.inp,
-                    1,
-                    beta,
-                    dwr.ptr.add(dwr.off),
-                );
+                sgemm(l.out, l.batch, l.inp, dyr.at(), 1, l.out, xr.at(), l.inp, 1, beta, dwr.at());
             }
-            if let Some(d) = &dxr {
-                // dx = dz · W.
-                sgemm(
-                    l.batch,
-                    l.out,
-                    l.inp,
-                    dyr.ptr.add(dyr.off),
-                    l.out,
-                    1,
-                    wr.ptr.add(wr.off),
-                    l.inp,
-                    1,
-                    0.0,
-                    d.ptr.add(d.off),
-                );
-            }
-        }
-        if let Some((_, dbr)) = &g {
-            column_sums_into(dz, l.batch, l.out, 1.0, unsafe { dbr.slice_mut() }, accumulate);
+            column_sums_into(dz, l.batch, l.out, 1.0, dbr.slice_mut(), accumulate);
+        };
+        let input_grad = || unsafe {
+            let Some(d) = &dxr else { return };
+            // dx = dz · W.
+            sgemm(l.batch, l.out, l.inp, dyr.at(), l.out, 1, wr.at(), l.inp, 1, 0.0, d.at());
+        };
+        // dW and dx read the same dz and write disjoint outputs (checked above), so they can
+        // run at once: a single-threaded 256³ backward then takes both cores. Over four
+        // alternating rounds of `cargo bench --bench critic_update` the median 17-400-300-6
+        // update fell from 2.10–2.45 ms to 1.77–1.91 ms. Each result is
+        // computed the same way whichever thread runs it, so the bits do not depend on the
+        // thread count. Inside a join that already fills the pool (the twin critics) rayon
+        // runs the two halves one after the other.
+        let macs = l.batch * l.inp * l.out;
+        if g.is_some() && dxr.is_some() && macs >= SPLIT_BACKWARD_MACS && macs < PAR_GEMM_MACS {
+            rayon::join(weight_grads, input_grad);
+        } else {
+            weight_grads();
+            input_grad();
         }
         Ok(())
     }
