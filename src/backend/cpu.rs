@@ -1164,8 +1164,13 @@ const SMALL_INP: usize = 4;
 /// over the batch top to bottom; dW is [n, k] row-major, or [k, n] with `kn`. `gemm` computes
 /// these shapes at under a tenth of its usual rate: measured at 119 µs for a 4096-row minibatch
 /// of PPO's 3 → 64 layer, against 242 µs for the 64 → 64 layer's 21 times the work, and its
-/// one-output heads (n = 1 after the swap) ran one float of each 16-wide register. Here each
-/// block of 16 columns of dz keeps its k × 16 sums in registers over the whole batch.
+/// one-output heads (n = 1 after the swap) ran one float of each 16-wide register.
+///
+/// The k rows of sums stay in L1 and each is updated by one contiguous loop over n, a shape
+/// the compiler vectorises whatever k is. Keeping a 16-wide block's k × 16 sums in registers
+/// instead was faster for k = 3 (47 against 70 µs at 4096 × 64) but, depending on k, the
+/// compiler vectorised across k with gathers: 159 µs for k = 4 at 256 × 256, where this loop
+/// takes 15.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
 fn thin_weight_grad(
     dz: &[f32],
@@ -1176,51 +1181,21 @@ fn thin_weight_grad(
     acc: bool,
     kn: bool,
 ) {
-    match k {
-        1 => thin_blocks::<1>(dz, x, n, dw, acc, kn),
-        2 => thin_blocks::<2>(dz, x, n, dw, acc, kn),
-        3 => thin_blocks::<3>(dz, x, n, dw, acc, kn),
-        4 => thin_blocks::<4>(dz, x, n, dw, acc, kn),
-        _ => unreachable!("thin_weight_grad takes 1 to {SMALL_INP} columns, not {k}"),
+    if n == 0 || k == 0 {
+        return;
     }
-}
-
-#[inline(always)]
-fn thin_blocks<const K: usize>(
-    dz: &[f32],
-    x: &[f32],
-    n: usize,
-    dw: &mut [f32],
-    acc: bool,
-    kn: bool,
-) {
-    const W: usize = 16;
-    let batch = if n == 0 { 0 } else { dz.len() / n };
-    let mut o0 = 0;
-    while o0 < n {
-        let width = W.min(n - o0);
-        let mut sums = [[0.0f32; W]; K];
-        if width == W {
-            for (zr, xr) in dz.chunks_exact(n).zip(x.chunks_exact(K)).take(batch) {
-                let z: &[f32; W] = zr[o0..o0 + W].try_into().unwrap();
-                for (s, &xi) in sums.iter_mut().zip(xr) {
-                    s.iter_mut().zip(z).for_each(|(s, &zv)| *s += xi * zv);
-                }
-            }
-        } else {
-            for (zr, xr) in dz.chunks_exact(n).zip(x.chunks_exact(K)).take(batch) {
-                for (s, &xi) in sums.iter_mut().zip(xr) {
-                    s.iter_mut().zip(&zr[o0..o0 + width]).for_each(|(s, &zv)| *s += xi * zv);
-                }
-            }
+    let mut sums = vec![0.0f32; k * n];
+    for (zr, xr) in dz.chunks_exact(n).zip(x.chunks_exact(k)) {
+        for (srow, &xi) in sums.chunks_exact_mut(n).zip(xr) {
+            srow.iter_mut().zip(zr).for_each(|(s, &z)| *s += xi * z);
         }
-        for (i, s) in sums.iter().enumerate() {
-            for (j, &v) in s[..width].iter().enumerate() {
-                let d = &mut dw[if kn { i * n + o0 + j } else { (o0 + j) * K + i }];
-                *d = if acc { *d + v } else { v };
-            }
+    }
+    for i in 0..k {
+        for o in 0..n {
+            let v = sums[i * n + o];
+            let d = &mut dw[if kn { i * n + o } else { o * k + i }];
+            *d = if acc { *d + v } else { v };
         }
-        o0 += W;
     }
 }
 
