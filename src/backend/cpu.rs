@@ -1209,12 +1209,26 @@ fn add_rows(sums: &mut [f32], x: &[f32]) {
 
 /// Σx² in fixed blocks of 1024 summed in order: deterministic, and accurate enough for norms.
 fn sum_sq(x: &[f32]) -> f32 {
-    let partials: Vec<f32> = if x.len() >= PAR_MIN {
-        x.par_chunks(1024).map(|c| c.iter().map(|v| v * v).sum::<f32>()).collect()
+    if x.len() >= PAR_MIN {
+        let partials: Vec<f32> = x.par_chunks(1024).map(sum_sq_block).collect();
+        partials.iter().sum()
     } else {
-        x.chunks(1024).map(|c| c.iter().map(|v| v * v).sum::<f32>()).collect()
-    };
-    partials.iter().sum()
+        x.chunks(1024).map(sum_sq_block).sum()
+    }
+}
+
+/// Σx² of one block in 16 lanes, element i into lane i mod 16, the lanes then added in order:
+/// the same bits at every vector width. A plain `sum` is one chain of dependent additions,
+/// which took 4% of a 256-wide critic update for its 67k gradients.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
+fn sum_sq_block(c: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 16];
+    let mut blocks = c.chunks_exact(16);
+    for b in &mut blocks {
+        lanes.iter_mut().zip(b).for_each(|(l, v)| *l += v * v);
+    }
+    lanes.iter_mut().zip(blocks.remainder()).for_each(|(l, v)| *l += v * v);
+    lanes.iter().sum()
 }
 
 /// The global-norm clip factor `min(1, max_norm / (‖g‖ + 1e-6))`, as in PyTorch.
