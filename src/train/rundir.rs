@@ -315,6 +315,30 @@ mod tests {
         Config::from_toml_str(crate::train::DEFAULTS).unwrap()
     }
 
+    /// A resumed fine-tune reports a finished stage from its eval.json, so the file must give
+    /// back the exact f64s. These returns came from a fine-tune whose comparison differed by
+    /// one ulp after a resume, under serde_json's default (not correctly rounded) parser.
+    #[test]
+    fn eval_json_round_trips_every_bit() {
+        let tmp = TempDir::new("eval");
+        let run = RunDir::create(&tmp.0.join("run"), false).unwrap();
+        let mut rng = crate::rng::Stream::new(9, 0);
+        let mut returns = vec![-1393.7738099098206, -1277.6284873485565, -1335.7011486291885];
+        returns.extend((0..2000).map(|_| -2000.0 * rng.uniform(0.0, 1.0) as f64 / 3.0));
+        let eval = EvalResult {
+            mean: returns[2],
+            std: 58.07266128063202,
+            episodes: returns.len(),
+            returns,
+        };
+        run.write_eval(&eval).unwrap();
+        let back = run.read_eval().unwrap();
+        assert_eq!(back.mean.to_bits(), eval.mean.to_bits());
+        for (a, b) in back.returns.iter().zip(&eval.returns) {
+            assert_eq!(a.to_bits(), b.to_bits(), "{b} read back as {a}");
+        }
+    }
+
     #[test]
     fn create_refuses_an_existing_run_unless_forced() {
         let tmp = TempDir::new("create");
