@@ -215,7 +215,7 @@ fn td3_with_ou_noise_resumes_bitwise_after_sigkill() {
             "--env",
             "pendulum",
             "--steps",
-            "6000",
+            "9000",
             "--seed",
             "12",
             "--device",
@@ -235,7 +235,9 @@ fn td3_with_ou_noise_resumes_bitwise_after_sigkill() {
             "--set",
             "run.eval_episodes=3",
         ],
-        1500,
+        // The run must outlast the longest delay on a fast machine: a release build here
+        // finished 6000 steps 1.4 s after the first checkpoint, inside the old 1.5 s.
+        1000,
     );
 }
 

@@ -70,6 +70,9 @@ pub struct Sac<B: Backend> {
     pub actor: Mlp<B>,
     pub actor_opt: Adam<B>,
     actor_cache: Cache<B>,
+    /// The actor's pass over s′ for the target, kept apart so that it runs beside the pass
+    /// over s on the other core.
+    actor_next_cache: Cache<B>,
     pub q1: Critic<B>,
     pub q2: Critic<B>,
     pub log_alpha: B::Buffer,
@@ -141,6 +144,7 @@ impl<B: Backend> Sac<B> {
         Ok(Sac {
             actor_opt: Adam::new(be, opt, actor.num_params())?,
             actor_cache: actor.cache(be, b.max(act_rows))?,
+            actor_next_cache: actor.cache(be, b)?,
             actor,
             q1,
             q2,
@@ -219,17 +223,44 @@ impl<B: Backend> Agent<B> for Sac<B> {
         let obs = view(&batch.obs, b * self.obs_dim);
         let next_obs = view(&batch.next_obs, b * self.obs_dim);
 
-        // Soft Bellman target (eq. 3 with clipped double Q):
-        // y = r + γ(1 − d)(min_i Q⁻_i(s', a') − α log π(a'|s')), a' ~ π(·|s').
-        self.actor.forward(be, next_obs, b, &mut self.actor_cache)?;
-        let d = self.gaussian(b, stream::POLICY_NOISE);
-        be.tanh_gaussian_sample(
-            d,
-            self.actor_cache.output(),
-            view(&self.a_next, b * a),
-            view(&self.logp_next, b),
-            view(&self.xi_next, b * a),
-        )?;
+        // The actor's two passes read the same parameters, which only its own step below
+        // changes, so they run at once: over s′ for the target, and over s for the policy loss
+        // (skipped while the critics warm up). The noise counters are drawn in the order the
+        // passes had when they ran one after the other.
+        let d_next = self.gaussian(b, stream::POLICY_NOISE);
+        let actor_steps = self.updates + 1 > self.cfg.actor_warmup;
+        let d_pi = actor_steps.then(|| self.gaussian(b, stream::POLICY_NOISE));
+        let (actor, next_cache, cache) =
+            (&self.actor, &mut self.actor_next_cache, &mut self.actor_cache);
+        let (a_next, logp_next, xi_next) = (&self.a_next, &self.logp_next, &self.xi_next);
+        let (a_pi, logp_pi, xi_pi) = (&self.a_pi, &self.logp_pi, &self.xi_pi);
+        let (r1, r2) = join(
+            be,
+            || -> Result<()> {
+                // Soft Bellman target (eq. 3 with clipped double Q):
+                // y = r + γ(1 − d)(min_i Q⁻_i(s', a') − α log π(a'|s')), a' ~ π(·|s').
+                actor.forward(be, next_obs, b, next_cache)?;
+                be.tanh_gaussian_sample(
+                    d_next,
+                    next_cache.output(),
+                    view(a_next, b * a),
+                    view(logp_next, b),
+                    view(xi_next, b * a),
+                )
+            },
+            || -> Result<()> {
+                let Some(d) = d_pi else { return Ok(()) };
+                actor.forward(be, obs, b, cache)?;
+                be.tanh_gaussian_sample(
+                    d,
+                    cache.output(),
+                    view(a_pi, b * a),
+                    view(logp_pi, b),
+                    view(xi_pi, b * a),
+                )
+            },
+        );
+        r1.and(r2)?;
         let a_next = view(&self.a_next, b * a);
         let target_q = |q: &mut Critic<B>, out: &B::Buffer| -> Result<()> {
             q.set_input(be, next_obs, a_next, b)?;
@@ -273,16 +304,9 @@ impl<B: Backend> Agent<B> for Sac<B> {
             return Ok(());
         }
 
-        // Policy: J_π(φ) = E[α log π(ã|s) − min_i Q_i(s, ã)], ã = tanh(μ + σξ) (eq. 7, 11).
-        self.actor.forward(be, obs, b, &mut self.actor_cache)?;
-        let d = self.gaussian(b, stream::POLICY_NOISE);
-        be.tanh_gaussian_sample(
-            d,
-            self.actor_cache.output(),
-            view(&self.a_pi, b * a),
-            view(&self.logp_pi, b),
-            view(&self.xi_pi, b * a),
-        )?;
+        // Policy: J_π(φ) = E[α log π(ã|s) − min_i Q_i(s, ã)], ã = tanh(μ + σξ) (eq. 7, 11),
+        // with ã drawn beside the target's a′ above.
+        let d = d_pi.expect("drawn when the actor steps");
         let (a_pi, q_pi) = (view(&self.a_pi, b * a), &self.q_pi);
         let evaluate = |q: &mut Critic<B>, k: usize| -> Result<()> {
             q.set_input(be, obs, a_pi, b)?;
