@@ -320,7 +320,7 @@ mod tests {
     /// one ulp after a resume, under serde_json's default (not correctly rounded) parser.
     #[test]
     fn eval_json_round_trips_every_bit() {
-        let tmp = TempDir::new("eval");
+        let tmp = TempDir::new("eval-bits");
         let run = RunDir::create(&tmp.0.join("run"), false).unwrap();
         let mut rng = crate::rng::Stream::new(9, 0);
         let mut returns = vec![-1393.7738099098206, -1277.6284873485565, -1335.7011486291885];
