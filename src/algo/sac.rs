@@ -228,6 +228,7 @@ impl<B: Backend> Agent<B> for Sac<B> {
         // (skipped while the critics warm up). The noise counters are drawn in the order the
         // passes had when they ran one after the other.
         let d_next = self.gaussian(b, stream::POLICY_NOISE);
+        // The actor and α wait until this update's count passes the critics' warm-up.
         let actor_steps = self.updates + 1 > self.cfg.actor_warmup;
         let d_pi = actor_steps.then(|| self.gaussian(b, stream::POLICY_NOISE));
         let (actor, next_cache, cache) =
@@ -298,7 +299,7 @@ impl<B: Backend> Agent<B> for Sac<B> {
         r1.and(r2)?;
         be.scalar_stats(View::new(&self.q1.opt.grad_sumsq, 0, 1), view(&self.grad_stats, 3))?;
         self.updates += 1;
-        if self.updates <= self.cfg.actor_warmup {
+        if !actor_steps {
             self.q1.soft_update(be, self.cfg.tau)?;
             self.q2.soft_update(be, self.cfg.tau)?;
             return Ok(());

@@ -99,14 +99,14 @@ impl Raw {
     }
     /// SAFETY: the caller has checked via `disjoint` that no mutable view aliases this one.
     unsafe fn slice<'a>(&self) -> &'a [f32] {
-        std::slice::from_raw_parts(self.ptr.add(self.off), self.len)
+        std::slice::from_raw_parts(self.at(), self.len)
     }
     /// The view's first element, through `&self` so that closures capture the whole view.
     unsafe fn at(&self) -> *mut f32 {
         self.ptr.add(self.off)
     }
     unsafe fn slice_mut<'a>(&self) -> &'a mut [f32] {
-        std::slice::from_raw_parts_mut(self.ptr.add(self.off), self.len)
+        std::slice::from_raw_parts_mut(self.at(), self.len)
     }
 }
 
@@ -341,10 +341,11 @@ impl Backend for CpuBackend {
             let Some((dwr, dbr)) = &g else { return };
             let xs = xr.slice();
             if (1..=SMALL_INP).contains(&l.inp) {
-                thin_weight_grad(dz, xs, l.inp, l.out, dwr.slice_mut(), accumulate, false);
+                thin_weight_grad(dz, xs, l.inp, l.out, dwr.slice_mut(), accumulate);
             } else if l.out == 1 {
-                // A single output row: dWᵀ is dW, so the roles of x and dz swap.
-                thin_weight_grad(xs, dz, 1, l.inp, dwr.slice_mut(), accumulate, true);
+                // A single output row: dWᵀ, [inp, 1], is laid out as dW, so the roles of x and
+                // dz swap.
+                thin_weight_grad(xs, dz, 1, l.inp, dwr.slice_mut(), accumulate);
             } else {
                 // dW = dzᵀ · x: dzᵀ element (o, b) sits at b·out + o.
                 sgemm(l.out, l.batch, l.inp, dyr.at(), 1, l.out, xr.at(), l.inp, 1, beta, dwr.at());
@@ -359,9 +360,8 @@ impl Backend for CpuBackend {
         // dW and dx read the same dz and write disjoint outputs (checked above), so they can
         // run at once: a single-threaded 256³ backward then takes both cores. Over four
         // alternating rounds of `cargo bench --bench critic_update` the median 17-400-300-6
-        // update fell from 2.10–2.45 ms to 1.77–1.91 ms. Each result is
-        // computed the same way whichever thread runs it, so the bits do not depend on the
-        // thread count. Inside a join that already fills the pool (the twin critics) rayon
+        // update fell from 2.10–2.45 ms to 1.77–1.91 ms. Each result is computed the same way
+        // whichever thread runs it, so the bits do not depend on the thread count. Inside a join that already fills the pool (the twin critics) rayon
         // runs the two halves one after the other.
         let macs = l.batch * l.inp * l.out;
         if g.is_some() && dxr.is_some() && macs >= SPLIT_BACKWARD_MACS && macs < PAR_GEMM_MACS {
@@ -1161,7 +1161,7 @@ fn column_sums_into(x: &[f32], rows: usize, cols: usize, scale: f32, out: &mut [
 const SMALL_INP: usize = 4;
 
 /// `dW (+)= dzᵀ·x` where x has `k` ≤ [`SMALL_INP`] columns and dz has `n`, each element summed
-/// over the batch top to bottom; dW is [n, k] row-major, or [k, n] with `kn`. `gemm` computes
+/// over the batch top to bottom; dW is [n, k] row-major. `gemm` computes
 /// these shapes at under a tenth of its usual rate: measured at 119 µs for a 4096-row minibatch
 /// of PPO's 3 → 64 layer, against 242 µs for the 64 → 64 layer's 21 times the work, and its
 /// one-output heads (n = 1 after the swap) ran one float of each 16-wide register.
@@ -1172,15 +1172,7 @@ const SMALL_INP: usize = 4;
 /// compiler vectorised across k with gathers: 159 µs for k = 4 at 256 × 256, where this loop
 /// takes 15.
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+avx2+fma", "x86_64+avx2+fma"))]
-fn thin_weight_grad(
-    dz: &[f32],
-    x: &[f32],
-    k: usize,
-    n: usize,
-    dw: &mut [f32],
-    acc: bool,
-    kn: bool,
-) {
+fn thin_weight_grad(dz: &[f32], x: &[f32], k: usize, n: usize, dw: &mut [f32], acc: bool) {
     if n == 0 || k == 0 {
         return;
     }
@@ -1193,7 +1185,7 @@ fn thin_weight_grad(
     for i in 0..k {
         for o in 0..n {
             let v = sums[i * n + o];
-            let d = &mut dw[if kn { i * n + o } else { o * k + i }];
+            let d = &mut dw[o * k + i];
             *d = if acc { *d + v } else { v };
         }
     }
