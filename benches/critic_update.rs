@@ -85,6 +85,8 @@ fn main() {
     swarmrl::backend::init_thread_pool();
     let be = CpuBackend::new();
     println!("# swarmrl critic update on {}", be.describe());
+    // `cargo bench --bench critic_update -- 17-400` runs only the shapes whose name contains it.
+    let filter = std::env::args().skip(1).find(|a| !a.starts_with('-')).unwrap_or_default();
     for (sizes, batch, iters) in [
         (vec![4, 256, 256, 1], 256, 300),
         (vec![23, 256, 256, 1], 256, 300),
@@ -93,8 +95,11 @@ fn main() {
         // PPO's [64, 64] networks on a 2048-sample minibatch.
         (vec![3, 64, 64, 2], 2048, 300),
     ] {
-        let t = bench(&be, &sizes, batch, iters);
         let name: Vec<String> = sizes.iter().map(|s| s.to_string()).collect();
+        if !name.join("-").contains(&filter) {
+            continue;
+        }
+        let t = bench(&be, &sizes, batch, iters);
         println!(
             "swarmrl mlp {} batch={batch}: {:.0} us/step, {:.1} GFLOP/s (median step {:.0} us, {:.1} GFLOP/s)",
             name.join("-"),

@@ -67,7 +67,14 @@ fn kill_midway(args: &[&str], dir: &Path, max_delay_ms: u64) -> Duration {
         .expect("the swarmrl binary starts");
     let start = Instant::now();
     let ckpts = dir.join("checkpoints");
-    while !std::fs::read_dir(&ckpts).map(|mut d| d.next().is_some()).unwrap_or(false) {
+    // A checkpoint is written to a hidden temporary file and renamed into place: wait for the
+    // renamed file, or a kill right after the temporary one appears leaves nothing to resume.
+    let has_checkpoint = || {
+        std::fs::read_dir(&ckpts)
+            .map(|d| d.flatten().any(|e| e.path().extension().is_some_and(|x| x == "safetensors")))
+            .unwrap_or(false)
+    };
+    while !has_checkpoint() {
         assert!(child.try_wait().unwrap().is_none(), "the run ended before its first checkpoint");
         assert!(start.elapsed() < Duration::from_secs(120), "no checkpoint after 120 s");
         std::thread::sleep(Duration::from_millis(5));

@@ -125,9 +125,16 @@ fn disjoint(op: &'static str, outputs: &[&Raw], inputs: &[&Raw]) -> Result<()> {
     Ok(())
 }
 
-/// From this many multiply-adds a layer's dW and dx are computed at once on two threads;
-/// below it the join costs more than it saves.
-const SPLIT_BACKWARD_MACS: usize = 1 << 18;
+/// From this many multiply-adds a layer's forward product is split in two by rows, and its dW
+/// and dx are computed at once, on two threads; below it the join costs more than it saves.
+const SPLIT_MACS: usize = 1 << 18;
+
+/// From this many parameters Adam runs over both cores.
+const ADAM_SPLIT: usize = 1 << 15;
+
+/// The forward split falls on a multiple of this many rows, so that both halves keep whole
+/// register tiles of the GEMM kernel.
+const SPLIT_ROWS: usize = 16;
 
 /// Below this many multiply-adds a product runs on one thread: small networks use the cores
 /// through independent work instead (`backend::join`, the twin critics one per core), and
@@ -156,6 +163,7 @@ unsafe fn sgemm(
     let par = if threads < 2 || m * k * n < PAR_GEMM_MACS {
         gemm::Parallelism::None
     } else {
+        super::awake::keep_awake();
         gemm::Parallelism::Rayon(threads)
     };
     // gemm's `alpha` scales the destination and its `beta` the product.
@@ -190,6 +198,7 @@ fn par_row_blocks(data: &mut [f32], row: usize, f: impl Fn(usize, &mut [f32]) + 
         return;
     }
     if data.len() >= PAR_MIN {
+        super::awake::keep_awake();
         let rows_per = (PAR_MIN / row).max(1);
         data.par_chunks_mut(rows_per * row)
             .enumerate()
@@ -265,30 +274,43 @@ impl Backend for CpuBackend {
         let br = Raw::of(OP, "bias b", b, l.out)?;
         let yr = Raw::of(OP, "output y", y, l.batch * l.out)?;
         disjoint(OP, &[&yr], &[&xr, &wr, &br])?;
-        let (ys, bs) = unsafe { (yr.slice_mut(), br.slice()) };
-        if l.inp > 0 {
-            // Wᵀ as a [inp, out] operand: element (i, o) sits at o·inp + i.
-            unsafe {
+        let bs = unsafe { br.slice() };
+        let act = l.act;
+        // Rows [r0, r1) of y: the product, then bias and activation while y is still in cache.
+        let rows = |r0: usize, r1: usize| unsafe {
+            let ys = std::slice::from_raw_parts_mut(yr.at().add(r0 * l.out), (r1 - r0) * l.out);
+            if l.inp > 0 {
+                // Wᵀ as a [inp, out] operand: element (i, o) sits at o·inp + i.
                 sgemm(
-                    l.batch,
+                    r1 - r0,
                     l.inp,
                     l.out,
-                    xr.ptr.add(xr.off),
+                    xr.at().add(r0 * l.inp),
                     l.inp,
                     1,
-                    wr.ptr.add(wr.off),
+                    wr.at(),
                     1,
                     l.inp,
                     0.0,
-                    yr.ptr.add(yr.off),
+                    ys.as_mut_ptr(),
                 );
+            } else {
+                ys.fill(0.0);
             }
+            par_row_blocks(ys, l.out, |_, rows| activate_bias(act, rows, bs));
+        };
+        // A mid-sized product runs as two halves of rows at once, one per core, so that a single
+        // network's forward pass (DDPG's critic, PPO's minibatch) takes both. The split depends on
+        // the shape alone, and each row's sums are computed the same way whichever thread runs
+        // it; inside a join that already fills the pool (the twin critics) rayon runs the halves
+        // one after the other.
+        let macs = l.batch * l.inp * l.out;
+        if (SPLIT_MACS..PAR_GEMM_MACS).contains(&macs) && l.batch >= 2 * SPLIT_ROWS {
+            let mid = (l.batch / 2).div_ceil(SPLIT_ROWS) * SPLIT_ROWS;
+            super::awake::join(|| rows(0, mid), || rows(mid, l.batch));
         } else {
-            ys.fill(0.0);
+            rows(0, l.batch);
         }
-        // Bias and activation in one pass over y, while it is still in cache.
-        let act = l.act;
-        par_row_blocks(ys, l.out, |_, rows| activate_bias(act, rows, bs));
         Ok(())
     }
 
@@ -364,8 +386,8 @@ impl Backend for CpuBackend {
         // whichever thread runs it, so the bits do not depend on the thread count. Inside a join that already fills the pool (the twin critics) rayon
         // runs the two halves one after the other.
         let macs = l.batch * l.inp * l.out;
-        if g.is_some() && dxr.is_some() && macs >= SPLIT_BACKWARD_MACS && macs < PAR_GEMM_MACS {
-            rayon::join(weight_grads, input_grad);
+        if g.is_some() && dxr.is_some() && (SPLIT_MACS..PAR_GEMM_MACS).contains(&macs) {
+            super::awake::join(weight_grads, input_grad);
         } else {
             weight_grads();
             input_grad();
@@ -435,8 +457,11 @@ impl Backend for CpuBackend {
         disjoint(OP, &[&pr, &mr, &vr], &[&gr])?;
         let c = AdamConsts::new(s, clip);
         let (p, g, m, v) = unsafe { (pr.slice_mut(), gr.slice(), mr.slice_mut(), vr.slice_mut()) };
-        let chunk = PAR_MIN;
-        if n >= 2 * chunk {
+        // Elementwise, so any split gives the same bits. A 256-wide critic's 67k parameters
+        // already take longer than a join costs.
+        let chunk = if n >= 2 * PAR_MIN { PAR_MIN } else { n.div_ceil(32) * 16 };
+        if n >= ADAM_SPLIT {
+            super::awake::keep_awake();
             p.par_chunks_mut(chunk)
                 .zip(g.par_chunks(chunk))
                 .zip(m.par_chunks_mut(chunk))
@@ -1132,6 +1157,7 @@ pub(crate) fn tanh_gaussian_grad(
 /// added in block order, so the result does not depend on the number of threads.
 fn column_sums_into(x: &[f32], rows: usize, cols: usize, scale: f32, out: &mut [f32], acc: bool) {
     let sums = if rows * cols >= PAR_MIN && cols > 0 {
+        super::awake::keep_awake();
         let block = (PAR_MIN / 4 / cols).max(1) * cols;
         let partials: Vec<Vec<f32>> = x[..rows * cols]
             .par_chunks(block)
@@ -1202,6 +1228,7 @@ fn add_rows(sums: &mut [f32], x: &[f32]) {
 /// Σx² in fixed blocks of 1024 summed in order: deterministic, and accurate enough for norms.
 fn sum_sq(x: &[f32]) -> f32 {
     if x.len() >= PAR_MIN {
+        super::awake::keep_awake();
         let partials: Vec<f32> = x.par_chunks(1024).map(sum_sq_block).collect();
         partials.iter().sum()
     } else {

@@ -6,6 +6,7 @@
 //! Polyak cost one dispatch per network. On the GPU, operations are recorded into one command
 //! encoder and run at [`Backend::flush`] or at the next read; on the CPU they run at once.
 
+pub mod awake;
 pub mod cpu;
 pub mod device;
 pub mod gpu;
@@ -561,7 +562,7 @@ pub fn join<B: Backend, RA: Send, RB: Send>(
     b: impl FnOnce() -> RB + Send,
 ) -> (RA, RB) {
     if be.kind() == BackendKind::Cpu {
-        rayon::join(a, b)
+        awake::join(a, b)
     } else {
         let ra = a();
         (ra, b())

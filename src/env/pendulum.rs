@@ -353,6 +353,9 @@ impl VecEnv for PendulumVec {
         let delayed = randomization.latency_max > 0;
         let noisy = randomization.obs_noise_std.max > 0.0;
         let lat = MAX_LATENCY as usize;
+        if self.theta.len() > CHUNK {
+            crate::backend::awake::keep_awake();
+        }
         let chunks = (
             self.theta.par_chunks_mut(CHUNK),
             self.theta_dot.par_chunks_mut(CHUNK),

@@ -284,6 +284,7 @@ impl<E: Env + Send> VecEnv for Vectorized<E> {
             step_one(i, slot, space, randomization, max_steps, act, obs, fin, r, te, tr)
         };
         if self.parallel {
+            crate::backend::awake::keep_awake();
             (
                 self.slots.par_iter_mut(),
                 actions.par_chunks(a),
