@@ -3,7 +3,8 @@
 # with the MuJoCo-style recipe (lr 3e-4, batch 256, [256, 256], tau 0.005, gamma 0.99) and 10k
 # random steps before learning. Draws both return curves and prints the final deterministic
 # returns and the env steps each algorithm needs to reach TD3's final training return.
-#   bash benches/sac_vs_td3_ant.sh [STEPS] [SEEDS] [OUT]   (defaults 1000000, "1", runs/sac-vs-td3-ant)
+#   [SWARMRL_BIN=FILE] bash benches/sac_vs_td3_ant.sh [STEPS] [SEEDS] [OUT]
+#   (defaults 1000000, "1", runs/sac-vs-td3-ant)
 # At about 140 env steps/s with one update per step on the 2-core reference machine, 1M steps
 # take two hours per run.
 set -euo pipefail
@@ -11,8 +12,14 @@ cd "$(dirname "$0")/.."
 steps=${1:-1000000}
 seeds=${2:-1}
 out=${3:-runs/sac-vs-td3-ant}
-cargo build --release --quiet
-BIN=target/release/swarmrl
+# SWARMRL_BIN runs a copy of the binary instead, so that rebuilding during these hours-long runs
+# does not change the code under them.
+if [ -n "${SWARMRL_BIN:-}" ]; then
+  BIN=$SWARMRL_BIN
+else
+  cargo build --release --quiet
+  BIN=target/release/swarmrl
+fi
 mkdir -p "$out"
 interval=$(( steps / 100 > 1000 ? steps / 100 : 1000 ))
 common=(--env ant --steps "$steps" --device cpu --set run.eval_episodes=10 --set "run.log_interval=$interval")
