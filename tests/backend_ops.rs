@@ -14,7 +14,7 @@ const ACTS: [Activation; 4] =
 /// (batch, inputs, outputs). Inputs of 1 to 4, or one output, take the CPU's thin
 /// weight-gradient path; 37 outputs (or 70 inputs) leave it a part block, and 1029 rows a long
 /// batch sum.
-const SHAPES: [(usize, usize, usize); 9] = [
+const SHAPES: [(usize, usize, usize); 11] = [
     (1, 1, 1),
     (7, 13, 5),
     (65, 70, 130),
@@ -24,6 +24,10 @@ const SHAPES: [(usize, usize, usize); 9] = [
     (50, 4, 16),
     (9, 2, 65),
     (77, 70, 1),
+    // A narrow input layer (dW through its transpose on the CPU), and one large enough that the
+    // CPU splits its forward product by rows at a row that is not the middle.
+    (33, 17, 70),
+    (301, 29, 130),
 ];
 
 fn act64(a: Activation, z: f64) -> f64 {
@@ -229,8 +233,9 @@ fn reductions_match_reference<B: Backend>(be: &B) {
 
 /// After k steps, Adam equals the f64 closed form of Algorithm 1 (run step by step in f64).
 fn adam_matches_closed_form<B: Backend>(be: &B) {
-    for (ci, &(wd, clip)) in [(0.0, None), (0.01, Some(0.5f32))].iter().enumerate() {
-        let n = 1037;
+    // The last size is past the one from which the CPU runs Adam over both cores.
+    let cases = [(0.0, None, 1037), (0.01, Some(0.5f32), 1037), (0.01, Some(0.5f32), 40_009)];
+    for (ci, &(wd, clip, n)) in cases.iter().enumerate() {
         let p0 = rand_vec(n, -1.0, 1.0, 80 + ci as u32);
         let pb = be.upload(&p0).unwrap();
         let mb = be.zeros(n).unwrap();

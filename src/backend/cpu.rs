@@ -129,6 +129,9 @@ fn disjoint(op: &'static str, outputs: &[&Raw], inputs: &[&Raw]) -> Result<()> {
 /// and dx are computed at once, on two threads; below it the join costs more than it saves.
 const SPLIT_MACS: usize = 1 << 18;
 
+/// Input layers up to this wide compute dW through its transpose (see `linear_backward`).
+const NARROW_INP: usize = 32;
+
 /// From this many parameters Adam runs over both cores.
 const ADAM_SPLIT: usize = 1 << 15;
 
@@ -368,6 +371,32 @@ impl Backend for CpuBackend {
                 // A single output row: dWᵀ, [inp, 1], is laid out as dW, so the roles of x and
                 // dz swap.
                 thin_weight_grad(xs, dz, 1, l.inp, dwr.slice_mut(), accumulate);
+            } else if l.inp <= NARROW_INP && l.out >= 4 * l.inp {
+                // A narrow input layer: dWᵀ = xᵀ · dz, [inp, out], then transposed into dW.
+                // gemm ran this orientation in half the time of dW's own at 256 × 17 × 400
+                // (26 against 50 µs; 1.2× at 256 × 23 × 256), and lost to it on square and
+                // wide layers.
+                let mut dwt = vec![0.0f32; l.inp * l.out];
+                sgemm(
+                    l.inp,
+                    l.batch,
+                    l.out,
+                    xr.at(),
+                    1,
+                    l.inp,
+                    dyr.at(),
+                    l.out,
+                    1,
+                    0.0,
+                    dwt.as_mut_ptr(),
+                );
+                let dw = dwr.slice_mut();
+                for (o, row) in dw.chunks_exact_mut(l.inp).enumerate() {
+                    for (i, d) in row.iter_mut().enumerate() {
+                        let v = dwt[i * l.out + o];
+                        *d = if accumulate { *d + v } else { v };
+                    }
+                }
             } else {
                 // dW = dzᵀ · x: dzᵀ element (o, b) sits at b·out + o.
                 sgemm(l.out, l.batch, l.inp, dyr.at(), 1, l.out, xr.at(), l.inp, 1, beta, dwr.at());
