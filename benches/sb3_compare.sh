@@ -24,16 +24,20 @@ if [ "$what" = ppo ] || [ "$what" = all ]; then
   #            observation normaliser;
   #   4x5      the same but for RSL-RL's minibatching, 4 minibatches x 5 epochs;
   #   recipe   the pendulum config as it ships (adaptive-KL lr, running normaliser, 32 x 10);
+  #   16x5     16 minibatches x 5 epochs with the adaptive-KL lr and no normaliser, for 1.5M
+  #            steps: half the gradient work per sample, and half again as many samples;
   # then SB3 at 32 x 10 and at 4 x 5.
   for seed in ${SEEDS:-0}; do
-    for variant in as-sb3 4x5 recipe; do
+    for variant in as-sb3 4x5 recipe 16x5; do
+      steps=1000000
       case $variant in
         as-sb3) v=(--set ppo.target_kl=0 --set ppo.normalize_obs=false) ;;
         4x5) v=(--set ppo.target_kl=0 --set ppo.normalize_obs=false --set ppo.minibatches=4 --set ppo.epochs=5) ;;
         recipe) v=() ;;
+        16x5) v=(--set ppo.normalize_obs=false --set ppo.minibatches=16 --set ppo.epochs=5); steps=1500000 ;;
       esac
-      t=$(timed $BIN ppo --env pendulum --envs 1024 --steps 1000000 --seed "$seed" --device cpu "${v[@]}" --set run.log_interval=16384 --set run.eval_episodes=20 --out "$out/ppo-$variant-$seed" --force)
-      echo "swarmrl ppo pendulum 1024 envs x 16, 1M steps, $variant, seed $seed: wall=${t}s sps=$(python3 -c "print(round(1000000 / $t))") eval=$(python3 benches/eval_summary.py "$out/ppo-$variant-$seed/eval.json")"
+      t=$(timed $BIN ppo --env pendulum --envs 1024 --steps "$steps" --seed "$seed" --device cpu "${v[@]}" --set run.log_interval=16384 --set run.eval_episodes=20 --out "$out/ppo-$variant-$seed" --force)
+      echo "swarmrl ppo pendulum 1024 envs x 16, $steps steps, $variant, seed $seed: wall=${t}s sps=$(python3 -c "print(round($steps / $t))") eval=$(python3 benches/eval_summary.py "$out/ppo-$variant-$seed/eval.json")"
     done
     "$PY" benches/sb3_ppo_seeds.py 1024 16 1000000 "$seed" | tail -1
     "$PY" benches/sb3_ppo_seeds.py 1024 16 1000000 "$seed" 4 5 | tail -1
