@@ -56,6 +56,12 @@ pub fn keep_awake() {
     });
 }
 
+/// Whether a keeper is posted or spinning: for the test that it stands down when idle.
+#[doc(hidden)]
+pub fn keeper_running() -> bool {
+    RUNNING.load(Ordering::Acquire)
+}
+
 /// `rayon::join` with a worker kept awake to take the second half.
 pub fn join<RA: Send, RB: Send>(
     a: impl FnOnce() -> RA + Send,
