@@ -139,10 +139,10 @@ const ADAM_SPLIT: usize = 1 << 15;
 /// register tiles of the GEMM kernel.
 const SPLIT_ROWS: usize = 16;
 
-/// Below this many multiply-adds a product runs on one thread: small networks use the cores
-/// through independent work instead (`backend::join`, the twin critics one per core), and
-/// splitting a 256³ product over two threads ran slower than one (gemm 0.19: 165 GFLOP/s on
-/// one thread, 103 on two, on the 2-core reference machine).
+/// Below this many multiply-adds a product is one single-threaded `gemm` call (or, from
+/// [`SPLIT_MACS`], two of them at once): `gemm`'s own threading split a 256³ product into
+/// pieces that ran slower on two threads than on one (gemm 0.19: 165 GFLOP/s on one thread,
+/// 103 on two, on the 2-core reference machine).
 const PAR_GEMM_MACS: usize = 1 << 25;
 
 /// `c = A·B + beta · c`, with `A: [m, k]` and `B: [k, n]` given by element strides and `c`
