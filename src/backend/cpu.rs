@@ -412,8 +412,9 @@ impl Backend for CpuBackend {
         // run at once: a single-threaded 256³ backward then takes both cores. Over four
         // alternating rounds of `cargo bench --bench critic_update` the median 17-400-300-6
         // update fell from 2.10–2.45 ms to 1.77–1.91 ms. Each result is computed the same way
-        // whichever thread runs it, so the bits do not depend on the thread count. Inside a join that already fills the pool (the twin critics) rayon
-        // runs the two halves one after the other.
+        // whichever thread runs it, so the bits do not depend on the thread count. Inside a
+        // join that already fills the pool (the twin critics) rayon runs the two halves one
+        // after the other.
         let macs = l.batch * l.inp * l.out;
         if g.is_some() && dxr.is_some() && (SPLIT_MACS..PAR_GEMM_MACS).contains(&macs) {
             super::awake::join(weight_grads, input_grad);
