@@ -589,6 +589,15 @@ fn finetune_resumes_bitwise_after_sigkill() {
         assert_eq!(metrics(&a.join(sub)), metrics(&b.join(sub)), "{sub} metrics");
     }
     bad_input(&swarmrl(&["resume", b.to_str().unwrap(), "--device", "cpu"]), "already finished");
+    // `swarmrl eval` of the fine-tuned run evaluates on the shifted env it was trained and
+    // scored on, so it repeats the comparison's own number.
+    let seed = swarmrl::algo::run::eval_seed(4).to_string();
+    let out =
+        ok(swarmrl(&["eval", "--run", a.to_str().unwrap(), "--episodes", "2", "--seed", &seed]));
+    let got: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let want: serde_json::Value = serde_json::from_str(&cmp(&a)).unwrap();
+    let (g, w) = (got["mean"].as_f64().unwrap(), want["sac_finetuned"]["mean"].as_f64().unwrap());
+    assert!((g - w).abs() <= 1e-3 * w.abs().max(1.0), "eval {g} against the comparison's {w}");
 }
 
 /// A full disk: the run stops with one line naming the file it could not write, and what it had

@@ -149,6 +149,10 @@ pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
     cfg.set("finetune.from", from.display().to_string().as_str())?;
     let steps = cfg.u64("finetune.steps")?;
     cfg.set("run.steps", steps as i64)?;
+    // The run trains and is evaluated on the target preset; `swarmrl eval --run` reads it here,
+    // and evaluated a fine-tune run on the unshifted env before it was written.
+    let preset = cfg.string("finetune.preset")?;
+    cfg.set("run.env_preset", preset.as_str())?;
     let run = RunDir::create(&opts.out, opts.force)?;
     run.write_config(&cfg)?;
     let (device, warning) = Device::open(opts.device)?;
