@@ -321,3 +321,18 @@ fn an_unwritable_run_directory_is_one_line_naming_it() {
     let line = fails(&out, 1, true);
     assert!(line.contains("/proc/swarmrl-cannot-write"), "{line}");
 }
+
+#[test]
+fn a_bad_rapier_substep_count_is_one_line_naming_the_variable() {
+    let tmp = Scratch::new("substeps");
+    for bad in ["0", "four", "1000"] {
+        let out = Command::new(BIN)
+            .args(["bench", "--env", "cheetah", "--envs", "1", "--device", "cpu"])
+            .env(swarmrl::env::rapier::SUBSTEPS_VAR, bad)
+            .current_dir(&tmp.0)
+            .output()
+            .expect("the swarmrl binary runs");
+        let line = fails(&out, 2, true);
+        assert!(line.contains("SWARMRL_RAPIER_SUBSTEPS") && line.contains(bad), "{line}");
+    }
+}

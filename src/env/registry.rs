@@ -17,6 +17,9 @@ pub fn make(
     randomization: &Randomization,
 ) -> Result<Box<dyn VecEnv>> {
     let r = randomization.clone();
+    if ENV_NAMES.contains(&name) && name != "pendulum" {
+        super::rapier::solver_substeps()?;
+    }
     Ok(match name {
         "pendulum" => Box::new(PendulumVec::new(num_envs, seed, r)?),
         "cheetah" => Box::new(Vectorized::new(name, num_envs, seed, r, |_| Cheetah::new())?),

@@ -27,6 +27,37 @@ use crate::rng::Stream;
 /// MuJoCo's default density, kg/m³.
 pub const DENSITY: f32 = 1000.0;
 
+/// Rapier's solver substeps per physics step, its default. Each substep rebuilds and factors
+/// the articulation's mass matrix, most of a step's cost.
+pub const DEFAULT_SOLVER_SUBSTEPS: usize = 4;
+
+/// The environment variable that overrides [`DEFAULT_SOLVER_SUBSTEPS`], for measuring how a
+/// result depends on the solver (1 runs a cheetah 2.5 times as fast, and less accurately).
+pub const SUBSTEPS_VAR: &str = "SWARMRL_RAPIER_SUBSTEPS";
+
+/// The solver substeps every Rapier world of this process uses: [`SUBSTEPS_VAR`] if set, else
+/// the default. Read once, so that all the worlds of a run agree. A value that is not an
+/// integer in 1..=256 is an error, which [`crate::env::make`] reports before building a world.
+pub fn solver_substeps() -> crate::error::Result<usize> {
+    static SUBSTEPS: std::sync::OnceLock<Result<usize, String>> = std::sync::OnceLock::new();
+    let parsed = SUBSTEPS.get_or_init(|| match std::env::var(SUBSTEPS_VAR) {
+        Err(_) => Ok(DEFAULT_SOLVER_SUBSTEPS),
+        Ok(v) => match v.trim().parse::<usize>() {
+            Ok(n) if (1..=256).contains(&n) => {
+                if n != DEFAULT_SOLVER_SUBSTEPS {
+                    eprintln!(
+                        "swarmrl: Rapier solver substeps {n} ({SUBSTEPS_VAR}; the default is \
+                         {DEFAULT_SOLVER_SUBSTEPS}): results compare only at equal substeps"
+                    );
+                }
+                Ok(n)
+            }
+            _ => Err(format!("{SUBSTEPS_VAR}={v:?} is not an integer in 1..=256")),
+        },
+    });
+    parsed.clone().map_err(crate::error::Error::Config)
+}
+
 /// One actuated hinge: the link it moves, the link it pushes against, its gear.
 #[derive(Clone, Copy, Debug)]
 pub struct Actuator {
@@ -51,6 +82,8 @@ pub fn new_world(dt: f32, friction: f32) -> PhysicsWorld {
     let mut world = PhysicsWorld::new();
     world.gravity = Vector::new(0.0, -9.81, 0.0);
     world.integration_parameters.dt = dt;
+    world.integration_parameters.num_solver_iterations =
+        solver_substeps().unwrap_or(DEFAULT_SOLVER_SUBSTEPS);
     let floor = ColliderBuilder::cuboid(1000.0, 0.5, 1000.0)
         .translation(Vector::new(0.0, -0.5, 0.0))
         .friction(friction);
