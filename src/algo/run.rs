@@ -351,7 +351,10 @@ impl RunLogs {
             run: run.clone(),
             files: None,
             resumed_from: from.map(|s| (s, cfg.clone())),
-            progress: Progress::new(steps, label),
+            progress: match from {
+                Some(step) => Progress::new(steps, label).resumed_at(step),
+                None => Progress::new(steps, label),
+            },
             shown,
         };
         if from.is_none() {

@@ -22,6 +22,9 @@ pub struct Progress {
     /// The first step reported and when: a resumed run starts far from 0, and its rate and ETA
     /// count only the steps run since.
     origin: Option<(u64, Instant)>,
+    /// The checkpoint step a resumed run started from, for the closing line. Not the first
+    /// step reported: a fresh PPO run first reports after its first rollout.
+    resumed: Option<u64>,
     sink: Sink,
 }
 
@@ -70,7 +73,20 @@ impl Progress {
     }
 
     fn with_sink(total: u64, label: &str, sink: Sink) -> Progress {
-        Progress { total, label: label.to_string(), started: Instant::now(), origin: None, sink }
+        Progress {
+            total,
+            label: label.to_string(),
+            started: Instant::now(),
+            origin: None,
+            resumed: None,
+            sink,
+        }
+    }
+
+    /// Marks the run as resumed from the checkpoint at `step`, which the closing line names.
+    pub fn resumed_at(mut self, step: u64) -> Progress {
+        self.resumed = Some(step);
+        self
     }
 
     /// Reports that `step` env steps are done, with the latest metrics: `"return"` or
@@ -110,11 +126,11 @@ impl Progress {
             Sink::Silent => {}
             Sink::Bar(bar) => bar.finish(),
             Sink::Plain { out, last_step, .. } => {
-                let resumed = match self.origin {
-                    Some((from, _)) if from > 0 => {
-                        format!(" ({} since the resume at {from})", *last_step - from)
+                let resumed = match self.resumed {
+                    Some(from) => {
+                        format!(" ({} since the resume at {from})", last_step.saturating_sub(from))
                     }
-                    _ => String::new(),
+                    None => String::new(),
                 };
                 let _ = writeln!(
                     out,
@@ -308,13 +324,25 @@ mod tests {
             "{line}"
         );
         let out = Shared::default();
-        let mut p = Progress::plain(1000, "sac ant", Box::new(out.clone()));
+        let mut p = Progress::plain(1000, "sac ant", Box::new(out.clone())).resumed_at(400);
         p.update(400, &[]);
         p.update(1000, &[]);
         p.finish();
         let text = out.text();
         assert!(!text.lines().next().unwrap().contains("ETA"), "no rate yet: {text}");
         assert!(text.contains("done, 1000 steps (600 since the resume at 400) in"), "{text}");
+    }
+
+    #[test]
+    fn a_fresh_run_whose_first_report_is_late_is_not_called_resumed() {
+        // PPO first reports after a whole rollout (64 envs × 32 steps).
+        let out = Shared::default();
+        let mut p = Progress::plain(10_000, "ppo ant", Box::new(out.clone()));
+        p.update(2048, &[]);
+        p.update(10_000, &[]);
+        p.finish();
+        let text = out.text();
+        assert!(text.contains("ppo ant: done, 10000 steps in"), "{text}");
     }
 
     #[test]
