@@ -206,3 +206,63 @@ impl Env for Cheetah {
         self.robot.bodies()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The in-plane velocity of the cheetah's centre of mass over 1000 env steps of coasting in
+    /// zero gravity, with no floor, springs or damping, from fast joint motion: only internal
+    /// forces act (and the joint limits, which are internal too), so the exact value is
+    /// constant. Returns the largest change from its value after the first step.
+    fn coasting_momentum_drift(substeps: usize) -> f32 {
+        let (mut robot, _) = build(&Sample::NOMINAL, None);
+        let world = &mut robot.world;
+        world.gravity = Vector::ZERO;
+        world.integration_parameters.num_solver_iterations = substeps;
+        let floor: Vec<_> =
+            world.colliders.iter().filter(|(_, c)| c.parent().is_none()).map(|(h, _)| h).collect();
+        for h in floor {
+            world.remove_collider(h);
+        }
+        let (mb, _) = world.multibody_joints.get_mut(robot.actuators[0].joint).unwrap();
+        let ndofs = mb.ndofs();
+        for link in 1..mb.num_links() {
+            mb.link_mut(link).unwrap().joint.set_spring(3, 0.0, 0.0);
+        }
+        let mut vel = mb.generalized_velocity_mut();
+        for k in 3..ndofs {
+            // Joint speeds a running policy reaches (the root starts at rest).
+            vel[k] = if k % 2 == 0 { 30.0 } else { -20.0 };
+        }
+        mb.damping_mut().fill(0.0);
+        let com_velocity = |r: &Robot| {
+            let (mut p, mut m) = (Vector::ZERO, 0.0);
+            for (_, b) in r.world.bodies.iter().filter(|(_, b)| b.is_dynamic()) {
+                p += b.linvel() * b.mass();
+                m += b.mass();
+            }
+            p / m
+        };
+        robot.simulate(1);
+        let v0 = com_velocity(&robot);
+        let mut drift = 0.0f32;
+        for _ in 0..1000 {
+            robot.simulate(FRAME_SKIP);
+            drift = drift.max((com_velocity(&robot) - v0).length());
+        }
+        drift
+    }
+
+    /// Rapier's multibody integration does not conserve momentum exactly: its error is first
+    /// order in the substep, which a policy can exploit at coarse substeps (README, "Rapier's
+    /// solver substeps"). Measured: 0.84 m/s at 1 substep, 0.27 at 4, 0.069 at 16, 0.018 at 64.
+    /// This checks that the drift shrinks with the substep and stays bounded at the default, so
+    /// that a change of solver settings or of Rapier that makes it worse shows up here.
+    #[test]
+    fn momentum_drift_shrinks_with_the_substep() {
+        let drift: Vec<f32> = [1, 4, 16].iter().map(|&n| coasting_momentum_drift(n)).collect();
+        assert!(drift[0] > drift[1] && drift[1] > 2.0 * drift[2], "drift {drift:?}");
+        assert!(drift[1] < 0.4 && drift[2] > 0.0, "drift {drift:?}");
+    }
+}
