@@ -32,7 +32,7 @@ pub const DENSITY: f32 = 1000.0;
 pub const DEFAULT_SOLVER_SUBSTEPS: usize = 4;
 
 /// The environment variable that overrides [`DEFAULT_SOLVER_SUBSTEPS`], for measuring how a
-/// result depends on the solver (1 runs a cheetah 2.5 times as fast, and less accurately).
+/// result depends on the solver (1 runs a cheetah about 2.7 times as fast, less accurately).
 pub const SUBSTEPS_VAR: &str = "SWARMRL_RAPIER_SUBSTEPS";
 
 /// The solver substeps every Rapier world of this process uses: [`SUBSTEPS_VAR`] if set, else
