@@ -336,3 +336,86 @@ fn a_bad_rapier_substep_count_is_one_line_naming_the_variable() {
         assert!(line.contains("SWARMRL_RAPIER_SUBSTEPS") && line.contains(bad), "{line}");
     }
 }
+
+/// A cheetah run writes the substeps it was stepped with into config.toml, whether they came
+/// from `--set run.rapier_substeps` or from the variable; `eval` steps the same physics, and
+/// refuses a variable that contradicts the run.
+#[test]
+fn a_run_records_its_rapier_substeps_and_eval_keeps_them() {
+    let tmp = Scratch::new("substeps-run");
+    let var = swarmrl::env::rapier::SUBSTEPS_VAR;
+    let cmd = |args: &[&str], value: Option<&str>| {
+        let mut c = Command::new(BIN);
+        c.args(args).current_dir(&tmp.0).env_remove(var);
+        if let Some(v) = value {
+            c.env(var, v);
+        }
+        c.output().expect("the swarmrl binary runs")
+    };
+    let train = |out: &str, extra: &[&str], value: Option<&str>| {
+        let mut args = vec![
+            "train",
+            "--algo",
+            "td3",
+            "--env",
+            "cheetah",
+            "--steps",
+            "200",
+            "--device",
+            "cpu",
+            "--out",
+            out,
+            "--set",
+            "td3.learning_starts=100",
+            "--set",
+            "td3.batch_size=16",
+            "--set",
+            "td3.hidden=[8]",
+            "--set",
+            "run.eval_episodes=1",
+            "--set",
+            "run.log_interval=100",
+        ];
+        args.extend_from_slice(extra);
+        cmd(&args, value)
+    };
+    let recorded = |out: &str| {
+        let text = std::fs::read_to_string(tmp.0.join(out).join("config.toml")).unwrap();
+        text.lines().find(|l| l.starts_with("rapier_substeps")).map(str::to_string)
+    };
+    let ok = |o: &Output| assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+
+    ok(&train("set", &["--set", "run.rapier_substeps=2"], None));
+    assert_eq!(recorded("set").as_deref(), Some("rapier_substeps = 2"));
+    ok(&train("var", &[], Some("3")));
+    assert_eq!(recorded("var").as_deref(), Some("rapier_substeps = 3"));
+    ok(&train("default", &[], None));
+    assert_eq!(recorded("default").as_deref(), Some("rapier_substeps = 4"));
+
+    let eval =
+        |run: &str, value: Option<&str>| cmd(&["eval", "--run", run, "--episodes", "1"], value);
+    let mean = |o: &Output| {
+        ok(o);
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()["mean"].as_f64().unwrap()
+    };
+    // Without the variable, eval takes the run's 2; with it at 2, the same; at 4, it refuses.
+    assert_eq!(mean(&eval("set", None)), mean(&eval("set", Some("2"))));
+    let line = fails(&eval("set", Some("4")), 2, true);
+    assert!(line.contains("run.rapier_substeps = 2") && line.contains(var), "{line}");
+    // The same policy with the record edited to 4 scores differently: eval does use the record.
+    std::fs::create_dir_all(tmp.0.join("set4")).unwrap();
+    for f in ["config.toml", "policy.safetensors"] {
+        std::fs::copy(tmp.0.join("set").join(f), tmp.0.join("set4").join(f)).unwrap();
+    }
+    let text = std::fs::read_to_string(tmp.0.join("set4/config.toml")).unwrap();
+    std::fs::write(
+        tmp.0.join("set4/config.toml"),
+        text.replace("rapier_substeps = 2", "rapier_substeps = 4"),
+    )
+    .unwrap();
+    assert_ne!(mean(&eval("set", None)), mean(&eval("set4", None)));
+
+    let line = fails(&train("bad", &["--set", "run.rapier_substeps=1000"], None), 2, true);
+    assert!(line.contains("run.rapier_substeps = 1000"), "{line}");
+    assert!(!tmp.0.join("bad").exists(), "a refused run must not create its directory");
+}

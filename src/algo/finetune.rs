@@ -153,6 +153,7 @@ pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
     // and evaluated a fine-tune run on the unshifted env before it was written.
     let preset = cfg.string("finetune.preset")?;
     cfg.set("run.env_preset", preset.as_str())?;
+    crate::train::pin_rapier_substeps(&mut cfg)?;
     let run = RunDir::create(&opts.out, opts.force)?;
     run.write_config(&cfg)?;
     let (device, warning) = Device::open(opts.device)?;

@@ -92,6 +92,7 @@ pub fn run_resume(
 ) -> Result<()> {
     let run = RunDir::open(dir)?;
     let mut cfg = run.read_config(crate::train::DEFAULTS)?;
+    crate::train::pin_rapier_substeps(&mut cfg)?;
     if !cfg.string("finetune.from")?.is_empty() {
         if steps.is_some() {
             return Err(Error::Config(
@@ -467,7 +468,8 @@ pub fn evaluate(
 /// `swarmrl eval`: loads the run's `policy.safetensors` and evaluates it on the CPU backend.
 pub fn run_eval(run_dir: &Path, episodes: usize, seed: u64) -> Result<EvalResult> {
     let run = RunDir::open(run_dir)?;
-    let cfg = run.read_config(crate::train::DEFAULTS)?;
+    let mut cfg = run.read_config(crate::train::DEFAULTS)?;
+    crate::train::pin_rapier_substeps(&mut cfg)?;
     let policy_path = run.file("policy.safetensors");
     let (tensors, meta) = read_safetensors(&policy_path)?;
     let env_name = meta.get("env").cloned().unwrap_or(cfg.string("env")?);

@@ -87,11 +87,25 @@ impl TrainOptions {
 
     /// [`validate`](Self::validate)s, creates the run directory and writes `config.toml`.
     pub fn prepare(&self) -> Result<(Config, RunDir)> {
-        let config = self.validate()?;
+        let mut config = self.validate()?;
+        pin_rapier_substeps(&mut config)?;
         let run = RunDir::create(&self.out, self.force)?;
         run.write_config(&config)?;
         Ok((config, run))
     }
+}
+
+/// Fixes this process's Rapier solver substeps to the run's `run.rapier_substeps` (0: the
+/// process's choice, see [`crate::env::rapier::solver_substeps`]) and writes the value used
+/// back, so that `config.toml` records it and `eval` and `resume` step the same physics. Runs
+/// on pendulum, which has no Rapier world, are left as they are.
+pub fn pin_rapier_substeps(config: &mut Config) -> Result<()> {
+    if config.string("env")? == "pendulum" {
+        return Ok(());
+    }
+    let asked = config.usize("run.rapier_substeps")?;
+    let used = crate::env::rapier::use_solver_substeps((asked != 0).then_some(asked))?;
+    config.set("run.rapier_substeps", used as i64)
 }
 
 /// The well-known per-env recipes, in `configs/`: RL Zoo's Pendulum hyper-parameters. Envs

@@ -35,27 +35,73 @@ pub const DEFAULT_SOLVER_SUBSTEPS: usize = 4;
 /// result depends on the solver (1 runs a cheetah about 2.7 times as fast, less accurately).
 pub const SUBSTEPS_VAR: &str = "SWARMRL_RAPIER_SUBSTEPS";
 
-/// The solver substeps every Rapier world of this process uses: [`SUBSTEPS_VAR`] if set, else
-/// the default. Read once, so that all the worlds of a run agree. A value that is not an
-/// integer in 1..=256 is an error, which [`crate::env::make`] reports before building a world.
-pub fn solver_substeps() -> crate::error::Result<usize> {
-    static SUBSTEPS: std::sync::OnceLock<Result<usize, String>> = std::sync::OnceLock::new();
-    let parsed = SUBSTEPS.get_or_init(|| match std::env::var(SUBSTEPS_VAR) {
-        Err(_) => Ok(DEFAULT_SOLVER_SUBSTEPS),
+/// The substeps of this process's Rapier worlds once decided (0 until then).
+static SUBSTEPS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// The substeps [`SUBSTEPS_VAR`] asks for: `None` when unset, an error when not an integer in
+/// 1..=256.
+fn substeps_from_env() -> crate::error::Result<Option<usize>> {
+    match std::env::var(SUBSTEPS_VAR) {
+        Err(_) => Ok(None),
         Ok(v) => match v.trim().parse::<usize>() {
-            Ok(n) if (1..=256).contains(&n) => {
-                if n != DEFAULT_SOLVER_SUBSTEPS {
-                    eprintln!(
-                        "swarmrl: Rapier solver substeps {n} ({SUBSTEPS_VAR}; the default is \
-                         {DEFAULT_SOLVER_SUBSTEPS}): results compare only at equal substeps"
-                    );
-                }
-                Ok(n)
-            }
-            _ => Err(format!("{SUBSTEPS_VAR}={v:?} is not an integer in 1..=256")),
+            Ok(n) if (1..=256).contains(&n) => Ok(Some(n)),
+            _ => Err(crate::error::Error::Config(format!(
+                "{SUBSTEPS_VAR}={v:?} is not an integer in 1..=256"
+            ))),
         },
-    });
-    parsed.clone().map_err(crate::error::Error::Config)
+    }
+}
+
+/// Fixes the process's substeps at `n`, or reports the value already fixed.
+fn decide(n: usize) -> usize {
+    use std::sync::atomic::Ordering;
+    match SUBSTEPS.compare_exchange(0, n, Ordering::AcqRel, Ordering::Acquire) {
+        Ok(_) => {
+            if n != DEFAULT_SOLVER_SUBSTEPS {
+                eprintln!(
+                    "swarmrl: Rapier solver substeps {n} (the default is \
+                     {DEFAULT_SOLVER_SUBSTEPS}): results compare only at equal substeps"
+                );
+            }
+            n
+        }
+        Err(current) => current,
+    }
+}
+
+/// The solver substeps every Rapier world of this process uses: fixed by the first of
+/// [`use_solver_substeps`] (a run's `run.rapier_substeps`) and this call, from
+/// [`SUBSTEPS_VAR`] if set, else the default, so that all the worlds of a process agree.
+pub fn solver_substeps() -> crate::error::Result<usize> {
+    match SUBSTEPS.load(std::sync::atomic::Ordering::Acquire) {
+        0 => Ok(decide(substeps_from_env()?.unwrap_or(DEFAULT_SOLVER_SUBSTEPS))),
+        n => Ok(n),
+    }
+}
+
+/// Fixes the process's substeps for a run that asks for `requested` (`None`: whatever
+/// [`solver_substeps`] gives) and returns them. Asking for a count that [`SUBSTEPS_VAR`] or an
+/// earlier world contradicts is an error naming both, since the run would silently get other
+/// physics.
+pub fn use_solver_substeps(requested: Option<usize>) -> crate::error::Result<usize> {
+    let Some(n) = requested else { return solver_substeps() };
+    let err = |why: String| Err(crate::error::Error::Config(why));
+    if !(1..=256).contains(&n) {
+        return err(format!(
+            "run.rapier_substeps = {n} is not in 0..=256 (0: {SUBSTEPS_VAR} or 4)"
+        ));
+    }
+    if let Some(m) = substeps_from_env()?.filter(|&m| m != n) {
+        return err(format!(
+            "run.rapier_substeps = {n}, but {SUBSTEPS_VAR}={m}; unset the variable to use the run's"
+        ));
+    }
+    match decide(n) {
+        current if current == n => Ok(n),
+        current => err(format!(
+            "run.rapier_substeps = {n}, but this process already steps Rapier worlds with {current}"
+        )),
+    }
 }
 
 /// One actuated hinge: the link it moves, the link it pushes against, its gear.
