@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # How a trained Rapier policy's return depends on the solver's substeps per physics step
-# (SWARMRL_RAPIER_SUBSTEPS; the default is 4). The physics step and frame skip stay as the env
-# defines them; only Rapier's internal substepping changes. A result that moves with the
-# substeps is partly the integrator's, not the robot's.
+# (`swarmrl eval --rapier-substeps N`; a run trains at its run.rapier_substeps, by default 4).
+# The physics step and frame skip stay as the env defines them; only Rapier's internal
+# substepping changes. A result that moves with the substeps is partly the integrator's.
 #   bash benches/substep_sensitivity.sh RUN_DIR... [-- SUBSTEPS...]
 # Prints one markdown row per run: deterministic evaluation over 3 episodes, seed 0.
 set -euo pipefail
@@ -19,7 +19,7 @@ printf '|---|'; for _ in "${subs[@]}"; do printf -- '---|'; done; echo
 for run in "${runs[@]}"; do
   printf '| %s |' "$run"
   for s in "${subs[@]}"; do
-    SWARMRL_RAPIER_SUBSTEPS=$s "$BIN" eval --run "$run" --episodes 3 --seed 0 2>/dev/null >/tmp/substeps.$$.json
+    "$BIN" eval --run "$run" --episodes 3 --seed 0 --rapier-substeps "$s" 2>/dev/null >/tmp/substeps.$$.json
     printf ' %s |' "$(python3 benches/eval_summary.py /tmp/substeps.$$.json)"
   done
   echo

@@ -149,6 +149,10 @@ struct EvalArgs {
     /// Seed of the evaluation envs
     #[arg(long, value_name = "S", default_value_t = 0)]
     seed: u64,
+    /// Rapier solver substeps to evaluate at, instead of the run's run.rapier_substeps (for
+    /// measuring how a result depends on the solver)
+    #[arg(long, value_name = "N")]
+    rapier_substeps: Option<usize>,
 }
 
 #[derive(Args)]
@@ -278,7 +282,8 @@ fn run(command: Command) -> Result<()> {
             if episodes == 0 {
                 return Err(Error::Config("--episodes must be at least 1, got 0".into()));
             }
-            let result = swarmrl::algo::run_eval(run.path(), episodes, args.seed)?;
+            let result =
+                swarmrl::algo::run_eval(run.path(), episodes, args.seed, args.rapier_substeps)?;
             // Invariant: an EvalResult (numbers and a list of numbers) always serialises.
             println!("{}", serde_json::to_string_pretty(&result).expect("EvalResult serialises"));
             Ok(())

@@ -414,6 +414,10 @@ fn a_run_records_its_rapier_substeps_and_eval_keeps_them() {
     )
     .unwrap();
     assert_ne!(mean(&eval("set", None)), mean(&eval("set4", None)));
+    // `--rapier-substeps` asks for other physics explicitly: the record edited to 4 and the
+    // original evaluated at 4 are the same world.
+    let at4 = cmd(&["eval", "--run", "set", "--episodes", "1", "--rapier-substeps", "4"], None);
+    assert_eq!(mean(&at4), mean(&eval("set4", None)));
 
     let line = fails(&train("bad", &["--set", "run.rapier_substeps=1000"], None), 2, true);
     assert!(line.contains("run.rapier_substeps = 1000"), "{line}");

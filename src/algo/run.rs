@@ -465,10 +465,22 @@ pub fn evaluate(
     Ok(EvalResult::from_returns(done))
 }
 
-/// `swarmrl eval`: loads the run's `policy.safetensors` and evaluates it on the CPU backend.
-pub fn run_eval(run_dir: &Path, episodes: usize, seed: u64) -> Result<EvalResult> {
+/// `swarmrl eval`: loads the run's `policy.safetensors` and evaluates it on the CPU backend,
+/// at the Rapier substeps the run recorded unless `substeps` asks for others.
+pub fn run_eval(
+    run_dir: &Path,
+    episodes: usize,
+    seed: u64,
+    substeps: Option<usize>,
+) -> Result<EvalResult> {
     let run = RunDir::open(run_dir)?;
     let mut cfg = run.read_config(crate::train::DEFAULTS)?;
+    if let Some(n) = substeps {
+        if n == 0 {
+            return Err(Error::Config("--rapier-substeps must be at least 1, got 0".into()));
+        }
+        cfg.set("run.rapier_substeps", n as i64)?;
+    }
     crate::train::pin_rapier_substeps(&mut cfg)?;
     let policy_path = run.file("policy.safetensors");
     let (tensors, meta) = read_safetensors(&policy_path)?;
