@@ -17,7 +17,7 @@ pub fn make(
     randomization: &Randomization,
 ) -> Result<Box<dyn VecEnv>> {
     let r = randomization.clone();
-    if ENV_NAMES.contains(&name) && name != "pendulum" {
+    if super::rapier::ROBOTS.contains(&name) {
         super::rapier::solver_substeps()?;
     }
     Ok(match name {

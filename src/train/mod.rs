@@ -98,9 +98,9 @@ impl TrainOptions {
 /// Fixes this process's Rapier solver substeps to the run's `run.rapier_substeps` (0: the
 /// process's choice, see [`crate::env::rapier::solver_substeps`]) and writes the value used
 /// back, so that `config.toml` records it and `eval` and `resume` step the same physics. Runs
-/// on pendulum, which has no Rapier world, are left as they are.
+/// on envs without a Rapier world are left as they are.
 pub fn pin_rapier_substeps(config: &mut Config) -> Result<()> {
-    if config.string("env")? == "pendulum" {
+    if !crate::env::rapier::ROBOTS.contains(&config.string("env")?.as_str()) {
         return Ok(());
     }
     let asked = config.usize("run.rapier_substeps")?;

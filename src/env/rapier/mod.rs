@@ -27,6 +27,9 @@ use crate::rng::Stream;
 /// MuJoCo's default density, kg/m³.
 pub const DENSITY: f32 = 1000.0;
 
+/// The envs built on Rapier worlds, which [`solver_substeps`] applies to.
+pub const ROBOTS: &[&str] = &["cheetah", "ant", "hopper"];
+
 /// Rapier's solver substeps per physics step, its default. Each substep rebuilds and factors
 /// the articulation's mass matrix, most of a step's cost.
 pub const DEFAULT_SOLVER_SUBSTEPS: usize = 4;
