@@ -1,6 +1,7 @@
 //! Checkpoints resume exactly: a run killed with SIGKILL at a random moment and resumed ends
 //! with the same metrics (all but the wall-clock ones), the same parameters, optimiser state and
-//! RNG counters, and the same evaluation as a run that was never interrupted. Also: every way a
+//! RNG counters, and the same evaluation as a run that was never interrupted, and it writes the
+//! same bytes: its checkpoints, policy, evaluation and config are byte-identical files. Also: every way a
 //! checkpoint can be unusable is a one-line error naming the file.
 
 use std::collections::BTreeMap;
@@ -114,17 +115,29 @@ fn newest_checkpoint(dir: &Path) -> PathBuf {
     v.pop().expect("a checkpoint")
 }
 
-/// Every tensor of a safetensors file, as raw bytes (bitwise comparison), but `skip`.
-fn tensors(path: &Path, skip: &[&str]) -> BTreeMap<String, Vec<u8>> {
+/// Every tensor of a safetensors file, as raw bytes (bitwise comparison).
+fn tensors(path: &Path) -> BTreeMap<String, Vec<u8>> {
     let bytes = std::fs::read(path).unwrap();
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-    st.tensors()
-        .into_iter()
-        .filter(|(n, _)| !skip.contains(&n.as_str()))
-        .map(|(n, v)| (n, v.data().to_vec()))
+    st.tensors().into_iter().map(|(n, v)| (n, v.data().to_vec())).collect()
+}
+
+/// The files of `dir/checkpoints`: name and bytes, the wall-clock timing files left out.
+fn checkpoint_files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir.join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "safetensors"))
+        .map(|p| {
+            (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap())
+        })
         .collect()
 }
 
+/// The two runs are one: the same metrics but for wall-clock time, and byte for byte the same
+/// checkpoints, policy, evaluation and config. Not compared: `metrics.jsonl`'s timing fields,
+/// each checkpoint's `.timing.json` and the TensorBoard event files, whose format stamps every
+/// event with the wall time it was written at.
 fn assert_same_run(a: &Path, b: &Path) {
     let (ma, mb) = (metrics(a), metrics(b));
     assert!(ma.len() > 3, "too few log lines to compare: {}", ma.len());
@@ -134,19 +147,24 @@ fn assert_same_run(a: &Path, b: &Path) {
     }
     let (ca, cb) = (newest_checkpoint(a), newest_checkpoint(b));
     assert_eq!(ca.file_name(), cb.file_name());
-    let (ta, tb) = (tensors(&ca, &["loop.wall_s"]), tensors(&cb, &["loop.wall_s"]));
+    let (ta, tb) = (tensors(&ca), tensors(&cb));
     assert!(ta.len() > 10, "checkpoint holds {} arrays", ta.len());
     assert_eq!(ta.keys().collect::<Vec<_>>(), tb.keys().collect::<Vec<_>>());
     for (name, bytes) in &ta {
         assert!(bytes == &tb[name], "checkpoint array '{name}' differs");
     }
-    let (pa, pb) =
-        (tensors(&a.join("policy.safetensors"), &[]), tensors(&b.join("policy.safetensors"), &[]));
+    let (pa, pb) = (tensors(&a.join("policy.safetensors")), tensors(&b.join("policy.safetensors")));
     assert_eq!(pa, pb, "policy.safetensors");
-    assert_eq!(
-        std::fs::read_to_string(a.join("eval.json")).unwrap(),
-        std::fs::read_to_string(b.join("eval.json")).unwrap()
-    );
+    // Equal arrays, and equal files: metadata and layout too, so hashes of the files agree.
+    let (fa, fb) = (checkpoint_files(a), checkpoint_files(b));
+    assert_eq!(fa.keys().collect::<Vec<_>>(), fb.keys().collect::<Vec<_>>(), "checkpoints");
+    for (name, bytes) in &fa {
+        assert!(bytes == &fb[name], "checkpoint file {name} differs byte for byte");
+    }
+    for file in ["policy.safetensors", "eval.json", "config.toml"] {
+        let (x, y) = (std::fs::read(a.join(file)).unwrap(), std::fs::read(b.join(file)).unwrap());
+        assert!(x == y, "{file} differs byte for byte");
+    }
 }
 
 fn kill_and_resume(tag: &str, base: &[&str], max_delay_ms: u64) {
@@ -585,7 +603,8 @@ fn finetune_resumes_bitwise_after_sigkill() {
     for sub in ["", "scratch"] {
         let (pa, pb) =
             (a.join(sub).join("policy.safetensors"), b.join(sub).join("policy.safetensors"));
-        assert_eq!(tensors(&pa, &[]), tensors(&pb, &[]), "{sub} policy");
+        assert_eq!(tensors(&pa), tensors(&pb), "{sub} policy");
+        assert!(std::fs::read(&pa).unwrap() == std::fs::read(&pb).unwrap(), "{sub} policy bytes");
         assert_eq!(metrics(&a.join(sub)), metrics(&b.join(sub)), "{sub} metrics");
     }
     bad_input(&swarmrl(&["resume", b.to_str().unwrap(), "--device", "cpu"]), "already finished");

@@ -99,7 +99,7 @@ impl LoopState {
     fn save(&self, snap: &mut Snapshot, wall_s: f64) {
         snap.put_u64s("loop.counters", vec![self.step, self.next_log, self.refill_to as u64]);
         snap.put_float("loop.updates_due", self.updates_due);
-        snap.put_float("loop.wall_s", wall_s);
+        snap.wall_s = wall_s;
         snap.put_f64("loop.recent_return", self.recent.iter().map(|e| e.0).collect());
         snap.put_u64s("loop.recent_length", self.recent.iter().map(|e| e.1 as u64).collect());
         snap.put_stream("loop.warmup", &self.warmup);
@@ -110,7 +110,7 @@ impl LoopState {
         let c = snap.u64s("loop.counters", 3)?;
         (self.step, self.next_log, self.refill_to) = (c[0], c[1], c[2] as usize);
         self.updates_due = snap.float("loop.updates_due")?;
-        self.wall_before = snap.float("loop.wall_s")?;
+        self.wall_before = snap.wall_s;
         let rets = snap.f64_any("loop.recent_return")?;
         let lens = snap.u64s("loop.recent_length", rets.len())?;
         self.recent = rets.iter().zip(lens).map(|(&r, &l)| (r, l as u32)).collect();

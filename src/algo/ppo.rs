@@ -672,7 +672,7 @@ impl<B: Backend> Ppo<B> {
             self.load(be, snap)?;
             env.load_state(be, snap, "env")?;
             step = snap.u64("loop.step")?;
-            wall_before = snap.float("loop.wall_s")?;
+            wall_before = snap.wall_s;
             rng = snap.stream("loop.minibatch_rng")?;
         }
         let per_iter = (n * self.cfg.rollout) as u64;
@@ -723,7 +723,7 @@ impl<B: Backend> Ppo<B> {
                     self.save(be, &mut snap)?;
                     env.save_state(be, &mut snap, "env")?;
                     snap.put_u64("loop.step", step);
-                    snap.put_float("loop.wall_s", wall_s);
+                    snap.wall_s = wall_s;
                     snap.put_stream("loop.minibatch_rng", &rng);
                     c.save(step, snap)?;
                 }

@@ -8,9 +8,11 @@
 //! fresh start of another kind (SB3 #868 and Brax #655 are runs whose "resume" was not one).
 //!
 //! [`Checkpointer`] writes `checkpoints/step-<N>.safetensors` through [`write_atomic`] every
-//! `run.checkpoint_every` env steps and keeps the newest `run.checkpoint_keep`.
+//! `run.checkpoint_every` env steps and keeps the newest `run.checkpoint_keep`. The same run
+//! writes the same bytes: metadata keys are sorted, and the one wall-clock quantity, the run's
+//! elapsed seconds, lives beside the checkpoint in `step-<N>.timing.json` rather than in it.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
@@ -64,6 +66,9 @@ pub struct Snapshot {
     data: BTreeMap<String, Data>,
     /// Where it was read from, for error messages.
     source: String,
+    /// Wall seconds the run had taken at this step. A checkpoint keeps it in its timing file,
+    /// not among its arrays, so that identical runs write identical checkpoints.
+    pub wall_s: f64,
 }
 
 impl Snapshot {
@@ -219,11 +224,10 @@ impl Snapshot {
             })
             .collect::<std::result::Result<Vec<_>, _>>()
             .map_err(|e| Error::Other(format!("checkpoint: {e}")))?;
-        let mut meta: HashMap<String, String> =
-            self.meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        let mut meta = self.meta.clone();
         meta.insert("format".into(), FORMAT.into());
         meta.insert("crc32c".into(), self.checksum().to_string());
-        safetensors::serialize(views, Some(meta))
+        super::export::serialize_sorted(views, &meta)
             .map_err(|e| Error::Other(format!("checkpoint: {e}")))
     }
 
@@ -244,7 +248,7 @@ impl Snapshot {
         if meta.get("format").map(String::as_str) != Some(FORMAT) {
             return Err(bad(format!("not a {FORMAT} file (a policy export or another tool's?)")));
         }
-        let mut snap = Snapshot { meta, data: BTreeMap::new(), source: shown.clone() };
+        let mut snap = Snapshot { meta, data: BTreeMap::new(), source: shown.clone(), wall_s: 0.0 };
         for name in header.offset_keys() {
             let view = archive.tensor(&name).map_err(|e| bad(e.to_string()))?;
             let raw = view.data();
@@ -276,6 +280,19 @@ impl Snapshot {
         }
         snap.meta.remove("format");
         snap.meta.remove("crc32c");
+        // The wall time comes from the timing file beside the checkpoint; a checkpoint without
+        // one is of the older format, which held it as the array `loop.wall_s`.
+        snap.wall_s = match fs::read_to_string(timing_path(path)) {
+            Ok(text) => {
+                serde_json::from_str::<Timing>(&text)
+                    .map_err(|e| bad(format!("its timing file is unreadable ({e})")))?
+                    .wall_s
+            }
+            Err(_) => snap.data.remove("loop.wall_s").map_or(0.0, |d| match d {
+                Data::F64(v) => v.first().copied().unwrap_or(0.0),
+                _ => 0.0,
+            }),
+        };
         Ok(snap)
     }
 
@@ -288,6 +305,18 @@ impl Snapshot {
         }
         Ok(())
     }
+}
+
+/// A checkpoint's timing file: what of a run's state is wall-clock, kept out of the checkpoint
+/// so that the checkpoint's bytes depend on the run alone.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct Timing {
+    wall_s: f64,
+}
+
+/// `step-<N>.timing.json` beside `step-<N>.safetensors`.
+fn timing_path(checkpoint: &Path) -> PathBuf {
+    checkpoint.with_extension("timing.json")
 }
 
 /// Writes checkpoints on schedule and prunes old ones.
@@ -362,6 +391,11 @@ impl Checkpointer {
         snap.put_meta("step", step.to_string());
         fs::create_dir_all(&self.dir).map_err(|e| Error::io(&self.dir, e))?;
         let path = self.dir.join(format!("step-{step:012}.safetensors"));
+        // The timing file first: a checkpoint never lacks one, and a stray one (a kill between
+        // the two writes) is overwritten when the resumed run reaches that step again.
+        let timing = serde_json::to_string(&Timing { wall_s: snap.wall_s })
+            .map_err(|e| Error::Other(format!("checkpoint timing: {e}")))?;
+        write_atomic(timing_path(&path), format!("{timing}\n").as_bytes())?;
         write_atomic(&path, &snap.to_bytes()?)?;
         if self.every > 0 {
             while self.next <= step {
@@ -371,6 +405,7 @@ impl Checkpointer {
         self.last = Some(path.clone());
         for old in list(&self.dir)?.iter().rev().skip(self.keep) {
             let _ = fs::remove_file(old);
+            let _ = fs::remove_file(timing_path(old));
         }
         Ok(path)
     }

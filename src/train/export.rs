@@ -5,7 +5,7 @@
 //! (`0.weight` of shape `[out, in]`, `0.bias`, `2.weight`, …) makes it a drop-in state dict.
 //! Everything is `F32`, the only dtype swarmrl trains in.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use safetensors::tensor::TensorView;
@@ -52,11 +52,54 @@ pub fn write_safetensors(
         })
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| Error::io(path, invalid_data(e)))?;
-    let metadata: HashMap<String, String> =
-        metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-    let file = safetensors::serialize(views, Some(metadata))
-        .map_err(|e| Error::io(path, invalid_data(e)))?;
+    let file = serialize_sorted(views, metadata).map_err(|e| Error::io(path, invalid_data(e)))?;
     write_atomic(path, &file)
+}
+
+/// `safetensors::serialize` with the metadata's keys in sorted order, so that the same tensors
+/// and metadata always give the same bytes. The crate takes its metadata as a `HashMap`, whose
+/// iteration order (and so the header's) changes from process to process; here the file is
+/// serialised without metadata and a sorted `__metadata__` entry is spliced into its header.
+/// The tensor entries keep the crate's own order and data offsets, which are deterministic.
+pub(crate) fn serialize_sorted<S, V, I>(
+    views: I,
+    metadata: &BTreeMap<String, String>,
+) -> std::result::Result<Vec<u8>, String>
+where
+    S: AsRef<str> + Ord + std::fmt::Display,
+    V: safetensors::View,
+    I: IntoIterator<Item = (S, V)>,
+{
+    const LEN: usize = 8;
+    let plain = safetensors::serialize(views, None).map_err(|e| e.to_string())?;
+    // The layout: an 8-byte little-endian header length, the JSON header padded with spaces to
+    // a multiple of 8, then the tensor bytes.
+    let header_len = u64::from_le_bytes(plain[..LEN].try_into().expect("8 bytes")) as usize;
+    let header = std::str::from_utf8(&plain[LEN..LEN + header_len])
+        .map_err(|e| e.to_string())?
+        .trim_end_matches(' ');
+    let entries = header
+        .strip_prefix('{')
+        .and_then(|h| h.strip_suffix('}'))
+        .ok_or_else(|| format!("unexpected safetensors header {header:?}"))?;
+    let mut spliced = String::from("{");
+    if !metadata.is_empty() {
+        // A BTreeMap serialises in key order.
+        spliced += "\"__metadata__\":";
+        spliced += &serde_json::to_string(metadata).map_err(|e| e.to_string())?;
+        if !entries.is_empty() {
+            spliced.push(',');
+        }
+    }
+    spliced += entries;
+    spliced.push('}');
+    let mut header = spliced.into_bytes();
+    header.resize(header.len().next_multiple_of(LEN), b' ');
+    let mut file = Vec::with_capacity(LEN + header.len() + plain.len() - LEN - header_len);
+    file.extend_from_slice(&(header.len() as u64).to_le_bytes());
+    file.extend_from_slice(&header);
+    file.extend_from_slice(&plain[LEN + header_len..]);
+    Ok(file)
 }
 
 /// Reads every tensor of `path`, in the order they are stored, and its metadata. A truncated or
@@ -152,6 +195,28 @@ mod tests {
             [0, 1].map(|i| header["0.bias"]["data_offsets"][i].as_u64().unwrap() as usize);
         let at = 8 + n + start;
         assert_eq!(f32::from_le_bytes(file[at..at + 4].try_into().unwrap()), 0.5);
+    }
+
+    /// The crate's own `serialize` takes a `HashMap`, and two maps of the same eight entries
+    /// almost never iterate alike: equal bytes here mean the order no longer comes from one.
+    #[test]
+    fn the_same_tensors_and_metadata_give_the_same_bytes_with_sorted_keys() {
+        let (tensors, _) = sample();
+        let metadata: BTreeMap<String, String> =
+            (0..8).map(|i| (format!("key{}", 7 - i), format!("value {i}"))).collect();
+        let paths = [temp("same-a"), temp("same-b")];
+        for p in &paths {
+            write_safetensors(p, &tensors, &metadata).unwrap();
+        }
+        let [a, b] = paths.clone().map(|p| std::fs::read(p).unwrap());
+        assert_eq!(read_safetensors(&paths[0]).unwrap().1, metadata);
+        paths.iter().for_each(|p| std::fs::remove_file(p).unwrap());
+        assert_eq!(a, b);
+        let n = u64::from_le_bytes(a[..8].try_into().unwrap()) as usize;
+        assert_eq!(n % 8, 0, "the header is padded to 8 bytes");
+        let header = std::str::from_utf8(&a[8..8 + n]).unwrap();
+        let at: Vec<usize> = (0..8).map(|i| header.find(&format!("\"key{i}\"")).unwrap()).collect();
+        assert!(at.windows(2).all(|w| w[0] < w[1]), "metadata keys in order: {header}");
     }
 
     #[test]
