@@ -7,6 +7,7 @@ pub mod env;
 pub mod error;
 pub mod nn;
 pub mod rng;
+pub mod sim;
 pub mod train;
 
 pub use error::{Error, Result};

@@ -9,6 +9,7 @@ pub mod registry;
 mod vectorized;
 
 pub mod device_env;
+pub mod locomotion;
 pub mod pendulum;
 pub mod pendulum_gpu;
 pub mod randomize;
