@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Runs on a GPU machine that has no Rust toolchain and no network, from binaries built on a CPU
 # machine. First checks the GPU against the CPU backend (the op, MLP, algorithm and env parity
-# suites, with SWARMRL_REQUIRE_GPU=1 so a missing adapter fails), then prints the benchmark
-# table. Budget: under 5 minutes.
+# suites, with --include-ignored so that the GPU tests run and a missing adapter fails), then
+# prints the benchmark table. Budget: under 5 minutes.
 #
 # On the build machine:
 #   cargo test --release --no-run --locked && cargo bench --no-run --locked
@@ -38,14 +38,13 @@ if [ -d .gl ] && ! ldconfig -p | grep -q libvulkan; then
   ldconfig
 fi
 [ -f /usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json ] && export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
-export SWARMRL_REQUIRE_GPU=1
 echo "== GPU against CPU =="
 for t in backend_ops mlp algo_correctness algo_oracle env_pendulum_gpu; do
   # Test binaries look for fixtures relative to the crate root, which is the current directory.
-  timeout 120 "$BIN/$t" --test-threads 4 2>&1 | grep -E "^test result|FAILED|panicked" || true
+  timeout 120 "$BIN/$t" --include-ignored --test-threads 4 2>&1 | grep -E "^test result|FAILED|panicked" || true
 done
 for t in ppo_gpu_and_cpu_agree ppo_on_the_resident_pendulum; do
-  timeout 120 "$BIN/ppo" "$t" 2>&1 | grep -E "^test result|FAILED|panicked" || true
+  timeout 120 "$BIN/ppo" "$t" --include-ignored 2>&1 | grep -E "^test result|FAILED|panicked" || true
 done
 echo "== PPO, pendulum, 4096 envs x 16 steps, 1M env steps: resident on the GPU, then the CPU backend =="
 for d in gpu cpu; do

@@ -291,8 +291,9 @@ backend_suite!(
 
 /// The same five SAC updates on the GPU and the CPU agree in every diagnostic.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn sac_updates_agree_across_backends() {
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     let cpu = diag(&common::cpu(), 21, 5);
     let gpu = diag(gpu, 21, 5);
     for ((name, a), (_, b)) in cpu.iter().zip(&gpu) {
@@ -370,8 +371,9 @@ fn max_rel_diff(cpu: &[f32], gpu: &[f32]) -> f64 {
 /// parameter of the actor and both critics at the end, agree within float tolerance, while
 /// training moved them.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn sac_and_td3_train_alike_on_both_backends() {
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     let cpu = common::cpu();
     let updates = 200;
     let (mut sac_c, mut sac_g) = (small_sac(&cpu, 31).0, small_sac(gpu, 31).0);
@@ -461,10 +463,9 @@ fn lcfg() -> swarmrl::algo::offpolicy::LoopConfig {
 /// encoder and submitted once, and nothing is read back (the recording rules), for SAC
 /// and for TD3 on its actor step.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn a_gpu_update_is_one_submission_and_reads_nothing_back() {
-    if common::gpu().is_none() {
-        return;
-    }
+    common::gpu();
     // A device of its own: the shared one counts the submissions of tests running beside it.
     let own = swarmrl::backend::device::open_gpu().unwrap().unwrap();
     let gpu = &own;

@@ -135,8 +135,9 @@ fn ddpg_learns_pendulum() {
 /// software adapter here), beside the same run on the CPU: the same logs and a policy file, and
 /// the two runs' losses and final evaluations agree, since both draw the same random numbers.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn every_off_policy_algo_trains_end_to_end_on_the_gpu() {
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     for algo in ["sac", "td3", "ddpg"] {
         let sets: Vec<String> = ["hidden=[16,16]", "batch_size=32", "learning_starts=100"]
             .iter()

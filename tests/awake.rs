@@ -10,9 +10,13 @@ use swarmrl::backend::awake;
 fn the_keeper_runs_joins_and_stands_down_when_idle() {
     // Called from this thread, outside rayon's pool, so that the keeper lands on a pool worker
     // and spins there (a worker that took back its own keeper would stand it down at once).
-    if rayon::current_num_threads() < 2 {
-        return; // One core: there is no second worker to keep awake.
-    }
+    // Two workers at least, so that a one-core machine checks the keeper too: with one worker
+    // `keep_awake` has no second worker to hold awake and posts nothing.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(cores.max(2))
+        .build_global()
+        .expect("this test binary builds rayon's global pool first");
     awake::keep_awake();
     assert!(awake::keeper_running(), "keep_awake posted no keeper");
     // Many small joins, as a training step makes, each checked.

@@ -618,15 +618,13 @@ backend_suite!(
     shape_mismatches_are_errors,
 );
 
-/// GPU timestamps, where the adapter has them: a timed region of real work takes positive time,
-/// and more work takes more.
+/// GPU timestamps (lavapipe has them): a timed region of real work takes positive time, and
+/// more work takes more.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn gpu_timestamps_measure_passes() {
-    let Some(gpu) = common::gpu() else { return };
-    if !gpu.has_timestamps() {
-        eprintln!("skipping: adapter has no TIMESTAMP_QUERY");
-        return;
-    }
+    let gpu = common::gpu();
+    assert!(gpu.has_timestamps(), "the adapter has no TIMESTAMP_QUERY, which this test needs");
     let n = 1 << 20;
     let a = gpu.zeros(n).unwrap();
     let b = gpu.zeros(n).unwrap();
@@ -939,8 +937,9 @@ fn test_seed(default: u64) -> u64 {
 /// 64-wide tile come up among them. Both must agree to 1e-4 of the result's largest magnitude
 /// (elementwise relative error is not defined where a sum cancels to near zero).
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn gpu_matches_cpu_on_random_shapes() {
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     let cpu = common::cpu();
     let seed = test_seed(2026);
     let mut s = rng::Stream::new(seed, rng::stream::TEST);
@@ -1025,8 +1024,9 @@ fn gpu_matches_cpu_on_random_shapes() {
 /// 69768, 1.4e-4 of 1 apart, where the others agree to 1e-7; Adam may have one in 10⁴ beyond
 /// 1e-4, and none beyond 1e-3.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn gpu_matches_cpu_on_the_update_ops() {
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     let cpu = common::cpu();
     let seed = test_seed(2027);
     let mut s = rng::Stream::new(seed, rng::stream::TEST + 1);

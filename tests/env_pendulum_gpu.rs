@@ -14,8 +14,9 @@ use swarmrl::rng::{stream, Stream};
 /// All 2000 rows as one step of 2000 GPU envs, to 1e-5 (the CPU env's tolerance; see
 /// `tests/env_pendulum.rs` for why 1e-5 holds in f32).
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn gpu_env_matches_gymnasium_on_every_reference_row() {
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     let rows = reference_rows();
     assert_eq!(rows.len(), 2000);
     let mut env = PendulumGpu::new(gpu, rows.len(), 0).unwrap();
@@ -69,8 +70,9 @@ fn assert_close(what: &str, t: usize, got: &[f32], want: &[f32], tol: f32) {
 /// every output agrees, the 200-step time limit truncates (never terminates) and resets on the
 /// device, and the episode statistics agree.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn gpu_env_matches_cpu_env_across_the_time_limit() {
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     let (n, seed) = (64, 7);
     let mut cpu = PendulumVec::new(n, seed, Randomization::none()).unwrap();
     let mut env = PendulumGpu::new(gpu, n, seed).unwrap();
@@ -137,8 +139,9 @@ fn gpu_env_matches_cpu_env_across_the_time_limit() {
 /// Actions written by a backend op (recorded, not yet submitted) are what the step sees: the
 /// env flushes the backend's encoder before its own submission.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn step_sees_actions_recorded_by_backend_ops() {
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     let n = 300; // more than one workgroup
     let mut cpu = PendulumVec::new(n, 3, Randomization::none()).unwrap();
     let mut env = PendulumGpu::new(gpu, n, 3).unwrap();
@@ -154,8 +157,9 @@ fn step_sees_actions_recorded_by_backend_ops() {
 }
 
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn reset_restarts_every_episode_and_bad_inputs_are_errors() {
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     let n = 5;
     let mut env = PendulumGpu::new(gpu, n, 11).unwrap();
     let start = env.read_step().unwrap();
@@ -186,10 +190,11 @@ fn reset_restarts_every_episode_and_bad_inputs_are_errors() {
 /// fresh GPU env and into the CPU env, and all three then step alike, through the time limit's
 /// auto-reset (which draws from the restored reset streams).
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn checkpoints_restore_on_either_backend() {
     use swarmrl::env::DeviceEnv;
     use swarmrl::train::checkpoint::Snapshot;
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     let (n, seed) = (33, 5);
     let mut env = PendulumGpu::new(gpu, n, seed).unwrap();
     let actions = gpu.zeros(n).unwrap();

@@ -136,8 +136,9 @@ fn regression_converges_test<B: Backend>(be: &B) {
 backend_suite!(mlp_gradients_match_finite_differences, regression_converges_test);
 
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn gpu_and_cpu_loss_curves_agree() {
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     let a = regression_converges(&common::cpu());
     let b = regression_converges(gpu);
     // f32 sums in different orders drift apart once Adam jitters around the minimum (loss below
@@ -154,8 +155,9 @@ fn gpu_and_cpu_loss_curves_agree() {
 }
 
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn generator_is_bit_identical_on_gpu() {
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     let n = 4 * 5000 + 3;
     let buf = gpu.zeros(n).unwrap();
     let seed = 0xDEAD_BEEF_1234_5678u64;

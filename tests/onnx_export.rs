@@ -2,12 +2,13 @@
 //!
 //! Each test trains a tiny run through the CLI, exports it, and computes the actions of a fixed
 //! batch of observations the way `swarmrl eval` does (the library's MLP, normaliser, tanh and
-//! `scale_actions`). Where a Python with `onnxruntime` is found (`$SWARMRL_PYTHON`, then
-//! `/tmp/peer-venv/bin/python`, then `python3`) onnxruntime runs the file; without one the
-//! file is decoded and evaluated node by node by the interpreter below. Either way the graph's
-//! structure is checked against the policy, and each test prints which checks ran.
+//! `scale_actions`). The graph's structure is checked against the policy, and the file is
+//! decoded and evaluated node by node by the interpreter below. Each test's `_in_onnxruntime`
+//! twin also runs the file in onnxruntime; it needs a Python with `onnxruntime` and `numpy`
+//! (`$SWARMRL_PYTHON`, else `python3`), so it is `#[ignore]`d: run it with
+//! `cargo test -- --include-ignored`, as `.ci/run` does.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 use swarmrl::algo::run::{normalizer_from_state_dict, policy_from_state_dict, read_policy};
@@ -58,25 +59,6 @@ fn swarmrl(args: &[&str], cwd: &Path) -> Output {
         String::from_utf8_lossy(&out.stderr)
     );
     out
-}
-
-/// The first of `$SWARMRL_PYTHON`, `/tmp/peer-venv/bin/python`, `python3` that imports
-/// onnxruntime and numpy.
-fn python_with_onnxruntime() -> Option<PathBuf> {
-    let candidates = std::env::var_os("SWARMRL_PYTHON")
-        .map(PathBuf::from)
-        .into_iter()
-        .chain([PathBuf::from("/tmp/peer-venv/bin/python"), PathBuf::from("python3")]);
-    for python in candidates {
-        let ok = Command::new(&python)
-            .args(["-c", "import onnxruntime, numpy"])
-            .output()
-            .is_ok_and(|o| o.status.success());
-        if ok {
-            return Some(python);
-        }
-    }
-    None
 }
 
 /// `n` observations of `env`: half from its reset states, half spread over [−10, 10] (the
@@ -270,8 +252,9 @@ fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
 }
 
-/// Trains with `train_args`, exports to ONNX and checks the file against the trainer.
-fn exported_policy_matches_the_trainer(name: &str, train_args: &[&str]) {
+/// Trains with `train_args`, exports to ONNX and checks the file against the trainer: its
+/// structure, the interpreted graph, and with `onnxruntime` the runtime's own actions.
+fn exported_policy_matches_the_trainer(name: &str, train_args: &[&str], onnxruntime: bool) {
     let tmp = Scratch::new(name);
     let mut args = vec!["train", "--out", "run", "--device", "cpu"];
     args.extend_from_slice(train_args);
@@ -305,70 +288,73 @@ fn exported_policy_matches_the_trainer(name: &str, train_args: &[&str]) {
     eprintln!("{name}: structure ok; the test's interpreter vs the trainer: max |Δ| {err:.2e}");
     assert!(err <= TOL, "interpreted ONNX graph differs from the trainer by {err}");
 
-    match python_with_onnxruntime() {
-        Some(python) => {
-            let got = onnxruntime_actions(&python, &model_path, &obs, n, d);
-            let err = max_abs_diff(&got, &want);
-            eprintln!(
-                "{name}: onnxruntime ({}) vs the trainer: max |Δ| {err:.2e}",
-                python.display()
-            );
-            assert!(err <= TOL, "onnxruntime's actions differ from the trainer's by {err}");
-        }
-        None => eprintln!(
-            "{name}: onnxruntime check skipped (no Python with onnxruntime; set SWARMRL_PYTHON); \
-             checked the structure and the interpreted graph only"
-        ),
+    if onnxruntime {
+        let python = common::python_with(&["onnxruntime", "numpy"]);
+        let got = onnxruntime_actions(&python, &model_path, &obs, n, d);
+        let err = max_abs_diff(&got, &want);
+        eprintln!("{name}: onnxruntime ({}) vs the trainer: max |Δ| {err:.2e}", python.display());
+        assert!(err <= TOL, "onnxruntime's actions differ from the trainer's by {err}");
     }
 }
 
-#[test]
-fn sac_policy_without_normaliser() {
-    exported_policy_matches_the_trainer(
-        "sac",
-        &[
-            "--algo",
-            "sac",
-            "--env",
-            "pendulum",
-            "--steps",
-            "600",
-            "--seed",
-            "3",
-            "--set",
-            "sac.learning_starts=200",
-            "--set",
-            "sac.hidden=[16,16]",
-            "--set",
-            "run.eval_episodes=2",
-        ],
-    );
-}
+/// SAC's whole actor, [μ, log σ], without a normaliser.
+const SAC_RUN: &[&str] = &[
+    "--algo",
+    "sac",
+    "--env",
+    "pendulum",
+    "--steps",
+    "600",
+    "--seed",
+    "3",
+    "--set",
+    "sac.learning_starts=200",
+    "--set",
+    "sac.hidden=[16,16]",
+    "--set",
+    "run.eval_episodes=2",
+];
 
 /// PPO saves its observation normaliser and a `log_std_head` the deterministic export leaves out.
+const PPO_RUN: &[&str] = &[
+    "--algo",
+    "ppo",
+    "--env",
+    "pendulum",
+    "--steps",
+    "512",
+    "--seed",
+    "3",
+    "--set",
+    "run.num_envs=16",
+    "--set",
+    "ppo.hidden=[16,16]",
+    "--set",
+    "ppo.minibatches=4",
+    "--set",
+    "run.eval_episodes=2",
+    "--set",
+    "run.log_interval=256",
+];
+
+#[test]
+fn sac_policy_without_normaliser() {
+    exported_policy_matches_the_trainer("sac", SAC_RUN, false);
+}
+
+#[test]
+#[ignore = "needs a Python with onnxruntime and numpy (SWARMRL_PYTHON)"]
+fn sac_policy_without_normaliser_in_onnxruntime() {
+    exported_policy_matches_the_trainer("sac-ort", SAC_RUN, true);
+}
+
 #[test]
 fn ppo_policy_with_normaliser() {
-    exported_policy_matches_the_trainer(
-        "ppo",
-        &[
-            "--algo",
-            "ppo",
-            "--env",
-            "pendulum",
-            "--steps",
-            "512",
-            "--seed",
-            "3",
-            "--set",
-            "run.num_envs=16",
-            "--set",
-            "ppo.hidden=[16,16]",
-            "--set",
-            "ppo.minibatches=4",
-            "--set",
-            "run.eval_episodes=2",
-            "--set",
-            "run.log_interval=256",
-        ],
-    );
+    exported_policy_matches_the_trainer("ppo", PPO_RUN, false);
+}
+
+#[test]
+#[ignore = "needs a Python with onnxruntime and numpy (SWARMRL_PYTHON)"]
+fn ppo_policy_with_normaliser_in_onnxruntime() {
+    exported_policy_matches_the_trainer("ppo-ort", PPO_RUN, true);
 }

@@ -113,8 +113,9 @@ fn ppo_learns_pendulum() {
 
 /// A few PPO iterations on the GPU (lavapipe in CI) and on the CPU from the same seed agree.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn ppo_gpu_and_cpu_agree() {
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     let cpu = train(&common::cpu(), 64, 2 * 64 * 16, vec![16, 16], 4);
     let gpu = train(gpu, 64, 2 * 64 * 16, vec![16, 16], 4);
     for (a, b) in cpu.iter().zip(&gpu) {
@@ -189,8 +190,9 @@ fn train_on<B: Backend>(
 /// its report; and it trains as PPO on the CPU with the host env does from the same seed,
 /// through the time limit's truncations and the KL-adaptive learning rate.
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn ppo_on_the_resident_pendulum_reads_back_once_per_iteration() {
-    let Some(gpu) = common::gpu() else { return };
+    let gpu = common::gpu();
     let mut cfg = config(vec![16, 16], 4);
     cfg.target_kl = Some(0.01);
     cfg.clip_value = true;

@@ -295,11 +295,12 @@ fn ppo_resumes_bitwise_after_sigkill() {
     );
 }
 
-/// The generic `Vectorized` envs (the Rapier robots) checkpoint by replaying the episode from
-/// its starting stream; stepping on after a restore must match stepping on without one.
+/// The generic `Vectorized` envs (the native and the Rapier robots) checkpoint by replaying the
+/// episode from its starting stream; stepping on after a restore must match stepping on
+/// without one.
 #[test]
-fn rapier_env_state_restores_exactly() {
-    for name in ["cheetah", "ant", "hopper"] {
+fn robot_env_state_restores_exactly() {
+    for name in ["cheetah", "ant", "hopper", "hopper-rapier"] {
         let r = Randomization::preset("shifted").unwrap();
         let mut a = env::make(name, 3, 21, &r).unwrap();
         let act_dim = a.action_space().dim();
@@ -473,10 +474,9 @@ fn nan_stops_naming_the_step_and_keeps_the_last_good_checkpoint() {
 }
 
 #[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn a_gpu_lost_mid_run_stops_cleanly_and_resumes_on_the_cpu() {
-    if common::gpu().is_none() {
-        return;
-    }
+    common::gpu();
     let tmp = Scratch::new("gpulost");
     let run = tmp.path("run");
     let out = Command::new(BIN)
@@ -620,8 +620,9 @@ fn finetune_resumes_bitwise_after_sigkill() {
 }
 
 /// A full disk: the run stops with one line naming the file it could not write, and what it had
-/// written stays whole. Needs a small tmpfs, so root (as CI runs); elsewhere it says it skipped.
+/// written stays whole. It mounts a small tmpfs, so it needs root (as CI runs).
 #[test]
+#[ignore = "needs root (it mounts a 64 KiB tmpfs)"]
 fn a_full_disk_stops_with_one_line_and_keeps_what_was_written() {
     let tmp = Scratch::new("full");
     let mnt = tmp.path("disk");
@@ -632,10 +633,7 @@ fn a_full_disk_stops_with_one_line_and_keeps_what_was_written() {
         .output()
         .map(|o| o.status.success())
         .unwrap_or(false);
-    if !mounted {
-        eprintln!("skipping: cannot mount a small tmpfs here (needs root)");
-        return;
-    }
+    assert!(mounted, "cannot mount a small tmpfs here; this test needs root");
     struct Unmount(PathBuf);
     impl Drop for Unmount {
         fn drop(&mut self) {

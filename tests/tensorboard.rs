@@ -1,27 +1,20 @@
-//! A run's TensorBoard events load in TensorBoard's own reader, when a Python with the
-//! `tensorboard` package is at hand (the peer venv of shared/peers/setup.sh); the format itself
-//! is unit-tested in src/train/tensorboard.rs.
+//! A run's TensorBoard events load in TensorBoard's own reader. Needs a Python with the
+//! `tensorboard` package (`$SWARMRL_PYTHON`, else `python3`), so the tests are `#[ignore]`d: run
+//! them with `cargo test -- --include-ignored`, as `.ci/run` does. The format itself is
+//! unit-tested in src/train/tensorboard.rs.
 
+use std::path::PathBuf;
 use std::process::Command;
 
-/// A Python with the `tensorboard` package, if there is one.
-fn tensorboard_python() -> Option<String> {
-    let python =
-        std::env::var("PEER_PYTHON").unwrap_or_else(|_| "/tmp/peer-venv/bin/python".into());
-    let has_tb = Command::new(&python)
-        .args(["-c", "import tensorboard"])
-        .output()
-        .map(|o| o.status.success())
-        .unwrap_or(false);
-    if !has_tb {
-        eprintln!("skipping: no Python with tensorboard at {python}");
-        return None;
-    }
-    Some(python)
+mod common;
+
+/// A Python with the `tensorboard` package.
+fn tensorboard_python() -> PathBuf {
+    common::python_with(&["tensorboard"])
 }
 
 /// The steps of `tag` as TensorBoard's `EventAccumulator` reads the run directory `dir`.
-fn steps_read(python: &str, dir: &std::path::Path, tag: &str) -> String {
+fn steps_read(python: &std::path::Path, dir: &std::path::Path, tag: &str) -> String {
     let script = "import sys\n\
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator\n\
 ea = EventAccumulator(sys.argv[1]); ea.Reload()\n\
@@ -34,8 +27,9 @@ print(' '.join(str(e.step) for e in ea.Scalars(sys.argv[2])))\n";
 /// A resumed run repeats the steps after its checkpoint in a second event file; TensorBoard
 /// must show each step once.
 #[test]
+#[ignore = "needs a Python with tensorboard (SWARMRL_PYTHON)"]
 fn tensorboard_shows_a_resumed_run_once() {
-    let Some(python) = tensorboard_python() else { return };
+    let python = tensorboard_python();
     let dir = std::env::temp_dir().join(format!("swarmrl-tb-resume-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let bin = env!("CARGO_BIN_EXE_swarmrl");
@@ -63,8 +57,9 @@ fn tensorboard_shows_a_resumed_run_once() {
 }
 
 #[test]
+#[ignore = "needs a Python with tensorboard (SWARMRL_PYTHON)"]
 fn tensorboard_reads_the_run() {
-    let Some(python) = tensorboard_python() else { return };
+    let python = tensorboard_python();
     let dir = std::env::temp_dir().join(format!("swarmrl-tb-run-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let out = Command::new(env!("CARGO_BIN_EXE_swarmrl"))

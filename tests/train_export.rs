@@ -1,8 +1,8 @@
 //! safetensors interop with PyTorch: a file swarmrl writes loads with
 //! `safetensors.torch.load_file` as an `nn.Sequential` state dict and computes the same forward
 //! pass, and a file PyTorch writes reads back here. Needs a Python with `torch` and
-//! `safetensors` at `/tmp/peer-venv/bin/python` (or `$SWARMRL_PEER_PYTHON`, then `$SWARMRL_PYTHON`,
-//! the other tests' variable); skipped without.
+//! `safetensors` (`$SWARMRL_PYTHON`, else `python3`), so both tests are `#[ignore]`d: run them
+//! with `cargo test -- --include-ignored`, as `.ci/run` does.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -10,24 +10,12 @@ use std::process::Command;
 
 use swarmrl::train::{read_safetensors, write_safetensors, NamedTensor};
 
+mod common;
+
 const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/py/safetensors_torch.py");
 
-fn python() -> Option<PathBuf> {
-    let path = std::env::var_os("SWARMRL_PEER_PYTHON")
-        .or_else(|| std::env::var_os("SWARMRL_PYTHON"))
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("/tmp/peer-venv/bin/python"));
-    let ready = path.exists()
-        && Command::new(&path)
-            .args(["-c", "import torch, safetensors"])
-            .output()
-            .is_ok_and(|o| o.status.success());
-    if ready {
-        Some(path)
-    } else {
-        eprintln!("skipping: no Python with torch and safetensors at {}", path.display());
-        None
-    }
+fn python() -> PathBuf {
+    common::python_with(&["torch", "safetensors"])
 }
 
 fn scratch(name: &str) -> PathBuf {
@@ -80,8 +68,9 @@ fn run(python: &Path, args: &[&str]) {
 }
 
 #[test]
+#[ignore = "needs a Python with torch and safetensors (SWARMRL_PYTHON)"]
 fn torch_loads_our_file_as_a_sequential_state_dict() {
-    let Some(python) = python() else { return };
+    let python = python();
     let dir = scratch("to-torch");
     let tensors = mlp();
     let metadata = BTreeMap::from([
@@ -105,8 +94,9 @@ fn torch_loads_our_file_as_a_sequential_state_dict() {
 }
 
 #[test]
+#[ignore = "needs a Python with torch and safetensors (SWARMRL_PYTHON)"]
 fn we_read_a_file_torch_wrote() {
-    let Some(python) = python() else { return };
+    let python = python();
     let dir = scratch("from-torch");
     let file = dir.join("torch.safetensors");
     run(&python, &["write", file.to_str().unwrap()]);

@@ -2,14 +2,16 @@
 #![allow(dead_code)]
 
 use std::path::PathBuf;
+use std::process::Command;
 use std::sync::OnceLock;
 
 use swarmrl::backend::{CpuBackend, GpuBackend};
 use swarmrl::rng::{self, Stream};
 
-/// The GPU backend shared by all tests of a binary, or `None` (which fails the test instead
-/// when `SWARMRL_REQUIRE_GPU=1`, as CI sets it).
-pub fn gpu() -> Option<&'static GpuBackend> {
+/// The GPU backend shared by all tests of a binary. Panics when no adapter opens: a test that
+/// needs one is `#[ignore = "needs a GPU adapter ..."]`, so it runs only when asked for
+/// (`cargo test -- --include-ignored`), and then fails rather than passes unchecked.
+pub fn gpu() -> &'static GpuBackend {
     static GPU: OnceLock<Option<GpuBackend>> = OnceLock::new();
     let g = GPU.get_or_init(|| match swarmrl::backend::device::open_gpu() {
         Ok(g) => g,
@@ -18,13 +20,29 @@ pub fn gpu() -> Option<&'static GpuBackend> {
             None
         }
     });
-    if g.is_none() && std::env::var("SWARMRL_REQUIRE_GPU").as_deref() == Ok("1") {
-        panic!("SWARMRL_REQUIRE_GPU=1 but no GPU adapter could be opened");
-    }
-    if g.is_none() {
-        eprintln!("skipping: no GPU adapter (set SWARMRL_REQUIRE_GPU=1 to fail instead)");
-    }
-    g.as_ref()
+    g.as_ref().expect(
+        "this test needs a GPU adapter and none opens (without a GPU, Mesa's lavapipe serves: \
+         apt-get install mesa-vulkan-drivers libvulkan1)",
+    )
+}
+
+/// `$SWARMRL_PYTHON`, else `python3`, checked to import every one of `modules`. Panics naming
+/// the missing module: a test that needs a Python is `#[ignore = "needs a Python with ..."]`,
+/// so it runs only when asked for, and then fails rather than passes unchecked.
+pub fn python_with(modules: &[&str]) -> PathBuf {
+    let python =
+        std::env::var_os("SWARMRL_PYTHON").map(PathBuf::from).unwrap_or_else(|| "python3".into());
+    let import = format!("import {}", modules.join(", "));
+    let why = match Command::new(&python).args(["-c", &import]).output() {
+        Ok(out) if out.status.success() => return python,
+        Ok(out) => String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("").to_string(),
+        Err(e) => e.to_string(),
+    };
+    panic!(
+        "this test needs a Python that can `{import}`; {} cannot ({why}). Set SWARMRL_PYTHON to \
+         one (.ci/run builds a venv with every module the tests use)",
+        python.display()
+    )
 }
 
 pub fn cpu() -> CpuBackend {
@@ -39,7 +57,11 @@ macro_rules! backend_suite {
             $( #[test] fn $name() { super::$name(&$crate::common::cpu()); } )*
         }
         mod gpu {
-            $( #[test] fn $name() { if let Some(be) = $crate::common::gpu() { super::$name(be); } } )*
+            $(
+                #[test]
+                #[ignore = "needs a GPU adapter (lavapipe will do)"]
+                fn $name() { super::$name($crate::common::gpu()); }
+            )*
         }
     };
 }

@@ -1541,14 +1541,11 @@ fn compile(device: &wgpu::Device, path: &'static str, source: &str) -> Result<wg
 #[cfg(test)]
 mod compile_tests {
     #[test]
+    #[ignore = "needs a GPU adapter (lavapipe will do)"]
     fn a_shader_that_fails_to_compile_names_its_file_and_why() {
-        let gpu = match crate::backend::device::open_gpu() {
-            Ok(Some(g)) => g,
-            _ if std::env::var("SWARMRL_REQUIRE_GPU").as_deref() == Ok("1") => {
-                panic!("SWARMRL_REQUIRE_GPU=1 but no GPU adapter could be opened")
-            }
-            _ => return eprintln!("skipping: no GPU adapter"),
-        };
+        let gpu = crate::backend::device::open_gpu()
+            .expect("the adapter query runs")
+            .expect("this test needs a GPU adapter and none opens");
         let ok = "@compute @workgroup_size(1) fn main() {}";
         assert!(super::compile(&gpu.device, "shaders/fine.wgsl", ok).is_ok());
         let broken = "@compute @workgroup_size(1) fn main() { let x: f32 = undefined_name; }";
