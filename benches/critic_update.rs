@@ -1,5 +1,5 @@
 //! One full critic update (forward, MSE, backward, Adam) at the shapes of
-//! `shared/peers/torch_mlp.py`, on the CPU backend. `benches/torch_compare.sh` runs this beside
+//! `benches/peers/torch_mlp.py`, on the CPU backend. `benches/torch_compare.sh` runs this beside
 //! PyTorch and prints the ratio. FLOPs are counted as the peer script counts them: 6·B·Σ in·out.
 //!
 //! `cargo bench --bench critic_update [-- SHAPE] [--twin-only]`

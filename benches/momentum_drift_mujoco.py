@@ -3,7 +3,7 @@ src/env/rapier/cheetah.rs): Gymnasium's half_cheetah.xml in zero gravity, contac
 damping off, every hinge started at +30 or -20 rad/s as the Rapier test does, then 1000 env
 steps of 0.05 s. Only internal forces act, so the centre of mass's velocity should not change;
 prints the largest change at MuJoCo's own 0.01 s step and at 1/4, 1/16 and 1/64 of it.
-Run with the peer venv: `$(bash ../shared/peers/setup.sh)/bin/python benches/momentum_drift_mujoco.py`.
+Run with the peer venv: `$(bash benches/peers/setup.sh)/bin/python benches/momentum_drift_mujoco.py`.
 """
 import os
 

@@ -9,7 +9,7 @@ tanh, observation normalisation. Deterministic evaluation on 3 episodes at MuJoC
 and at a 4th and a 16th of it (frame skip 20 and 80, so that an env step stays 0.05 s), as
 substep_sensitivity.sh scores swarmrl's policies at finer solver substeps.
 
-    /tmp/peer-venv/bin/python benches/ppo_halfcheetah_mujoco.py [steps] [seed ...]
+    "$(bash benches/peers/setup.sh)/bin/python" benches/ppo_halfcheetah_mujoco.py [steps] [seed ...]
 """
 import json
 import sys

@@ -7,8 +7,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 what=${1:-all}
-PY=${PEER_VENV:-/tmp/peer-venv}/bin/python
-[ -x "$PY" ] || PY="$(bash ../shared/peers/setup.sh)/bin/python"
+# The peer venv (benches/peers/setup.sh builds it on first use, then reuses it).
+PY="$(bash benches/peers/setup.sh)/bin/python"
 cargo build --release --quiet
 BIN=target/release/swarmrl
 out=$(mktemp -d)
@@ -16,7 +16,7 @@ timed() { local t0=$(date +%s.%N); "$@" >"$out/last.json" 2>"$out/last.err"; pyt
 if [ "$what" = sac ] || [ "$what" = all ]; then
   t=$(timed $BIN train --algo sac --env pendulum --steps 20000 --seed 0 --device cpu --out "$out/sac" --force)
   echo "swarmrl sac pendulum 20000 steps: wall=${t}s sps=$(python3 -c "print(round(20000 / $t))") eval=$(python3 benches/eval_summary.py "$out/sac/eval.json")"
-  "$PY" ../shared/peers/sb3_sac.py sac 20000 0 2 | tail -1
+  "$PY" benches/peers/sb3_sac.py sac 20000 0 2 | tail -1
 fi
 if [ "$what" = ppo ] || [ "$what" = all ]; then
   # Per seed, one after the other:

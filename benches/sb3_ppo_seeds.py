@@ -1,4 +1,4 @@
-"""Stable-Baselines3 PPO on Pendulum-v1 with the settings of ../shared/peers/sb3_ppo.py (gSDE,
+"""Stable-Baselines3 PPO on Pendulum-v1 with the settings of benches/peers/sb3_ppo.py (gSDE,
 gamma 0.9, lambda 0.95, lr 1e-3, [64, 64], 10 epochs, minibatch = rollout / 32) and a seed
 argument, so that benches/sb3_compare.sh can run both sides on the same seeds. MINIBATCHES and
 EPOCHS (default 32 and 10) change the minibatching, for the side-by-side of RSL-RL's 4 x 5.

@@ -1,20 +1,20 @@
 #!/usr/bin/env bash
-# One critic update (forward, backward, Adam) at the shapes of shared/peers/torch_mlp.py:
+# One critic update (forward, backward, Adam) at the shapes of benches/peers/torch_mlp.py:
 # PyTorch on 2 threads beside swarmrl's CPU backend, and numpy/OpenBLAS's 4096×1024×1024
 # product as the machine's GEMM ceiling for the large shape. The three alternate for ROUNDS
 # rounds (default 3), and each figure is the median over rounds, since this shared machine's
-# speed swings by tens of percent from one minute to the next. Needs the peer venv
-# (shared/peers/setup.sh prints its path).
+# speed swings by tens of percent from one minute to the next. Runs PyTorch and numpy in the
+# peer venv, which benches/peers/setup.sh builds.
 #   [ROUNDS=3] bash benches/torch_compare.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PY=${PEER_VENV:-/tmp/peer-venv}/bin/python
-[ -x "$PY" ] || PY="$(bash ../shared/peers/setup.sh)/bin/python"
+# The peer venv (benches/peers/setup.sh builds it on first use, then reuses it).
+PY="$(bash benches/peers/setup.sh)/bin/python"
 out=$(mktemp -d)
 cargo build --release --benches --quiet
 for r in $(seq "${ROUNDS:-3}"); do
   cargo bench --bench critic_update >"$out/swarmrl.$r" 2>/dev/null
-  "$PY" ../shared/peers/torch_mlp.py 2 >"$out/torch.$r"
+  "$PY" benches/peers/torch_mlp.py 2 >"$out/torch.$r"
   "$PY" - >"$out/numpy.$r" <<'PY'
 import time
 import numpy as np
