@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The lecture's exercise 1: DDPG, TD3 and SAC on Pendulum with the RL Zoo recipes
+# DDPG, TD3 and SAC on Pendulum with the RL Zoo recipes
 # (configs/pendulum_*.toml), 20k steps (100 episodes), seeds 0, 1 and 2, each evaluated
 # deterministically over 100 episodes. RL Zoo's published 20k-step scores: SAC −157 ± 89,
 # TD3 −152 ± 90, DDPG −152 ± 94.

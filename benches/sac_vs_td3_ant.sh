@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The lecture's exercise 3: SAC against TD3 on `ant` at equal env steps, one run per seed each,
+# SAC against TD3 on `ant` at equal env steps, one run per seed each,
 # with the MuJoCo-style recipe (lr 3e-4, batch 256, [256, 256], tau 0.005, gamma 0.99) and 10k
 # random steps before learning. Draws both return curves and prints the final deterministic
 # returns and the env steps each algorithm needs to reach TD3's final training return.

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The lecture's exercise 2 on `cheetah`: TD3 against DDPG at equal env steps, three seeds each,
+# TD3 against DDPG on `cheetah` at equal env steps, three seeds each,
 # then the one-fix-at-a-time ablation on seed 1, all with TD3's critic (the action at the
 # input): no fix, twin critics, twin + delayed actor, all three (= TD3). Prints a table of final
 # deterministic returns and of the twin gap and critic-gradient variance late in training, and

@@ -29,7 +29,7 @@ for algo in ["ddpg", "td3"]:
     cells = " | ".join(f"{m:.0f} ± {s:.0f}" for m, s in rs)
     print(f"| {algo} | {cells} | {means[algo]:.0f} |")
 gain = (means["td3"] - means["ddpg"]) / abs(means["ddpg"])
-print(f"\nTD3 over DDPG: {100 * gain:+.0f}% (the lecture expects about +30%)\n")
+print(f"\nTD3 over DDPG: {100 * gain:+.0f}% (Fujimoto et al. 2018 report about +30% at 1M steps)\n")
 print("| ablation (seed 1) | final return | twin gap, 2nd half | critic ‖g‖ variance, 2nd half |")
 print("|---|---|---|---|")
 for name, run in [("no fix", "ablation-none"), ("twin", "ablation-twin"),

@@ -460,8 +460,7 @@ fn lcfg() -> swarmrl::algo::offpolicy::LoopConfig {
 }
 
 /// On the GPU a whole update, the batch's sampling included, is recorded into one command
-/// encoder and submitted once, and nothing is read back (the recording rules), for SAC
-/// and for TD3 on its actor step.
+/// encoder and submitted once, and nothing is read back, for SAC and for TD3 on its actor step.
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn a_gpu_update_is_one_submission_and_reads_nothing_back() {

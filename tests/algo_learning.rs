@@ -48,7 +48,7 @@ fn learns<B: Backend>(be: &B, algo: &str, steps: u64, sets: &[&str]) -> f64 {
     assert!(run.file("policy.safetensors").exists() && run.file("eval.json").exists());
     let metrics = run.read_metrics().unwrap();
     assert!(metrics.len() >= (steps / 1000) as usize);
-    // The issue's diagnostics, each logged at the last interval.
+    // The run's diagnostics, each logged at the last interval.
     let mut keys = vec!["step", "wall_s", "critic_loss", "actor_loss", "mean_q"];
     keys.extend(["critic_grad_norm", "critic_grad_norm_var", "steps_per_s", "updates_per_s"]);
     keys.extend(["episode_return", "episode_length"]);
@@ -64,7 +64,7 @@ fn learns<B: Backend>(be: &B, algo: &str, steps: u64, sets: &[&str]) -> f64 {
             "{algo}: metrics.jsonl lacks {k}"
         );
     }
-    // policy.safetensors' metadata, as the issue specifies it.
+    // policy.safetensors' metadata, as the README documents it.
     let (tensors, meta) = read_safetensors(run.file("policy.safetensors")).unwrap();
     assert_eq!(meta["algo"], algo);
     assert_eq!(meta["env"], "pendulum");

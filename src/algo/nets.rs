@@ -3,7 +3,7 @@
 //!
 //! The action enters either at the input, Q([s, a]) (Fujimoto et al. 2018), or after the first
 //! hidden layer, Q([relu(W₁s + b₁), a]) (Lillicrap et al. 2015, Section 7: "actions were not
-//! included until the 2nd hidden layer of Q"), the lecture's DDPG exercise.
+//! included until the 2nd hidden layer of Q"), DDPG's own critic.
 
 use crate::backend::{view, Activation, Backend, View};
 use crate::error::{Error, Result};

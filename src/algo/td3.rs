@@ -1,7 +1,7 @@
 //! TD3: Fujimoto, van Hoof & Meger 2018, "Addressing Function Approximation Error in Actor-Critic
-//! Methods" (ICML), Algorithm 1. Each of its three fixes to DDPG is a switch, so the lecture's
-//! exercise of adding them one at a time is one `--set` per variant; with all three off this is
-//! DDPG (Lillicrap et al. 2015) as the TD3 paper's "our DDPG" baseline runs it.
+//! Methods" (ICML), Algorithm 1. Each of its three fixes to DDPG is a switch, so an ablation
+//! that adds them one at a time is one `--set` per variant; with all three off this is DDPG
+//! (Lillicrap et al. 2015) as the TD3 paper's "our DDPG" baseline runs it.
 
 use super::nets::{ActionInput, Critic};
 use super::replay::Batch;
@@ -37,7 +37,7 @@ pub struct Td3Config {
     /// Gaussian exploration N(0, σ²), σ = 0.1: paper Section 6.1 and RL Zoo.
     pub exploration_noise: f32,
     /// Where the critics take the action: at the input (TD3), or after their first hidden
-    /// layer (the DDPG paper's critic, the lecture's exercise).
+    /// layer (the DDPG paper's critic).
     pub critic_action: ActionInput,
     /// Ornstein–Uhlenbeck exploration instead of Gaussian: dx = θ(−x)dt + σ√dt·N(0, 1) with
     /// θ = 0.15, σ = `exploration_noise`, dt = 1e-2 (Lillicrap et al. 2015, Section 7; dt as
