@@ -91,7 +91,14 @@ fn main() {
         println!("{:<10} {:>8} {:>16.3e} {:>22}", "pendulum", n, sps, "-");
     }
     gpu_rows();
-    for (name, frame_skip) in [("cheetah", 5.0), ("ant", 5.0), ("hopper", 4.0)] {
+    for (name, frame_skip) in [
+        ("cheetah", 5.0),
+        ("ant", 5.0),
+        ("hopper", 4.0),
+        ("cheetah-rapier", 5.0),
+        ("ant-rapier", 5.0),
+        ("hopper-rapier", 4.0),
+    ] {
         for n in [1, 16, 64, 256] {
             let mut env = make(name, n, 0, &Randomization::none()).expect("robot builds");
             let sps = throughput(env.as_mut(), Duration::from_millis(1500));

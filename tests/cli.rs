@@ -386,7 +386,7 @@ fn a_bad_rapier_substep_count_is_one_line_naming_the_variable() {
     let tmp = Scratch::new("substeps");
     for bad in ["0", "four", "1000"] {
         let out = Command::new(BIN)
-            .args(["bench", "--env", "cheetah", "--envs", "1", "--device", "cpu"])
+            .args(["bench", "--env", "cheetah-rapier", "--envs", "1", "--device", "cpu"])
             .env(swarmrl::env::rapier::SUBSTEPS_VAR, bad)
             .current_dir(&tmp.0)
             .output()
@@ -417,7 +417,7 @@ fn a_run_records_its_rapier_substeps_and_eval_keeps_them() {
             "--algo",
             "td3",
             "--env",
-            "cheetah",
+            "cheetah-rapier",
             "--steps",
             "200",
             "--device",

@@ -11,7 +11,7 @@ use swarmrl::rng::{stream, Stream};
 
 #[test]
 fn same_seed_same_trajectory() {
-    for name in ["cheetah", "ant", "hopper"] {
+    for name in ["cheetah-rapier", "ant-rapier", "hopper-rapier"] {
         let run = |seed| env_common::rollout(name, 3, seed, 60, &Randomization::default_ranges());
         assert_eq!(run(5), run(5), "{name}");
         assert_ne!(run(5), run(6), "{name}");
@@ -47,18 +47,18 @@ fn random_actions_stay_finite_and_bounded(
 
 #[test]
 fn cheetah_random_actions_stay_finite_and_bounded() {
-    random_actions_stay_finite_and_bounded("cheetah", 100, 8..17);
+    random_actions_stay_finite_and_bounded("cheetah-rapier", 100, 8..17);
 }
 
 #[test]
 fn ant_random_actions_stay_finite_and_bounded() {
-    random_actions_stay_finite_and_bounded("ant", 100, 13..27);
+    random_actions_stay_finite_and_bounded("ant-rapier", 100, 13..27);
 }
 
 #[test]
 fn cheetah_with_zero_action_stays_in_place() {
     let mut env =
-        Vectorized::new("cheetah", 1, 3, Randomization::none(), |_| Cheetah::new()).unwrap();
+        Vectorized::new("cheetah-rapier", 1, 3, Randomization::none(), |_| Cheetah::new()).unwrap();
     let x0 = env.env(0).torso_x();
     for _ in 0..200 {
         env.step(&[0.0; cheetah::ACT_DIM]).unwrap();
@@ -77,7 +77,7 @@ fn cheetah_open_loop_gait_moves_forward() {
     #[allow(clippy::approx_constant)]
     let phase = [0.0, 1.57, 3.14, 3.14, 4.71, 0.0];
     let mut env =
-        Vectorized::new("cheetah", n, 1, Randomization::none(), |_| Cheetah::new()).unwrap();
+        Vectorized::new("cheetah-rapier", n, 1, Randomization::none(), |_| Cheetah::new()).unwrap();
     let x0: Vec<f32> = (0..n).map(|i| env.env(i).torso_x()).collect();
     for t in 0..200 {
         let time = t as f32 * cheetah::DT;
@@ -96,7 +96,7 @@ fn cheetah_open_loop_gait_moves_forward() {
 /// from 0.95 m is not, and falls back into the healthy range.
 #[test]
 fn ant_terminates_above_the_healthy_height() {
-    let mut env = Vectorized::new("ant", 2, 4, Randomization::none(), |i| {
+    let mut env = Vectorized::new("ant-rapier", 2, 4, Randomization::none(), |i| {
         Ant::with_start(Start::RaisedCm(if i == 0 { 150 } else { 95 }))
     })
     .unwrap();
@@ -110,7 +110,7 @@ fn ant_terminates_above_the_healthy_height() {
 
 #[test]
 fn flipped_ant_terminates() {
-    let mut env = Vectorized::new("ant", 2, 4, Randomization::none(), |i| {
+    let mut env = Vectorized::new("ant-rapier", 2, 4, Randomization::none(), |i| {
         Ant::with_start(if i == 0 { Start::Flipped } else { Start::Upright })
     })
     .unwrap();
@@ -129,7 +129,7 @@ fn flipped_ant_terminates() {
 #[test]
 fn observation_layouts_match_the_docs() {
     // Cheetah: [rooty, rootangle, 6 angles, 3 root velocities, 6 joint velocities].
-    let mut env = make("cheetah", 1, 7, &Randomization::none()).unwrap();
+    let mut env = make("cheetah-rapier", 1, 7, &Randomization::none()).unwrap();
     assert_eq!(env.observation_space().dim(), cheetah::OBS_DIM);
     assert_eq!(env.action_space().dim(), cheetah::ACT_DIM);
     let obs = env.reset(7).to_vec();
@@ -142,7 +142,7 @@ fn observation_layouts_match_the_docs() {
     assert!(after[14] > 1.0, "fthigh velocity {}", after[14]);
     assert!(after[5] > obs[5], "fthigh angle {} -> {}", obs[5], after[5]);
     // The falling torso: rooty velocity (obs 9) is the height's rate of change.
-    let mut env = make("cheetah", 1, 7, &Randomization::none()).unwrap();
+    let mut env = make("cheetah-rapier", 1, 7, &Randomization::none()).unwrap();
     let y0 = env.reset(7)[0];
     let step = env.step(&[0.0; 6]).unwrap();
     let (y1, vy) = (step.obs[0], step.obs[9]);
@@ -153,7 +153,7 @@ fn observation_layouts_match_the_docs() {
     );
 
     // Ant: [torso y, quaternion (w, x, y, z), 8 angles, 3 + 3 torso velocities, 8 joint velocities].
-    let mut env = make("ant", 1, 7, &Randomization::none()).unwrap();
+    let mut env = make("ant-rapier", 1, 7, &Randomization::none()).unwrap();
     assert_eq!(env.observation_space().dim(), ant::OBS_DIM);
     assert_eq!(env.action_space().dim(), ant::ACT_DIM);
     let obs = env.reset(7).to_vec();
@@ -170,12 +170,12 @@ fn observation_layouts_match_the_docs() {
 #[test]
 fn hopper_random_actions_stay_finite_and_bounded() {
     // Hopper-v5 clips the observed velocities to ±10; the health check sees them unclipped.
-    random_actions_stay_finite_and_bounded("hopper", 100, 5..11);
+    random_actions_stay_finite_and_bounded("hopper-rapier", 100, 5..11);
 }
 
 #[test]
 fn hopper_contract() {
-    env_common::check_contract("hopper", 3, 8);
+    env_common::check_contract("hopper-rapier", 3, 8);
 }
 
 /// The documented layout: rootz starts at 1.25 ± the reset noise and rootangle near 0; with
@@ -184,7 +184,7 @@ fn hopper_contract() {
 /// [−2.618, 0] (it starts at the upper limit, so a positive torque would meet the stop).
 #[test]
 fn hopper_layout_and_termination() {
-    let mut env = make("hopper", 1, 7, &Randomization::none()).unwrap();
+    let mut env = make("hopper-rapier", 1, 7, &Randomization::none()).unwrap();
     assert_eq!(env.observation_space().dim(), hopper::OBS_DIM);
     assert_eq!(env.action_space().dim(), hopper::ACT_DIM);
     let obs = env.reset(7).to_vec();
@@ -197,7 +197,7 @@ fn hopper_layout_and_termination() {
     assert!(after[2] < obs[2], "thigh angle {} -> {}", obs[2], after[2]);
     // Standing on its flat foot with straight joints at their stops, the passive hopper stays up
     // and earns the healthy bonus; folding the hip with full torque tips the torso past 0.2 rad.
-    let mut env = make("hopper", 1, 3, &Randomization::none()).unwrap();
+    let mut env = make("hopper-rapier", 1, 3, &Randomization::none()).unwrap();
     for t in 1..=100 {
         let st = env.step(&[0.0; 3]).unwrap();
         assert!(!st.terminated[0] && !st.truncated[0], "step {t}: a standing hopper ended");
@@ -224,12 +224,12 @@ fn hopper_layout_and_termination() {
 
 #[test]
 fn cheetah_contract() {
-    env_common::check_contract("cheetah", 3, 8);
+    env_common::check_contract("cheetah-rapier", 3, 8);
 }
 
 #[test]
 fn ant_contract() {
-    env_common::check_contract("ant", 3, 8);
+    env_common::check_contract("ant-rapier", 3, 8);
 }
 
 /// The shifted robot is heavier and weaker: the same torque on the front thigh spins it up
@@ -237,7 +237,7 @@ fn ant_contract() {
 #[test]
 fn shifted_cheetah_responds_more_weakly() {
     let response = |r: &Randomization| {
-        let mut env = make("cheetah", 1, 1, r).unwrap();
+        let mut env = make("cheetah-rapier", 1, 1, r).unwrap();
         let mut a = [0.0; 6];
         a[3] = 1.0;
         env.step(&a).unwrap().obs[14]

@@ -80,7 +80,7 @@ impl Renderer {
     pub fn for_env(name: &str) -> Self {
         let (view, scale, rotation) = match name {
             "pendulum" => (View::Front, 80.0, Mat3::IDENTITY),
-            "ant" => (
+            "ant" | "ant-rapier" => (
                 View::Oblique,
                 70.0,
                 Mat3::from_rotation_x(30f32.to_radians())

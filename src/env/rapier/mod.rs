@@ -28,7 +28,7 @@ use crate::rng::Stream;
 pub const DENSITY: f32 = 1000.0;
 
 /// The envs built on Rapier worlds, which [`solver_substeps`] applies to.
-pub const ROBOTS: &[&str] = &["cheetah", "ant", "hopper"];
+pub const ROBOTS: &[&str] = &["cheetah-rapier", "ant-rapier", "hopper-rapier"];
 
 /// Rapier's solver substeps per physics step, its default. Each substep rebuilds and factors
 /// the articulation's mass matrix, most of a step's cost.
