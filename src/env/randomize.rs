@@ -43,9 +43,9 @@ impl Range {
 pub struct Randomization {
     /// Multiplies every link's mass (and inertia). 1 = nominal.
     pub mass_scale: Range,
-    /// Coulomb friction coefficient of the feet / ground contact (Rapier robots only).
+    /// Multiplies the robots' contact friction (the model's sliding friction). 1 = nominal.
     pub friction: Range,
-    /// Extra viscous joint damping, N·m·s/rad, added to every actuated joint (Rapier robots only).
+    /// Extra viscous joint damping, N·m·s/rad, added to every actuated joint of the robots.
     pub joint_damping: Range,
     /// Multiplies the torque an action produces. 1 = nominal.
     pub actuator_gain: Range,
