@@ -6,43 +6,48 @@
 /// Cholesky factor `L` (`a = L Lᵀ`; the upper triangle is left as it was). Returns false if a
 /// pivot is not positive or not finite, which a broken state (NaN, exploding inertia) produces.
 pub fn cholesky(a: &mut [f64], n: usize) -> bool {
+    let a = &mut a[..n * n];
     for j in 0..n {
-        let mut s = a[j * n + j];
-        for k in 0..j {
-            s -= a[j * n + k] * a[j * n + k];
-        }
+        let row_j = &mut a[j * n..(j + 1) * n];
+        let s = row_j[j] - dot(&row_j[..j], &row_j[..j]);
         if !(s > 0.0) || !s.is_finite() {
             return false;
         }
         let l = s.sqrt();
-        a[j * n + j] = l;
+        row_j[j] = l;
         let inv = 1.0 / l;
-        for i in j + 1..n {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= a[i * n + k] * a[j * n + k];
-            }
-            a[i * n + j] = s * inv;
+        let (upto, below) = a.split_at_mut((j + 1) * n);
+        let row_j = &upto[j * n..j * n + j];
+        for row_i in below.chunks_exact_mut(n) {
+            row_i[j] = (row_i[j] - dot(&row_i[..j], row_j)) * inv;
         }
     }
     true
 }
 
+/// `Σ aᵢ bᵢ` over equal-length slices (the compiler drops the bounds checks).
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
 /// Solves `L Lᵀ x = x` in place with the factor from [`cholesky`].
 pub fn solve(l: &[f64], n: usize, x: &mut [f64]) {
+    let l = &l[..n * n];
+    let x = &mut x[..n];
     for i in 0..n {
-        let mut s = x[i];
-        for k in 0..i {
-            s -= l[i * n + k] * x[k];
-        }
+        let row = &l[i * n..i * n + i];
+        let s = x[i] - dot(row, &x[..i]);
         x[i] = s / l[i * n + i];
     }
     for i in (0..n).rev() {
-        let mut s = x[i];
-        for k in i + 1..n {
-            s -= l[k * n + i] * x[k];
+        let xi = x[i] / l[i * n + i];
+        x[i] = xi;
+        // Column i of L below the diagonal is row i of Lᵀ: subtract it from the rows above.
+        let row = &l[i * n..i * n + i];
+        for (xk, lik) in x[..i].iter_mut().zip(row) {
+            *xk -= lik * xi;
         }
-        x[i] = s / l[i * n + i];
     }
 }
 

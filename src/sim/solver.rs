@@ -40,12 +40,15 @@ pub fn solve_constraints(m: &Model, d: &mut Data) -> bool {
                 let row = &d.efc_j[r * nv..(r + 1) * nv];
                 let dr = d.efc_d[r];
                 let g = dr * d.efc_jar[r];
-                for i in 0..nv {
-                    d.grad[i] += g * row[i];
+                for (gi, ji) in d.grad.iter_mut().zip(row) {
+                    *gi += g * ji;
+                }
+                // The lower triangle only: the factorisation reads nothing else.
+                for (i, hrow) in d.hess.chunks_exact_mut(nv).enumerate() {
                     if row[i] != 0.0 {
                         let s = dr * row[i];
-                        for j in 0..=i {
-                            d.hess[i * nv + j] += s * row[j];
+                        for (h, j) in hrow[..=i].iter_mut().zip(&row[..=i]) {
+                            *h += s * j;
                         }
                     }
                 }
