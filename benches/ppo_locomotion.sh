@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
-# PPO on the Rapier robots, 3 seeds each: return against env steps and against wall-clock,
-# mean ± std over the seeds (swarmrl plot), and each seed's final deterministic evaluation.
+# PPO on the native robots, 3 seeds each: return against env steps and against wall-clock,
+# mean ± std over the seeds (swarmrl plot), and each seed's final deterministic evaluation,
+# here and in Gymnasium's own v5 env through policy.safetensors and numpy
+# (benches/peers/gym_eval_policy.py; PEER_PYTHON=... to use an existing venv with gymnasium,
+# mujoco and safetensors). ENV_SUFFIX=-rapier runs the Rapier fallback instead.
 #   bash benches/ppo_locomotion.sh [cheetah_steps] [ant_steps] [hopper_steps]
 # Settings in the manner of RSL-RL's locomotion configs scaled to a 2-core machine: 64 envs ×
 # 32-step rollouts, 5 epochs of 4 minibatches, adaptive-KL lr from 3e-4, [128, 128] tanh.
@@ -10,11 +13,13 @@ cheetah_steps=${1:-1000000}
 ant_steps=${2:-500000}
 hopper_steps=${3:-0}
 cargo build --release --quiet
+PY=${PEER_PYTHON:-$(bash benches/peers/setup.sh)/bin/python}
 BIN=target/release/swarmrl
 out=${OUT:-runs/ppo-locomotion}
 mkdir -p "$out"
-for env in cheetah ant hopper; do
-  steps=$cheetah_steps; [ "$env" = ant ] && steps=$ant_steps; [ "$env" = hopper ] && steps=$hopper_steps
+for robot in cheetah ant hopper; do
+  env="$robot${ENV_SUFFIX:-}"
+  steps=$cheetah_steps; [ "$robot" = ant ] && steps=$ant_steps; [ "$robot" = hopper ] && steps=$hopper_steps
   [ "$steps" -gt 0 ] || continue
   dirs=()
   for seed in 1 2 3; do
@@ -24,7 +29,8 @@ for env in cheetah ant hopper; do
       --set ppo.gamma=0.99 --set ppo.lr=3e-4 --set run.log_interval=20480 --set run.eval_episodes=5 \
       --set run.checkpoint_every=0 >"$dir.eval.json" 2>"$dir.log"
     wall=$(python3 -c "import json; r=[json.loads(l) for l in open('$dir/metrics.jsonl')]; print(round(r[-1]['wall_s'], 1))")
-    echo "ppo $env seed $seed: $steps steps in ${wall}s, eval $(python3 benches/eval_summary.py "$dir/eval.json")"
+    gym=$("$PY" benches/peers/gym_eval_policy.py "$dir/policy.safetensors" "$robot" 10 "$seed")
+    echo "ppo $env seed $seed: $steps steps in ${wall}s, eval $(python3 benches/eval_summary.py "$dir/eval.json"), in Gymnasium $(echo "$gym" | python3 -c 'import json,sys; r=json.load(sys.stdin); print(f"{r[\"mean\"]:.1f} ± {r[\"std\"]:.1f}")')"
     dirs+=("$dir")
   done
   $BIN plot "${dirs[@]}" --metric eval_return --out "$out/$env-return-vs-steps.png"

@@ -1,0 +1,55 @@
+"""Scores a swarmrl policy.safetensors in Gymnasium's own v5 env with numpy only: the
+observation normaliser, the MLP, tanh and the action scaling, exactly as the file's metadata
+describes them (README, "Deploying a policy"). Prints one JSON line: the mean and std of the
+deterministic episode returns.
+
+    python gym_eval_policy.py POLICY.safetensors cheetah|hopper|ant [episodes] [seed]
+"""
+import json
+import sys
+
+import gymnasium as gym
+import numpy as np
+from safetensors import safe_open
+from safetensors.numpy import load_file
+
+path, robot = sys.argv[1], sys.argv[2]
+episodes = int(sys.argv[3]) if len(sys.argv) > 3 else 10
+seed = int(sys.argv[4]) if len(sys.argv) > 4 else 0
+env_id, kwargs = {"cheetah": ("HalfCheetah-v5", {}), "hopper": ("Hopper-v5", {}),
+                  "ant": ("Ant-v5", {"include_cfrc_ext_in_observation": False})}[robot]
+
+state = load_file(path)
+with safe_open(path, "np") as f:
+    meta = f.metadata()
+act = {"relu": lambda x: np.maximum(x, 0), "tanh": np.tanh,
+       "elu": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0))),
+       "identity": lambda x: x}[meta["activation"]]
+layers = sum(1 for k in state if k.split(".")[0].isdigit() and k.endswith(".weight"))
+scale = np.array(json.loads(meta["action_scale"]), dtype=np.float32)
+bias = np.array(json.loads(meta["action_bias"]), dtype=np.float32)
+
+
+def policy(obs):
+    x = obs.astype(np.float32)
+    if "obs_mean" in state:
+        x = np.clip((x - state["obs_mean"]) / np.sqrt(state["obs_var"] + 1e-8), -10, 10)
+    for l in range(layers):
+        x = x @ state[f"{2 * l}.weight"].T + state[f"{2 * l}.bias"]
+        if l < layers - 1:
+            x = act(x)
+    return np.tanh(x[: len(scale)]) * scale + bias
+
+
+env = gym.make(env_id, **kwargs)
+returns = []
+for ep in range(episodes):
+    obs, _ = env.reset(seed=seed + ep)
+    total, done = 0.0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(policy(obs))
+        total += reward
+        done = terminated or truncated
+    returns.append(total)
+print(json.dumps({"env": env_id, "episodes": episodes, "mean": float(np.mean(returns)),
+                  "std": float(np.std(returns)), "returns": [round(r, 2) for r in returns]}))
