@@ -189,3 +189,39 @@ fn bad_model_files_are_one_line_errors() {
     let missing = Model::from_file(std::path::Path::new("/nonexistent/robot.json")).unwrap_err().to_string();
     assert!(missing.contains("/nonexistent/robot.json"), "{missing}");
 }
+
+/// Each randomised parameter reaches the physics: from the same state under the same action,
+/// changing any one of mass, friction, damping or gain changes the next state, and the nominal
+/// sample changes nothing.
+#[test]
+fn randomised_parameters_reach_the_physics() {
+    use swarmrl::env::randomize::Sample;
+    use swarmrl::env::Env;
+    let run = |s: &Sample| {
+        let mut env = Robot::new(Task::Cheetah);
+        env.set_params(s);
+        let m = sim::builtin_model("cheetah").unwrap();
+        // Resting on the floor, so friction matters; moving, so damping matters.
+        let mut q = m.qpos0.clone();
+        q[1] = -0.13;
+        env.set_state(&q, &[0.5, 0.0, 0.1, 1.0, -1.0, 0.5, 1.0, -0.5, 0.3]);
+        let mut last = 0.0;
+        for _ in 0..5 {
+            last = env.advance(&[0.8, -0.5, 0.3, 0.6, -0.9, 0.2]).0;
+        }
+        (env.qpos().to_vec(), env.qvel().to_vec(), last)
+    };
+    let nominal = run(&Sample::NOMINAL);
+    assert_eq!(run(&Sample::NOMINAL), nominal, "the same run twice differs");
+    let changes = [
+        ("mass_scale", Sample { mass_scale: 1.3, ..Sample::NOMINAL }),
+        ("friction", Sample { friction: 0.3, ..Sample::NOMINAL }),
+        ("joint_damping", Sample { joint_damping: 2.0, ..Sample::NOMINAL }),
+        ("actuator_gain", Sample { actuator_gain: 0.5, ..Sample::NOMINAL }),
+    ];
+    for (name, s) in changes {
+        let r = run(&s);
+        let moved = r.0.iter().zip(&nominal.0).chain(r.1.iter().zip(&nominal.1)).any(|(a, b)| (a - b).abs() > 1e-6);
+        assert!(moved, "{name} does not change the dynamics");
+    }
+}
