@@ -3,8 +3,11 @@
 
 pub mod algo;
 pub mod backend;
+pub mod checkpoint;
+pub mod config;
 pub mod env;
 pub mod error;
+pub mod files;
 pub mod nn;
 pub mod rng;
 pub mod sim;

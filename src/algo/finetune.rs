@@ -22,9 +22,9 @@ use super::run::{
 use super::sac::{Sac, SacConfig};
 use super::Agent;
 use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, View};
+use crate::checkpoint::{Checkpointer, Snapshot};
 use crate::env::{self, Randomization};
 use crate::error::{Error, Result};
-use crate::train::checkpoint::{Checkpointer, Snapshot};
 use crate::train::{read_safetensors, Config, EvalResult, RunDir, DEFAULTS};
 
 #[derive(Clone, Debug)]
@@ -343,7 +343,7 @@ fn train_and_eval<B: Backend>(
 ) -> Result<EvalResult> {
     // A resumed stage that had finished keeps its result; one that had a checkpoint continues
     // from it; one killed before its first checkpoint starts again (its log lines are dropped).
-    let latest = if resuming { crate::train::checkpoint::latest(run).ok() } else { None };
+    let latest = if resuming { crate::checkpoint::latest(run.path()).ok() } else { None };
     if resuming {
         if let Some(p) = &latest {
             if super::run::evaluated_after(run, p) {
@@ -364,7 +364,7 @@ fn train_and_eval<B: Backend>(
         None if resuming => Some(0),
         None => None,
     };
-    let mut ckpt = Checkpointer::new(run, cfg, from.unwrap_or(0), latest.clone())?;
+    let mut ckpt = Checkpointer::new(run.path(), cfg, from.unwrap_or(0), latest.clone())?;
     let mut env = env::make(env_name, num_envs, lc.seed, randomization)?;
     let obs_dim = env.observation_space().dim();
     let label = format!("sac {env_name} ({})", run.path().display());

@@ -15,9 +15,9 @@ pub mod td3;
 pub use run::{evaluate, run_eval, run_train};
 
 use crate::backend::{Activation, Backend, View};
+use crate::checkpoint::Snapshot;
 use crate::env::BoxSpace;
 use crate::error::{Error, Result};
-use crate::train::checkpoint::Snapshot;
 
 /// What the shared loop needs from an off-policy algorithm. Actions are in [−1, 1]^A.
 pub trait Agent<B: Backend> {

@@ -6,9 +6,9 @@
 //! included until the 2nd hidden layer of Q"), DDPG's own critic.
 
 use crate::backend::{view, Activation, Backend, View};
+use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
-use crate::train::checkpoint::Snapshot;
 
 /// Where the critic takes the action.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

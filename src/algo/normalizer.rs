@@ -41,7 +41,7 @@ impl Normalizer {
         }
     }
 
-    pub fn save(&self, snap: &mut crate::train::checkpoint::Snapshot, name: &str) {
+    pub fn save(&self, snap: &mut crate::checkpoint::Snapshot, name: &str) {
         snap.put_f64(format!("{name}.mean"), self.mean.clone());
         snap.put_f64(format!("{name}.var"), self.var.clone());
         snap.put_f64(format!("{name}.count"), vec![self.count, self.update as u8 as f64]);
@@ -49,7 +49,7 @@ impl Normalizer {
 
     pub fn load(
         &mut self,
-        snap: &crate::train::checkpoint::Snapshot,
+        snap: &crate::checkpoint::Snapshot,
         name: &str,
     ) -> crate::error::Result<()> {
         let d = self.dim();

@@ -9,10 +9,10 @@ use super::normalizer::Normalizer;
 use super::replay::{Batch, Replay};
 use super::{scale_actions, Agent, Diagnostics};
 use crate::backend::{Backend, View};
+use crate::checkpoint::{Checkpointer, Snapshot};
 use crate::env::{Step, VecEnv};
 use crate::error::{Error, Result};
 use crate::rng::{stream, Stream};
-use crate::train::checkpoint::{Checkpointer, Snapshot};
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct LoopConfig {

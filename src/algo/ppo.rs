@@ -24,12 +24,12 @@ use super::offpolicy::LogLine;
 use crate::backend::{
     join, view, Activation, Backend, Gae, PpoPolicyLoss, PpoValueLoss, TanhGaussian, View,
 };
+use crate::checkpoint::{Checkpointer, Snapshot};
+use crate::config::Config;
 use crate::env::{DeviceEnv, HostEnv, VecEnv};
 use crate::error::{Error, Result};
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::{stream, Stream};
-use crate::train::checkpoint::{Checkpointer, Snapshot};
-use crate::train::Config;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct PpoConfig {

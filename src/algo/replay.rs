@@ -7,9 +7,9 @@
 //! termination: the Bellman target multiplies by (1 − terminated), and truncated rows carry 0.
 
 use crate::backend::{view, Backend, RngKey, View};
+use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
 use crate::rng;
-use crate::train::checkpoint::Snapshot;
 
 pub struct Replay<B: Backend> {
     pub capacity: usize,

@@ -11,10 +11,10 @@ use super::sac::{Sac, SacConfig};
 use super::td3::{Td3, Td3Config};
 use super::{scale_actions, Agent};
 use crate::backend::{Activation, Backend, CpuBackend, Device, View};
+use crate::checkpoint::{Checkpointer, Snapshot};
 use crate::env::{self, Randomization};
 use crate::error::{Error, Result};
 use crate::nn::{Mlp, MlpSpec};
-use crate::train::checkpoint::{Checkpointer, Snapshot};
 use crate::train::{
     read_safetensors, write_safetensors, Config, EvalResult, NamedTensor, Progress, RunDir,
     TrainOptions,
@@ -156,7 +156,7 @@ pub fn run_resume(
         return super::finetune::resume_finetune(&run, &cfg, device);
     }
     check_settings(&cfg)?;
-    let path = crate::train::checkpoint::latest(&run)?;
+    let path = crate::checkpoint::latest(run.path())?;
     let snap = Snapshot::read(&path)?;
     snap.expect_run(&cfg.string("algo")?, &cfg.string("env")?)?;
     let at = checkpoint_step(&snap)?;
@@ -213,7 +213,7 @@ pub(crate) fn evaluated_after(run: &RunDir, checkpoint: &Path) -> bool {
 fn resume_hint(e: Error, run: &RunDir) -> Error {
     match e {
         Error::Gpu(msg) => {
-            let kept = match crate::train::checkpoint::latest(run) {
+            let kept = match crate::checkpoint::latest(run.path()) {
                 Ok(p) => format!("the last checkpoint, {}, is kept", p.display()),
                 Err(_) => "no checkpoint was written yet".to_string(),
             };
@@ -253,8 +253,12 @@ pub fn train_or_resume<B: Backend>(
         Some((snap, _)) => Some(checkpoint_step(snap)?),
         None => None,
     };
-    let mut ckpt =
-        Checkpointer::new(run, cfg, from.unwrap_or(0), resume.map(|(_, p)| p.to_path_buf()))?;
+    let mut ckpt = Checkpointer::new(
+        run.path(),
+        cfg,
+        from.unwrap_or(0),
+        resume.map(|(_, p)| p.to_path_buf()),
+    )?;
     let snap = resume.map(|(s, _)| s);
     if algo == "ppo" {
         let mut ppo = Ppo::new(

@@ -10,11 +10,11 @@ use super::nets::{ActionInput, Critic};
 use super::replay::Batch;
 use super::{action_rows, load_buf, save_buf, Agent, Diagnostics};
 use crate::backend::{join, view, Activation, Backend, Bellman, TanhGaussian, View};
+use crate::checkpoint::Snapshot;
+use crate::config::Config;
 use crate::error::Result;
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::stream;
-use crate::train::checkpoint::Snapshot;
-use crate::train::Config;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct SacConfig {

@@ -13,8 +13,8 @@
 
 use super::{BoxSpace, Randomization, VecEnv};
 use crate::backend::{view, Backend, View};
+use crate::checkpoint::Snapshot;
 use crate::error::Result;
-use crate::train::checkpoint::Snapshot;
 
 pub trait DeviceEnv<B: Backend> {
     fn num_envs(&self) -> usize;

@@ -21,8 +21,8 @@ pub use randomize::{Randomization, Range};
 pub use registry::{make, ENV_NAMES};
 pub use vectorized::{Env, Vectorized};
 
+use crate::checkpoint::Snapshot;
 use crate::error::Result;
-use crate::train::checkpoint::Snapshot;
 
 /// A box space: per-dimension bounds, inclusive.
 #[derive(Clone, Debug, PartialEq)]

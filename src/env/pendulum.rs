@@ -28,9 +28,9 @@ use rayon::prelude::*;
 use super::randomize::{Randomization, Sample, MAX_LATENCY};
 use super::vectorized::{add_obs_noise, check_actions};
 use super::{BodyShape, BoxSpace, EpisodeEnd, Shape, Step, VecEnv};
+use crate::checkpoint::Snapshot;
 use crate::error::Result;
 use crate::rng::{stream, Stream};
-use crate::train::checkpoint::Snapshot;
 
 pub const G: f64 = 10.0;
 pub const M: f64 = 1.0;

@@ -29,9 +29,9 @@ use super::{BoxSpace, EpisodeEnd};
 use crate::backend::gpu::kernels::WORKGROUP;
 use crate::backend::gpu::GpuBuffer;
 use crate::backend::{Backend, GpuBackend, View};
+use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
 use crate::rng::{stream, Stream};
-use crate::train::checkpoint::Snapshot;
 
 // rng.wgsl is prepended as the backend's kernels do (`backend::gpu::kernels::ShaderFile`); that
 // table is private to the backend, so the pendulum's pipeline includes the file itself.

@@ -7,9 +7,9 @@ use rayon::prelude::*;
 
 use super::randomize::{DelayLine, Randomization, Sample};
 use super::{BodyShape, BoxSpace, EpisodeEnd, Step, VecEnv};
+use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
 use crate::rng::{stream, Stream};
-use crate::train::checkpoint::Snapshot;
 
 /// One environment: its dynamics and reward, nothing else.
 ///

@@ -2,8 +2,8 @@
 //! buffer that holds Σg² when global-norm clipping is on.
 
 use crate::backend::{AdamStep, Backend, View};
+use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
-use crate::train::checkpoint::Snapshot;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AdamConfig {

@@ -5,9 +5,9 @@
 //! state_dict (`0.weight`, `0.bias`, `2.weight`, ...), so export is a copy.
 
 use crate::backend::{Activation, Backend, Linear, View};
+use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
 use crate::rng::Stream;
-use crate::train::checkpoint::Snapshot;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct MlpSpec {

@@ -11,8 +11,8 @@ use std::path::Path;
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 
-use super::rundir::write_atomic;
 use crate::error::{Error, Result};
+use crate::files::{serialize_sorted, write_atomic};
 
 /// One named tensor: name, shape (row-major), values.
 pub type NamedTensor = (String, Vec<usize>, Vec<f32>);
@@ -54,52 +54,6 @@ pub fn write_safetensors(
         .map_err(|e| Error::io(path, invalid_data(e)))?;
     let file = serialize_sorted(views, metadata).map_err(|e| Error::io(path, invalid_data(e)))?;
     write_atomic(path, &file)
-}
-
-/// `safetensors::serialize` with the metadata's keys in sorted order, so that the same tensors
-/// and metadata always give the same bytes. The crate takes its metadata as a `HashMap`, whose
-/// iteration order (and so the header's) changes from process to process; here the file is
-/// serialised without metadata and a sorted `__metadata__` entry is spliced into its header.
-/// The tensor entries keep the crate's own order and data offsets, which are deterministic.
-pub(crate) fn serialize_sorted<S, V, I>(
-    views: I,
-    metadata: &BTreeMap<String, String>,
-) -> std::result::Result<Vec<u8>, String>
-where
-    S: AsRef<str> + Ord + std::fmt::Display,
-    V: safetensors::View,
-    I: IntoIterator<Item = (S, V)>,
-{
-    const LEN: usize = 8;
-    let plain = safetensors::serialize(views, None).map_err(|e| e.to_string())?;
-    // The layout: an 8-byte little-endian header length, the JSON header padded with spaces to
-    // a multiple of 8, then the tensor bytes.
-    let header_len = u64::from_le_bytes(plain[..LEN].try_into().expect("8 bytes")) as usize;
-    let header = std::str::from_utf8(&plain[LEN..LEN + header_len])
-        .map_err(|e| e.to_string())?
-        .trim_end_matches(' ');
-    let entries = header
-        .strip_prefix('{')
-        .and_then(|h| h.strip_suffix('}'))
-        .ok_or_else(|| format!("unexpected safetensors header {header:?}"))?;
-    let mut spliced = String::from("{");
-    if !metadata.is_empty() {
-        // A BTreeMap serialises in key order.
-        spliced += "\"__metadata__\":";
-        spliced += &serde_json::to_string(metadata).map_err(|e| e.to_string())?;
-        if !entries.is_empty() {
-            spliced.push(',');
-        }
-    }
-    spliced += entries;
-    spliced.push('}');
-    let mut header = spliced.into_bytes();
-    header.resize(header.len().next_multiple_of(LEN), b' ');
-    let mut file = Vec::with_capacity(LEN + header.len() + plain.len() - LEN - header_len);
-    file.extend_from_slice(&(header.len() as u64).to_le_bytes());
-    file.extend_from_slice(&header);
-    file.extend_from_slice(&plain[LEN + header_len..]);
-    Ok(file)
 }
 
 /// Reads every tensor of `path`, in the order they are stored, and its metadata. A truncated or

@@ -1,13 +1,13 @@
-//! Everything around the training loop that is not the algorithm: the configuration, the run
-//! directory and what goes in it (config, metrics, evaluation, exported weights) and progress.
+//! Everything around the training loop that is not the algorithm: the default configuration,
+//! the run directory and what goes in it (config, metrics, evaluation, exported weights) and
+//! progress. The configuration parser and the checkpoint format live below every layer, in
+//! [`crate::config`] and [`crate::checkpoint`], since algorithms and envs read and write them.
 //!
 //! A run is described by [`TrainOptions`] (what the CLI parsed). [`TrainOptions::validate`]
 //! checks all of it without side effects, so a typo fails in milliseconds rather than after a
 //! GPU was opened; [`TrainOptions::prepare`] then creates the run directory and writes the
 //! effective `config.toml`.
 
-pub mod checkpoint;
-pub mod config;
 pub mod eval;
 pub mod export;
 pub mod main_job;
@@ -19,7 +19,8 @@ pub mod tensorboard;
 
 use std::path::{Path, PathBuf};
 
-pub use config::Config;
+pub use crate::checkpoint;
+pub use crate::config::{self, Config};
 pub use eval::EvalResult;
 pub use export::{read_safetensors, write_safetensors, NamedTensor};
 pub use progress::Progress;

@@ -16,9 +16,10 @@ use std::fs::{self, File, OpenOptions};
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
-use super::config::Config;
 use super::eval::EvalResult;
+use crate::config::Config;
 use crate::error::{Error, Result};
+pub use crate::files::write_atomic;
 
 pub const CONFIG_FILE: &str = "config.toml";
 pub const METRICS_FILE: &str = "metrics.jsonl";
@@ -151,45 +152,6 @@ fn check_creatable(path: &Path, force: bool) -> Result<Existing> {
         )));
     }
     Ok(Existing::Run)
-}
-
-/// Writes `bytes` to `path` so that `path` holds either its old contents or all of `bytes`:
-/// a temporary file in the same directory is written and fsynced, renamed over `path`, and the
-/// directory fsynced so the rename itself survives a power cut. On error the temporary file is
-/// removed and the error names `path`.
-pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<()> {
-    let path = path.as_ref();
-    let name = path.file_name().ok_or_else(|| {
-        Error::io(path, io::Error::new(io::ErrorKind::InvalidInput, "not a file path"))
-    })?;
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
-    let result = (|| {
-        let mut file = File::create(&tmp)?;
-        file.write_all(bytes)?;
-        file.sync_all()?;
-        drop(file);
-        fs::rename(&tmp, path)?;
-        sync_dir(dir)
-    })();
-    if result.is_err() {
-        let _ = fs::remove_file(&tmp);
-    }
-    result.map_err(|e| Error::io(path, e))
-}
-
-#[cfg(unix)]
-fn sync_dir(dir: &Path) -> io::Result<()> {
-    File::open(dir)?.sync_all()
-}
-
-/// Directories cannot be opened for syncing on Windows; the rename is durable there already.
-#[cfg(not(unix))]
-fn sync_dir(_dir: &Path) -> io::Result<()> {
-    Ok(())
 }
 
 fn invalid_data(e: impl std::fmt::Display) -> io::Error {
@@ -377,30 +339,6 @@ mod tests {
         run.write_config(&c).unwrap();
         let back = RunDir::open(run.path()).unwrap().read_config(crate::train::DEFAULTS).unwrap();
         assert_eq!(back, c);
-    }
-
-    #[test]
-    fn write_atomic_replaces_whole_files_and_leaves_no_temporaries() {
-        let tmp = TempDir::new("atomic");
-        let path = tmp.0.join("f.bin");
-        write_atomic(&path, b"first").unwrap();
-        write_atomic(&path, b"second").unwrap();
-        assert_eq!(fs::read(&path).unwrap(), b"second");
-        let names: Vec<_> = fs::read_dir(&tmp.0).unwrap().map(|e| e.unwrap().file_name()).collect();
-        assert_eq!(names, vec![std::ffi::OsString::from("f.bin")]);
-    }
-
-    #[test]
-    fn write_atomic_into_an_unwritable_place_names_the_path() {
-        let tmp = TempDir::new("unwritable");
-        let blocker = tmp.0.join("file");
-        fs::write(&blocker, "x").unwrap();
-        // A regular file as parent directory fails even for root.
-        let path = blocker.join("config.toml");
-        let e = write_atomic(&path, b"x").unwrap_err();
-        assert!(matches!(e, Error::Io { .. }));
-        let msg = e.to_string();
-        assert!(msg.starts_with(&path.display().to_string()) && !msg.contains('\n'), "{msg}");
     }
 
     #[test]

@@ -19,9 +19,9 @@ use std::path::{Path, PathBuf};
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 
-use super::config::Config;
-use super::rundir::{write_atomic, RunDir};
+use crate::config::Config;
 use crate::error::{Error, Result};
+use crate::files::{serialize_sorted, write_atomic};
 use crate::rng::Stream;
 
 pub const FORMAT: &str = "swarmrl-checkpoint-1";
@@ -227,8 +227,7 @@ impl Snapshot {
         let mut meta = self.meta.clone();
         meta.insert("format".into(), FORMAT.into());
         meta.insert("crc32c".into(), self.checksum().to_string());
-        super::export::serialize_sorted(views, &meta)
-            .map_err(|e| Error::Other(format!("checkpoint: {e}")))
+        serialize_sorted(views, &meta).map_err(|e| Error::Other(format!("checkpoint: {e}")))
     }
 
     /// Reads and verifies a checkpoint; a missing, truncated, corrupt or foreign file is an error
@@ -335,7 +334,13 @@ pub struct Checkpointer {
 impl Checkpointer {
     /// From `run.checkpoint_every` (0 = only at the end), `run.checkpoint_keep` and
     /// `run.checkpoint_replay`. `from_step` is where a resumed run starts.
-    pub fn new(run: &RunDir, cfg: &Config, from_step: u64, last: Option<PathBuf>) -> Result<Self> {
+    /// Checkpoints go to `<run_dir>/checkpoints/`.
+    pub fn new(
+        run_dir: &Path,
+        cfg: &Config,
+        from_step: u64,
+        last: Option<PathBuf>,
+    ) -> Result<Self> {
         let every = cfg.u64("run.checkpoint_every")?;
         let keep = cfg.usize_at_least("run.checkpoint_keep", 1)?;
         let mut meta = BTreeMap::new();
@@ -344,7 +349,8 @@ impl Checkpointer {
         meta.insert("seed".to_string(), cfg.u64("run.seed")?.to_string());
         meta.insert("steps".to_string(), cfg.u64("run.steps")?.to_string());
         // A kill inside write_atomic leaves its temporary file; it is never a checkpoint.
-        if let Ok(entries) = fs::read_dir(run.file(DIR)) {
+        let dir = run_dir.join(DIR);
+        if let Ok(entries) = fs::read_dir(&dir) {
             for e in entries.flatten() {
                 let name = e.file_name().to_string_lossy().into_owned();
                 if name.starts_with(".step-") && name.contains(".tmp") {
@@ -354,7 +360,7 @@ impl Checkpointer {
         }
         let next = from_step.checked_div(every).map_or(u64::MAX, |k| (k + 1) * every);
         Ok(Checkpointer {
-            dir: run.file(DIR),
+            dir,
             every,
             keep,
             replay: cfg.bool("run.checkpoint_replay")?,
@@ -429,12 +435,12 @@ fn list(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-/// The newest checkpoint of a run, or an error saying there is none.
-pub fn latest(run: &RunDir) -> Result<PathBuf> {
-    list(&run.file(DIR))?.pop().ok_or_else(|| {
+/// The newest checkpoint of the run in `run_dir`, or an error saying there is none.
+pub fn latest(run_dir: &Path) -> Result<PathBuf> {
+    list(&run_dir.join(DIR))?.pop().ok_or_else(|| {
         Error::Config(format!(
             "{}: no checkpoint to resume from (checkpoints are written every run.checkpoint_every steps into {DIR}/)",
-            run.path().display()
+            run_dir.display()
         ))
     })
 }

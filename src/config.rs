@@ -1,6 +1,6 @@
 //! Run configuration: a TOML table addressed by dotted keys (`sac.lr`, `run.steps`).
 //!
-//! The defaults (see `defaults.toml`) are the schema: a user's `--config` file and `--set`
+//! The defaults (see `train/defaults.toml`) are the schema: a user's `--config` file and `--set`
 //! overrides may only name keys the defaults have, and each value must have the default's kind
 //! (an integer where the default is an integer, a list where it is a list). A mistake is caught
 //! when it is made, with a one-line [`Error::Config`] naming the key, not when the trainer first
