@@ -12,6 +12,7 @@ pub mod run;
 pub mod sac;
 pub mod td3;
 
+pub use crate::env::scale_actions;
 pub use run::{evaluate, run_eval, run_train};
 
 use crate::backend::{Activation, Backend, View};
@@ -114,18 +115,6 @@ pub fn check_action_space(algo: &str, env: &str, space: &BoxSpace) -> Result<()>
         }
     }
     Ok(())
-}
-
-/// Maps [−1, 1] to the env's box: low + (a + 1)/2 · (high − low).
-pub fn scale_actions(a: &[f32], space: &BoxSpace) -> Vec<f32> {
-    let d = space.dim();
-    a.iter()
-        .enumerate()
-        .map(|(i, &v)| {
-            let (lo, hi) = (space.low[i % d], space.high[i % d]);
-            lo + 0.5 * (v.clamp(-1.0, 1.0) + 1.0) * (hi - lo)
-        })
-        .collect()
 }
 
 #[cfg(test)]

@@ -705,7 +705,7 @@ impl<B: Backend> Ppo<B> {
                 step >= steps || step / every > (step - per_iter) / every
             };
             if let Some(spec) = eval.filter(|s| due(s)) {
-                let r = super::run::evaluate(
+                let r = crate::env::evaluate(
                     &mut |obs: &[f32], rows: usize| self.act_deterministic(be, obs, rows),
                     &spec.env,
                     spec.episodes,

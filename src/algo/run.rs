@@ -12,6 +12,7 @@ use super::td3::{Td3, Td3Config};
 use super::{scale_actions, Agent};
 use crate::backend::{Activation, Backend, CpuBackend, Device, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
+pub use crate::env::eval::{evaluate, Policy};
 use crate::env::{self, Randomization};
 use crate::error::{Error, Result};
 use crate::nn::{Mlp, MlpSpec};
@@ -525,44 +526,6 @@ pub(crate) fn write_policy(
     meta.insert("obs_mean".to_string(), presence.to_string());
     meta.insert("obs_var".to_string(), presence.to_string());
     write_safetensors(run.file("policy.safetensors"), state_dict, &meta)
-}
-
-/// A deterministic policy over a batch: (observations, rows) → actions in [−1, 1].
-pub type Policy<'a> = dyn FnMut(&[f32], usize) -> Result<Vec<f32>> + 'a;
-
-/// Runs `episodes` envs of `env_name` side by side for one episode each with the deterministic
-/// `policy` (observations in, actions in [−1, 1] out) and summarises the returns.
-pub fn evaluate(
-    policy: &mut Policy,
-    env_name: &str,
-    episodes: usize,
-    seed: u64,
-    randomization: &Randomization,
-) -> Result<EvalResult> {
-    let mut env = env::make(env_name, episodes, seed, randomization)?;
-    let space = env.action_space().clone();
-    let mut obs = env.reset(seed).to_vec();
-    let mut returns: Vec<Option<f64>> = vec![None; episodes];
-    let limit = env.max_episode_steps() as usize + 1;
-    for _ in 0..limit {
-        let a = policy(&obs, episodes)?;
-        let st = env.step(&scale_actions(&a, &space))?;
-        obs.copy_from_slice(st.obs);
-        for e in env.finished_episodes() {
-            returns[e.env].get_or_insert(e.ret);
-        }
-        if returns.iter().all(Option::is_some) {
-            break;
-        }
-    }
-    let done: Vec<f64> = returns.into_iter().flatten().collect();
-    if done.len() < episodes {
-        return Err(Error::Other(format!(
-            "evaluation: only {} of {episodes} episodes ended within the time limit",
-            done.len()
-        )));
-    }
-    Ok(EvalResult::from_returns(done))
 }
 
 /// `swarmrl eval`: loads the run's `policy.safetensors` and evaluates it on the CPU backend,

@@ -134,7 +134,7 @@ impl<B: Backend> DeviceEnv<B> for HostEnv<'_, B> {
 
     fn step(&mut self, be: &B, actions: View<B::Buffer>) -> Result<()> {
         let a = be.read(actions)?;
-        let scaled = crate::algo::scale_actions(&a, self.env.action_space());
+        let scaled = super::scale_actions(&a, self.env.action_space());
         let st = self.env.step(&scaled)?;
         self.any_truncated = st.truncated.iter().zip(st.terminated).any(|(&tu, &te)| tu && !te);
         let (n, od) = (self.n, self.od);

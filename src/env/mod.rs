@@ -9,6 +9,7 @@ pub mod registry;
 mod vectorized;
 
 pub mod device_env;
+pub mod eval;
 pub mod locomotion;
 pub mod pendulum;
 pub mod pendulum_gpu;
@@ -17,6 +18,7 @@ pub mod rapier;
 pub mod render;
 
 pub use device_env::{on_device, DeviceEnv, HostEnv};
+pub use eval::{evaluate, EvalResult};
 pub use randomize::{Randomization, Range};
 pub use registry::{make, ENV_NAMES};
 pub use vectorized::{Env, Vectorized};
@@ -42,6 +44,18 @@ impl BoxSpace {
     pub fn dim(&self) -> usize {
         self.low.len()
     }
+}
+
+/// Maps [−1, 1] to the env's box: low + (a + 1)/2 · (high − low).
+pub fn scale_actions(a: &[f32], space: &BoxSpace) -> Vec<f32> {
+    let d = space.dim();
+    a.iter()
+        .enumerate()
+        .map(|(i, &v)| {
+            let (lo, hi) = (space.low[i % d], space.high[i % d]);
+            lo + 0.5 * (v.clamp(-1.0, 1.0) + 1.0) * (hi - lo)
+        })
+        .collect()
 }
 
 /// What one `VecEnv::step` returns. All slices are laid out env-major: env `i`'s observation is

@@ -8,7 +8,6 @@
 //! GPU was opened; [`TrainOptions::prepare`] then creates the run directory and writes the
 //! effective `config.toml`.
 
-pub mod eval;
 pub mod export;
 pub mod main_job;
 pub mod onnx;
@@ -21,7 +20,7 @@ use std::path::{Path, PathBuf};
 
 pub use crate::checkpoint;
 pub use crate::config::{self, Config};
-pub use eval::EvalResult;
+pub use crate::env::eval::{self, EvalResult};
 pub use export::{read_safetensors, write_safetensors, NamedTensor};
 pub use progress::Progress;
 pub use rundir::{write_atomic, MetricsWriter, RunDir};
