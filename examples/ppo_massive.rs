@@ -5,8 +5,8 @@
 //! `cargo run --release --example ppo_massive`
 
 use swarmrl::algo::ppo::{EvalSpec, Ppo, PpoConfig};
-use swarmrl::algo::run::eval_seed;
 use swarmrl::backend::{Device, DeviceChoice};
+use swarmrl::env::eval_seed;
 use swarmrl::env::{self, Randomization};
 use swarmrl::train::{Config, DEFAULTS};
 

@@ -6,8 +6,8 @@
 
 use std::path::PathBuf;
 
-use swarmrl::algo::finetune::{run_finetune, FinetuneOptions};
 use swarmrl::backend::DeviceChoice;
+use swarmrl::train::finetune::{run_finetune, FinetuneOptions};
 
 fn main() -> swarmrl::Result<()> {
     swarmrl::backend::init_thread_pool();

@@ -295,6 +295,11 @@ impl Snapshot {
         Ok(snap)
     }
 
+    /// The step this checkpoint was written at.
+    pub fn step(&self) -> Result<u64> {
+        self.meta("step")?.parse().map_err(|_| self.error("its step is not a number"))
+    }
+
     /// Refuses a checkpoint written by another algorithm or for another env.
     pub fn expect_run(&self, algo: &str, env: &str) -> Result<()> {
         let (a, e) = (self.meta("algo")?, self.meta("env")?);

@@ -10,9 +10,9 @@ use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
 
-use swarmrl::algo::finetune::FinetuneOptions;
 use swarmrl::backend::DeviceChoice;
 use swarmrl::env::ENV_NAMES;
+use swarmrl::train::finetune::FinetuneOptions;
 use swarmrl::train::{self, RunDir, TrainOptions, ALGO_NAMES};
 use swarmrl::{Error, Result};
 
@@ -272,7 +272,7 @@ fn run(command: Command) -> Result<()> {
         Command::Train(args) => {
             let opts = train_options(args.algo, args.run)?;
             opts.validate()?;
-            swarmrl::algo::run_train(&opts)
+            swarmrl::train::run::run_train(&opts)
         }
         Command::Eval(args) => {
             let run = RunDir::open(&args.run)?;
@@ -286,9 +286,10 @@ fn run(command: Command) -> Result<()> {
             }
             let seed = match args.seed {
                 Some(s) => s,
-                None => swarmrl::algo::run::eval_seed(cfg.u64("run.seed")?),
+                None => swarmrl::env::eval_seed(cfg.u64("run.seed")?),
             };
-            let result = swarmrl::algo::run_eval(run.path(), episodes, seed, args.rapier_substeps)?;
+            let result =
+                swarmrl::train::run::run_eval(run.path(), episodes, seed, args.rapier_substeps)?;
             // Invariant: an EvalResult (numbers and a list of numbers) always serialises.
             println!("{}", serde_json::to_string_pretty(&result).expect("EvalResult serialises"));
             Ok(())
@@ -296,7 +297,7 @@ fn run(command: Command) -> Result<()> {
         Command::Ppo(args) => {
             let opts = train_options(Some("ppo".into()), args)?;
             opts.validate()?;
-            swarmrl::algo::run_train(&opts)
+            swarmrl::train::run::run_train(&opts)
         }
         Command::Finetune(args) => {
             RunDir::open(&args.from)?;
@@ -317,7 +318,7 @@ fn run(command: Command) -> Result<()> {
                 sets,
                 force: r.force,
             };
-            let report = swarmrl::algo::finetune::run_finetune(&opts)?;
+            let report = swarmrl::train::finetune::run_finetune(&opts)?;
             println!(
                 "{}",
                 serde_json::to_string_pretty(&report).map_err(|e| Error::Other(e.to_string()))?
@@ -326,9 +327,9 @@ fn run(command: Command) -> Result<()> {
         }
         Command::Resume(args) => {
             let device = parse_device(&args.device)?;
-            swarmrl::algo::run::run_resume(&args.run, device, args.steps)
+            swarmrl::train::run::run_resume(&args.run, device, args.steps)
         }
-        Command::Render(args) => swarmrl::algo::run::run_render(
+        Command::Render(args) => swarmrl::train::run::run_render(
             &args.env,
             args.policy.as_deref(),
             args.steps,
@@ -365,7 +366,7 @@ fn run(command: Command) -> Result<()> {
             let env = args.env.unwrap_or_else(|| "pendulum".into());
             train::check_env(&env)?;
             let report =
-                swarmrl::algo::run::run_bench(&env, args.envs, parse_device(&args.device)?)?;
+                swarmrl::train::run::run_bench(&env, args.envs, parse_device(&args.device)?)?;
             println!("{report}");
             Ok(())
         }

@@ -3,10 +3,11 @@
 
 mod common;
 
-use swarmrl::algo::run::{eval_seed, evaluate, train_on};
 use swarmrl::backend::Backend;
 use swarmrl::env::Randomization;
+use swarmrl::env::{eval_seed, evaluate};
 use swarmrl::rng::{stream, Stream};
+use swarmrl::train::run::train_on;
 use swarmrl::train::{read_safetensors, Config, RunDir, DEFAULTS};
 
 fn random_return(episodes: usize, seed: u64) -> f64 {

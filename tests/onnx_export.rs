@@ -11,13 +11,13 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use swarmrl::algo::run::{normalizer_from_state_dict, policy_from_state_dict, read_policy};
 use swarmrl::algo::scale_actions;
 use swarmrl::backend::{Activation, Backend, CpuBackend, View};
 use swarmrl::env::Randomization;
 use swarmrl::train::onnx::proto::tensor_shape_proto::dimension;
 use swarmrl::train::onnx::proto::{type_proto, ModelProto, NodeProto, TensorProto, ValueInfoProto};
 use swarmrl::train::onnx::{decode_model, BATCH_DIM, INPUT_NAME, OUTPUT_NAME};
+use swarmrl::train::policy::{normalizer_from_state_dict, policy_from_state_dict, read_policy};
 use swarmrl::train::{read_safetensors, NamedTensor};
 
 mod common;

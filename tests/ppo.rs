@@ -4,9 +4,9 @@
 mod common;
 
 use swarmrl::algo::ppo::{EvalSpec, Ppo, PpoConfig};
-use swarmrl::algo::run::{eval_seed, evaluate};
 use swarmrl::backend::Backend;
 use swarmrl::env::{self, Randomization};
+use swarmrl::env::{eval_seed, evaluate};
 use swarmrl::rng::{stream, Stream};
 
 fn config(hidden: Vec<usize>, minibatches: usize) -> PpoConfig {

@@ -610,7 +610,7 @@ fn finetune_resumes_bitwise_after_sigkill() {
     bad_input(&swarmrl(&["resume", b.to_str().unwrap(), "--device", "cpu"]), "already finished");
     // `swarmrl eval` of the fine-tuned run evaluates on the shifted env it was trained and
     // scored on, so it repeats the comparison's own number.
-    let seed = swarmrl::algo::run::eval_seed(4).to_string();
+    let seed = swarmrl::env::eval_seed(4).to_string();
     let out =
         ok(swarmrl(&["eval", "--run", a.to_str().unwrap(), "--episodes", "2", "--seed", &seed]));
     let got: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();

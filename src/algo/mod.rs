@@ -1,19 +1,16 @@
 //! The algorithms, one file each, and the plumbing they share. Each algorithm implements
 //! [`Agent`]: acting, one gradient update on a replay batch, diagnostics and export; the loop in
-//! [`offpolicy`] and the run directory handling here are common.
+//! [`offpolicy`] is common to the off-policy ones.
 
-pub mod finetune;
 pub mod nets;
 pub mod normalizer;
 pub mod offpolicy;
 pub mod ppo;
 pub mod replay;
-pub mod run;
 pub mod sac;
 pub mod td3;
 
-pub use crate::env::scale_actions;
-pub use run::{evaluate, run_eval, run_train};
+pub use crate::env::{evaluate, scale_actions};
 
 use crate::backend::{Activation, Backend, View};
 use crate::checkpoint::Snapshot;

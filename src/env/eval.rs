@@ -72,6 +72,11 @@ pub fn evaluate(
     Ok(EvalResult::from_returns(done))
 }
 
+/// Evaluation episodes start from a stream the training never touched.
+pub fn eval_seed(seed: u64) -> u64 {
+    seed ^ 0x5eed_e7a1_0000_0000
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

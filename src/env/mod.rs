@@ -18,7 +18,7 @@ pub mod rapier;
 pub mod render;
 
 pub use device_env::{on_device, DeviceEnv, HostEnv};
-pub use eval::{evaluate, EvalResult};
+pub use eval::{eval_seed, evaluate, EvalResult};
 pub use randomize::{Randomization, Range};
 pub use registry::{make, ENV_NAMES};
 pub use vectorized::{Env, Vectorized};

@@ -11,11 +11,11 @@ use std::time::Instant;
 
 use super::plot::{line_chart, metric_series, Series};
 use super::{RunDir, TrainOptions};
-use crate::algo::finetune::{run_finetune, FinetuneOptions, FinetuneReport};
-use crate::algo::run::{normalizer_from_state_dict, policy_from_state_dict};
 use crate::backend::{view, Activation, Backend, CpuBackend, DeviceChoice};
 use crate::env::{self, Randomization};
 use crate::error::Result;
+use crate::train::finetune::{run_finetune, FinetuneOptions, FinetuneReport};
+use crate::train::policy::{normalizer_from_state_dict, policy_from_state_dict};
 
 pub const DEFAULT_ENV: &str = "pendulum";
 
@@ -63,7 +63,7 @@ impl MainJob {
             force: false,
         };
         let ppo_started = Instant::now();
-        crate::algo::run_train(&ppo)?;
+        crate::train::run::run_train(&ppo)?;
         let ppo_wall = ppo_started.elapsed().as_secs_f64();
 
         eprintln!("swarmrl: stage 2/3, SAC fine-tune on the shifted {DEFAULT_ENV}");
@@ -211,7 +211,7 @@ impl MainJob {
     }
 
     fn render_gif(&self, policy: &Path, out: &Path) -> Result<()> {
-        let (tensors, meta) = crate::algo::run::read_policy(policy)?;
+        let (tensors, meta) = crate::train::policy::read_policy(policy)?;
         let act = Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("relu"))?;
         let be = CpuBackend::new();
         let net = policy_from_state_dict(&be, &tensors, act, policy)?;

@@ -9,10 +9,14 @@
 //! effective `config.toml`.
 
 pub mod export;
+pub mod finetune;
+pub mod logs;
 pub mod main_job;
 pub mod onnx;
 pub mod plot;
+pub mod policy;
 pub mod progress;
+pub mod run;
 pub mod rundir;
 pub mod tensorboard;
 

@@ -374,7 +374,7 @@ fn finite(name: &str, v: &[f32]) -> Result<(), String> {
 pub fn export_run(run: &super::RunDir, out: &std::path::Path) -> crate::error::Result<()> {
     use crate::error::Error;
     let src = run.file("policy.safetensors");
-    let (tensors, meta) = crate::algo::run::read_policy(&src)?;
+    let (tensors, meta) = crate::train::policy::read_policy(&src)?;
     let bad = |why: String| Error::Config(format!("{}: cannot export: {why}", src.display()));
     let vector = |key: &str| -> crate::error::Result<Vec<f32>> {
         let text = meta.get(key).ok_or_else(|| bad(format!("its metadata has no {key}")))?;

@@ -118,6 +118,16 @@ impl RunDir {
         let text = fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
         serde_json::from_str(&text).map_err(|e| Error::io(&path, invalid_data(e)))
     }
+
+    /// Whether `eval.json` was written after `checkpoint`: the run finished from it. An older
+    /// `eval.json` is that of the total a `--steps` extension went past.
+    pub fn evaluated_after(&self, checkpoint: &Path) -> bool {
+        let modified = |p: &Path| fs::metadata(p).and_then(|m| m.modified()).ok();
+        match (modified(&self.file(EVAL_FILE)), modified(checkpoint)) {
+            (Some(e), Some(c)) => e >= c,
+            _ => false,
+        }
+    }
 }
 
 /// What [`check_creatable`] found at the path.

@@ -14,18 +14,17 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::normalizer::Normalizer;
-use super::offpolicy::{self, LoopConfig};
-use super::run::{
-    eval_seed, evaluate, normalizer_from_state_dict, policy_from_state_dict, write_policy, RunLogs,
-};
-use super::sac::{Sac, SacConfig};
-use super::Agent;
+use super::logs::RunLogs;
+use super::policy::{normalizer_from_state_dict, policy_from_state_dict, write_policy};
+use super::{read_safetensors, Config, EvalResult, RunDir, DEFAULTS};
+use crate::algo::normalizer::Normalizer;
+use crate::algo::offpolicy::{self, LoopConfig};
+use crate::algo::sac::{Sac, SacConfig};
+use crate::algo::Agent;
 use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
-use crate::env::{self, Randomization};
+use crate::env::{self, eval_seed, evaluate, Randomization};
 use crate::error::{Error, Result};
-use crate::train::{read_safetensors, Config, EvalResult, RunDir, DEFAULTS};
 
 #[derive(Clone, Debug)]
 pub struct FinetuneOptions {
@@ -131,7 +130,7 @@ pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
         }
     }
     let mut cfg = Config::from_toml_str(DEFAULTS)?;
-    if let Some((name, text)) = crate::train::recipe("sac", &pre.env) {
+    if let Some((name, text)) = super::recipe("sac", &pre.env) {
         cfg.merge_str(text, name)?;
     }
     cfg.apply_sets(&opts.sets)?;
@@ -153,7 +152,7 @@ pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
     // and evaluated a fine-tune run on the unshifted env before it was written.
     let preset = cfg.string("finetune.preset")?;
     cfg.set("run.env_preset", preset.as_str())?;
-    crate::train::pin_rapier_substeps(&mut cfg)?;
+    super::pin_rapier_substeps(&mut cfg)?;
     let run = RunDir::create(&opts.out, opts.force)?;
     run.write_config(&cfg)?;
     let (device, warning) = Device::open(opts.device)?;
@@ -162,7 +161,7 @@ pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
         eprintln!("{w}");
     }
     let report = crate::with_backend!(&device, be => finetune_on(be, &cfg, &run, &pre, false))?;
-    crate::train::write_atomic(
+    super::write_atomic(
         run.file("comparison.json"),
         serde_json::to_string_pretty(&report).map_err(|e| Error::Other(e.to_string()))?.as_bytes(),
     )?;
@@ -321,7 +320,7 @@ pub fn resume_finetune(run: &RunDir, cfg: &Config, device: DeviceChoice) -> Resu
     );
     let report = crate::with_backend!(&device, be => finetune_on(be, cfg, run, &pre, true))?;
     let json = serde_json::to_string_pretty(&report).map_err(|e| Error::Other(e.to_string()))?;
-    crate::train::write_atomic(run.file("comparison.json"), json.as_bytes())?;
+    super::write_atomic(run.file("comparison.json"), json.as_bytes())?;
     println!("{json}");
     Ok(())
 }
@@ -346,7 +345,7 @@ fn train_and_eval<B: Backend>(
     let latest = if resuming { crate::checkpoint::latest(run.path()).ok() } else { None };
     if resuming {
         if let Some(p) = &latest {
-            if super::run::evaluated_after(run, p) {
+            if run.evaluated_after(p) {
                 return run.read_eval();
             }
         }
@@ -360,7 +359,7 @@ fn train_and_eval<B: Backend>(
         None => None,
     };
     let from = match &snap {
-        Some(s) => Some(super::run::checkpoint_step(s)?),
+        Some(s) => Some(s.step()?),
         None if resuming => Some(0),
         None => None,
     };

@@ -1,25 +1,22 @@
-//! `swarmrl train` and `swarmrl eval`: from options to a finished run directory holding
-//! `config.toml`, `metrics.jsonl`, `policy.safetensors` and `eval.json`.
+//! The `train`, `resume`, `eval`, `render` and `bench` commands: from options to a finished run
+//! directory holding `config.toml`, `metrics.jsonl`, `policy.safetensors` and `eval.json`.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
-use super::normalizer::Normalizer;
-use super::offpolicy::{self, LoopConfig};
-use super::ppo::{EvalSpec, Ppo, PpoConfig};
-use super::sac::{Sac, SacConfig};
-use super::td3::{Td3, Td3Config};
-use super::{scale_actions, Agent};
+use super::logs::{write_curves, RunLogs};
+use super::policy::{
+    normalizer_from_state_dict, policy_from_state_dict, read_policy, write_policy,
+};
+use super::{Config, EvalResult, RunDir, TrainOptions};
+use crate::algo::offpolicy::{self, LoopConfig};
+use crate::algo::ppo::{EvalSpec, Ppo, PpoConfig};
+use crate::algo::sac::{Sac, SacConfig};
+use crate::algo::td3::{Td3, Td3Config};
+use crate::algo::Agent;
 use crate::backend::{Activation, Backend, CpuBackend, Device, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
-pub use crate::env::eval::{evaluate, Policy};
-use crate::env::{self, Randomization};
+use crate::env::{self, eval_seed, evaluate, scale_actions, Randomization};
 use crate::error::{Error, Result};
-use crate::nn::{Mlp, MlpSpec};
-use crate::train::{
-    read_safetensors, write_safetensors, Config, EvalResult, NamedTensor, Progress, RunDir,
-    TrainOptions,
-};
 
 /// Trains one run as `opts` describes, printing the device first and the evaluation last.
 pub fn run_train(opts: &TrainOptions) -> Result<()> {
@@ -140,8 +137,8 @@ pub fn run_resume(
     steps: Option<u64>,
 ) -> Result<()> {
     let run = RunDir::open(dir)?;
-    let mut cfg = run.read_config(crate::train::DEFAULTS)?;
-    crate::train::pin_rapier_substeps(&mut cfg)?;
+    let mut cfg = run.read_config(super::DEFAULTS)?;
+    super::pin_rapier_substeps(&mut cfg)?;
     if !cfg.string("finetune.from")?.is_empty() {
         if steps.is_some() {
             return Err(Error::Config(
@@ -160,7 +157,7 @@ pub fn run_resume(
     let path = crate::checkpoint::latest(run.path())?;
     let snap = Snapshot::read(&path)?;
     snap.expect_run(&cfg.string("algo")?, &cfg.string("env")?)?;
-    let at = checkpoint_step(&snap)?;
+    let at = snap.step()?;
     // The total the checkpointed run was heading for: config.toml learns of a `--steps`
     // extension only at its first log line, and a kill may come between the two.
     let planned = snap.meta("steps").ok().and_then(|s| s.parse().ok());
@@ -170,7 +167,7 @@ pub fn run_resume(
             "--steps {total} is before the checkpoint's step {at}; a run cannot be shortened"
         )));
     }
-    if total == at && evaluated_after(&run, &path) {
+    if total == at && run.evaluated_after(&path) {
         return Err(Error::Config(format!(
             "{}: the run already finished at step {at}; pass --steps N to train it further",
             run.path().display()
@@ -184,8 +181,8 @@ pub fn run_resume(
         eprintln!("{w}");
     }
     eprintln!("swarmrl: resuming {} from {} (step {at})", run.path().display(), path.display());
-    let eval_file = run.file(crate::train::rundir::EVAL_FILE);
-    if total > at && evaluated_after(&run, &path) {
+    let eval_file = run.file(super::rundir::EVAL_FILE);
+    if total > at && run.evaluated_after(&path) {
         // The run had finished at `at`: its evaluation is kept beside the run, under its step,
         // rather than left as eval.json where it would read as the new total's.
         let kept = run.file(&format!("eval-step-{at:012}.json"));
@@ -198,16 +195,6 @@ pub fn run_resume(
     println!("{}", serde_json::to_string(&eval).map_err(|e| Error::Other(e.to_string()))?);
     eprintln!("swarmrl: run written to {}", run.path().display());
     Ok(())
-}
-
-/// Whether `eval.json` was written after `checkpoint`: the run finished from it. An older
-/// `eval.json` is that of the total a `--steps` extension went past.
-pub(crate) fn evaluated_after(run: &RunDir, checkpoint: &Path) -> bool {
-    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
-    match (modified(&run.file(crate::train::rundir::EVAL_FILE)), modified(checkpoint)) {
-        (Some(e), Some(c)) => e >= c,
-        _ => false,
-    }
 }
 
 /// A GPU that failed mid-run leaves the checkpoints behind; say how to go on without it.
@@ -227,10 +214,6 @@ fn resume_hint(e: Error, run: &RunDir) -> Error {
     }
 }
 
-pub(crate) fn checkpoint_step(snap: &Snapshot) -> Result<u64> {
-    snap.meta("step")?.parse().map_err(|_| snap.error("its step is not a number"))
-}
-
 /// Trains from the start, or from a checkpoint `(snapshot, its path)`.
 pub fn train_or_resume<B: Backend>(
     be: &B,
@@ -248,10 +231,10 @@ pub fn train_or_resume<B: Backend>(
     let mut env = env::make(&env_name, num_envs, seed, &randomization)?;
     let obs_dim = env.observation_space().dim();
     let space = env.action_space().clone();
-    super::check_action_space(&algo, &env_name, &space)?;
+    crate::algo::check_action_space(&algo, &env_name, &space)?;
     let act_dim = space.dim();
     let from = match resume {
-        Some((snap, _)) => Some(checkpoint_step(snap)?),
+        Some((snap, _)) => Some(snap.step()?),
         None => None,
     };
     let mut ckpt = Checkpointer::new(
@@ -364,170 +347,6 @@ pub fn train_or_resume<B: Backend>(
     Ok(eval)
 }
 
-/// The learning curves of a finished run, `<metric>_vs_steps.png` and `_vs_wall.png`. A run too
-/// short to have any value of `metric` gets none, with a note; the run itself is complete.
-fn write_curves(run: &RunDir, metric: &str) {
-    for (x, name) in [("step", "steps"), ("wall_s", "wall")] {
-        let out = run.file(&format!("{metric}_vs_{name}.png"));
-        if let Err(e) =
-            crate::train::plot::plot_runs(&[run.path().to_path_buf()], x, metric, &out, false)
-        {
-            eprintln!("swarmrl: no learning curve drawn ({e})");
-            return;
-        }
-    }
-}
-
-/// Where a run's log lines go: `metrics.jsonl`, TensorBoard events and the progress display.
-pub(crate) struct RunLogs {
-    run: RunDir,
-    /// Opened at the first line, so that a resume refused while loading its checkpoint leaves
-    /// the run directory exactly as it was.
-    files: Option<(crate::train::MetricsWriter, crate::train::tensorboard::EventWriter)>,
-    /// The checkpoint step and the effective config of a resumed run.
-    resumed_from: Option<(u64, Config)>,
-    progress: Progress,
-    shown: &'static str,
-}
-
-impl RunLogs {
-    /// The logs of a fresh run (`from` is `None`), or of one resumed from the checkpoint at step
-    /// `from` with the effective `cfg`: the lines a killed run wrote after that checkpoint are
-    /// dropped from `metrics.jsonl` (the resumed run writes them again, identically), and
-    /// TensorBoard is told of the restart.
-    pub(crate) fn start(
-        run: &RunDir,
-        steps: u64,
-        label: &str,
-        shown: &'static str,
-        from: Option<u64>,
-        cfg: &Config,
-    ) -> Result<Self> {
-        let mut logs = RunLogs {
-            run: run.clone(),
-            files: None,
-            resumed_from: from.map(|s| (s, cfg.clone())),
-            progress: match from {
-                Some(step) => Progress::new(steps, label).resumed_at(step),
-                None => Progress::new(steps, label),
-            },
-            shown,
-        };
-        if from.is_none() {
-            logs.files()?;
-        }
-        Ok(logs)
-    }
-
-    fn files(
-        &mut self,
-    ) -> Result<&mut (crate::train::MetricsWriter, crate::train::tensorboard::EventWriter)> {
-        if self.files.is_none() {
-            let metrics_path = self.run.file(crate::train::rundir::METRICS_FILE);
-            if let Some((step, cfg)) = &self.resumed_from {
-                self.run.write_config(cfg)?;
-                crate::train::rundir::truncate_metrics(&metrics_path, *step)?;
-            }
-            let mut events = crate::train::tensorboard::EventWriter::create(self.run.path())?;
-            if let Some((step, _)) = &self.resumed_from {
-                events.resumed_at(step + 1)?;
-            }
-            self.files = Some((self.run.metrics()?, events));
-        }
-        Ok(self.files.as_mut().expect("just opened"))
-    }
-
-    pub(crate) fn write(&mut self, line: &offpolicy::LogLine) -> Result<()> {
-        let (metrics, events) = self.files()?;
-        metrics.write(line.step, line.wall_s, &line.metrics)?;
-        events.scalars(line.step, &line.metrics)?;
-        let shown: Vec<(&str, f64)> = line
-            .metrics
-            .iter()
-            .filter(|(n, _)| *n == self.shown || *n == "steps_per_s")
-            .copied()
-            .collect();
-        self.progress.update(line.step, &shown);
-        Ok(())
-    }
-
-    pub(crate) fn finish(&mut self) {
-        self.progress.finish();
-    }
-}
-
-/// Evaluation episodes start from a stream the training never touched.
-pub fn eval_seed(seed: u64) -> u64 {
-    seed ^ 0x5eed_e7a1_0000_0000
-}
-
-/// `policy.safetensors`' `outputs` for a network whose last layer gives μ for every action
-/// dimension, then log σ for every action dimension (SAC's actor).
-pub const MEAN_LOG_STD: &str = "mean,log_std";
-
-/// A `policy.safetensors` read for acting: its tensors cut to the deterministic policy, so that
-/// the Sequential's output is the pre-squash action (for SAC, the μ half of its last layer),
-/// and its metadata.
-pub fn read_policy(path: &Path) -> Result<(Vec<NamedTensor>, BTreeMap<String, String>)> {
-    let (mut tensors, meta) = read_safetensors(path)?;
-    if meta.get("outputs").map(String::as_str) == Some(MEAN_LOG_STD) {
-        let bad = |why: String| Error::Config(format!("{}: {why}", path.display()));
-        let scale = meta
-            .get("action_scale")
-            .ok_or_else(|| bad("no action_scale in its metadata".into()))?;
-        let act_dim = serde_json::from_str::<Vec<f32>>(scale)
-            .map_err(|_| bad(format!("its action_scale '{scale}' is not a list")))?
-            .len();
-        let last =
-            (0..).take_while(|l| tensors.iter().any(|t| t.0 == format!("{}.weight", 2 * l))).last();
-        let Some(l) = last else { return Err(bad("no 0.weight tensor: not a policy".into())) };
-        for t in tensors
-            .iter_mut()
-            .filter(|t| t.0 == format!("{}.weight", 2 * l) || t.0 == format!("{}.bias", 2 * l))
-        {
-            if t.1[0] != 2 * act_dim {
-                return Err(bad(format!(
-                    "{} has {} outputs, but [mean, log_std] for {act_dim} actions needs {}",
-                    t.0,
-                    t.1[0],
-                    2 * act_dim
-                )));
-            }
-            let per_row: usize = t.1[1..].iter().product();
-            t.2.truncate(act_dim * per_row);
-            t.1[0] = act_dim;
-        }
-    }
-    Ok((tensors, meta))
-}
-
-pub(crate) fn write_policy(
-    run: &RunDir,
-    algo: &str,
-    env: &str,
-    activation: Activation,
-    state_dict: &[(String, Vec<usize>, Vec<f32>)],
-    space: &env::BoxSpace,
-) -> Result<()> {
-    let scale: Vec<f32> = space.low.iter().zip(&space.high).map(|(l, h)| 0.5 * (h - l)).collect();
-    let bias: Vec<f32> = space.low.iter().zip(&space.high).map(|(l, h)| 0.5 * (h + l)).collect();
-    let mut meta = BTreeMap::new();
-    meta.insert("algo".to_string(), algo.to_string());
-    meta.insert("env".to_string(), env.to_string());
-    meta.insert("activation".to_string(), activation.name().to_string());
-    meta.insert("squash".to_string(), "tanh".to_string());
-    meta.insert("action_scale".to_string(), format!("{scale:?}"));
-    meta.insert("action_bias".to_string(), format!("{bias:?}"));
-    // SAC's actor outputs [μ, log σ]; the others' outputs are the pre-squash action itself.
-    let outputs = if algo == "sac" { MEAN_LOG_STD } else { "mean" };
-    meta.insert("outputs".to_string(), outputs.to_string());
-    let has_norm = state_dict.iter().any(|t| t.0 == "obs_mean");
-    let presence = if has_norm { "present" } else { "absent" };
-    meta.insert("obs_mean".to_string(), presence.to_string());
-    meta.insert("obs_var".to_string(), presence.to_string());
-    write_safetensors(run.file("policy.safetensors"), state_dict, &meta)
-}
-
 /// `swarmrl eval`: loads the run's `policy.safetensors` and evaluates it on the CPU backend,
 /// at the Rapier substeps the run recorded unless `substeps` asks for others.
 pub fn run_eval(
@@ -537,14 +356,14 @@ pub fn run_eval(
     substeps: Option<usize>,
 ) -> Result<EvalResult> {
     let run = RunDir::open(run_dir)?;
-    let mut cfg = run.read_config(crate::train::DEFAULTS)?;
+    let mut cfg = run.read_config(super::DEFAULTS)?;
     if let Some(n) = substeps {
         if n == 0 {
             return Err(Error::Config("--rapier-substeps must be at least 1, got 0".into()));
         }
         cfg.set("run.rapier_substeps", n as i64)?;
     }
-    crate::train::pin_rapier_substeps(&mut cfg)?;
+    super::pin_rapier_substeps(&mut cfg)?;
     let policy_path = run.file("policy.safetensors");
     let (tensors, meta) = read_policy(&policy_path)?;
     let env_name = meta.get("env").cloned().unwrap_or(cfg.string("env")?);
@@ -574,57 +393,6 @@ pub fn run_eval(
         seed,
         &randomization,
     )
-}
-
-/// The observation normaliser saved beside a policy, or no transform (not even the clip) when
-/// there is none, as during that policy's training.
-pub fn normalizer_from_state_dict(
-    tensors: &[(String, Vec<usize>, Vec<f32>)],
-    dim: usize,
-) -> Normalizer {
-    let get = |name: &str| {
-        tensors
-            .iter()
-            .find(|t| t.0 == name && t.2.len() == dim)
-            .map(|t| t.2.iter().map(|&v| v as f64).collect())
-    };
-    match (get("obs_mean"), get("obs_var")) {
-        (Some(mean), Some(var)) => {
-            Normalizer { mean, var, count: 1.0, update: false, clip: super::normalizer::CLIP }
-        }
-        _ => Normalizer::none(dim),
-    }
-}
-
-/// Rebuilds a policy MLP from `0.weight`, `0.bias`, `2.weight`, ... tensors.
-pub fn policy_from_state_dict<B: Backend>(
-    be: &B,
-    tensors: &[(String, Vec<usize>, Vec<f32>)],
-    act: Activation,
-    path: &Path,
-) -> Result<Mlp<B>> {
-    let bad =
-        |why: String| Error::Config(format!("{}: not a swarmrl policy ({why})", path.display()));
-    let mut sizes = Vec::new();
-    let mut params = Vec::new();
-    for l in 0.. {
-        let (w, b) = (format!("{}.weight", 2 * l), format!("{}.bias", 2 * l));
-        let Some(wt) = tensors.iter().find(|t| t.0 == w) else { break };
-        let bt = tensors.iter().find(|t| t.0 == b).ok_or_else(|| bad(format!("{w} has no {b}")))?;
-        if wt.1.len() != 2 || bt.1 != [wt.1[0]] || sizes.last().is_some_and(|&s| s != wt.1[1]) {
-            return Err(bad(format!("{w} has shape {:?}, {b} {:?}", wt.1, bt.1)));
-        }
-        if sizes.is_empty() {
-            sizes.push(wt.1[1]);
-        }
-        sizes.push(wt.1[0]);
-        params.extend_from_slice(&wt.2);
-        params.extend_from_slice(&bt.2);
-    }
-    if sizes.len() < 2 {
-        return Err(bad("no 0.weight tensor".into()));
-    }
-    Mlp::from_params(be, MlpSpec::new(&sizes, act, Activation::Identity), &params)
 }
 
 /// `swarmrl render`: a GIF of one env's rollout, random or from a saved policy.
@@ -732,7 +500,7 @@ pub fn run_bench(
 }
 
 fn critic_updates_per_s<B: Backend>(be: &B, obs_dim: usize, act_dim: usize) -> Result<f64> {
-    use super::nets::{ActionInput, Critic};
+    use crate::algo::nets::{ActionInput, Critic};
     let b = 256;
     let mut q = Critic::new(
         be,
