@@ -183,9 +183,7 @@ fn bad_model_files_are_one_line_errors() {
     assert!(e.contains("robot.json"), "{e}");
     let e = err(&text.replacen("\"qpos0\"", "\"qpos_zero\"", 1));
     assert!(e.contains("robot.json") && e.contains("qpos_zero"), "{e}");
-    for e in [e.clone()] {
-        assert!(!e.contains('\n'), "not one line: {e}");
-    }
+    assert!(!e.contains('\n'), "not one line: {e}");
     let missing = Model::from_file(std::path::Path::new("/nonexistent/robot.json")).unwrap_err().to_string();
     assert!(missing.contains("/nonexistent/robot.json"), "{missing}");
 }

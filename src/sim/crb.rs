@@ -16,7 +16,7 @@ pub fn crb(m: &Model, d: &mut Data, armature_scale: f64) {
     for b in (2..nb).rev() {
         let p = m.bodies[b].parent;
         let c = d.crb[b];
-        d.crb[p] = d.crb[p].add(c);
+        d.crb[p] = d.crb[p] + c;
     }
     d.qm.iter_mut().for_each(|x| *x = 0.0);
     for i in 0..nv {

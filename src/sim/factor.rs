@@ -10,7 +10,7 @@ pub fn cholesky(a: &mut [f64], n: usize) -> bool {
     for j in 0..n {
         let row_j = &mut a[j * n..(j + 1) * n];
         let s = row_j[j] - dot(&row_j[..j], &row_j[..j]);
-        if !(s > 0.0) || !s.is_finite() {
+        if !(s.is_finite() && s > 0.0) {
             return false;
         }
         let l = s.sqrt();

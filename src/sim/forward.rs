@@ -85,11 +85,11 @@ pub fn contact_wrenches(m: &Model, d: &mut Data) {
         let b1 = m.geoms[pair.geom1].body;
         let b2 = m.geoms[pair.geom2].body;
         if b2 != 0 {
-            d.cfrc_ext[b2] = d.cfrc_ext[b2].add(wrench);
+            d.cfrc_ext[b2] = d.cfrc_ext[b2] + wrench;
         }
         if b1 != 0 {
             let neg = Force { torque: -wrench.torque, force: -wrench.force };
-            d.cfrc_ext[b1] = d.cfrc_ext[b1].add(neg);
+            d.cfrc_ext[b1] = d.cfrc_ext[b1] + neg;
         }
     }
 }

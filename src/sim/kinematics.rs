@@ -39,7 +39,7 @@ pub fn kinematics(m: &Model, d: &mut Data, qpos: &[f64]) {
                 match jnt.kind {
                     JointType::Slide => pos += axis * q,
                     JointType::Hinge => {
-                        rot = rot * DQuat::from_axis_angle(jnt.axis, q);
+                        rot *= DQuat::from_axis_angle(jnt.axis, q);
                         pos = anchor - DMat3::from_quat(rot) * jnt.pos;
                     }
                     JointType::Free => unreachable!("the model loader allows a free joint only alone on the root"),

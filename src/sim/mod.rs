@@ -13,6 +13,10 @@
 //! [`crb`], [`factor`], [`rne`], [`passive`], [`collision`], [`constraint`], [`solver`], then
 //! [`integrator`].
 
+// The stages index several per-dof arrays with one index, as MuJoCo's C code and the formulas it
+// implements do (`qvel[i] += h * qacc[i]`); zipping three or four iterators would hide them.
+#![allow(clippy::needless_range_loop)]
+
 pub mod collision;
 pub mod constraint;
 pub mod crb;

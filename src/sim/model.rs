@@ -633,10 +633,7 @@ fn contact_pairs(bodies: &[Body], geoms: &[Geom]) -> Vec<Pair> {
             }
             let (g1, g2) = if ga.kind <= gb.kind { (a, b) } else { (b, a) };
             let (x, y) = (&geoms[g1], &geoms[g2]);
-            let mut solimp = [0.0; 5];
-            for k in 0..5 {
-                solimp[k] = 0.5 * (x.solimp[k] + y.solimp[k]);
-            }
+            let solimp: [f64; 5] = std::array::from_fn(|k| 0.5 * (x.solimp[k] + y.solimp[k]));
             pairs.push(Pair {
                 geom1: g1,
                 geom2: g2,

@@ -22,10 +22,10 @@ pub fn com_vel(m: &Model, d: &mut Data, qvel: &[f64]) {
                 JointType::Free => {
                     for k in 0..3 {
                         d.cdof_dot[a + k] = Motion::ZERO;
-                        v = v.add(d.cdof[a + k].scale(qvel[a + k]));
+                        v = v + d.cdof[a + k].scale(qvel[a + k]);
                     }
                     for k in 3..6 {
-                        v = v.add(d.cdof[a + k].scale(qvel[a + k]));
+                        v = v + d.cdof[a + k].scale(qvel[a + k]);
                     }
                     for k in 3..6 {
                         d.cdof_dot[a + k] = v.cross_motion(d.cdof[a + k]);
@@ -33,7 +33,7 @@ pub fn com_vel(m: &Model, d: &mut Data, qvel: &[f64]) {
                 }
                 _ => {
                     d.cdof_dot[a] = v.cross_motion(d.cdof[a]);
-                    v = v.add(d.cdof[a].scale(qvel[a]));
+                    v = v + d.cdof[a].scale(qvel[a]);
                 }
             }
         }
@@ -51,18 +51,18 @@ pub fn rne(m: &Model, d: &mut Data, qvel: &[f64]) {
         let body = &m.bodies[b];
         let mut a = d.cacc[body.parent];
         for dof in body.dofs.clone() {
-            a = a.add(d.cdof_dot[dof].scale(qvel[dof]));
+            a = a + d.cdof_dot[dof].scale(qvel[dof]);
         }
         d.cacc[b] = a;
         let inertia = &d.cinert[b];
         let momentum = inertia.mul(d.cvel[b]);
-        d.cfrc[b] = inertia.mul(a).add(d.cvel[b].cross_force(momentum));
+        d.cfrc[b] = inertia.mul(a) + d.cvel[b].cross_force(momentum);
     }
     d.cfrc[0] = Force::ZERO;
     for b in (2..nb).rev() {
         let p = m.bodies[b].parent;
         let f = d.cfrc[b];
-        d.cfrc[p] = d.cfrc[p].add(f);
+        d.cfrc[p] = d.cfrc[p] + f;
     }
     for i in 0..m.nv {
         d.qfrc_bias[i] = d.cdof[i].dot(d.cfrc[m.dofs[i].body]);

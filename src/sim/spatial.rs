@@ -25,9 +25,6 @@ impl Motion {
     pub fn scale(self, s: f64) -> Motion {
         Motion { ang: self.ang * s, lin: self.lin * s }
     }
-    pub fn add(self, o: Motion) -> Motion {
-        Motion { ang: self.ang + o.ang, lin: self.lin + o.lin }
-    }
     /// The motion cross product `self ×ₘ m`: the rate of change of `m` carried by a frame
     /// moving with `self`.
     pub fn cross_motion(self, m: Motion) -> Motion {
@@ -48,10 +45,6 @@ impl Motion {
 
 impl Force {
     pub const ZERO: Force = Force { torque: DVec3::ZERO, force: DVec3::ZERO };
-
-    pub fn add(self, o: Force) -> Force {
-        Force { torque: self.torque + o.torque, force: self.force + o.force }
-    }
 }
 
 /// A rigid body's spatial inertia at the reference point: mass `m`, first moment `h = m·c` for
@@ -79,14 +72,32 @@ impl Inertia {
         let rot = i_com + (DMat3::IDENTITY * c.length_squared() - cc) * m;
         Inertia { rot, h: c * m, m }
     }
-    pub fn add(self, o: Inertia) -> Inertia {
-        Inertia { rot: self.rot + o.rot, h: self.h + o.h, m: self.m + o.m }
-    }
     /// The momentum `I · v` of a motion.
     pub fn mul(&self, v: Motion) -> Force {
         Force {
             torque: self.rot * v.ang + self.h.cross(v.lin),
             force: v.lin * self.m - self.h.cross(v.ang),
         }
+    }
+}
+
+impl std::ops::Add for Motion {
+    type Output = Motion;
+    fn add(self, o: Motion) -> Motion {
+        Motion { ang: self.ang + o.ang, lin: self.lin + o.lin }
+    }
+}
+
+impl std::ops::Add for Force {
+    type Output = Force;
+    fn add(self, o: Force) -> Force {
+        Force { torque: self.torque + o.torque, force: self.force + o.force }
+    }
+}
+
+impl std::ops::Add for Inertia {
+    type Output = Inertia;
+    fn add(self, o: Inertia) -> Inertia {
+        Inertia { rot: self.rot + o.rot, h: self.h + o.h, m: self.m + o.m }
     }
 }
