@@ -29,8 +29,8 @@ for robot in cheetah ant hopper; do
       --set ppo.gamma=0.99 --set ppo.lr=3e-4 --set run.log_interval=20480 --set run.eval_episodes=5 \
       --set run.checkpoint_every=0 >"$dir.eval.json" 2>"$dir.log"
     wall=$(python3 -c "import json; r=[json.loads(l) for l in open('$dir/metrics.jsonl')]; print(round(r[-1]['wall_s'], 1))")
-    gym=$("$PY" benches/peers/gym_eval_policy.py "$dir/policy.safetensors" "$robot" 10 "$seed")
-    echo "ppo $env seed $seed: $steps steps in ${wall}s, eval $(python3 benches/eval_summary.py "$dir/eval.json"), in Gymnasium $(echo "$gym" | python3 -c 'import json,sys; r=json.load(sys.stdin); print(f"{r[\"mean\"]:.1f} ± {r[\"std\"]:.1f}")')"
+    "$PY" benches/peers/gym_eval_policy.py "$dir/policy.safetensors" "$robot" 10 "$seed" >"$dir.gym.json" 2>/dev/null
+    echo "ppo $env seed $seed: $steps steps in ${wall}s, eval $(python3 benches/eval_summary.py "$dir/eval.json"), in Gymnasium $(python3 benches/eval_summary.py "$dir.gym.json")"
     dirs+=("$dir")
   done
   $BIN plot "${dirs[@]}" --metric eval_return --out "$out/$env-return-vs-steps.png"
