@@ -223,3 +223,27 @@ fn randomised_parameters_reach_the_physics() {
         assert!(moved, "{name} does not change the dynamics");
     }
 }
+
+/// A native robot's checkpoint holds its physics state directly, not the episode's actions to
+/// replay, and a state that does not fit the env is a clear error.
+#[test]
+fn native_robot_checkpoints_store_the_physics_state() {
+    use swarmrl::env::{self, Randomization};
+    use swarmrl::train::checkpoint::Snapshot;
+    let mut a = env::make("ant", 2, 5, &Randomization::none()).unwrap();
+    let act = vec![0.3f32; 2 * a.action_space().dim()];
+    for _ in 0..7 {
+        a.step(&act).unwrap();
+    }
+    let mut snap = Snapshot::new();
+    a.save_state(&mut snap, "env").unwrap();
+    assert!(snap.contains("env.0.state") && !snap.contains("env.0.history"));
+    let mut b = env::make("ant", 2, 99, &Randomization::none()).unwrap();
+    b.load_state(&snap, "env").unwrap();
+    let (sa, sb) = (a.step(&act).unwrap().obs.to_vec(), b.step(&act).unwrap().obs.to_vec());
+    assert_eq!(sa, sb);
+
+    snap.put_f64("env.1.state", vec![0.0; 3]);
+    let err = b.load_state(&snap, "env").unwrap_err().to_string();
+    assert!(err.contains("env 1") && err.contains("physics state"), "{err}");
+}

@@ -266,6 +266,25 @@ impl Env for Robot {
     fn heavy(&self) -> bool {
         true
     }
+    /// `qpos`, `qvel` and the torso x the next forward reward measures from: everything a
+    /// step depends on besides the episode's parameters.
+    fn physics_state(&self) -> Option<Vec<f64>> {
+        let mut s = Vec::with_capacity(self.qpos.len() + self.qvel.len() + 1);
+        s.extend_from_slice(&self.qpos);
+        s.extend_from_slice(&self.qvel);
+        s.push(self.torso_x);
+        Some(s)
+    }
+    fn set_physics_state(&mut self, state: &[f64]) -> bool {
+        let (nq, nv) = (self.qpos.len(), self.qvel.len());
+        if state.len() != nq + nv + 1 {
+            return false;
+        }
+        self.qpos.copy_from_slice(&state[..nq]);
+        self.qvel.copy_from_slice(&state[nq..nq + nv]);
+        self.torso_x = state[nq + nv];
+        true
+    }
     /// Capsules and spheres at their geom frames, in the renderer's y-up frame (MuJoCo's
     /// `(x, y, z)` is `(x, z, -y)` there).
     fn bodies(&self) -> Vec<BodyShape> {

@@ -44,6 +44,18 @@ pub trait Env {
     fn bodies(&self) -> Vec<BodyShape> {
         Vec::new()
     }
+    /// The env's whole dynamic state as numbers, where it has one (a physics world's
+    /// generalised coordinates and velocities), so that a checkpoint stores it directly. Envs
+    /// without one keep the default, and `Vectorized` checkpoints them by replaying the
+    /// episode's actions instead.
+    fn physics_state(&self) -> Option<Vec<f64>> {
+        None
+    }
+    /// Restores what [`Env::physics_state`] returned, after the episode's parameters are set.
+    /// Returns false if `state` does not fit this env.
+    fn set_physics_state(&mut self, _state: &[f64]) -> bool {
+        false
+    }
 }
 
 /// Checks one step's actions: the count, and that none is NaN. `±inf` is allowed and clips to
@@ -103,8 +115,8 @@ struct Slot<E> {
     history: Vec<f32>,
 }
 
-/// One env's saved counters, action history and delay line.
-type Saved<'a> = (&'a [u64], &'a [f32], &'a [f32]);
+/// One env's saved counters, action history, delay line and physics state (where it has one).
+type Saved<'a> = (&'a [u64], &'a [f32], &'a [f32], Option<&'a [f64]>);
 
 /// N copies of one [`Env`] as a [`VecEnv`].
 pub struct Vectorized<E> {
@@ -339,7 +351,10 @@ impl<E: Env + Send> VecEnv for Vectorized<E> {
         snap.put_u64s(format!("{p}.counters"), counters);
         snap.put_f64(format!("{p}.ret"), self.slots.iter().map(|s| s.ret).collect());
         for (i, s) in self.slots.iter().enumerate() {
-            snap.put_f32(format!("{p}.{i}.history"), s.history.clone());
+            match s.env.physics_state() {
+                Some(state) => snap.put_f64(format!("{p}.{i}.state"), state),
+                None => snap.put_f32(format!("{p}.{i}.history"), s.history.clone()),
+            }
             snap.put_f32(format!("{p}.{i}.delay"), s.delay.buffer.clone());
         }
         snap.put_f32(format!("{p}.obs"), self.obs.clone());
@@ -355,8 +370,13 @@ impl<E: Env + Send> VecEnv for Vectorized<E> {
         let mut saved = Vec::with_capacity(n);
         for i in 0..n {
             let c = &counters[9 * i..9 * i + 9];
-            let history = snap.f32_any(&format!("{p}.{i}.history"))?;
-            if history.len() != c[6] as usize * a {
+            let state_key = format!("{p}.{i}.state");
+            let state = if snap.contains(&state_key) { Some(snap.f64_any(&state_key)?) } else { None };
+            let history: &[f32] = match state {
+                Some(_) => &[],
+                None => snap.f32_any(&format!("{p}.{i}.history"))?,
+            };
+            if state.is_none() && history.len() != c[6] as usize * a {
                 return Err(snap.error(format!(
                     "env {i} has {} history values for an episode of {} steps",
                     history.len(),
@@ -367,16 +387,26 @@ impl<E: Env + Send> VecEnv for Vectorized<E> {
                 return Err(snap.error(format!("env {i}'s action delay line is out of range")));
             }
             let delay = snap.f32(&format!("{p}.{i}.delay"), c[7] as usize * a)?;
-            saved.push((c, history, delay));
+            saved.push((c, history, delay, state));
         }
         let randomization = &self.randomization;
-        // Rebuild each env by replaying its episode from the stream it began with.
-        let rebuild = |(slot, (c, history, delay)): (&mut Slot<E>, &Saved)| {
+        // Rebuild each env from the stream its episode began with (its parameters), then
+        // restore its physics state directly or replay its episode's actions.
+        let rebuild = |(slot, (c, history, delay, state)): (&mut Slot<E>, &Saved)| -> bool {
             let mut scratch = vec![0.0; d];
             slot.reset_rng = unpack(&c[0..2]);
             begin_episode(slot, randomization, &mut scratch);
-            for action in history.chunks(a) {
-                slot.env.step(action, &mut scratch);
+            match state {
+                Some(state) => {
+                    if !slot.env.set_physics_state(state) {
+                        return false;
+                    }
+                }
+                None => {
+                    for action in history.chunks(a) {
+                        slot.env.step(action, &mut scratch);
+                    }
+                }
             }
             slot.history = history.to_vec();
             slot.reset_rng = unpack(&c[2..4]);
@@ -386,11 +416,15 @@ impl<E: Env + Send> VecEnv for Vectorized<E> {
             slot.delay.head = c[8] as usize;
             slot.delay.buffer = delay.to_vec();
             slot.ended = None;
+            true
         };
-        if self.parallel {
-            self.slots.par_iter_mut().zip(saved.par_iter()).for_each(rebuild);
+        let restored: Vec<bool> = if self.parallel {
+            self.slots.par_iter_mut().zip(saved.par_iter()).map(rebuild).collect()
         } else {
-            self.slots.iter_mut().zip(saved.iter()).for_each(rebuild);
+            self.slots.iter_mut().zip(saved.iter()).map(rebuild).collect()
+        };
+        if let Some(i) = restored.iter().position(|ok| !ok) {
+            return Err(snap.error(format!("env {i}'s physics state does not fit env '{}'", self.name)));
         }
         for (slot, &r) in self.slots.iter_mut().zip(ret) {
             slot.ret = r;
