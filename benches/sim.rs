@@ -32,13 +32,18 @@ fn main() {
     if robots.is_empty() {
         robots = vec!["cheetah".into(), "hopper".into(), "ant".into()];
     }
-    println!("{:<8} {:>7} {:>7} {:>14} {:>18} {:>7}", "robot", "threads", "worlds", "env-steps/s", "env-steps/s/core", "faults");
+    println!(
+        "{:<8} {:>7} {:>7} {:>14} {:>18} {:>7}",
+        "robot", "threads", "worlds", "env-steps/s", "env-steps/s/core", "faults"
+    );
     for name in &robots {
         let m = sim::builtin_model(name).unwrap_or_else(|e| panic!("{e}"));
         for threads in [1usize, 2] {
-            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool");
+            let pool =
+                rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("thread pool");
             for n in [1usize, 16, 256, 4096, 16384].into_iter().filter(|&n| n <= max_worlds) {
-                let (rate, faults) = pool.install(|| measure(&m, n, threads, Duration::from_secs_f64(seconds)));
+                let (rate, faults) =
+                    pool.install(|| measure(&m, n, threads, Duration::from_secs_f64(seconds)));
                 println!(
                     "{:<8} {:>7} {:>7} {:>14.0} {:>18.0} {:>7}",
                     name,

@@ -18,7 +18,8 @@ fn energy(m: &Model, d: &mut Data, qpos: &[f64], qvel: &[f64]) -> f64 {
             kinetic += 0.5 * qvel[i] * d.qm[i * nv + j] * qvel[j];
         }
     }
-    let potential: f64 = (1..m.bodies.len()).map(|b| -m.bodies[b].mass * m.opt.gravity.dot(d.xipos[b])).sum();
+    let potential: f64 =
+        (1..m.bodies.len()).map(|b| -m.bodies[b].mass * m.opt.gravity.dot(d.xipos[b])).sum();
     kinetic + potential
 }
 
@@ -94,7 +95,11 @@ fn energy_check_detects_a_wrong_mass_matrix() {
 /// `scripts/mujoco_rest_heights.py` from `mj_step` on the same models.
 #[test]
 fn a_dropped_robot_rests_at_mujocos_height() {
-    for (name, mujoco_com_z) in [("cheetah", 0.42175236509568453), ("hopper", 0.19175902618811252), ("ant", 0.4832722106164055)] {
+    for (name, mujoco_com_z) in [
+        ("cheetah", 0.42175236509568453),
+        ("hopper", 0.19175902618811252),
+        ("ant", 0.4832722106164055),
+    ] {
         let m = sim::builtin_model(name).unwrap();
         let mut d = Data::new(&m);
         let mut qpos = m.qpos0.clone();
@@ -105,7 +110,10 @@ fn a_dropped_robot_rests_at_mujocos_height() {
         }
         assert!(sim::forward(&m, &mut d, &qpos, &qvel, &ctrl, &Params::default()));
         let z = d.subtree_com[1].z;
-        assert!((z - mujoco_com_z).abs() < 2e-3, "{name}: rests with its centre of mass at {z:.5} m, MuJoCo at {mujoco_com_z:.5} m");
+        assert!(
+            (z - mujoco_com_z).abs() < 2e-3,
+            "{name}: rests with its centre of mass at {z:.5} m, MuJoCo at {mujoco_com_z:.5} m"
+        );
         let speed = qvel.iter().fold(0.0f64, |a, v| a.max(v.abs()));
         assert!(speed < 0.05, "{name}: still moving at {speed:.3}");
     }
@@ -135,8 +143,10 @@ fn batched_stepping_equals_stepping_each_world_alone() {
         for w in 0..n {
             let (nq, nv, nu) = (m.nq, m.nv, m.nu);
             for _ in 0..10 {
-                let (q, v) = (&mut alone.qpos[w * nq..(w + 1) * nq], &mut alone.qvel[w * nv..(w + 1) * nv]);
-                sim::step(&m, &mut d, q, v, &alone.ctrl[w * nu..(w + 1) * nu], &Params::default()).unwrap();
+                let (q, v) =
+                    (&mut alone.qpos[w * nq..(w + 1) * nq], &mut alone.qvel[w * nv..(w + 1) * nv]);
+                sim::step(&m, &mut d, q, v, &alone.ctrl[w * nu..(w + 1) * nu], &Params::default())
+                    .unwrap();
             }
         }
         assert_eq!(batch.qpos, alone.qpos, "{n} worlds: qpos");
@@ -174,7 +184,12 @@ fn bad_model_files_are_one_line_errors() {
     let text = include_str!("../assets/models/hopper.json");
     let err = |t: &str| Model::from_json(t, "robot.json").unwrap_err().to_string();
     let e = err(&text.replacen("\"type\": \"hinge\"", "\"type\": \"ball\"", 1));
-    assert!(e.contains("robot.json") && e.contains("ball") && e.contains("supported: free, slide, hinge"), "{e}");
+    assert!(
+        e.contains("robot.json")
+            && e.contains("ball")
+            && e.contains("supported: free, slide, hinge"),
+        "{e}"
+    );
     let e = err(&text.replacen("\"type\": \"capsule\"", "\"type\": \"box\"", 1));
     assert!(e.contains("box") && e.contains("supported: plane, sphere, capsule"), "{e}");
     let e = err(&text.replacen("\"integrator\": \"rk4\"", "\"integrator\": \"implicit\"", 1));
@@ -184,7 +199,8 @@ fn bad_model_files_are_one_line_errors() {
     let e = err(&text.replacen("\"qpos0\"", "\"qpos_zero\"", 1));
     assert!(e.contains("robot.json") && e.contains("qpos_zero"), "{e}");
     assert!(!e.contains('\n'), "not one line: {e}");
-    let missing = Model::from_file(std::path::Path::new("/nonexistent/robot.json")).unwrap_err().to_string();
+    let missing =
+        Model::from_file(std::path::Path::new("/nonexistent/robot.json")).unwrap_err().to_string();
     assert!(missing.contains("/nonexistent/robot.json"), "{missing}");
 }
 
@@ -219,7 +235,11 @@ fn randomised_parameters_reach_the_physics() {
     ];
     for (name, s) in changes {
         let r = run(&s);
-        let moved = r.0.iter().zip(&nominal.0).chain(r.1.iter().zip(&nominal.1)).any(|(a, b)| (a - b).abs() > 1e-6);
+        let moved =
+            r.0.iter()
+                .zip(&nominal.0)
+                .chain(r.1.iter().zip(&nominal.1))
+                .any(|(a, b)| (a - b).abs() > 1e-6);
         assert!(moved, "{name} does not change the dynamics");
     }
 }

@@ -180,7 +180,14 @@ impl Robot {
             _ => self.qpos[0],
         };
         for _ in 0..m.opt.frame_skip {
-            let r = sim::step(m, &mut self.data, &mut self.qpos, &mut self.qvel, &self.ctrl, &self.params);
+            let r = sim::step(
+                m,
+                &mut self.data,
+                &mut self.qpos,
+                &mut self.qvel,
+                &self.ctrl,
+                &self.params,
+            );
             if r.is_err() {
                 self.faults += 1;
                 return (0.0, true);

@@ -371,7 +371,8 @@ impl<E: Env + Send> VecEnv for Vectorized<E> {
         for i in 0..n {
             let c = &counters[9 * i..9 * i + 9];
             let state_key = format!("{p}.{i}.state");
-            let state = if snap.contains(&state_key) { Some(snap.f64_any(&state_key)?) } else { None };
+            let state =
+                if snap.contains(&state_key) { Some(snap.f64_any(&state_key)?) } else { None };
             let history: &[f32] = match state {
                 Some(_) => &[],
                 None => snap.f32_any(&format!("{p}.{i}.history"))?,
@@ -424,7 +425,9 @@ impl<E: Env + Send> VecEnv for Vectorized<E> {
             self.slots.iter_mut().zip(saved.iter()).map(rebuild).collect()
         };
         if let Some(i) = restored.iter().position(|ok| !ok) {
-            return Err(snap.error(format!("env {i}'s physics state does not fit env '{}'", self.name)));
+            return Err(
+                snap.error(format!("env {i}'s physics state does not fit env '{}'", self.name))
+            );
         }
         for (slot, &r) in self.slots.iter_mut().zip(ret) {
             slot.ret = r;

@@ -80,7 +80,8 @@ struct Found {
 }
 
 impl Found {
-    const NONE: Found = Found { pos: DVec3::ZERO, normal: DVec3::Z, tangent: DVec3::ZERO, dist: 0.0 };
+    const NONE: Found =
+        Found { pos: DVec3::ZERO, normal: DVec3::Z, tangent: DVec3::ZERO, dist: 0.0 };
 }
 
 /// A plane (normal `n` through `p`) against a sphere at `c` of radius `r`.

@@ -136,7 +136,15 @@ fn last_dof(m: &Model, mut body: usize) -> Option<usize> {
 /// Sets row `i`'s regulariser from its impedance and `Â`, and stages its reference terms:
 /// `efc_force[i]` holds `b` and `efc_aref[i]` holds `k·d·(pos - margin)` until
 /// [`make_constraints`] combines them with `J q̇` (the solver overwrites both).
-fn set_row(m: &Model, d: &mut Data, i: usize, imp: f64, solref: &[f64; 2], solimp: &[f64; 5], diag_approx: f64) {
+fn set_row(
+    m: &Model,
+    d: &mut Data,
+    i: usize,
+    imp: f64,
+    solref: &[f64; 2],
+    solimp: &[f64; 5],
+    diag_approx: f64,
+) {
     let r = ((1.0 - imp) * diag_approx / imp).max(MINVAL);
     d.efc_r[i] = r;
     d.efc_d[i] = 1.0 / r;
@@ -172,7 +180,15 @@ pub fn impedance(solimp: &[f64; 5], pos: f64, margin: f64) -> f64 {
         return d0;
     }
     // Powers 1 and 2 (the default) exactly as products, as MuJoCo computes them.
-    let pow = |a: f64, b: f64| if b == 1.0 { a } else if b == 2.0 { a * a } else { a.powf(b) };
+    let pow = |a: f64, b: f64| {
+        if b == 1.0 {
+            a
+        } else if b == 2.0 {
+            a * a
+        } else {
+            a.powf(b)
+        }
+    };
     let y = if power == 1.0 {
         x
     } else if x <= mid {

@@ -37,7 +37,14 @@ impl Default for Params {
 
 /// Computes `d.qacc` (and every intermediate) at `(qpos, qvel, ctrl)`. Returns false when the
 /// state is not finite or the mass matrix is not positive definite.
-pub fn forward(m: &Model, d: &mut Data, qpos: &[f64], qvel: &[f64], ctrl: &[f64], p: &Params) -> bool {
+pub fn forward(
+    m: &Model,
+    d: &mut Data,
+    qpos: &[f64],
+    qvel: &[f64],
+    ctrl: &[f64],
+    p: &Params,
+) -> bool {
     let nv = m.nv;
     kinematics(m, d, qpos);
     com_pos(m, d, p.mass_scale);

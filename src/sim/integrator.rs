@@ -38,7 +38,14 @@ pub fn step(
     }
 }
 
-fn euler(m: &Model, d: &mut Data, qpos: &mut [f64], qvel: &mut [f64], ctrl: &[f64], p: &Params) -> Result<(), StepFault> {
+fn euler(
+    m: &Model,
+    d: &mut Data,
+    qpos: &mut [f64],
+    qvel: &mut [f64],
+    ctrl: &[f64],
+    p: &Params,
+) -> Result<(), StepFault> {
     let nv = m.nv;
     let h = m.opt.timestep;
     if !forward(m, d, qpos, qvel, ctrl, p) {
@@ -73,7 +80,14 @@ fn euler(m: &Model, d: &mut Data, qpos: &mut [f64], qvel: &mut [f64], ctrl: &[f6
 /// `dexp⁻¹` is [`dexp_inv`] (Munthe-Kaas, "High order Runge–Kutta methods on manifolds",
 /// 1999; MuJoCo's changelog for 4.0: "The RK4 integrator is now fourth-order accurate for the
 /// orientations of ball and free joints"). Hinges and slides live in a vector space, where the correction vanishes.
-fn rk4(m: &Model, d: &mut Data, qpos: &mut [f64], qvel: &mut [f64], ctrl: &[f64], p: &Params) -> Result<(), StepFault> {
+fn rk4(
+    m: &Model,
+    d: &mut Data,
+    qpos: &mut [f64],
+    qvel: &mut [f64],
+    ctrl: &[f64],
+    p: &Params,
+) -> Result<(), StepFault> {
     let nv = m.nv;
     let h = m.opt.timestep;
     d.qpos_start.copy_from_slice(qpos);
@@ -166,7 +180,11 @@ pub fn integrate_pos(m: &Model, qpos: &mut [f64], qvel: &[f64], h: f64) {
                 let q = quat_wxyz(&qpos[a + 3..a + 7]);
                 let w = DVec3::new(qvel[v + 3], qvel[v + 4], qvel[v + 5]);
                 let angle = w.length() * h;
-                let turned = if w.length() > 1e-15 { q * DQuat::from_axis_angle(w / w.length(), angle) } else { q };
+                let turned = if w.length() > 1e-15 {
+                    q * DQuat::from_axis_angle(w / w.length(), angle)
+                } else {
+                    q
+                };
                 let t = turned.normalize();
                 qpos[a + 3] = t.w;
                 qpos[a + 4] = t.x;

@@ -42,7 +42,9 @@ pub fn kinematics(m: &Model, d: &mut Data, qpos: &[f64]) {
                         rot *= DQuat::from_axis_angle(jnt.axis, q);
                         pos = anchor - DMat3::from_quat(rot) * jnt.pos;
                     }
-                    JointType::Free => unreachable!("the model loader allows a free joint only alone on the root"),
+                    JointType::Free => {
+                        unreachable!("the model loader allows a free joint only alone on the root")
+                    }
                 }
             }
         }
@@ -104,7 +106,8 @@ pub fn com_pos(m: &Model, d: &mut Data, mass_scale: f64) {
         let body = &m.bodies[b];
         let r = d.ximat[b];
         let i_com = r * DMat3::from_diagonal(body.inertia) * r.transpose();
-        d.cinert[b] = Inertia::from_com(body.mass * mass_scale, d.xipos[b] - com0, i_com * mass_scale);
+        d.cinert[b] =
+            Inertia::from_com(body.mass * mass_scale, d.xipos[b] - com0, i_com * mass_scale);
     }
 
     for (j, jnt) in m.joints.iter().enumerate() {

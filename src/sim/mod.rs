@@ -41,7 +41,9 @@ use rayon::prelude::*;
 /// The robot models swarmrl ships, compiled into the binary.
 pub fn builtin_model(name: &str) -> crate::error::Result<Model> {
     let (text, file) = match name {
-        "cheetah" => (include_str!("../../assets/models/cheetah.json"), "assets/models/cheetah.json"),
+        "cheetah" => {
+            (include_str!("../../assets/models/cheetah.json"), "assets/models/cheetah.json")
+        }
         "hopper" => (include_str!("../../assets/models/hopper.json"), "assets/models/hopper.json"),
         "ant" => (include_str!("../../assets/models/ant.json"), "assets/models/ant.json"),
         other => {
@@ -132,14 +134,8 @@ impl Stepper {
         let ctrl = batch.ctrl.par_chunks(chunk * nu.max(1));
         let params = batch.params.par_chunks(chunk);
         let fault = batch.fault.par_chunks_mut(chunk);
-        self.chunks
-            .par_iter_mut()
-            .zip(qpos)
-            .zip(qvel)
-            .zip(ctrl)
-            .zip(params)
-            .zip(fault)
-            .for_each(|(((((d, qpos), qvel), ctrl), params), fault)| {
+        self.chunks.par_iter_mut().zip(qpos).zip(qvel).zip(ctrl).zip(params).zip(fault).for_each(
+            |(((((d, qpos), qvel), ctrl), params), fault)| {
                 for w in 0..fault.len() {
                     if fault[w] {
                         continue;
@@ -154,6 +150,7 @@ impl Stepper {
                         }
                     }
                 }
-            });
+            },
+        );
     }
 }

@@ -347,7 +347,9 @@ impl Model {
         }
         let nbody = f.bodies.len();
         if nbody < 2 || f.bodies[0].parent != 0 {
-            return Err(bad("bodies: body 0 must be the world and at least one body must follow".into()));
+            return Err(bad(
+                "bodies: body 0 must be the world and at least one body must follow".into()
+            ));
         }
         let mut bodies = Vec::with_capacity(nbody);
         for (i, b) in f.bodies.iter().enumerate() {
@@ -394,12 +396,20 @@ impl Model {
                 }
             };
             if fj.body == 0 || fj.body >= nbody {
-                return Err(bad(format!("joint '{}' is on body {} (no such body)", fj.name, fj.body)));
+                return Err(bad(format!(
+                    "joint '{}' is on body {} (no such body)",
+                    fj.name, fj.body
+                )));
             }
             if j > 0 && f.joints[j - 1].body > fj.body {
-                return Err(bad(format!("joint '{}': joints must be listed in body order", fj.name)));
+                return Err(bad(format!(
+                    "joint '{}': joints must be listed in body order",
+                    fj.name
+                )));
             }
-            if kind == JointType::Free && (fj.body != 1 || bodies[fj.body].joints.start != bodies[fj.body].joints.end) {
+            if kind == JointType::Free
+                && (fj.body != 1 || bodies[fj.body].joints.start != bodies[fj.body].joints.end)
+            {
                 return Err(bad(format!(
                     "joint '{}': a free joint must be the only joint of the root body",
                     fj.name
@@ -438,7 +448,10 @@ impl Model {
             for _ in 0..kind.nv() {
                 let d = dofs.len();
                 if d >= f.dofs.len() {
-                    return Err(bad(format!("dofs: {} listed, the joints need more", f.dofs.len())));
+                    return Err(bad(format!(
+                        "dofs: {} listed, the joints need more",
+                        f.dofs.len()
+                    )));
                 }
                 dofs.push(Dof {
                     body: fj.body,
@@ -456,7 +469,11 @@ impl Model {
             return Err(bad(format!("{nv} dofs (supported: at most {MAX_DOFS})")));
         }
         if dofs.len() != f.dofs.len() {
-            return Err(bad(format!("dofs: {} listed, the joints have {}", f.dofs.len(), dofs.len())));
+            return Err(bad(format!(
+                "dofs: {} listed, the joints have {}",
+                f.dofs.len(),
+                dofs.len()
+            )));
         }
         if f.qpos0.len() != nq {
             return Err(bad(format!("qpos0 has {} values, the joints need {nq}", f.qpos0.len())));
@@ -498,7 +515,10 @@ impl Model {
                 return Err(bad(format!("geom '{}' is on body {} (no such body)", g.name, g.body)));
             }
             if kind == GeomType::Plane && g.body != 0 {
-                return Err(bad(format!("geom '{}': planes must belong to the world body", g.name)));
+                return Err(bad(format!(
+                    "geom '{}': planes must belong to the world body",
+                    g.name
+                )));
             }
             if g.priority != 0 {
                 return Err(bad(format!("geom '{}': contact priority is not supported", g.name)));
