@@ -15,9 +15,10 @@ use std::sync::Arc;
 
 use rayon::prelude::*;
 
+use super::check::{check_columns, check_gather, check_view};
 use super::{
-    check_columns, check_gather, check_view, ppo_math, tanh_gaussian_math as tg, AdamStep, Backend,
-    BackendKind, Bellman, Gae, Linear, PpoPolicyLoss, PpoValueLoss, RngKey, TanhGaussian, View,
+    ppo_math, tanh_gaussian_math as tg, AdamStep, Backend, BackendKind, Bellman, Gae, Linear,
+    PpoPolicyLoss, PpoValueLoss, RngKey, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 use crate::rng;

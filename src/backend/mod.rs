@@ -7,88 +7,26 @@
 //! encoder and run at [`Backend::flush`] or at the next read; on the CPU they run at once.
 
 pub mod awake;
+pub(crate) mod check;
 pub mod cpu;
+pub mod dense;
 pub mod device;
 pub mod gpu;
+pub mod offpolicy;
+pub mod optim;
+pub mod policy;
+pub mod ppo;
 
 pub use cpu::{init_thread_pool, CpuBackend};
+pub use dense::{Activation, Linear};
 pub use device::{Device, DeviceChoice};
 pub use gpu::GpuBackend;
+pub use offpolicy::{Bellman, RngKey};
+pub use optim::AdamStep;
+pub use policy::{tanh_gaussian_math, TanhGaussian};
+pub use ppo::{ppo_math, Gae, PpoPolicyLoss, PpoValueLoss, KL_LR_MAX, KL_LR_MIN};
 
-use crate::error::{Error, Result};
-
-/// The activation that follows a linear layer. Each derivative is written in terms of the
-/// layer's *output*, so the backward pass needs only the cached outputs, not the pre-activations.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Activation {
-    Identity,
-    Relu,
-    Tanh,
-    /// ELU with α = 1 (PyTorch's default).
-    Elu,
-}
-
-impl Activation {
-    /// The code the shaders use for this activation (`shaders/linear.wgsl`).
-    pub fn code(self) -> u32 {
-        match self {
-            Activation::Identity => 0,
-            Activation::Relu => 1,
-            Activation::Tanh => 2,
-            Activation::Elu => 3,
-        }
-    }
-    pub fn apply(self, z: f32) -> f32 {
-        match self {
-            Activation::Identity => z,
-            Activation::Relu => z.max(0.0),
-            Activation::Tanh => z.tanh(),
-            Activation::Elu => {
-                if z > 0.0 {
-                    z
-                } else {
-                    z.exp_m1()
-                }
-            }
-        }
-    }
-    /// dy/dz expressed through y = act(z).
-    pub fn grad_from_output(self, y: f32) -> f32 {
-        match self {
-            Activation::Identity => 1.0,
-            Activation::Relu => (y > 0.0) as u32 as f32,
-            Activation::Tanh => 1.0 - y * y,
-            Activation::Elu => {
-                if y > 0.0 {
-                    1.0
-                } else {
-                    y + 1.0
-                }
-            }
-        }
-    }
-    pub fn name(self) -> &'static str {
-        match self {
-            Activation::Identity => "identity",
-            Activation::Relu => "relu",
-            Activation::Tanh => "tanh",
-            Activation::Elu => "elu",
-        }
-    }
-    pub fn parse(s: &str) -> Result<Self> {
-        Ok(match s {
-            "identity" | "linear" => Activation::Identity,
-            "relu" => Activation::Relu,
-            "tanh" => Activation::Tanh,
-            "elu" => Activation::Elu,
-            _ => {
-                return Err(Error::Config(format!(
-                    "unknown activation '{s}' (known: identity, relu, tanh, elu)"
-                )))
-            }
-        })
-    }
-}
+use crate::error::Result;
 
 /// A window into a backend buffer, in elements.
 pub struct View<'a, B> {
@@ -119,111 +57,6 @@ impl<'a, B> View<'a, B> {
 pub fn view<B>(buf: &B, len: usize) -> View<'_, B> {
     View::new(buf, 0, len)
 }
-
-/// The shape of one linear layer applied to a batch: `y = act(x Wᵀ + b)` with `x: [batch, inp]`,
-/// `W: [out, inp]` (PyTorch's layout), `b: [out]`, `y: [batch, out]`, all row-major.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Linear {
-    pub batch: usize,
-    pub inp: usize,
-    pub out: usize,
-    pub act: Activation,
-}
-
-impl Linear {
-    /// Multiply-adds of the forward pass, times two: the FLOP count benchmarks report.
-    pub fn forward_flops(&self) -> f64 {
-        2.0 * self.batch as f64 * self.inp as f64 * self.out as f64
-    }
-}
-
-/// One Adam step's hyper-parameters (Kingma & Ba 2015, Algorithm 1, with PyTorch's placement of
-/// ε outside the square root and optional L2 weight decay added to the gradient).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct AdamStep {
-    pub lr: f32,
-    pub beta1: f32,
-    pub beta2: f32,
-    pub eps: f32,
-    pub weight_decay: f32,
-    /// The step number t ≥ 1 used for bias correction.
-    pub t: u32,
-    /// Clip the whole gradient to this global L2 norm first (`torch.nn.utils.clip_grad_norm_`).
-    /// Needs the sum of squared gradients in a one-element view, from [`Backend::sum_squares`].
-    pub max_grad_norm: Option<f32>,
-}
-
-/// The tanh-squashed diagonal Gaussian of SAC (Haarnoja et al. 2018, Appendix C).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct TanhGaussian {
-    pub batch: usize,
-    /// Action dimension A. The actor's output row is `[mean (A), log_std (A)]`.
-    pub dim: usize,
-    /// log σ is clamped to this range before use (SB3 and the SAC authors' code use [-20, 2]).
-    pub log_std_min: f32,
-    pub log_std_max: f32,
-    /// Noise key: ξ for row r, dimension i comes from `rng::hash(seed, stream, counter + r*A + i)`.
-    pub seed: u64,
-    pub stream: u32,
-    pub counter: u32,
-}
-
-/// A key into the counter-based generator: element i of an op draws `rng::hash(seed, stream,
-/// counter + i)`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct RngKey {
-    pub seed: u64,
-    pub stream: u32,
-    pub counter: u32,
-}
-
-/// The soft / clipped double-Q Bellman target, `y = r + γ(1 − d)(min(Q1', Q2') − α log π')`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Bellman {
-    pub gamma: f32,
-    /// Take min(Q1', Q2') (TD3, SAC) rather than Q1' alone (DDPG).
-    pub twin: bool,
-    /// Subtract α log π' (SAC), with α = exp(log α) read from a one-element view.
-    pub entropy: bool,
-}
-
-/// PPO's clipped surrogate on one minibatch (Schulman et al. 2017, eq. 7) for the tanh-squashed
-/// Gaussian policy of `algo::ppo`. The old policy's heads `[μ₀, log σ₀]` and its noise ξ give
-/// the stored pre-squash action u = μ₀ + σ₀ξ and log π_old(u) = Σ −½ξ² − log σ₀ − ½log 2π (the
-/// tanh Jacobian cancels in the ratio). Per row: ρ = π(u)/π_old(u), the loss
-/// −min(ρÂ, clip(ρ, 1−ε, 1+ε)Â), and its gradient with respect to `[μ, log σ]`, scaled by 1/rows,
-/// with the entropy bonus −c_ent·Σ log σ / rows.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PpoPolicyLoss {
-    pub rows: usize,
-    pub dim: usize,
-    /// ε.
-    pub clip: f32,
-    pub ent_coef: f32,
-}
-
-/// PPO's value loss `½(V − R)²` per row (optionally the PPO2 clipped form around the old value),
-/// with its gradient `coef · ∂/∂V / rows`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PpoValueLoss {
-    pub rows: usize,
-    /// Clip V to ±this around the rollout's value before taking the larger loss.
-    pub clip: Option<f32>,
-    pub coef: f32,
-}
-
-/// GAE(λ) over a time-major rollout of `envs` envs (Schulman et al. 2016, eq. 16).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Gae {
-    pub envs: usize,
-    pub gamma: f32,
-    pub lambda: f32,
-}
-
-/// RSL-RL's adaptive learning rate (Rudin et al. 2022): ÷1.5 when the minibatch's KL exceeds
-/// 2·target, ×1.5 below target/2, kept within these bounds.
-pub const KL_LR_MIN: f32 = 1e-5;
-pub const KL_LR_MAX: f32 = 1e-2;
 
 /// Which backend a value lives on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -566,148 +399,5 @@ pub fn join<B: Backend, RA: Send, RB: Send>(
     } else {
         let ra = a();
         (ra, b())
-    }
-}
-
-/// Checks that a view lies inside its buffer and has the length an op expects.
-pub(crate) fn check_view(
-    op: &'static str,
-    what: &str,
-    off: usize,
-    len: usize,
-    buf_len: usize,
-    want: usize,
-) -> Result<()> {
-    if len != want {
-        return Err(Error::shape(op, format!("{what} has {len} elements, expected {want}")));
-    }
-    if off.checked_add(len).is_none_or(|end| end > buf_len) {
-        return Err(Error::shape(
-            op,
-            format!("{what} view [{off}, {off}+{len}) exceeds its buffer of {buf_len}"),
-        ));
-    }
-    Ok(())
-}
-
-/// `gather_rows` needs at least one filled row, all inside the source view.
-pub(crate) fn check_gather(filled: usize, cols: usize, src_len: usize) -> Result<()> {
-    if filled == 0 || filled * cols > src_len {
-        return Err(Error::shape(
-            "gather_rows",
-            format!("cannot sample from {filled} rows of {cols} in a view of {src_len}"),
-        ));
-    }
-    Ok(())
-}
-
-/// `copy_cols`'s column ranges must lie inside both row lengths.
-pub(crate) fn check_columns(
-    width: usize,
-    src_cols: usize,
-    src_col: usize,
-    dst_cols: usize,
-    dst_col: usize,
-) -> Result<()> {
-    if src_col + width > src_cols || dst_col + width > dst_cols {
-        return Err(Error::shape(
-            "copy_cols",
-            format!("columns {src_col}+{width} of {src_cols} → {dst_col}+{width} of {dst_cols}"),
-        ));
-    }
-    Ok(())
-}
-
-/// The tanh-Gaussian maths shared by the CPU backend and the tests; the WGSL in
-/// `shaders/tanh_gaussian.wgsl` computes the same expressions.
-pub mod tanh_gaussian_math {
-    /// log(1 − tanh²u) = 2(log 2 − u − softplus(−2u)), stable for large |u|.
-    pub fn log1m_tanh_sq(u: f32) -> f32 {
-        2.0 * (std::f32::consts::LN_2 - u - softplus(-2.0 * u))
-    }
-    pub fn softplus(x: f32) -> f32 {
-        // max(x, 0) + log1p(exp(−|x|)) avoids overflow for large x.
-        x.max(0.0) + (-x.abs()).exp().ln_1p()
-    }
-    pub const HALF_LOG_2PI: f32 = 0.918_938_5;
-}
-
-/// PPO's per-row maths, shared by the CPU backend and the tests; `shaders/ppo.wgsl` computes the
-/// same expressions in the same order.
-pub mod ppo_math {
-    use super::tanh_gaussian_math::HALF_LOG_2PI;
-    use super::PpoPolicyLoss;
-
-    /// One row of [`PpoPolicyLoss`]: writes `grad [2A]` and returns (loss, KL, clipped).
-    pub fn policy_row(
-        p: &PpoPolicyLoss,
-        heads: &[f32],
-        old: &[f32],
-        xi: &[f32],
-        adv: f32,
-        grad: &mut [f32],
-    ) -> (f32, f32, f32) {
-        let a = p.dim;
-        let (mut logp, mut logp_old, mut kl) = (0.0f32, 0.0f32, 0.0f32);
-        for d in 0..a {
-            let mu = heads[d];
-            let ls = heads[a + d].clamp(-20.0, 2.0);
-            let (mu0, ls0) = (old[d], old[a + d].clamp(-20.0, 2.0));
-            let u = mu0 + ls0.exp() * xi[d];
-            let z = (u - mu) / ls.exp();
-            logp += -0.5 * z * z - ls - HALF_LOG_2PI;
-            logp_old += -0.5 * xi[d] * xi[d] - ls0 - HALF_LOG_2PI;
-            // KL(π_old ‖ π) of the Gaussians, as RSL-RL's schedule measures it.
-            let dm = mu0 - mu;
-            kl += ls - ls0 + ((2.0 * ls0).exp() + dm * dm) / (2.0 * (2.0 * ls).exp()) - 0.5;
-        }
-        let ratio = (logp - logp_old).exp();
-        let unclipped = ratio * adv;
-        let clipped = ratio.clamp(1.0 - p.clip, 1.0 + p.clip) * adv;
-        // The gradient flows only where the unclipped term is the minimum.
-        let rows = p.rows as f32;
-        let g_logp = if unclipped <= clipped { -adv * ratio / rows } else { 0.0 };
-        for d in 0..a {
-            let mu = heads[d];
-            let raw_ls = heads[a + d];
-            let ls = raw_ls.clamp(-20.0, 2.0);
-            let (mu0, ls0) = (old[d], old[a + d].clamp(-20.0, 2.0));
-            let sigma = ls.exp();
-            let z = (mu0 + ls0.exp() * xi[d] - mu) / sigma;
-            // ∂log N(u; μ, σ)/∂μ = z/σ, ∂/∂log σ = z² − 1; the entropy is Σ log σ + const.
-            grad[d] = g_logp * z / sigma;
-            grad[a + d] = if (-20.0..=2.0).contains(&raw_ls) {
-                g_logp * (z * z - 1.0) - p.ent_coef / rows
-            } else {
-                0.0
-            };
-        }
-        (-unclipped.min(clipped), kl, (unclipped > clipped) as u32 as f32)
-    }
-
-    /// One row of [`super::PpoValueLoss`]: (loss, ∂loss/∂V before scaling).
-    pub fn value_row(clip: Option<f32>, v: f32, ret: f32, v_old: f32) -> (f32, f32) {
-        let d = v - ret;
-        let (mut loss, mut g) = (0.5 * d * d, d);
-        if let Some(c) = clip {
-            let dv = v - v_old;
-            let dc = v_old + dv.clamp(-c, c) - ret;
-            if 0.5 * dc * dc > loss {
-                loss = 0.5 * dc * dc;
-                g = if dv.abs() < c { dc } else { 0.0 };
-            }
-        }
-        (loss, g)
-    }
-
-    /// RSL-RL's rule (see [`super::KL_LR_MIN`]).
-    pub fn kl_lr(target: f32, kl: f32, lr: f32) -> f32 {
-        if kl > 2.0 * target {
-            (lr / 1.5).max(super::KL_LR_MIN)
-        } else if kl < target / 2.0 && kl > 0.0 {
-            (lr * 1.5).min(super::KL_LR_MAX)
-        } else {
-            lr
-        }
     }
 }

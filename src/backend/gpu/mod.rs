@@ -12,9 +12,10 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 use bytemuck::Pod;
 
+use super::check::{check_columns, check_gather, check_view};
 use super::{
-    check_columns, check_gather, check_view, AdamStep, Backend, BackendKind, Bellman, Gae, Linear,
-    PpoPolicyLoss, PpoValueLoss, RngKey, TanhGaussian, View, KL_LR_MAX, KL_LR_MIN,
+    AdamStep, Backend, BackendKind, Bellman, Gae, Linear, PpoPolicyLoss, PpoValueLoss, RngKey,
+    TanhGaussian, View, KL_LR_MAX, KL_LR_MIN,
 };
 use crate::error::{Error, Result};
 use kernels::*;

@@ -1,0 +1,95 @@
+//! The dense family: linear layers forward and backward, column sums and sums of squares.
+//! The CPU implementation is `cpu/dense.rs`, the WGSL one `gpu/dense.rs` running
+//! `shaders/linear.wgsl` and `shaders/reduce.wgsl`.
+
+use crate::error::{Error, Result};
+
+/// The activation that follows a linear layer. Each derivative is written in terms of the
+/// layer's *output*, so the backward pass needs only the cached outputs, not the pre-activations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Activation {
+    Identity,
+    Relu,
+    Tanh,
+    /// ELU with α = 1 (PyTorch's default).
+    Elu,
+}
+
+impl Activation {
+    /// The code the shaders use for this activation (`shaders/linear.wgsl`).
+    pub fn code(self) -> u32 {
+        match self {
+            Activation::Identity => 0,
+            Activation::Relu => 1,
+            Activation::Tanh => 2,
+            Activation::Elu => 3,
+        }
+    }
+    pub fn apply(self, z: f32) -> f32 {
+        match self {
+            Activation::Identity => z,
+            Activation::Relu => z.max(0.0),
+            Activation::Tanh => z.tanh(),
+            Activation::Elu => {
+                if z > 0.0 {
+                    z
+                } else {
+                    z.exp_m1()
+                }
+            }
+        }
+    }
+    /// dy/dz expressed through y = act(z).
+    pub fn grad_from_output(self, y: f32) -> f32 {
+        match self {
+            Activation::Identity => 1.0,
+            Activation::Relu => (y > 0.0) as u32 as f32,
+            Activation::Tanh => 1.0 - y * y,
+            Activation::Elu => {
+                if y > 0.0 {
+                    1.0
+                } else {
+                    y + 1.0
+                }
+            }
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Activation::Identity => "identity",
+            Activation::Relu => "relu",
+            Activation::Tanh => "tanh",
+            Activation::Elu => "elu",
+        }
+    }
+    pub fn parse(s: &str) -> Result<Self> {
+        Ok(match s {
+            "identity" | "linear" => Activation::Identity,
+            "relu" => Activation::Relu,
+            "tanh" => Activation::Tanh,
+            "elu" => Activation::Elu,
+            _ => {
+                return Err(Error::Config(format!(
+                    "unknown activation '{s}' (known: identity, relu, tanh, elu)"
+                )))
+            }
+        })
+    }
+}
+
+/// The shape of one linear layer applied to a batch: `y = act(x Wᵀ + b)` with `x: [batch, inp]`,
+/// `W: [out, inp]` (PyTorch's layout), `b: [out]`, `y: [batch, out]`, all row-major.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Linear {
+    pub batch: usize,
+    pub inp: usize,
+    pub out: usize,
+    pub act: Activation,
+}
+
+impl Linear {
+    /// Multiply-adds of the forward pass, times two: the FLOP count benchmarks report.
+    pub fn forward_flops(&self) -> f64 {
+        2.0 * self.batch as f64 * self.inp as f64 * self.out as f64
+    }
+}

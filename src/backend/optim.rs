@@ -1,0 +1,18 @@
+//! The optimiser family: Adam and Polyak averaging (`cpu/optim.rs`, `gpu/optim.rs`,
+//! `shaders/optim.wgsl`).
+
+/// One Adam step's hyper-parameters (Kingma & Ba 2015, Algorithm 1, with PyTorch's placement of
+/// ε outside the square root and optional L2 weight decay added to the gradient).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamStep {
+    pub lr: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    pub weight_decay: f32,
+    /// The step number t ≥ 1 used for bias correction.
+    pub t: u32,
+    /// Clip the whole gradient to this global L2 norm first (`torch.nn.utils.clip_grad_norm_`).
+    /// Needs the sum of squared gradients in a one-element view, from [`Backend::sum_squares`].
+    pub max_grad_norm: Option<f32>,
+}

@@ -1,0 +1,121 @@
+//! The PPO family: GAE, the clipped losses, minibatch gathers, normalisation and the KL
+//! learning-rate rule (`cpu/ppo.rs`, `gpu/ppo.rs`, `shaders/ppo.wgsl`), with the reference
+//! maths both follow.
+
+/// PPO's clipped surrogate on one minibatch (Schulman et al. 2017, eq. 7) for the tanh-squashed
+/// Gaussian policy of `algo::ppo`. The old policy's heads `[μ₀, log σ₀]` and its noise ξ give
+/// the stored pre-squash action u = μ₀ + σ₀ξ and log π_old(u) = Σ −½ξ² − log σ₀ − ½log 2π (the
+/// tanh Jacobian cancels in the ratio). Per row: ρ = π(u)/π_old(u), the loss
+/// −min(ρÂ, clip(ρ, 1−ε, 1+ε)Â), and its gradient with respect to `[μ, log σ]`, scaled by 1/rows,
+/// with the entropy bonus −c_ent·Σ log σ / rows.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PpoPolicyLoss {
+    pub rows: usize,
+    pub dim: usize,
+    /// ε.
+    pub clip: f32,
+    pub ent_coef: f32,
+}
+
+/// PPO's value loss `½(V − R)²` per row (optionally the PPO2 clipped form around the old value),
+/// with its gradient `coef · ∂/∂V / rows`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PpoValueLoss {
+    pub rows: usize,
+    /// Clip V to ±this around the rollout's value before taking the larger loss.
+    pub clip: Option<f32>,
+    pub coef: f32,
+}
+
+/// GAE(λ) over a time-major rollout of `envs` envs (Schulman et al. 2016, eq. 16).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Gae {
+    pub envs: usize,
+    pub gamma: f32,
+    pub lambda: f32,
+}
+
+/// RSL-RL's adaptive learning rate (Rudin et al. 2022): ÷1.5 when the minibatch's KL exceeds
+/// 2·target, ×1.5 below target/2, kept within these bounds.
+pub const KL_LR_MIN: f32 = 1e-5;
+pub const KL_LR_MAX: f32 = 1e-2;
+
+/// PPO's per-row maths, shared by the CPU backend and the tests; `shaders/ppo.wgsl` computes the
+/// same expressions in the same order.
+pub mod ppo_math {
+    use super::PpoPolicyLoss;
+    use crate::backend::tanh_gaussian_math::HALF_LOG_2PI;
+
+    /// One row of [`PpoPolicyLoss`]: writes `grad [2A]` and returns (loss, KL, clipped).
+    pub fn policy_row(
+        p: &PpoPolicyLoss,
+        heads: &[f32],
+        old: &[f32],
+        xi: &[f32],
+        adv: f32,
+        grad: &mut [f32],
+    ) -> (f32, f32, f32) {
+        let a = p.dim;
+        let (mut logp, mut logp_old, mut kl) = (0.0f32, 0.0f32, 0.0f32);
+        for d in 0..a {
+            let mu = heads[d];
+            let ls = heads[a + d].clamp(-20.0, 2.0);
+            let (mu0, ls0) = (old[d], old[a + d].clamp(-20.0, 2.0));
+            let u = mu0 + ls0.exp() * xi[d];
+            let z = (u - mu) / ls.exp();
+            logp += -0.5 * z * z - ls - HALF_LOG_2PI;
+            logp_old += -0.5 * xi[d] * xi[d] - ls0 - HALF_LOG_2PI;
+            // KL(π_old ‖ π) of the Gaussians, as RSL-RL's schedule measures it.
+            let dm = mu0 - mu;
+            kl += ls - ls0 + ((2.0 * ls0).exp() + dm * dm) / (2.0 * (2.0 * ls).exp()) - 0.5;
+        }
+        let ratio = (logp - logp_old).exp();
+        let unclipped = ratio * adv;
+        let clipped = ratio.clamp(1.0 - p.clip, 1.0 + p.clip) * adv;
+        // The gradient flows only where the unclipped term is the minimum.
+        let rows = p.rows as f32;
+        let g_logp = if unclipped <= clipped { -adv * ratio / rows } else { 0.0 };
+        for d in 0..a {
+            let mu = heads[d];
+            let raw_ls = heads[a + d];
+            let ls = raw_ls.clamp(-20.0, 2.0);
+            let (mu0, ls0) = (old[d], old[a + d].clamp(-20.0, 2.0));
+            let sigma = ls.exp();
+            let z = (mu0 + ls0.exp() * xi[d] - mu) / sigma;
+            // ∂log N(u; μ, σ)/∂μ = z/σ, ∂/∂log σ = z² − 1; the entropy is Σ log σ + const.
+            grad[d] = g_logp * z / sigma;
+            grad[a + d] = if (-20.0..=2.0).contains(&raw_ls) {
+                g_logp * (z * z - 1.0) - p.ent_coef / rows
+            } else {
+                0.0
+            };
+        }
+        (-unclipped.min(clipped), kl, (unclipped > clipped) as u32 as f32)
+    }
+
+    /// One row of [`super::PpoValueLoss`]: (loss, ∂loss/∂V before scaling).
+    pub fn value_row(clip: Option<f32>, v: f32, ret: f32, v_old: f32) -> (f32, f32) {
+        let d = v - ret;
+        let (mut loss, mut g) = (0.5 * d * d, d);
+        if let Some(c) = clip {
+            let dv = v - v_old;
+            let dc = v_old + dv.clamp(-c, c) - ret;
+            if 0.5 * dc * dc > loss {
+                loss = 0.5 * dc * dc;
+                g = if dv.abs() < c { dc } else { 0.0 };
+            }
+        }
+        (loss, g)
+    }
+
+    /// RSL-RL's rule (see [`super::KL_LR_MIN`]).
+    pub fn kl_lr(target: f32, kl: f32, lr: f32) -> f32 {
+        if kl > 2.0 * target {
+            (lr / 1.5).max(super::KL_LR_MIN)
+        } else if kl < target / 2.0 && kl > 0.0 {
+            (lr * 1.5).min(super::KL_LR_MAX)
+        } else {
+            lr
+        }
+    }
+}
