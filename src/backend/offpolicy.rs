@@ -2,6 +2,8 @@
 //! and the small elementwise ops of SAC and TD3 (`cpu/offpolicy.rs`, `gpu/offpolicy.rs`,
 //! `shaders/rl.wgsl`).
 
+use crate::rng;
+
 /// A key into the counter-based generator: element i of an op draws `rng::hash(seed, stream,
 /// counter + i)`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -19,4 +21,10 @@ pub struct Bellman {
     pub twin: bool,
     /// Subtract α log π' (SAC), with α = exp(log α) read from a one-element view.
     pub entropy: bool,
+}
+
+/// The replay row for sample r: multiply-shift of lane 0, as `shaders/rl.wgsl` computes it.
+pub(crate) fn replay_index(key: RngKey, r: usize, filled: usize) -> usize {
+    let h = rng::hash(key.seed, key.stream, key.counter.wrapping_add(r as u32));
+    ((h[0] as u64 * filled as u64) >> 32) as usize
 }

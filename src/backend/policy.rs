@@ -2,6 +2,8 @@
 //! (`cpu/policy.rs`, `gpu/policy.rs`, `shaders/tanh_gaussian.wgsl`), with the reference maths
 //! both follow.
 
+use crate::rng;
+
 /// The tanh-squashed diagonal Gaussian of SAC (Haarnoja et al. 2018, Appendix C).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TanhGaussian {
@@ -15,6 +17,29 @@ pub struct TanhGaussian {
     pub seed: u64,
     pub stream: u32,
     pub counter: u32,
+}
+
+/// ξ for row r, dimension i: lanes 0 and 1 of one hash, by Box–Muller (as in the WGSL).
+pub(crate) fn tanh_gaussian_noise(d: &TanhGaussian, r: usize, i: usize) -> f32 {
+    let h = rng::hash(d.seed, d.stream, d.counter.wrapping_add((r * d.dim + i) as u32));
+    rng::box_muller(h[0], h[1])[0]
+}
+
+/// dL/dμ and dL/d(log σ) for one coordinate, with u = μ + σξ and a = tanh u:
+/// d(log π)/du = 2a (from −log(1 − a²)); da/du = 1 − a²; du/d(log σ) = σξ; ∂(log π)/∂(log σ) = −1.
+pub(crate) fn tanh_gaussian_grad(
+    d: &TanhGaussian,
+    raw_log_std: f32,
+    xi: f32,
+    a: f32,
+    ga: f32,
+    gl: f32,
+) -> (f32, f32) {
+    let g_u = ga * (1.0 - a * a) + gl * 2.0 * a;
+    let inside = raw_log_std >= d.log_std_min && raw_log_std <= d.log_std_max;
+    let sigma = raw_log_std.clamp(d.log_std_min, d.log_std_max).exp();
+    let g_ls = if inside { g_u * sigma * xi - gl } else { 0.0 };
+    (g_u, g_ls)
 }
 
 /// The tanh-Gaussian maths shared by the CPU backend and the tests; the WGSL in

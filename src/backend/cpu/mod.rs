@@ -1,0 +1,464 @@
+//! The CPU backend: the oracle every GPU kernel is tested against, and fast in its own right.
+//! Matrix products go through the `gemm` crate (0.19 with its `x86-v4` AVX-512 kernels), which
+//! takes arbitrary strides, so the transposes of the backward pass cost nothing. Measured
+//! against `matrixmultiply` 0.3 on the 2-core AVX-512 reference machine, one thread each: 165 vs
+//! 134 GFLOP/s at 256³, 38 vs 4.3 for a 256×256 matrix-vector product (a critic's output layer),
+//! 156 vs 113 for PPO's 2048×64×64; with both threads at 4096×1024², 245 against 113 for one. Elementwise work splits over rayon when large.
+//!
+//! Results are a pure function of the inputs on one machine: no op reduces in a
+//! thread-dependent order, so reruns with the same seed are bitwise identical. (The GEMM's
+//! blocking follows the CPU's caches and instruction set, so another machine may round
+//! differently: a checkpoint resumes bitwise on the machine that wrote it.)
+
+mod dense;
+mod gemm;
+mod offpolicy;
+mod optim;
+mod policy;
+mod ppo;
+mod simd;
+
+use std::cell::UnsafeCell;
+use std::sync::Arc;
+
+use super::check::{self, Region};
+use super::{
+    AdamStep, Backend, BackendKind, Bellman, Gae, Linear, PpoPolicyLoss, PpoValueLoss, RngKey,
+    TanhGaussian, View,
+};
+use crate::error::Result;
+
+/// Below this many elements, elementwise loops stay on one thread: a 2048×64 activation is
+/// cheaper to sweep on one core than to split.
+const PAR_MIN: usize = 1 << 17;
+
+/// A host buffer with GPU-like aliasing rules: ops get raw access, and each op checks that its
+/// output views do not overlap its other views before touching memory.
+pub struct CpuBuffer(Arc<Storage>);
+
+struct Storage(UnsafeCell<Vec<f32>>);
+// SAFETY: access goes only through ops that check their views for overlap first; concurrent ops
+// on the same buffer from different threads are the caller's responsibility, as on a GPU queue.
+unsafe impl Sync for Storage {}
+unsafe impl Send for Storage {}
+
+impl CpuBuffer {
+    fn ptr(&self) -> *mut f32 {
+        unsafe { (*self.0 .0.get()).as_mut_ptr() }
+    }
+    fn len(&self) -> usize {
+        unsafe { (*self.0 .0.get()).len() }
+    }
+    fn id(&self) -> usize {
+        Arc::as_ptr(&self.0) as usize
+    }
+}
+
+impl Region for CpuBuffer {
+    fn buffer_id(&self) -> u64 {
+        self.id() as u64
+    }
+    fn elements(&self) -> usize {
+        self.len()
+    }
+}
+
+pub struct CpuBackend {
+    threads: usize,
+}
+
+impl Default for CpuBackend {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Makes the calling thread one of rayon's workers, and the pool's size the machine's cores.
+/// Call it first thing on the thread that drives training (the binary, the benches and the
+/// examples do). The algorithms run independent work (twin critics, PPO's policy and value
+/// updates) through [`super::join`]; from a thread outside the pool each join is injected
+/// into it and the caller sleeps on a latch, three thread wake-ups per join. Measured on the
+/// 2-core reference machine: PPO's update (320 minibatch joins) went from 161 to 140 ms an
+/// iteration, and a 3000-step SAC run (2000 updates) from 13.5 to 11.2 s. Later calls, or a
+/// pool already built, leave things as they are.
+pub fn init_thread_pool() {
+    let _ = rayon::ThreadPoolBuilder::new().use_current_thread().build_global();
+}
+
+impl CpuBackend {
+    pub fn new() -> Self {
+        CpuBackend { threads: rayon::current_num_threads() }
+    }
+}
+
+/// A view whose bounds and overlaps its op has checked (`backend::check`), ready to be turned
+/// into a slice.
+struct Raw {
+    ptr: *mut f32,
+    off: usize,
+    len: usize,
+}
+
+// SAFETY: a Raw is a view that ops turn into slices only after `backend::check` has verified its
+// bounds and that no output aliases another view of the call; sharing it between the two halves
+// of a join is then no different from sharing the slices.
+unsafe impl Sync for Raw {}
+
+impl Raw {
+    /// A view its op's check has passed.
+    fn new(v: View<CpuBuffer>) -> Raw {
+        Raw { ptr: v.buf.ptr(), off: v.off, len: v.len }
+    }
+    /// SAFETY: the op's check has verified that no mutable view aliases this one.
+    unsafe fn slice<'a>(&self) -> &'a [f32] {
+        std::slice::from_raw_parts(self.at(), self.len)
+    }
+    /// The view's first element, through `&self` so that closures capture the whole view.
+    unsafe fn at(&self) -> *mut f32 {
+        self.ptr.add(self.off)
+    }
+    unsafe fn slice_mut<'a>(&self) -> &'a mut [f32] {
+        std::slice::from_raw_parts_mut(self.at(), self.len)
+    }
+}
+
+/// The trait's methods, each the op of the same name in its family's file.
+impl Backend for CpuBackend {
+    type Buffer = CpuBuffer;
+
+    fn kind(&self) -> BackendKind {
+        BackendKind::Cpu
+    }
+
+    fn describe(&self) -> String {
+        format!("cpu ({} threads, gemm sgemm on rayon)", self.threads)
+    }
+
+    fn zeros(&self, len: usize) -> Result<CpuBuffer> {
+        Ok(CpuBuffer(Arc::new(Storage(UnsafeCell::new(vec![0.0; len])))))
+    }
+
+    fn upload(&self, data: &[f32]) -> Result<CpuBuffer> {
+        Ok(CpuBuffer(Arc::new(Storage(UnsafeCell::new(data.to_vec())))))
+    }
+
+    fn len(&self, buf: &CpuBuffer) -> usize {
+        buf.len()
+    }
+
+    fn write(&self, dst: View<CpuBuffer>, data: &[f32]) -> Result<()> {
+        check::write(dst, data.len())?;
+        unsafe { Raw::new(dst).slice_mut() }.copy_from_slice(data);
+        Ok(())
+    }
+
+    fn read(&self, src: View<CpuBuffer>) -> Result<Vec<f32>> {
+        check::read(src)?;
+        Ok(unsafe { Raw::new(src).slice() }.to_vec())
+    }
+
+    fn copy(&self, src: View<CpuBuffer>, dst: View<CpuBuffer>) -> Result<()> {
+        check::copy(src, dst)?;
+        unsafe { Raw::new(dst).slice_mut().copy_from_slice(Raw::new(src).slice()) };
+        Ok(())
+    }
+
+    fn fill(&self, dst: View<CpuBuffer>, value: f32) -> Result<()> {
+        check::fill(dst)?;
+        unsafe { Raw::new(dst).slice_mut() }.fill(value);
+        Ok(())
+    }
+
+    fn flush(&self) -> Result<()> {
+        Ok(())
+    }
+
+    fn linear_forward(
+        &self,
+        l: Linear,
+        x: View<CpuBuffer>,
+        w: View<CpuBuffer>,
+        b: View<CpuBuffer>,
+        y: View<CpuBuffer>,
+    ) -> Result<()> {
+        dense::linear_forward(l, x, w, b, y)
+    }
+
+    fn linear_backward(
+        &self,
+        l: Linear,
+        x: View<CpuBuffer>,
+        w: View<CpuBuffer>,
+        y: View<CpuBuffer>,
+        dy: View<CpuBuffer>,
+        dx: Option<View<CpuBuffer>>,
+        grads: Option<(View<CpuBuffer>, View<CpuBuffer>)>,
+        accumulate: bool,
+    ) -> Result<()> {
+        dense::linear_backward(l, x, w, y, dy, dx, grads, accumulate)
+    }
+
+    fn column_sums(
+        &self,
+        x: View<CpuBuffer>,
+        rows: usize,
+        cols: usize,
+        scale: f32,
+        out: View<CpuBuffer>,
+    ) -> Result<()> {
+        dense::column_sums(x, rows, cols, scale, out)
+    }
+
+    fn sum_squares(&self, x: View<CpuBuffer>, out: View<CpuBuffer>) -> Result<()> {
+        dense::sum_squares(x, out)
+    }
+
+    fn adam(
+        &self,
+        s: AdamStep,
+        params: View<CpuBuffer>,
+        grads: View<CpuBuffer>,
+        m: View<CpuBuffer>,
+        v: View<CpuBuffer>,
+        grad_sumsq: Option<View<CpuBuffer>>,
+        lr: Option<View<CpuBuffer>>,
+    ) -> Result<()> {
+        optim::adam(s, params, grads, m, v, grad_sumsq, lr)
+    }
+
+    fn polyak(&self, tau: f32, source: View<CpuBuffer>, target: View<CpuBuffer>) -> Result<()> {
+        optim::polyak(tau, source, target)
+    }
+
+    fn mse(
+        &self,
+        pred: View<CpuBuffer>,
+        target: View<CpuBuffer>,
+        scale: f32,
+        grad: View<CpuBuffer>,
+        loss: View<CpuBuffer>,
+    ) -> Result<()> {
+        dense::mse(pred, target, scale, grad, loss)
+    }
+
+    fn clamp(&self, x: View<CpuBuffer>, lo: f32, hi: f32) -> Result<()> {
+        offpolicy::clamp(x, lo, hi)
+    }
+
+    fn tanh_gaussian_sample(
+        &self,
+        d: TanhGaussian,
+        mean_log_std: View<CpuBuffer>,
+        action: View<CpuBuffer>,
+        log_prob: View<CpuBuffer>,
+        noise: View<CpuBuffer>,
+    ) -> Result<()> {
+        policy::tanh_gaussian_sample(d, mean_log_std, action, log_prob, noise)
+    }
+
+    fn gather_rows(
+        &self,
+        key: RngKey,
+        filled: usize,
+        cols: usize,
+        src: View<CpuBuffer>,
+        rows: usize,
+        dst: View<CpuBuffer>,
+    ) -> Result<()> {
+        offpolicy::gather_rows(key, filled, cols, src, rows, dst)
+    }
+
+    fn copy_cols(
+        &self,
+        rows: usize,
+        width: usize,
+        src: View<CpuBuffer>,
+        src_cols: usize,
+        src_col: usize,
+        dst: View<CpuBuffer>,
+        dst_cols: usize,
+        dst_col: usize,
+        accumulate: bool,
+    ) -> Result<()> {
+        offpolicy::copy_cols(
+            rows, width, src, src_cols, src_col, dst, dst_cols, dst_col, accumulate,
+        )
+    }
+
+    fn bellman_target(
+        &self,
+        b: Bellman,
+        reward: View<CpuBuffer>,
+        terminated: View<CpuBuffer>,
+        q1_next: View<CpuBuffer>,
+        q2_next: Option<View<CpuBuffer>>,
+        log_prob_next: Option<View<CpuBuffer>>,
+        log_alpha: Option<View<CpuBuffer>>,
+        target: View<CpuBuffer>,
+    ) -> Result<()> {
+        offpolicy::bellman_target(
+            b,
+            reward,
+            terminated,
+            q1_next,
+            q2_next,
+            log_prob_next,
+            log_alpha,
+            target,
+        )
+    }
+
+    fn min_q_grad(
+        &self,
+        scale: f32,
+        q1: View<CpuBuffer>,
+        q2: Option<View<CpuBuffer>>,
+        g1: View<CpuBuffer>,
+        g2: Option<View<CpuBuffer>>,
+    ) -> Result<()> {
+        offpolicy::min_q_grad(scale, q1, q2, g1, g2)
+    }
+
+    fn affine(&self, a: f32, b: f32, x: View<CpuBuffer>, y: View<CpuBuffer>) -> Result<()> {
+        offpolicy::affine(a, b, x, y)
+    }
+
+    fn add_noise(
+        &self,
+        key: RngKey,
+        sigma: f32,
+        noise_clip: f32,
+        lo: f32,
+        hi: f32,
+        x: View<CpuBuffer>,
+    ) -> Result<()> {
+        offpolicy::add_noise(key, sigma, noise_clip, lo, hi, x)
+    }
+
+    fn fill_exp(&self, scale: f32, x: View<CpuBuffer>, y: View<CpuBuffer>) -> Result<()> {
+        offpolicy::fill_exp(scale, x, y)
+    }
+
+    fn scalar_stats(&self, x: View<CpuBuffer>, acc: View<CpuBuffer>) -> Result<()> {
+        offpolicy::scalar_stats(x, acc)
+    }
+
+    fn tanh_gaussian_backward(
+        &self,
+        d: TanhGaussian,
+        mean_log_std: View<CpuBuffer>,
+        noise: View<CpuBuffer>,
+        action: View<CpuBuffer>,
+        d_action: View<CpuBuffer>,
+        d_log_prob: View<CpuBuffer>,
+        d_mean_log_std: View<CpuBuffer>,
+    ) -> Result<()> {
+        policy::tanh_gaussian_backward(
+            d,
+            mean_log_std,
+            noise,
+            action,
+            d_action,
+            d_log_prob,
+            d_mean_log_std,
+        )
+    }
+
+    fn gather_index(
+        &self,
+        cols: usize,
+        idx: View<CpuBuffer>,
+        src: View<CpuBuffer>,
+        dst: View<CpuBuffer>,
+    ) -> Result<()> {
+        ppo::gather_index(cols, idx, src, dst)
+    }
+
+    fn standardize(&self, x: View<CpuBuffer>) -> Result<()> {
+        ppo::standardize(x)
+    }
+
+    fn gae(
+        &self,
+        g: Gae,
+        reward: View<CpuBuffer>,
+        value: View<CpuBuffer>,
+        done: View<CpuBuffer>,
+        last_value: View<CpuBuffer>,
+        adv: View<CpuBuffer>,
+        ret: View<CpuBuffer>,
+    ) -> Result<()> {
+        ppo::gae(g, reward, value, done, last_value, adv, ret)
+    }
+
+    fn ppo_policy_loss(
+        &self,
+        p: PpoPolicyLoss,
+        heads: View<CpuBuffer>,
+        old_heads: View<CpuBuffer>,
+        noise: View<CpuBuffer>,
+        adv: View<CpuBuffer>,
+        grad: View<CpuBuffer>,
+        stats: View<CpuBuffer>,
+    ) -> Result<()> {
+        ppo::ppo_policy_loss(p, heads, old_heads, noise, adv, grad, stats)
+    }
+
+    fn ppo_value_loss(
+        &self,
+        p: PpoValueLoss,
+        value: View<CpuBuffer>,
+        ret: View<CpuBuffer>,
+        old_value: View<CpuBuffer>,
+        grad: View<CpuBuffer>,
+        loss: View<CpuBuffer>,
+    ) -> Result<()> {
+        ppo::ppo_value_loss(p, value, ret, old_value, grad, loss)
+    }
+
+    fn bootstrap_reward(
+        &self,
+        gamma: f32,
+        reward: View<CpuBuffer>,
+        terminated: View<CpuBuffer>,
+        truncated: View<CpuBuffer>,
+        final_value: View<CpuBuffer>,
+        out_reward: View<CpuBuffer>,
+        out_done: View<CpuBuffer>,
+    ) -> Result<()> {
+        ppo::bootstrap_reward(
+            gamma,
+            reward,
+            terminated,
+            truncated,
+            final_value,
+            out_reward,
+            out_done,
+        )
+    }
+
+    fn moments_update(
+        &self,
+        rows: usize,
+        cols: usize,
+        x: View<CpuBuffer>,
+        state: View<CpuBuffer>,
+    ) -> Result<()> {
+        ppo::moments_update(rows, cols, x, state)
+    }
+
+    fn normalize_rows(
+        &self,
+        cols: usize,
+        clip: f32,
+        state: View<CpuBuffer>,
+        x: View<CpuBuffer>,
+        y: View<CpuBuffer>,
+    ) -> Result<()> {
+        ppo::normalize_rows(cols, clip, state, x, y)
+    }
+
+    fn kl_adapt(&self, target: f32, kl: View<CpuBuffer>, lr: View<CpuBuffer>) -> Result<()> {
+        ppo::kl_adapt(target, kl, lr)
+    }
+}

@@ -1,0 +1,221 @@
+//! The PPO ops on the CPU.
+
+use super::{CpuBuffer, Raw};
+use crate::backend::{check, ppo_math, Gae, PpoPolicyLoss, PpoValueLoss, View};
+use crate::error::{Error, Result};
+
+pub(super) fn gather_index(
+    cols: usize,
+    idx: View<CpuBuffer>,
+    src: View<CpuBuffer>,
+    dst: View<CpuBuffer>,
+) -> Result<()> {
+    check::gather_index(cols, idx, src, dst)?;
+    const OP: &str = "gather_index";
+    let ir = Raw::new(idx);
+    let sr = Raw::new(src);
+    let dr = Raw::new(dst);
+    let (ids, srcs, out) = unsafe { (ir.slice(), sr.slice(), dr.slice_mut()) };
+    for (r, &i) in ids.iter().enumerate() {
+        let row = i.to_bits() as usize;
+        if (row + 1) * cols > srcs.len() {
+            return Err(Error::shape(
+                OP,
+                format!("row {row} is outside a source of {} rows", srcs.len() / cols.max(1)),
+            ));
+        }
+        // Rows of PPO's minibatch are 1–6 floats: an element loop, where copy_from_slice
+        // called memcpy per row and took 6% of a PPO run.
+        for (o, &v) in out[r * cols..(r + 1) * cols].iter_mut().zip(&srcs[row * cols..]) {
+            *o = v;
+        }
+    }
+    Ok(())
+}
+
+pub(super) fn standardize(x: View<CpuBuffer>) -> Result<()> {
+    check::standardize(x)?;
+    let xr = Raw::new(x);
+    let xs = unsafe { xr.slice_mut() };
+    let n = xs.len() as f32;
+    let mean = xs.iter().sum::<f32>() / n;
+    let var = xs.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    let inv = 1.0 / (var.sqrt() + 1e-8);
+    xs.iter_mut().for_each(|v| *v = (*v - mean) * inv);
+    Ok(())
+}
+
+pub(super) fn gae(
+    g: Gae,
+    reward: View<CpuBuffer>,
+    value: View<CpuBuffer>,
+    done: View<CpuBuffer>,
+    last_value: View<CpuBuffer>,
+    adv: View<CpuBuffer>,
+    ret: View<CpuBuffer>,
+) -> Result<()> {
+    check::gae(&g, reward, value, done, last_value, adv, ret)?;
+    let (n, total) = (g.envs, reward.len);
+    let rr = Raw::new(reward);
+    let vr = Raw::new(value);
+    let dr = Raw::new(done);
+    let lr = Raw::new(last_value);
+    let ar = Raw::new(adv);
+    let tr = Raw::new(ret);
+    let (r, v, d, last) = unsafe { (rr.slice(), vr.slice(), dr.slice(), lr.slice()) };
+    let (a, rt) = unsafe { (ar.slice_mut(), tr.slice_mut()) };
+    let t_max = total / n;
+    for (e, &last_v) in last.iter().enumerate() {
+        let mut next_adv = 0.0f32;
+        for t in (0..t_max).rev() {
+            let i = t * n + e;
+            let next_v = if t + 1 == t_max { last_v } else { v[i + n] };
+            let live = 1.0 - d[i];
+            let delta = r[i] + g.gamma * live * next_v - v[i];
+            next_adv = delta + g.gamma * g.lambda * live * next_adv;
+            a[i] = next_adv;
+            rt[i] = next_adv + v[i];
+        }
+    }
+    Ok(())
+}
+
+pub(super) fn ppo_policy_loss(
+    p: PpoPolicyLoss,
+    heads: View<CpuBuffer>,
+    old_heads: View<CpuBuffer>,
+    noise: View<CpuBuffer>,
+    adv: View<CpuBuffer>,
+    grad: View<CpuBuffer>,
+    stats: View<CpuBuffer>,
+) -> Result<()> {
+    check::ppo_policy_loss(&p, heads, old_heads, noise, adv, grad, stats)?;
+    let (rows, a) = (p.rows, p.dim);
+    let hr = Raw::new(heads);
+    let or = Raw::new(old_heads);
+    let nr = Raw::new(noise);
+    let ar = Raw::new(adv);
+    let gr = Raw::new(grad);
+    let sr = Raw::new(stats);
+    let (h, o, xi, adv) = unsafe { (hr.slice(), or.slice(), nr.slice(), ar.slice()) };
+    let (g, st) = unsafe { (gr.slice_mut(), sr.slice_mut()) };
+    for j in 0..rows {
+        let (loss, kl, clipped) = ppo_math::policy_row(
+            &p,
+            &h[j * 2 * a..(j + 1) * 2 * a],
+            &o[j * 2 * a..(j + 1) * 2 * a],
+            &xi[j * a..(j + 1) * a],
+            adv[j],
+            &mut g[j * 2 * a..(j + 1) * 2 * a],
+        );
+        st[3 * j..3 * j + 3].copy_from_slice(&[loss, kl, clipped]);
+    }
+    Ok(())
+}
+
+pub(super) fn ppo_value_loss(
+    p: PpoValueLoss,
+    value: View<CpuBuffer>,
+    ret: View<CpuBuffer>,
+    old_value: View<CpuBuffer>,
+    grad: View<CpuBuffer>,
+    loss: View<CpuBuffer>,
+) -> Result<()> {
+    check::ppo_value_loss(&p, value, ret, old_value, grad, loss)?;
+    let n = p.rows;
+    let vr = Raw::new(value);
+    let rr = Raw::new(ret);
+    let or = Raw::new(old_value);
+    let gr = Raw::new(grad);
+    let lr = Raw::new(loss);
+    let (v, r, o) = unsafe { (vr.slice(), rr.slice(), or.slice()) };
+    let (g, l) = unsafe { (gr.slice_mut(), lr.slice_mut()) };
+    for i in 0..n {
+        let (li, gi) = ppo_math::value_row(p.clip, v[i], r[i], o[i]);
+        l[i] = li;
+        g[i] = p.coef * gi / n as f32;
+    }
+    Ok(())
+}
+
+pub(super) fn bootstrap_reward(
+    gamma: f32,
+    reward: View<CpuBuffer>,
+    terminated: View<CpuBuffer>,
+    truncated: View<CpuBuffer>,
+    final_value: View<CpuBuffer>,
+    out_reward: View<CpuBuffer>,
+    out_done: View<CpuBuffer>,
+) -> Result<()> {
+    check::bootstrap_reward(reward, terminated, truncated, final_value, out_reward, out_done)?;
+    let n = reward.len;
+    let rr = Raw::new(reward);
+    let mr = Raw::new(terminated);
+    let tr = Raw::new(truncated);
+    let vr = Raw::new(final_value);
+    let orr = Raw::new(out_reward);
+    let odr = Raw::new(out_done);
+    let (r, term, trunc, v) = unsafe { (rr.slice(), mr.slice(), tr.slice(), vr.slice()) };
+    let (out_r, out_d) = unsafe { (orr.slice_mut(), odr.slice_mut()) };
+    for i in 0..n {
+        let (te, tu) = (term[i] != 0.0, trunc[i] != 0.0);
+        out_r[i] = if tu && !te { r[i] + gamma * v[i] } else { r[i] };
+        out_d[i] = (te || tu) as u32 as f32;
+    }
+    Ok(())
+}
+
+pub(super) fn moments_update(
+    rows: usize,
+    cols: usize,
+    x: View<CpuBuffer>,
+    state: View<CpuBuffer>,
+) -> Result<()> {
+    check::moments_update(rows, cols, x, state)?;
+    let xr = Raw::new(x);
+    let sr = Raw::new(state);
+    let (xs, st) = unsafe { (xr.slice(), sr.slice_mut()) };
+    if rows == 0 {
+        return Ok(());
+    }
+    let (count, nb) = (st[0], rows as f32);
+    let total = count + nb;
+    for j in 0..cols {
+        let bmean = (0..rows).map(|r| xs[r * cols + j]).sum::<f32>() / nb;
+        let bvar = (0..rows).map(|r| (xs[r * cols + j] - bmean).powi(2)).sum::<f32>() / nb;
+        let delta = bmean - st[1 + j];
+        let m2 = st[1 + cols + j] * count + bvar * nb + delta * delta * count * nb / total;
+        st[1 + j] += delta * nb / total;
+        st[1 + cols + j] = m2 / total;
+    }
+    st[0] = total;
+    Ok(())
+}
+
+pub(super) fn normalize_rows(
+    cols: usize,
+    clip: f32,
+    state: View<CpuBuffer>,
+    x: View<CpuBuffer>,
+    y: View<CpuBuffer>,
+) -> Result<()> {
+    check::normalize_rows(cols, state, x, y)?;
+    let sr = Raw::new(state);
+    let xr = Raw::new(x);
+    let yr = Raw::new(y);
+    let (st, xs, ys) = unsafe { (sr.slice(), xr.slice(), yr.slice_mut()) };
+    for (i, (y, &v)) in ys.iter_mut().zip(xs).enumerate() {
+        let j = i % cols;
+        *y = ((v - st[1 + j]) / (st[1 + cols + j] + 1e-8).sqrt()).clamp(-clip, clip);
+    }
+    Ok(())
+}
+
+pub(super) fn kl_adapt(target: f32, kl: View<CpuBuffer>, lr: View<CpuBuffer>) -> Result<()> {
+    check::kl_adapt(kl, lr)?;
+    let kr = Raw::new(kl);
+    let lrr = Raw::new(lr);
+    let (k, l) = unsafe { (kr.slice()[0], lrr.slice_mut()) };
+    l[0] = ppo_math::kl_lr(target, k, l[0]);
+    Ok(())
+}

@@ -1,0 +1,208 @@
+//! The off-policy ops on the GPU (`shaders/rl.wgsl`; the clamp is in
+//! `shaders/elementwise.wgsl`).
+
+use super::kernels::{Kernel, MapParams, RlParams};
+use super::{keyed, off, u32_of, GpuBackend, GpuBuffer};
+use crate::backend::{check, Bellman, RngKey, View};
+use crate::error::Result;
+
+pub(super) fn gather_rows(
+    gpu: &GpuBackend,
+    key: RngKey,
+    filled: usize,
+    cols: usize,
+    src: View<GpuBuffer>,
+    rows: usize,
+    dst: View<GpuBuffer>,
+) -> Result<()> {
+    const OP: &str = "gather_rows";
+    check::gather_rows(filled, cols, src, rows, dst)?;
+    let s_off = off(OP, src)?;
+    let d_off = off(OP, dst)?;
+    let mut p = keyed(key);
+    p.n = u32_of(OP, rows * cols)?;
+    p.cols = u32_of(OP, cols)?;
+    p.filled = u32_of(OP, filled)?;
+    p.o[0] = s_off;
+    p.o[1] = d_off;
+    gpu.linear1d(Kernel::GatherRows, rows * cols, &p, &[src.buf, dst.buf])
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn copy_cols(
+    gpu: &GpuBackend,
+    rows: usize,
+    width: usize,
+    src: View<GpuBuffer>,
+    src_cols: usize,
+    src_col: usize,
+    dst: View<GpuBuffer>,
+    dst_cols: usize,
+    dst_col: usize,
+    accumulate: bool,
+) -> Result<()> {
+    const OP: &str = "copy_cols";
+    check::copy_cols(rows, width, src, src_cols, src_col, dst, dst_cols, dst_col)?;
+    let s_off = off(OP, src)?;
+    let d_off = off(OP, dst)?;
+    let p = RlParams {
+        n: u32_of(OP, rows * width)?,
+        cols: u32_of(OP, src_cols)?,
+        width: u32_of(OP, width)?,
+        dst_cols: u32_of(OP, dst_cols)?,
+        dst_col: u32_of(OP, dst_col)?,
+        src_col: u32_of(OP, src_col)?,
+        flags: accumulate as u32,
+        o: [s_off, d_off, 0, 0, 0, 0, 0],
+        ..Default::default()
+    };
+    gpu.linear1d(Kernel::CopyCols, rows * width, &p, &[src.buf, dst.buf])
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn bellman_target(
+    gpu: &GpuBackend,
+    b: Bellman,
+    reward: View<GpuBuffer>,
+    terminated: View<GpuBuffer>,
+    q1_next: View<GpuBuffer>,
+    q2_next: Option<View<GpuBuffer>>,
+    log_prob_next: Option<View<GpuBuffer>>,
+    log_alpha: Option<View<GpuBuffer>>,
+    target: View<GpuBuffer>,
+) -> Result<()> {
+    const OP: &str = "bellman_target";
+    // Views the target does not use are bound as Q1', which the kernel does not read for them.
+    let (q2, lp, la) = check::bellman_target(
+        &b,
+        reward,
+        terminated,
+        q1_next,
+        q2_next,
+        log_prob_next,
+        log_alpha,
+        target,
+    )?;
+    let n = reward.len;
+    let (q2, lp, la) = (q2.unwrap_or(q1_next), lp.unwrap_or(q1_next), la.unwrap_or(q1_next));
+    let p = RlParams {
+        n: u32_of(OP, n)?,
+        flags: b.twin as u32 | (b.entropy as u32) << 1,
+        o: [
+            off(OP, reward)?,
+            off(OP, terminated)?,
+            off(OP, q1_next)?,
+            off(OP, q2)?,
+            off(OP, lp)?,
+            off(OP, la)?,
+            off(OP, target)?,
+        ],
+        f: [b.gamma, 0.0, 0.0, 0.0],
+        ..Default::default()
+    };
+    let bufs = [reward.buf, terminated.buf, q1_next.buf, q2.buf, lp.buf, la.buf, target.buf];
+    gpu.linear1d(Kernel::Bellman, n, &p, &bufs)
+}
+
+pub(super) fn min_q_grad(
+    gpu: &GpuBackend,
+    scale: f32,
+    q1: View<GpuBuffer>,
+    q2: Option<View<GpuBuffer>>,
+    g1: View<GpuBuffer>,
+    g2: Option<View<GpuBuffer>>,
+) -> Result<()> {
+    const OP: &str = "min_q_grad";
+    let twin = check::min_q_grad(q1, q2, g1, g2)?;
+    let n = q1.len;
+    // The single-critic form writes only g1; Q1 and g1 stand in for the unused bindings.
+    let (q2v, g2v) = twin.unwrap_or((q1, g1));
+    let p = RlParams {
+        n: u32_of(OP, n)?,
+        flags: twin.is_some() as u32,
+        o: [off(OP, q1)?, off(OP, q2v)?, off(OP, g1)?, off(OP, g2v)?, 0, 0, 0],
+        f: [scale, 0.0, 0.0, 0.0],
+        ..Default::default()
+    };
+    gpu.linear1d(Kernel::MinQGrad, n, &p, &[q1.buf, q2v.buf, g1.buf, g2v.buf])
+}
+
+pub(super) fn affine(
+    gpu: &GpuBackend,
+    a: f32,
+    b: f32,
+    x: View<GpuBuffer>,
+    y: View<GpuBuffer>,
+) -> Result<()> {
+    check::affine(x, y)?;
+    let p = RlParams {
+        n: u32_of("affine", x.len)?,
+        o: [off("affine", x)?, off("affine", y)?, 0, 0, 0, 0, 0],
+        f: [a, b, 0.0, 0.0],
+        ..Default::default()
+    };
+    gpu.linear1d(Kernel::Affine, x.len, &p, &[x.buf, y.buf])
+}
+
+pub(super) fn add_noise(
+    gpu: &GpuBackend,
+    key: RngKey,
+    sigma: f32,
+    noise_clip: f32,
+    lo: f32,
+    hi: f32,
+    x: View<GpuBuffer>,
+) -> Result<()> {
+    check::add_noise(x)?;
+    let mut p = keyed(key);
+    p.n = u32_of("add_noise", x.len)?;
+    p.o[0] = off("add_noise", x)?;
+    p.f = [sigma, noise_clip, lo, hi];
+    gpu.linear1d(Kernel::AddNoise, x.len, &p, &[x.buf])
+}
+
+pub(super) fn fill_exp(
+    gpu: &GpuBackend,
+    scale: f32,
+    x: View<GpuBuffer>,
+    y: View<GpuBuffer>,
+) -> Result<()> {
+    check::fill_exp(x, y)?;
+    let p = RlParams {
+        n: u32_of("fill_exp", y.len)?,
+        o: [off("fill_exp", x)?, off("fill_exp", y)?, 0, 0, 0, 0, 0],
+        f: [scale, 0.0, 0.0, 0.0],
+        ..Default::default()
+    };
+    gpu.linear1d(Kernel::FillExp, y.len, &p, &[x.buf, y.buf])
+}
+
+pub(super) fn scalar_stats(
+    gpu: &GpuBackend,
+    x: View<GpuBuffer>,
+    acc: View<GpuBuffer>,
+) -> Result<()> {
+    check::scalar_stats(x, acc)?;
+    let p = RlParams {
+        n: 1,
+        o: [off("scalar_stats", x)?, off("scalar_stats", acc)?, 0, 0, 0, 0, 0],
+        ..Default::default()
+    };
+    gpu.record(Kernel::ScalarStats, &p, &[x.buf, acc.buf], (1, 1))
+}
+
+pub(super) fn clamp(gpu: &GpuBackend, x: View<GpuBuffer>, lo: f32, hi: f32) -> Result<()> {
+    check::clamp(x)?;
+    let off = off("clamp", x)?;
+    let p = MapParams {
+        n: u32_of("clamp", x.len)?,
+        off,
+        a: lo,
+        b: hi,
+        seed_lo: 0,
+        seed_hi: 0,
+        stream: 0,
+        counter: 0,
+    };
+    gpu.linear1d(Kernel::Clamp, x.len, &p, &[x.buf])
+}

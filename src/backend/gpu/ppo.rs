@@ -1,0 +1,236 @@
+//! The PPO ops on the GPU (`shaders/ppo.wgsl`).
+
+use super::kernels::{Kernel, RlParams};
+use super::{off, u32_of, GpuBackend, GpuBuffer, MAX_GROUPS};
+use crate::backend::{check, Gae, PpoPolicyLoss, PpoValueLoss, View, KL_LR_MAX, KL_LR_MIN};
+use crate::error::{Error, Result};
+
+pub(super) fn gather_index(
+    gpu: &GpuBackend,
+    cols: usize,
+    idx: View<GpuBuffer>,
+    src: View<GpuBuffer>,
+    dst: View<GpuBuffer>,
+) -> Result<()> {
+    check::gather_index(cols, idx, src, dst)?;
+    const OP: &str = "gather_index";
+    let rows = idx.len;
+    // The kernel bounds each row number by the source's row count.
+    if cols == 0 || !src.len.is_multiple_of(cols) {
+        return Err(Error::shape(OP, format!("a source of {} is not rows of {cols}", src.len)));
+    }
+    let p = RlParams {
+        n: u32_of(OP, rows * cols)?,
+        cols: u32_of(OP, cols)?,
+        filled: u32_of(OP, src.len / cols)?,
+        o: [off(OP, idx)?, off(OP, src)?, off(OP, dst)?, 0, 0, 0, 0],
+        ..Default::default()
+    };
+    gpu.linear1d(Kernel::GatherIndex, rows * cols, &p, &[idx.buf, src.buf, dst.buf])
+}
+
+pub(super) fn standardize(gpu: &GpuBackend, x: View<GpuBuffer>) -> Result<()> {
+    check::standardize(x)?;
+    const OP: &str = "standardize";
+    if x.len == 0 {
+        return Ok(());
+    }
+    let p = RlParams {
+        n: u32_of(OP, x.len)?,
+        o: [off(OP, x)?, 0, 0, 0, 0, 0, 0],
+        ..Default::default()
+    };
+    gpu.record(Kernel::Standardize, &p, &[x.buf], (1, 1))
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn gae(
+    gpu: &GpuBackend,
+    g: Gae,
+    reward: View<GpuBuffer>,
+    value: View<GpuBuffer>,
+    done: View<GpuBuffer>,
+    last_value: View<GpuBuffer>,
+    adv: View<GpuBuffer>,
+    ret: View<GpuBuffer>,
+) -> Result<()> {
+    check::gae(&g, reward, value, done, last_value, adv, ret)?;
+    const OP: &str = "gae";
+    let (n, total) = (g.envs, reward.len);
+    let p = RlParams {
+        n: u32_of(OP, n)?,
+        filled: u32_of(OP, total / n)?,
+        o: [
+            off(OP, reward)?,
+            off(OP, value)?,
+            off(OP, done)?,
+            off(OP, last_value)?,
+            off(OP, adv)?,
+            off(OP, ret)?,
+            0,
+        ],
+        f: [g.gamma, g.lambda, 0.0, 0.0],
+        ..Default::default()
+    };
+    let bufs = [reward.buf, value.buf, done.buf, last_value.buf, adv.buf, ret.buf];
+    gpu.linear1d(Kernel::Gae, n, &p, &bufs)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn ppo_policy_loss(
+    gpu: &GpuBackend,
+    p: PpoPolicyLoss,
+    heads: View<GpuBuffer>,
+    old_heads: View<GpuBuffer>,
+    noise: View<GpuBuffer>,
+    adv: View<GpuBuffer>,
+    grad: View<GpuBuffer>,
+    stats: View<GpuBuffer>,
+) -> Result<()> {
+    check::ppo_policy_loss(&p, heads, old_heads, noise, adv, grad, stats)?;
+    const OP: &str = "ppo_policy_loss";
+    let (rows, a) = (p.rows, p.dim);
+    let q = RlParams {
+        n: u32_of(OP, rows)?,
+        cols: u32_of(OP, a)?,
+        o: [
+            off(OP, heads)?,
+            off(OP, old_heads)?,
+            off(OP, noise)?,
+            off(OP, adv)?,
+            off(OP, grad)?,
+            off(OP, stats)?,
+            0,
+        ],
+        f: [p.clip, p.ent_coef, 0.0, 0.0],
+        ..Default::default()
+    };
+    let bufs = [heads.buf, old_heads.buf, noise.buf, adv.buf, grad.buf, stats.buf];
+    gpu.linear1d(Kernel::PolicyLoss, rows, &q, &bufs)
+}
+
+pub(super) fn ppo_value_loss(
+    gpu: &GpuBackend,
+    p: PpoValueLoss,
+    value: View<GpuBuffer>,
+    ret: View<GpuBuffer>,
+    old_value: View<GpuBuffer>,
+    grad: View<GpuBuffer>,
+    loss: View<GpuBuffer>,
+) -> Result<()> {
+    check::ppo_value_loss(&p, value, ret, old_value, grad, loss)?;
+    const OP: &str = "ppo_value_loss";
+    let n = p.rows;
+    let q = RlParams {
+        n: u32_of(OP, n)?,
+        flags: p.clip.is_some() as u32,
+        o: [
+            off(OP, value)?,
+            off(OP, ret)?,
+            off(OP, old_value)?,
+            off(OP, grad)?,
+            off(OP, loss)?,
+            0,
+            0,
+        ],
+        f: [p.clip.unwrap_or(0.0), p.coef, 0.0, 0.0],
+        ..Default::default()
+    };
+    let bufs = [value.buf, ret.buf, old_value.buf, grad.buf, loss.buf];
+    gpu.linear1d(Kernel::ValueLoss, n, &q, &bufs)
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn bootstrap_reward(
+    gpu: &GpuBackend,
+    gamma: f32,
+    reward: View<GpuBuffer>,
+    terminated: View<GpuBuffer>,
+    truncated: View<GpuBuffer>,
+    final_value: View<GpuBuffer>,
+    out_reward: View<GpuBuffer>,
+    out_done: View<GpuBuffer>,
+) -> Result<()> {
+    check::bootstrap_reward(reward, terminated, truncated, final_value, out_reward, out_done)?;
+    const OP: &str = "bootstrap_reward";
+    let n = reward.len;
+    let q = RlParams {
+        n: u32_of(OP, n)?,
+        o: [
+            off(OP, reward)?,
+            off(OP, terminated)?,
+            off(OP, truncated)?,
+            off(OP, final_value)?,
+            off(OP, out_reward)?,
+            off(OP, out_done)?,
+            0,
+        ],
+        f: [gamma, 0.0, 0.0, 0.0],
+        ..Default::default()
+    };
+    let bufs =
+        [reward.buf, terminated.buf, truncated.buf, final_value.buf, out_reward.buf, out_done.buf];
+    gpu.linear1d(Kernel::Bootstrap, n, &q, &bufs)
+}
+
+pub(super) fn moments_update(
+    gpu: &GpuBackend,
+    rows: usize,
+    cols: usize,
+    x: View<GpuBuffer>,
+    state: View<GpuBuffer>,
+) -> Result<()> {
+    check::moments_update(rows, cols, x, state)?;
+    const OP: &str = "moments_update";
+    let q = RlParams {
+        n: u32_of(OP, rows)?,
+        cols: u32_of(OP, cols)?,
+        o: [off(OP, x)?, off(OP, state)?, 0, 0, 0, 0, 0],
+        ..Default::default()
+    };
+    if rows == 0 || cols == 0 {
+        return Ok(());
+    }
+    let groups = u32_of(OP, cols)?;
+    if groups > MAX_GROUPS {
+        return Err(Error::shape(OP, format!("{cols} columns exceed the dispatch grid")));
+    }
+    gpu.record(Kernel::MomentsUpdate, &q, &[x.buf, state.buf], (groups, 1))?;
+    gpu.record(Kernel::MomentsCount, &q, &[x.buf, state.buf], (1, 1))
+}
+
+pub(super) fn normalize_rows(
+    gpu: &GpuBackend,
+    cols: usize,
+    clip: f32,
+    state: View<GpuBuffer>,
+    x: View<GpuBuffer>,
+    y: View<GpuBuffer>,
+) -> Result<()> {
+    check::normalize_rows(cols, state, x, y)?;
+    const OP: &str = "normalize_rows";
+    let q = RlParams {
+        n: u32_of(OP, x.len)?,
+        cols: u32_of(OP, cols)?,
+        o: [off(OP, state)?, off(OP, x)?, off(OP, y)?, 0, 0, 0, 0],
+        f: [clip, 0.0, 0.0, 0.0],
+        ..Default::default()
+    };
+    gpu.linear1d(Kernel::NormalizeRows, x.len, &q, &[state.buf, x.buf, y.buf])
+}
+
+pub(super) fn kl_adapt(
+    gpu: &GpuBackend,
+    target: f32,
+    kl: View<GpuBuffer>,
+    lr: View<GpuBuffer>,
+) -> Result<()> {
+    check::kl_adapt(kl, lr)?;
+    const OP: &str = "kl_adapt";
+    let q = RlParams {
+        o: [off(OP, kl)?, off(OP, lr)?, 0, 0, 0, 0, 0],
+        f: [target, KL_LR_MIN, KL_LR_MAX, 0.0],
+        ..Default::default()
+    };
+    gpu.record(Kernel::KlAdapt, &q, &[kl.buf, lr.buf], (1, 1))
+}
