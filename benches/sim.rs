@@ -1,6 +1,9 @@
 //! Native physics throughput: env steps per second (each `frame_skip` physics steps at the
 //! model's own timestep) for cheetah, hopper and ant, on 1 and 2 threads, from 1 world to
-//! 16384, with uniform random controls redrawn every env step. `benches/sim_vs_mujoco.sh`
+//! 16384, with uniform random controls redrawn every env step. Every world first runs 20 env
+//! steps (1 s of simulated time for cheetah and ant), so that the timed steps are the robots'
+//! steady contact-rich motion rather than the contact-free fall from the reset pose, which
+//! MuJoCo's timed loop also leaves behind in its first second. `benches/sim_vs_mujoco.sh`
 //! runs MuJoCo's raw `mj_step` loop and Gymnasium's v5 envs beside it and prints the ratios.
 //!
 //! `cargo bench --bench sim [-- <robot>...] [--max-worlds N] [--seconds S]`
@@ -58,6 +61,11 @@ fn main() {
     }
 }
 
+/// Env steps every world takes before the timing starts.
+const WARMUP_STEPS: usize = 20;
+/// Env steps timed at least, whatever the budget.
+const MIN_STEPS: usize = 3;
+
 /// Env steps per second over at least `budget`, and the worlds that faulted.
 fn measure(m: &sim::Model, n: usize, threads: usize, budget: Duration) -> (f64, usize) {
     let mut batch = Batch::new(m, n);
@@ -67,9 +75,15 @@ fn measure(m: &sim::Model, n: usize, threads: usize, budget: Duration) -> (f64, 
         *x += rng.uniform(-0.1, 0.1) as f64;
     }
     let mut stepper = Stepper::new(m, threads * 4);
+    for _ in 0..WARMUP_STEPS {
+        for u in batch.ctrl.iter_mut() {
+            *u = rng.uniform(-1.0, 1.0) as f64;
+        }
+        stepper.step(m, &mut batch, m.opt.frame_skip);
+    }
     let mut steps = 0usize;
     let start = Instant::now();
-    while steps == 0 || start.elapsed() < budget {
+    while steps < MIN_STEPS || start.elapsed() < budget {
         for u in batch.ctrl.iter_mut() {
             *u = rng.uniform(-1.0, 1.0) as f64;
         }

@@ -43,13 +43,21 @@ pub fn solve_constraints(m: &Model, d: &mut Data) -> bool {
                 for (gi, ji) in d.grad.iter_mut().zip(row) {
                     *gi += g * ji;
                 }
-                // The lower triangle only: the factorisation reads nothing else.
-                for (i, hrow) in d.hess.chunks_exact_mut(nv).enumerate() {
-                    if row[i] != 0.0 {
-                        let s = dr * row[i];
-                        for (h, j) in hrow[..=i].iter_mut().zip(&row[..=i]) {
-                            *h += s * j;
-                        }
+                // The lower triangle only (the factorisation reads nothing else), over the
+                // row's non-zeros: a contact's row is zero off its body's chain to the root.
+                let mut nz = [0usize; super::model::MAX_DOFS];
+                let mut n = 0;
+                for (i, &ji) in row.iter().enumerate() {
+                    if ji != 0.0 {
+                        nz[n] = i;
+                        n += 1;
+                    }
+                }
+                for (a, &i) in nz[..n].iter().enumerate() {
+                    let s = dr * row[i];
+                    let hrow = &mut d.hess[i * nv..(i + 1) * nv];
+                    for &j in &nz[..=a] {
+                        hrow[j] += s * row[j];
                     }
                 }
             }
