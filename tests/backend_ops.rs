@@ -5,7 +5,8 @@ mod common;
 
 use common::{assert_close, rand_vec, to_f64};
 use swarmrl::backend::{
-    Activation, AdamStep, Backend, Bellman, Linear, RngKey, TanhGaussian, View,
+    Activation, AdamStep, Backend, Bellman, BellmanNext, Columns, Linear, RngKey, TanhGaussian,
+    View,
 };
 use swarmrl::rng;
 
@@ -503,17 +504,53 @@ fn rl_ops_match_reference<B: Backend>(be: &B) {
     let a = rand_vec(r * 2, -1.0, 1.0, 141);
     let (s_b, a_b, cat) =
         (be.upload(&s).unwrap(), be.upload(&a).unwrap(), be.zeros(r * 5).unwrap());
-    be.copy_cols(r, 3, View::new(&s_b, 0, r * 3), 3, 0, View::new(&cat, 0, r * 5), 5, 0, false)
-        .unwrap();
-    be.copy_cols(r, 2, View::new(&a_b, 0, r * 2), 2, 0, View::new(&cat, 0, r * 5), 5, 3, false)
-        .unwrap();
+    be.copy_cols(
+        Columns {
+            rows: r,
+            width: 3,
+            src_cols: 3,
+            src_col: 0,
+            dst_cols: 5,
+            dst_col: 0,
+            accumulate: false,
+        },
+        View::new(&s_b, 0, r * 3),
+        View::new(&cat, 0, r * 5),
+    )
+    .unwrap();
+    be.copy_cols(
+        Columns {
+            rows: r,
+            width: 2,
+            src_cols: 2,
+            src_col: 0,
+            dst_cols: 5,
+            dst_col: 3,
+            accumulate: false,
+        },
+        View::new(&a_b, 0, r * 2),
+        View::new(&cat, 0, r * 5),
+    )
+    .unwrap();
     let c = be.read(View::new(&cat, 0, r * 5)).unwrap();
     for i in 0..r {
         assert_eq!(&c[i * 5..i * 5 + 3], &s[i * 3..i * 3 + 3]);
         assert_eq!(&c[i * 5 + 3..i * 5 + 5], &a[i * 2..i * 2 + 2]);
     }
-    be.copy_cols(r, 2, View::new(&a_b, 0, r * 2), 2, 0, View::new(&cat, 0, r * 5), 5, 3, true)
-        .unwrap();
+    be.copy_cols(
+        Columns {
+            rows: r,
+            width: 2,
+            src_cols: 2,
+            src_col: 0,
+            dst_cols: 5,
+            dst_col: 3,
+            accumulate: true,
+        },
+        View::new(&a_b, 0, r * 2),
+        View::new(&cat, 0, r * 5),
+    )
+    .unwrap();
     let c = be.read(View::new(&cat, 0, r * 5)).unwrap();
     for i in 0..r {
         assert_eq!(&c[i * 5 + 3..i * 5 + 5], &[2.0 * a[i * 2], 2.0 * a[i * 2 + 1]]);
@@ -537,10 +574,12 @@ fn rl_ops_match_reference<B: Backend>(be: &B) {
             b,
             v(0),
             v(1),
-            v(2),
-            twin.then(|| v(3)),
-            entropy.then(|| v(4)),
-            entropy.then(|| View::new(&la, 0, 1)),
+            BellmanNext {
+                q1: v(2),
+                q2: twin.then(|| v(3)),
+                log_prob: entropy.then(|| v(4)),
+                log_alpha: entropy.then(|| View::new(&la, 0, 1)),
+            },
             View::new(&y, 0, n),
         )
         .unwrap();

@@ -5,7 +5,7 @@
 //! hidden layer, Q([relu(W₁s + b₁), a]) (Lillicrap et al. 2015, Section 7: "actions were not
 //! included until the 2nd hidden layer of Q"), DDPG's own critic.
 
-use crate::backend::{view, Activation, Backend, View};
+use crate::backend::{view, Activation, Backend, Columns, View};
 use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
@@ -131,10 +131,34 @@ impl<B: Backend> Critic<B> {
         let w = self.width();
         let input = view(&self.input, batch * w);
         match &self.first {
-            None => be.copy_cols(batch, self.obs_dim, obs, self.obs_dim, 0, input, w, 0, false)?,
+            None => be.copy_cols(
+                Columns {
+                    rows: batch,
+                    width: self.obs_dim,
+                    src_cols: self.obs_dim,
+                    src_col: 0,
+                    dst_cols: w,
+                    dst_col: 0,
+                    accumulate: false,
+                },
+                obs,
+                input,
+            )?,
             Some(f) => be.copy(obs, view(&f.obs, batch * self.obs_dim))?,
         }
-        be.copy_cols(batch, self.act_dim, act, self.act_dim, 0, input, w, self.lead, false)
+        be.copy_cols(
+            Columns {
+                rows: batch,
+                width: self.act_dim,
+                src_cols: self.act_dim,
+                src_col: 0,
+                dst_cols: w,
+                dst_col: self.lead,
+                accumulate: false,
+            },
+            act,
+            input,
+        )
     }
 
     /// With the action after the first layer: h₁ of `layer` (online or target) into the input.
@@ -148,15 +172,17 @@ impl<B: Backend> Critic<B> {
                 f.net.forward(be, obs, batch, &mut f.cache)?;
             }
             be.copy_cols(
-                batch,
-                self.lead,
+                Columns {
+                    rows: batch,
+                    width: self.lead,
+                    src_cols: self.lead,
+                    src_col: 0,
+                    dst_cols: w,
+                    dst_col: 0,
+                    accumulate: false,
+                },
                 f.cache.output(),
-                self.lead,
-                0,
                 view(&self.input, batch * w),
-                w,
-                0,
-                false,
             )?;
         }
         Ok(())
@@ -187,15 +213,17 @@ impl<B: Backend> Critic<B> {
         self.net.backward(be, x, &mut self.cache, dx, false)?;
         if let Some(f) = &mut self.first {
             be.copy_cols(
-                batch,
-                self.lead,
+                Columns {
+                    rows: batch,
+                    width: self.lead,
+                    src_cols: w,
+                    src_col: 0,
+                    dst_cols: self.lead,
+                    dst_col: 0,
+                    accumulate: false,
+                },
                 view(&self.d_input, batch * w),
-                w,
-                0,
                 f.cache.output_grad(),
-                self.lead,
-                0,
-                false,
             )?;
             f.net.backward(be, view(&f.obs, batch * self.obs_dim), &mut f.cache, None, false)?;
         }
@@ -220,15 +248,17 @@ impl<B: Backend> Critic<B> {
     ) -> Result<()> {
         let w = self.width();
         be.copy_cols(
-            batch,
-            self.act_dim,
+            Columns {
+                rows: batch,
+                width: self.act_dim,
+                src_cols: w,
+                src_col: self.lead,
+                dst_cols: self.act_dim,
+                dst_col: 0,
+                accumulate,
+            },
             view(&self.d_input, batch * w),
-            w,
-            self.lead,
             d_act,
-            self.act_dim,
-            0,
-            accumulate,
         )
     }
 

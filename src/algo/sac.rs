@@ -9,7 +9,7 @@
 use super::nets::{ActionInput, Critic};
 use super::replay::Batch;
 use super::{action_rows, load_buf, save_buf, Agent, Diagnostics};
-use crate::backend::{join, view, Activation, Backend, Bellman, TanhGaussian, View};
+use crate::backend::{join, view, Activation, Backend, Bellman, BellmanNext, TanhGaussian, View};
 use crate::checkpoint::Snapshot;
 use crate::config::Config;
 use crate::error::Result;
@@ -278,10 +278,12 @@ impl<B: Backend> Agent<B> for Sac<B> {
             bellman,
             view(&batch.reward, b),
             view(&batch.terminated, b),
-            view(&self.q1_next, b),
-            Some(view(&self.q2_next, b)),
-            Some(view(&self.logp_next, b)),
-            Some(view(&self.log_alpha, 1)),
+            BellmanNext {
+                q1: view(&self.q1_next, b),
+                q2: Some(view(&self.q2_next, b)),
+                log_prob: Some(view(&self.logp_next, b)),
+                log_alpha: Some(view(&self.log_alpha, 1)),
+            },
             view(&self.y, b),
         )?;
 

@@ -6,7 +6,7 @@
 use super::nets::{ActionInput, Critic};
 use super::replay::Batch;
 use super::{load_buf, save_buf, Agent, Diagnostics};
-use crate::backend::{join, view, Activation, Backend, Bellman, RngKey, View};
+use crate::backend::{join, view, Activation, Backend, Bellman, BellmanNext, RngKey, View};
 use crate::checkpoint::Snapshot;
 use crate::config::Config;
 use crate::error::Result;
@@ -244,10 +244,12 @@ impl<B: Backend> Agent<B> for Td3<B> {
             Bellman { gamma: c.gamma, twin: c.twin, entropy: false },
             view(&batch.reward, b),
             view(&batch.terminated, b),
-            view(&self.q1_next, b),
-            c.twin.then(|| view(&self.q2_next, b)),
-            None,
-            None,
+            BellmanNext {
+                q1: view(&self.q1_next, b),
+                q2: c.twin.then(|| view(&self.q2_next, b)),
+                log_prob: None,
+                log_alpha: None,
+            },
             view(&self.y, b),
         )?;
 

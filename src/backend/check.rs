@@ -4,7 +4,10 @@
 //! op expects, that runs past its buffer, or that is an output overlapping another view of the
 //! same call (the CPU would alias its slices; the GPU would race).
 
-use super::{AdamStep, Bellman, Gae, Linear, PpoPolicyLoss, PpoValueLoss, TanhGaussian, View};
+use super::{
+    AdamStep, Bellman, BellmanNext, Columns, Gae, Linear, PpoPolicyLoss, PpoValueLoss,
+    TanhGaussian, View,
+};
 use crate::error::{Error, Result};
 
 /// What the checks need of a backend buffer: its length and an identity for overlap tests.
@@ -276,18 +279,9 @@ pub(crate) fn gather_rows<B: Region>(
 }
 
 /// `copy_cols`'s column ranges must lie inside both row lengths.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn copy_cols<B: Region>(
-    rows: usize,
-    width: usize,
-    src: View<B>,
-    src_cols: usize,
-    src_col: usize,
-    dst: View<B>,
-    dst_cols: usize,
-    dst_col: usize,
-) -> Result<()> {
+pub(crate) fn copy_cols<B: Region>(c: &Columns, src: View<B>, dst: View<B>) -> Result<()> {
     const OP: &str = "copy_cols";
+    let Columns { rows, width, src_cols, src_col, dst_cols, dst_col, .. } = *c;
     if src_col + width > src_cols || dst_col + width > dst_cols {
         return Err(Error::shape(
             OP,
@@ -301,18 +295,16 @@ pub(crate) fn copy_cols<B: Region>(
 
 /// Returns the optional views the target uses: Q2' when `twin`, log π' and log α when
 /// `entropy`.
-#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+#[allow(clippy::type_complexity)]
 pub(crate) fn bellman_target<'a, B: Region>(
     b: &Bellman,
     reward: View<'a, B>,
     terminated: View<'a, B>,
-    q1_next: View<'a, B>,
-    q2_next: Option<View<'a, B>>,
-    log_prob_next: Option<View<'a, B>>,
-    log_alpha: Option<View<'a, B>>,
+    next: &BellmanNext<'a, B>,
     target: View<'a, B>,
 ) -> Result<(Option<View<'a, B>>, Option<View<'a, B>>, Option<View<'a, B>>)> {
     const OP: &str = "bellman_target";
+    let BellmanNext { q1: q1_next, q2: q2_next, log_prob: log_prob_next, log_alpha } = *next;
     let n = reward.len;
     sized(OP, "reward", reward, n)?;
     sized(OP, "terminated", terminated, n)?;

@@ -21,7 +21,7 @@ pub use cpu::{init_thread_pool, CpuBackend};
 pub use dense::{Activation, Linear};
 pub use device::{Device, DeviceChoice};
 pub use gpu::GpuBackend;
-pub use offpolicy::{Bellman, RngKey};
+pub use offpolicy::{Bellman, BellmanNext, Columns, RngKey};
 pub use optim::AdamStep;
 pub use policy::{tanh_gaussian_math, TanhGaussian};
 pub use ppo::{ppo_math, Gae, PpoPolicyLoss, PpoValueLoss, KL_LR_MAX, KL_LR_MIN};
@@ -208,33 +208,19 @@ pub trait Backend: Send + Sync {
     /// `dst[r, dst_col + j] = src[r, src_col + j]` for `r < rows, j < width`, where `src` and `dst`
     /// have row lengths `src_cols` and `dst_cols`: concatenation and splitting of columns.
     /// With `accumulate`, adds into `dst` instead (summing ∇ₐQ from two critics).
-    #[allow(clippy::too_many_arguments)]
-    fn copy_cols(
-        &self,
-        rows: usize,
-        width: usize,
-        src: View<Self::Buffer>,
-        src_cols: usize,
-        src_col: usize,
-        dst: View<Self::Buffer>,
-        dst_cols: usize,
-        dst_col: usize,
-        accumulate: bool,
-    ) -> Result<()>;
+    /// The ranges are a [`Columns`].
+    fn copy_cols(&self, c: Columns, src: View<Self::Buffer>, dst: View<Self::Buffer>)
+        -> Result<()>;
 
     /// The Bellman target (see [`Bellman`]). `terminated` holds 1.0 where the episode truly
     /// ended and 0.0 elsewhere (truncated transitions keep 0.0, so they bootstrap).
-    /// `q2_next` is required when `twin`, `log_prob_next` and `log_alpha` when `entropy`.
-    #[allow(clippy::too_many_arguments)]
+    /// `next.q2` is required when `twin`, `next.log_prob` and `next.log_alpha` when `entropy`.
     fn bellman_target(
         &self,
         b: Bellman,
         reward: View<Self::Buffer>,
         terminated: View<Self::Buffer>,
-        q1_next: View<Self::Buffer>,
-        q2_next: Option<View<Self::Buffer>>,
-        log_prob_next: Option<View<Self::Buffer>>,
-        log_alpha: Option<View<Self::Buffer>>,
+        next: BellmanNext<Self::Buffer>,
         target: View<Self::Buffer>,
     ) -> Result<()>;
 

@@ -2,6 +2,7 @@
 //! and the small elementwise ops of SAC and TD3 (`cpu/offpolicy.rs`, `gpu/offpolicy.rs`,
 //! `shaders/rl.wgsl`).
 
+use super::View;
 use crate::rng;
 
 /// A key into the counter-based generator: element i of an op draws `rng::hash(seed, stream,
@@ -21,6 +22,29 @@ pub struct Bellman {
     pub twin: bool,
     /// Subtract α log π' (SAC), with α = exp(log α) read from a one-element view.
     pub entropy: bool,
+}
+
+/// The column ranges of [`super::Backend::copy_cols`]: `width` columns of `rows` rows, from
+/// column `src_col` of rows `src_cols` long into column `dst_col` of rows `dst_cols` long.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Columns {
+    pub rows: usize,
+    pub width: usize,
+    pub src_cols: usize,
+    pub src_col: usize,
+    pub dst_cols: usize,
+    pub dst_col: usize,
+    /// Add into the destination instead of overwriting it.
+    pub accumulate: bool,
+}
+
+/// The next state's values a [`Bellman`] target reads, each `[batch]` but α's: Q1', and Q2'
+/// when `twin`, log π' and the one-element log α when `entropy`.
+pub struct BellmanNext<'a, B> {
+    pub q1: View<'a, B>,
+    pub q2: Option<View<'a, B>>,
+    pub log_prob: Option<View<'a, B>>,
+    pub log_alpha: Option<View<'a, B>>,
 }
 
 /// The replay row for sample r: multiply-shift of lane 0, as `shaders/rl.wgsl` computes it.

@@ -23,8 +23,8 @@ use std::sync::Arc;
 
 use super::check::{self, Region};
 use super::{
-    AdamStep, Backend, BackendKind, Bellman, Gae, Linear, PpoPolicyLoss, PpoValueLoss, RngKey,
-    TanhGaussian, View,
+    AdamStep, Backend, BackendKind, Bellman, BellmanNext, Columns, Gae, Linear, PpoPolicyLoss,
+    PpoValueLoss, RngKey, TanhGaussian, View,
 };
 use crate::error::Result;
 
@@ -268,21 +268,8 @@ impl Backend for CpuBackend {
         offpolicy::gather_rows(key, filled, cols, src, rows, dst)
     }
 
-    fn copy_cols(
-        &self,
-        rows: usize,
-        width: usize,
-        src: View<CpuBuffer>,
-        src_cols: usize,
-        src_col: usize,
-        dst: View<CpuBuffer>,
-        dst_cols: usize,
-        dst_col: usize,
-        accumulate: bool,
-    ) -> Result<()> {
-        offpolicy::copy_cols(
-            rows, width, src, src_cols, src_col, dst, dst_cols, dst_col, accumulate,
-        )
+    fn copy_cols(&self, c: Columns, src: View<CpuBuffer>, dst: View<CpuBuffer>) -> Result<()> {
+        offpolicy::copy_cols(c, src, dst)
     }
 
     fn bellman_target(
@@ -290,22 +277,10 @@ impl Backend for CpuBackend {
         b: Bellman,
         reward: View<CpuBuffer>,
         terminated: View<CpuBuffer>,
-        q1_next: View<CpuBuffer>,
-        q2_next: Option<View<CpuBuffer>>,
-        log_prob_next: Option<View<CpuBuffer>>,
-        log_alpha: Option<View<CpuBuffer>>,
+        next: BellmanNext<CpuBuffer>,
         target: View<CpuBuffer>,
     ) -> Result<()> {
-        offpolicy::bellman_target(
-            b,
-            reward,
-            terminated,
-            q1_next,
-            q2_next,
-            log_prob_next,
-            log_alpha,
-            target,
-        )
+        offpolicy::bellman_target(b, reward, terminated, next, target)
     }
 
     fn min_q_grad(

@@ -3,7 +3,7 @@
 
 use super::{CpuBuffer, Raw};
 use crate::backend::offpolicy::replay_index;
-use crate::backend::{check, Bellman, RngKey, View};
+use crate::backend::{check, Bellman, BellmanNext, Columns, RngKey, View};
 use crate::error::Result;
 use crate::rng;
 
@@ -26,19 +26,9 @@ pub(super) fn gather_rows(
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-pub(super) fn copy_cols(
-    rows: usize,
-    width: usize,
-    src: View<CpuBuffer>,
-    src_cols: usize,
-    src_col: usize,
-    dst: View<CpuBuffer>,
-    dst_cols: usize,
-    dst_col: usize,
-    accumulate: bool,
-) -> Result<()> {
-    check::copy_cols(rows, width, src, src_cols, src_col, dst, dst_cols, dst_col)?;
+pub(super) fn copy_cols(c: Columns, src: View<CpuBuffer>, dst: View<CpuBuffer>) -> Result<()> {
+    check::copy_cols(&c, src, dst)?;
+    let Columns { rows, width, src_cols, src_col, dst_cols, dst_col, accumulate } = c;
     let sr = Raw::new(src);
     let dr = Raw::new(dst);
     let (s, d) = unsafe { (sr.slice(), dr.slice_mut()) };
@@ -54,27 +44,15 @@ pub(super) fn copy_cols(
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
 pub(super) fn bellman_target(
     b: Bellman,
     reward: View<CpuBuffer>,
     terminated: View<CpuBuffer>,
-    q1_next: View<CpuBuffer>,
-    q2_next: Option<View<CpuBuffer>>,
-    log_prob_next: Option<View<CpuBuffer>>,
-    log_alpha: Option<View<CpuBuffer>>,
+    next: BellmanNext<CpuBuffer>,
     target: View<CpuBuffer>,
 ) -> Result<()> {
-    let (q2, lp, la) = check::bellman_target(
-        &b,
-        reward,
-        terminated,
-        q1_next,
-        q2_next,
-        log_prob_next,
-        log_alpha,
-        target,
-    )?;
+    let (q2, lp, la) = check::bellman_target(&b, reward, terminated, &next, target)?;
+    let q1_next = next.q1;
     let n = reward.len;
     let rr = Raw::new(reward);
     let dr = Raw::new(terminated);

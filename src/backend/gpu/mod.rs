@@ -21,8 +21,8 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 use super::check::Region;
 use super::{
-    AdamStep, Backend, BackendKind, Bellman, Gae, Linear, PpoPolicyLoss, PpoValueLoss, RngKey,
-    TanhGaussian, View,
+    AdamStep, Backend, BackendKind, Bellman, BellmanNext, Columns, Gae, Linear, PpoPolicyLoss,
+    PpoValueLoss, RngKey, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 use kernels::{Kernel, RlParams};
@@ -330,21 +330,8 @@ impl Backend for GpuBackend {
         offpolicy::gather_rows(self, key, filled, cols, src, rows, dst)
     }
 
-    fn copy_cols(
-        &self,
-        rows: usize,
-        width: usize,
-        src: View<GpuBuffer>,
-        src_cols: usize,
-        src_col: usize,
-        dst: View<GpuBuffer>,
-        dst_cols: usize,
-        dst_col: usize,
-        accumulate: bool,
-    ) -> Result<()> {
-        offpolicy::copy_cols(
-            self, rows, width, src, src_cols, src_col, dst, dst_cols, dst_col, accumulate,
-        )
+    fn copy_cols(&self, c: Columns, src: View<GpuBuffer>, dst: View<GpuBuffer>) -> Result<()> {
+        offpolicy::copy_cols(self, c, src, dst)
     }
 
     fn bellman_target(
@@ -352,23 +339,10 @@ impl Backend for GpuBackend {
         b: Bellman,
         reward: View<GpuBuffer>,
         terminated: View<GpuBuffer>,
-        q1_next: View<GpuBuffer>,
-        q2_next: Option<View<GpuBuffer>>,
-        log_prob_next: Option<View<GpuBuffer>>,
-        log_alpha: Option<View<GpuBuffer>>,
+        next: BellmanNext<GpuBuffer>,
         target: View<GpuBuffer>,
     ) -> Result<()> {
-        offpolicy::bellman_target(
-            self,
-            b,
-            reward,
-            terminated,
-            q1_next,
-            q2_next,
-            log_prob_next,
-            log_alpha,
-            target,
-        )
+        offpolicy::bellman_target(self, b, reward, terminated, next, target)
     }
 
     fn min_q_grad(

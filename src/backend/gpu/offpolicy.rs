@@ -3,7 +3,7 @@
 
 use super::kernels::{Kernel, MapParams, RlParams};
 use super::{keyed, off, u32_of, GpuBackend, GpuBuffer};
-use crate::backend::{check, Bellman, RngKey, View};
+use crate::backend::{check, Bellman, BellmanNext, Columns, RngKey, View};
 use crate::error::Result;
 
 pub(super) fn gather_rows(
@@ -28,21 +28,15 @@ pub(super) fn gather_rows(
     gpu.linear1d(Kernel::GatherRows, rows * cols, &p, &[src.buf, dst.buf])
 }
 
-#[allow(clippy::too_many_arguments)]
 pub(super) fn copy_cols(
     gpu: &GpuBackend,
-    rows: usize,
-    width: usize,
+    c: Columns,
     src: View<GpuBuffer>,
-    src_cols: usize,
-    src_col: usize,
     dst: View<GpuBuffer>,
-    dst_cols: usize,
-    dst_col: usize,
-    accumulate: bool,
 ) -> Result<()> {
     const OP: &str = "copy_cols";
-    check::copy_cols(rows, width, src, src_cols, src_col, dst, dst_cols, dst_col)?;
+    check::copy_cols(&c, src, dst)?;
+    let Columns { rows, width, src_cols, src_col, dst_cols, dst_col, accumulate } = c;
     let s_off = off(OP, src)?;
     let d_off = off(OP, dst)?;
     let p = RlParams {
@@ -59,30 +53,18 @@ pub(super) fn copy_cols(
     gpu.linear1d(Kernel::CopyCols, rows * width, &p, &[src.buf, dst.buf])
 }
 
-#[allow(clippy::too_many_arguments)]
 pub(super) fn bellman_target(
     gpu: &GpuBackend,
     b: Bellman,
     reward: View<GpuBuffer>,
     terminated: View<GpuBuffer>,
-    q1_next: View<GpuBuffer>,
-    q2_next: Option<View<GpuBuffer>>,
-    log_prob_next: Option<View<GpuBuffer>>,
-    log_alpha: Option<View<GpuBuffer>>,
+    next: BellmanNext<GpuBuffer>,
     target: View<GpuBuffer>,
 ) -> Result<()> {
     const OP: &str = "bellman_target";
     // Views the target does not use are bound as Q1', which the kernel does not read for them.
-    let (q2, lp, la) = check::bellman_target(
-        &b,
-        reward,
-        terminated,
-        q1_next,
-        q2_next,
-        log_prob_next,
-        log_alpha,
-        target,
-    )?;
+    let (q2, lp, la) = check::bellman_target(&b, reward, terminated, &next, target)?;
+    let q1_next = next.q1;
     let n = reward.len;
     let (q2, lp, la) = (q2.unwrap_or(q1_next), lp.unwrap_or(q1_next), la.unwrap_or(q1_next));
     let p = RlParams {
