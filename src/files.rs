@@ -2,7 +2,7 @@
 //! give the same bytes.
 
 use std::collections::BTreeMap;
-use std::fs::{self, File};
+use std::fs::File;
 use std::io::{self, Write};
 use std::path::Path;
 
@@ -11,7 +11,8 @@ use crate::error::{Error, Result};
 /// Writes `bytes` to `path` so that `path` holds either its old contents or all of `bytes`:
 /// a temporary file in the same directory is written and fsynced, renamed over `path`, and the
 /// directory fsynced so the rename itself survives a power cut. On error the temporary file is
-/// removed and the error names `path`.
+/// removed and the error names `path`. The file gets the permissions `File::create` would give
+/// it (0o666 less the umask), not a temporary file's private 0o600.
 pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<()> {
     let path = path.as_ref();
     let name = path.file_name().ok_or_else(|| {
@@ -21,18 +22,19 @@ pub fn write_atomic(path: impl AsRef<Path>, bytes: &[u8]) -> Result<()> {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
     };
-    let tmp = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
+    let prefix = format!(".{}.", name.to_string_lossy());
     let result = (|| {
-        let mut file = File::create(&tmp)?;
+        let mut builder = tempfile::Builder::new();
+        builder.prefix(&prefix).suffix(".tmp");
+        #[cfg(unix)]
+        builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o666));
+        // Dropped on any error before the rename, which removes it.
+        let mut file = builder.tempfile_in(dir)?;
         file.write_all(bytes)?;
-        file.sync_all()?;
-        drop(file);
-        fs::rename(&tmp, path)?;
+        file.as_file().sync_all()?;
+        file.persist(path).map_err(|e| e.error)?;
         sync_dir(dir)
     })();
-    if result.is_err() {
-        let _ = fs::remove_file(&tmp);
-    }
     result.map_err(|e| Error::io(path, e))
 }
 
@@ -96,40 +98,41 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::path::PathBuf;
+    use std::fs;
 
-    /// A fresh directory under the system temp dir, removed on drop.
-    struct TempDir(PathBuf);
-    impl TempDir {
-        fn new(tag: &str) -> TempDir {
-            let p =
-                std::env::temp_dir().join(format!("swarmrl-files-{tag}-{}", std::process::id()));
-            let _ = fs::remove_dir_all(&p);
-            fs::create_dir_all(&p).unwrap();
-            TempDir(p)
-        }
-    }
-    impl Drop for TempDir {
-        fn drop(&mut self) {
-            let _ = fs::remove_dir_all(&self.0);
-        }
+    fn temp_dir() -> tempfile::TempDir {
+        tempfile::Builder::new().prefix("swarmrl-files-").tempdir().unwrap()
     }
 
     #[test]
     fn write_atomic_replaces_whole_files_and_leaves_no_temporaries() {
-        let tmp = TempDir::new("atomic");
-        let path = tmp.0.join("f.bin");
+        let tmp = temp_dir();
+        let path = tmp.path().join("f.bin");
         write_atomic(&path, b"first").unwrap();
         write_atomic(&path, b"second").unwrap();
         assert_eq!(fs::read(&path).unwrap(), b"second");
-        let names: Vec<_> = fs::read_dir(&tmp.0).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let names: Vec<_> =
+            fs::read_dir(tmp.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
         assert_eq!(names, vec![std::ffi::OsString::from("f.bin")]);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn write_atomic_gives_the_permissions_of_a_created_file() {
+        use std::os::unix::fs::PermissionsExt;
+        let tmp = temp_dir();
+        let created = tmp.path().join("created");
+        File::create(&created).unwrap();
+        let written = tmp.path().join("written");
+        write_atomic(&written, b"x").unwrap();
+        let mode = |p: &Path| fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&written), mode(&created));
     }
 
     #[test]
     fn write_atomic_into_an_unwritable_place_names_the_path() {
-        let tmp = TempDir::new("unwritable");
-        let blocker = tmp.0.join("file");
+        let tmp = temp_dir();
+        let blocker = tmp.path().join("file");
         fs::write(&blocker, "x").unwrap();
         // A regular file as parent directory fails even for root.
         let path = blocker.join("config.toml");

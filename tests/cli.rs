@@ -10,7 +10,7 @@ use common::Scratch;
 const BIN: &str = env!("CARGO_BIN_EXE_swarmrl");
 
 fn swarmrl(args: &[&str], cwd: &Scratch) -> Output {
-    Command::new(BIN).args(args).current_dir(&cwd.0).output().expect("the swarmrl binary runs")
+    Command::new(BIN).args(args).current_dir(cwd.dir()).output().expect("the swarmrl binary runs")
 }
 
 /// Asserts exit code `code` and returns the first line of stderr, checking that stderr has no
@@ -90,7 +90,7 @@ fn wrong_type_value_names_key_and_expectation() {
 #[test]
 fn malformed_config_file_names_file_and_position() {
     let tmp = Scratch::new("badtoml");
-    let file = tmp.0.join("bad.toml");
+    let file = tmp.dir().join("bad.toml");
     std::fs::write(&file, "[sac]\nlr = 3e-4\ngamma = \n").unwrap();
     let line = fails(&swarmrl(&["train", "--config", file.to_str().unwrap()], &tmp), 2, true);
     assert!(line.starts_with(&format!("error: {}:3:", file.display())), "{line}");
@@ -107,7 +107,7 @@ fn missing_config_file_names_it() {
 #[test]
 fn existing_run_dir_needs_force() {
     let tmp = Scratch::new("rundir");
-    let run = tmp.0.join("run");
+    let run = tmp.dir().join("run");
     std::fs::create_dir_all(&run).unwrap();
     std::fs::write(run.join("config.toml"), "").unwrap();
     let line = fails(&swarmrl(&["train", "--out", run.to_str().unwrap()], &tmp), 2, true);
@@ -140,8 +140,8 @@ fn eval_of_a_directory_that_is_not_a_run_is_bad_input() {
 #[test]
 fn resume_without_a_checkpoint_and_bench_without_envs_are_bad_input() {
     let tmp = Scratch::new("notyet");
-    std::fs::create_dir_all(tmp.0.join("r")).unwrap();
-    std::fs::write(tmp.0.join("r/config.toml"), "").unwrap();
+    std::fs::create_dir_all(tmp.dir().join("r")).unwrap();
+    std::fs::write(tmp.dir().join("r/config.toml"), "").unwrap();
     let line = fails(&swarmrl(&["resume", "r"], &tmp), 2, true);
     assert!(line.contains("no checkpoint to resume from"), "{line}");
     let line = fails(&swarmrl(&["bench", "--env", "pendulum", "--envs", "0"], &tmp), 2, true);
@@ -200,7 +200,7 @@ fn a_tiny_run_evaluates_exports_and_plots() {
         &tmp,
     );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let config = std::fs::read_to_string(tmp.0.join("run/config.toml")).unwrap();
+    let config = std::fs::read_to_string(tmp.dir().join("run/config.toml")).unwrap();
     assert!(config.contains("mass_scale = [0.9, 1.1]"), "the run records its ranges:\n{config}");
     let eval = swarmrl(&["eval", "--run", "run", "--episodes", "3"], &tmp);
     assert!(eval.status.success());
@@ -211,7 +211,7 @@ fn a_tiny_run_evaluates_exports_and_plots() {
     let again = swarmrl(&["eval", "--run", "run"], &tmp);
     let again: serde_json::Value = serde_json::from_slice(&again.stdout).unwrap();
     let trained: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(tmp.0.join("run/eval.json")).unwrap()).unwrap();
+        serde_json::from_slice(&std::fs::read(tmp.dir().join("run/eval.json")).unwrap()).unwrap();
     assert_eq!(again["mean"], trained["mean"], "eval of policy.safetensors vs training's eval");
     // The policy drives a rendered rollout, and a policy for another env is refused in a line.
     let gif = swarmrl(
@@ -229,7 +229,7 @@ fn a_tiny_run_evaluates_exports_and_plots() {
         &tmp,
     );
     assert!(gif.status.success(), "{}", String::from_utf8_lossy(&gif.stderr));
-    assert!(std::fs::read(tmp.0.join("sac.gif")).unwrap().starts_with(b"GIF8"));
+    assert!(std::fs::read(tmp.dir().join("sac.gif")).unwrap().starts_with(b"GIF8"));
     let line = fails(
         &swarmrl(&["render", "--env", "cheetah", "--policy", "run/policy.safetensors"], &tmp),
         2,
@@ -238,10 +238,10 @@ fn a_tiny_run_evaluates_exports_and_plots() {
     assert!(line.contains("policy.safetensors") && line.contains("cheetah"), "{line}");
     let exp = swarmrl(&["export", "run", "--out", "actor.safetensors"], &tmp);
     assert!(exp.status.success(), "{}", String::from_utf8_lossy(&exp.stderr));
-    assert!(tmp.0.join("actor.safetensors").metadata().unwrap().len() > 100);
+    assert!(tmp.dir().join("actor.safetensors").metadata().unwrap().len() > 100);
     let onnx = swarmrl(&["export", "run", "--format", "onnx", "--out", "p.onnx"], &tmp);
     assert!(onnx.status.success(), "{}", String::from_utf8_lossy(&onnx.stderr));
-    assert!(tmp.0.join("p.onnx").metadata().unwrap().len() > 100);
+    assert!(tmp.dir().join("p.onnx").metadata().unwrap().len() > 100);
     let line = fails(&swarmrl(&["export", "run", "--format", "tflite"], &tmp), 2, true);
     assert!(line.contains("unknown export format"), "{line}");
     let plot = swarmrl(&["plot", "run", "--metric", "critic_loss", "--out", "p.png"], &tmp);
@@ -249,10 +249,10 @@ fn a_tiny_run_evaluates_exports_and_plots() {
     let line = fails(&swarmrl(&["plot", "run", "--metric", "nope"], &tmp), 2, true);
     assert!(line.contains("no 'nope' values"), "{line}");
     // A run directory that exists is refused without --force, and nothing in it is touched.
-    let before = std::fs::read(tmp.0.join("run/policy.safetensors")).unwrap();
+    let before = std::fs::read(tmp.dir().join("run/policy.safetensors")).unwrap();
     let again = swarmrl(&["train", "--algo", "sac", "--env", "pendulum", "--out", "run"], &tmp);
     fails(&again, 2, true);
-    assert_eq!(std::fs::read(tmp.0.join("run/policy.safetensors")).unwrap(), before);
+    assert_eq!(std::fs::read(tmp.dir().join("run/policy.safetensors")).unwrap(), before);
 }
 
 #[test]
@@ -362,7 +362,7 @@ fn bad_training_settings_are_one_line_errors() {
             1,
             "{stderr}"
         );
-        assert!(!tmp.0.join(&out_dir).exists(), "{args:?}: a run directory was created");
+        assert!(!tmp.dir().join(&out_dir).exists(), "{args:?}: a run directory was created");
     }
 }
 
@@ -388,7 +388,7 @@ fn a_bad_rapier_substep_count_is_one_line_naming_the_variable() {
         let out = Command::new(BIN)
             .args(["bench", "--env", "cheetah-rapier", "--envs", "1", "--device", "cpu"])
             .env(swarmrl::env::rapier::SUBSTEPS_VAR, bad)
-            .current_dir(&tmp.0)
+            .current_dir(tmp.dir())
             .output()
             .expect("the swarmrl binary runs");
         let line = fails(&out, 2, true);
@@ -405,7 +405,7 @@ fn a_run_records_its_rapier_substeps_and_eval_keeps_them() {
     let var = swarmrl::env::rapier::SUBSTEPS_VAR;
     let cmd = |args: &[&str], value: Option<&str>| {
         let mut c = Command::new(BIN);
-        c.args(args).current_dir(&tmp.0).env_remove(var);
+        c.args(args).current_dir(tmp.dir()).env_remove(var);
         if let Some(v) = value {
             c.env(var, v);
         }
@@ -439,7 +439,7 @@ fn a_run_records_its_rapier_substeps_and_eval_keeps_them() {
         cmd(&args, value)
     };
     let recorded = |out: &str| {
-        let text = std::fs::read_to_string(tmp.0.join(out).join("config.toml")).unwrap();
+        let text = std::fs::read_to_string(tmp.dir().join(out).join("config.toml")).unwrap();
         text.lines().find(|l| l.starts_with("rapier_substeps")).map(str::to_string)
     };
     let ok = |o: &Output| assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -462,13 +462,13 @@ fn a_run_records_its_rapier_substeps_and_eval_keeps_them() {
     let line = fails(&eval("set", Some("4")), 2, true);
     assert!(line.contains("run.rapier_substeps = 2") && line.contains(var), "{line}");
     // The same policy with the record edited to 4 scores differently: eval does use the record.
-    std::fs::create_dir_all(tmp.0.join("set4")).unwrap();
+    std::fs::create_dir_all(tmp.dir().join("set4")).unwrap();
     for f in ["config.toml", "policy.safetensors"] {
-        std::fs::copy(tmp.0.join("set").join(f), tmp.0.join("set4").join(f)).unwrap();
+        std::fs::copy(tmp.dir().join("set").join(f), tmp.dir().join("set4").join(f)).unwrap();
     }
-    let text = std::fs::read_to_string(tmp.0.join("set4/config.toml")).unwrap();
+    let text = std::fs::read_to_string(tmp.dir().join("set4/config.toml")).unwrap();
     std::fs::write(
-        tmp.0.join("set4/config.toml"),
+        tmp.dir().join("set4/config.toml"),
         text.replace("rapier_substeps = 2", "rapier_substeps = 4"),
     )
     .unwrap();
@@ -480,5 +480,5 @@ fn a_run_records_its_rapier_substeps_and_eval_keeps_them() {
 
     let line = fails(&train("bad", &["--set", "run.rapier_substeps=1000"], None), 2, true);
     assert!(line.contains("run.rapier_substeps = 1000"), "{line}");
-    assert!(!tmp.0.join("bad").exists(), "a refused run must not create its directory");
+    assert!(!tmp.dir().join("bad").exists(), "a refused run must not create its directory");
 }

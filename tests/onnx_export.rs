@@ -258,10 +258,10 @@ fn exported_policy_matches_the_trainer(name: &str, train_args: &[&str], onnxrunt
     let tmp = Scratch::new(name);
     let mut args = vec!["train", "--out", "run", "--device", "cpu"];
     args.extend_from_slice(train_args);
-    swarmrl(&args, &tmp.0);
-    swarmrl(&["export", "run", "--format", "onnx", "--out", "policy.onnx"], &tmp.0);
+    swarmrl(&args, tmp.dir());
+    swarmrl(&["export", "run", "--format", "onnx", "--out", "policy.onnx"], tmp.dir());
 
-    let run = tmp.0.join("run");
+    let run = tmp.dir().join("run");
     // The file as written: SAC's whole actor, [μ, log σ] per action dimension.
     let (raw, meta) = read_safetensors(run.join("policy.safetensors")).unwrap();
     let sac = meta["algo"] == "sac";
@@ -280,7 +280,7 @@ fn exported_policy_matches_the_trainer(name: &str, train_args: &[&str], onnxrunt
     let (want, act_dim) = trainer_actions(&run, &obs, n);
     assert_eq!(want.len(), n * act_dim);
 
-    let model_path = tmp.0.join("policy.onnx");
+    let model_path = tmp.dir().join("policy.onnx");
     let model = decode_model(&std::fs::read(&model_path).unwrap()).unwrap();
     check_structure(&model, &tensors, &meta["activation"], d);
     let interpreted = interpret(&model, &obs, n);

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 mod common;
+use common::Scratch;
 
 /// A Python with the `tensorboard` package.
 fn tensorboard_python() -> PathBuf {
@@ -30,8 +31,8 @@ print(' '.join(str(e.step) for e in ea.Scalars(sys.argv[2])))\n";
 #[ignore = "needs a Python with tensorboard (SWARMRL_PYTHON)"]
 fn tensorboard_shows_a_resumed_run_once() {
     let python = tensorboard_python();
-    let dir = std::env::temp_dir().join(format!("swarmrl-tb-resume-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let tmp = Scratch::new("resume");
+    let dir = tmp.path("run");
     let bin = env!("CARGO_BIN_EXE_swarmrl");
     let out = Command::new(bin)
         .args(["train", "--algo", "td3", "--env", "pendulum", "--steps", "800", "--device", "cpu"])
@@ -53,15 +54,14 @@ fn tensorboard_shows_a_resumed_run_once() {
         .count();
     assert_eq!(files, 2, "the resumed run adds an event file");
     assert_eq!(steps_read(&python, &dir, "critic_loss"), "200 400 600 800");
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
 #[ignore = "needs a Python with tensorboard (SWARMRL_PYTHON)"]
 fn tensorboard_reads_the_run() {
     let python = tensorboard_python();
-    let dir = std::env::temp_dir().join(format!("swarmrl-tb-run-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let tmp = Scratch::new("run");
+    let dir = tmp.path("run");
     let out = Command::new(env!("CARGO_BIN_EXE_swarmrl"))
         .args(["train", "--algo", "td3", "--env", "pendulum", "--steps", "800", "--device", "cpu"])
         .args(["--set", "td3.learning_starts=200", "--set", "run.log_interval=200"])
@@ -72,5 +72,4 @@ fn tensorboard_reads_the_run() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let steps = steps_read(&python, &dir, "critic_loss");
     assert_eq!(steps, "200 400 600 800", "critic_loss steps as TensorBoard reads them");
-    std::fs::remove_dir_all(&dir).ok();
 }

@@ -249,7 +249,8 @@ mod tests {
 
     #[test]
     fn flags_win_over_sets() {
-        let dir = std::env::temp_dir().join(format!("swarmrl-train-opts-{}", std::process::id()));
+        let tmp = tempfile::Builder::new().prefix("swarmrl-train-opts-").tempdir().unwrap();
+        let dir = tmp.path().join("opts");
         let opts = options(dir.join("run"));
         let config = opts.validate().unwrap();
         assert_eq!(config.u64("run.steps").unwrap(), 5000);
@@ -262,7 +263,6 @@ mod tests {
         assert_eq!(run.read_config(DEFAULTS).unwrap(), config);
         let e = opts.validate().unwrap_err().to_string();
         assert!(e.contains("already exists"), "{e}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -267,20 +267,8 @@ mod tests {
     use super::*;
 
     /// A fresh directory under the system temp dir, removed on drop.
-    struct TempDir(PathBuf);
-    impl TempDir {
-        fn new(tag: &str) -> TempDir {
-            let p =
-                std::env::temp_dir().join(format!("swarmrl-rundir-{tag}-{}", std::process::id()));
-            let _ = fs::remove_dir_all(&p);
-            fs::create_dir_all(&p).unwrap();
-            TempDir(p)
-        }
-    }
-    impl Drop for TempDir {
-        fn drop(&mut self) {
-            let _ = fs::remove_dir_all(&self.0);
-        }
+    fn temp_dir() -> tempfile::TempDir {
+        tempfile::Builder::new().prefix("swarmrl-rundir-").tempdir().unwrap()
     }
 
     fn config() -> Config {
@@ -292,8 +280,8 @@ mod tests {
     /// one ulp after a resume, under serde_json's default (not correctly rounded) parser.
     #[test]
     fn eval_json_round_trips_every_bit() {
-        let tmp = TempDir::new("eval-bits");
-        let run = RunDir::create(tmp.0.join("run"), false).unwrap();
+        let tmp = temp_dir();
+        let run = RunDir::create(tmp.path().join("run"), false).unwrap();
         let mut rng = crate::rng::Stream::new(9, 0);
         let mut returns = vec![-1393.7738099098206, -1277.6284873485565, -1335.7011486291885];
         returns.extend((0..2000).map(|_| -2000.0 * rng.uniform(0.0, 1.0) as f64 / 3.0));
@@ -313,8 +301,8 @@ mod tests {
 
     #[test]
     fn create_refuses_an_existing_run_unless_forced() {
-        let tmp = TempDir::new("create");
-        let path = tmp.0.join("run");
+        let tmp = temp_dir();
+        let path = tmp.path().join("run");
         let run = RunDir::create(&path, false).unwrap();
         // An empty directory is fine to reuse.
         RunDir::create(&path, false).unwrap();
@@ -329,21 +317,21 @@ mod tests {
 
     #[test]
     fn force_never_deletes_a_directory_that_is_not_a_run() {
-        let tmp = TempDir::new("force");
-        fs::write(tmp.0.join("precious.txt"), "x").unwrap();
-        let e = RunDir::create(&tmp.0, true).unwrap_err().to_string();
+        let tmp = temp_dir();
+        fs::write(tmp.path().join("precious.txt"), "x").unwrap();
+        let e = RunDir::create(tmp.path(), true).unwrap_err().to_string();
         assert!(e.contains("refusing to overwrite"), "{e}");
-        assert!(tmp.0.join("precious.txt").exists());
+        assert!(tmp.path().join("precious.txt").exists());
     }
 
     #[test]
     fn open_requires_a_run() {
-        let tmp = TempDir::new("open");
-        let e = RunDir::open(tmp.0.join("nope")).unwrap_err().to_string();
+        let tmp = temp_dir();
+        let e = RunDir::open(tmp.path().join("nope")).unwrap_err().to_string();
         assert!(e.starts_with("no run directory at"), "{e}");
-        let e = RunDir::open(&tmp.0).unwrap_err().to_string();
+        let e = RunDir::open(tmp.path()).unwrap_err().to_string();
         assert!(e.contains("is not a swarmrl run directory"), "{e}");
-        let run = RunDir::create(tmp.0.join("r"), false).unwrap();
+        let run = RunDir::create(tmp.path().join("r"), false).unwrap();
         let mut c = config();
         c.apply_sets(&["sac.lr=1e-3"]).unwrap();
         run.write_config(&c).unwrap();
@@ -353,8 +341,8 @@ mod tests {
 
     #[test]
     fn metrics_are_json_lines_with_null_for_non_finite() {
-        let tmp = TempDir::new("metrics");
-        let run = RunDir::create(tmp.0.join("r"), false).unwrap();
+        let tmp = temp_dir();
+        let run = RunDir::create(tmp.path().join("r"), false).unwrap();
         let mut m = run.metrics().unwrap();
         m.write(1000, 1.5, &[("return", -812.25), ("loss", f64::NAN), ("q", f64::INFINITY)])
             .unwrap();
@@ -379,8 +367,8 @@ mod tests {
 
     #[test]
     fn a_line_cut_short_by_a_kill_is_skipped() {
-        let tmp = TempDir::new("cut");
-        let path = tmp.0.join(METRICS_FILE);
+        let tmp = temp_dir();
+        let path = tmp.path().join(METRICS_FILE);
         fs::write(&path, "{\"step\":1,\"wall_s\":0.1}\n{\"step\":2,\"wa").unwrap();
         assert_eq!(read_metrics(&path).unwrap().len(), 1);
         fs::write(&path, "{\"step\":1\n{\"step\":2}\n").unwrap();
@@ -399,8 +387,8 @@ mod tests {
 
     #[test]
     fn eval_round_trips() {
-        let tmp = TempDir::new("eval");
-        let run = RunDir::create(tmp.0.join("r"), false).unwrap();
+        let tmp = temp_dir();
+        let run = RunDir::create(tmp.path().join("r"), false).unwrap();
         let eval = EvalResult::from_returns(vec![-150.5, -120.25, -160.0]);
         run.write_eval(&eval).unwrap();
         assert_eq!(run.read_eval().unwrap(), eval);

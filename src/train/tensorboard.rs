@@ -170,9 +170,8 @@ mod tests {
 
     #[test]
     fn events_round_trip() {
-        let dir = std::env::temp_dir().join(format!("swarmrl-tb-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let mut w = EventWriter::create(&dir).unwrap();
+        let dir = tempfile::Builder::new().prefix("swarmrl-tb-").tempdir().unwrap();
+        let mut w = EventWriter::create(dir.path()).unwrap();
         w.scalars(1000, &[("critic_loss", 0.5), ("nan", f64::NAN)]).unwrap();
         let recs = read_records(w.path()).unwrap();
         assert_eq!(recs.len(), 2);
@@ -183,6 +182,5 @@ mod tests {
         assert!(e.windows(11).any(|w| w == b"critic_loss"));
         assert!(e.windows(4).any(|w| w == 0.5f32.to_le_bytes()));
         assert!(!e.windows(3).any(|w| w == b"nan"));
-        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -1,7 +1,7 @@
 //! Shared by the test suites: one suite, instantiated per backend, and scratch directories.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
@@ -91,28 +91,25 @@ pub fn to_f64(v: &[f32]) -> Vec<f64> {
     v.iter().map(|&x| x as f64).collect()
 }
 
-/// A fresh directory for one test, `swarmrl-<suite>-<name>-<pid>` under the system temp dir,
-/// removed on drop. The suite is the test crate's name, so tests of different suites never meet.
-pub struct Scratch(pub PathBuf);
+/// A fresh directory for one test, `swarmrl-<suite>-<name>-<random>` under the system temp dir,
+/// removed on drop. The suite is the test crate's name, so a leftover directory names its test.
+pub struct Scratch(tempfile::TempDir);
 
 impl Scratch {
     pub fn new(name: &str) -> Scratch {
-        let suite = env!("CARGO_CRATE_NAME");
-        let dir =
-            std::env::temp_dir().join(format!("swarmrl-{suite}-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        Scratch(dir)
+        let prefix = format!("swarmrl-{}-{name}-", env!("CARGO_CRATE_NAME"));
+        Scratch(
+            tempfile::Builder::new().prefix(&prefix).tempdir().expect("the temp dir is writable"),
+        )
+    }
+
+    /// The directory itself.
+    pub fn dir(&self) -> &Path {
+        self.0.path()
     }
 
     /// `name` inside the directory.
     pub fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
+        self.0.path().join(name)
     }
 }
