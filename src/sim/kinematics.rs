@@ -30,9 +30,10 @@ pub fn kinematics(m: &Model, d: &mut Data, qpos: &[f64]) {
             rot = d.xquat[p] * body.quat;
             for j in body.joints.clone() {
                 let jnt = &m.joints[j];
-                let mat = DMat3::from_quat(rot);
-                let anchor = pos + mat * jnt.pos;
-                let axis = mat * jnt.axis;
+                // Most anchors sit at the body's origin, where a hinge leaves it in place.
+                let at_origin = jnt.pos == DVec3::ZERO;
+                let anchor = if at_origin { pos } else { pos + rot * jnt.pos };
+                let axis = rot * jnt.axis;
                 d.xanchor[j] = anchor;
                 d.xaxis[j] = axis;
                 let q = qpos[jnt.qpos_adr] - m.qpos0[jnt.qpos_adr];
@@ -40,7 +41,9 @@ pub fn kinematics(m: &Model, d: &mut Data, qpos: &[f64]) {
                     JointType::Slide => pos += axis * q,
                     JointType::Hinge => {
                         rot *= DQuat::from_axis_angle(jnt.axis, q);
-                        pos = anchor - DMat3::from_quat(rot) * jnt.pos;
+                        if !at_origin {
+                            pos = anchor - rot * jnt.pos;
+                        }
                     }
                     JointType::Free => {
                         unreachable!("the model loader allows a free joint only alone on the root")
