@@ -15,7 +15,8 @@ pub(super) fn gather_index(
     check::gather_index(cols, idx, src, dst)?;
     const OP: &str = "gather_index";
     let rows = idx.len;
-    // The kernel bounds each row number by the source's row count.
+    // The kernel counts the source's rows (it reads row 0 for a row number past them), so the
+    // source must be whole rows.
     if cols == 0 || !src.len.is_multiple_of(cols) {
         return Err(Error::shape(OP, format!("a source of {} is not rows of {cols}", src.len)));
     }
