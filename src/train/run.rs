@@ -493,10 +493,26 @@ pub fn run_bench(
         eprintln!("{w}");
     }
     let updates = crate::with_backend!(&device, be => critic_updates_per_s(be, obs_dim, act_dim))?;
-    Ok(format!(
-        "{{\"env\":\"{env_name}\",\"envs\":{envs},\"env_steps_per_s\":{env_rate:.0},\"device\":\"{}\",\"critic_updates_per_s\":{updates:.1}}}",
-        device.describe().replace('"', "'")
-    ))
+    let report = BenchReport {
+        env: env_name,
+        envs,
+        env_steps_per_s: env_rate.round() as u64,
+        device: device.describe(),
+        // One decimal: the nearest f64 to a tenth prints as that tenth.
+        critic_updates_per_s: (updates * 10.0).round() / 10.0,
+    };
+    serde_json::to_string(&report).map_err(|e| Error::Other(e.to_string()))
+}
+
+/// What `swarmrl bench` prints, as one JSON object with the keys in this order.
+#[derive(serde::Serialize)]
+struct BenchReport<'a> {
+    env: &'a str,
+    envs: usize,
+    /// Rounded to a whole step.
+    env_steps_per_s: u64,
+    device: String,
+    critic_updates_per_s: f64,
 }
 
 fn critic_updates_per_s<B: Backend>(be: &B, obs_dim: usize, act_dim: usize) -> Result<f64> {

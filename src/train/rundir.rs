@@ -190,17 +190,15 @@ impl MetricsWriter {
     /// the order given. NaN and ±∞ are written as `null` (JSON has no such numbers). The line
     /// goes to the OS in one write before this returns, so a killed run keeps it.
     pub fn write(&mut self, step: u64, wall_s: f64, metrics: &[(&str, f64)]) -> Result<()> {
-        let mut line = format!("{{\"step\":{step},\"wall_s\":{}", json_number(wall_s));
-        for (i, (name, value)) in metrics.iter().enumerate() {
+        for (i, (name, _)) in metrics.iter().enumerate() {
             if *name == "step" || *name == "wall_s" || metrics[..i].iter().any(|(n, _)| n == name) {
                 return Err(Error::Other(format!("metric name '{name}' is reserved or repeated")));
             }
-            // Invariant: serialising a &str to JSON cannot fail.
-            let key = serde_json::to_string(name).expect("a string serialises to JSON");
-            line.push_str(&format!(",{key}:{}", json_number(*value)));
         }
-        line.push_str("}\n");
-        self.file.write_all(line.as_bytes()).map_err(|e| Error::io(&self.path, e))?;
+        let mut line = serde_json::to_vec(&MetricsLine { step, wall_s, metrics })
+            .map_err(|e| Error::Other(format!("{}: {e}", self.path.display())))?;
+        line.push(b'\n');
+        self.file.write_all(&line).map_err(|e| Error::io(&self.path, e))?;
         self.file.flush().map_err(|e| Error::io(&self.path, e))
     }
 
@@ -209,12 +207,28 @@ impl MetricsWriter {
     }
 }
 
-fn json_number(x: f64) -> String {
-    if x.is_finite() {
-        // Invariant: a finite f64 always serialises (shortest round-trip representation).
-        serde_json::to_string(&x).expect("a finite f64 serialises to JSON")
-    } else {
-        "null".to_string()
+/// One line of `metrics.jsonl`: a JSON object with `step`, `wall_s` and the metrics as keys, in
+/// that order. serde_json writes each f64 in its shortest round-trip form and a non-finite one
+/// as `null`.
+struct MetricsLine<'a> {
+    step: u64,
+    wall_s: f64,
+    metrics: &'a [(&'a str, f64)],
+}
+
+impl serde::Serialize for MetricsLine<'_> {
+    fn serialize<S: serde::Serializer>(
+        &self,
+        serializer: S,
+    ) -> std::result::Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = serializer.serialize_map(Some(2 + self.metrics.len()))?;
+        map.serialize_entry("step", &self.step)?;
+        map.serialize_entry("wall_s", &self.wall_s)?;
+        for (name, value) in self.metrics {
+            map.serialize_entry(name, value)?;
+        }
+        map.end()
     }
 }
 
