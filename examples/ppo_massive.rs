@@ -5,6 +5,7 @@
 //! `cargo run --release --example ppo_massive`
 
 use swarmrl::algo::ppo::{EvalSpec, Ppo, PpoConfig};
+use swarmrl::algo::Algo;
 use swarmrl::backend::{Device, DeviceChoice};
 use swarmrl::env::eval_seed;
 use swarmrl::env::{self, Randomization};
@@ -14,7 +15,8 @@ fn main() -> swarmrl::Result<()> {
     swarmrl::backend::init_thread_pool();
     // The defaults with the Pendulum recipe (γ 0.9, lr 1e-3, 16 steps × 32 minibatches).
     let mut cfg = Config::from_toml_str(DEFAULTS)?;
-    let (name, recipe) = swarmrl::train::recipe("ppo", "pendulum").expect("pendulum has a recipe");
+    let (name, recipe) =
+        swarmrl::train::recipe(Algo::Ppo, "pendulum").expect("pendulum has a recipe");
     cfg.merge_str(recipe, name)?;
     let ppo_cfg = PpoConfig::from_config(&cfg)?;
 

@@ -13,7 +13,7 @@ use clap::{Args, Parser, Subcommand};
 use swarmrl::backend::DeviceChoice;
 use swarmrl::env::ENV_NAMES;
 use swarmrl::train::finetune::FinetuneOptions;
-use swarmrl::train::{self, RunDir, TrainOptions, ALGO_NAMES};
+use swarmrl::train::{self, Algo, RunDir, TrainOptions, ALGO_NAMES};
 use swarmrl::{Error, Result};
 
 #[derive(Parser)]
@@ -295,7 +295,7 @@ fn run(command: Command) -> Result<()> {
             Ok(())
         }
         Command::Ppo(args) => {
-            let opts = train_options(Some("ppo".into()), args)?;
+            let opts = train_options(Some(Algo::Ppo.name().into()), args)?;
             opts.validate()?;
             swarmrl::train::run::run_train(&opts)
         }
@@ -381,14 +381,15 @@ fn run(command: Command) -> Result<()> {
 }
 
 /// Resolves flags over the config: a flag that was given wins, otherwise the config's value.
+/// The algorithm is `algo` (the `--algo` flag) or the config's, parsed here once.
 fn train_options(algo: Option<String>, mut args: RunArgs) -> Result<TrainOptions> {
     if let Some(n) = args.envs {
         args.sets.push(format!("run.num_envs={n}"));
     }
     let config = train::load_config(args.config.as_deref(), &args.sets)?;
-    let algo = match algo {
-        Some(a) => a,
-        None => config.string("algo")?,
+    let algo: Algo = match algo {
+        Some(a) => a.parse()?,
+        None => Algo::from_config(&config)?,
     };
     let env = match args.env {
         Some(e) => e,
@@ -396,7 +397,7 @@ fn train_options(algo: Option<String>, mut args: RunArgs) -> Result<TrainOptions
     };
     // Steps and seed fall back to the config as the env's recipe shapes it.
     let probe = TrainOptions {
-        algo: algo.clone(),
+        algo,
         env: env.clone(),
         steps: 1,
         seed: 0,
@@ -406,14 +407,14 @@ fn train_options(algo: Option<String>, mut args: RunArgs) -> Result<TrainOptions
         sets: args.sets.clone(),
         force: false,
     };
-    let resolved = if train::check_algo(&algo).is_ok() && train::check_env(&env).is_ok() {
+    let resolved = if train::check_env(&env).is_ok() {
         train::layered_steps_seed(&probe)?
     } else {
         (config.u64("run.steps")?, config.u64("run.seed")?)
     };
     let steps = args.steps.unwrap_or(resolved.0);
     let seed = args.seed.unwrap_or(resolved.1);
-    let out = args.out.unwrap_or_else(|| default_run_dir(&env, &algo, seed));
+    let out = args.out.unwrap_or_else(|| default_run_dir(&env, algo, seed));
     Ok(TrainOptions {
         algo,
         env,
@@ -427,7 +428,7 @@ fn train_options(algo: Option<String>, mut args: RunArgs) -> Result<TrainOptions
     })
 }
 
-fn default_run_dir(env: &str, algo: &str, seed: u64) -> PathBuf {
+fn default_run_dir(env: &str, algo: Algo, seed: u64) -> PathBuf {
     Path::new("runs").join(format!("{env}-{algo}-{seed}"))
 }
 

@@ -14,8 +14,65 @@ pub use crate::env::{evaluate, scale_actions};
 
 use crate::backend::{Activation, Backend, View};
 use crate::checkpoint::Snapshot;
+use crate::config::Config;
 use crate::env::BoxSpace;
 use crate::error::{Error, Result};
+
+/// The algorithms a run trains with. Each has a section of its name in the defaults
+/// (`train/defaults.toml`), and its name is what `--algo` and the config's `algo` key take.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Algo {
+    Ddpg,
+    Td3,
+    Sac,
+    Ppo,
+}
+
+/// Every algorithm's name, in the order the CLI lists them.
+pub const ALGO_NAMES: &[&str] =
+    &[Algo::Ddpg.name(), Algo::Td3.name(), Algo::Sac.name(), Algo::Ppo.name()];
+
+impl Algo {
+    /// Every algorithm, in the order of [`ALGO_NAMES`].
+    pub const ALL: [Algo; 4] = [Algo::Ddpg, Algo::Td3, Algo::Sac, Algo::Ppo];
+
+    /// The name: `--algo`'s value, the config's `algo` and the algorithm's config section.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Algo::Ddpg => "ddpg",
+            Algo::Td3 => "td3",
+            Algo::Sac => "sac",
+            Algo::Ppo => "ppo",
+        }
+    }
+
+    /// Trains from a replay buffer through [`offpolicy::train`] (all but PPO).
+    pub fn is_off_policy(self) -> bool {
+        self != Algo::Ppo
+    }
+
+    /// The config's `algo`.
+    pub fn from_config(cfg: &Config) -> Result<Algo> {
+        cfg.string("algo")?.parse()
+    }
+}
+
+impl std::str::FromStr for Algo {
+    type Err = Error;
+
+    /// One of [`ALGO_NAMES`]; anything else is a one-line error listing them.
+    fn from_str(name: &str) -> Result<Algo> {
+        Algo::ALL.into_iter().find(|a| a.name() == name).ok_or_else(|| {
+            Error::Config(format!("unknown algo '{name}'; known algos: {}", ALGO_NAMES.join(", ")))
+        })
+    }
+}
+
+impl std::fmt::Display for Algo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
 
 /// What the shared loop needs from an off-policy algorithm. Actions are in [−1, 1]^A.
 pub trait Agent<B: Backend> {
@@ -97,7 +154,7 @@ pub(crate) fn action_rows(
 
 /// Every algorithm here acts in [−1, 1] (a tanh squash or a clipped Gaussian) and maps that onto
 /// the env's action box, so the box must be bounded: each dimension finite with low < high.
-pub fn check_action_space(algo: &str, env: &str, space: &BoxSpace) -> Result<()> {
+pub fn check_action_space(algo: Algo, env: &str, space: &BoxSpace) -> Result<()> {
     if space.dim() == 0 {
         return Err(Error::Config(format!(
             "env {env} has no action dimensions for {algo} to drive"
@@ -119,10 +176,20 @@ mod action_space_tests {
     use super::*;
 
     #[test]
+    fn algo_names_parse_and_others_list_them() {
+        for algo in Algo::ALL {
+            assert_eq!(algo.name().parse::<Algo>().unwrap(), algo);
+        }
+        let e = "ppo2".parse::<Algo>().unwrap_err();
+        assert!(matches!(e, Error::Config(_)));
+        assert_eq!(e.to_string(), "unknown algo 'ppo2'; known algos: ddpg, td3, sac, ppo");
+    }
+
+    #[test]
     fn unbounded_or_empty_action_boxes_are_refused_by_name() {
-        assert!(check_action_space("sac", "pendulum", &BoxSpace::uniform(1, -2.0, 2.0)).is_ok());
+        assert!(check_action_space(Algo::Sac, "pendulum", &BoxSpace::uniform(1, -2.0, 2.0)).is_ok());
         let e = check_action_space(
-            "sac",
+            Algo::Sac,
             "mine",
             &BoxSpace::new(vec![-1.0, 0.0], vec![1.0, f32::INFINITY]),
         )
@@ -135,11 +202,13 @@ mod action_space_tests {
                 && e.contains("inf"),
             "{e}"
         );
-        let e = check_action_space("td3", "flat", &BoxSpace::uniform(2, 0.5, 0.5))
+        let e = check_action_space(Algo::Td3, "flat", &BoxSpace::uniform(2, 0.5, 0.5))
             .unwrap_err()
             .to_string();
         assert!(e.contains("dimension 0") && !e.contains('\n'), "{e}");
-        assert!(check_action_space("ppo", "none", &BoxSpace::uniform(0, -1.0, 1.0)).is_err());
-        assert!(check_action_space("ddpg", "nan", &BoxSpace::uniform(1, f32::NAN, 1.0)).is_err());
+        assert!(check_action_space(Algo::Ppo, "none", &BoxSpace::uniform(0, -1.0, 1.0)).is_err());
+        assert!(
+            check_action_space(Algo::Ddpg, "nan", &BoxSpace::uniform(1, f32::NAN, 1.0)).is_err()
+        );
     }
 }

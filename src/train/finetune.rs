@@ -20,7 +20,7 @@ use super::{read_safetensors, Config, EvalResult, RunDir, DEFAULTS};
 use crate::algo::normalizer::Normalizer;
 use crate::algo::offpolicy::{self, LoopConfig};
 use crate::algo::sac::{Sac, SacConfig};
-use crate::algo::Agent;
+use crate::algo::{Agent, Algo};
 use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
 use crate::env::{self, eval_seed, evaluate, Randomization};
@@ -69,7 +69,7 @@ pub fn load_pretrained(from: &Path) -> Result<Pretrained> {
     let path = run.file("policy.safetensors");
     let (tensors, meta) = read_safetensors(&path)?;
     let algo = meta.get("algo").map(String::as_str).unwrap_or("?");
-    if algo != "ppo" {
+    if algo != Algo::Ppo.name() {
         return Err(Error::Config(format!(
             "{} holds a {algo} run, not a PPO run (train one with swarmrl ppo)",
             from.display()
@@ -130,7 +130,7 @@ pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
         }
     }
     let mut cfg = Config::from_toml_str(DEFAULTS)?;
-    if let Some((name, text)) = super::recipe("sac", &pre.env) {
+    if let Some((name, text)) = super::recipe(Algo::Sac, &pre.env) {
         cfg.merge_str(text, name)?;
     }
     cfg.apply_sets(&opts.sets)?;
@@ -140,7 +140,7 @@ pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
     if let Some(s) = opts.steps {
         cfg.set("finetune.steps", s as i64)?;
     }
-    cfg.set("algo", "sac")?;
+    cfg.set("algo", Algo::Sac.name())?;
     cfg.set("env", pre.env.as_str())?;
     cfg.set("run.seed", opts.seed as i64)?;
     // What `swarmrl resume` needs to tell a fine-tune run from a plain SAC run and redo it.
@@ -353,7 +353,7 @@ fn train_and_eval<B: Backend>(
     let snap = match &latest {
         Some(p) => {
             let s = Snapshot::read(p)?;
-            s.expect_run("sac", env_name)?;
+            s.expect_run(Algo::Sac.name(), env_name)?;
             Some(s)
         }
         None => None,
@@ -377,7 +377,7 @@ fn train_and_eval<B: Backend>(
         sd.push(("obs_mean".into(), vec![obs_dim], n.mean.iter().map(|&v| v as f32).collect()));
         sd.push(("obs_var".into(), vec![obs_dim], n.var.iter().map(|&v| v as f32).collect()));
     }
-    write_policy(run, "sac", env_name, agent.hidden_activation(), &sd, space)?;
+    write_policy(run, Algo::Sac, env_name, agent.hidden_activation(), &sd, space)?;
     let obs_buf = be.zeros(episodes * obs_dim)?;
     let eval = evaluate(
         &mut |obs: &[f32], n: usize| {

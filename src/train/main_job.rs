@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::plot::{line_chart, metric_series, Series};
-use super::{RunDir, TrainOptions};
+use super::{Algo, RunDir, TrainOptions};
 use crate::backend::{view, Activation, Backend, CpuBackend, DeviceChoice};
 use crate::env::{self, Randomization};
 use crate::error::Result;
@@ -48,7 +48,7 @@ impl MainJob {
         }
         eprintln!("swarmrl: stage 1/3, PPO on {DEFAULT_ENV} (massively parallel)");
         let ppo = TrainOptions {
-            algo: "ppo".into(),
+            algo: Algo::Ppo,
             env: DEFAULT_ENV.into(),
             steps: if self.quick {
                 256 * 16 * 6
@@ -248,7 +248,7 @@ impl MainJob {
 
 fn probe(sets: &[String]) -> TrainOptions {
     TrainOptions {
-        algo: "ppo".into(),
+        algo: Algo::Ppo,
         env: DEFAULT_ENV.into(),
         steps: 1,
         seed: 1,

@@ -29,6 +29,7 @@ pub use export::{read_safetensors, write_safetensors, NamedTensor};
 pub use progress::Progress;
 pub use rundir::{write_atomic, MetricsWriter, RunDir};
 
+pub use crate::algo::{Algo, ALGO_NAMES};
 use crate::backend::DeviceChoice;
 use crate::env::ENV_NAMES;
 use crate::error::{Error, Result};
@@ -37,16 +38,11 @@ use crate::error::{Error, Result};
 /// against.
 pub const DEFAULTS: &str = include_str!("defaults.toml");
 
-/// Every algorithm `swarmrl train --algo` accepts; each has a section of the same name in
-/// [`DEFAULTS`].
-pub const ALGO_NAMES: &[&str] = &["ddpg", "td3", "sac", "ppo"];
-
 /// One training run as the CLI resolved it: flags win over `--set`, which wins over the
 /// `--config` file, which wins over [`DEFAULTS`].
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
-    /// One of [`ALGO_NAMES`].
-    pub algo: String,
+    pub algo: Algo,
     /// One of [`ENV_NAMES`].
     pub env: String,
     /// Total env steps (`run.steps`).
@@ -70,17 +66,16 @@ impl TrainOptions {
     /// `env`, `run.steps`, `run.seed`).
     pub fn config(&self) -> Result<Config> {
         let mut config = self.layers()?;
-        config.set("algo", self.algo.as_str())?;
+        config.set("algo", self.algo.name())?;
         config.set("env", self.env.as_str())?;
         config.set("run.steps", to_toml_int("run.steps", self.steps)?)?;
         config.set("run.seed", to_toml_int("run.seed", self.seed)?)?;
         Ok(config)
     }
 
-    /// Checks the algorithm and env names, the configuration and that the run directory can be
-    /// created, touching nothing. Returns the effective configuration.
+    /// Checks the env name, the configuration and that the run directory can be created,
+    /// touching nothing. Returns the effective configuration.
     pub fn validate(&self) -> Result<Config> {
-        check_algo(&self.algo)?;
         check_env(&self.env)?;
         let config = self.config()?;
         config.usize_at_least("run.steps", 1)?;
@@ -114,27 +109,27 @@ pub fn pin_rapier_substeps(config: &mut Config) -> Result<()> {
 
 /// The well-known per-env recipes, in `configs/`: RL Zoo's Pendulum hyper-parameters. Envs
 /// without one (the MuJoCo-style robots) use [`DEFAULTS`], which are the papers' settings.
-pub const RECIPES: &[(&str, &str, &str, &str)] = &[
+pub const RECIPES: &[(Algo, &str, &str, &str)] = &[
     (
-        "sac",
+        Algo::Sac,
         "pendulum",
         "configs/pendulum_sac.toml",
         include_str!("../../configs/pendulum_sac.toml"),
     ),
     (
-        "td3",
+        Algo::Td3,
         "pendulum",
         "configs/pendulum_td3.toml",
         include_str!("../../configs/pendulum_td3.toml"),
     ),
     (
-        "ddpg",
+        Algo::Ddpg,
         "pendulum",
         "configs/pendulum_ddpg.toml",
         include_str!("../../configs/pendulum_ddpg.toml"),
     ),
     (
-        "ppo",
+        Algo::Ppo,
         "pendulum",
         "configs/pendulum_ppo.toml",
         include_str!("../../configs/pendulum_ppo.toml"),
@@ -152,7 +147,7 @@ impl TrainOptions {
     /// [`DEFAULTS`] ← recipe ← `config` file ← `sets`, without the flags.
     fn layers(&self) -> Result<Config> {
         let mut config = Config::from_toml_str(DEFAULTS)?;
-        if let Some((name, text)) = recipe(&self.algo, &self.env) {
+        if let Some((name, text)) = recipe(self.algo, &self.env) {
             config.merge_str(text, name)?;
         }
         if let Some(file) = &self.config {
@@ -164,7 +159,7 @@ impl TrainOptions {
 }
 
 /// The recipe (file name, text) for `algo` on `env`, if there is one.
-pub fn recipe(algo: &str, env: &str) -> Option<(&'static str, &'static str)> {
+pub fn recipe(algo: Algo, env: &str) -> Option<(&'static str, &'static str)> {
     RECIPES.iter().find(|r| r.0 == algo && r.1 == env).map(|r| (r.2, r.3))
 }
 
@@ -176,15 +171,6 @@ pub fn load_config(file: Option<&Path>, sets: &[String]) -> Result<Config> {
     }
     config.apply_sets(sets)?;
     Ok(config)
-}
-
-/// `name` is one of [`ALGO_NAMES`].
-pub fn check_algo(name: &str) -> Result<()> {
-    if ALGO_NAMES.contains(&name) {
-        Ok(())
-    } else {
-        Err(Error::Config(format!("unknown algo '{name}'; known algos: {}", ALGO_NAMES.join(", "))))
-    }
 }
 
 /// `name` is one of [`ENV_NAMES`]; the message is the one `env::registry::make` gives.
@@ -208,7 +194,7 @@ mod tests {
 
     fn options(out: PathBuf) -> TrainOptions {
         TrainOptions {
-            algo: "td3".into(),
+            algo: Algo::Td3,
             env: "pendulum".into(),
             steps: 5000,
             seed: 7,
@@ -223,8 +209,8 @@ mod tests {
     #[test]
     fn defaults_have_a_section_per_algo_with_the_common_keys() {
         let config = Config::from_toml_str(DEFAULTS).unwrap();
-        for algo in ALGO_NAMES {
-            let keys: &[&str] = if *algo == "ppo" {
+        for algo in Algo::ALL {
+            let keys: &[&str] = if !algo.is_off_policy() {
                 &["lr", "gamma", "gae_lambda", "clip", "epochs", "minibatches", "rollout"]
             } else {
                 &[
@@ -244,7 +230,7 @@ mod tests {
             assert!(!config.usize_list(&format!("{algo}.hidden")).unwrap().is_empty());
         }
         check_env(&config.string("env").unwrap()).unwrap();
-        check_algo(&config.string("algo").unwrap()).unwrap();
+        Algo::from_config(&config).unwrap();
     }
 
     #[test]
@@ -268,12 +254,6 @@ mod tests {
     #[test]
     fn unknown_names_list_the_known_ones() {
         let mut opts = options(PathBuf::from("unused"));
-        opts.algo = "ppo2".into();
-        assert_eq!(
-            opts.validate().unwrap_err().to_string(),
-            "unknown algo 'ppo2'; known algos: ddpg, td3, sac, ppo"
-        );
-        opts.algo = "sac".into();
         opts.env = "cartpole".into();
         let e = opts.validate().unwrap_err();
         assert!(matches!(e, Error::Env(_)));

@@ -7,6 +7,7 @@ use std::path::Path;
 
 use super::{read_safetensors, write_safetensors, NamedTensor, RunDir};
 use crate::algo::normalizer::Normalizer;
+use crate::algo::Algo;
 use crate::backend::{Activation, Backend};
 use crate::env;
 use crate::error::{Error, Result};
@@ -56,7 +57,7 @@ pub fn read_policy(path: &Path) -> Result<(Vec<NamedTensor>, BTreeMap<String, St
 /// with it (activation, tanh squash, action scale and bias, outputs, normaliser presence).
 pub(crate) fn write_policy(
     run: &RunDir,
-    algo: &str,
+    algo: Algo,
     env: &str,
     activation: Activation,
     state_dict: &[(String, Vec<usize>, Vec<f32>)],
@@ -65,14 +66,14 @@ pub(crate) fn write_policy(
     let scale: Vec<f32> = space.low.iter().zip(&space.high).map(|(l, h)| 0.5 * (h - l)).collect();
     let bias: Vec<f32> = space.low.iter().zip(&space.high).map(|(l, h)| 0.5 * (h + l)).collect();
     let mut meta = BTreeMap::new();
-    meta.insert("algo".to_string(), algo.to_string());
+    meta.insert("algo".to_string(), algo.name().to_string());
     meta.insert("env".to_string(), env.to_string());
     meta.insert("activation".to_string(), activation.name().to_string());
     meta.insert("squash".to_string(), "tanh".to_string());
     meta.insert("action_scale".to_string(), format!("{scale:?}"));
     meta.insert("action_bias".to_string(), format!("{bias:?}"));
     // SAC's actor outputs [μ, log σ]; the others' outputs are the pre-squash action itself.
-    let outputs = if algo == "sac" { MEAN_LOG_STD } else { "mean" };
+    let outputs = if algo == Algo::Sac { MEAN_LOG_STD } else { "mean" };
     meta.insert("outputs".to_string(), outputs.to_string());
     let has_norm = state_dict.iter().any(|t| t.0 == "obs_mean");
     let presence = if has_norm { "present" } else { "absent" };

@@ -12,7 +12,7 @@ use crate::algo::offpolicy::{self, LoopConfig};
 use crate::algo::ppo::{EvalSpec, Ppo, PpoConfig};
 use crate::algo::sac::{Sac, SacConfig};
 use crate::algo::td3::{Td3, Td3Config};
-use crate::algo::Agent;
+use crate::algo::{Agent, Algo};
 use crate::backend::{Activation, Backend, CpuBackend, Device, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
 use crate::env::{self, eval_seed, evaluate, scale_actions, Randomization};
@@ -83,12 +83,12 @@ pub fn randomization(cfg: &Config) -> Result<Randomization> {
 
 /// Checks the algorithm's settings as training would read them, without a device or a run dir.
 pub fn check_settings(cfg: &Config) -> Result<()> {
-    let algo = cfg.string("algo")?;
+    let algo = Algo::from_config(cfg)?;
     let num_envs = cfg.usize_at_least("run.num_envs", 1)?;
     cfg.usize_at_least("run.eval_episodes", 1)?;
     randomization(cfg)?;
-    match algo.as_str() {
-        "ppo" => {
+    match algo {
+        Algo::Ppo => {
             let p = PpoConfig::from_config(cfg)?;
             let batch = num_envs * p.rollout;
             if batch % p.minibatches != 0 {
@@ -98,14 +98,14 @@ pub fn check_settings(cfg: &Config) -> Result<()> {
                 )));
             }
         }
-        "sac" => {
+        Algo::Sac => {
             SacConfig::from_config(cfg)?;
         }
-        _ => {
-            Td3Config::from_config(cfg, &algo)?;
+        Algo::Td3 | Algo::Ddpg => {
+            Td3Config::from_config(cfg, algo.name())?;
         }
     }
-    if algo != "ppo" {
+    if algo.is_off_policy() {
         let k = |name: &str| format!("{algo}.{name}");
         LoopConfig {
             steps: cfg.u64("run.steps")?,
@@ -156,7 +156,7 @@ pub fn run_resume(
     check_settings(&cfg)?;
     let path = crate::checkpoint::latest(run.path())?;
     let snap = Snapshot::read(&path)?;
-    snap.expect_run(&cfg.string("algo")?, &cfg.string("env")?)?;
+    snap.expect_run(Algo::from_config(&cfg)?.name(), &cfg.string("env")?)?;
     let at = snap.step()?;
     // The total the checkpointed run was heading for: config.toml learns of a `--steps`
     // extension only at its first log line, and a kill may come between the two.
@@ -221,7 +221,7 @@ pub fn train_or_resume<B: Backend>(
     run: &RunDir,
     resume: Option<(&Snapshot, &Path)>,
 ) -> Result<EvalResult> {
-    let algo = cfg.string("algo")?;
+    let algo = Algo::from_config(cfg)?;
     let env_name = cfg.string("env")?;
     let seed = cfg.u64("run.seed")?;
     let steps = cfg.u64("run.steps")?;
@@ -231,7 +231,7 @@ pub fn train_or_resume<B: Backend>(
     let mut env = env::make(&env_name, num_envs, seed, &randomization)?;
     let obs_dim = env.observation_space().dim();
     let space = env.action_space().clone();
-    crate::algo::check_action_space(&algo, &env_name, &space)?;
+    crate::algo::check_action_space(algo, &env_name, &space)?;
     let act_dim = space.dim();
     let from = match resume {
         Some((snap, _)) => Some(snap.step()?),
@@ -244,51 +244,65 @@ pub fn train_or_resume<B: Backend>(
         resume.map(|(_, p)| p.to_path_buf()),
     )?;
     let snap = resume.map(|(s, _)| s);
-    if algo == "ppo" {
-        let mut ppo = Ppo::new(
+    let rows = num_envs.max(eval_episodes);
+    let mut agent: Box<dyn Agent<B>> = match algo {
+        Algo::Sac => {
+            Box::new(Sac::new(be, SacConfig::from_config(cfg)?, obs_dim, act_dim, rows, seed)?)
+        }
+        Algo::Td3 | Algo::Ddpg => Box::new(Td3::new(
             be,
-            PpoConfig::from_config(cfg)?,
+            Td3Config::from_config(cfg, algo.name())?,
             obs_dim,
             act_dim,
-            env.num_envs(),
-            eval_episodes,
+            rows,
             seed,
-        )?;
-        let label = format!("ppo {env_name} ×{}", env.num_envs());
-        let mut logs = RunLogs::start(run, steps, &label, "eval_return", from, cfg)?;
-        let spec = EvalSpec {
-            env: env_name.clone(),
-            episodes: eval_episodes,
-            seed: eval_seed(seed),
-            randomization: randomization.clone(),
-            every: cfg.u64("run.log_interval")?,
-        };
-        // Where the device has the env itself (Pendulum on the GPU), the whole iteration stays
-        // there.
-        let mut dev_env = crate::env::on_device(be, env.as_mut(), seed, &randomization)?;
-        ppo.train_on(
-            be,
-            dev_env.as_mut(),
-            steps,
-            seed,
-            Some(&spec),
-            Some(&mut ckpt),
-            snap,
-            &mut |line| logs.write(line),
-        )?;
-        logs.finish();
-        write_policy(run, "ppo", &env_name, Activation::Tanh, &ppo.export(be)?, &space)?;
-        let eval = evaluate(
-            &mut |obs: &[f32], n: usize| ppo.act_deterministic(be, obs, n),
-            &env_name,
-            eval_episodes,
-            eval_seed(seed),
-            &randomization,
-        )?;
-        run.write_eval(&eval)?;
-        write_curves(run, "eval_return");
-        return Ok(eval);
-    }
+        )?),
+        Algo::Ppo => {
+            let mut ppo = Ppo::new(
+                be,
+                PpoConfig::from_config(cfg)?,
+                obs_dim,
+                act_dim,
+                env.num_envs(),
+                eval_episodes,
+                seed,
+            )?;
+            let label = format!("ppo {env_name} ×{}", env.num_envs());
+            let mut logs = RunLogs::start(run, steps, &label, "eval_return", from, cfg)?;
+            let spec = EvalSpec {
+                env: env_name.clone(),
+                episodes: eval_episodes,
+                seed: eval_seed(seed),
+                randomization: randomization.clone(),
+                every: cfg.u64("run.log_interval")?,
+            };
+            // Where the device has the env itself (Pendulum on the GPU), the whole iteration stays
+            // there.
+            let mut dev_env = crate::env::on_device(be, env.as_mut(), seed, &randomization)?;
+            ppo.train_on(
+                be,
+                dev_env.as_mut(),
+                steps,
+                seed,
+                Some(&spec),
+                Some(&mut ckpt),
+                snap,
+                &mut |line| logs.write(line),
+            )?;
+            logs.finish();
+            write_policy(run, Algo::Ppo, &env_name, Activation::Tanh, &ppo.export(be)?, &space)?;
+            let eval = evaluate(
+                &mut |obs: &[f32], n: usize| ppo.act_deterministic(be, obs, n),
+                &env_name,
+                eval_episodes,
+                eval_seed(seed),
+                &randomization,
+            )?;
+            run.write_eval(&eval)?;
+            write_curves(run, "eval_return");
+            return Ok(eval);
+        }
+    };
     let k = |name: &str| format!("{algo}.{name}");
     let lc = LoopConfig {
         steps,
@@ -303,25 +317,6 @@ pub fn train_or_resume<B: Backend>(
         obs_norm: None,
     };
     lc.validate()?;
-    let rows = num_envs.max(eval_episodes);
-    let mut agent: Box<dyn Agent<B>> = match algo.as_str() {
-        "sac" => {
-            Box::new(Sac::new(be, SacConfig::from_config(cfg)?, obs_dim, act_dim, rows, seed)?)
-        }
-        "td3" | "ddpg" => Box::new(Td3::new(
-            be,
-            Td3Config::from_config(cfg, &algo)?,
-            obs_dim,
-            act_dim,
-            rows,
-            seed,
-        )?),
-        other => {
-            return Err(Error::Config(format!(
-                "unknown algo '{other}'; known algos: ddpg, td3, sac"
-            )))
-        }
-    };
 
     let mut logs =
         RunLogs::start(run, steps, &format!("{algo} {env_name}"), "episode_return", from, cfg)?;
@@ -330,7 +325,7 @@ pub fn train_or_resume<B: Backend>(
     })?;
     logs.finish();
 
-    write_policy(run, &algo, &env_name, agent.hidden_activation(), &agent.export(be)?, &space)?;
+    write_policy(run, algo, &env_name, agent.hidden_activation(), &agent.export(be)?, &space)?;
     let obs_buf = be.zeros(rows * obs_dim)?;
     let eval = evaluate(
         &mut |obs: &[f32], n: usize| {
