@@ -10,7 +10,7 @@
 //! `k = 1/(d_max² τ² ζ²)` from `solref = (τ, ζ)`.
 
 use super::data::{Data, RowKind};
-use super::model::Model;
+use super::model::{Model, MAX_DOFS};
 
 /// MuJoCo's `mjMINVAL`, `mjMINIMP` and `mjMAXIMP`.
 const MINVAL: f64 = 1e-15;
@@ -29,15 +29,21 @@ pub fn make_constraints(m: &Model, d: &mut Data, qpos: &[f64], qvel: &[f64], fri
             let dist = if side < 0.0 { value - lo } else { hi - value };
             if dist < jnt.margin {
                 let row = &mut d.efc_j[r * nv..(r + 1) * nv];
-                row.iter_mut().for_each(|x| *x = 0.0);
+                row.fill(0.0);
                 row[jnt.dof_adr] = -side;
-                d.efc_kind[r] = RowKind::Limit;
-                d.efc_id[r] = jnt.dof_adr;
-                d.efc_pos[r] = dist;
-                d.efc_margin[r] = jnt.margin;
-                let dof = &m.dofs[jnt.dof_adr];
                 let imp = impedance(&jnt.solimp, dist, jnt.margin);
-                set_row(m, d, r, imp, &jnt.solref, &jnt.solimp, dof.invweight0);
+                let reg = regulariser(imp, m.dofs[jnt.dof_adr].invweight0);
+                let spec = Row {
+                    kind: RowKind::Limit,
+                    id: jnt.dof_adr,
+                    pos: dist,
+                    margin: jnt.margin,
+                    imp,
+                    r: reg,
+                    solref: &jnt.solref,
+                    solimp: &jnt.solimp,
+                };
+                set_row(m, d, r, &spec, qvel);
                 r += 1;
             }
         }
@@ -51,74 +57,58 @@ pub fn make_constraints(m: &Model, d: &mut Data, qpos: &[f64], qvel: &[f64], fri
         let includemargin = pair.margin - pair.gap;
         let tran = m.bodies[b1].invweight0[0] + m.bodies[b2].invweight0[0];
         let imp = impedance(&pair.solimp, con.dist, includemargin);
-        // The three frame rows of J(body2, pos) - J(body1, pos), written into the first
-        // three rows of this contact's block, then combined into cone edges in place.
-        let base = r * nv;
-        for k in 0..3 {
-            d.efc_j[base + k * nv..base + (k + 1) * nv].iter_mut().for_each(|x| *x = 0.0);
-        }
+        // The contact frame's rows of J(body2, pos) - J(body1, pos): normal, then tangents.
+        let mut frame_j = [[0.0f64; MAX_DOFS]; 3];
         for (body, sign) in [(b2, 1.0), (b1, -1.0)] {
             let mut dof = last_dof(m, body);
             while let Some(j) = dof {
                 let cd = d.cdof[j];
                 let lin = cd.lin + cd.ang.cross(con.pos - d.com0);
                 for k in 0..3 {
-                    d.efc_j[base + k * nv + j] += sign * con.frame[k].dot(lin);
+                    frame_j[k][j] += sign * con.frame[k].dot(lin);
                 }
                 dof = m.dofs[j].parent;
             }
         }
+        let mut spec = Row {
+            kind: RowKind::Frictionless,
+            id: c,
+            pos: con.dist,
+            margin: includemargin,
+            imp,
+            r: regulariser(imp, tran),
+            solref: &pair.solref,
+            solimp: &pair.solimp,
+        };
         if pair.condim == 1 {
-            d.efc_kind[r] = RowKind::Frictionless;
-            d.efc_id[r] = c;
-            d.efc_pos[r] = con.dist;
-            d.efc_margin[r] = includemargin;
-            set_row(m, d, r, imp, &pair.solref, &pair.solimp, tran);
+            d.efc_j[r * nv..(r + 1) * nv].copy_from_slice(&frame_j[0][..nv]);
+            set_row(m, d, r, &spec, qvel);
             r += 1;
             continue;
         }
-        // Pyramid edges J_n ± μ J_t for each tangent; rows r..r+4 from the frame rows r..r+3.
+        // Pyramid edges J_n ± μ J_t for each tangent, in rows r..r+4.
         let mu = pair.mu * friction_scale;
         d.contacts[c].mu = mu;
-        let mut jn = [0.0f64; super::model::MAX_DOFS];
-        let mut jt = [[0.0f64; super::model::MAX_DOFS]; 2];
-        for j in 0..nv {
-            jn[j] = d.efc_j[base + j];
-            jt[0][j] = d.efc_j[base + nv + j];
-            jt[1][j] = d.efc_j[base + 2 * nv + j];
-        }
         for k in 0..2 {
             for (e, s) in [(2 * k, 1.0), (2 * k + 1, -1.0)] {
                 let row = &mut d.efc_j[(r + e) * nv..(r + e + 1) * nv];
                 for j in 0..nv {
-                    row[j] = jn[j] + s * mu * jt[k][j];
+                    row[j] = frame_j[0][j] + s * mu * frame_j[k + 1][j];
                 }
             }
         }
         // MuJoCo's pyramidal regulariser: R from the normal's impedance with
         // Â = tran·(1 + μ²), then R_py = 2 μ_reg² R for all edges, μ_reg = μ/√impratio.
-        let dim_approx = tran + mu * mu * tran;
-        let r0 = ((1.0 - imp) * dim_approx / imp).max(MINVAL);
+        let r0 = regulariser(imp, tran + mu * mu * tran);
         let mu_reg = mu * (1.0 / m.opt.impratio.max(MINVAL)).sqrt();
-        let r_py = 2.0 * mu_reg * mu_reg * r0;
+        spec.kind = RowKind::Pyramidal;
+        spec.r = 2.0 * mu_reg * mu_reg * r0;
         for e in 0..4 {
-            d.efc_kind[r + e] = RowKind::Pyramidal;
-            d.efc_id[r + e] = c;
-            d.efc_pos[r + e] = con.dist;
-            d.efc_margin[r + e] = includemargin;
-            set_row(m, d, r + e, imp, &pair.solref, &pair.solimp, 0.0);
-            d.efc_r[r + e] = r_py;
-            d.efc_d[r + e] = 1.0 / r_py;
+            set_row(m, d, r + e, &spec, qvel);
         }
         r += 4;
     }
     d.nefc = r;
-    // Reference accelerations need J q̇.
-    for i in 0..r {
-        let row = &d.efc_j[i * nv..(i + 1) * nv];
-        let vel: f64 = row.iter().zip(qvel).map(|(a, b)| a * b).sum();
-        d.efc_aref[i] = -d.efc_force[i] * vel - d.efc_aref[i];
-    }
 }
 
 /// The last dof on the path from `body` to the root, if any.
@@ -133,22 +123,38 @@ fn last_dof(m: &Model, mut body: usize) -> Option<usize> {
     None
 }
 
-/// Sets row `i`'s regulariser from its impedance and `Â`, and stages its reference terms:
-/// `efc_force[i]` holds `b` and `efc_aref[i]` holds `k·d·(pos - margin)` until
-/// [`make_constraints`] combines them with `J q̇` (the solver overwrites both).
-fn set_row(
-    m: &Model,
-    d: &mut Data,
-    i: usize,
+/// `R = (1 - d)/d · Â`, kept above MuJoCo's `mjMINVAL`.
+fn regulariser(imp: f64, diag_approx: f64) -> f64 {
+    ((1.0 - imp) * diag_approx / imp).max(MINVAL)
+}
+
+/// What one row is, beside its Jacobian.
+struct Row<'a> {
+    kind: RowKind,
+    /// The contact or dof the row belongs to.
+    id: usize,
+    pos: f64,
+    margin: f64,
+    /// Impedance at `pos`.
     imp: f64,
-    solref: &[f64; 2],
-    solimp: &[f64; 5],
-    diag_approx: f64,
-) {
-    let r = ((1.0 - imp) * diag_approx / imp).max(MINVAL);
-    d.efc_r[i] = r;
-    d.efc_d[i] = 1.0 / r;
-    let dmax = solimp[1].clamp(MINIMP, MAXIMP);
+    /// Regulariser.
+    r: f64,
+    solref: &'a [f64; 2],
+    solimp: &'a [f64; 5],
+}
+
+/// Writes row `i` (its Jacobian already in `d.efc_j`): kind, distance, regulariser and the
+/// reference acceleration `-b (J_i q̇) - k d (pos - margin)`.
+fn set_row(m: &Model, d: &mut Data, i: usize, row: &Row, qvel: &[f64]) {
+    let nv = m.nv;
+    d.efc_kind[i] = row.kind;
+    d.efc_id[i] = row.id;
+    d.efc_pos[i] = row.pos;
+    d.efc_margin[i] = row.margin;
+    d.efc_r[i] = row.r;
+    d.efc_d[i] = 1.0 / row.r;
+    let dmax = row.solimp[1].clamp(MINIMP, MAXIMP);
+    let solref = row.solref;
     let (k, b) = if solref[0] > 0.0 {
         // MuJoCo's `refsafe`: a time constant below two timesteps is raised to it.
         let tc = solref[0].max(2.0 * m.opt.timestep);
@@ -157,8 +163,8 @@ fn set_row(
     } else {
         (-solref[0] / (dmax * dmax).max(MINVAL), -solref[1] / dmax.max(MINVAL))
     };
-    d.efc_force[i] = b;
-    d.efc_aref[i] = k * imp * (d.efc_pos[i] - d.efc_margin[i]);
+    let vel: f64 = d.efc_j[i * nv..(i + 1) * nv].iter().zip(qvel).map(|(a, b)| a * b).sum();
+    d.efc_aref[i] = -b * vel - k * row.imp * (row.pos - row.margin);
 }
 
 /// MuJoCo's impedance `d(x)` for `x = |pos - margin| / width`: `d0` at zero, `dwidth` from

@@ -9,7 +9,7 @@ use super::model::Model;
 /// Each body's composite inertia is its own plus its subtree's; `M[i][j]` for dof `j` on the
 /// path from dof `i` to the root is `cdof[j] · (crb[body(i)] · cdof[i])`, and zero off that
 /// path.
-pub fn crb(m: &Model, d: &mut Data, armature_scale: f64) {
+pub fn crb(m: &Model, d: &mut Data) {
     let nb = m.bodies.len();
     let nv = m.nv;
     d.crb[..nb].copy_from_slice(&d.cinert[..nb]);
@@ -21,7 +21,7 @@ pub fn crb(m: &Model, d: &mut Data, armature_scale: f64) {
     d.qm.iter_mut().for_each(|x| *x = 0.0);
     for i in 0..nv {
         let f = d.crb[m.dofs[i].body].mul(d.cdof[i]);
-        d.qm[i * nv + i] = d.cdof[i].dot(f) + m.dofs[i].armature * armature_scale;
+        d.qm[i * nv + i] = d.cdof[i].dot(f) + m.dofs[i].armature;
         let mut j = m.dofs[i].parent;
         while let Some(jj) = j {
             let v = d.cdof[jj].dot(f);

@@ -49,7 +49,7 @@ pub fn forward(
     kinematics(m, d, qpos);
     com_pos(m, d, p.mass_scale);
     collide(m, d);
-    crb(m, d, 1.0);
+    crb(m, d);
     d.qm_chol.copy_from_slice(&d.qm);
     if !cholesky(&mut d.qm_chol, nv) {
         return false;

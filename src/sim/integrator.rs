@@ -53,7 +53,7 @@ fn euler(
     }
     // Implicit damping: a = (M + h B)⁻¹ (f_smooth + f_constraint), which is unconditionally
     // stable in the damping (MuJoCo's `eulerdamp`).
-    if m.dofs.iter().any(|dof| dof.damping > 0.0) || p.extra_damping > 0.0 {
+    if m.any_damping || p.extra_damping > 0.0 {
         d.hess.copy_from_slice(&d.qm);
         for i in 0..nv {
             d.hess[i * nv + i] += h * m.damping(i, p.extra_damping);

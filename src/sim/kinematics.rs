@@ -17,9 +17,9 @@ pub fn kinematics(m: &Model, d: &mut Data, qpos: &[f64]) {
         let body = &m.bodies[b];
         let p = body.parent;
         let (mut pos, mut rot);
-        let first = &m.joints[body.joints.start.min(m.joints.len().saturating_sub(1))];
-        if body.joints.start < body.joints.end && first.kind == JointType::Free {
-            let a = first.qpos_adr;
+        let free = body.joints.clone().next().filter(|&j| m.joints[j].kind == JointType::Free);
+        if let Some(j) = free {
+            let a = m.joints[j].qpos_adr;
             pos = DVec3::new(qpos[a], qpos[a + 1], qpos[a + 2]);
             rot = quat_wxyz(&qpos[a + 3..a + 7]);
             d.xanchor[body.joints.start] = pos;

@@ -108,22 +108,6 @@ impl Stepper {
         n.div_ceil(self.chunks.len()).max(1)
     }
 
-    /// Runs `f(world, data)` for every world of `0..n` in parallel, each chunk with its own
-    /// scratch. `f` gets the world index and a `Data` to compute in.
-    pub fn for_each<F>(&mut self, n: usize, f: F)
-    where
-        F: Fn(usize, &mut Data) + Sync,
-    {
-        let chunk = self.chunk(n);
-        self.chunks.par_iter_mut().enumerate().for_each(|(c, d)| {
-            let start = c * chunk;
-            let end = ((c + 1) * chunk).min(n);
-            for w in start..end {
-                f(w, d);
-            }
-        });
-    }
-
     /// Advances every world of `batch` by `substeps` physics steps under its `ctrl`. A world
     /// that faults stops there with `fault` set.
     pub fn step(&mut self, m: &Model, batch: &mut Batch, substeps: usize) {

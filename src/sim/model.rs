@@ -119,6 +119,8 @@ pub struct Dof {
     pub damping: f64,
     /// MuJoCo's `dof_invweight0`, the regulariser scale for a limit on this dof.
     pub invweight0: f64,
+    /// Whether an actuator drives this dof (randomised extra damping applies to these).
+    pub actuated: bool,
 }
 
 #[derive(Clone, Debug)]
@@ -194,6 +196,8 @@ pub struct Model {
     pub total_mass: f64,
     /// Mass of each body's subtree.
     pub subtree_mass: Vec<f64>,
+    /// Whether any dof has damping (then Euler integrates it implicitly).
+    pub any_damping: bool,
 }
 
 /// Dofs a model may have: per-world scratch in the constraint stage is sized by it.
@@ -460,6 +464,7 @@ impl Model {
                     armature: f.dofs[d].armature,
                     damping: f.dofs[d].damping,
                     invweight0: f.dofs[d].invweight0,
+                    actuated: false,
                 });
             }
             nq += kind.nq();
@@ -567,6 +572,10 @@ impl Model {
             });
         }
 
+        for a in &actuators {
+            dofs[a.dof].actuated = true;
+        }
+        let any_damping = dofs.iter().any(|d| d.damping > 0.0);
         let pairs = contact_pairs(&bodies, &geoms);
         let max_contacts = pairs
             .iter()
@@ -615,13 +624,14 @@ impl Model {
             max_rows,
             total_mass,
             subtree_mass,
+            any_damping,
         })
     }
 
     /// Dof `i`'s damping, with `extra` added where an actuator drives it.
     pub fn damping(&self, i: usize, extra: f64) -> f64 {
-        let driven = extra != 0.0 && self.actuators.iter().any(|a| a.dof == i);
-        self.dofs[i].damping + if driven { extra } else { 0.0 }
+        let dof = &self.dofs[i];
+        dof.damping + if dof.actuated { extra } else { 0.0 }
     }
 
     /// The env step's duration in seconds.

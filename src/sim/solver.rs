@@ -29,11 +29,9 @@ pub fn solve_constraints(m: &Model, d: &mut Data) -> bool {
     let mut cost = evaluate(m, d);
     for it in 0..m.opt.iterations {
         d.solver_iterations = it + 1;
-        // Gradient g = M (a - a₀) - Jᵀ f and Hessian H = M + Σ_active D_i J_iᵀ J_i.
-        for i in 0..nv {
-            d.tmp[i] = d.qacc[i] - d.qacc_smooth[i];
-        }
-        mul_mat_vec(&d.qm, nv, &d.tmp, &mut d.grad);
+        // Gradient g = M (a - a₀) - Jᵀ f and Hessian H = M + Σ_active D_i J_iᵀ J_i;
+        // `evaluate` at the current `a` left M (a - a₀) in `d.tmp2`.
+        d.grad.copy_from_slice(&d.tmp2);
         d.hess.copy_from_slice(&d.qm);
         for r in 0..nefc {
             if d.efc_jar[r] < 0.0 {
@@ -101,7 +99,8 @@ pub fn solve_constraints(m: &Model, d: &mut Data) -> bool {
     true
 }
 
-/// `jar = J a - aref` for the current `d.qacc`, and the cost `f(a)`.
+/// `jar = J a - aref` for the current `d.qacc`, and the cost `f(a)`; leaves `a - a₀` in
+/// `d.tmp` and `M (a - a₀)` in `d.tmp2`.
 fn evaluate(m: &Model, d: &mut Data) -> f64 {
     let nv = m.nv;
     let mut cost = 0.0;
