@@ -108,10 +108,12 @@ struct Slot<E> {
     len: u32,
     /// Set by the step that ended an episode, gathered afterwards.
     ended: Option<EpisodeEnd>,
-    /// `reset_rng` as the current episode began, and the actions the env has applied since:
-    /// together they rebuild the env's exact state for a checkpoint, whatever the env holds
-    /// (a physics world has no other portable state).
+    /// `reset_rng` as the current episode began (the episode's parameters and, with the
+    /// actions applied since, the state of an env that has no `physics_state`).
     episode_rng: Stream,
+    /// Whether the env is checkpointed by replaying `history` (it has no `physics_state`).
+    replay: bool,
+    /// The actions applied this episode; kept only where `replay` is set.
     history: Vec<f32>,
 }
 
@@ -154,8 +156,10 @@ impl<E: Env + Send> Vectorized<E> {
             .map(|i| {
                 let env = make_env(i);
                 let act_dim = env.act_dim();
+                let replay = env.physics_state().is_none();
                 Slot {
                     env,
+                    replay,
                     reset_rng: Stream::new(seed, 0),
                     noise_rng: Stream::new(seed, 0),
                     params: Sample::NOMINAL,
@@ -238,7 +242,9 @@ fn step_one<E: Env>(
         *a = action[k].clamp(space.low[k], space.high[k]);
     }
     slot.delay.push(&mut slot.action);
-    slot.history.extend_from_slice(&slot.action);
+    if slot.replay {
+        slot.history.extend_from_slice(&slot.action);
+    }
     let (r, term) = slot.env.step(&slot.action, obs);
     add_obs_noise(obs, slot.params.obs_noise_std, &mut slot.noise_rng);
     slot.ret += r as f64;
