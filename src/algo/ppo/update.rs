@@ -1,0 +1,174 @@
+//! The update: epochs × minibatches of the clipped surrogate and the value loss, and the
+//! iteration's report read back once.
+
+use super::Ppo;
+use crate::backend::{join, view, Backend, PpoPolicyLoss, PpoValueLoss, View};
+use crate::error::Result;
+use crate::rng::Stream;
+
+type Metrics = Vec<(&'static str, f64)>;
+
+impl<B: Backend> Ppo<B> {
+    /// Epochs × minibatches of the clipped surrogate and the value loss, on the device: the
+    /// host draws each epoch's permutation and uploads it, and nothing is read back.
+    pub(super) fn update(&mut self, be: &B, rng: &mut Stream) -> Result<()> {
+        let total = self.roll.n * self.cfg.rollout;
+        let mb = total / self.cfg.minibatches;
+        let (a, od) = (self.act_dim, self.obs_dim);
+        let c = self.cfg.clone();
+        let l = self.layout();
+        let r = &self.roll;
+        let lr = View::new(&r.report, l.lr, 1);
+        let mut idx: Vec<u32> = (0..total as u32).collect();
+        let mut k = 0;
+        for _ in 0..c.epochs {
+            // Fisher–Yates with the run's minibatch stream.
+            for i in (1..total).rev() {
+                idx.swap(i, rng.below(i as u32 + 1) as usize);
+            }
+            be.write(view(&r.idx, total), bytemuck::cast_slice(&idx))?;
+            for m in 0..c.minibatches {
+                let iv = View::new(&r.idx, m * mb, mb);
+                be.gather_index(od, iv, view(&r.obs, total * od), view(&r.mb_obs, mb * od))?;
+                let obs_v = view(&r.mb_obs, mb * od);
+                let (actor, actor_cache, actor_opt) =
+                    (&mut self.actor, &mut self.actor_cache, &mut self.actor_opt);
+                let (critic, critic_cache, critic_opt) =
+                    (&mut self.critic, &mut self.critic_cache, &mut self.critic_opt);
+                // The policy and value updates touch disjoint networks: one core each on the CPU.
+                // Each side gathers and sums its own minibatch columns, so that little runs on
+                // one core between the joins.
+                let slot = l.stats + 4 * k;
+                let inv = 1.0 / mb as f32;
+                let policy = || -> Result<()> {
+                    be.gather_index(
+                        2 * a,
+                        iv,
+                        view(&r.heads, total * 2 * a),
+                        view(&r.mb_heads, mb * 2 * a),
+                    )?;
+                    be.gather_index(a, iv, view(&r.noise, total * a), view(&r.mb_noise, mb * a))?;
+                    be.gather_index(1, iv, view(&r.adv, total), view(&r.mb_adv, mb))?;
+                    if c.normalize_advantages && mb > 1 {
+                        be.standardize(view(&r.mb_adv, mb))?;
+                    }
+                    // L = −E[min(ρÂ, clip(ρ, 1−ε, 1+ε)Â)] − c_ent·H (paper eq. 7, 9).
+                    actor.forward(be, obs_v, mb, actor_cache)?;
+                    be.ppo_policy_loss(
+                        PpoPolicyLoss {
+                            rows: mb,
+                            dim: a,
+                            clip: c.clip as f32,
+                            ent_coef: c.ent_coef as f32,
+                        },
+                        actor_cache.output(),
+                        view(&r.mb_heads, mb * 2 * a),
+                        view(&r.mb_noise, mb * a),
+                        view(&r.mb_adv, mb),
+                        actor_cache.output_grad(),
+                        view(&r.policy_stats, mb * 3),
+                    )?;
+                    actor.backward(be, obs_v, actor_cache, None, false)?;
+                    if !c.state_dependent_std {
+                        let last = *actor.layers.last().expect("an MLP has a layer");
+                        be.fill(
+                            View::new(&actor.grads, last.w_off + a * last.inp, a * last.inp),
+                            0.0,
+                        )?;
+                    }
+                    actor_opt.step_with(be, actor.params_view(), actor.grads_view(), Some(lr))?;
+                    be.column_sums(
+                        view(&r.policy_stats, mb * 3),
+                        mb,
+                        3,
+                        inv,
+                        View::new(&r.report, slot, 3),
+                    )
+                };
+                let value = || -> Result<()> {
+                    be.gather_index(1, iv, view(&r.ret, total), view(&r.mb_ret, mb))?;
+                    be.gather_index(1, iv, view(&r.value, total), view(&r.mb_value, mb))?;
+                    // c_v · ½(V − R)², optionally clipped around V_old (PPO2).
+                    critic.forward(be, obs_v, mb, critic_cache)?;
+                    be.ppo_value_loss(
+                        PpoValueLoss {
+                            rows: mb,
+                            clip: c.clip_value.then_some(c.clip as f32),
+                            coef: c.vf_coef as f32,
+                        },
+                        critic_cache.output(),
+                        view(&r.mb_ret, mb),
+                        view(&r.mb_value, mb),
+                        critic_cache.output_grad(),
+                        view(&r.value_loss, mb),
+                    )?;
+                    critic.backward(be, obs_v, critic_cache, None, false)?;
+                    critic_opt.step_with(
+                        be,
+                        critic.params_view(),
+                        critic.grads_view(),
+                        Some(lr),
+                    )?;
+                    be.column_sums(
+                        view(&r.value_loss, mb),
+                        mb,
+                        1,
+                        inv,
+                        View::new(&r.report, slot + 3, 1),
+                    )
+                };
+                let (p_res, v_res) = join(be, policy, value);
+                p_res?;
+                v_res?;
+                // After both: it sets the lr that both optimisers read at the next minibatch.
+                if let Some(target) = c.target_kl {
+                    be.kl_adapt(target as f32, View::new(&r.report, slot + 1, 1), lr)?;
+                }
+                k += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads the iteration's report (one read-back), refreshes the host normaliser and the
+    /// optimisers' learning rate from it, and returns the log metrics and the episodes'
+    /// (Σ return, Σ length, count).
+    pub(super) fn read_report(&mut self, be: &B) -> Result<(Metrics, [f64; 3])> {
+        let l = self.layout();
+        let rep = be.read(self.report(0, l.len))?;
+        let k = (self.cfg.epochs * self.cfg.minibatches) as f64;
+        let mean = |c: usize| {
+            rep[l.stats..l.lr].iter().skip(c).step_by(4).map(|&v| v as f64).sum::<f64>() / k
+        };
+        let lr = rep[l.lr];
+        self.actor_opt.cfg.lr = lr;
+        self.critic_opt.cfg.lr = lr;
+        let od = self.obs_dim;
+        let ns = &rep[l.norm..l.norm + 1 + 2 * od];
+        self.norm.count = ns[0] as f64;
+        for j in 0..od {
+            self.norm.mean[j] = ns[1 + j] as f64;
+            self.norm.var[j] = ns[1 + od + j] as f64;
+        }
+        let mut ep = [0.0f64; 3];
+        for t in rep[l.episodes..l.norm].chunks_exact(3) {
+            for (e, &v) in ep.iter_mut().zip(t) {
+                *e += v as f64;
+            }
+        }
+        let a = self.act_dim;
+        let mean_log_std =
+            rep[l.heads_mean + a..l.len].iter().map(|&v| v as f64).sum::<f64>() / a as f64;
+        Ok((
+            vec![
+                ("policy_loss", mean(0)),
+                ("value_loss", mean(3)),
+                ("approx_kl", mean(1)),
+                ("clip_fraction", mean(2)),
+                ("lr", lr as f64),
+                ("action_std", mean_log_std.exp()),
+            ],
+            ep,
+        ))
+    }
+}
