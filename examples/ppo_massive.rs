@@ -9,12 +9,12 @@ use swarmrl::algo::Algo;
 use swarmrl::backend::{Device, DeviceChoice};
 use swarmrl::env::eval_seed;
 use swarmrl::env::{self, Randomization};
-use swarmrl::train::{Config, DEFAULTS};
+use swarmrl::train::Config;
 
 fn main() -> swarmrl::Result<()> {
     swarmrl::backend::init_thread_pool();
     // The defaults with the Pendulum recipe (γ 0.9, lr 1e-3, 16 steps × 32 minibatches).
-    let mut cfg = Config::from_toml_str(DEFAULTS)?;
+    let mut cfg = Config::default();
     let (name, recipe) =
         swarmrl::train::recipe(Algo::Ppo, "pendulum").expect("pendulum has a recipe");
     cfg.merge_str(recipe, name)?;

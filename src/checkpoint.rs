@@ -346,13 +346,13 @@ impl Checkpointer {
         from_step: u64,
         last: Option<PathBuf>,
     ) -> Result<Self> {
-        let every = cfg.u64("run.checkpoint_every")?;
-        let keep = cfg.usize_at_least("run.checkpoint_keep", 1)?;
+        let every = cfg.run.checkpoint_every;
+        let keep = crate::config::at_least("run.checkpoint_keep", cfg.run.checkpoint_keep, 1)?;
         let mut meta = BTreeMap::new();
-        meta.insert("algo".to_string(), cfg.string("algo")?);
-        meta.insert("env".to_string(), cfg.string("env")?);
-        meta.insert("seed".to_string(), cfg.u64("run.seed")?.to_string());
-        meta.insert("steps".to_string(), cfg.u64("run.steps")?.to_string());
+        meta.insert("algo".to_string(), cfg.algo.clone());
+        meta.insert("env".to_string(), cfg.env.clone());
+        meta.insert("seed".to_string(), cfg.run.seed.to_string());
+        meta.insert("steps".to_string(), cfg.run.steps.to_string());
         // A kill inside write_atomic leaves its temporary file; it is never a checkpoint.
         let dir = run_dir.join(DIR);
         if let Ok(entries) = fs::read_dir(&dir) {
@@ -364,15 +364,7 @@ impl Checkpointer {
             }
         }
         let next = from_step.checked_div(every).map_or(u64::MAX, |k| (k + 1) * every);
-        Ok(Checkpointer {
-            dir,
-            every,
-            keep,
-            replay: cfg.bool("run.checkpoint_replay")?,
-            next,
-            meta,
-            last,
-        })
+        Ok(Checkpointer { dir, every, keep, replay: cfg.run.checkpoint_replay, next, meta, last })
     }
 
     /// Whether a checkpoint is due at `step`.

@@ -276,17 +276,17 @@ fn run(command: Command) -> Result<()> {
         }
         Command::Eval(args) => {
             let run = RunDir::open(&args.run)?;
-            let cfg = run.read_config(train::DEFAULTS)?;
+            let cfg = run.read_config()?;
             let episodes = match args.episodes {
                 Some(n) => n,
-                None => cfg.usize("run.eval_episodes")?,
+                None => cfg.run.eval_episodes,
             };
             if episodes == 0 {
                 return Err(Error::Config("--episodes must be at least 1, got 0".into()));
             }
             let seed = match args.seed {
                 Some(s) => s,
-                None => swarmrl::env::eval_seed(cfg.u64("run.seed")?),
+                None => swarmrl::env::eval_seed(cfg.run.seed),
             };
             let result =
                 swarmrl::train::run::run_eval(run.path(), episodes, seed, args.rapier_substeps)?;
@@ -393,7 +393,7 @@ fn train_options(algo: Option<String>, mut args: RunArgs) -> Result<TrainOptions
     };
     let env = match args.env {
         Some(e) => e,
-        None => config.string("env")?,
+        None => config.env.clone(),
     };
     // Steps and seed fall back to the config as the env's recipe shapes it.
     let probe = TrainOptions {
@@ -410,7 +410,7 @@ fn train_options(algo: Option<String>, mut args: RunArgs) -> Result<TrainOptions
     let resolved = if train::check_env(&env).is_ok() {
         train::layered_steps_seed(&probe)?
     } else {
-        (config.u64("run.steps")?, config.u64("run.seed")?)
+        (config.run.steps, config.run.seed)
     };
     let steps = args.steps.unwrap_or(resolved.0);
     let seed = args.seed.unwrap_or(resolved.1);

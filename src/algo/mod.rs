@@ -18,8 +18,8 @@ use crate::config::Config;
 use crate::env::BoxSpace;
 use crate::error::{Error, Result};
 
-/// The algorithms a run trains with. Each has a section of its name in the defaults
-/// (`train/defaults.toml`), and its name is what `--algo` and the config's `algo` key take.
+/// The algorithms a run trains with. Each has a section of its name in the configuration
+/// (`config::Config`), and its name is what `--algo` and the config's `algo` key take.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Algo {
     Ddpg,
@@ -53,7 +53,7 @@ impl Algo {
 
     /// The config's `algo`.
     pub fn from_config(cfg: &Config) -> Result<Algo> {
-        cfg.string("algo")?.parse()
+        cfg.algo.parse()
     }
 }
 

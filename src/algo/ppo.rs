@@ -27,7 +27,7 @@ use super::normalizer::Normalizer;
 use super::offpolicy::LogLine;
 use crate::backend::{view, Activation, Backend, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
-use crate::config::Config;
+use crate::config::{at_least, f32_in, positive_f32, Config};
 use crate::env::{DeviceEnv, HostEnv, VecEnv};
 use crate::error::{Error, Result};
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
@@ -70,26 +70,27 @@ pub struct PpoConfig {
 }
 
 impl PpoConfig {
+    /// The `[ppo]` section, range-checked.
     pub fn from_config(c: &Config) -> Result<Self> {
-        let kl = c.f64("ppo.target_kl")?;
+        let s = &c.ppo;
         Ok(PpoConfig {
-            rollout: c.usize_at_least("ppo.rollout", 1)?,
-            epochs: c.usize_at_least("ppo.epochs", 1)?,
-            minibatches: c.usize_at_least("ppo.minibatches", 1)?,
-            gamma: c.f32_in("ppo.gamma", 0.0, 1.0)? as f64,
-            gae_lambda: c.f32_in("ppo.gae_lambda", 0.0, 1.0)? as f64,
-            clip: c.f32_in("ppo.clip", 0.0, 10.0)? as f64,
-            clip_value: c.bool("ppo.clip_value")?,
-            vf_coef: c.f32_in("ppo.vf_coef", 0.0, 100.0)? as f64,
-            ent_coef: c.f64("ppo.ent_coef")?,
-            lr: c.positive_f32("ppo.lr")?,
-            max_grad_norm: c.positive_f32("ppo.max_grad_norm")?,
-            target_kl: (kl > 0.0).then_some(kl),
-            hidden: c.usize_list("ppo.hidden")?,
-            state_dependent_std: c.bool("ppo.state_dependent_std")?,
-            init_log_std: c.f32("ppo.init_log_std")?,
-            normalize_obs: c.bool("ppo.normalize_obs")?,
-            normalize_advantages: c.bool("ppo.normalize_advantages")?,
+            rollout: at_least("ppo.rollout", s.rollout, 1)?,
+            epochs: at_least("ppo.epochs", s.epochs, 1)?,
+            minibatches: at_least("ppo.minibatches", s.minibatches, 1)?,
+            gamma: f32_in("ppo.gamma", s.gamma, 0.0, 1.0)? as f64,
+            gae_lambda: f32_in("ppo.gae_lambda", s.gae_lambda, 0.0, 1.0)? as f64,
+            clip: f32_in("ppo.clip", s.clip, 0.0, 10.0)? as f64,
+            clip_value: s.clip_value,
+            vf_coef: f32_in("ppo.vf_coef", s.vf_coef, 0.0, 100.0)? as f64,
+            ent_coef: s.ent_coef,
+            lr: positive_f32("ppo.lr", s.lr)?,
+            max_grad_norm: positive_f32("ppo.max_grad_norm", s.max_grad_norm)?,
+            target_kl: (s.target_kl > 0.0).then_some(s.target_kl),
+            hidden: s.hidden.clone(),
+            state_dependent_std: s.state_dependent_std,
+            init_log_std: s.init_log_std as f32,
+            normalize_obs: s.normalize_obs,
+            normalize_advantages: s.normalize_advantages,
         })
     }
 }

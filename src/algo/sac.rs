@@ -11,7 +11,7 @@ use super::replay::Batch;
 use super::{action_rows, load_buf, save_buf, Agent, Diagnostics};
 use crate::backend::{join, view, Activation, Backend, Bellman, BellmanNext, TanhGaussian, View};
 use crate::checkpoint::Snapshot;
-use crate::config::Config;
+use crate::config::{at_least, f32_in, positive_f32, Config};
 use crate::error::Result;
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::stream;
@@ -44,16 +44,18 @@ pub struct SacConfig {
 }
 
 impl SacConfig {
+    /// The `[sac]` section, range-checked.
     pub fn from_config(c: &Config) -> Result<Self> {
+        let s = &c.sac;
         Ok(SacConfig {
-            lr: c.positive_f32("sac.lr")?,
-            gamma: c.f32_in("sac.gamma", 0.0, 1.0)?,
-            tau: c.f32_in("sac.tau", 0.0, 1.0)?,
-            batch_size: c.usize_at_least("sac.batch_size", 1)?,
-            hidden: c.usize_list("sac.hidden")?,
+            lr: positive_f32("sac.lr", s.lr)?,
+            gamma: f32_in("sac.gamma", s.gamma, 0.0, 1.0)?,
+            tau: f32_in("sac.tau", s.tau, 0.0, 1.0)?,
+            batch_size: at_least("sac.batch_size", s.batch_size, 1)?,
+            hidden: s.hidden.clone(),
             actor_hidden: None,
-            autotune: c.bool("sac.autotune")?,
-            init_alpha: c.positive_f32("sac.init_alpha")?,
+            autotune: s.autotune,
+            init_alpha: positive_f32("sac.init_alpha", s.init_alpha)?,
             log_std_bounds: (-20.0, 2.0),
             actor_activation: Activation::Relu,
             actor_warmup: 0,

@@ -8,7 +8,7 @@ use super::replay::Batch;
 use super::{load_buf, save_buf, Agent, Diagnostics};
 use crate::backend::{join, view, Activation, Backend, Bellman, BellmanNext, RngKey, View};
 use crate::checkpoint::Snapshot;
-use crate::config::Config;
+use crate::config::{at_least, f32_in, positive_f32, Config};
 use crate::error::Result;
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::stream;
@@ -49,23 +49,21 @@ impl Td3Config {
     /// Reads section `algo` (`td3` or `ddpg`); DDPG's defaults turn the three fixes off.
     pub fn from_config(c: &Config, algo: &str) -> Result<Self> {
         let k = |name: &str| format!("{algo}.{name}");
+        let s = if algo == "ddpg" { &c.ddpg } else { &c.td3 };
         Ok(Td3Config {
-            lr: c.positive_f32(&k("lr"))?,
-            gamma: c.f32_in(&k("gamma"), 0.0, 1.0)?,
-            tau: c.f32_in(&k("tau"), 0.0, 1.0)?,
-            batch_size: c.usize_at_least(&k("batch_size"), 1)?,
-            hidden: c.usize_list(&k("hidden"))?,
-            twin: c.bool(&k("twin"))?,
-            policy_delay: c.usize_at_least(&k("policy_delay"), 1)? as u32,
-            target_noise: c.bool(&k("target_noise"))?,
-            target_noise_std: c.f32_in(&k("target_noise_std"), 0.0, 10.0)?,
-            target_noise_clip: c.f32_in(&k("target_noise_clip"), 0.0, 10.0)?,
-            exploration_noise: c.f32_in(&k("exploration_noise"), 0.0, 10.0)?,
-            critic_action: ActionInput::parse(
-                &k("critic_action"),
-                &c.string(&k("critic_action"))?,
-            )?,
-            ou_noise: match c.string(&k("noise"))?.as_str() {
+            lr: positive_f32(&k("lr"), s.lr)?,
+            gamma: f32_in(&k("gamma"), s.gamma, 0.0, 1.0)?,
+            tau: f32_in(&k("tau"), s.tau, 0.0, 1.0)?,
+            batch_size: at_least(&k("batch_size"), s.batch_size, 1)?,
+            hidden: s.hidden.clone(),
+            twin: s.twin,
+            policy_delay: at_least(&k("policy_delay"), s.policy_delay, 1)? as u32,
+            target_noise: s.target_noise,
+            target_noise_std: f32_in(&k("target_noise_std"), s.target_noise_std, 0.0, 10.0)?,
+            target_noise_clip: f32_in(&k("target_noise_clip"), s.target_noise_clip, 0.0, 10.0)?,
+            exploration_noise: f32_in(&k("exploration_noise"), s.exploration_noise, 0.0, 10.0)?,
+            critic_action: ActionInput::parse(&k("critic_action"), &s.critic_action)?,
+            ou_noise: match s.noise.as_str() {
                 "gaussian" => false,
                 "ou" => true,
                 other => {

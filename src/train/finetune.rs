@@ -16,13 +16,14 @@ use serde::Serialize;
 
 use super::logs::RunLogs;
 use super::policy::{normalizer_from_state_dict, policy_from_state_dict, write_policy};
-use super::{read_safetensors, Config, EvalResult, RunDir, DEFAULTS};
+use super::{read_safetensors, Config, EvalResult, RunDir};
 use crate::algo::normalizer::Normalizer;
 use crate::algo::offpolicy::{self, LoopConfig};
 use crate::algo::sac::{Sac, SacConfig};
 use crate::algo::{Agent, Algo};
 use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
+use crate::config::{at_least, positive_f32};
 use crate::env::{self, eval_seed, evaluate, Randomization};
 use crate::error::{Error, Result};
 
@@ -129,29 +130,27 @@ pub fn run_finetune(opts: &FinetuneOptions) -> Result<FinetuneReport> {
             )));
         }
     }
-    let mut cfg = Config::from_toml_str(DEFAULTS)?;
+    let mut cfg = Config::default();
     if let Some((name, text)) = super::recipe(Algo::Sac, &pre.env) {
         cfg.merge_str(text, name)?;
     }
     cfg.apply_sets(&opts.sets)?;
     if let Some(p) = &opts.preset {
-        cfg.set("finetune.preset", p.as_str())?;
+        cfg.finetune.preset = p.clone();
     }
     if let Some(s) = opts.steps {
-        cfg.set("finetune.steps", s as i64)?;
+        cfg.finetune.steps = s;
     }
-    cfg.set("algo", Algo::Sac.name())?;
-    cfg.set("env", pre.env.as_str())?;
-    cfg.set("run.seed", opts.seed as i64)?;
+    cfg.algo = Algo::Sac.name().into();
+    cfg.env = pre.env.clone();
+    cfg.run.seed = opts.seed;
     // What `swarmrl resume` needs to tell a fine-tune run from a plain SAC run and redo it.
     let from = std::fs::canonicalize(&opts.from).unwrap_or_else(|_| opts.from.clone());
-    cfg.set("finetune.from", from.display().to_string().as_str())?;
-    let steps = cfg.u64("finetune.steps")?;
-    cfg.set("run.steps", steps as i64)?;
+    cfg.finetune.from = from.display().to_string();
+    cfg.run.steps = cfg.finetune.steps;
     // The run trains and is evaluated on the target preset; `swarmrl eval --run` reads it here,
     // and evaluated a fine-tune run on the unshifted env before it was written.
-    let preset = cfg.string("finetune.preset")?;
-    cfg.set("run.env_preset", preset.as_str())?;
+    cfg.run.env_preset = cfg.finetune.preset.clone();
     super::pin_rapier_substeps(&mut cfg)?;
     let run = RunDir::create(&opts.out, opts.force)?;
     run.write_config(&cfg)?;
@@ -177,12 +176,12 @@ pub fn finetune_on<B: Backend>(
     pre: &Pretrained,
     resuming: bool,
 ) -> Result<FinetuneReport> {
-    let seed = cfg.u64("run.seed")?;
-    let steps = cfg.u64("finetune.steps")?;
-    let num_envs = cfg.usize_at_least("finetune.num_envs", 1)?;
-    let preset = cfg.string("finetune.preset")?;
+    let seed = cfg.run.seed;
+    let steps = cfg.finetune.steps;
+    let num_envs = at_least("finetune.num_envs", cfg.finetune.num_envs, 1)?;
+    let preset = cfg.finetune.preset.clone();
     let randomization = Randomization::preset(&preset)?;
-    let episodes = cfg.usize_at_least("run.eval_episodes", 1)?;
+    let episodes = at_least("run.eval_episodes", cfg.run.eval_episodes, 1)?;
     let mut probe = env::make(&pre.env, 1, seed, &randomization)?;
     if probe.observation_space().dim() != pre.obs_dim || probe.action_space().dim() != pre.act_dim {
         return Err(Error::Config(format!(
@@ -218,16 +217,16 @@ pub fn finetune_on<B: Backend>(
     );
 
     let base = SacConfig::from_config(cfg)?;
-    let learning_starts = cfg.u64("finetune.learning_starts")?;
+    let learning_starts = cfg.finetune.learning_starts;
     let batch_size = base.batch_size;
     let lc = |warm: bool, norm: Option<Normalizer>, starts: u64| LoopConfig {
         steps,
         learning_starts: starts,
-        buffer_size: cfg.usize_at_least("sac.buffer_size", 1).unwrap_or(1_000_000),
+        buffer_size: at_least("sac.buffer_size", cfg.sac.buffer_size, 1).unwrap_or(1_000_000),
         batch_size,
-        utd: cfg.f64("sac.utd").unwrap_or(1.0),
-        train_every: cfg.u64("sac.train_every").unwrap_or(1),
-        log_interval: cfg.u64("run.log_interval").unwrap_or(1000).max(1),
+        utd: cfg.sac.utd,
+        train_every: cfg.sac.train_every,
+        log_interval: cfg.run.log_interval.max(1),
         seed,
         warmup_with_policy: warm,
         obs_norm: norm,
@@ -244,7 +243,7 @@ pub fn finetune_on<B: Backend>(
     };
     let mut scratch =
         Sac::new(be, base.clone(), pre.obs_dim, pre.act_dim, num_envs.max(episodes), seed)?;
-    let scratch_lc = lc(false, None, cfg.u64("sac.learning_starts")?.min(steps));
+    let scratch_lc = lc(false, None, cfg.sac.learning_starts.min(steps));
     let sac_scratch = train_and_eval(
         be,
         &mut scratch,
@@ -268,9 +267,9 @@ pub fn finetune_on<B: Backend>(
     let mut ft_cfg = base;
     ft_cfg.actor_hidden = Some(pre.hidden.clone());
     ft_cfg.actor_activation = pre.activation;
-    ft_cfg.init_alpha = cfg.positive_f32("finetune.init_alpha")?;
-    ft_cfg.lr = cfg.positive_f32("finetune.lr")?;
-    ft_cfg.actor_warmup = cfg.u64("finetune.critic_warmup")?;
+    ft_cfg.init_alpha = positive_f32("finetune.init_alpha", cfg.finetune.init_alpha)?;
+    ft_cfg.lr = positive_f32("finetune.lr", cfg.finetune.lr)?;
+    ft_cfg.actor_warmup = cfg.finetune.critic_warmup;
     let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, num_envs.max(episodes), seed)?;
     be.write(tuned.actor.params_view(), &pre.actor_params)?;
     let tuned_lc = lc(true, Some(pre.norm.clone()), learning_starts.min(steps));
@@ -306,7 +305,7 @@ pub fn finetune_on<B: Backend>(
 /// `swarmrl resume` of a fine-tune run: the pretrained policy is loaded again from
 /// `finetune.from`, and each stage continues where it stopped.
 pub fn resume_finetune(run: &RunDir, cfg: &Config, device: DeviceChoice) -> Result<()> {
-    let from = PathBuf::from(cfg.string("finetune.from")?);
+    let from = PathBuf::from(&cfg.finetune.from);
     let pre = load_pretrained(&from)?;
     let (device, warning) = Device::open(device)?;
     eprintln!("swarmrl: device {}", device.describe());

@@ -1,7 +1,8 @@
-//! Everything around the training loop that is not the algorithm: the default configuration,
-//! the run directory and what goes in it (config, metrics, evaluation, exported weights) and
-//! progress. The configuration parser and the checkpoint format live below every layer, in
-//! [`crate::config`] and [`crate::checkpoint`], since algorithms and envs read and write them.
+//! Everything around the training loop that is not the algorithm: the per-env recipes, the
+//! run directory and what goes in it (config, metrics, evaluation, exported weights) and
+//! progress. The configuration (its sections, defaults and parser) and the checkpoint format
+//! live below every layer, in [`crate::config`] and [`crate::checkpoint`], since algorithms and
+//! envs read and write them.
 //!
 //! A run is described by [`TrainOptions`] (what the CLI parsed). [`TrainOptions::validate`]
 //! checks all of it without side effects, so a typo fails in milliseconds rather than after a
@@ -34,12 +35,8 @@ use crate::backend::DeviceChoice;
 use crate::env::ENV_NAMES;
 use crate::error::{Error, Result};
 
-/// The default configuration, and the schema every `--config` file and `--set` is checked
-/// against.
-pub const DEFAULTS: &str = include_str!("defaults.toml");
-
 /// One training run as the CLI resolved it: flags win over `--set`, which wins over the
-/// `--config` file, which wins over [`DEFAULTS`].
+/// `--config` file, which wins over the recipe, which wins over [`Config::default`].
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
     pub algo: Algo,
@@ -61,15 +58,15 @@ pub struct TrainOptions {
 }
 
 impl TrainOptions {
-    /// The effective configuration: [`DEFAULTS`] ← the env's recipe for the algo (see
+    /// The effective configuration: [`Config::default`] ← the env's recipe for the algo (see
     /// [`recipe`]) ← `config` ← `sets` ← `algo`, `env`, `steps`, `seed` (written to `algo`,
     /// `env`, `run.steps`, `run.seed`).
     pub fn config(&self) -> Result<Config> {
         let mut config = self.layers()?;
-        config.set("algo", self.algo.name())?;
-        config.set("env", self.env.as_str())?;
-        config.set("run.steps", to_toml_int("run.steps", self.steps)?)?;
-        config.set("run.seed", to_toml_int("run.seed", self.seed)?)?;
+        config.algo = self.algo.name().into();
+        config.env = self.env.clone();
+        config.run.steps = to_toml_int("run.steps", self.steps)?;
+        config.run.seed = to_toml_int("run.seed", self.seed)?;
         Ok(config)
     }
 
@@ -78,8 +75,8 @@ impl TrainOptions {
     pub fn validate(&self) -> Result<Config> {
         check_env(&self.env)?;
         let config = self.config()?;
-        config.usize_at_least("run.steps", 1)?;
-        config.usize_at_least("run.log_interval", 1)?;
+        config::at_least("run.steps", config.run.steps, 1)?;
+        config::at_least("run.log_interval", config.run.log_interval, 1)?;
         RunDir::check_create(&self.out, self.force)?;
         Ok(config)
     }
@@ -99,16 +96,17 @@ impl TrainOptions {
 /// back, so that `config.toml` records it and `eval` and `resume` step the same physics. Runs
 /// on envs without a Rapier world are left as they are.
 pub fn pin_rapier_substeps(config: &mut Config) -> Result<()> {
-    if !crate::env::rapier::ROBOTS.contains(&config.string("env")?.as_str()) {
+    if !crate::env::rapier::ROBOTS.contains(&config.env.as_str()) {
         return Ok(());
     }
-    let asked = config.usize("run.rapier_substeps")?;
-    let used = crate::env::rapier::use_solver_substeps((asked != 0).then_some(asked))?;
-    config.set("run.rapier_substeps", used as i64)
+    let asked = config.run.rapier_substeps;
+    config.run.rapier_substeps =
+        crate::env::rapier::use_solver_substeps((asked != 0).then_some(asked))?;
+    Ok(())
 }
 
 /// The well-known per-env recipes, in `configs/`: RL Zoo's Pendulum hyper-parameters. Envs
-/// without one (the MuJoCo-style robots) use [`DEFAULTS`], which are the papers' settings.
+/// without one (the MuJoCo-style robots) use [`Config::default`], the papers' settings.
 pub const RECIPES: &[(Algo, &str, &str, &str)] = &[
     (
         Algo::Sac,
@@ -140,13 +138,13 @@ pub const RECIPES: &[(Algo, &str, &str, &str)] = &[
 /// before any flag: what `train` uses when `--steps` or `--seed` is not given.
 pub fn layered_steps_seed(opts: &TrainOptions) -> Result<(u64, u64)> {
     let config = opts.layers()?;
-    Ok((config.u64("run.steps")?, config.u64("run.seed")?))
+    Ok((config.run.steps, config.run.seed))
 }
 
 impl TrainOptions {
-    /// [`DEFAULTS`] ← recipe ← `config` file ← `sets`, without the flags.
+    /// [`Config::default`] ← recipe ← `config` file ← `sets`, without the flags.
     fn layers(&self) -> Result<Config> {
-        let mut config = Config::from_toml_str(DEFAULTS)?;
+        let mut config = Config::default();
         if let Some((name, text)) = recipe(self.algo, &self.env) {
             config.merge_str(text, name)?;
         }
@@ -163,9 +161,9 @@ pub fn recipe(algo: Algo, env: &str) -> Option<(&'static str, &'static str)> {
     RECIPES.iter().find(|r| r.0 == algo && r.1 == env).map(|r| (r.2, r.3))
 }
 
-/// [`DEFAULTS`] with the TOML file `file` merged over them, then the `key=value` `sets`.
+/// [`Config::default`] with the TOML file `file` merged over it, then the `key=value` `sets`.
 pub fn load_config(file: Option<&Path>, sets: &[String]) -> Result<Config> {
-    let mut config = Config::from_toml_str(DEFAULTS)?;
+    let mut config = Config::default();
     if let Some(file) = file {
         config.merge_file(file)?;
     }
@@ -182,10 +180,13 @@ pub fn check_env(name: &str) -> Result<()> {
     }
 }
 
-/// TOML integers are `i64`.
-fn to_toml_int(key: &str, x: u64) -> Result<i64> {
-    i64::try_from(x)
-        .map_err(|_| Error::Config(format!("{key} must be at most {}, got {x}", i64::MAX)))
+/// `x` when TOML, whose integers are `i64`, can hold it.
+fn to_toml_int(key: &str, x: u64) -> Result<u64> {
+    if i64::try_from(x).is_ok() {
+        Ok(x)
+    } else {
+        Err(Error::Config(format!("{key} must be at most {}, got {x}", i64::MAX)))
+    }
 }
 
 #[cfg(test)]
@@ -208,7 +209,8 @@ mod tests {
 
     #[test]
     fn defaults_have_a_section_per_algo_with_the_common_keys() {
-        let config = Config::from_toml_str(DEFAULTS).unwrap();
+        let config = Config::default();
+        let doc = toml::Table::try_from(&config).unwrap();
         for algo in Algo::ALL {
             let keys: &[&str] = if !algo.is_off_policy() {
                 &["lr", "gamma", "gae_lambda", "clip", "epochs", "minibatches", "rollout"]
@@ -224,12 +226,13 @@ mod tests {
                     "train_every",
                 ]
             };
+            let section = doc[algo.name()].as_table().unwrap();
             for key in keys {
-                config.get(&format!("{algo}.{key}")).unwrap();
+                assert!(section.contains_key(*key), "{algo}.{key}");
             }
-            assert!(!config.usize_list(&format!("{algo}.hidden")).unwrap().is_empty());
+            assert!(!section["hidden"].as_array().unwrap().is_empty());
         }
-        check_env(&config.string("env").unwrap()).unwrap();
+        check_env(&config.env).unwrap();
         Algo::from_config(&config).unwrap();
     }
 
@@ -239,14 +242,14 @@ mod tests {
         let dir = tmp.path().join("opts");
         let opts = options(dir.join("run"));
         let config = opts.validate().unwrap();
-        assert_eq!(config.u64("run.steps").unwrap(), 5000);
-        assert_eq!(config.u64("run.seed").unwrap(), 7);
-        assert_eq!(config.string("algo").unwrap(), "td3");
-        assert_eq!(config.f32("td3.lr").unwrap(), 1e-3);
+        assert_eq!(config.run.steps, 5000);
+        assert_eq!(config.run.seed, 7);
+        assert_eq!(config.algo, "td3");
+        assert_eq!(config.td3.lr as f32, 1e-3);
         assert!(!dir.exists(), "validate touches nothing");
 
         let (config, run) = opts.prepare().unwrap();
-        assert_eq!(run.read_config(DEFAULTS).unwrap(), config);
+        assert_eq!(run.read_config().unwrap(), config);
         let e = opts.validate().unwrap_err().to_string();
         assert!(e.contains("already exists"), "{e}");
     }

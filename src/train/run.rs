@@ -15,6 +15,7 @@ use crate::algo::td3::{Td3, Td3Config};
 use crate::algo::{Agent, Algo};
 use crate::backend::{Activation, Backend, CpuBackend, Device, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
+use crate::config::at_least;
 use crate::env::{self, eval_seed, evaluate, scale_actions, Randomization};
 use crate::error::{Error, Result};
 
@@ -38,38 +39,37 @@ pub fn run_train(opts: &TrainOptions) -> Result<()> {
 /// The envs' domain randomisation: `run.env_preset`, with any `[randomize]` range replacing
 /// the preset's, checked (a `[min, max]` with min > max is refused by its key).
 pub fn randomization(cfg: &Config) -> Result<Randomization> {
-    let mut r = Randomization::preset(&cfg.string("run.env_preset")?)?;
-    let pair = |name: &str| -> Result<Option<(f64, f64)>> {
+    let mut r = Randomization::preset(&cfg.run.env_preset)?;
+    let ranges = &cfg.randomize;
+    let pair = |name: &str, list: &[f64]| -> Result<Option<(f64, f64)>> {
         let key = format!("randomize.{name}");
-        let v = cfg.get(&key)?;
-        let bad = || Error::Config(format!("{key} must be [] or [min, max], got {v}"));
-        let list = v.as_array().ok_or_else(bad)?;
-        let num = |x: &toml::Value| x.as_float().or_else(|| x.as_integer().map(|i| i as f64));
-        match list.as_slice() {
+        match *list {
             [] => Ok(None),
             [lo, hi] => {
-                let (lo, hi) = (num(lo).ok_or_else(bad)?, num(hi).ok_or_else(bad)?);
                 if lo > hi {
                     return Err(Error::Config(format!("{key} = [{lo}, {hi}]: min is above max")));
                 }
                 Ok(Some((lo, hi)))
             }
-            _ => Err(bad()),
+            _ => {
+                let got = toml::Value::Array(list.iter().map(|&x| x.into()).collect());
+                Err(Error::Config(format!("{key} must be [] or [min, max], got {got}")))
+            }
         }
     };
-    let fields: [(&str, &mut env::randomize::Range); 5] = [
-        ("mass_scale", &mut r.mass_scale),
-        ("friction", &mut r.friction),
-        ("joint_damping", &mut r.joint_damping),
-        ("actuator_gain", &mut r.actuator_gain),
-        ("obs_noise_std", &mut r.obs_noise_std),
+    let fields: [(&str, &[f64], &mut env::randomize::Range); 5] = [
+        ("mass_scale", &ranges.mass_scale, &mut r.mass_scale),
+        ("friction", &ranges.friction, &mut r.friction),
+        ("joint_damping", &ranges.joint_damping, &mut r.joint_damping),
+        ("actuator_gain", &ranges.actuator_gain, &mut r.actuator_gain),
+        ("obs_noise_std", &ranges.obs_noise_std, &mut r.obs_noise_std),
     ];
-    for (name, range) in fields {
-        if let Some((lo, hi)) = pair(name)? {
+    for (name, list, range) in fields {
+        if let Some((lo, hi)) = pair(name, list)? {
             *range = env::randomize::Range::new(lo as f32, hi as f32);
         }
     }
-    if let Some((lo, hi)) = pair("latency")? {
+    if let Some((lo, hi)) = pair("latency", &ranges.latency)? {
         if lo < 0.0 || lo.fract() != 0.0 || hi.fract() != 0.0 {
             return Err(Error::Config(format!(
                 "randomize.latency = [{lo}, {hi}] must be whole env steps, at least 0"
@@ -84,8 +84,8 @@ pub fn randomization(cfg: &Config) -> Result<Randomization> {
 /// Checks the algorithm's settings as training would read them, without a device or a run dir.
 pub fn check_settings(cfg: &Config) -> Result<()> {
     let algo = Algo::from_config(cfg)?;
-    let num_envs = cfg.usize_at_least("run.num_envs", 1)?;
-    cfg.usize_at_least("run.eval_episodes", 1)?;
+    let num_envs = at_least("run.num_envs", cfg.run.num_envs, 1)?;
+    at_least("run.eval_episodes", cfg.run.eval_episodes, 1)?;
     randomization(cfg)?;
     match algo {
         Algo::Ppo => {
@@ -106,22 +106,37 @@ pub fn check_settings(cfg: &Config) -> Result<()> {
         }
     }
     if algo.is_off_policy() {
-        let k = |name: &str| format!("{algo}.{name}");
-        LoopConfig {
-            steps: cfg.u64("run.steps")?,
-            learning_starts: cfg.u64(&k("learning_starts"))?,
-            buffer_size: cfg.usize_at_least(&k("buffer_size"), 1)?,
-            batch_size: cfg.usize_at_least(&k("batch_size"), 1)?,
-            utd: cfg.f64(&k("utd"))?,
-            train_every: cfg.u64(&k("train_every"))?,
-            log_interval: 1,
-            seed: 0,
-            warmup_with_policy: false,
-            obs_norm: None,
-        }
-        .validate()?;
+        loop_config(cfg, algo)?.validate()?;
     }
     Ok(())
+}
+
+/// The off-policy loop's settings: `run`'s and those of `algo`'s section.
+fn loop_config(cfg: &Config, algo: Algo) -> Result<LoopConfig> {
+    let k = |name: &str| format!("{algo}.{name}");
+    let (learning_starts, buffer_size, batch_size, utd, train_every) = match algo {
+        Algo::Sac => {
+            let s = &cfg.sac;
+            (s.learning_starts, s.buffer_size, s.batch_size, s.utd, s.train_every)
+        }
+        Algo::Td3 | Algo::Ddpg => {
+            let s = if algo == Algo::Ddpg { &cfg.ddpg } else { &cfg.td3 };
+            (s.learning_starts, s.buffer_size, s.batch_size, s.utd, s.train_every)
+        }
+        Algo::Ppo => return Err(Error::Config("ppo trains on-policy, without a replay".into())),
+    };
+    Ok(LoopConfig {
+        steps: cfg.run.steps,
+        learning_starts,
+        buffer_size: at_least(&k("buffer_size"), buffer_size, 1)?,
+        batch_size: at_least(&k("batch_size"), batch_size, 1)?,
+        utd,
+        train_every,
+        log_interval: cfg.run.log_interval.max(1),
+        seed: cfg.run.seed,
+        warmup_with_policy: false,
+        obs_norm: None,
+    })
 }
 
 /// The training part of [`run_train`], on an opened backend.
@@ -137,9 +152,9 @@ pub fn run_resume(
     steps: Option<u64>,
 ) -> Result<()> {
     let run = RunDir::open(dir)?;
-    let mut cfg = run.read_config(super::DEFAULTS)?;
+    let mut cfg = run.read_config()?;
     super::pin_rapier_substeps(&mut cfg)?;
-    if !cfg.string("finetune.from")?.is_empty() {
+    if !cfg.finetune.from.is_empty() {
         if steps.is_some() {
             return Err(Error::Config(
                 "--steps cannot extend a fine-tune run (its budget is finetune.steps)".into(),
@@ -156,12 +171,12 @@ pub fn run_resume(
     check_settings(&cfg)?;
     let path = crate::checkpoint::latest(run.path())?;
     let snap = Snapshot::read(&path)?;
-    snap.expect_run(Algo::from_config(&cfg)?.name(), &cfg.string("env")?)?;
+    snap.expect_run(Algo::from_config(&cfg)?.name(), &cfg.env)?;
     let at = snap.step()?;
     // The total the checkpointed run was heading for: config.toml learns of a `--steps`
     // extension only at its first log line, and a kill may come between the two.
     let planned = snap.meta("steps").ok().and_then(|s| s.parse().ok());
-    let total = steps.or(planned).unwrap_or(cfg.u64("run.steps")?);
+    let total = steps.or(planned).unwrap_or(cfg.run.steps);
     if total < at {
         return Err(Error::Config(format!(
             "--steps {total} is before the checkpoint's step {at}; a run cannot be shortened"
@@ -174,7 +189,7 @@ pub fn run_resume(
         )));
     }
     // The new total reaches config.toml with the first log line, once the checkpoint loaded.
-    cfg.set("run.steps", total as i64)?;
+    cfg.run.steps = total;
     let (device, warning) = Device::open(device)?;
     eprintln!("swarmrl: device {}", device.describe());
     if let Some(w) = warning {
@@ -222,11 +237,11 @@ pub fn train_or_resume<B: Backend>(
     resume: Option<(&Snapshot, &Path)>,
 ) -> Result<EvalResult> {
     let algo = Algo::from_config(cfg)?;
-    let env_name = cfg.string("env")?;
-    let seed = cfg.u64("run.seed")?;
-    let steps = cfg.u64("run.steps")?;
-    let num_envs = cfg.usize_at_least("run.num_envs", 1)?;
-    let eval_episodes = cfg.usize_at_least("run.eval_episodes", 1)?;
+    let env_name = cfg.env.clone();
+    let seed = cfg.run.seed;
+    let steps = cfg.run.steps;
+    let num_envs = at_least("run.num_envs", cfg.run.num_envs, 1)?;
+    let eval_episodes = at_least("run.eval_episodes", cfg.run.eval_episodes, 1)?;
     let randomization = randomization(cfg)?;
     let mut env = env::make(&env_name, num_envs, seed, &randomization)?;
     let obs_dim = env.observation_space().dim();
@@ -274,7 +289,7 @@ pub fn train_or_resume<B: Backend>(
                 episodes: eval_episodes,
                 seed: eval_seed(seed),
                 randomization: randomization.clone(),
-                every: cfg.u64("run.log_interval")?,
+                every: cfg.run.log_interval,
             };
             // Where the device has the env itself (Pendulum on the GPU), the whole iteration stays
             // there.
@@ -303,19 +318,7 @@ pub fn train_or_resume<B: Backend>(
             return Ok(eval);
         }
     };
-    let k = |name: &str| format!("{algo}.{name}");
-    let lc = LoopConfig {
-        steps,
-        learning_starts: cfg.u64(&k("learning_starts"))?,
-        buffer_size: cfg.usize_at_least(&k("buffer_size"), 1)?,
-        batch_size: cfg.usize_at_least(&k("batch_size"), 1)?,
-        utd: cfg.f64(&k("utd"))?,
-        train_every: cfg.u64(&k("train_every"))?,
-        log_interval: cfg.u64("run.log_interval")?.max(1),
-        seed,
-        warmup_with_policy: false,
-        obs_norm: None,
-    };
+    let lc = loop_config(cfg, algo)?;
     lc.validate()?;
 
     let mut logs =
@@ -351,17 +354,17 @@ pub fn run_eval(
     substeps: Option<usize>,
 ) -> Result<EvalResult> {
     let run = RunDir::open(run_dir)?;
-    let mut cfg = run.read_config(super::DEFAULTS)?;
+    let mut cfg = run.read_config()?;
     if let Some(n) = substeps {
         if n == 0 {
             return Err(Error::Config("--rapier-substeps must be at least 1, got 0".into()));
         }
-        cfg.set("run.rapier_substeps", n as i64)?;
+        cfg.run.rapier_substeps = n;
     }
     super::pin_rapier_substeps(&mut cfg)?;
     let policy_path = run.file("policy.safetensors");
     let (tensors, meta) = read_policy(&policy_path)?;
-    let env_name = meta.get("env").cloned().unwrap_or(cfg.string("env")?);
+    let env_name = meta.get("env").cloned().unwrap_or(cfg.env.clone());
     let act = Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("relu"))?;
     let be = CpuBackend::new();
     let net = policy_from_state_dict(&be, &tensors, act, &policy_path)?;

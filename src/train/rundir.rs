@@ -82,15 +82,15 @@ impl RunDir {
         let text = format!(
             "# Effective configuration of this run, written by swarmrl {}.\n{}",
             env!("CARGO_PKG_VERSION"),
-            config.to_toml_string()
+            config.to_toml_string()?
         );
         write_atomic(self.file(CONFIG_FILE), text.as_bytes())
     }
 
-    /// Reads `config.toml` over `defaults` (the current defaults, so keys added since the run
-    /// was written get their default value).
-    pub fn read_config(&self, defaults: &str) -> Result<Config> {
-        let mut config = Config::from_toml_str(defaults)?;
+    /// Reads `config.toml` over the current defaults, so keys added since the run was written
+    /// get their default value.
+    pub fn read_config(&self) -> Result<Config> {
+        let mut config = Config::default();
         config.merge_file(self.file(CONFIG_FILE))?;
         Ok(config)
     }
@@ -286,7 +286,7 @@ mod tests {
     }
 
     fn config() -> Config {
-        Config::from_toml_str(crate::train::DEFAULTS).unwrap()
+        Config::default()
     }
 
     /// A resumed fine-tune reports a finished stage from its eval.json, so the file must give
@@ -349,7 +349,7 @@ mod tests {
         let mut c = config();
         c.apply_sets(&["sac.lr=1e-3"]).unwrap();
         run.write_config(&c).unwrap();
-        let back = RunDir::open(run.path()).unwrap().read_config(crate::train::DEFAULTS).unwrap();
+        let back = RunDir::open(run.path()).unwrap().read_config().unwrap();
         assert_eq!(back, c);
     }
 

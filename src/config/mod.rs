@@ -1,42 +1,37 @@
-//! Run configuration: a TOML table addressed by dotted keys (`sac.lr`, `run.steps`).
+//! Run configuration: typed sections (see [`sections`], where every default and its source is
+//! written), read from TOML layers.
 //!
-//! The defaults (see `train/defaults.toml`) are the schema: a user's `--config` file and `--set`
-//! overrides may only name keys the defaults have, and each value must have the default's kind
-//! (an integer where the default is an integer, a list where it is a list). A mistake is caught
-//! when it is made, with a one-line [`Error::Config`] naming the key, not when the trainer first
+//! A configuration starts from [`Config::default`]; each layer (an embedded recipe, a user's
+//! `--config` file, `--set key=value` overrides) is applied onto its TOML document, which is
+//! then deserialised again. The defaults' document is the schema: a layer may only name keys it
+//! has, and each value must have the default's kind (an integer where the default is an
+//! integer, a list where it is a list). A mistake is caught when it is made, with a one-line
+//! [`Error::Config`] naming the key and suggesting the nearest one, not when the trainer first
 //! reads it. Integers and floats interconvert where no information is lost (`steps = 1e6` is the
-//! integer 1000000; `lr = 1` is the float 1.0), so the stored value always has the default's type
-//! and [`Config::to_toml_string`] reads back to the same values.
+//! integer 1000000; `lr = 1` is the float 1.0). Ranges (γ in (0, 1], a positive learning rate)
+//! are checked where an algorithm reads its section, with [`f32_in`], [`positive_f32`] and
+//! [`at_least`], so a setting of an algorithm the run does not use is never refused.
 
+mod sections;
+
+use std::fmt::Display;
 use std::path::Path;
 
 use toml::{Table, Value};
 
+pub use sections::{Config, Finetune, Ppo, Randomize, Run, Sac, Td3};
+
 use crate::error::{Error, Result};
 
-/// A validated configuration: the defaults with a file and `--set` overrides merged in.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Config {
-    /// The table every key must exist in; values are checked against its kinds.
-    schema: Table,
-    /// The effective values.
-    values: Table,
-}
-
 impl Config {
-    /// Parses `defaults`, which become both the schema and the initial values.
-    pub fn from_toml_str(defaults: &str) -> Result<Config> {
-        let schema = parse_table(defaults, "defaults")?;
-        Ok(Config { values: schema.clone(), schema })
-    }
-
-    /// Merges TOML text (an embedded recipe), named `name` in errors.
+    /// Merges TOML text (an embedded recipe), named `name` in errors. On error `self` is
+    /// unchanged.
     pub fn merge_str(&mut self, text: &str, name: &str) -> Result<()> {
-        let file = parse_table(text, name)?;
-        let mut merged = self.values.clone();
-        merge_table(&self.schema, &mut merged, file, "")
+        let layer = parse_table(text, name)?;
+        let mut doc = self.document()?;
+        merge_table(&schema(), &mut doc, layer, "")
             .map_err(|e| Error::Config(format!("{name}: {e}")))?;
-        self.values = merged;
+        *self = Config::from_document(doc)?;
         Ok(())
     }
 
@@ -45,19 +40,15 @@ impl Config {
     pub fn merge_file(&mut self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let file = parse_table(&text, &path.display().to_string())?;
-        let mut merged = self.values.clone();
-        merge_table(&self.schema, &mut merged, file, "")
-            .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
-        self.values = merged;
-        Ok(())
+        self.merge_str(&text, &path.display().to_string())
     }
 
-    /// Applies `key=value` overrides in order. A value is parsed as a TOML value (`3e-4`, `true`,
-    /// `[256, 256]`, `"x"`) and otherwise taken as a bare string (`env=cheetah`). On error `self`
-    /// is unchanged.
+    /// Applies `key=value` overrides in order onto the document. A value is parsed as a TOML
+    /// value (`3e-4`, `true`, `[256, 256]`, `"x"`) and otherwise taken as a bare string
+    /// (`env=cheetah`). On error `self` is unchanged.
     pub fn apply_sets<S: AsRef<str>>(&mut self, sets: &[S]) -> Result<()> {
-        let mut values = self.values.clone();
+        let schema = schema();
+        let mut doc = self.document()?;
         for set in sets {
             let set = set.as_ref();
             let (key, raw) = set.split_once('=').ok_or_else(|| {
@@ -67,8 +58,7 @@ impl Config {
             })?;
             let key = key.trim();
             let raw = raw.trim();
-            let default =
-                lookup(&self.schema, key).ok_or_else(|| unknown_key(&self.schema, key))?;
+            let default = lookup(&schema, key).ok_or_else(|| unknown_key(&schema, key))?;
             if default.is_table() {
                 return Err(Error::Config(format!(
                     "'{key}' is a section; set one of its keys instead (e.g. {key}.{})",
@@ -82,119 +72,80 @@ impl Config {
                 Err(_) => Value::String(raw.to_string()),
             };
             let value = conform(key, default, parsed)?;
-            insert(&mut values, key, value);
+            insert(&mut doc, key, value);
         }
-        self.values = values;
+        *self = Config::from_document(doc)?;
         Ok(())
     }
 
-    /// Sets one key, checked against the schema like [`Config::apply_sets`]. For code that
-    /// writes a CLI flag (`--steps`) over the config.
-    pub fn set(&mut self, key: &str, value: impl Into<Value>) -> Result<()> {
-        let default = lookup(&self.schema, key).ok_or_else(|| unknown_key(&self.schema, key))?;
-        let value = conform(key, default, value.into())?;
-        insert(&mut self.values, key, value);
-        Ok(())
+    /// The configuration as TOML, keys sorted; parsing it back gives the same values.
+    pub fn to_toml_string(&self) -> Result<String> {
+        toml::to_string(&self.document()?).map_err(|e| Error::Config(one_line(&e.to_string())))
     }
 
-    /// The raw value at `key`.
-    pub fn get(&self, key: &str) -> Result<&Value> {
-        lookup(&self.values, key).ok_or_else(|| unknown_key(&self.schema, key))
+    /// The configuration as a TOML document.
+    fn document(&self) -> Result<Table> {
+        // Fails only for an integer above i64::MAX, which TOML cannot hold.
+        Table::try_from(self).map_err(|e| Error::Config(one_line(&e.to_string())))
     }
 
-    pub fn f64(&self, key: &str) -> Result<f64> {
-        match self.get(key)? {
-            Value::Float(f) => Ok(*f),
-            Value::Integer(i) => Ok(*i as f64),
-            v => Err(expected(key, "a number", v)),
+    /// The typed configuration of a document whose every key and kind [`conform`] checked.
+    fn from_document(doc: Table) -> Result<Config> {
+        doc.try_into().map_err(|e: toml::de::Error| Error::Config(one_line(&e.to_string())))
+    }
+}
+
+/// The defaults' document, which every layer is checked against. A list whose default is empty
+/// (the `[randomize]` ranges) is a list of numbers.
+fn schema() -> Table {
+    fn hint(table: &mut Table) {
+        for (_, value) in table.iter_mut() {
+            match value {
+                Value::Table(t) => hint(t),
+                Value::Array(a) if a.is_empty() => a.push(Value::Float(0.0)),
+                _ => {}
+            }
         }
     }
+    // Invariant: every default integer is far below i64::MAX, so the defaults serialise.
+    let mut table = Config::default().document().expect("the defaults serialise");
+    hint(&mut table);
+    table
+}
 
-    pub fn f32(&self, key: &str) -> Result<f32> {
-        self.f64(key).map(|f| f as f32)
+/// `x`, the value at `key`, as an `f32` in the half-open interval `(lo, hi]`, the shape of most
+/// RL coefficients (τ, γ, a clip range): zero is meaningless, the upper end is allowed.
+pub fn f32_in(key: &str, x: f64, lo: f32, hi: f32) -> Result<f32> {
+    let v = x as f32;
+    if v > lo && v <= hi {
+        Ok(v)
+    } else {
+        Err(Error::Config(format!("{key} must be in ({lo}, {hi}], got {}", Value::Float(x))))
     }
+}
 
-    pub fn u64(&self, key: &str) -> Result<u64> {
-        let v = self.get(key)?;
-        whole_number(v)
-            .and_then(|i| u64::try_from(i).ok())
-            .ok_or_else(|| expected(key, "a non-negative integer", v))
+/// `x`, the value at `key`, as a finite `f32` greater than zero (learning rates, scales).
+pub fn positive_f32(key: &str, x: f64) -> Result<f32> {
+    let v = x as f32;
+    if v > 0.0 && v.is_finite() {
+        Ok(v)
+    } else {
+        Err(Error::Config(format!("{key} must be positive, got {}", Value::Float(x))))
     }
+}
 
-    pub fn usize(&self, key: &str) -> Result<usize> {
-        let v = self.get(key)?;
-        whole_number(v)
-            .and_then(|i| usize::try_from(i).ok())
-            .ok_or_else(|| expected(key, "a non-negative integer", v))
+/// `x`, the value at `key`, when it is at least `min` (batch sizes, buffer sizes).
+pub fn at_least<T: PartialOrd + Display>(key: &str, x: T, min: T) -> Result<T> {
+    if x >= min {
+        Ok(x)
+    } else {
+        Err(Error::Config(format!("{key} must be at least {min}, got {x}")))
     }
+}
 
-    pub fn bool(&self, key: &str) -> Result<bool> {
-        match self.get(key)? {
-            Value::Boolean(b) => Ok(*b),
-            v => Err(expected(key, "true or false", v)),
-        }
-    }
-
-    pub fn string(&self, key: &str) -> Result<String> {
-        match self.get(key)? {
-            Value::String(s) => Ok(s.clone()),
-            v => Err(expected(key, "a string", v)),
-        }
-    }
-
-    pub fn usize_list(&self, key: &str) -> Result<Vec<usize>> {
-        let v = self.get(key)?;
-        let list =
-            v.as_array().ok_or_else(|| expected(key, "a list of non-negative integers", v))?;
-        list.iter()
-            .map(|x| whole_number(x).and_then(|i| usize::try_from(i).ok()))
-            .collect::<Option<Vec<_>>>()
-            .ok_or_else(|| expected(key, "a list of non-negative integers", v))
-    }
-
-    /// `key` as an `f32` in the half-open interval `(lo, hi]`, the shape of most RL
-    /// coefficients (τ, γ, a clip range): zero is meaningless, the upper end is allowed.
-    pub fn f32_in(&self, key: &str, lo: f32, hi: f32) -> Result<f32> {
-        let x = self.f32(key)?;
-        if x > lo && x <= hi {
-            Ok(x)
-        } else {
-            Err(Error::Config(format!("{key} must be in ({lo}, {hi}], got {}", self.get(key)?)))
-        }
-    }
-
-    /// `key` as a finite `f32` greater than zero (learning rates, scales).
-    pub fn positive_f32(&self, key: &str) -> Result<f32> {
-        let x = self.f32(key)?;
-        if x > 0.0 && x.is_finite() {
-            Ok(x)
-        } else {
-            Err(Error::Config(format!("{key} must be positive, got {}", self.get(key)?)))
-        }
-    }
-
-    /// `key` as a `usize` of at least `min` (batch sizes, buffer sizes).
-    pub fn usize_at_least(&self, key: &str, min: usize) -> Result<usize> {
-        let x = self.usize(key)?;
-        if x >= min {
-            Ok(x)
-        } else {
-            Err(Error::Config(format!("{key} must be at least {min}, got {x}")))
-        }
-    }
-
-    /// Every leaf key, dotted, in the defaults' order (sections sorted by name).
-    pub fn keys(&self) -> Vec<String> {
-        let mut keys = Vec::new();
-        leaf_keys(&self.schema, "", &mut keys);
-        keys
-    }
-
-    /// The effective configuration as TOML; parsing it back gives the same values.
-    pub fn to_toml_string(&self) -> String {
-        // Invariant: a `Table` of TOML values always serialises (no `None`s, no non-string keys).
-        toml::to_string(&self.values).expect("a toml::Table always serialises")
-    }
+/// A message on one line, its white space folded.
+fn one_line(msg: &str) -> String {
+    msg.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
 /// Parses TOML, turning a syntax error into one line: `SOURCE:LINE:COL: MESSAGE`.
@@ -266,15 +217,17 @@ fn merge_table(schema: &Table, values: &mut Table, file: Table, prefix: &str) ->
 }
 
 /// `value` converted to the kind of `default`, or a one-line error saying what was expected.
+/// Every integer of the configuration is a count, a size or a seed: never negative.
 fn conform(key: &str, default: &Value, value: Value) -> Result<Value> {
     let converted = match (default, &value) {
         (Value::Float(_), Value::Float(_)) => Some(value.clone()),
         (Value::Float(_), Value::Integer(i)) => Some(Value::Float(*i as f64)),
-        (Value::Integer(_), Value::Integer(_)) => Some(value.clone()),
-        (Value::Integer(_), v @ Value::Float(_)) => whole_number(v).map(Value::Integer),
+        (Value::Integer(_), v @ (Value::Integer(_) | Value::Float(_))) => match whole_number(v) {
+            Some(i) if i < 0 => return Err(expected(key, "a non-negative integer", &value)),
+            i => i.map(Value::Integer),
+        },
         (Value::Boolean(_), Value::Boolean(_)) => Some(value.clone()),
         (Value::String(_), Value::String(_)) => Some(value.clone()),
-        (Value::Datetime(_), Value::Datetime(_)) => Some(value.clone()),
         (Value::Array(d), Value::Array(items)) => match d.first() {
             None => Some(value.clone()),
             Some(d0) => {
@@ -282,7 +235,13 @@ fn conform(key: &str, default: &Value, value: Value) -> Result<Value> {
                     .iter()
                     .map(|x| conform(key, d0, x.clone()))
                     .collect::<Result<Vec<_>>>()
-                    .map_err(|_| expected(key, &format!("a list of {}", kind(d0, true)), &value))?;
+                    .map_err(|_| {
+                        let negative =
+                            d0.is_integer() && items.iter().all(|x| whole_number(x).is_some());
+                        let what =
+                            if negative { "non-negative integers".into() } else { kind(d0, true) };
+                        expected(key, &format!("a list of {what}"), &value)
+                    })?;
                 Some(Value::Array(items))
             }
         },
@@ -370,19 +329,8 @@ fn edit_distance(a: &str, b: &str) -> usize {
 mod tests {
     use super::*;
 
-    const DEFAULTS: &str = r#"
-        env = "pendulum"
-        [run]
-        steps = 1000
-        [sac]
-        lr = 3e-4
-        tau = 0.005
-        hidden = [256, 256]
-        autotune = true
-    "#;
-
     fn cfg() -> Config {
-        Config::from_toml_str(DEFAULTS).unwrap()
+        Config::default()
     }
 
     fn err(r: Result<impl std::fmt::Debug>) -> String {
@@ -401,21 +349,21 @@ mod tests {
             "sac.autotune=false",
         ])
         .unwrap();
-        assert_eq!(c.f32("sac.lr").unwrap(), 1e-3);
-        assert_eq!(c.string("env").unwrap(), "cheetah");
-        assert_eq!(c.usize_list("sac.hidden").unwrap(), vec![64, 32, 16]);
-        assert!(!c.bool("sac.autotune").unwrap());
+        assert_eq!(c.sac.lr as f32, 1e-3);
+        assert_eq!(c.env, "cheetah");
+        assert_eq!(c.sac.hidden, vec![64, 32, 16]);
+        assert!(!c.sac.autotune);
         // A string default keeps the text as written.
         c.apply_sets(&["env=123"]).unwrap();
-        assert_eq!(c.string("env").unwrap(), "123");
+        assert_eq!(c.env, "123");
     }
 
     #[test]
     fn numbers_take_the_defaults_kind() {
         let mut c = cfg();
         c.apply_sets(&["run.steps=1e6", "sac.lr=1"]).unwrap();
-        assert_eq!(c.get("run.steps").unwrap(), &Value::Integer(1_000_000));
-        assert_eq!(c.get("sac.lr").unwrap(), &Value::Float(1.0));
+        assert_eq!(c.run.steps, 1_000_000);
+        assert_eq!(c.sac.lr, 1.0);
         assert_eq!(err(c.apply_sets(&["run.steps=1.5"])), "run.steps must be an integer, got 1.5");
     }
 
@@ -454,51 +402,63 @@ mod tests {
     }
 
     #[test]
-    fn getters_name_the_key_and_the_expectation() {
-        let c = Config::from_toml_str("[a]\nx = \"abc\"\ny = -3\nz = 1.5\nl = [1, -2]").unwrap();
-        assert_eq!(err(c.f32("a.x")), "a.x must be a number, got \"abc\"");
-        assert_eq!(err(c.u64("a.y")), "a.y must be a non-negative integer, got -3");
-        assert_eq!(err(c.usize("a.z")), "a.z must be a non-negative integer, got 1.5");
-        assert_eq!(err(c.bool("a.x")), "a.x must be true or false, got \"abc\"");
-        assert_eq!(err(c.string("a.y")), "a.y must be a string, got -3");
+    fn kinds_name_the_key_and_the_expectation() {
+        let mut c = cfg();
         assert_eq!(
-            err(c.usize_list("a.l")),
-            "a.l must be a list of non-negative integers, got [1, -2]"
+            err(c.apply_sets(&["sac.tau=\"abc\""])),
+            "sac.tau must be a number, got \"abc\""
         );
-        assert_eq!(err(c.f32("a.nope")), "unknown config key 'a.nope'");
+        assert_eq!(
+            err(c.apply_sets(&["run.seed=-3"])),
+            "run.seed must be a non-negative integer, got -3"
+        );
+        assert_eq!(err(c.apply_sets(&["run.steps=1.5"])), "run.steps must be an integer, got 1.5");
+        assert_eq!(
+            err(c.apply_sets(&["sac.hidden=[1, -2]"])),
+            "sac.hidden must be a list of non-negative integers, got [1, -2]"
+        );
+        assert_eq!(
+            err(c.apply_sets(&["randomize.friction=[\"x\"]"])),
+            "randomize.friction must be a list of numbers, got [\"x\"]"
+        );
     }
 
     #[test]
     fn range_helpers() {
         let mut c = cfg();
-        assert_eq!(c.f32_in("sac.tau", 0.0, 1.0).unwrap(), 0.005);
+        assert_eq!(f32_in("sac.tau", c.sac.tau, 0.0, 1.0).unwrap(), 0.005);
         c.apply_sets(&["sac.tau=1.5", "sac.lr=0", "run.steps=0"]).unwrap();
-        assert_eq!(err(c.f32_in("sac.tau", 0.0, 1.0)), "sac.tau must be in (0, 1], got 1.5");
-        assert_eq!(err(c.positive_f32("sac.lr")), "sac.lr must be positive, got 0.0");
-        assert_eq!(err(c.usize_at_least("run.steps", 1)), "run.steps must be at least 1, got 0");
+        assert_eq!(
+            err(f32_in("sac.tau", c.sac.tau, 0.0, 1.0)),
+            "sac.tau must be in (0, 1], got 1.5"
+        );
+        assert_eq!(err(positive_f32("sac.lr", c.sac.lr)), "sac.lr must be positive, got 0.0");
+        assert_eq!(
+            err(at_least("run.steps", c.run.steps, 1)),
+            "run.steps must be at least 1, got 0"
+        );
         c.apply_sets(&["sac.tau=1"]).unwrap();
-        assert_eq!(c.f32_in("sac.tau", 0.0, 1.0).unwrap(), 1.0);
+        assert_eq!(f32_in("sac.tau", c.sac.tau, 0.0, 1.0).unwrap(), 1.0);
     }
 
     #[test]
     fn merge_file_checks_keys_and_reports_syntax_errors_with_position() {
-        let dir = std::env::temp_dir().join(format!("swarmrl-config-test-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let good = dir.join("good.toml");
+        let dir = tempfile::Builder::new().prefix("swarmrl-config-test-").tempdir().unwrap();
+        let good = dir.path().join("good.toml");
         std::fs::write(&good, "env = \"ant\"\n[sac]\nlr = 1e-3\n").unwrap();
         let mut c = cfg();
         c.merge_file(&good).unwrap();
-        assert_eq!(c.string("env").unwrap(), "ant");
-        assert_eq!(c.f32("sac.lr").unwrap(), 1e-3);
-        assert_eq!(c.f32("sac.tau").unwrap(), 0.005, "keys absent from the file keep their value");
+        assert_eq!(c.env, "ant");
+        assert_eq!(c.sac.lr as f32, 1e-3);
+        assert_eq!(c.sac.tau, 0.005, "keys absent from the file keep their value");
 
-        let bad = dir.join("bad.toml");
+        let bad = dir.path().join("bad.toml");
         std::fs::write(&bad, "[sac]\nlr = = 3\n").unwrap();
         let e = err(c.merge_file(&bad));
         assert!(e.starts_with(&format!("{}:2:", bad.display())), "{e}");
         assert!(e.contains("invalid TOML"), "{e}");
 
-        let typo = dir.join("typo.toml");
+        let typo = dir.path().join("typo.toml");
         std::fs::write(&typo, "[sac]\nlrr = 3\n").unwrap();
         let e = err(c.merge_file(&typo));
         assert_eq!(
@@ -506,22 +466,33 @@ mod tests {
             format!("{}: unknown config key 'sac.lrr' (did you mean 'sac.lr'?)", typo.display())
         );
 
-        let missing = dir.join("missing.toml");
+        let missing = dir.path().join("missing.toml");
         assert!(err(c.merge_file(&missing)).contains("missing.toml"));
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
     fn round_trips_through_toml() {
         let mut c = cfg();
-        c.apply_sets(&["sac.lr=1.2345678901234e-5", "sac.hidden=[7]", "env=a \"quoted\" name"])
-            .unwrap();
-        let text = c.to_toml_string();
+        c.apply_sets(&[
+            "sac.lr=1.2345678901234e-5",
+            "sac.hidden=[7]",
+            "env=a \"quoted\" name",
+            "randomize.friction=[0.5, 2]",
+        ])
+        .unwrap();
+        let text = c.to_toml_string().unwrap();
         let mut back = cfg();
-        back.values = parse_table(&text, "written").unwrap();
+        back.merge_str(&text, "written").unwrap();
         assert_eq!(back, c);
-        // Reading it as a new schema gives the same values too.
-        assert_eq!(Config::from_toml_str(&text).unwrap().values, c.values);
+    }
+
+    #[test]
+    fn the_defaults_deserialise_from_their_own_document() {
+        let doc = Config::default().document().unwrap();
+        assert_eq!(Config::from_document(doc).unwrap(), Config::default());
+        let mut keys = Vec::new();
+        leaf_keys(&schema(), "", &mut keys);
+        assert!(keys.contains(&"ddpg.critic_action".to_string()), "{keys:?}");
     }
 
     #[test]
