@@ -4,11 +4,12 @@
 //!
 //! `cargo run --release --example ppo_massive`
 
-use swarmrl::algo::ppo::{EvalSpec, Ppo, PpoConfig};
+use swarmrl::algo::ppo::{EvalSpec, Ppo, PpoConfig, PpoLearner};
 use swarmrl::algo::Algo;
 use swarmrl::backend::{Device, DeviceChoice};
 use swarmrl::env::eval_seed;
 use swarmrl::env::{self, Randomization};
+use swarmrl::train::session::{self, LogLine, Session};
 use swarmrl::train::Config;
 
 fn main() -> swarmrl::Result<()> {
@@ -35,10 +36,12 @@ fn main() -> swarmrl::Result<()> {
     swarmrl::with_backend!(&device, be => {
         let mut ppo = Ppo::new(be, ppo_cfg, 3, 1, envs, 10, seed)?;
         let mut env = env::on_device(be, vec_env.as_mut(), seed, &Randomization::none())?;
-        ppo.train_on(be, env.as_mut(), 1_000_000, seed, Some(&eval), None, None, &mut |line| {
+        let mut learner = PpoLearner::new(be, &mut ppo, env.as_mut(), seed, Some(&eval))?;
+        let on_log = &mut |line: &LogLine| {
             let get = |k: &str| line.metrics.iter().find(|m| m.0 == k).map_or(f64::NAN, |m| m.1);
             println!("step {:>8}  eval {:>7.1}  {:>6.0} env-steps/s", line.step, get("eval_return"), get("steps_per_s"));
             Ok(())
-        })
+        };
+        session::train(be, &mut learner, Session::new(1_000_000, on_log))
     })
 }

@@ -417,7 +417,8 @@ fn sac_and_td3_train_alike_on_both_backends() {
 /// train_freq = 4, gradient_steps = 4), so it ends with as many updates but other weights.
 #[test]
 fn train_every_batches_the_same_number_of_updates() {
-    use swarmrl::algo::offpolicy::{train, LoopConfig};
+    use swarmrl::algo::offpolicy::{LoopConfig, OffPolicyLearner};
+    use swarmrl::train::session::{self, Session};
     let be = common::cpu();
     let run = |train_every: u64| {
         let mut sac = Sac::new(&be, small_sac_config(true), 3, 1, 1, 4).unwrap();
@@ -432,7 +433,8 @@ fn train_every_batches_the_same_number_of_updates() {
             seed: 4,
             ..lcfg()
         };
-        train(&be, &mut sac, env.as_mut(), &lc, None, None, &mut |_| Ok(())).unwrap();
+        let mut learner = OffPolicyLearner::new(&be, &mut sac, env.as_mut(), &lc).unwrap();
+        session::train(&be, &mut learner, Session::new(lc.steps, &mut |_| Ok(()))).unwrap();
         (sac.updates(), be.read(sac.actor.params_view()).unwrap())
     };
     let (every, w1) = run(1);

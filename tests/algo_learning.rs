@@ -24,7 +24,7 @@ fn random_return(episodes: usize, seed: u64) -> f64 {
 }
 
 fn learns<B: Backend>(be: &B, algo: &str, steps: u64, sets: &[&str]) -> f64 {
-    let mut cfg = Config::default().unwrap();
+    let mut cfg = Config::default();
     let mut all = vec![
         format!("algo={algo}"),
         "env=pendulum".into(),
@@ -146,7 +146,7 @@ fn every_off_policy_algo_trains_end_to_end_on_the_gpu() {
             .chain(["run.eval_episodes=2".to_string(), "run.log_interval=100".to_string()])
             .collect();
         let run = |be: &dyn Fn(&Config, &RunDir) -> swarmrl::train::EvalResult, tag: &str| {
-            let mut cfg = Config::default().unwrap();
+            let mut cfg = Config::default();
             let mut all =
                 vec![format!("algo={algo}"), "env=pendulum".into(), "run.steps=400".into()];
             all.extend(sets.iter().cloned());

@@ -3,11 +3,12 @@
 
 mod common;
 
-use swarmrl::algo::ppo::{EvalSpec, Ppo, PpoConfig};
+use swarmrl::algo::ppo::{EvalSpec, Ppo, PpoConfig, PpoLearner};
 use swarmrl::backend::Backend;
 use swarmrl::env::{self, Randomization};
 use swarmrl::env::{eval_seed, evaluate};
 use swarmrl::rng::{stream, Stream};
+use swarmrl::train::session::{self, Session};
 
 fn config(hidden: Vec<usize>, minibatches: usize) -> PpoConfig {
     PpoConfig {
@@ -92,11 +93,13 @@ fn train<B: Backend>(
         every: 1,
     };
     let mut curve = Vec::new();
-    ppo.train(be, e.as_mut(), steps, 4, Some(&spec), &mut |line| {
+    let mut host = swarmrl::env::HostEnv::new(be, e.as_mut()).unwrap();
+    let mut learner = PpoLearner::new(be, &mut ppo, &mut host, 4, Some(&spec)).unwrap();
+    let on_log = &mut |line: &session::LogLine| {
         curve.push(line.metrics.iter().find(|m| m.0 == "eval_return").unwrap().1);
         Ok(())
-    })
-    .unwrap();
+    };
+    session::train(be, &mut learner, Session::new(steps, on_log)).unwrap();
     curve
 }
 
@@ -178,11 +181,12 @@ fn train_on<B: Backend>(
     let n = env.num_envs();
     let mut ppo = Ppo::new(be, cfg, 3, 1, n, 1, 4).unwrap();
     let mut lines = Vec::new();
-    ppo.train_on(be, env, steps, 4, None, None, None, &mut |line| {
+    let mut learner = PpoLearner::new(be, &mut ppo, env, 4, None).unwrap();
+    let on_log = &mut |line: &session::LogLine| {
         lines.push(line.metrics.clone());
         Ok(())
-    })
-    .unwrap();
+    };
+    session::train(be, &mut learner, Session::new(steps, on_log)).unwrap();
     (lines, be.read(ppo.actor.params_view()).unwrap())
 }
 

@@ -1,6 +1,9 @@
-//! The algorithms, one file each, and the plumbing they share. Each algorithm implements
-//! [`Agent`]: acting, one gradient update on a replay batch, diagnostics and export; the loop in
-//! [`offpolicy`] is common to the off-policy ones.
+//! The algorithms, one file each, and the plumbing they share. Each off-policy algorithm
+//! implements [`Agent`]: acting, one gradient update on a replay batch, diagnostics and export.
+//! Each training family implements [`Learner`], one iteration at a time: [`offpolicy`]'s vector
+//! step and its updates, common to the off-policy algorithms, and [`ppo`]'s rollout and update.
+//! The loop around the iterations (log lines, the NaN stop, rates, checkpoints) is the
+//! runner's, in `train::session`.
 
 pub mod nets;
 pub mod normalizer;
@@ -93,6 +96,37 @@ pub trait Agent<B: Backend> {
     /// counters, and the scratch the next diagnostics read.
     fn save(&self, be: &B, snap: &mut Snapshot) -> Result<()>;
     fn load(&mut self, be: &B, snap: &Snapshot) -> Result<()>;
+}
+
+/// Named metrics of one log line, in a stable order.
+pub type Metrics = Vec<(&'static str, f64)>;
+
+/// One training family's iterations, as the runner's loop drives them: an off-policy vector
+/// step with the updates due after it ([`offpolicy::OffPolicyLearner`]), or one PPO rollout and
+/// its update ([`ppo::PpoLearner`]).
+pub trait Learner<B: Backend> {
+    /// Env steps taken so far, all envs together.
+    fn step(&self) -> u64;
+    /// One iteration.
+    fn iterate(&mut self, be: &B) -> Result<()>;
+    /// Whether the iteration just taken ends with a log line; the run's `last` always does.
+    fn log_due(&mut self, last: bool) -> bool;
+    /// The algorithm's diagnostics for a log line; a non-finite one stops training.
+    fn diagnostics(&mut self, be: &B) -> Result<Metrics>;
+    /// Gradient updates so far, for `updates_per_s`, where the family counts them one by one.
+    fn updates(&self) -> Option<u64>;
+    /// What a log line carries after the rates: the family's own timings, the episodes ended
+    /// since the last line, an evaluation.
+    fn line_metrics(&mut self, be: &B, last: bool, m: &mut Metrics) -> Result<()>;
+    /// Everything a resumed run needs besides the wall time: the algorithm, the env and the
+    /// iteration's own state (`replay`: the replay buffer too).
+    fn save(&self, be: &B, snap: &mut Snapshot, replay: bool) -> Result<()>;
+    /// Continues from a checkpoint [`Learner::save`] wrote.
+    fn load(&mut self, be: &B, snap: &Snapshot) -> Result<()>;
+    /// What the NaN stop advises, after "training stopped".
+    fn nan_hint(&self) -> &'static str {
+        ""
+    }
 }
 
 /// Saves the first `n` values of a device buffer.

@@ -1,16 +1,14 @@
-//! The loop every off-policy algorithm runs: act in N envs, store the transitions, and once
-//! `learning_starts` env steps are in the buffer, take `utd` gradient updates per env step, in
-//! one phase every `train_every` vector steps (SB3's `train_freq` and `gradient_steps`).
+//! The iteration every off-policy algorithm runs: act in N envs, store the transitions, and
+//! once `learning_starts` env steps are in the buffer, take `utd` gradient updates per env step,
+//! in one phase every `train_every` vector steps (SB3's `train_freq` and `gradient_steps`).
 //! Before `learning_starts`, actions are uniform in the action box (SB3's warm-up).
-
-use std::time::Instant;
 
 use super::normalizer::Normalizer;
 use super::replay::{Batch, Replay};
-use super::{scale_actions, Agent, Diagnostics};
+use super::{scale_actions, Agent, Learner, Metrics};
 use crate::backend::{Backend, View};
-use crate::checkpoint::{Checkpointer, Snapshot};
-use crate::env::{Step, VecEnv};
+use crate::checkpoint::Snapshot;
+use crate::env::{BoxSpace, Step, VecEnv};
 use crate::error::{Error, Result};
 use crate::rng::{stream, Stream};
 
@@ -72,13 +70,6 @@ pub fn record<B: Backend>(
     replay.push(be, obs, actions, st.reward, &terminated, st.final_obs)
 }
 
-/// One log line: the step, wall time and every metric.
-pub struct LogLine {
-    pub step: u64,
-    pub wall_s: f64,
-    pub metrics: Vec<(&'static str, f64)>,
-}
-
 /// The loop's own state between two vector steps.
 struct LoopState {
     step: u64,
@@ -89,17 +80,14 @@ struct LoopState {
     warmup: Stream,
     /// The (normalised) observations to act on next.
     obs: Vec<f32>,
-    /// Wall seconds of the run before this process took it over.
-    wall_before: f64,
     /// Set when a checkpoint came without its replay buffer: no updates until it refills.
     refill_to: usize,
 }
 
 impl LoopState {
-    fn save(&self, snap: &mut Snapshot, wall_s: f64) {
+    fn save(&self, snap: &mut Snapshot) {
         snap.put_u64s("loop.counters", vec![self.step, self.next_log, self.refill_to as u64]);
         snap.put_float("loop.updates_due", self.updates_due);
-        snap.wall_s = wall_s;
         snap.put_f64("loop.recent_return", self.recent.iter().map(|e| e.0).collect());
         snap.put_u64s("loop.recent_length", self.recent.iter().map(|e| e.1 as u64).collect());
         snap.put_stream("loop.warmup", &self.warmup);
@@ -110,7 +98,6 @@ impl LoopState {
         let c = snap.u64s("loop.counters", 3)?;
         (self.step, self.next_log, self.refill_to) = (c[0], c[1], c[2] as usize);
         self.updates_due = snap.float("loop.updates_due")?;
-        self.wall_before = snap.wall_s;
         let rets = snap.f64_any("loop.recent_return")?;
         let lens = snap.u64s("loop.recent_length", rets.len())?;
         self.recent = rets.iter().zip(lens).map(|(&r, &l)| (r, l as u32)).collect();
@@ -121,69 +108,85 @@ impl LoopState {
     }
 }
 
-/// Runs the loop to `lc.steps`, from the start or from `resume`, writing checkpoints through
-/// `ckpt` when one is given. A checkpoint is taken after a step's updates and log line, so a
-/// resumed run repeats nothing and skips nothing.
-pub fn train<B: Backend>(
-    be: &B,
-    agent: &mut dyn Agent<B>,
-    env: &mut dyn VecEnv,
-    lc: &LoopConfig,
-    mut ckpt: Option<&mut Checkpointer>,
-    resume: Option<&Snapshot>,
-    on_log: &mut dyn FnMut(&LogLine) -> Result<()>,
-) -> Result<()> {
-    lc.validate()?;
-    let n = env.num_envs();
-    let obs_dim = env.observation_space().dim();
-    let space = env.action_space().clone();
-    let act_dim = space.dim();
-    let mut replay = Replay::new(be, lc.buffer_size, obs_dim, act_dim)?;
-    let mut batch = Batch::new(be, lc.batch_size, obs_dim, act_dim)?;
-    let obs_buf = be.zeros(n * obs_dim)?;
-    let prep = |o: &[f32]| -> Vec<f32> {
-        match &lc.obs_norm {
+/// An off-policy agent, its env and replay buffer, one vector step per iteration. A checkpoint
+/// is taken after a step's updates and log line, so a resumed run repeats nothing and skips
+/// nothing.
+pub struct OffPolicyLearner<'a, B: Backend> {
+    agent: &'a mut dyn Agent<B>,
+    env: &'a mut dyn VecEnv,
+    lc: &'a LoopConfig,
+    space: BoxSpace,
+    replay: Replay<B>,
+    batch: Batch<B>,
+    obs_buf: B::Buffer,
+    st8: LoopState,
+}
+
+impl<'a, B: Backend> OffPolicyLearner<'a, B> {
+    /// Resets `env` with `lc.seed`; the replay buffer and batch are sized by `lc`.
+    pub fn new(
+        be: &B,
+        agent: &'a mut dyn Agent<B>,
+        env: &'a mut dyn VecEnv,
+        lc: &'a LoopConfig,
+    ) -> Result<Self> {
+        lc.validate()?;
+        let n = env.num_envs();
+        let obs_dim = env.observation_space().dim();
+        let space = env.action_space().clone();
+        let act_dim = space.dim();
+        let obs = lc.prep(env.reset(lc.seed));
+        Ok(OffPolicyLearner {
+            replay: Replay::new(be, lc.buffer_size, obs_dim, act_dim)?,
+            batch: Batch::new(be, lc.batch_size, obs_dim, act_dim)?,
+            obs_buf: be.zeros(n * obs_dim)?,
+            st8: LoopState {
+                step: 0,
+                next_log: lc.log_interval,
+                updates_due: 0.0,
+                recent: Vec::new(),
+                warmup: Stream::new(lc.seed, stream::EXPLORE + 1),
+                obs,
+                refill_to: 0,
+            },
+            agent,
+            env,
+            lc,
+            space,
+        })
+    }
+}
+
+impl LoopConfig {
+    /// Observations as the agent sees them: through the frozen normaliser, if there is one.
+    fn prep(&self, o: &[f32]) -> Vec<f32> {
+        match &self.obs_norm {
             Some(n) => n.normalize(o),
             None => o.to_vec(),
         }
-    };
-    let mut st8 = LoopState {
-        step: 0,
-        next_log: lc.log_interval,
-        updates_due: 0.0,
-        recent: Vec::new(),
-        warmup: Stream::new(lc.seed, stream::EXPLORE + 1),
-        obs: prep(env.reset(lc.seed)),
-        wall_before: 0.0,
-        refill_to: 0,
-    };
-    if let Some(snap) = resume {
-        agent.load(be, snap)?;
-        env.load_state(snap, "env")?;
-        st8.load(snap)?;
-        if !replay.load(be, snap)? {
-            st8.refill_to = lc.learning_starts.max(lc.batch_size as u64) as usize;
-            eprintln!(
-                "swarmrl: the checkpoint has no replay buffer; refilling {} transitions before updating again (not an exact continuation)",
-                st8.refill_to.min(lc.buffer_size)
-            );
-        }
+    }
+}
+
+impl<B: Backend> Learner<B> for OffPolicyLearner<'_, B> {
+    fn step(&self) -> u64 {
+        self.st8.step
     }
 
-    let started = Instant::now();
-    let mut last_log = (Instant::now(), st8.step, agent.updates());
-    while st8.step < lc.steps {
-        let step = st8.step;
-        let actions: Vec<f32> = if step < lc.learning_starts && !lc.warmup_with_policy {
+    fn iterate(&mut self, be: &B) -> Result<()> {
+        let (lc, st8) = (self.lc, &mut self.st8);
+        let n = self.env.num_envs();
+        let obs_dim = st8.obs.len() / n;
+        let act_dim = self.space.dim();
+        let actions: Vec<f32> = if st8.step < lc.learning_starts && !lc.warmup_with_policy {
             (0..n * act_dim).map(|_| st8.warmup.uniform(-1.0, 1.0)).collect()
         } else {
-            be.write(View::new(&obs_buf, 0, n * obs_dim), &st8.obs)?;
-            agent.act(be, View::new(&obs_buf, 0, n * obs_dim), n, true)?
+            be.write(View::new(&self.obs_buf, 0, n * obs_dim), &st8.obs)?;
+            self.agent.act(be, View::new(&self.obs_buf, 0, n * obs_dim), n, true)?
         };
-        let env_actions = scale_actions(&actions, &space);
-        let st = env.step(&env_actions)?;
+        let env_actions = scale_actions(&actions, &self.space);
+        let st = self.env.step(&env_actions)?;
         if lc.obs_norm.is_some() {
-            let (next, fin) = (prep(st.obs), prep(st.final_obs));
+            let (next, fin) = (lc.prep(st.obs), lc.prep(st.final_obs));
             let st_n = Step {
                 obs: &next,
                 reward: st.reward,
@@ -191,72 +194,90 @@ pub fn train<B: Backend>(
                 truncated: st.truncated,
                 final_obs: &fin,
             };
-            record(be, &mut replay, &st8.obs, &actions, &st_n)?;
+            record(be, &mut self.replay, &st8.obs, &actions, &st_n)?;
             st8.obs = next;
         } else {
-            record(be, &mut replay, &st8.obs, &actions, &st)?;
+            record(be, &mut self.replay, &st8.obs, &actions, &st)?;
             st8.obs.copy_from_slice(st.obs);
         }
-        for e in env.finished_episodes() {
+        for e in self.env.finished_episodes() {
             st8.recent.push((e.ret, e.len));
-            agent.episode_ended(e.env);
+            self.agent.episode_ended(e.env);
         }
         st8.step += n as u64;
         let step = st8.step;
-        if st8.refill_to > 0 && replay.filled >= st8.refill_to.min(lc.buffer_size) {
+        if st8.refill_to > 0 && self.replay.filled >= st8.refill_to.min(lc.buffer_size) {
             st8.refill_to = 0;
         }
-
         if step >= lc.learning_starts && st8.refill_to == 0 {
             st8.updates_due += lc.utd * n as f64;
         }
         if (step / n as u64).is_multiple_of(lc.train_every) {
             while st8.updates_due >= 1.0 {
-                replay.sample(be, lc.seed, &mut batch)?;
-                agent.update(be, &batch)?;
+                self.replay.sample(be, lc.seed, &mut self.batch)?;
+                self.agent.update(be, &self.batch)?;
                 st8.updates_due -= 1.0;
             }
         }
-
-        let wall_s = st8.wall_before + started.elapsed().as_secs_f64();
-        if step >= st8.next_log || step >= lc.steps {
-            // The forced last line leaves the schedule alone, so that a run extended with
-            // `resume --steps` logs where an uninterrupted longer run would.
-            while st8.next_log <= step {
-                st8.next_log += lc.log_interval;
-            }
-            let mut d =
-                if agent.updates() > 0 { agent.diagnostics(be)? } else { Diagnostics::new() };
-            if let Some((name, v)) = d.values.iter().find(|(_, v)| !v.is_finite()) {
-                let last = ckpt.as_ref().map(|c| c.last_good()).unwrap_or_default();
-                return Err(Error::Other(format!(
-                    "{name} became {v} at step {step}: training stopped (lower the learning rate or check the rewards){last}"
-                )));
-            }
-            let dt = last_log.0.elapsed().as_secs_f64().max(1e-9);
-            let updates = agent.updates();
-            d.push("steps_per_s", (step - last_log.1) as f64 / dt);
-            d.push("updates_per_s", (updates - last_log.2) as f64 / dt);
-            last_log = (Instant::now(), step, updates);
-            if !st8.recent.is_empty() {
-                let k = st8.recent.len() as f64;
-                d.push("episode_return", st8.recent.iter().map(|e| e.0).sum::<f64>() / k);
-                d.push("episode_length", st8.recent.iter().map(|e| e.1 as f64).sum::<f64>() / k);
-                d.push("episodes", k);
-                st8.recent.clear();
-            }
-            on_log(&LogLine { step, wall_s, metrics: d.values })?;
-        }
-        if let Some(c) = ckpt.as_deref_mut() {
-            if c.due(step) || step >= lc.steps {
-                let mut snap = Snapshot::new();
-                agent.save(be, &mut snap)?;
-                env.save_state(&mut snap, "env")?;
-                st8.save(&mut snap, wall_s);
-                replay.save(be, &mut snap, c.replay)?;
-                c.save(step, snap)?;
-            }
-        }
+        Ok(())
     }
-    Ok(())
+
+    fn log_due(&mut self, last: bool) -> bool {
+        let st8 = &mut self.st8;
+        if st8.step < st8.next_log && !last {
+            return false;
+        }
+        // The forced last line leaves the schedule alone, so that a run extended with
+        // `resume --steps` logs where an uninterrupted longer run would.
+        while st8.next_log <= st8.step {
+            st8.next_log += self.lc.log_interval;
+        }
+        true
+    }
+
+    fn diagnostics(&mut self, be: &B) -> Result<Metrics> {
+        Ok(if self.agent.updates() > 0 { self.agent.diagnostics(be)?.values } else { Vec::new() })
+    }
+
+    fn updates(&self) -> Option<u64> {
+        Some(self.agent.updates())
+    }
+
+    fn line_metrics(&mut self, _be: &B, _last: bool, m: &mut Metrics) -> Result<()> {
+        let recent = &mut self.st8.recent;
+        if !recent.is_empty() {
+            let k = recent.len() as f64;
+            m.push(("episode_return", recent.iter().map(|e| e.0).sum::<f64>() / k));
+            m.push(("episode_length", recent.iter().map(|e| e.1 as f64).sum::<f64>() / k));
+            m.push(("episodes", k));
+            recent.clear();
+        }
+        Ok(())
+    }
+
+    fn save(&self, be: &B, snap: &mut Snapshot, replay: bool) -> Result<()> {
+        self.agent.save(be, snap)?;
+        self.env.save_state(snap, "env")?;
+        self.st8.save(snap);
+        self.replay.save(be, snap, replay)
+    }
+
+    fn load(&mut self, be: &B, snap: &Snapshot) -> Result<()> {
+        let lc = self.lc;
+        self.agent.load(be, snap)?;
+        self.env.load_state(snap, "env")?;
+        self.st8.load(snap)?;
+        if !self.replay.load(be, snap)? {
+            self.st8.refill_to = lc.learning_starts.max(lc.batch_size as u64) as usize;
+            eprintln!(
+                "swarmrl: the checkpoint has no replay buffer; refilling {} transitions before updating again (not an exact continuation)",
+                self.st8.refill_to.min(lc.buffer_size)
+            );
+        }
+        Ok(())
+    }
+
+    fn nan_hint(&self) -> &'static str {
+        " (lower the learning rate or check the rewards)"
+    }
 }

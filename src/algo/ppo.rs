@@ -24,11 +24,11 @@ use std::time::Instant;
 
 use self::rollout::{ReportLayout, RolloutBuffers};
 use super::normalizer::Normalizer;
-use super::offpolicy::LogLine;
+use super::{Learner, Metrics};
 use crate::backend::{view, Activation, Backend, View};
-use crate::checkpoint::{Checkpointer, Snapshot};
+use crate::checkpoint::Snapshot;
 use crate::config::{at_least, f32_in, positive_f32, Config};
-use crate::env::{DeviceEnv, HostEnv, VecEnv};
+use crate::env::DeviceEnv;
 use crate::error::{Error, Result};
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::{stream, Stream};
@@ -250,130 +250,6 @@ impl<B: Backend> Ppo<B> {
             .collect())
     }
 
-    /// Trains for `steps` env steps (all envs together). With `eval`, each log line also carries
-    /// `eval_return`, the deterministic policy's mean return on that spec's episodes, so that
-    /// time-to-threshold can be read off `metrics.jsonl`.
-    pub fn train(
-        &mut self,
-        be: &B,
-        env: &mut dyn VecEnv,
-        steps: u64,
-        seed: u64,
-        eval: Option<&EvalSpec>,
-        on_log: &mut dyn FnMut(&LogLine) -> Result<()>,
-    ) -> Result<()> {
-        self.train_with(be, env, steps, seed, eval, None, None, on_log)
-    }
-
-    /// [`Ppo::train`], writing checkpoints through `ckpt` after the iterations it asks for, and
-    /// continuing from `resume` when given. The env is a host one, seen through [`HostEnv`].
-    #[allow(clippy::too_many_arguments)]
-    pub fn train_with(
-        &mut self,
-        be: &B,
-        env: &mut dyn VecEnv,
-        steps: u64,
-        seed: u64,
-        eval: Option<&EvalSpec>,
-        ckpt: Option<&mut Checkpointer>,
-        resume: Option<&Snapshot>,
-        on_log: &mut dyn FnMut(&LogLine) -> Result<()>,
-    ) -> Result<()> {
-        let mut env = HostEnv::new(be, env)?;
-        self.train_on(be, &mut env, steps, seed, eval, ckpt, resume, on_log)
-    }
-
-    /// [`Ppo::train_with`] on any [`DeviceEnv`]: with one resident on the device (Pendulum on
-    /// the GPU), the rollout, GAE and the update read nothing back until the iteration's report.
-    #[allow(clippy::too_many_arguments)]
-    pub fn train_on(
-        &mut self,
-        be: &B,
-        env: &mut dyn DeviceEnv<B>,
-        steps: u64,
-        seed: u64,
-        eval: Option<&EvalSpec>,
-        mut ckpt: Option<&mut Checkpointer>,
-        resume: Option<&Snapshot>,
-        on_log: &mut dyn FnMut(&LogLine) -> Result<()>,
-    ) -> Result<()> {
-        let n = env.num_envs();
-        if n != self.roll.n || env.observation_space().dim() != self.obs_dim {
-            return Err(Error::Config(format!(
-                "PPO was built for {} envs of {} observations, the env has {n} of {}",
-                self.roll.n,
-                self.obs_dim,
-                env.observation_space().dim()
-            )));
-        }
-        env.reset(be, seed)?;
-        let mut rng = Stream::new(seed, stream::MINIBATCH);
-        let mut step = 0u64;
-        let mut wall_before = 0.0;
-        if let Some(snap) = resume {
-            self.load(be, snap)?;
-            env.load_state(be, snap, "env")?;
-            step = snap.u64("loop.step")?;
-            wall_before = snap.wall_s;
-            rng = snap.stream("loop.minibatch_rng")?;
-        }
-        let per_iter = (n * self.cfg.rollout) as u64;
-        let started = Instant::now();
-        while step < steps {
-            let t0 = Instant::now();
-            self.collect(be, env)?;
-            // On the GPU the rollout is only recorded by now; rollout_s then measures recording
-            // and the rest lands in update_s.
-            let t_roll = t0.elapsed().as_secs_f64();
-            self.update(be, &mut rng)?;
-            let (mut m, ep) = self.read_report(be)?;
-            step += per_iter;
-            if let Some((name, v)) = m.iter().find(|(_, v)| !v.is_finite()) {
-                let last = ckpt.as_ref().map(|c| c.last_good()).unwrap_or_default();
-                return Err(Error::Other(format!(
-                    "{name} became {v} at step {step}: training stopped{last}"
-                )));
-            }
-            let dt = t0.elapsed().as_secs_f64();
-            m.push(("steps_per_s", per_iter as f64 / dt));
-            m.push(("rollout_s", t_roll));
-            m.push(("update_s", dt - t_roll));
-            if ep[2] > 0.0 {
-                m.push(("episode_return", ep[0] / ep[2]));
-                m.push(("episode_length", ep[1] / ep[2]));
-            }
-            let due = |spec: &EvalSpec| {
-                let every = spec.every.max(1);
-                step >= steps || step / every > (step - per_iter) / every
-            };
-            if let Some(spec) = eval.filter(|s| due(s)) {
-                let r = crate::env::evaluate(
-                    &mut |obs: &[f32], rows: usize| self.act_deterministic(be, obs, rows),
-                    &spec.env,
-                    spec.episodes,
-                    spec.seed,
-                    &spec.randomization,
-                )?;
-                m.push(("eval_return", r.mean));
-            }
-            let wall_s = wall_before + started.elapsed().as_secs_f64();
-            on_log(&LogLine { step, wall_s, metrics: m })?;
-            if let Some(c) = ckpt.as_deref_mut() {
-                if c.due(step) || step >= steps {
-                    // Episode statistics were just logged, so only counters remain.
-                    let mut snap = Snapshot::new();
-                    self.save(be, &mut snap)?;
-                    env.save_state(be, &mut snap, "env")?;
-                    snap.put_u64("loop.step", step);
-                    snap.wall_s = wall_s;
-                    snap.put_stream("loop.minibatch_rng", &rng);
-                    c.save(step, snap)?;
-                }
-            }
-        }
-        Ok(())
-    }
-
     /// The networks, both optimisers (with the adaptive lr), the normaliser and the noise
     /// counter.
     pub fn save(&self, be: &B, snap: &mut Snapshot) -> Result<()> {
@@ -420,5 +296,135 @@ impl<B: Backend> Ppo<B> {
             self.norm.var.iter().map(|&v| v as f32).collect(),
         ));
         Ok(sd)
+    }
+}
+
+/// PPO's iterations on any [`DeviceEnv`] (a host env through [`crate::env::HostEnv`]): with one resident on
+/// the device (Pendulum on the GPU), the rollout, GAE and the update read nothing back until the
+/// iteration's report. With `eval`, each log line also carries `eval_return`, the deterministic
+/// policy's mean return on that spec's episodes, so that time-to-threshold can be read off
+/// `metrics.jsonl`.
+pub struct PpoLearner<'a, B: Backend> {
+    ppo: &'a mut Ppo<B>,
+    env: &'a mut dyn DeviceEnv<B>,
+    eval: Option<&'a EvalSpec>,
+    rng: Stream,
+    step: u64,
+    /// The last iteration's report metrics, episodes (Σ return, Σ length, count), and its
+    /// rollout and whole wall seconds.
+    report: Metrics,
+    episodes: [f64; 3],
+    times: (f64, f64),
+}
+
+impl<'a, B: Backend> PpoLearner<'a, B> {
+    /// Resets `env` with `seed`, which also seeds the minibatch permutations.
+    pub fn new(
+        be: &B,
+        ppo: &'a mut Ppo<B>,
+        env: &'a mut dyn DeviceEnv<B>,
+        seed: u64,
+        eval: Option<&'a EvalSpec>,
+    ) -> Result<Self> {
+        let n = env.num_envs();
+        if n != ppo.roll.n || env.observation_space().dim() != ppo.obs_dim {
+            return Err(Error::Config(format!(
+                "PPO was built for {} envs of {} observations, the env has {n} of {}",
+                ppo.roll.n,
+                ppo.obs_dim,
+                env.observation_space().dim()
+            )));
+        }
+        env.reset(be, seed)?;
+        Ok(PpoLearner {
+            ppo,
+            env,
+            eval,
+            rng: Stream::new(seed, stream::MINIBATCH),
+            step: 0,
+            report: Vec::new(),
+            episodes: [0.0; 3],
+            times: (0.0, 0.0),
+        })
+    }
+
+    fn per_iter(&self) -> u64 {
+        (self.ppo.roll.n * self.ppo.cfg.rollout) as u64
+    }
+}
+
+impl<B: Backend> Learner<B> for PpoLearner<'_, B> {
+    fn step(&self) -> u64 {
+        self.step
+    }
+
+    fn iterate(&mut self, be: &B) -> Result<()> {
+        let t0 = Instant::now();
+        self.ppo.collect(be, self.env)?;
+        // On the GPU the rollout is only recorded by now; rollout_s then measures recording
+        // and the rest lands in update_s.
+        let t_roll = t0.elapsed().as_secs_f64();
+        self.ppo.update(be, &mut self.rng)?;
+        (self.report, self.episodes) = self.ppo.read_report(be)?;
+        self.times = (t_roll, t0.elapsed().as_secs_f64());
+        self.step += self.per_iter();
+        Ok(())
+    }
+
+    fn log_due(&mut self, _last: bool) -> bool {
+        true
+    }
+
+    fn diagnostics(&mut self, _be: &B) -> Result<Metrics> {
+        Ok(std::mem::take(&mut self.report))
+    }
+
+    fn updates(&self) -> Option<u64> {
+        None
+    }
+
+    fn line_metrics(&mut self, be: &B, last: bool, m: &mut Metrics) -> Result<()> {
+        let (t_roll, dt) = self.times;
+        m.push(("rollout_s", t_roll));
+        m.push(("update_s", dt - t_roll));
+        let ep = self.episodes;
+        if ep[2] > 0.0 {
+            m.push(("episode_return", ep[0] / ep[2]));
+            m.push(("episode_length", ep[1] / ep[2]));
+        }
+        let (step, per_iter) = (self.step, self.per_iter());
+        let due = |spec: &EvalSpec| {
+            let every = spec.every.max(1);
+            last || step / every > (step - per_iter) / every
+        };
+        if let Some(spec) = self.eval.filter(|s| due(s)) {
+            let ppo = &mut *self.ppo;
+            let r = crate::env::evaluate(
+                &mut |obs: &[f32], rows: usize| ppo.act_deterministic(be, obs, rows),
+                &spec.env,
+                spec.episodes,
+                spec.seed,
+                &spec.randomization,
+            )?;
+            m.push(("eval_return", r.mean));
+        }
+        Ok(())
+    }
+
+    /// Episode statistics were just logged, so only counters remain.
+    fn save(&self, be: &B, snap: &mut Snapshot, _replay: bool) -> Result<()> {
+        self.ppo.save(be, snap)?;
+        self.env.save_state(be, snap, "env")?;
+        snap.put_u64("loop.step", self.step);
+        snap.put_stream("loop.minibatch_rng", &self.rng);
+        Ok(())
+    }
+
+    fn load(&mut self, be: &B, snap: &Snapshot) -> Result<()> {
+        self.ppo.load(be, snap)?;
+        self.env.load_state(be, snap, "env")?;
+        self.step = snap.u64("loop.step")?;
+        self.rng = snap.stream("loop.minibatch_rng")?;
+        Ok(())
     }
 }

@@ -15,10 +15,11 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use super::logs::RunLogs;
-use super::policy::{normalizer_from_state_dict, policy_from_state_dict, write_policy};
+use super::policy::{normalizer_from_state_dict, policy_from_state_dict};
+use super::session::{self, Finish, LogLine, Session};
 use super::{read_safetensors, Config, EvalResult, RunDir};
 use crate::algo::normalizer::Normalizer;
-use crate::algo::offpolicy::{self, LoopConfig};
+use crate::algo::offpolicy::{LoopConfig, OffPolicyLearner};
 use crate::algo::sac::{Sac, SacConfig};
 use crate::algo::{Agent, Algo};
 use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, View};
@@ -367,28 +368,30 @@ fn train_and_eval<B: Backend>(
     let obs_dim = env.observation_space().dim();
     let label = format!("sac {env_name} ({})", run.path().display());
     let mut logs = RunLogs::start(run, lc.steps, &label, "episode_return", from, cfg)?;
-    offpolicy::train(be, agent, env.as_mut(), lc, Some(&mut ckpt), snap.as_ref(), &mut |line| {
-        logs.write(line)
-    })?;
+    let mut learner = OffPolicyLearner::new(be, &mut *agent, env.as_mut(), lc)?;
+    let on_log = &mut |line: &LogLine| logs.write(line);
+    let session = Session { steps: lc.steps, ckpt: Some(&mut ckpt), resume: snap.as_ref(), on_log };
+    session::train(be, &mut learner, session)?;
     logs.finish();
     let mut sd = agent.export(be)?;
     if let Some(n) = norm {
         sd.push(("obs_mean".into(), vec![obs_dim], n.mean.iter().map(|&v| v as f32).collect()));
         sd.push(("obs_var".into(), vec![obs_dim], n.var.iter().map(|&v| v as f32).collect()));
     }
-    write_policy(run, Algo::Sac, env_name, agent.hidden_activation(), &sd, space)?;
-    let obs_buf = be.zeros(episodes * obs_dim)?;
-    let eval = evaluate(
-        &mut |obs: &[f32], n: usize| {
-            let o = norm.map_or_else(|| obs.to_vec(), |m| m.normalize(obs));
-            be.write(View::new(&obs_buf, 0, o.len()), &o)?;
-            agent.act(be, View::new(&obs_buf, 0, n * obs_dim), n, false)
-        },
-        env_name,
+    let finish = Finish {
+        algo: Algo::Sac,
+        env: env_name,
+        activation: agent.hidden_activation(),
+        space,
         episodes,
-        eval_seed(lc.seed),
+        seed: eval_seed(lc.seed),
         randomization,
-    )?;
-    run.write_eval(&eval)?;
-    Ok(eval)
+        curves: None,
+    };
+    let obs_buf = be.zeros(episodes * obs_dim)?;
+    session::finish(run, &finish, &sd, &mut |obs, n| {
+        let o = norm.map_or_else(|| obs.to_vec(), |m| m.normalize(obs));
+        be.write(View::new(&obs_buf, 0, o.len()), &o)?;
+        agent.act(be, View::new(&obs_buf, 0, n * obs_dim), n, false)
+    })
 }

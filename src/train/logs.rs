@@ -1,7 +1,6 @@
 //! Where a run's log lines go while it trains, and the learning curves drawn when it ends.
 
 use super::{Config, Progress, RunDir};
-use crate::algo::offpolicy;
 use crate::error::Result;
 
 /// The learning curves of a finished run, `<metric>_vs_steps.png` and `_vs_wall.png`. A run too
@@ -74,7 +73,7 @@ impl RunLogs {
         Ok(self.files.as_mut().expect("just opened"))
     }
 
-    pub(crate) fn write(&mut self, line: &offpolicy::LogLine) -> Result<()> {
+    pub(crate) fn write(&mut self, line: &super::session::LogLine) -> Result<()> {
         let (metrics, events) = self.files()?;
         metrics.write(line.step, line.wall_s, &line.metrics)?;
         events.scalars(line.step, &line.metrics)?;

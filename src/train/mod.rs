@@ -19,6 +19,7 @@ pub mod policy;
 pub mod progress;
 pub mod run;
 pub mod rundir;
+pub mod session;
 pub mod tensorboard;
 
 use std::path::{Path, PathBuf};

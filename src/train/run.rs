@@ -3,13 +3,12 @@
 
 use std::path::Path;
 
-use super::logs::{write_curves, RunLogs};
-use super::policy::{
-    normalizer_from_state_dict, policy_from_state_dict, read_policy, write_policy,
-};
+use super::logs::RunLogs;
+use super::policy::{normalizer_from_state_dict, policy_from_state_dict, read_policy};
+use super::session::{self, Finish, LogLine, Session};
 use super::{Config, EvalResult, RunDir, TrainOptions};
-use crate::algo::offpolicy::{self, LoopConfig};
-use crate::algo::ppo::{EvalSpec, Ppo, PpoConfig};
+use crate::algo::offpolicy::{LoopConfig, OffPolicyLearner};
+use crate::algo::ppo::{EvalSpec, Ppo, PpoConfig, PpoLearner};
 use crate::algo::sac::{Sac, SacConfig};
 use crate::algo::td3::{Td3, Td3Config};
 use crate::algo::{Agent, Algo};
@@ -260,6 +259,16 @@ pub fn train_or_resume<B: Backend>(
     )?;
     let snap = resume.map(|(s, _)| s);
     let rows = num_envs.max(eval_episodes);
+    let finish = Finish {
+        algo,
+        env: &env_name,
+        activation: Activation::Relu,
+        space: &space,
+        episodes: eval_episodes,
+        seed: eval_seed(seed),
+        randomization: &randomization,
+        curves: Some("episode_return"),
+    };
     let mut agent: Box<dyn Agent<B>> = match algo {
         Algo::Sac => {
             Box::new(Sac::new(be, SacConfig::from_config(cfg)?, obs_dim, act_dim, rows, seed)?)
@@ -294,28 +303,20 @@ pub fn train_or_resume<B: Backend>(
             // Where the device has the env itself (Pendulum on the GPU), the whole iteration stays
             // there.
             let mut dev_env = crate::env::on_device(be, env.as_mut(), seed, &randomization)?;
-            ppo.train_on(
+            let mut learner = PpoLearner::new(be, &mut ppo, dev_env.as_mut(), seed, Some(&spec))?;
+            let on_log = &mut |line: &LogLine| logs.write(line);
+            session::train(
                 be,
-                dev_env.as_mut(),
-                steps,
-                seed,
-                Some(&spec),
-                Some(&mut ckpt),
-                snap,
-                &mut |line| logs.write(line),
+                &mut learner,
+                Session { steps, ckpt: Some(&mut ckpt), resume: snap, on_log },
             )?;
             logs.finish();
-            write_policy(run, Algo::Ppo, &env_name, Activation::Tanh, &ppo.export(be)?, &space)?;
-            let eval = evaluate(
-                &mut |obs: &[f32], n: usize| ppo.act_deterministic(be, obs, n),
-                &env_name,
-                eval_episodes,
-                eval_seed(seed),
-                &randomization,
-            )?;
-            run.write_eval(&eval)?;
-            write_curves(run, "eval_return");
-            return Ok(eval);
+            let finish =
+                Finish { activation: Activation::Tanh, curves: Some("eval_return"), ..finish };
+            let sd = ppo.export(be)?;
+            return session::finish(run, &finish, &sd, &mut |obs, n| {
+                ppo.act_deterministic(be, obs, n)
+            });
         }
     };
     let lc = loop_config(cfg, algo)?;
@@ -323,26 +324,22 @@ pub fn train_or_resume<B: Backend>(
 
     let mut logs =
         RunLogs::start(run, steps, &format!("{algo} {env_name}"), "episode_return", from, cfg)?;
-    offpolicy::train(be, agent.as_mut(), env.as_mut(), &lc, Some(&mut ckpt), snap, &mut |line| {
-        logs.write(line)
-    })?;
+    let mut learner = OffPolicyLearner::new(be, agent.as_mut(), env.as_mut(), &lc)?;
+    let on_log = &mut |line: &LogLine| logs.write(line);
+    session::train(
+        be,
+        &mut learner,
+        Session { steps, ckpt: Some(&mut ckpt), resume: snap, on_log },
+    )?;
     logs.finish();
 
-    write_policy(run, algo, &env_name, agent.hidden_activation(), &agent.export(be)?, &space)?;
+    let finish = Finish { activation: agent.hidden_activation(), ..finish };
+    let sd = agent.export(be)?;
     let obs_buf = be.zeros(rows * obs_dim)?;
-    let eval = evaluate(
-        &mut |obs: &[f32], n: usize| {
-            be.write(View::new(&obs_buf, 0, obs.len()), obs)?;
-            agent.act(be, View::new(&obs_buf, 0, n * obs_dim), n, false)
-        },
-        &env_name,
-        eval_episodes,
-        eval_seed(seed),
-        &randomization,
-    )?;
-    run.write_eval(&eval)?;
-    write_curves(run, "episode_return");
-    Ok(eval)
+    session::finish(run, &finish, &sd, &mut |obs, n| {
+        be.write(View::new(&obs_buf, 0, obs.len()), obs)?;
+        agent.act(be, View::new(&obs_buf, 0, n * obs_dim), n, false)
+    })
 }
 
 /// `swarmrl eval`: loads the run's `policy.safetensors` and evaluates it on the CPU backend,
