@@ -63,7 +63,7 @@ impl MainJob {
             force: false,
         };
         let ppo_started = Instant::now();
-        crate::train::run::run_train(&ppo)?;
+        crate::train::cmd::train::run_train(&ppo)?;
         let ppo_wall = ppo_started.elapsed().as_secs_f64();
 
         eprintln!("swarmrl: stage 2/3, SAC fine-tune on the shifted {DEFAULT_ENV}");

@@ -9,6 +9,7 @@
 //! GPU was opened; [`TrainOptions::prepare`] then creates the run directory and writes the
 //! effective `config.toml`.
 
+pub mod cmd;
 pub mod export;
 pub mod finetune;
 pub mod logs;
