@@ -6,6 +6,289 @@
 //! Polyak cost one dispatch per network. On the GPU, operations are recorded into one command
 //! encoder and run at [`Backend::flush`] or at the next read; on the CPU they run at once.
 
+/// Every op of [`Backend`], once: its doc, its signature and the op family whose module
+/// implements it in each backend (`cpu/dense.rs`, `gpu/dense.rs`, ...). `$then!` receives the
+/// list: [`Backend`] declares the ops with `declare_ops!`, and each backend's impl forwards
+/// them to its family functions with `forward_ops!`, so a parameter list is written here and in
+/// the family functions, not again in each impl.
+macro_rules! backend_ops {
+    ($then:ident!($($pre:tt)*)) => {
+        $then! { ($($pre)*)
+            /// `y = act(x Wᵀ + b)`.
+            dense fn linear_forward(
+                l: Linear,
+                x: View<Self::Buffer>,
+                w: View<Self::Buffer>,
+                b: View<Self::Buffer>,
+                y: View<Self::Buffer>,
+            );
+
+            /// The backward pass of `linear_forward`, given its input `x`, weights `w` and output
+            /// `y`. `dy` (dL/dy) is overwritten in place with dL/dz = dy ⊙ act'(z). Writes dL/dW
+            /// and dL/db into `grads` when given (added to what is there when `accumulate`), and
+            /// dL/dx when `dx` is given: the actor updates need only dL/dx through the critic, not
+            /// its weight gradient.
+            #[allow(clippy::too_many_arguments, clippy::type_complexity)]
+            dense fn linear_backward(
+                l: Linear,
+                x: View<Self::Buffer>,
+                w: View<Self::Buffer>,
+                y: View<Self::Buffer>,
+                dy: View<Self::Buffer>,
+                dx: Option<View<Self::Buffer>>,
+                grads: Option<(View<Self::Buffer>, View<Self::Buffer>)>,
+                accumulate: bool,
+            );
+
+            /// `out[c] = scale · Σ_r x[r, c]` for `x: [rows, cols]`; `scale = 1/rows` gives means.
+            dense fn column_sums(
+                x: View<Self::Buffer>,
+                rows: usize,
+                cols: usize,
+                scale: f32,
+                out: View<Self::Buffer>,
+            );
+
+            /// `out[0] = Σ_i x_i²`, for the global gradient norm.
+            dense fn sum_squares(x: View<Self::Buffer>, out: View<Self::Buffer>);
+
+            /// One bias-corrected Adam step over a flat parameter view. `grad_sumsq` is required
+            /// when `step.max_grad_norm` is set. With `lr`, the learning rate is the device scalar
+            /// `lr[0]` (PPO's KL schedule moves it without a read-back) and `step.lr` is ignored.
+            #[allow(clippy::too_many_arguments)]
+            optim fn adam(
+                step: AdamStep,
+                params: View<Self::Buffer>,
+                grads: View<Self::Buffer>,
+                m: View<Self::Buffer>,
+                v: View<Self::Buffer>,
+                grad_sumsq: Option<View<Self::Buffer>>,
+                lr: Option<View<Self::Buffer>>,
+            );
+
+            /// Polyak averaging `target ← τ·source + (1−τ)·target` (Lillicrap et al. 2015, Alg. 1).
+            optim fn polyak(tau: f32, source: View<Self::Buffer>, target: View<Self::Buffer>);
+
+            /// Mean squared error: `loss[0] = mean((pred − target)²)` and `grad = scale · 2 (pred −
+            /// target) / n`.
+            dense fn mse(
+                pred: View<Self::Buffer>,
+                target: View<Self::Buffer>,
+                scale: f32,
+                grad: View<Self::Buffer>,
+                loss: View<Self::Buffer>,
+            );
+
+            /// In place: `x ← clamp(x, lo, hi)`.
+            offpolicy fn clamp(x: View<Self::Buffer>, lo: f32, hi: f32);
+
+            /// Samples `a = tanh(μ + σ ξ)` from the actor output `mean_log_std: [batch, 2A]`,
+            /// writing the action `[batch, A]`, its log-probability `[batch]` including the tanh
+            /// Jacobian correction `−Σ log(1 − a²)` (computed stably as `2(log 2 − u −
+            /// softplus(−2u))`), and the noise ξ `[batch, A]` that the backward pass needs.
+            policy fn tanh_gaussian_sample(
+                d: TanhGaussian,
+                mean_log_std: View<Self::Buffer>,
+                action: View<Self::Buffer>,
+                log_prob: View<Self::Buffer>,
+                noise: View<Self::Buffer>,
+            );
+
+            /// Uniform replay sampling: `dst[r, :] = src[idx_r, :]` for `r < rows`, with `idx_r =
+            /// (hash(key, r)[0] · filled) >> 32`. Calls with the same key pick the same rows, so
+            /// observations, actions and rewards stay aligned.
+            offpolicy fn gather_rows(
+                key: RngKey,
+                filled: usize,
+                cols: usize,
+                src: View<Self::Buffer>,
+                rows: usize,
+                dst: View<Self::Buffer>,
+            );
+
+            /// `dst[r, dst_col + j] = src[r, src_col + j]` for `r < rows, j < width`, where `src`
+            /// and `dst` have row lengths `src_cols` and `dst_cols`: concatenation and splitting of
+            /// columns. With `accumulate`, adds into `dst` instead (summing ∇ₐQ from two critics).
+            /// The ranges are a [`Columns`].
+            offpolicy fn copy_cols(c: Columns, src: View<Self::Buffer>, dst: View<Self::Buffer>);
+
+            /// The Bellman target (see [`Bellman`]). `terminated` holds 1.0 where the episode truly
+            /// ended and 0.0 elsewhere (truncated transitions keep 0.0, so they bootstrap).
+            /// `next.q2` is required when `twin`, `next.log_prob` and `next.log_alpha` when
+            /// `entropy`.
+            offpolicy fn bellman_target(
+                b: Bellman,
+                reward: View<Self::Buffer>,
+                terminated: View<Self::Buffer>,
+                next: BellmanNext<Self::Buffer>,
+                target: View<Self::Buffer>,
+            );
+
+            /// The gradient of `scale · min(Q1, Q2)`: `g1 = scale·[Q1 ≤ Q2]`, `g2 = scale·[Q1 >
+            /// Q2]`. With `q2 = None`, the gradient of `scale · Q1`.
+            offpolicy fn min_q_grad(
+                scale: f32,
+                q1: View<Self::Buffer>,
+                q2: Option<View<Self::Buffer>>,
+                g1: View<Self::Buffer>,
+                g2: Option<View<Self::Buffer>>,
+            );
+
+            /// `y = a·x + b`, elementwise (`x` and `y` may be the same view).
+            offpolicy fn affine(a: f32, b: f32, x: View<Self::Buffer>, y: View<Self::Buffer>);
+
+            /// In place: `x ← clamp(x + clamp(σξ, −c, c), lo, hi)`, with ξ_i standard normal from
+            /// `key`.
+            #[allow(clippy::too_many_arguments)]
+            offpolicy fn add_noise(
+                key: RngKey,
+                sigma: f32,
+                noise_clip: f32,
+                lo: f32,
+                hi: f32,
+                x: View<Self::Buffer>,
+            );
+
+            /// `y_i = scale · exp(x[0])`, spreading a device-side scalar such as α.
+            offpolicy fn fill_exp(scale: f32, x: View<Self::Buffer>, y: View<Self::Buffer>);
+
+            /// `acc[0..3] += (1, √x, x)` for a one-element sum of squares `x`: the count, Σ‖g‖ and
+            /// Σ‖g‖² from which a log interval's gradient-norm mean and variance follow.
+            offpolicy fn scalar_stats(x: View<Self::Buffer>, acc: View<Self::Buffer>);
+
+            /// Backward of `tanh_gaussian_sample` through the reparameterisation: given dL/da and
+            /// dL/d(log π), writes dL/d[μ, log σ] `[batch, 2A]`. The clamp on log σ passes no
+            /// gradient where it is active.
+            #[allow(clippy::too_many_arguments)]
+            policy fn tanh_gaussian_backward(
+                d: TanhGaussian,
+                mean_log_std: View<Self::Buffer>,
+                noise: View<Self::Buffer>,
+                action: View<Self::Buffer>,
+                d_action: View<Self::Buffer>,
+                d_log_prob: View<Self::Buffer>,
+                d_mean_log_std: View<Self::Buffer>,
+            );
+
+            // PPO on the device: the rollout, GAE and the update as ops, so nothing is read
+            // back per step (`algo::ppo`).
+            /// `dst[r, :] = src[idx_r, :]` for `r < idx.len`, where `idx` holds row numbers as
+            /// `u32` bit patterns (`f32::from_bits`): a minibatch drawn without replacement by a
+            /// host permutation.
+            ppo fn gather_index(
+                cols: usize,
+                idx: View<Self::Buffer>,
+                src: View<Self::Buffer>,
+                dst: View<Self::Buffer>,
+            );
+
+            /// In place: `x ← (x − mean(x)) / (std(x) + 1e-8)`, the population std (advantage
+            /// normalisation).
+            ppo fn standardize(x: View<Self::Buffer>);
+
+            /// GAE(λ): `δ_t = r_t + γ(1 − done_t)V_{t+1} − V_t`, `Â_t = δ_t + γλ(1 −
+            /// done_t)Â_{t+1}`, over time-major `[T, envs]` views, with `last_value [envs]` for
+            /// V_T; writes the advantages and the returns `Â + V`. `done` is 1.0 where the episode
+            /// ended at that step (a truncated step's reward already holds γV(s_final)).
+            #[allow(clippy::too_many_arguments)]
+            ppo fn gae(
+                g: Gae,
+                reward: View<Self::Buffer>,
+                value: View<Self::Buffer>,
+                done: View<Self::Buffer>,
+                last_value: View<Self::Buffer>,
+                adv: View<Self::Buffer>,
+                ret: View<Self::Buffer>,
+            );
+
+            /// See [`PpoPolicyLoss`]. `heads`, `old_heads`: `[rows, 2A]`; `noise`: `[rows, A]`;
+            /// `adv`: `[rows]`; writes `grad [rows, 2A]` and `stats [rows, 3]` = (loss, KL(π_old ‖
+            /// π), clipped as 0/1).
+            #[allow(clippy::too_many_arguments)]
+            ppo fn ppo_policy_loss(
+                p: PpoPolicyLoss,
+                heads: View<Self::Buffer>,
+                old_heads: View<Self::Buffer>,
+                noise: View<Self::Buffer>,
+                adv: View<Self::Buffer>,
+                grad: View<Self::Buffer>,
+                stats: View<Self::Buffer>,
+            );
+
+            /// See [`PpoValueLoss`]; writes `grad [rows]` and the per-row `loss [rows]`.
+            #[allow(clippy::too_many_arguments)]
+            ppo fn ppo_value_loss(
+                p: PpoValueLoss,
+                value: View<Self::Buffer>,
+                ret: View<Self::Buffer>,
+                old_value: View<Self::Buffer>,
+                grad: View<Self::Buffer>,
+                loss: View<Self::Buffer>,
+            );
+
+            /// Bootstrapping at time limits: `out_reward = r + γ·V(s_final)` where the step
+            /// truncated and did not terminate, else `r`; `out_done = terminated ∨ truncated` (1.0
+            /// / 0.0).
+            #[allow(clippy::too_many_arguments)]
+            ppo fn bootstrap_reward(
+                gamma: f32,
+                reward: View<Self::Buffer>,
+                terminated: View<Self::Buffer>,
+                truncated: View<Self::Buffer>,
+                final_value: View<Self::Buffer>,
+                out_reward: View<Self::Buffer>,
+                out_done: View<Self::Buffer>,
+            );
+
+            /// Merges the rows of `x: [rows, cols]` into running moments `state = [count, mean
+            /// (cols), var (cols)]` by Chan et al.'s parallel update, as
+            /// `algo::normalizer::Normalizer::observe`.
+            ppo fn moments_update(
+                rows: usize,
+                cols: usize,
+                x: View<Self::Buffer>,
+                state: View<Self::Buffer>,
+            );
+
+            /// `y = clamp((x − mean) / √(var + 1e-8), −clip, clip)` per column, with `state` as in
+            /// [`Backend::moments_update`].
+            ppo fn normalize_rows(
+                cols: usize,
+                clip: f32,
+                state: View<Self::Buffer>,
+                x: View<Self::Buffer>,
+                y: View<Self::Buffer>,
+            );
+
+            /// RSL-RL's learning-rate rule on the device scalar `lr[0]` from the KL in `kl[0]` (see
+            /// [`KL_LR_MIN`]); a KL of zero leaves it.
+            ppo fn kl_adapt(target: f32, kl: View<Self::Buffer>, lr: View<Self::Buffer>);
+        }
+    };
+}
+
+/// The trait's declarations of [`backend_ops!`]'s list.
+macro_rules! declare_ops {
+    (() $($(#[$attr:meta])* $family:ident fn $op:ident($($arg:ident: $ty:ty),* $(,)?);)*) => {
+        $($(#[$attr])* fn $op(&self, $($arg: $ty),*) -> Result<()>;)*
+    };
+}
+
+/// A backend's methods for [`backend_ops!`]'s list, each calling `$family::$op` with the same
+/// arguments: `cpu`'s family functions take them alone, `gpu`'s after the backend itself.
+macro_rules! forward_ops {
+    ((cpu) $($(#[$attr:meta])* $family:ident fn $op:ident($($arg:ident: $ty:ty),* $(,)?);)*) => {
+        $(fn $op(&self, $($arg: $ty),*) -> Result<()> {
+            $family::$op($($arg),*)
+        })*
+    };
+    ((gpu) $($(#[$attr:meta])* $family:ident fn $op:ident($($arg:ident: $ty:ty),* $(,)?);)*) => {
+        $(fn $op(&self, $($arg: $ty),*) -> Result<()> {
+            $family::$op(self, $($arg),*)
+        })*
+    };
+}
+
 pub mod awake;
 pub(crate) mod check;
 pub mod cpu;
@@ -102,274 +385,7 @@ pub trait Backend: Send + Sync {
     /// Submits recorded work without waiting for it.
     fn flush(&self) -> Result<()>;
 
-    /// `y = act(x Wᵀ + b)`.
-    fn linear_forward(
-        &self,
-        l: Linear,
-        x: View<Self::Buffer>,
-        w: View<Self::Buffer>,
-        b: View<Self::Buffer>,
-        y: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// The backward pass of `linear_forward`, given its input `x`, weights `w` and output `y`.
-    /// `dy` (dL/dy) is overwritten in place with dL/dz = dy ⊙ act'(z). Writes dL/dW and dL/db
-    /// into `grads` when given (added to what is there when `accumulate`), and dL/dx when `dx`
-    /// is given: the actor updates need only dL/dx through the critic, not its weight gradient.
-    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
-    fn linear_backward(
-        &self,
-        l: Linear,
-        x: View<Self::Buffer>,
-        w: View<Self::Buffer>,
-        y: View<Self::Buffer>,
-        dy: View<Self::Buffer>,
-        dx: Option<View<Self::Buffer>>,
-        grads: Option<(View<Self::Buffer>, View<Self::Buffer>)>,
-        accumulate: bool,
-    ) -> Result<()>;
-
-    /// `out[c] = scale · Σ_r x[r, c]` for `x: [rows, cols]`; `scale = 1/rows` gives means.
-    fn column_sums(
-        &self,
-        x: View<Self::Buffer>,
-        rows: usize,
-        cols: usize,
-        scale: f32,
-        out: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// `out[0] = Σ_i x_i²`, for the global gradient norm.
-    fn sum_squares(&self, x: View<Self::Buffer>, out: View<Self::Buffer>) -> Result<()>;
-
-    /// One bias-corrected Adam step over a flat parameter view. `grad_sumsq` is required when
-    /// `step.max_grad_norm` is set. With `lr`, the learning rate is the device scalar `lr[0]`
-    /// (PPO's KL schedule moves it without a read-back) and `step.lr` is ignored.
-    #[allow(clippy::too_many_arguments)]
-    fn adam(
-        &self,
-        step: AdamStep,
-        params: View<Self::Buffer>,
-        grads: View<Self::Buffer>,
-        m: View<Self::Buffer>,
-        v: View<Self::Buffer>,
-        grad_sumsq: Option<View<Self::Buffer>>,
-        lr: Option<View<Self::Buffer>>,
-    ) -> Result<()>;
-
-    /// Polyak averaging `target ← τ·source + (1−τ)·target` (Lillicrap et al. 2015, Alg. 1).
-    fn polyak(
-        &self,
-        tau: f32,
-        source: View<Self::Buffer>,
-        target: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// Mean squared error: `loss[0] = mean((pred − target)²)` and
-    /// `grad = scale · 2 (pred − target) / n`.
-    fn mse(
-        &self,
-        pred: View<Self::Buffer>,
-        target: View<Self::Buffer>,
-        scale: f32,
-        grad: View<Self::Buffer>,
-        loss: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// In place: `x ← clamp(x, lo, hi)`.
-    fn clamp(&self, x: View<Self::Buffer>, lo: f32, hi: f32) -> Result<()>;
-
-    /// Samples `a = tanh(μ + σ ξ)` from the actor output `mean_log_std: [batch, 2A]`, writing the
-    /// action `[batch, A]`, its log-probability `[batch]` including the tanh Jacobian correction
-    /// `−Σ log(1 − a²)` (computed stably as `2(log 2 − u − softplus(−2u))`), and the noise ξ
-    /// `[batch, A]` that the backward pass needs.
-    fn tanh_gaussian_sample(
-        &self,
-        d: TanhGaussian,
-        mean_log_std: View<Self::Buffer>,
-        action: View<Self::Buffer>,
-        log_prob: View<Self::Buffer>,
-        noise: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// Uniform replay sampling: `dst[r, :] = src[idx_r, :]` for `r < rows`, with
-    /// `idx_r = (hash(key, r)[0] · filled) >> 32`. Calls with the same key pick the same rows,
-    /// so observations, actions and rewards stay aligned.
-    fn gather_rows(
-        &self,
-        key: RngKey,
-        filled: usize,
-        cols: usize,
-        src: View<Self::Buffer>,
-        rows: usize,
-        dst: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// `dst[r, dst_col + j] = src[r, src_col + j]` for `r < rows, j < width`, where `src` and `dst`
-    /// have row lengths `src_cols` and `dst_cols`: concatenation and splitting of columns.
-    /// With `accumulate`, adds into `dst` instead (summing ∇ₐQ from two critics).
-    /// The ranges are a [`Columns`].
-    fn copy_cols(&self, c: Columns, src: View<Self::Buffer>, dst: View<Self::Buffer>)
-        -> Result<()>;
-
-    /// The Bellman target (see [`Bellman`]). `terminated` holds 1.0 where the episode truly
-    /// ended and 0.0 elsewhere (truncated transitions keep 0.0, so they bootstrap).
-    /// `next.q2` is required when `twin`, `next.log_prob` and `next.log_alpha` when `entropy`.
-    fn bellman_target(
-        &self,
-        b: Bellman,
-        reward: View<Self::Buffer>,
-        terminated: View<Self::Buffer>,
-        next: BellmanNext<Self::Buffer>,
-        target: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// The gradient of `scale · min(Q1, Q2)`: `g1 = scale·[Q1 ≤ Q2]`, `g2 = scale·[Q1 > Q2]`.
-    /// With `q2 = None`, the gradient of `scale · Q1`.
-    fn min_q_grad(
-        &self,
-        scale: f32,
-        q1: View<Self::Buffer>,
-        q2: Option<View<Self::Buffer>>,
-        g1: View<Self::Buffer>,
-        g2: Option<View<Self::Buffer>>,
-    ) -> Result<()>;
-
-    /// `y = a·x + b`, elementwise (`x` and `y` may be the same view).
-    fn affine(&self, a: f32, b: f32, x: View<Self::Buffer>, y: View<Self::Buffer>) -> Result<()>;
-
-    /// In place: `x ← clamp(x + clamp(σξ, −c, c), lo, hi)`, with ξ_i standard normal from `key`.
-    #[allow(clippy::too_many_arguments)]
-    fn add_noise(
-        &self,
-        key: RngKey,
-        sigma: f32,
-        noise_clip: f32,
-        lo: f32,
-        hi: f32,
-        x: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// `y_i = scale · exp(x[0])`, spreading a device-side scalar such as α.
-    fn fill_exp(&self, scale: f32, x: View<Self::Buffer>, y: View<Self::Buffer>) -> Result<()>;
-
-    /// `acc[0..3] += (1, √x, x)` for a one-element sum of squares `x`: the count, Σ‖g‖ and
-    /// Σ‖g‖² from which a log interval's gradient-norm mean and variance follow.
-    fn scalar_stats(&self, x: View<Self::Buffer>, acc: View<Self::Buffer>) -> Result<()>;
-
-    /// Backward of `tanh_gaussian_sample` through the reparameterisation: given dL/da and
-    /// dL/d(log π), writes dL/d[μ, log σ] `[batch, 2A]`. The clamp on log σ passes no gradient
-    /// where it is active.
-    #[allow(clippy::too_many_arguments)]
-    fn tanh_gaussian_backward(
-        &self,
-        d: TanhGaussian,
-        mean_log_std: View<Self::Buffer>,
-        noise: View<Self::Buffer>,
-        action: View<Self::Buffer>,
-        d_action: View<Self::Buffer>,
-        d_log_prob: View<Self::Buffer>,
-        d_mean_log_std: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    // PPO on the device: the rollout, GAE and the update as ops, so nothing is read back per
-    // step (`algo::ppo`).
-
-    /// `dst[r, :] = src[idx_r, :]` for `r < idx.len`, where `idx` holds row numbers as `u32` bit
-    /// patterns (`f32::from_bits`): a minibatch drawn without replacement by a host permutation.
-    fn gather_index(
-        &self,
-        cols: usize,
-        idx: View<Self::Buffer>,
-        src: View<Self::Buffer>,
-        dst: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// In place: `x ← (x − mean(x)) / (std(x) + 1e-8)`, the population std (advantage
-    /// normalisation).
-    fn standardize(&self, x: View<Self::Buffer>) -> Result<()>;
-
-    /// GAE(λ): `δ_t = r_t + γ(1 − done_t)V_{t+1} − V_t`, `Â_t = δ_t + γλ(1 − done_t)Â_{t+1}`,
-    /// over time-major `[T, envs]` views, with `last_value [envs]` for V_T; writes the
-    /// advantages and the returns `Â + V`. `done` is 1.0 where the episode ended at that step
-    /// (a truncated step's reward already holds γV(s_final)).
-    #[allow(clippy::too_many_arguments)]
-    fn gae(
-        &self,
-        g: Gae,
-        reward: View<Self::Buffer>,
-        value: View<Self::Buffer>,
-        done: View<Self::Buffer>,
-        last_value: View<Self::Buffer>,
-        adv: View<Self::Buffer>,
-        ret: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// See [`PpoPolicyLoss`]. `heads`, `old_heads`: `[rows, 2A]`; `noise`: `[rows, A]`;
-    /// `adv`: `[rows]`; writes `grad [rows, 2A]` and `stats [rows, 3]` = (loss, KL(π_old ‖ π),
-    /// clipped as 0/1).
-    #[allow(clippy::too_many_arguments)]
-    fn ppo_policy_loss(
-        &self,
-        p: PpoPolicyLoss,
-        heads: View<Self::Buffer>,
-        old_heads: View<Self::Buffer>,
-        noise: View<Self::Buffer>,
-        adv: View<Self::Buffer>,
-        grad: View<Self::Buffer>,
-        stats: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// See [`PpoValueLoss`]; writes `grad [rows]` and the per-row `loss [rows]`.
-    #[allow(clippy::too_many_arguments)]
-    fn ppo_value_loss(
-        &self,
-        p: PpoValueLoss,
-        value: View<Self::Buffer>,
-        ret: View<Self::Buffer>,
-        old_value: View<Self::Buffer>,
-        grad: View<Self::Buffer>,
-        loss: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// Bootstrapping at time limits: `out_reward = r + γ·V(s_final)` where the step truncated
-    /// and did not terminate, else `r`; `out_done = terminated ∨ truncated` (1.0 / 0.0).
-    #[allow(clippy::too_many_arguments)]
-    fn bootstrap_reward(
-        &self,
-        gamma: f32,
-        reward: View<Self::Buffer>,
-        terminated: View<Self::Buffer>,
-        truncated: View<Self::Buffer>,
-        final_value: View<Self::Buffer>,
-        out_reward: View<Self::Buffer>,
-        out_done: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// Merges the rows of `x: [rows, cols]` into running moments `state = [count, mean (cols),
-    /// var (cols)]` by Chan et al.'s parallel update, as `algo::normalizer::Normalizer::observe`.
-    fn moments_update(
-        &self,
-        rows: usize,
-        cols: usize,
-        x: View<Self::Buffer>,
-        state: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// `y = clamp((x − mean) / √(var + 1e-8), −clip, clip)` per column, with `state` as in
-    /// [`Backend::moments_update`].
-    fn normalize_rows(
-        &self,
-        cols: usize,
-        clip: f32,
-        state: View<Self::Buffer>,
-        x: View<Self::Buffer>,
-        y: View<Self::Buffer>,
-    ) -> Result<()>;
-
-    /// RSL-RL's learning-rate rule on the device scalar `lr[0]` from the KL in `kl[0]` (see
-    /// [`KL_LR_MIN`]); a KL of zero leaves it.
-    fn kl_adapt(&self, target: f32, kl: View<Self::Buffer>, lr: View<Self::Buffer>) -> Result<()>;
+    backend_ops!(declare_ops!());
 }
 
 /// Runs two independent pieces of work, on two cores when the backend is the CPU (the twin
