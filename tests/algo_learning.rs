@@ -34,14 +34,11 @@ fn learns<B: Backend>(be: &B, algo: &str, steps: u64, sets: &[&str]) -> f64 {
     ];
     all.extend(sets.iter().map(|s| s.to_string()));
     cfg.apply_sets(&all).unwrap();
-    static RUNS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let k = RUNS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let dir = std::env::temp_dir().join(format!(
-        "swarmrl-learn-{algo}-{}-{:?}-{k}",
-        std::process::id(),
-        be.kind()
-    ));
-    let run = RunDir::create(&dir, true).unwrap();
+    let tmp = tempfile::Builder::new()
+        .prefix(&format!("swarmrl-learn-{algo}-{:?}-", be.kind()))
+        .tempdir()
+        .unwrap();
+    let run = RunDir::create(tmp.path().join("run"), true).unwrap();
     run.write_config(&cfg).unwrap();
     let eval = train_on(be, &cfg, &run).unwrap();
     let random = random_return(10, 3);
@@ -81,7 +78,6 @@ fn learns<B: Backend>(be: &B, algo: &str, steps: u64, sets: &[&str]) -> f64 {
         "{algo} did not learn: {:.0} vs random {random:.0}",
         eval.mean
     );
-    std::fs::remove_dir_all(&dir).ok();
     eval.mean
 }
 
@@ -151,9 +147,11 @@ fn every_off_policy_algo_trains_end_to_end_on_the_gpu() {
                 vec![format!("algo={algo}"), "env=pendulum".into(), "run.steps=400".into()];
             all.extend(sets.iter().cloned());
             cfg.apply_sets(&all).unwrap();
-            let dir = std::env::temp_dir()
-                .join(format!("swarmrl-e2e-{algo}-{tag}-{}", std::process::id()));
-            let run = RunDir::create(&dir, true).unwrap();
+            let tmp = tempfile::Builder::new()
+                .prefix(&format!("swarmrl-e2e-{algo}-{tag}-"))
+                .tempdir()
+                .unwrap();
+            let run = RunDir::create(tmp.path().join("run"), true).unwrap();
             run.write_config(&cfg).unwrap();
             let eval = be(&cfg, &run);
             assert!(
@@ -161,7 +159,6 @@ fn every_off_policy_algo_trains_end_to_end_on_the_gpu() {
                 "{algo} {tag}"
             );
             let metrics = run.read_metrics().unwrap();
-            std::fs::remove_dir_all(&dir).ok();
             (eval.mean, metrics)
         };
         let (eg, mg) = run(&|cfg, r| train_on(gpu, cfg, r).unwrap(), "gpu");

@@ -294,8 +294,8 @@ fn lower_layers_never_import_upper_ones() {
 /// The reader resolves the path forms the sources use.
 #[test]
 fn paths_resolve_to_their_top_level_module() {
-    let dir = std::env::temp_dir().join(format!("swarmrl-layering-{}", std::process::id()));
-    let _ = fs::remove_dir_all(&dir);
+    let tmp = tempfile::Builder::new().prefix("swarmrl-layering-").tempdir().unwrap();
+    let dir = tmp.path();
     let write = |rel: &str, text: &str| {
         let p = dir.join(rel);
         fs::create_dir_all(p.parent().unwrap()).unwrap();
@@ -314,8 +314,7 @@ fn paths_resolve_to_their_top_level_module() {
     write("src/backend/mod.rs", "#[macro_export]\nmacro_rules! with_backend { () => {} }\n");
     write("src/lib.rs", "pub mod nn;\npub use train::{Trainer, Config};\n");
     write("src/sim/mod.rs", "fn h() -> crate::Trainer { todo() }\n");
-    let (bad, _) = violations(&dir);
-    fs::remove_dir_all(&dir).unwrap();
+    let (bad, _) = violations(dir);
     let lines: Vec<&str> = bad.iter().map(|s| s.as_str()).collect();
     assert_eq!(
         lines,

@@ -1,16 +1,16 @@
 //! GIF rendering: every registered env renders, the file decodes, has one frame per step plus
 //! the reset frame, the frames are not blank and the robot moves; failures leave no file.
 
-use std::path::PathBuf;
-
 use swarmrl::env::render::{render_gif, FRAME_DELAY_CS, HEIGHT, WIDTH};
 use swarmrl::env::{make, Randomization, ENV_NAMES};
 use swarmrl::rng::{stream, Stream};
 
-fn scratch_dir(test: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("swarmrl-render-{test}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("the temp dir is writable");
-    dir
+/// A fresh directory, removed when the returned guard drops.
+fn scratch_dir(test: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("swarmrl-render-{test}-"))
+        .tempdir()
+        .expect("the temp dir is writable")
 }
 
 /// Decodes `path` into RGBA frames, checking each frame's size and delay.
@@ -37,7 +37,8 @@ fn differing_pixels(a: &[u8], b: &[u8]) -> usize {
 
 #[test]
 fn every_env_renders_a_moving_gif() {
-    let dir = scratch_dir("envs");
+    let tmp = scratch_dir("envs");
+    let dir = tmp.path();
     let steps = 10;
     for &name in ENV_NAMES {
         let mut env = make(name, 2, 0, &Randomization::none()).unwrap();
@@ -78,19 +79,18 @@ fn every_env_renders_a_moving_gif() {
             .collect();
         assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
     }
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// A policy that returns the wrong number of actions fails the render with the env's error,
 /// and neither the GIF nor a temporary file is left behind.
 #[test]
 fn a_failed_render_leaves_no_file() {
-    let dir = scratch_dir("fail");
+    let tmp = scratch_dir("fail");
+    let dir = tmp.path();
     let path = dir.join("pendulum.gif");
     let mut env = make("pendulum", 3, 0, &Randomization::none()).unwrap();
     let mut short = |_: &[f32]| vec![0.0f32; 2];
     let err = render_gif(env.as_mut(), 5, &mut short, &path).unwrap_err();
     assert!(matches!(err, swarmrl::Error::Env(_)), "{err}");
     assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "nothing is left in {}", dir.display());
-    std::fs::remove_dir_all(&dir).ok();
 }

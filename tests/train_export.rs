@@ -18,11 +18,9 @@ fn python() -> PathBuf {
     common::python_with(&["torch", "safetensors"])
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("swarmrl-export-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh directory, removed when the returned guard drops.
+fn scratch(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("swarmrl-export-{name}-")).tempdir().unwrap()
 }
 
 /// Linear(3, 4) -> Tanh -> Linear(4, 2) with distinct, exactly representable weights.
@@ -71,7 +69,8 @@ fn run(python: &Path, args: &[&str]) {
 #[ignore = "needs a Python with torch and safetensors (SWARMRL_PYTHON)"]
 fn torch_loads_our_file_as_a_sequential_state_dict() {
     let python = python();
-    let dir = scratch("to-torch");
+    let tmp = scratch("to-torch");
+    let dir = tmp.path();
     let tensors = mlp();
     let metadata = BTreeMap::from([
         ("format".to_string(), "pt".to_string()),
@@ -90,14 +89,14 @@ fn torch_loads_our_file_as_a_sequential_state_dict() {
     let expected_file = dir.join("expected.json");
     std::fs::write(&expected_file, expected.to_string()).unwrap();
     run(&python, &["check", file.to_str().unwrap(), expected_file.to_str().unwrap()]);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 #[ignore = "needs a Python with torch and safetensors (SWARMRL_PYTHON)"]
 fn we_read_a_file_torch_wrote() {
     let python = python();
-    let dir = scratch("from-torch");
+    let tmp = scratch("from-torch");
+    let dir = tmp.path();
     let file = dir.join("torch.safetensors");
     run(&python, &["write", file.to_str().unwrap()]);
     let (tensors, metadata) = read_safetensors(&file).unwrap();
@@ -113,5 +112,4 @@ fn we_read_a_file_torch_wrote() {
         let want: Vec<f32> = (0..values.len()).map(|k| k as f32 * 0.25 - i as f32).collect();
         assert_eq!(values, &want, "{name}");
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }

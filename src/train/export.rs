@@ -109,18 +109,19 @@ mod tests {
         (tensors, metadata)
     }
 
-    fn temp(name: &str) -> std::path::PathBuf {
-        std::env::temp_dir()
-            .join(format!("swarmrl-export-{name}-{}.safetensors", std::process::id()))
+    /// `swarmrl-export-<name>.safetensors` in a fresh directory, removed when the guard drops.
+    fn temp(name: &str) -> (tempfile::TempDir, std::path::PathBuf) {
+        let dir = tempfile::Builder::new().prefix("swarmrl-export-").tempdir().unwrap();
+        let path = dir.path().join(format!("swarmrl-export-{name}.safetensors"));
+        (dir, path)
     }
 
     #[test]
     fn round_trips_bit_exactly() {
-        let path = temp("roundtrip");
+        let (_dir, path) = temp("roundtrip");
         let (tensors, metadata) = sample();
         write_safetensors(&path, &tensors, &metadata).unwrap();
         let (mut back, meta_back) = read_safetensors(&path).unwrap();
-        std::fs::remove_file(&path).unwrap();
         assert_eq!(meta_back, metadata);
         let mut expected = tensors.clone();
         expected.sort_by(|a, b| a.0.cmp(&b.0));
@@ -135,11 +136,10 @@ mod tests {
 
     #[test]
     fn header_is_little_endian_length_then_json_with_metadata() {
-        let path = temp("header");
+        let (_dir, path) = temp("header");
         let (tensors, metadata) = sample();
         write_safetensors(&path, &tensors, &metadata).unwrap();
         let file = std::fs::read(&path).unwrap();
-        std::fs::remove_file(&path).unwrap();
         let n = u64::from_le_bytes(file[..8].try_into().unwrap()) as usize;
         let header: serde_json::Value = serde_json::from_slice(&file[8..8 + n]).unwrap();
         assert_eq!(header["__metadata__"]["env"], "pendulum");
@@ -158,13 +158,13 @@ mod tests {
         let (tensors, _) = sample();
         let metadata: BTreeMap<String, String> =
             (0..8).map(|i| (format!("key{}", 7 - i), format!("value {i}"))).collect();
-        let paths = [temp("same-a"), temp("same-b")];
+        let ((_a, pa), (_b, pb)) = (temp("same-a"), temp("same-b"));
+        let paths = [pa, pb];
         for p in &paths {
             write_safetensors(p, &tensors, &metadata).unwrap();
         }
         let [a, b] = paths.clone().map(|p| std::fs::read(p).unwrap());
         assert_eq!(read_safetensors(&paths[0]).unwrap().1, metadata);
-        paths.iter().for_each(|p| std::fs::remove_file(p).unwrap());
         assert_eq!(a, b);
         let n = u64::from_le_bytes(a[..8].try_into().unwrap()) as usize;
         assert_eq!(n % 8, 0, "the header is padded to 8 bytes");
@@ -175,7 +175,7 @@ mod tests {
 
     #[test]
     fn bad_shapes_are_refused() {
-        let path = temp("badshape");
+        let (_dir, path) = temp("badshape");
         let t = vec![("w".to_string(), vec![2, 2], vec![1.0; 3])];
         assert!(matches!(write_safetensors(&path, &t, &BTreeMap::new()), Err(Error::Shape { .. })));
         let t = vec![("w".to_string(), vec![1], vec![1.0]), ("w".to_string(), vec![1], vec![1.0])];
@@ -185,7 +185,7 @@ mod tests {
 
     #[test]
     fn truncated_or_corrupt_files_are_one_line_errors_naming_the_file() {
-        let path = temp("corrupt");
+        let (_dir, path) = temp("corrupt");
         let (tensors, metadata) = sample();
         write_safetensors(&path, &tensors, &metadata).unwrap();
         let file = std::fs::read(&path).unwrap();
@@ -199,7 +199,6 @@ mod tests {
             assert!(e.starts_with(&path.display().to_string()), "{e}");
             assert!(e.contains("not a valid safetensors file") && !e.contains('\n'), "{e}");
         }
-        std::fs::remove_file(&path).unwrap();
         assert!(read_safetensors(&path)
             .unwrap_err()
             .to_string()
