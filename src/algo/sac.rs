@@ -16,23 +16,24 @@ use crate::error::Result;
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::stream;
 
+/// SAC's settings. Those read from the `[sac]` section have their defaults and the defaults'
+/// sources in `config::Sac`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SacConfig {
-    /// 3e-4 for actor, critics and α: paper Table 1 (RL Zoo uses 1e-3 on Pendulum).
+    /// The learning rate of the actor, the critics and α.
     pub lr: f32,
-    /// 0.99: paper Table 1.
+    /// The discount γ.
     pub gamma: f32,
-    /// 0.005: paper Table 1.
+    /// The Polyak rate τ of the target critics.
     pub tau: f32,
-    /// 256: paper Table 1.
     pub batch_size: usize,
-    /// [256, 256]: paper Table 1 (the critics; the actor too unless `actor_hidden` is set).
+    /// The critics' hidden widths; the actor's too unless `actor_hidden` is set.
     pub hidden: Vec<usize>,
     /// The actor's widths when they differ from the critics' (a fine-tuned pretrained policy).
     pub actor_hidden: Option<Vec<usize>>,
     /// Learn α (eq. 18) toward entropy −dim(A); else keep `init_alpha` fixed.
     pub autotune: bool,
-    /// 1.0: SB3's "auto" start (CleanRL's log α = 0 is the same).
+    /// The starting α.
     pub init_alpha: f32,
     /// log σ is clamped to [−20, 2] as in the authors' code and SB3.
     pub log_std_bounds: (f32, f32),

@@ -13,28 +13,29 @@ use crate::error::Result;
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::stream;
 
+/// TD3's (and DDPG's) settings, read from the `[td3]` or `[ddpg]` section; each default and its
+/// source are in `config::Td3`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Td3Config {
-    /// 3e-4: CleanRL td3_continuous_action.py (the paper used 1e-3; RL Zoo Pendulum 1e-3).
+    /// The learning rate of the actor and the critics.
     pub lr: f32,
-    /// 0.99: paper Table 3.
+    /// The discount γ.
     pub gamma: f32,
-    /// 0.005: paper Table 3.
+    /// The Polyak rate τ of the targets.
     pub tau: f32,
-    /// 256: CleanRL (the paper used 100).
     pub batch_size: usize,
-    /// [256, 256]: CleanRL (the paper used [400, 300]).
+    /// The hidden widths of the actor and the critics.
     pub hidden: Vec<usize>,
     /// Fix 1, clipped double Q: y uses min(Q1', Q2') (eq. 10).
     pub twin: bool,
-    /// Fix 2, delayed policy updates: actor and targets every d critic steps (paper: d = 2).
+    /// Fix 2, delayed policy updates: actor and targets every d critic steps.
     pub policy_delay: u32,
     /// Fix 3, target policy smoothing: a' = μ'(s') + clip(N(0, σ̃²), −c, c) (eq. 14).
     pub target_noise: bool,
-    /// σ̃ = 0.2 and c = 0.5: paper Section 5.3, in units of the [−1, 1] action range.
+    /// σ̃ and c of fix 3, in units of the [−1, 1] action range.
     pub target_noise_std: f32,
     pub target_noise_clip: f32,
-    /// Gaussian exploration N(0, σ²), σ = 0.1: paper Section 6.1 and RL Zoo.
+    /// The exploration noise's σ: Gaussian N(0, σ²), or the OU process's.
     pub exploration_noise: f32,
     /// Where the critics take the action: at the input (TD3), or after their first hidden
     /// layer (the DDPG paper's critic).
