@@ -9,13 +9,12 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use super::cmd::render::RenderArgs;
 use super::plot::{line_chart, metric_series, Series};
 use super::{Algo, RunDir, TrainOptions};
-use crate::backend::{view, Activation, Backend, CpuBackend, DeviceChoice};
-use crate::env::{self, Randomization};
+use crate::backend::DeviceChoice;
 use crate::error::Result;
 use crate::train::finetune::{run_finetune, FinetuneOptions, FinetuneReport};
-use crate::train::policy::{normalizer_from_state_dict, policy_from_state_dict};
 
 pub const DEFAULT_ENV: &str = "pendulum";
 
@@ -211,38 +210,14 @@ impl MainJob {
     }
 
     fn render_gif(&self, policy: &Path, out: &Path) -> Result<()> {
-        let (tensors, meta) = crate::train::policy::read_policy(policy)?;
-        let act = Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("relu"))?;
-        let be = CpuBackend::new();
-        let net = policy_from_state_dict(&be, &tensors, act, policy)?;
-        let inp = net.spec.inp();
-        let norm = normalizer_from_state_dict(&tensors, inp);
-        let mut env = env::make(DEFAULT_ENV, 1, self.seed, &Randomization::preset("shifted")?)?;
-        let space = env.action_space().clone();
-        let mut cache = net.cache(&be, 1)?;
-        let obs_buf = be.zeros(inp)?;
-        let mut failure = None;
-        env::render::render_gif(
-            env.as_mut(),
-            200,
-            &mut |obs: &[f32]| {
-                let mut step = || -> Result<Vec<f32>> {
-                    be.write(view(&obs_buf, inp), &norm.normalize(obs))?;
-                    net.forward(&be, view(&obs_buf, inp), 1, &mut cache)?;
-                    let a: Vec<f32> = be.read(cache.output())?.into_iter().map(f32::tanh).collect();
-                    Ok(crate::algo::scale_actions(&a, &space))
-                };
-                step().unwrap_or_else(|e| {
-                    failure.get_or_insert(e);
-                    vec![0.0; space.dim()]
-                })
-            },
-            out,
-        )?;
-        match failure {
-            Some(e) => Err(e),
-            None => Ok(()),
-        }
+        let args = RenderArgs {
+            env: DEFAULT_ENV.into(),
+            policy: Some(policy.to_path_buf()),
+            steps: 200,
+            preset: "shifted".into(),
+            out: out.to_path_buf(),
+        };
+        super::cmd::render::render(&args, self.seed)
     }
 }
 

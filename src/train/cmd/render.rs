@@ -1,6 +1,6 @@
 //! `swarmrl render`: a GIF of one env's rollout.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use clap::Args;
 
@@ -28,21 +28,19 @@ pub struct RenderArgs {
     pub out: PathBuf,
 }
 
-/// `swarmrl render`.
+/// `swarmrl render`: from the env's reset with seed 0.
 pub fn run(args: RenderArgs) -> Result<()> {
-    run_render(&args.env, args.policy.as_deref(), args.steps, &args.preset, &args.out)
+    render(&args, 0)?;
+    eprintln!("swarmrl: wrote {}", args.out.display());
+    Ok(())
 }
 
-/// `swarmrl render`: a GIF of one env's rollout, random or from a saved policy.
-pub fn run_render(
-    env_name: &str,
-    policy: Option<&Path>,
-    steps: usize,
-    preset: &str,
-    out: &Path,
-) -> Result<()> {
-    let randomization = Randomization::preset(preset)?;
-    let mut env = env::make(env_name, 1, 0, &randomization)?;
+/// A GIF of one env's rollout from its reset with `seed`, random or from a saved policy.
+pub fn render(args: &RenderArgs, seed: u64) -> Result<()> {
+    let (env_name, policy, steps, out) =
+        (args.env.as_str(), args.policy.as_deref(), args.steps, args.out.as_path());
+    let randomization = Randomization::preset(&args.preset)?;
+    let mut env = env::make(env_name, 1, seed, &randomization)?;
     let space = env.action_space().clone();
     let obs_dim = env.observation_space().dim();
     let be = CpuBackend::new();
@@ -93,9 +91,6 @@ pub fn run_render(
     )?;
     match failure {
         Some(e) => Err(e),
-        None => {
-            eprintln!("swarmrl: wrote {}", out.display());
-            Ok(())
-        }
+        None => Ok(()),
     }
 }
