@@ -13,7 +13,8 @@
 use std::time::Instant;
 
 use swarmrl::backend::{
-    device, Activation, AdamStep, Backend, BackendKind, CpuBackend, Linear, View,
+    device, Activation, AdamBuffers, AdamStep, Backend, BackendKind, CpuBackend, Linear,
+    LinearBackward, View,
 };
 
 struct Row {
@@ -91,13 +92,18 @@ fn bench_backend<B: Backend>(
         let ms = time(reps, &mut || {
             be.linear_backward(
                 l,
-                View::new(&x, 0, batch * width),
-                wv,
-                View::new(&y, 0, batch * width),
-                View::new(&dy, 0, batch * width),
-                Some(View::new(&dx, 0, batch * width)),
-                Some((View::new(&g, 0, width * width), View::new(&g, width * width, width))),
-                false,
+                LinearBackward {
+                    x: View::new(&x, 0, batch * width),
+                    w: wv,
+                    y: View::new(&y, 0, batch * width),
+                    dy: View::new(&dy, 0, batch * width),
+                    dx: Some(View::new(&dx, 0, batch * width)),
+                    grads: Some((
+                        View::new(&g, 0, width * width),
+                        View::new(&g, width * width, width),
+                    )),
+                    accumulate: false,
+                },
             )
             .unwrap()
         });
@@ -125,12 +131,14 @@ fn bench_backend<B: Backend>(
                 be.sum_squares(View::new(&g, 0, np), View::new(&ss, 0, 1)).unwrap();
                 be.adam(
                     step,
-                    View::new(&p, 0, np),
-                    View::new(&g, 0, np),
-                    View::new(&m, 0, np),
-                    View::new(&v, 0, np),
-                    Some(View::new(&ss, 0, 1)),
-                    None,
+                    AdamBuffers {
+                        params: View::new(&p, 0, np),
+                        grads: View::new(&g, 0, np),
+                        m: View::new(&m, 0, np),
+                        v: View::new(&v, 0, np),
+                        grad_sumsq: Some(View::new(&ss, 0, 1)),
+                        lr: None,
+                    },
                 )
                 .unwrap()
             });

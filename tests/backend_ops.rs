@@ -5,8 +5,8 @@ mod common;
 
 use common::{assert_close, rand_vec, to_f64};
 use swarmrl::backend::{
-    Activation, AdamStep, Backend, Bellman, BellmanNext, Columns, Linear, RngKey, TanhGaussian,
-    View,
+    Activation, AdamBuffers, AdamStep, Backend, Bellman, BellmanNext, Columns, Linear,
+    LinearBackward, RngKey, TanhGaussian, View,
 };
 use swarmrl::rng;
 
@@ -149,13 +149,15 @@ fn linear_backward_matches_reference<B: Backend>(be: &B) {
                 let l = Linear { batch, inp, out, act };
                 be.linear_backward(
                     l,
-                    View::new(&xb, 0, x.len()),
-                    View::new(&wb, 0, w.len()),
-                    View::new(&yb, 0, y.len()),
-                    View::new(&dyb, 0, dy.len()),
-                    Some(View::new(&dxb, 0, batch * inp)),
-                    Some((View::new(&gb, 0, out * inp), View::new(&gb, out * inp, out))),
-                    accumulate,
+                    LinearBackward {
+                        x: View::new(&xb, 0, x.len()),
+                        w: View::new(&wb, 0, w.len()),
+                        y: View::new(&yb, 0, y.len()),
+                        dy: View::new(&dyb, 0, dy.len()),
+                        dx: Some(View::new(&dxb, 0, batch * inp)),
+                        grads: Some((View::new(&gb, 0, out * inp), View::new(&gb, out * inp, out))),
+                        accumulate,
+                    },
                 )
                 .unwrap();
                 let name = format!("{act:?} {batch}x{inp}x{out} acc={accumulate}");
@@ -266,12 +268,14 @@ fn adam_matches_closed_form<B: Backend>(be: &B) {
             };
             be.adam(
                 step,
-                View::new(&pb, 0, n),
-                View::new(&gb, 0, n),
-                View::new(&mb, 0, n),
-                View::new(&vb, 0, n),
-                Some(View::new(&ss, 0, 1)),
-                on_device.then(|| View::new(&lr_dev, 1, 1)),
+                AdamBuffers {
+                    params: View::new(&pb, 0, n),
+                    grads: View::new(&gb, 0, n),
+                    m: View::new(&mb, 0, n),
+                    v: View::new(&vb, 0, n),
+                    grad_sumsq: Some(View::new(&ss, 0, 1)),
+                    lr: on_device.then(|| View::new(&lr_dev, 1, 1)),
+                },
             )
             .unwrap();
             let norm = g.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
@@ -1027,13 +1031,15 @@ fn gpu_matches_cpu_on_random_shapes() {
                 .unwrap();
                 be.linear_backward(
                     l,
-                    v(&xb, x.len()),
-                    v(&wb, w.len()),
-                    v(&yb, dy.len()),
-                    v(&dyb, dy.len()),
-                    Some(v(&dxb, x.len())),
-                    Some((View::new(&gb, 0, w.len()), View::new(&gb, w.len(), b.len()))),
-                    false,
+                    LinearBackward {
+                        x: v(&xb, x.len()),
+                        w: v(&wb, w.len()),
+                        y: v(&yb, dy.len()),
+                        dy: v(&dyb, dy.len()),
+                        dx: Some(v(&dxb, x.len())),
+                        grads: Some((View::new(&gb, 0, w.len()), View::new(&gb, w.len(), b.len()))),
+                        accumulate: false,
+                    },
                 )
                 .unwrap();
                 let g = be.read(v(&gb, w.len() + b.len())).unwrap();
@@ -1102,7 +1108,18 @@ fn gpu_matches_cpu_on_the_update_ops() {
                 t,
                 max_grad_norm: Some(1.0),
             };
-            be.adam(step, v(&p, n), v(&g, n), v(&m, n), v(&vv, n), Some(v(&ss, 1)), None).unwrap();
+            be.adam(
+                step,
+                AdamBuffers {
+                    params: v(&p, n),
+                    grads: v(&g, n),
+                    m: v(&m, n),
+                    v: v(&vv, n),
+                    grad_sumsq: Some(v(&ss, 1)),
+                    lr: None,
+                },
+            )
+            .unwrap();
         }
         out.push(be.read(v(&p, n)).unwrap());
         let target = be.upload(&rand_vec(n, -1.0, 1.0, tag + 2)).unwrap();

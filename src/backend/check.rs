@@ -5,8 +5,8 @@
 //! same call (the CPU would alias its slices; the GPU would race).
 
 use super::{
-    AdamStep, Bellman, BellmanNext, Columns, Gae, Linear, PpoPolicyLoss, PpoValueLoss,
-    TanhGaussian, View,
+    AdamBuffers, AdamStep, Bellman, BellmanNext, Columns, Gae, Linear, LinearBackward,
+    PpoPolicyLoss, PpoValueLoss, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 
@@ -119,17 +119,9 @@ pub(crate) fn linear_forward<B: Region>(
     disjoint(OP, &[y], &[x, w, b])
 }
 
-#[allow(clippy::too_many_arguments, clippy::type_complexity)]
-pub(crate) fn linear_backward<B: Region>(
-    l: Linear,
-    x: View<B>,
-    w: View<B>,
-    y: View<B>,
-    dy: View<B>,
-    dx: Option<View<B>>,
-    grads: Option<(View<B>, View<B>)>,
-) -> Result<()> {
+pub(crate) fn linear_backward<B: Region>(l: Linear, io: &LinearBackward<B>) -> Result<()> {
     const OP: &str = "linear_backward";
+    let LinearBackward { x, w, y, dy, dx, grads, .. } = *io;
     sized(OP, "input x", x, l.batch * l.inp)?;
     sized(OP, "weight W", w, l.out * l.inp)?;
     sized(OP, "output y", y, l.batch * l.out)?;
@@ -183,16 +175,9 @@ pub(crate) fn mse<B: Region>(
 
 // Optimiser.
 
-pub(crate) fn adam<B: Region>(
-    s: &AdamStep,
-    params: View<B>,
-    grads: View<B>,
-    m: View<B>,
-    v: View<B>,
-    grad_sumsq: Option<View<B>>,
-    lr: Option<View<B>>,
-) -> Result<()> {
+pub(crate) fn adam<B: Region>(s: &AdamStep, bufs: &AdamBuffers<B>) -> Result<()> {
     const OP: &str = "adam";
+    let AdamBuffers { params, grads, m, v, grad_sumsq, lr } = *bufs;
     let n = params.len;
     if let Some(lr) = lr {
         sized(OP, "lr", lr, 1)?;

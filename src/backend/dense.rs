@@ -2,7 +2,29 @@
 //! The CPU implementation is `cpu/dense.rs`, the WGSL one `gpu/dense.rs` running
 //! `shaders/linear.wgsl` and `shaders/reduce.wgsl`.
 
+use super::View;
 use crate::error::{Error, Result};
+
+/// The tensors of [`Backend::linear_backward`](super::Backend::linear_backward): the forward
+/// pass's input `x`, weights `w` and output `y`; `dy`, dL/dy, which the op overwrites with
+/// dL/dz = dy ⊙ act'(z); and where to write dL/dx and (dL/dW, dL/db), each when wanted.
+pub struct LinearBackward<'a, B> {
+    pub x: View<'a, B>,
+    pub w: View<'a, B>,
+    pub y: View<'a, B>,
+    pub dy: View<'a, B>,
+    pub dx: Option<View<'a, B>>,
+    pub grads: Option<(View<'a, B>, View<'a, B>)>,
+    /// Add dL/dW and dL/db to what `grads` holds instead of writing them.
+    pub accumulate: bool,
+}
+
+impl<B> Clone for LinearBackward<'_, B> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<B> Copy for LinearBackward<'_, B> {}
 
 /// The activation that follows a linear layer. Each derivative is written in terms of the
 /// layer's *output*, so the backward pass needs only the cached outputs, not the pre-activations.

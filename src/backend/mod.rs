@@ -23,22 +23,12 @@ macro_rules! backend_ops {
                 y: View<Self::Buffer>,
             );
 
-            /// The backward pass of `linear_forward`, given its input `x`, weights `w` and output
-            /// `y`. `dy` (dL/dy) is overwritten in place with dL/dz = dy ⊙ act'(z). Writes dL/dW
-            /// and dL/db into `grads` when given (added to what is there when `accumulate`), and
-            /// dL/dx when `dx` is given: the actor updates need only dL/dx through the critic, not
-            /// its weight gradient.
-            #[allow(clippy::too_many_arguments, clippy::type_complexity)]
-            dense fn linear_backward(
-                l: Linear,
-                x: View<Self::Buffer>,
-                w: View<Self::Buffer>,
-                y: View<Self::Buffer>,
-                dy: View<Self::Buffer>,
-                dx: Option<View<Self::Buffer>>,
-                grads: Option<(View<Self::Buffer>, View<Self::Buffer>)>,
-                accumulate: bool,
-            );
+            /// The backward pass of `linear_forward` (see [`LinearBackward`]): `io.dy` (dL/dy) is
+            /// overwritten in place with dL/dz = dy ⊙ act'(z); dL/dW and dL/db go to `io.grads`
+            /// when given (added to what is there when `io.accumulate`), and dL/dx to `io.dx` when
+            /// given: the actor updates need only dL/dx through the critic, not its weight
+            /// gradient.
+            dense fn linear_backward(l: Linear, io: LinearBackward<'_, Self::Buffer>);
 
             /// `out[c] = scale · Σ_r x[r, c]` for `x: [rows, cols]`; `scale = 1/rows` gives means.
             dense fn column_sums(
@@ -52,19 +42,10 @@ macro_rules! backend_ops {
             /// `out[0] = Σ_i x_i²`, for the global gradient norm.
             dense fn sum_squares(x: View<Self::Buffer>, out: View<Self::Buffer>);
 
-            /// One bias-corrected Adam step over a flat parameter view. `grad_sumsq` is required
-            /// when `step.max_grad_norm` is set. With `lr`, the learning rate is the device scalar
-            /// `lr[0]` (PPO's KL schedule moves it without a read-back) and `step.lr` is ignored.
-            #[allow(clippy::too_many_arguments)]
-            optim fn adam(
-                step: AdamStep,
-                params: View<Self::Buffer>,
-                grads: View<Self::Buffer>,
-                m: View<Self::Buffer>,
-                v: View<Self::Buffer>,
-                grad_sumsq: Option<View<Self::Buffer>>,
-                lr: Option<View<Self::Buffer>>,
-            );
+            /// One bias-corrected Adam step over a flat parameter view (see [`AdamBuffers`]).
+            /// `bufs.grad_sumsq` is required when `step.max_grad_norm` is set. With `bufs.lr`, the
+            /// learning rate is the device scalar `lr[0]` and `step.lr` is ignored.
+            optim fn adam(step: AdamStep, bufs: AdamBuffers<'_, Self::Buffer>);
 
             /// Polyak averaging `target ← τ·source + (1−τ)·target` (Lillicrap et al. 2015, Alg. 1).
             optim fn polyak(tau: f32, source: View<Self::Buffer>, target: View<Self::Buffer>);
@@ -301,11 +282,11 @@ pub mod policy;
 pub mod ppo;
 
 pub use cpu::{init_thread_pool, CpuBackend};
-pub use dense::{Activation, Linear};
+pub use dense::{Activation, Linear, LinearBackward};
 pub use device::{Device, DeviceChoice};
 pub use gpu::GpuBackend;
 pub use offpolicy::{Bellman, BellmanNext, Columns, RngKey};
-pub use optim::AdamStep;
+pub use optim::{AdamBuffers, AdamStep};
 pub use policy::{tanh_gaussian_math, TanhGaussian};
 pub use ppo::{ppo_math, Gae, PpoPolicyLoss, PpoValueLoss, KL_LR_MAX, KL_LR_MIN};
 

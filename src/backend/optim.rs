@@ -1,6 +1,29 @@
 //! The optimiser family: Adam and Polyak averaging (`cpu/optim.rs`, `gpu/optim.rs`,
 //! `shaders/optim.wgsl`).
 
+use super::View;
+
+/// The buffers of one [`Backend::adam`](super::Backend::adam) step: the flat parameters, their
+/// gradients and the two moments, all of one length; `grad_sumsq`, the one-element sum of
+/// squared gradients, required when the step clips the gradient norm; and `lr`, a one-element
+/// device learning rate that replaces [`AdamStep::lr`] (PPO's KL schedule moves it without a
+/// read-back).
+pub struct AdamBuffers<'a, B> {
+    pub params: View<'a, B>,
+    pub grads: View<'a, B>,
+    pub m: View<'a, B>,
+    pub v: View<'a, B>,
+    pub grad_sumsq: Option<View<'a, B>>,
+    pub lr: Option<View<'a, B>>,
+}
+
+impl<B> Clone for AdamBuffers<'_, B> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<B> Copy for AdamBuffers<'_, B> {}
+
 /// One Adam step's hyper-parameters (Kingma & Ba 2015, Algorithm 1, with PyTorch's placement of
 /// ε outside the square root and optional L2 weight decay added to the gradient).
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1,7 +1,7 @@
 //! Adam's state for one network: the two moment buffers, the step count, and the one-element
 //! buffer that holds Σg² when global-norm clipping is on.
 
-use crate::backend::{AdamStep, Backend, View};
+use crate::backend::{AdamBuffers, AdamStep, Backend, View};
 use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
 
@@ -96,12 +96,14 @@ impl<B: Backend> Adam<B> {
         };
         be.adam(
             step,
-            params,
-            grads,
-            View::new(&self.m, 0, self.n),
-            View::new(&self.v, 0, self.n),
-            Some(ss),
-            lr,
+            AdamBuffers {
+                params,
+                grads,
+                m: View::new(&self.m, 0, self.n),
+                v: View::new(&self.v, 0, self.n),
+                grad_sumsq: Some(ss),
+                lr,
+            },
         )
     }
 

@@ -4,7 +4,7 @@
 //! That is exactly the order and shape of a PyTorch `nn.Sequential(Linear, act, Linear, ...)`
 //! state_dict (`0.weight`, `0.bias`, `2.weight`, ...), so export is a copy.
 
-use crate::backend::{Activation, Backend, Linear, View};
+use crate::backend::{Activation, Backend, Linear, LinearBackward, View};
 use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
 use crate::rng::Stream;
@@ -298,18 +298,20 @@ impl<B: Backend> Mlp<B> {
                 if l == 0 { dx } else { Some(View::new(&cache.grads[l - 1], 0, batch * ly.inp)) };
             be.linear_backward(
                 lin,
-                input,
-                View::new(&self.params, ly.w_off, ly.out * ly.inp),
-                View::new(&cache.outputs[l], 0, batch * ly.out),
-                View::new(&cache.grads[l], 0, batch * ly.out),
-                dx_l,
-                param_grads.map(|_| {
-                    (
-                        View::new(&self.grads, ly.w_off, ly.out * ly.inp),
-                        View::new(&self.grads, ly.b_off, ly.out),
-                    )
-                }),
-                param_grads.unwrap_or(false),
+                LinearBackward {
+                    x: input,
+                    w: View::new(&self.params, ly.w_off, ly.out * ly.inp),
+                    y: View::new(&cache.outputs[l], 0, batch * ly.out),
+                    dy: View::new(&cache.grads[l], 0, batch * ly.out),
+                    dx: dx_l,
+                    grads: param_grads.map(|_| {
+                        (
+                            View::new(&self.grads, ly.w_off, ly.out * ly.inp),
+                            View::new(&self.grads, ly.b_off, ly.out),
+                        )
+                    }),
+                    accumulate: param_grads.unwrap_or(false),
+                },
             )?;
         }
         Ok(())

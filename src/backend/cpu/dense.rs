@@ -6,7 +6,7 @@ use rayon::prelude::*;
 use super::gemm::{sgemm, PAR_GEMM_MACS};
 use super::simd::{act_grad, activate_bias};
 use super::{CpuBuffer, Raw, PAR_MIN};
-use crate::backend::{awake, check, Activation, Linear, View};
+use crate::backend::{awake, check, Activation, Linear, LinearBackward, View};
 use crate::error::Result;
 
 /// From this many multiply-adds a layer's forward product is split in two by rows, and its dW
@@ -91,17 +91,9 @@ pub(super) fn linear_forward(
 }
 
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
-pub(super) fn linear_backward(
-    l: Linear,
-    x: View<CpuBuffer>,
-    w: View<CpuBuffer>,
-    y: View<CpuBuffer>,
-    dy: View<CpuBuffer>,
-    dx: Option<View<CpuBuffer>>,
-    grads: Option<(View<CpuBuffer>, View<CpuBuffer>)>,
-    accumulate: bool,
-) -> Result<()> {
-    check::linear_backward(l, x, w, y, dy, dx, grads)?;
+pub(super) fn linear_backward(l: Linear, io: LinearBackward<CpuBuffer>) -> Result<()> {
+    check::linear_backward(l, &io)?;
+    let LinearBackward { x, w, y, dy, dx, grads, accumulate } = io;
     let xr = Raw::new(x);
     let wr = Raw::new(w);
     let yr = Raw::new(y);

@@ -3,22 +3,15 @@
 use rayon::prelude::*;
 
 use super::{CpuBuffer, Raw, PAR_MIN};
-use crate::backend::{awake, check, AdamStep, View};
+use crate::backend::{awake, check, AdamBuffers, AdamStep, View};
 use crate::error::Result;
 
 /// From this many parameters Adam runs over both cores.
 const ADAM_SPLIT: usize = 1 << 15;
 
-pub(super) fn adam(
-    s: AdamStep,
-    params: View<CpuBuffer>,
-    grads: View<CpuBuffer>,
-    m: View<CpuBuffer>,
-    v: View<CpuBuffer>,
-    grad_sumsq: Option<View<CpuBuffer>>,
-    lr: Option<View<CpuBuffer>>,
-) -> Result<()> {
-    check::adam(&s, params, grads, m, v, grad_sumsq, lr)?;
+pub(super) fn adam(s: AdamStep, bufs: AdamBuffers<CpuBuffer>) -> Result<()> {
+    check::adam(&s, &bufs)?;
+    let AdamBuffers { params, grads, m, v, grad_sumsq, lr } = bufs;
     let n = params.len;
     let mut s = s;
     if let Some(lr) = lr {

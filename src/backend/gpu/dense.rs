@@ -5,7 +5,7 @@ use super::kernels::{
     ActGradParams, ColParams, FinalParams, GemmParams, Kernel, MseParams, SumSqParams, SUMSQ_CHUNK,
 };
 use super::{grid, groups_for, off, u32_of, GpuBackend, GpuBuffer};
-use crate::backend::{check, Activation, Linear, View};
+use crate::backend::{check, Activation, Linear, LinearBackward, View};
 use crate::error::Result;
 
 pub(super) fn linear_forward(
@@ -45,15 +45,10 @@ pub(super) fn linear_forward(
 pub(super) fn linear_backward(
     gpu: &GpuBackend,
     l: Linear,
-    x: View<GpuBuffer>,
-    w: View<GpuBuffer>,
-    y: View<GpuBuffer>,
-    dy: View<GpuBuffer>,
-    dx: Option<View<GpuBuffer>>,
-    grads: Option<(View<GpuBuffer>, View<GpuBuffer>)>,
-    accumulate: bool,
+    io: LinearBackward<GpuBuffer>,
 ) -> Result<()> {
-    check::linear_backward(l, x, w, y, dy, dx, grads)?;
+    check::linear_backward(l, &io)?;
+    let LinearBackward { x, w, y, dy, dx, grads, accumulate } = io;
     const OP: &str = "linear_backward";
     let x_off = off(OP, x)?;
     let w_off = off(OP, w)?;

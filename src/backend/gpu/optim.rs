@@ -2,21 +2,13 @@
 
 use super::kernels::{AdamParams, Kernel, PolyakParams};
 use super::{off, u32_of, GpuBackend, GpuBuffer};
-use crate::backend::{check, AdamStep, View};
+use crate::backend::{check, AdamBuffers, AdamStep, View};
 use crate::error::Result;
 
 #[allow(clippy::too_many_arguments)]
-pub(super) fn adam(
-    gpu: &GpuBackend,
-    s: AdamStep,
-    params: View<GpuBuffer>,
-    grads: View<GpuBuffer>,
-    m: View<GpuBuffer>,
-    v: View<GpuBuffer>,
-    grad_sumsq: Option<View<GpuBuffer>>,
-    lr: Option<View<GpuBuffer>>,
-) -> Result<()> {
-    check::adam(&s, params, grads, m, v, grad_sumsq, lr)?;
+pub(super) fn adam(gpu: &GpuBackend, s: AdamStep, bufs: AdamBuffers<GpuBuffer>) -> Result<()> {
+    check::adam(&s, &bufs)?;
+    let AdamBuffers { params, grads, m, v, grad_sumsq, lr } = bufs;
     const OP: &str = "adam";
     let n = params.len;
     let p_off = off(OP, params)?;
