@@ -5,8 +5,8 @@ mod common;
 
 use common::{assert_close, rand_vec, to_f64};
 use swarmrl::backend::{
-    Activation, AdamBuffers, AdamStep, Backend, Bellman, BellmanNext, Columns, Linear,
-    LinearBackward, RngKey, TanhGaussian, View,
+    Activation, AdamBuffers, AdamStep, Backend, Bellman, BellmanNext, ClippedNoise, Columns,
+    Linear, LinearBackward, ReplayDraw, RngKey, TanhGaussian, View,
 };
 use swarmrl::rng;
 
@@ -480,15 +480,9 @@ fn rl_ops_match_reference<B: Backend>(be: &B) {
     let sb = be.upload(&src).unwrap();
     let db = be.zeros(rows * cols).unwrap();
     let key = RngKey { seed: 9, stream: rng::stream::REPLAY, counter: 123 };
-    be.gather_rows(
-        key,
-        filled,
-        cols,
-        View::new(&sb, 0, src.len()),
-        rows,
-        View::new(&db, 0, rows * cols),
-    )
-    .unwrap();
+    let draw = ReplayDraw { key, filled, rows };
+    be.gather_rows(draw, cols, View::new(&sb, 0, src.len()), View::new(&db, 0, rows * cols))
+        .unwrap();
     let got = be.read(View::new(&db, 0, rows * cols)).unwrap();
     let mut seen = vec![0u32; filled];
     for r in 0..rows {
@@ -637,7 +631,8 @@ fn rl_ops_match_reference<B: Backend>(be: &B) {
     let x = rand_vec(n, -1.0, 1.0, 160);
     let xb = be.upload(&x).unwrap();
     let key = RngKey { seed: 4, stream: rng::stream::TARGET_NOISE, counter: 10 };
-    be.add_noise(key, 0.2, 0.5, -1.0, 1.0, View::new(&xb, 0, n)).unwrap();
+    let noise = ClippedNoise { key, sigma: 0.2, clip: 0.5, lo: -1.0, hi: 1.0 };
+    be.add_noise(noise, View::new(&xb, 0, n)).unwrap();
     let want: Vec<f64> = (0..n)
         .map(|i| {
             let xi = rng::normal2(4, rng::stream::TARGET_NOISE, 10 + i as u32)[0] as f64;

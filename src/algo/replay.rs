@@ -6,7 +6,7 @@
 //! terminal state, so a time-limit truncation still bootstraps from V(s'), never a
 //! termination: the Bellman target multiplies by (1 − terminated), and truncated rows carry 0.
 
-use crate::backend::{view, Backend, RngKey, View};
+use crate::backend::{view, Backend, ReplayDraw, RngKey, View};
 use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
 use crate::rng;
@@ -173,39 +173,13 @@ impl<B: Backend> Replay<B> {
         let key = RngKey { seed, stream: rng::stream::REPLAY, counter: self.sample_counter };
         self.sample_counter = self.sample_counter.wrapping_add(batch.size as u32);
         let (b, f) = (batch.size, self.filled);
-        be.gather_rows(
-            key,
-            f,
-            self.obs_dim,
-            view(&self.obs, f * self.obs_dim),
-            b,
-            View::new(&batch.obs, 0, b * self.obs_dim),
-        )?;
-        be.gather_rows(
-            key,
-            f,
-            self.act_dim,
-            view(&self.act, f * self.act_dim),
-            b,
-            View::new(&batch.act, 0, b * self.act_dim),
-        )?;
-        be.gather_rows(key, f, 1, view(&self.reward, f), b, View::new(&batch.reward, 0, b))?;
-        be.gather_rows(
-            key,
-            f,
-            1,
-            view(&self.terminated, f),
-            b,
-            View::new(&batch.terminated, 0, b),
-        )?;
-        be.gather_rows(
-            key,
-            f,
-            self.obs_dim,
-            view(&self.next_obs, f * self.obs_dim),
-            b,
-            View::new(&batch.next_obs, 0, b * self.obs_dim),
-        )?;
+        let draw = ReplayDraw { key, filled: f, rows: b };
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        be.gather_rows(draw, od, view(&self.obs, f * od), view(&batch.obs, b * od))?;
+        be.gather_rows(draw, ad, view(&self.act, f * ad), view(&batch.act, b * ad))?;
+        be.gather_rows(draw, 1, view(&self.reward, f), view(&batch.reward, b))?;
+        be.gather_rows(draw, 1, view(&self.terminated, f), view(&batch.terminated, b))?;
+        be.gather_rows(draw, od, view(&self.next_obs, f * od), view(&batch.next_obs, b * od))?;
         Ok(())
     }
 }

@@ -6,7 +6,9 @@
 use super::nets::{ActionInput, Critic};
 use super::replay::Batch;
 use super::{load_buf, save_buf, Agent, Diagnostics};
-use crate::backend::{join, view, Activation, Backend, Bellman, BellmanNext, RngKey, View};
+use crate::backend::{
+    join, view, Activation, Backend, Bellman, BellmanNext, ClippedNoise, RngKey, View,
+};
 use crate::checkpoint::Snapshot;
 use crate::config::{at_least, f32_in, positive_f32, Config};
 use crate::error::Result;
@@ -200,14 +202,14 @@ impl<B: Backend> Agent<B> for Td3<B> {
         if explore && self.cfg.exploration_noise > 0.0 {
             // a = clip(μ(s) + ε, −1, 1), ε ~ N(0, σ²) (Algorithm 1).
             let key = self.key(stream::EXPLORE, n);
-            be.add_noise(
+            let noise = ClippedNoise {
                 key,
-                self.cfg.exploration_noise,
-                f32::INFINITY,
-                -1.0,
-                1.0,
-                view(&self.act_out, n),
-            )?;
+                sigma: self.cfg.exploration_noise,
+                clip: f32::INFINITY,
+                lo: -1.0,
+                hi: 1.0,
+            };
+            be.add_noise(noise, view(&self.act_out, n))?;
         }
         be.read(view(&self.act_out, n))
     }
@@ -223,14 +225,14 @@ impl<B: Backend> Agent<B> for Td3<B> {
         be.copy(self.actor_cache.output(), view(&self.a_next, b * a))?;
         if c.target_noise {
             let key = self.key(stream::TARGET_NOISE, b * a);
-            be.add_noise(
+            let noise = ClippedNoise {
                 key,
-                c.target_noise_std,
-                c.target_noise_clip,
-                -1.0,
-                1.0,
-                view(&self.a_next, b * a),
-            )?;
+                sigma: c.target_noise_std,
+                clip: c.target_noise_clip,
+                lo: -1.0,
+                hi: 1.0,
+            };
+            be.add_noise(noise, view(&self.a_next, b * a))?;
         }
         // y = r + γ(1 − d) min_i Q⁻_i(s', ã') (eq. 10), or Q⁻_1 alone without the twin.
         self.q1.set_input(be, next_obs, view(&self.a_next, b * a), b)?;

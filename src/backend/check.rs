@@ -6,7 +6,7 @@
 
 use super::{
     AdamBuffers, AdamStep, Bellman, BellmanNext, Columns, Gae, Linear, LinearBackward,
-    PpoPolicyLoss, PpoValueLoss, TanhGaussian, View,
+    PpoPolicyLoss, PpoValueLoss, ReplayDraw, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 
@@ -245,13 +245,13 @@ pub(crate) fn tanh_gaussian_backward<B: Region>(
 
 /// `gather_rows` needs at least one filled row, all inside the source view.
 pub(crate) fn gather_rows<B: Region>(
-    filled: usize,
+    d: &ReplayDraw,
     cols: usize,
     src: View<B>,
-    rows: usize,
     dst: View<B>,
 ) -> Result<()> {
     const OP: &str = "gather_rows";
+    let ReplayDraw { filled, rows, .. } = *d;
     if filled == 0 || filled * cols > src.len {
         return Err(Error::shape(
             OP,

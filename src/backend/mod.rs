@@ -75,15 +75,13 @@ macro_rules! backend_ops {
                 noise: View<Self::Buffer>,
             );
 
-            /// Uniform replay sampling: `dst[r, :] = src[idx_r, :]` for `r < rows`, with `idx_r =
-            /// (hash(key, r)[0] · filled) >> 32`. Calls with the same key pick the same rows, so
+            /// Uniform replay sampling: `dst[r, :] = src[idx_r, :]` for the [`ReplayDraw`]'s rows,
+            /// with `cols` values a row. Draws with the same key pick the same rows, so
             /// observations, actions and rewards stay aligned.
             offpolicy fn gather_rows(
-                key: RngKey,
-                filled: usize,
+                draw: ReplayDraw,
                 cols: usize,
                 src: View<Self::Buffer>,
-                rows: usize,
                 dst: View<Self::Buffer>,
             );
 
@@ -118,17 +116,8 @@ macro_rules! backend_ops {
             /// `y = a·x + b`, elementwise (`x` and `y` may be the same view).
             offpolicy fn affine(a: f32, b: f32, x: View<Self::Buffer>, y: View<Self::Buffer>);
 
-            /// In place: `x ← clamp(x + clamp(σξ, −c, c), lo, hi)`, with ξ_i standard normal from
-            /// `key`.
-            #[allow(clippy::too_many_arguments)]
-            offpolicy fn add_noise(
-                key: RngKey,
-                sigma: f32,
-                noise_clip: f32,
-                lo: f32,
-                hi: f32,
-                x: View<Self::Buffer>,
-            );
+            /// In place: `x ← clamp(x + clamp(σξ, −c, c), lo, hi)` (see [`ClippedNoise`]).
+            offpolicy fn add_noise(noise: ClippedNoise, x: View<Self::Buffer>);
 
             /// `y_i = scale · exp(x[0])`, spreading a device-side scalar such as α.
             offpolicy fn fill_exp(scale: f32, x: View<Self::Buffer>, y: View<Self::Buffer>);
@@ -285,7 +274,7 @@ pub use cpu::{init_thread_pool, CpuBackend};
 pub use dense::{Activation, Linear, LinearBackward};
 pub use device::{Device, DeviceChoice};
 pub use gpu::GpuBackend;
-pub use offpolicy::{Bellman, BellmanNext, Columns, RngKey};
+pub use offpolicy::{Bellman, BellmanNext, ClippedNoise, Columns, ReplayDraw, RngKey};
 pub use optim::{AdamBuffers, AdamStep};
 pub use policy::{tanh_gaussian_math, TanhGaussian};
 pub use ppo::{ppo_math, Gae, PpoPolicyLoss, PpoValueLoss, KL_LR_MAX, KL_LR_MIN};

@@ -14,6 +14,26 @@ pub struct RngKey {
     pub counter: u32,
 }
 
+/// Which rows one replay sample takes: `rows` rows out of the first `filled`, row r being
+/// `idx_r = (hash(key, r)[0] · filled) >> 32` ([`super::Backend::gather_rows`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ReplayDraw {
+    pub key: RngKey,
+    pub filled: usize,
+    pub rows: usize,
+}
+
+/// The noise of [`super::Backend::add_noise`]: `x ← clamp(x + clamp(σξ, −clip, clip), lo, hi)`
+/// with ξ_i standard normal from `key` (TD3's exploration and target smoothing, eq. 14).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ClippedNoise {
+    pub key: RngKey,
+    pub sigma: f32,
+    pub clip: f32,
+    pub lo: f32,
+    pub hi: f32,
+}
+
 /// The soft / clipped double-Q Bellman target, `y = r + γ(1 − d)(min(Q1', Q2') − α log π')`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Bellman {

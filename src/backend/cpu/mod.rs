@@ -23,8 +23,8 @@ use std::sync::Arc;
 
 use super::check::{self, Region};
 use super::{
-    AdamBuffers, AdamStep, Backend, BackendKind, Bellman, BellmanNext, Columns, Gae, Linear,
-    LinearBackward, PpoPolicyLoss, PpoValueLoss, RngKey, TanhGaussian, View,
+    AdamBuffers, AdamStep, Backend, BackendKind, Bellman, BellmanNext, ClippedNoise, Columns, Gae,
+    Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss, ReplayDraw, TanhGaussian, View,
 };
 use crate::error::Result;
 

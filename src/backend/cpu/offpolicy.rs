@@ -3,19 +3,18 @@
 
 use super::{CpuBuffer, Raw};
 use crate::backend::offpolicy::replay_index;
-use crate::backend::{check, Bellman, BellmanNext, Columns, RngKey, View};
+use crate::backend::{check, Bellman, BellmanNext, ClippedNoise, Columns, ReplayDraw, View};
 use crate::error::Result;
 use crate::rng;
 
 pub(super) fn gather_rows(
-    key: RngKey,
-    filled: usize,
+    d: ReplayDraw,
     cols: usize,
     src: View<CpuBuffer>,
-    rows: usize,
     dst: View<CpuBuffer>,
 ) -> Result<()> {
-    check::gather_rows(filled, cols, src, rows, dst)?;
+    check::gather_rows(&d, cols, src, dst)?;
+    let ReplayDraw { key, filled, rows } = d;
     let sr = Raw::new(src);
     let dr = Raw::new(dst);
     let (s, d) = unsafe { (sr.slice(), dr.slice_mut()) };
@@ -118,15 +117,9 @@ pub(super) fn affine(a: f32, b: f32, x: View<CpuBuffer>, y: View<CpuBuffer>) -> 
     Ok(())
 }
 
-pub(super) fn add_noise(
-    key: RngKey,
-    sigma: f32,
-    noise_clip: f32,
-    lo: f32,
-    hi: f32,
-    x: View<CpuBuffer>,
-) -> Result<()> {
+pub(super) fn add_noise(n: ClippedNoise, x: View<CpuBuffer>) -> Result<()> {
     check::add_noise(x)?;
+    let ClippedNoise { key, sigma, clip: noise_clip, lo, hi } = n;
     let xr = Raw::new(x);
     let xs = unsafe { xr.slice_mut() };
     for (i, v) in xs.iter_mut().enumerate() {

@@ -3,20 +3,19 @@
 
 use super::kernels::{Kernel, MapParams, RlParams};
 use super::{keyed, off, u32_of, GpuBackend, GpuBuffer};
-use crate::backend::{check, Bellman, BellmanNext, Columns, RngKey, View};
+use crate::backend::{check, Bellman, BellmanNext, ClippedNoise, Columns, ReplayDraw, View};
 use crate::error::Result;
 
 pub(super) fn gather_rows(
     gpu: &GpuBackend,
-    key: RngKey,
-    filled: usize,
+    d: ReplayDraw,
     cols: usize,
     src: View<GpuBuffer>,
-    rows: usize,
     dst: View<GpuBuffer>,
 ) -> Result<()> {
     const OP: &str = "gather_rows";
-    check::gather_rows(filled, cols, src, rows, dst)?;
+    check::gather_rows(&d, cols, src, dst)?;
+    let ReplayDraw { key, filled, rows } = d;
     let s_off = off(OP, src)?;
     let d_off = off(OP, dst)?;
     let mut p = keyed(key);
@@ -126,16 +125,9 @@ pub(super) fn affine(
     gpu.linear1d(Kernel::Affine, x.len, &p, &[x.buf, y.buf])
 }
 
-pub(super) fn add_noise(
-    gpu: &GpuBackend,
-    key: RngKey,
-    sigma: f32,
-    noise_clip: f32,
-    lo: f32,
-    hi: f32,
-    x: View<GpuBuffer>,
-) -> Result<()> {
+pub(super) fn add_noise(gpu: &GpuBackend, n: ClippedNoise, x: View<GpuBuffer>) -> Result<()> {
     check::add_noise(x)?;
+    let ClippedNoise { key, sigma, clip: noise_clip, lo, hi } = n;
     let mut p = keyed(key);
     p.n = u32_of("add_noise", x.len)?;
     p.o[0] = off("add_noise", x)?;
