@@ -136,11 +136,10 @@ fn minibatches_must_divide_the_rollout() {
 
 #[test]
 fn main_job_runs_on_a_tiny_budget() {
-    let dir = std::env::temp_dir().join(format!("swarmrl-mainjob-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::Builder::new().prefix("swarmrl-mainjob-").tempdir().unwrap();
+    let dir = tmp.path();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_swarmrl"))
-        .current_dir(&dir)
+        .current_dir(dir)
         .env("SWARMRL_QUICK", "1")
         .output()
         .unwrap();
@@ -166,7 +165,6 @@ fn main_job_runs_on_a_tiny_budget() {
     }
     let md = std::fs::read_to_string(&report).unwrap();
     assert!(md.contains("PPO zero-shot") && md.contains("SAC fine-tuned"));
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 type Metrics = Vec<(&'static str, f64)>;
