@@ -3,7 +3,7 @@
 
 mod common;
 
-use swarmrl::algo::ppo::{EvalSpec, Ppo, PpoConfig, PpoLearner};
+use swarmrl::algo::ppo::{EvalSpec, KlSchedule, Ppo, PpoConfig, PpoLearner};
 use swarmrl::backend::Backend;
 use swarmrl::env::{self, Randomization};
 use swarmrl::env::{eval_seed, evaluate};
@@ -24,6 +24,7 @@ fn config(hidden: Vec<usize>, minibatches: usize) -> PpoConfig {
         lr: 1e-3,
         max_grad_norm: 0.5,
         target_kl: None,
+        kl_schedule: KlSchedule::Epoch,
         hidden,
         state_dependent_std: false,
         init_log_std: 0.0,
@@ -126,6 +127,48 @@ fn ppo_gpu_and_cpu_agree() {
     }
 }
 
+/// The learning rate each iteration logs, under `schedule` toward `target`.
+fn lr_curve(schedule: KlSchedule, target: f64, envs: usize, minibatches: usize) -> Vec<f64> {
+    let be = common::cpu();
+    let mut cfg = config(vec![8], minibatches);
+    (cfg.target_kl, cfg.kl_schedule, cfg.epochs) = (Some(target), schedule, 3);
+    let mut host = env::make("pendulum", envs, 4, &Randomization::none()).unwrap();
+    let mut host_env = swarmrl::env::HostEnv::new(&be, host.as_mut()).unwrap();
+    let (lines, _) = train_on(&be, cfg, &mut host_env, 6 * envs as u64 * 16);
+    lines.iter().map(|l| l.iter().find(|m| m.0 == "lr").unwrap().1).collect()
+}
+
+/// Against a target no update can meet (every KL is above 2·target, or below target/2), the
+/// rule moves the lr by exactly ×1.5 once per epoch under `Epoch` and once per minibatch but the first under `Minibatch` (whose KL is exactly 0, which
+/// leaves the lr), within its bounds: the rule reads the KL
+/// it says it reads, as often as it says.
+#[test]
+fn kl_schedules_move_the_lr_as_often_as_they_say() {
+    let lr0 = 1e-3f64;
+    let (min, max) = (swarmrl::backend::KL_LR_MIN as f64, swarmrl::backend::KL_LR_MAX as f64);
+    // 40 envs × 16 steps in 5 minibatches; 3 epochs.
+    for (schedule, per_iter) in [(KlSchedule::Epoch, 3), (KlSchedule::Minibatch, 14)] {
+        let falling = lr_curve(schedule, 1e-9, 40, 5);
+        let rising = lr_curve(schedule, 1e3, 40, 5);
+        for (i, (f, r)) in falling.iter().zip(&rising).enumerate() {
+            let k = (per_iter * (i + 1)) as i32;
+            let (want_f, want_r) =
+                ((lr0 / 1.5f64.powi(k)).max(min), (lr0 * 1.5f64.powi(k)).min(max));
+            // Below 1e-4 an update moves the policy by less than f32 resolves in the KL.
+            if want_f >= 1e-4 {
+                assert!(
+                    (f / want_f - 1.0).abs() < 1e-4,
+                    "{schedule:?} iteration {i}: lr {f}, want {want_f}"
+                );
+            }
+            assert!(
+                (r / want_r - 1.0).abs() < 1e-4,
+                "{schedule:?} iteration {i}: lr {r}, want {want_r}"
+            );
+        }
+    }
+}
+
 #[test]
 fn minibatches_must_divide_the_rollout() {
     let be = common::cpu();
@@ -136,10 +179,11 @@ fn minibatches_must_divide_the_rollout() {
 
 #[test]
 fn main_job_runs_on_a_tiny_budget() {
-    let tmp = tempfile::Builder::new().prefix("swarmrl-mainjob-").tempdir().unwrap();
-    let dir = tmp.path();
+    let dir = std::env::temp_dir().join(format!("swarmrl-mainjob-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_swarmrl"))
-        .current_dir(dir)
+        .current_dir(&dir)
         .env("SWARMRL_QUICK", "1")
         .output()
         .unwrap();
@@ -165,6 +209,7 @@ fn main_job_runs_on_a_tiny_budget() {
     }
     let md = std::fs::read_to_string(&report).unwrap();
     assert!(md.contains("PPO zero-shot") && md.contains("SAC fine-tuned"));
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 type Metrics = Vec<(&'static str, f64)>;
@@ -215,7 +260,15 @@ fn ppo_on_the_resident_pendulum_reads_back_once_per_iteration() {
     // Float rounding differs between the backends and chaos amplifies it: the first iterations
     // agree to 1e-4 or so (checked to 2e-3), later ones drift apart as any two PPO runs would.
     for (i, (g, c)) in gpu_lines.iter().zip(&cpu_lines).enumerate() {
-        for k in ["policy_loss", "value_loss", "approx_kl", "lr", "action_std", "episode_return"] {
+        for k in [
+            "policy_loss",
+            "value_loss",
+            "approx_kl",
+            "approx_kl_last_epoch",
+            "lr",
+            "action_std",
+            "episode_return",
+        ] {
             let (gv, cv) = (get(g, k), get(c, k));
             assert_eq!(gv.is_some(), cv.is_some(), "iteration {i}: {k} logged on one side only");
             let tol = if k == "episode_return" {

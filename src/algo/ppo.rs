@@ -58,9 +58,11 @@ pub struct PpoConfig {
     pub lr: f32,
     /// 0.5: global gradient-norm clip (SB3, RSL-RL).
     pub max_grad_norm: f32,
-    /// Adaptive lr from the KL of each minibatch, RSL-RL's rule: ÷1.5 above 2·target, ×1.5
-    /// below target/2, within [1e-5, 1e-2]. `None` keeps lr fixed.
+    /// Adaptive lr toward this KL(π_old ‖ π), RSL-RL's rule: ÷1.5 above 2·target, ×1.5 below
+    /// target/2, within [1e-5, 1e-2]. 0.01 (RSL-RL's `desired_kl`); `None` keeps lr fixed.
     pub target_kl: Option<f64>,
+    /// Which KL the rule reads, and so how often the lr moves: see [`KlSchedule`].
+    pub kl_schedule: KlSchedule,
     pub hidden: Vec<usize>,
     pub state_dependent_std: bool,
     /// Initial log σ: 0 (σ = 1, SB3 and RSL-RL).
@@ -86,12 +88,40 @@ impl PpoConfig {
             lr: positive_f32("ppo.lr", s.lr)?,
             max_grad_norm: positive_f32("ppo.max_grad_norm", s.max_grad_norm)?,
             target_kl: (s.target_kl > 0.0).then_some(s.target_kl),
+            kl_schedule: KlSchedule::parse(&s.kl_schedule)?,
             hidden: s.hidden.clone(),
             state_dependent_std: s.state_dependent_std,
             init_log_std: s.init_log_std as f32,
             normalize_obs: s.normalize_obs,
             normalize_advantages: s.normalize_advantages,
         })
+    }
+}
+
+/// When the adaptive-KL rule moves the learning rate. A minibatch's KL is that of the current
+/// policy from the rollout's, so it accumulates over an iteration's updates: once it passes
+/// 2·target no lr brings it back, and a rule applied after every minibatch divides the lr by 1.5
+/// at each one left. At SB3's 10 × 32 minibatches on Pendulum that held the lr at its floor
+/// for 52% of all updates (docs/results.md, "The adaptive-KL schedule").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum KlSchedule {
+    /// After every minibatch, on its KL: RSL-RL's (`rsl_rl/algorithms/ppo.py`), made for its
+    /// 4 × 5 minibatches.
+    Minibatch,
+    /// After every epoch, on the mean KL of its minibatches, the whole rollout's: at most
+    /// 1.5^epochs per rollout whatever the minibatch count.
+    Epoch,
+}
+
+impl KlSchedule {
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "minibatch" => Ok(KlSchedule::Minibatch),
+            "epoch" => Ok(KlSchedule::Epoch),
+            _ => {
+                Err(Error::Config(format!("ppo.kl_schedule is '{s}'; expected minibatch or epoch")))
+            }
+        }
     }
 }
 

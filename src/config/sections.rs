@@ -274,6 +274,10 @@ pub struct Ppo {
     pub max_grad_norm: f64,
     /// RSL-RL's adaptive learning rate toward this KL: 0.01, its default; 0 keeps lr fixed.
     pub target_kl: f64,
+    /// When that rule moves lr: `epoch` (on each epoch's mean KL), or `minibatch` (RSL-RL's,
+    /// after each one, which pins lr at its floor with many minibatches; see
+    /// `algo::ppo::KlSchedule`). `epoch`.
+    pub kl_schedule: String,
     /// [64, 64]: SB3's default MLP policy.
     pub hidden: Vec<usize>,
     /// log σ as an output of the network rather than a per-dimension bias: off (SB3, RSL-RL).
@@ -301,6 +305,7 @@ impl Default for Ppo {
             lr: 3e-4,
             max_grad_norm: 0.5,
             target_kl: 0.01,
+            kl_schedule: "epoch".into(),
             hidden: vec![64, 64],
             state_dependent_std: false,
             init_log_std: 0.0,

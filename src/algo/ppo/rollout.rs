@@ -41,11 +41,12 @@ pub(super) struct RolloutBuffers<B: Backend> {
     pub(super) report: B::Buffer,
 }
 
-/// The report's layout: per minibatch (policy loss, KL, clip fraction, value loss), the
-/// learning rate, per rollout step (Σ return, Σ length, episodes ended), the normaliser's
+/// The report's layout: per minibatch (policy loss, KL, clip fraction, value loss), the same
+/// four averaged per epoch, the learning rate, per rollout step (Σ return, Σ length, episodes ended), the normaliser's
 /// moments `[count, mean, var]`, and the rollout's mean `[μ, log σ]`.
 pub(super) struct ReportLayout {
     pub(super) stats: usize,
+    pub(super) epoch_stats: usize,
     pub(super) lr: usize,
     pub(super) episodes: usize,
     pub(super) norm: usize,
@@ -87,11 +88,20 @@ impl<B: Backend> RolloutBuffers<B> {
 impl ReportLayout {
     pub(super) fn new(cfg: &PpoConfig, obs_dim: usize, act_dim: usize) -> Self {
         let stats = 0;
-        let lr = stats + 4 * cfg.epochs * cfg.minibatches;
+        let epoch_stats = stats + 4 * cfg.epochs * cfg.minibatches;
+        let lr = epoch_stats + 4 * cfg.epochs;
         let episodes = lr + 1;
         let norm = episodes + 3 * cfg.rollout;
         let heads_mean = norm + 1 + 2 * obs_dim;
-        ReportLayout { stats, lr, episodes, norm, heads_mean, len: heads_mean + 2 * act_dim }
+        ReportLayout {
+            stats,
+            epoch_stats,
+            lr,
+            episodes,
+            norm,
+            heads_mean,
+            len: heads_mean + 2 * act_dim,
+        }
     }
 }
 

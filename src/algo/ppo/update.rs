@@ -1,7 +1,7 @@
 //! The update: epochs × minibatches of the clipped surrogate and the value loss, and the
 //! iteration's report read back once.
 
-use super::Ppo;
+use super::{KlSchedule, Ppo};
 use crate::backend::{join, view, Backend, PpoPolicyLoss, PpoValueLoss, View};
 use crate::error::Result;
 use crate::rng::Stream;
@@ -21,7 +21,7 @@ impl<B: Backend> Ppo<B> {
         let lr = View::new(&r.report, l.lr, 1);
         let mut idx: Vec<u32> = (0..total as u32).collect();
         let mut k = 0;
-        for _ in 0..c.epochs {
+        for epoch in 0..c.epochs {
             // Fisher–Yates with the run's minibatch stream.
             for i in (1..total).rev() {
                 idx.swap(i, rng.below(i as u32 + 1) as usize);
@@ -121,10 +121,24 @@ impl<B: Backend> Ppo<B> {
                 p_res?;
                 v_res?;
                 // After both: it sets the lr that both optimisers read at the next minibatch.
-                if let Some(target) = c.target_kl {
+                if let (Some(target), KlSchedule::Minibatch) = (c.target_kl, c.kl_schedule) {
                     be.kl_adapt(target as f32, View::new(&r.report, slot + 1, 1), lr)?;
                 }
                 k += 1;
+            }
+            // The epoch's means: its minibatches' KL is the whole rollout's KL from the old
+            // policy, measured as the policy moved through the epoch.
+            let first = l.stats + 4 * c.minibatches * epoch;
+            let means = View::new(&r.report, l.epoch_stats + 4 * epoch, 4);
+            be.column_sums(
+                View::new(&r.report, first, 4 * c.minibatches),
+                c.minibatches,
+                4,
+                1.0 / c.minibatches as f32,
+                means,
+            )?;
+            if let (Some(target), KlSchedule::Epoch) = (c.target_kl, c.kl_schedule) {
+                be.kl_adapt(target as f32, means.sub(1, 1), lr)?;
             }
         }
         Ok(())
@@ -138,8 +152,10 @@ impl<B: Backend> Ppo<B> {
         let rep = be.read(self.report(0, l.len))?;
         let k = (self.cfg.epochs * self.cfg.minibatches) as f64;
         let mean = |c: usize| {
-            rep[l.stats..l.lr].iter().skip(c).step_by(4).map(|&v| v as f64).sum::<f64>() / k
+            rep[l.stats..l.epoch_stats].iter().skip(c).step_by(4).map(|&v| v as f64).sum::<f64>()
+                / k
         };
+        let last_epoch = l.epoch_stats + 4 * (self.cfg.epochs - 1);
         let lr = rep[l.lr];
         self.actor_opt.cfg.lr = lr;
         self.critic_opt.cfg.lr = lr;
@@ -164,6 +180,7 @@ impl<B: Backend> Ppo<B> {
                 ("policy_loss", mean(0)),
                 ("value_loss", mean(3)),
                 ("approx_kl", mean(1)),
+                ("approx_kl_last_epoch", rep[last_epoch + 1] as f64),
                 ("clip_fraction", mean(2)),
                 ("lr", lr as f64),
                 ("action_std", mean_log_std.exp()),
