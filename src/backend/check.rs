@@ -121,7 +121,7 @@ pub(crate) fn linear_forward<B: Region>(
 
 pub(crate) fn linear_backward<B: Region>(l: Linear, io: &LinearBackward<B>) -> Result<()> {
     const OP: &str = "linear_backward";
-    let LinearBackward { x, w, y, dy, dx, grads, .. } = *io;
+    let &LinearBackward { x, w, y, dy, dx, grads, .. } = io;
     sized(OP, "input x", x, l.batch * l.inp)?;
     sized(OP, "weight W", w, l.out * l.inp)?;
     sized(OP, "output y", y, l.batch * l.out)?;
@@ -177,7 +177,7 @@ pub(crate) fn mse<B: Region>(
 
 pub(crate) fn adam<B: Region>(s: &AdamStep, bufs: &AdamBuffers<B>) -> Result<()> {
     const OP: &str = "adam";
-    let AdamBuffers { params, grads, m, v, grad_sumsq, lr } = *bufs;
+    let &AdamBuffers { params, grads, m, v, grad_sumsq, lr } = bufs;
     let n = params.len;
     if let Some(lr) = lr {
         sized(OP, "lr", lr, 1)?;

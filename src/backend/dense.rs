@@ -19,13 +19,6 @@ pub struct LinearBackward<'a, B> {
     pub accumulate: bool,
 }
 
-impl<B> Clone for LinearBackward<'_, B> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-impl<B> Copy for LinearBackward<'_, B> {}
-
 /// The activation that follows a linear layer. Each derivative is written in terms of the
 /// layer's *output*, so the backward pass needs only the cached outputs, not the pre-activations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

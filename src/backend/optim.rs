@@ -17,13 +17,6 @@ pub struct AdamBuffers<'a, B> {
     pub lr: Option<View<'a, B>>,
 }
 
-impl<B> Clone for AdamBuffers<'_, B> {
-    fn clone(&self) -> Self {
-        *self
-    }
-}
-impl<B> Copy for AdamBuffers<'_, B> {}
-
 /// One Adam step's hyper-parameters (Kingma & Ba 2015, Algorithm 1, with PyTorch's placement of
 /// ε outside the square root and optional L2 weight decay added to the gradient).
 #[derive(Clone, Copy, Debug, PartialEq)]
