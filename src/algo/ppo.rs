@@ -33,30 +33,31 @@ use crate::error::{Error, Result};
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::{stream, Stream};
 
+/// PPO's settings, read from the `[ppo]` section; each default and its source are in
+/// `config::Ppo`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PpoConfig {
-    /// Steps per env per rollout: 16 for Pendulum with 1024 envs (the SB3 side-by-side), 24 in
-    /// RSL-RL's legged-robot configs.
+    /// Steps per env per rollout.
     pub rollout: usize,
-    /// Passes over each rollout: 10 (SB3 and the PPO paper's MuJoCo setting).
+    /// Passes over each rollout.
     pub epochs: usize,
-    /// Minibatches per epoch: 32 as in the SB3 side-by-side (batch = N·T/32); RSL-RL uses 4.
+    /// Minibatches per epoch (batch = N·T/minibatches).
     pub minibatches: usize,
-    /// 0.9 on Pendulum (RL Zoo); 0.99 elsewhere (paper).
+    /// The discount γ.
     pub gamma: f64,
-    /// 0.95: paper Table 3 / RL Zoo.
+    /// GAE's λ.
     pub gae_lambda: f64,
-    /// ε = 0.2: paper Table 3.
+    /// The surrogate's clip range ε.
     pub clip: f64,
     /// Clip the value update to ±clip around the old value (PPO2 baselines), when set.
     pub clip_value: bool,
-    /// 0.5 (SB3's vf_coef; RSL-RL uses 1.0).
+    /// The value loss's weight c_v.
     pub vf_coef: f64,
-    /// 0.0 (SB3); RSL-RL uses 0.01 for locomotion.
+    /// The entropy bonus's weight c_ent.
     pub ent_coef: f64,
-    /// 1e-3 on Pendulum (RL Zoo); 3e-4 elsewhere (paper).
+    /// The starting learning rate of the actor and the critic.
     pub lr: f32,
-    /// 0.5: global gradient-norm clip (SB3, RSL-RL).
+    /// The global gradient-norm clip.
     pub max_grad_norm: f32,
     /// Adaptive lr toward this KL(π_old ‖ π), RSL-RL's rule: ÷1.5 above 2·target, ×1.5 below
     /// target/2, within [1e-5, 1e-2]. 0.01 (RSL-RL's `desired_kl`); `None` keeps lr fixed.
@@ -65,7 +66,7 @@ pub struct PpoConfig {
     pub kl_schedule: KlSchedule,
     pub hidden: Vec<usize>,
     pub state_dependent_std: bool,
-    /// Initial log σ: 0 (σ = 1, SB3 and RSL-RL).
+    /// The initial log σ.
     pub init_log_std: f32,
     pub normalize_obs: bool,
     pub normalize_advantages: bool,
