@@ -49,7 +49,7 @@ impl Algo {
         }
     }
 
-    /// Trains from a replay buffer through [`offpolicy::train`] (all but PPO).
+    /// Trains from a replay buffer through [`offpolicy::OffPolicyLearner`] (all but PPO).
     pub fn is_off_policy(self) -> bool {
         self != Algo::Ppo
     }

@@ -29,6 +29,6 @@ pub struct AdamStep {
     /// The step number t ≥ 1 used for bias correction.
     pub t: u32,
     /// Clip the whole gradient to this global L2 norm first (`torch.nn.utils.clip_grad_norm_`).
-    /// Needs the sum of squared gradients in a one-element view, from [`Backend::sum_squares`].
+    /// Needs the sum of squared gradients in a one-element view, from [`Backend::sum_squares`](super::Backend::sum_squares).
     pub max_grad_norm: Option<f32>,
 }

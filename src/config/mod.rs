@@ -1,5 +1,5 @@
-//! Run configuration: typed sections (see [`sections`], where every default and its source is
-//! written), read from TOML layers.
+//! Run configuration: typed sections (in `config/sections.rs`, where every default and its
+//! source is written), read from TOML layers.
 //!
 //! A configuration starts from [`Config::default`]; each layer (an embedded recipe, a user's
 //! `--config` file, `--set key=value` overrides) is applied onto its TOML document, which is

@@ -1,5 +1,8 @@
 //! The command line's commands, one file each, each with its flags (a clap `Args` struct) and
 //! its `run`. `main.rs` only parses and dispatches.
+// The flags' doc comments are their `--help` text, written for a terminal: `<run>` and
+// `[64,64]` there are not HTML or links.
+#![allow(rustdoc::invalid_html_tags, rustdoc::broken_intra_doc_links)]
 
 pub mod bench;
 pub mod eval;
