@@ -3,7 +3,6 @@
 
 mod common;
 
-use swarmrl::backend::Backend;
 use swarmrl::env::Randomization;
 use swarmrl::env::{eval_seed, evaluate};
 use swarmrl::rng::{stream, Stream};
@@ -23,7 +22,7 @@ fn random_return(episodes: usize, seed: u64) -> f64 {
     .mean
 }
 
-fn learns<B: Backend>(be: &B, algo: &str, steps: u64, sets: &[&str]) -> f64 {
+fn learns<B: swarmrl::env::Resident>(be: &B, algo: &str, steps: u64, sets: &[&str]) -> f64 {
     let mut cfg = Config::default();
     let mut all = vec![
         format!("algo={algo}"),

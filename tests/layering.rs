@@ -19,7 +19,7 @@ const BASE: &[&str] = &["error", "rng", "config", "checkpoint", "files"];
 /// Each layer's module and the modules it may import besides itself and [`BASE`].
 const LAYERS: &[(&str, &[&str])] = &[
     ("backend", &[]),
-    ("sim", &[]),
+    ("sim", &["backend"]),
     ("nn", &["backend"]),
     ("env", &["backend", "sim"]),
     ("algo", &["nn", "env", "sim", "backend"]),
@@ -28,20 +28,7 @@ const LAYERS: &[(&str, &[&str])] = &[
 
 /// The known back-edges: (file, module it imports, why it stays). Each must still occur, so the
 /// list shrinks as they go; any other back-edge fails the test.
-const EXCEPTIONS: &[(&str, &str, &str)] = &[
-    (
-        "src/backend/mod.rs",
-        "env",
-        "Backend::resident_env returns a DeviceEnv<Self>: an env whose state lives in the \
-         backend's buffers and whose kernels record into its encoder. Choosing it in env/ needs \
-         a backend-neutral recording hook in place of the trait method.",
-    ),
-    (
-        "src/backend/gpu/mod.rs",
-        "env",
-        "GpuBackend::resident_env builds env::pendulum_gpu::PendulumGpu (see src/backend/mod.rs).",
-    ),
-];
+const EXCEPTIONS: &[(&str, &str, &str)] = &[];
 
 /// The module a path names, and where.
 struct Import {

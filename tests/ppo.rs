@@ -239,13 +239,21 @@ fn train_on<B: Backend>(
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn ppo_on_the_resident_pendulum_reads_back_once_per_iteration() {
-    let gpu = common::gpu();
+    // A backend of its own: the read-back counter is per backend, and the suite's shared one
+    // counts other tests' reads as they run beside this one.
+    let own = swarmrl::backend::device::open_gpu()
+        .expect("the adapter query runs")
+        .expect("this test needs a GPU adapter and none opens");
+    let gpu = &own;
     let mut cfg = config(vec![16, 16], 4);
     cfg.target_kl = Some(0.01);
     cfg.clip_value = true;
     let (envs, iters) = (64usize, 14u64);
     let steps = iters * envs as u64 * 16;
-    let mut dev = gpu.resident_env("pendulum", envs, 4).unwrap().expect("pendulum is resident");
+    let mut dev =
+        swarmrl::env::Resident::resident_env(gpu, "pendulum", envs, 4, &Randomization::none())
+            .unwrap()
+            .expect("pendulum is resident");
     let before = gpu.read_backs();
     let (gpu_lines, gpu_actor) = train_on(gpu, cfg.clone(), dev.as_mut(), steps);
     // The helper's final read of the actor is the one more.

@@ -326,21 +326,6 @@ pub trait Backend: Send + Sync {
 
     fn kind(&self) -> BackendKind;
 
-    /// An env of this name whose state lives on this device, where the backend has one
-    /// (Pendulum on the GPU): an on-device algorithm then reads nothing back per step. Only
-    /// nominal parameters: callers use it when no domain randomisation is asked for.
-    fn resident_env<'a>(
-        &'a self,
-        _name: &str,
-        _num_envs: usize,
-        _seed: u64,
-    ) -> Result<Option<Box<dyn crate::env::DeviceEnv<Self> + 'a>>>
-    where
-        Self: Sized,
-    {
-        Ok(None)
-    }
-
     /// One line naming the device and adapter, printed at start.
     fn describe(&self) -> String;
 

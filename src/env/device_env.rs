@@ -4,15 +4,20 @@
 //! - [`HostEnv`] wraps any [`VecEnv`]: each step reads the actions back, steps the host env and
 //!   uploads its results. On the CPU backend that is a copy; on the GPU it is the one read-back
 //!   per step that a host-side simulator needs.
-//! - [`PendulumGpu`](super::pendulum_gpu::PendulumGpu) keeps its state on the GPU, so a rollout
-//!   on it reads nothing back. [`crate::backend::Backend::resident_env`]
-//!   offers it where it exists.
+//! - Resident envs keep their state on the device, so a rollout on them reads nothing back:
+//!   [`PendulumGpu`](super::pendulum_gpu::PendulumGpu) and the robots of
+//!   [`RobotGpu`](super::robot_gpu::RobotGpu) on the GPU. [`Resident::resident_env`] offers
+//!   them where they exist; they record their steps into the backend's own encoder through
+//!   [`crate::backend::gpu::Program`], so the backend needs to know nothing of envs.
 //!
 //! Semantics are [`VecEnv`]'s: terminated and truncated are kept apart, a finished env resets
 //! itself, and `final_obs` holds the observation the step reached before that reset.
 
+use super::locomotion::Task;
+use super::pendulum_gpu::PendulumGpu;
+use super::robot_gpu::RobotGpu;
 use super::{BoxSpace, Randomization, VecEnv};
-use crate::backend::{view, Backend, View};
+use crate::backend::{view, Backend, CpuBackend, GpuBackend, View};
 use crate::checkpoint::Snapshot;
 use crate::error::Result;
 
@@ -48,20 +53,65 @@ pub trait DeviceEnv<B: Backend> {
     fn load_state(&mut self, be: &B, snap: &Snapshot, prefix: &str) -> Result<()>;
 }
 
-/// `env` seen through backend buffers: the backend's resident copy of it (same name, count and
-/// seed) where it has one and `randomization` asks for none, which lives only in the host envs;
-/// otherwise `env` itself through [`HostEnv`].
-pub fn on_device<'a, B: Backend>(
+/// The envs a backend can hold on its own device. Chosen here, in the env layer, so that
+/// the backend below knows nothing of envs.
+pub trait Resident: Backend + Sized {
+    /// An env of this name whose state lives on this device, where one exists and supports
+    /// `randomization` (`None` otherwise: the host env serves).
+    fn resident_env<'a>(
+        &'a self,
+        name: &str,
+        num_envs: usize,
+        seed: u64,
+        randomization: &Randomization,
+    ) -> Result<Option<Box<dyn DeviceEnv<Self> + 'a>>>;
+}
+
+impl Resident for CpuBackend {
+    /// The CPU backend's buffers are host memory: a host env through [`HostEnv`] is resident.
+    fn resident_env<'a>(
+        &'a self,
+        _: &str,
+        _: usize,
+        _: u64,
+        _: &Randomization,
+    ) -> Result<Option<Box<dyn DeviceEnv<Self> + 'a>>> {
+        Ok(None)
+    }
+}
+
+impl Resident for GpuBackend {
+    fn resident_env<'a>(
+        &'a self,
+        name: &str,
+        num_envs: usize,
+        seed: u64,
+        randomization: &Randomization,
+    ) -> Result<Option<Box<dyn DeviceEnv<Self> + 'a>>> {
+        if name == "pendulum" && randomization.is_none() {
+            return Ok(Some(Box::new(PendulumGpu::new(self, num_envs, seed)?)));
+        }
+        if let Some(task) = Task::from_name(name) {
+            if RobotGpu::supports(randomization) {
+                let env = RobotGpu::new(self, task, num_envs, seed, randomization)?;
+                return Ok(Some(Box::new(env)));
+            }
+        }
+        Ok(None)
+    }
+}
+
+/// `env` seen through backend buffers: the backend's resident copy of it (same name, count,
+/// seed and randomisation) where it has one, otherwise `env` itself through [`HostEnv`].
+pub fn on_device<'a, B: Resident>(
     be: &'a B,
     env: &'a mut dyn VecEnv,
     seed: u64,
     randomization: &Randomization,
 ) -> Result<Box<dyn DeviceEnv<B> + 'a>> {
-    if randomization.is_none() {
-        if let Some(resident) = be.resident_env(env.name(), env.num_envs(), seed)? {
-            eprintln!("{}: {} envs resident on the device", env.name(), env.num_envs());
-            return Ok(resident);
-        }
+    if let Some(resident) = be.resident_env(env.name(), env.num_envs(), seed, randomization)? {
+        eprintln!("{}: {} envs resident on the device", env.name(), env.num_envs());
+        return Ok(resident);
     }
     Ok(Box::new(HostEnv::new(be, env)?))
 }

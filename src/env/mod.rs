@@ -16,8 +16,9 @@ pub mod pendulum_gpu;
 pub mod randomize;
 pub mod rapier;
 pub mod render;
+pub mod robot_gpu;
 
-pub use device_env::{on_device, DeviceEnv, HostEnv};
+pub use device_env::{on_device, DeviceEnv, HostEnv, Resident};
 pub use eval::{eval_seed, evaluate, EvalResult};
 pub use randomize::{Randomization, Range};
 pub use registry::{make, ENV_NAMES};

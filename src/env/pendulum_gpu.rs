@@ -18,8 +18,6 @@
 //! on [`PendulumVec`](super::pendulum::PendulumVec)). Actions are clipped to ±2 N·m on the
 //! device; unlike the CPU env, NaN actions are not detected, since that would need a read-back.
 
-use std::collections::HashMap;
-
 use bytemuck::{Pod, Zeroable};
 
 use super::device_env::DeviceEnv;
@@ -27,24 +25,16 @@ use super::pendulum::{sin_cos_pi, MAX_EPISODE_STEPS, MAX_TORQUE, OBS_DIM};
 use super::randomize::MAX_LATENCY;
 use super::{BoxSpace, EpisodeEnd};
 use crate::backend::gpu::kernels::WORKGROUP;
-use crate::backend::gpu::GpuBuffer;
+use crate::backend::gpu::{Access, GpuBuffer, Program};
 use crate::backend::{Backend, GpuBackend, View};
 use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
 use crate::rng::{stream, Stream};
 
-// rng.wgsl is prepended as the backend's kernels do (`backend::gpu::kernels::ShaderFile`); that
-// table is private to the backend, so the pendulum's pipeline includes the file itself.
+// rng.wgsl is prepended as the backend's kernels do (`backend::gpu::kernels::ShaderFile`).
 const RNG: &str = include_str!("../../shaders/rng.wgsl");
 const PENDULUM: &str = include_str!("../../shaders/pendulum.wgsl");
 const SHADER_PATH: &str = "shaders/pendulum.wgsl";
-
-/// The largest workgroup count in one dimension that every adapter accepts; larger dispatches
-/// spill into y, and the shader rebuilds the index from `num_workgroups`.
-const MAX_GROUPS: u32 = 65535;
-
-/// Bind groups kept per action buffer before the cache is emptied (each holds its buffer alive).
-const BIND_GROUP_CACHE_MAX: usize = 8;
 
 /// `PendulumParams` in the shader.
 #[repr(C)]
@@ -89,13 +79,13 @@ pub struct HostStep {
     pub finished: Vec<EpisodeEnd>,
 }
 
-/// N Pendulum-v1 envs on the GPU. Built once; each [`step`](Self::step) is one dispatch.
+/// N Pendulum-v1 envs on the GPU. Built once; each [`step`](Self::step) is one dispatch,
+/// recorded into the backend's encoder after the ops that wrote its actions.
 pub struct PendulumGpu<'g> {
     gpu: &'g GpuBackend,
     n: usize,
-    pipeline: wgpu::ComputePipeline,
-    layout: wgpu::BindGroupLayout,
-    params: wgpu::Buffer,
+    program: Program,
+    params: Params,
     state: GpuBuffer,
     obs: GpuBuffer,
     final_obs: GpuBuffer,
@@ -104,9 +94,6 @@ pub struct PendulumGpu<'g> {
     truncated: GpuBuffer,
     /// (return, length) per env where the last step truncated, else (0, 0).
     episode_end: GpuBuffer,
-    /// One bind group per action buffer seen: everything else bound is owned here.
-    bind_groups: HashMap<wgpu::Buffer, wgpu::BindGroup>,
-    groups: (u32, u32),
     /// Torques scaled from [−1, 1] actions, for [`DeviceEnv::step`].
     torques: GpuBuffer,
     seed: u64,
@@ -114,21 +101,8 @@ pub struct PendulumGpu<'g> {
     action_space: BoxSpace,
 }
 
-fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::COMPUTE,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
 impl<'g> PendulumGpu<'g> {
-    /// Builds the pipeline and buffers for `num_envs` pendulums and resets them with `seed`.
+    /// Builds the program and buffers for `num_envs` pendulums and resets them with `seed`.
     /// A shader that fails to validate is `Error::Shader`; zero envs is `Error::Config`.
     pub fn new(gpu: &'g GpuBackend, num_envs: usize, seed: u64) -> Result<Self> {
         if num_envs == 0 {
@@ -137,70 +111,22 @@ impl<'g> PendulumGpu<'g> {
         u32::try_from(num_envs).map_err(|_| {
             Error::Config(format!("pendulum_gpu: {num_envs} envs exceed 32-bit indexing"))
         })?;
-        let device = gpu.device();
-
-        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(SHADER_PATH),
-            source: wgpu::ShaderSource::Wgsl(format!("{RNG}\n{PENDULUM}").into()),
-        });
-        // Bindings as in the shader's header: the parameters, then the state, the actions
-        // (read-only) and the six outputs.
-        let mut entries = vec![wgpu::BindGroupLayoutEntry {
-            binding: 0,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Uniform,
-                has_dynamic_offset: false,
-                min_binding_size: wgpu::BufferSize::new(std::mem::size_of::<Params>() as u64),
-            },
-            count: None,
-        }];
-        entries.push(storage_entry(1, false));
-        entries.push(storage_entry(2, true));
-        entries.extend((3..=8).map(|b| storage_entry(b, false)));
-        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("pendulum_step"),
-            entries: &entries,
-        });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("pendulum_step"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("pendulum_step"),
-            layout: Some(&pipeline_layout),
-            module: &module,
-            entry_point: Some("pendulum_step"),
-            compilation_options: wgpu::PipelineCompilationOptions {
-                constants: &[("WG", WORKGROUP as f64)],
-                zero_initialize_workgroup_memory: false,
-            },
-            cache: None,
-        });
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(Error::Shader { file: SHADER_PATH, why: e.to_string() });
-        }
-
-        let params = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("pendulum parameters"),
-            size: std::mem::size_of::<Params>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let groups = (num_envs as u64).div_ceil(WORKGROUP as u64) as u32;
-        let groups = if groups <= MAX_GROUPS {
-            (groups, 1)
-        } else {
-            (MAX_GROUPS, groups.div_ceil(MAX_GROUPS))
-        };
+        // Bindings as in the shader's header: the state, the actions (read-only) and the six
+        // outputs.
+        let mut access = vec![Access::ReadWrite, Access::Read];
+        access.extend([Access::ReadWrite; 6]);
+        let program = gpu.build_program(
+            SHADER_PATH,
+            &format!("{RNG}\n{PENDULUM}"),
+            "pendulum_step",
+            &access,
+            WORKGROUP,
+        )?;
         let mut env = PendulumGpu {
             gpu,
             n: num_envs,
-            pipeline,
-            layout,
-            params,
+            program,
+            params: Params::zeroed(),
             state: gpu.zeros(num_envs * STATE_WORDS)?,
             obs: gpu.zeros(num_envs * OBS_DIM)?,
             final_obs: gpu.zeros(num_envs * OBS_DIM)?,
@@ -208,8 +134,6 @@ impl<'g> PendulumGpu<'g> {
             terminated: gpu.zeros(num_envs)?,
             truncated: gpu.zeros(num_envs)?,
             episode_end: gpu.zeros(num_envs * 2)?,
-            bind_groups: HashMap::new(),
-            groups,
             torques: gpu.zeros(num_envs)?,
             seed,
             observation_space: BoxSpace::new(vec![-1.0, -1.0, -8.0], vec![1.0, 1.0, 8.0]),
@@ -239,7 +163,7 @@ impl<'g> PendulumGpu<'g> {
             let (sin, cos) = sin_cos_pi(s.theta);
             o.copy_from_slice(&[cos, sin, s.theta_dot]);
         }
-        let params = Params {
+        self.params = Params {
             n: n as u32, // new() checked that n fits in u32.
             seed_lo: seed as u32,
             seed_hi: (seed >> 32) as u32,
@@ -249,10 +173,7 @@ impl<'g> PendulumGpu<'g> {
             _pad: [0; 2],
         };
         let g = self.gpu;
-        // `write` submits the backend's pending work first, so the parameter write below (which
-        // lands before the next submission) cannot overtake an earlier step either.
         g.write(View::new(&self.state, 0, n * STATE_WORDS), bytemuck::cast_slice(&state))?;
-        g.queue().write_buffer(&self.params, 0, bytemuck::bytes_of(&params));
         g.write(View::new(&self.obs, 0, n * OBS_DIM), &obs)?;
         g.write(View::new(&self.final_obs, 0, n * OBS_DIM), &obs)?;
         for buf in [&self.reward, &self.terminated, &self.truncated, &self.episode_end] {
@@ -261,8 +182,9 @@ impl<'g> PendulumGpu<'g> {
         g.flush()
     }
 
-    /// Steps every env with `actions` (`num_envs` torques, env-major, from offset 0), as one
-    /// dispatch in its own submission. Nothing is read back.
+    /// Steps every env with `actions` (`num_envs` torques, env-major, from offset 0): one
+    /// dispatch, recorded into the backend's encoder after whatever wrote the actions. Nothing
+    /// is submitted or read back.
     pub fn step(&mut self, actions: &GpuBuffer) -> Result<()> {
         let g = self.gpu;
         if g.len(actions) < self.n {
@@ -273,35 +195,6 @@ impl<'g> PendulumGpu<'g> {
                 g.len(actions)
             )));
         }
-        // Work the backend has recorded (the policy that wrote `actions`, say) sits in its own
-        // encoder: submit it first so this dispatch sees its results.
-        g.flush()?;
-        if !self.bind_groups.contains_key(actions.raw()) {
-            if self.bind_groups.len() >= BIND_GROUP_CACHE_MAX {
-                self.bind_groups.clear();
-            }
-            let bg = self.bind_group(actions);
-            self.bind_groups.insert(actions.raw().clone(), bg);
-        }
-        let bind_group = &self.bind_groups[actions.raw()];
-        let device = g.device();
-        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("pendulum_step"),
-        });
-        {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("pendulum_step"),
-                timestamp_writes: None,
-            });
-            pass.set_pipeline(&self.pipeline);
-            pass.set_bind_group(0, bind_group, &[]);
-            pass.dispatch_workgroups(self.groups.0, self.groups.1, 1);
-        }
-        g.queue().submit([encoder.finish()]);
-        Ok(())
-    }
-
-    fn bind_group(&self, actions: &GpuBuffer) -> wgpu::BindGroup {
         let buffers = [
             &self.state,
             actions,
@@ -312,19 +205,7 @@ impl<'g> PendulumGpu<'g> {
             &self.truncated,
             &self.episode_end,
         ];
-        let mut entries =
-            vec![wgpu::BindGroupEntry { binding: 0, resource: self.params.as_entire_binding() }];
-        for (b, buf) in buffers.iter().enumerate() {
-            entries.push(wgpu::BindGroupEntry {
-                binding: b as u32 + 1,
-                resource: buf.raw().as_entire_binding(),
-            });
-        }
-        self.gpu.device().create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("pendulum_step"),
-            layout: &self.layout,
-            entries: &entries,
-        })
+        g.dispatch(&self.program, &self.params, &buffers, self.n)
     }
 
     /// The observation to act on next, `[cos θ, sin θ, θ̇]` per env (3n floats); the reset

@@ -23,6 +23,7 @@ pub mod crb;
 pub mod data;
 pub mod factor;
 pub mod forward;
+pub mod gpu;
 pub mod integrator;
 pub mod kinematics;
 pub mod model;

@@ -13,7 +13,7 @@ use crate::algo::ppo::{EvalSpec, Ppo, PpoConfig, PpoLearner};
 use crate::algo::sac::{Sac, SacConfig};
 use crate::algo::td3::{Td3, Td3Config};
 use crate::algo::{Agent, Algo};
-use crate::backend::{Activation, Backend, View};
+use crate::backend::{Activation, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
 use crate::config::at_least;
 use crate::env::{self, eval_seed, Randomization};
@@ -123,12 +123,12 @@ fn loop_config(cfg: &Config, algo: Algo) -> Result<LoopConfig> {
 }
 
 /// The training part of `swarmrl train`, on an opened backend.
-pub fn train_on<B: Backend>(be: &B, cfg: &Config, run: &RunDir) -> Result<EvalResult> {
+pub fn train_on<B: crate::env::Resident>(be: &B, cfg: &Config, run: &RunDir) -> Result<EvalResult> {
     train_or_resume(be, cfg, run, None)
 }
 
 /// Trains from the start, or from a checkpoint `(snapshot, its path)`.
-pub fn train_or_resume<B: Backend>(
+pub fn train_or_resume<B: crate::env::Resident>(
     be: &B,
     cfg: &Config,
     run: &RunDir,

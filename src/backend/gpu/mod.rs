@@ -12,6 +12,7 @@ mod optim;
 mod pipelines;
 mod policy;
 mod ppo;
+mod program;
 mod recorder;
 mod timing;
 
@@ -28,6 +29,8 @@ use crate::error::{Error, Result};
 use kernels::{Kernel, RlParams};
 use pipelines::Pipeline;
 use recorder::Recording;
+
+pub use program::{Access, Program};
 
 /// The largest workgroup count in one dimension that every adapter accepts.
 const MAX_GROUPS: u32 = 65535;
@@ -117,6 +120,11 @@ impl GpuBackend {
         self.reads.load(Ordering::Relaxed)
     }
 
+    /// The largest buffer one binding may hold, in bytes.
+    pub fn max_binding_bytes(&self) -> u64 {
+        self.max_binding
+    }
+
     pub fn adapter_info(&self) -> &wgpu::AdapterInfo {
         &self.info
     }
@@ -173,20 +181,6 @@ impl GpuBackend {
 /// The trait's methods, each the op of the same name in its family's file.
 impl Backend for GpuBackend {
     type Buffer = GpuBuffer;
-
-    fn resident_env<'a>(
-        &'a self,
-        name: &str,
-        num_envs: usize,
-        seed: u64,
-    ) -> Result<Option<Box<dyn crate::env::DeviceEnv<Self> + 'a>>> {
-        Ok(match name {
-            "pendulum" => {
-                Some(Box::new(crate::env::pendulum_gpu::PendulumGpu::new(self, num_envs, seed)?))
-            }
-            _ => None,
-        })
-    }
 
     fn kind(&self) -> BackendKind {
         BackendKind::Gpu

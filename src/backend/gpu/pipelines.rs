@@ -139,7 +139,11 @@ impl GpuBackend {
 }
 
 /// Compiles one WGSL file; a compile or validation error names the file and says why.
-fn compile(device: &wgpu::Device, path: &'static str, source: &str) -> Result<wgpu::ShaderModule> {
+pub(super) fn compile(
+    device: &wgpu::Device,
+    path: &'static str,
+    source: &str,
+) -> Result<wgpu::ShaderModule> {
     let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
         label: Some(path),

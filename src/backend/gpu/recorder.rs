@@ -7,6 +7,7 @@ use std::collections::HashMap;
 use bytemuck::Pod;
 
 use super::kernels::{GemmParams, Kernel, GEMM_TILE, WORKGROUP};
+use super::pipelines::Pipeline;
 use super::timing::{Timing, TIMED_PASSES};
 use super::{grid, groups_for, GpuBackend, GpuBuffer, MAX_GROUPS};
 use crate::error::{Error, Result};
@@ -18,12 +19,23 @@ pub(super) const PARAM_BLOCK: u64 = 256;
 /// Cached bind groups before the cache is emptied (it keeps dropped buffers alive).
 const BIND_GROUP_CACHE_MAX: usize = 4096;
 
+/// Storage buffers one dispatch may bind, besides its parameter block.
+pub(super) const MAX_BOUND: usize = 8;
+
+/// Which pipeline a cached bind group belongs to: one of the backend's own ops, or a
+/// [`super::Program`] built for a caller (a resident env's step).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub(super) enum PipelineKey {
+    Op(Kernel),
+    Program(u64),
+}
+
 #[derive(Default)]
 pub(super) struct Recording {
     pub(super) timing: Option<Timing>,
     pub(super) encoder: Option<wgpu::CommandEncoder>,
     pub(super) params: Vec<u8>,
-    pub(super) bind_groups: HashMap<(Kernel, [u64; 7]), wgpu::BindGroup>,
+    pub(super) bind_groups: HashMap<(PipelineKey, [u64; MAX_BOUND]), wgpu::BindGroup>,
     pub(super) scratch: Option<GpuBuffer>,
     pub(super) staging: Option<wgpu::Buffer>,
     pub(super) dispatches: u64,
@@ -51,23 +63,54 @@ impl GpuBackend {
         buffers: &[&GpuBuffer],
         groups: (u32, u32),
     ) -> Result<()> {
+        self.record_pipeline(
+            rec,
+            PipelineKey::Op(kernel),
+            &self.pipelines[&kernel],
+            params,
+            buffers,
+            groups,
+        )
+    }
+
+    /// Records one dispatch of `pipe` (cached under `key`) with `params` over `buffers`.
+    pub(super) fn record_pipeline<P: Pod>(
+        &self,
+        rec: &mut Recording,
+        key: PipelineKey,
+        pipe: &Pipeline,
+        params: &P,
+        buffers: &[&GpuBuffer],
+        groups: (u32, u32),
+    ) -> Result<()> {
+        if buffers.len() > MAX_BOUND {
+            return Err(Error::shape(
+                "dispatch",
+                format!("{} buffers bound, at most {MAX_BOUND}", buffers.len()),
+            ));
+        }
         if rec.params.len() as u64 >= self.param_stride * PARAM_SLOTS as u64 {
             self.submit_locked(rec)?;
         }
-        let offset = rec.params.len() as u64;
         let bytes = bytemuck::bytes_of(params);
+        if bytes.len() as u64 > PARAM_BLOCK {
+            return Err(Error::shape(
+                "dispatch",
+                format!("a {}-byte parameter block exceeds {PARAM_BLOCK}", bytes.len()),
+            ));
+        }
+        let offset = rec.params.len() as u64;
         rec.params.extend_from_slice(bytes);
         rec.params.resize((offset + self.param_stride) as usize, 0);
 
-        let mut key = [0u64; 7];
-        for (k, b) in key.iter_mut().zip(buffers) {
+        let mut ids = [0u64; MAX_BOUND];
+        for (k, b) in ids.iter_mut().zip(buffers) {
             *k = b.id;
         }
         if rec.bind_groups.len() >= BIND_GROUP_CACHE_MAX {
             rec.bind_groups.clear();
         }
-        let pipe = &self.pipelines[&kernel];
-        let bind_group = rec.bind_groups.entry((kernel, key)).or_insert_with(|| {
+        let bind_group = rec.bind_groups.entry((key, ids)).or_insert_with(|| {
             let mut entries = vec![wgpu::BindGroupEntry {
                 binding: 0,
                 resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {

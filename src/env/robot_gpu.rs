@@ -1,0 +1,464 @@
+//! `cheetah`, `hopper` and `ant` resident on the GPU: N worlds stepped by `shaders/robot.wgsl`
+//! over the physics' WGSL twin (`sim::gpu`), one dispatch per env step recorded into the
+//! backend's encoder, auto-reset on the device, so a PPO rollout on them reads nothing back.
+//!
+//! It is [`Robot`] under [`Vectorized`](super::Vectorized), term for term (see the shader's
+//! header), in f32 where the CPU env computes in f64: `tests/sim_gpu.rs` bounds the difference.
+//! The first reset is drawn on the host by the CPU env's own code, so both start from the same
+//! states; later resets are drawn on the device from the same streams and counters.
+//!
+//! Domain randomisation of mass, friction, damping and gain is drawn on the device; observation
+//! noise and latency are not modelled (those runs use the host env, see
+//! [`RobotGpu::supports`]). Checkpoints use `Vectorized`'s layout, so a run checkpointed here
+//! resumes on the CPU and back. Actions are not checked for NaN, which would need a read-back.
+
+use bytemuck::{Pod, Zeroable};
+
+use super::device_env::DeviceEnv;
+use super::locomotion::{self, Robot, Task, MAX_EPISODE_STEPS};
+use super::vectorized::Env;
+use super::{BoxSpace, EpisodeEnd, Randomization};
+use crate::backend::gpu::{Access, GpuBuffer, Program};
+use crate::backend::{Backend, GpuBackend, View};
+use crate::checkpoint::Snapshot;
+use crate::error::{Error, Result};
+use crate::rng::{stream, Stream};
+use crate::sim::gpu::{check_model, pack, source, SIM_WORKGROUP};
+use crate::sim::Model;
+
+const RNG: &str = include_str!("../../shaders/rng.wgsl");
+const ROBOT: &str = include_str!("../../shaders/robot.wgsl");
+const SHADER_PATH: &str = "shaders/robot.wgsl";
+
+/// Words per world in the state buffer (`STATE_W` in the shader).
+fn state_words(m: &Model) -> usize {
+    m.nq + m.nv + 12 + m.nu
+}
+
+/// `RobotParams` in the shader.
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    n: u32,
+    seed_lo: u32,
+    seed_hi: u32,
+    stream_base: u32,
+    max_steps: u32,
+    act_off: u32,
+    phase: u32,
+    _pad: u32,
+    mass: [f32; 2],
+    friction: [f32; 2],
+    damping: [f32; 2],
+    gain: [f32; 2],
+}
+
+/// One world's state as the checkpoint and the host see it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorldState {
+    pub qpos: Vec<f32>,
+    pub qvel: Vec<f32>,
+    /// Mass scale, friction scale, extra damping, gain scale of the current episode.
+    pub params: [f32; 4],
+    pub torso_x: f32,
+    pub ret: f32,
+    pub steps: u32,
+    /// The reset stream's next counter, and the counter the current episode began at.
+    pub counter: u32,
+    pub episode_counter: u32,
+}
+
+/// N worlds of one locomotion task on the GPU.
+pub struct RobotGpu<'g> {
+    gpu: &'g GpuBackend,
+    task: Task,
+    model: std::sync::Arc<Model>,
+    n: usize,
+    obs_dim: usize,
+    program: Program,
+    params: Params,
+    model_buf: GpuBuffer,
+    state: GpuBuffer,
+    /// `[obs n × od | final_obs n × od]`.
+    obs: GpuBuffer,
+    /// `[reward n | terminated n | truncated n | episode_end 2n]`.
+    out: GpuBuffer,
+    seed: u64,
+    randomization: Randomization,
+    observation_space: BoxSpace,
+    action_space: BoxSpace,
+}
+
+impl<'g> RobotGpu<'g> {
+    /// Whether the GPU env models `randomization`: anything but observation noise and latency.
+    pub fn supports(r: &Randomization) -> bool {
+        r.latency_min == 0
+            && r.latency_max == 0
+            && r.obs_noise_std.min == 0.0
+            && r.obs_noise_std.max == 0.0
+    }
+
+    /// Builds the program and buffers for `num_envs` worlds of `task` and resets them with
+    /// `seed`. Zero worlds, or more than the device can hold, is refused before anything is
+    /// allocated, with an error naming the limit and the count.
+    pub fn new(
+        gpu: &'g GpuBackend,
+        task: Task,
+        num_envs: usize,
+        seed: u64,
+        randomization: &Randomization,
+    ) -> Result<Self> {
+        let name = task.name();
+        if num_envs == 0 {
+            return Err(Error::Config(format!("{name}: num_envs must be at least 1")));
+        }
+        if !Self::supports(randomization) {
+            return Err(Error::Config(format!(
+                "{name}: the GPU env has no observation noise or latency; use --device cpu"
+            )));
+        }
+        randomization.validate()?;
+        let model = locomotion::model(task);
+        check_model(&model)?;
+        let probe = Robot::new(task);
+        let (observation_space, action_space) = (probe.observation_space(), probe.action_space());
+        let obs_dim = observation_space.dim();
+        // The largest buffer holds every world's state; each must fit one binding and 32-bit
+        // indexing.
+        let words = state_words(&model).max(2 * obs_dim).max(5);
+        let limit = (gpu.max_binding_bytes() / 4).min(u32::MAX as u64) as usize;
+        if num_envs.checked_mul(words).is_none_or(|w| w > limit) {
+            return Err(Error::Config(format!(
+                "{name}: {num_envs} worlds need {} floats in one buffer; this GPU holds at most \
+                 {limit} ({} worlds)",
+                num_envs.saturating_mul(words),
+                limit / words
+            )));
+        }
+        let source =
+            format!("{RNG}\n{}\n{}", task_prelude(task, &model, obs_dim), source(&model, ROBOT));
+        let program = gpu.build_program(
+            SHADER_PATH,
+            &source,
+            "robot_step",
+            &[Access::Read, Access::ReadWrite, Access::Read, Access::ReadWrite, Access::ReadWrite],
+            SIM_WORKGROUP,
+        )?;
+        let r = randomization;
+        let params = Params {
+            n: num_envs as u32,
+            seed_lo: seed as u32,
+            seed_hi: (seed >> 32) as u32,
+            stream_base: stream::ENV_RESET,
+            max_steps: MAX_EPISODE_STEPS,
+            act_off: 0,
+            phase: 0,
+            _pad: 0,
+            mass: [r.mass_scale.min, r.mass_scale.max],
+            friction: [r.friction.min, r.friction.max],
+            damping: [r.joint_damping.min, r.joint_damping.max],
+            gain: [r.actuator_gain.min, r.actuator_gain.max],
+        };
+        let mut env = RobotGpu {
+            gpu,
+            task,
+            n: num_envs,
+            obs_dim,
+            program,
+            params,
+            model_buf: gpu.upload(&pack(&model))?,
+            state: gpu.zeros(num_envs * state_words(&model))?,
+            obs: gpu.zeros(2 * num_envs * obs_dim)?,
+            out: gpu.zeros(5 * num_envs)?,
+            model,
+            seed,
+            randomization: randomization.clone(),
+            observation_space,
+            action_space,
+        };
+        env.reset(seed)?;
+        Ok(env)
+    }
+
+    pub fn num_envs(&self) -> usize {
+        self.n
+    }
+
+    /// Truncates episodes after `steps` env steps instead of Gymnasium's 1000 (tests reach the
+    /// time limit's resets this way).
+    pub fn set_time_limit(&mut self, steps: u32) {
+        self.params.max_steps = steps.max(1);
+    }
+
+    /// The physics model the worlds run.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The randomisation each episode's parameters are drawn from.
+    pub fn randomization(&self) -> &Randomization {
+        &self.randomization
+    }
+
+    /// Resets every world from its stream `(seed, ENV_RESET + i)`, drawn on the host exactly
+    /// as `Vectorized::reset` draws it for the CPU env.
+    pub fn reset(&mut self, seed: u64) -> Result<()> {
+        self.seed = seed;
+        self.params.seed_lo = seed as u32;
+        self.params.seed_hi = (seed >> 32) as u32;
+        let mut robot = Robot::new(self.task);
+        let mut worlds = Vec::with_capacity(self.n);
+        let mut obs = vec![0.0f32; self.n * self.obs_dim];
+        for (i, o) in obs.chunks_exact_mut(self.obs_dim).enumerate() {
+            let mut rng = Stream::new(seed, stream::ENV_RESET + i as u32);
+            worlds.push(self.begin_episode(&mut robot, &mut rng, o));
+        }
+        self.write_worlds(&worlds)?;
+        let g = self.gpu;
+        g.write(View::new(&self.obs, 0, obs.len()), &obs)?;
+        g.write(View::new(&self.obs, obs.len(), obs.len()), &obs)?;
+        g.fill(View::new(&self.out, 0, 5 * self.n), 0.0)
+    }
+
+    /// A new episode of `robot` from `rng` as `Vectorized` begins one: its parameters, then
+    /// its state; the first observation goes to `obs`.
+    fn begin_episode(&self, robot: &mut Robot, rng: &mut Stream, obs: &mut [f32]) -> WorldState {
+        let episode_counter = rng.counter;
+        let p = self.randomization.sample(rng);
+        robot.set_params(&p);
+        robot.reset(rng, obs);
+        WorldState {
+            qpos: robot.qpos().iter().map(|&x| x as f32).collect(),
+            qvel: robot.qvel().iter().map(|&x| x as f32).collect(),
+            params: [p.mass_scale, p.friction, p.joint_damping, p.actuator_gain],
+            torso_x: robot.qpos()[0] as f32,
+            ret: 0.0,
+            steps: 0,
+            counter: rng.counter,
+            episode_counter,
+        }
+    }
+
+    fn write_worlds(&self, worlds: &[WorldState]) -> Result<()> {
+        let sw = state_words(&self.model);
+        let mut words = vec![0.0f32; self.n * sw];
+        for (w, s) in words.chunks_exact_mut(sw).zip(worlds) {
+            let (nq, nv) = (s.qpos.len(), s.qvel.len());
+            w[..nq].copy_from_slice(&s.qpos);
+            w[nq..nq + nv].copy_from_slice(&s.qvel);
+            let t = &mut w[nq + nv..];
+            t[..4].copy_from_slice(&s.params);
+            t[4] = s.torso_x;
+            t[5] = s.ret;
+            t[6] = s.steps as f32;
+            for (k, v) in [(7, s.counter), (9, s.episode_counter)] {
+                t[k] = (v & 0xffff) as f32;
+                t[k + 1] = (v >> 16) as f32;
+            }
+        }
+        self.gpu.write(View::new(&self.state, 0, words.len()), &words)
+    }
+
+    /// Every world's state, read back (tests and checkpoints, not the hot loop).
+    pub fn read_worlds(&self) -> Result<Vec<WorldState>> {
+        let (nq, nv) = (self.model.nq, self.model.nv);
+        let sw = state_words(&self.model);
+        let words = self.gpu.read(View::new(&self.state, 0, self.n * sw))?;
+        Ok(words
+            .chunks_exact(sw)
+            .map(|w| {
+                let t = &w[nq + nv..];
+                let u = |k: usize| t[k] as u32 | (t[k + 1] as u32) << 16;
+                WorldState {
+                    qpos: w[..nq].to_vec(),
+                    qvel: w[nq..nq + nv].to_vec(),
+                    params: [t[0], t[1], t[2], t[3]],
+                    torso_x: t[4],
+                    ret: t[5],
+                    steps: t[6] as u32,
+                    counter: u(7),
+                    episode_counter: u(9),
+                }
+            })
+            .collect())
+    }
+
+    /// Sets every world's physical state (tests compare with the CPU step from it).
+    pub fn set_physics(&mut self, qpos: &[f32], qvel: &[f32]) -> Result<()> {
+        let (nq, nv) = (self.model.nq, self.model.nv);
+        if qpos.len() != self.n * nq || qvel.len() != self.n * nv {
+            return Err(Error::Env(format!(
+                "{}: set_physics needs {} qpos and {} qvel values",
+                self.task.name(),
+                self.n * nq,
+                self.n * nv
+            )));
+        }
+        let mut worlds = self.read_worlds()?;
+        for (i, w) in worlds.iter_mut().enumerate() {
+            w.qpos.copy_from_slice(&qpos[i * nq..(i + 1) * nq]);
+            w.qvel.copy_from_slice(&qvel[i * nv..(i + 1) * nv]);
+            w.torso_x = w.qpos[0];
+        }
+        self.write_worlds(&worlds)
+    }
+
+    /// Records one env step of every world under `actions` (`[n, act_dim]` in [−1, 1]): one
+    /// dispatch per physics step (see the shader's header).
+    pub fn step_view(&mut self, actions: View<GpuBuffer>) -> Result<()> {
+        let nu = self.action_space.dim();
+        if actions.len != self.n * nu {
+            return Err(Error::Env(format!(
+                "{}: expected {} actions ({} worlds × {nu}), got {}",
+                self.task.name(),
+                self.n * nu,
+                self.n,
+                actions.len
+            )));
+        }
+        self.params.act_off = u32::try_from(actions.off)
+            .map_err(|_| Error::Env("action offset exceeds 32-bit indexing".into()))?;
+        let bufs = [&self.model_buf, &self.state, actions.buf, &self.obs, &self.out];
+        for phase in 0..self.model.opt.frame_skip as u32 {
+            self.params.phase = phase;
+            self.gpu.dispatch(&self.program, &self.params, &bufs, self.n)?;
+        }
+        Ok(())
+    }
+
+    /// The episodes the last step ended, read back (tests).
+    pub fn finished(&self) -> Result<Vec<EpisodeEnd>> {
+        let n = self.n;
+        let out = self.gpu.read(View::new(&self.out, 0, 5 * n))?;
+        Ok((0..n)
+            .filter(|&i| out[n + i] != 0.0 || out[2 * n + i] != 0.0)
+            .map(|i| EpisodeEnd {
+                env: i,
+                ret: out[3 * n + 2 * i] as f64,
+                len: out[3 * n + 2 * i + 1] as u32,
+            })
+            .collect())
+    }
+}
+
+/// The task's constants for `shaders/robot.wgsl`.
+fn task_prelude(task: Task, m: &Model, obs_dim: usize) -> String {
+    let (id, excl, ctrl_cost, noise) = match task {
+        Task::Cheetah => (0, 1, 0.1, 0.1),
+        Task::Hopper => (1, 1, 1e-3, 5e-3),
+        Task::Ant => (2, 2, 0.5, 0.1),
+    };
+    format!(
+        "// The task '{}' (src/env/robot_gpu.rs).\nconst TASK: u32 = {id}u;\nconst OD: u32 = \
+         {obs_dim}u;\nconst EXCL: u32 = {excl}u;\nconst CTRL_COST: f32 = {ctrl_cost:?};\nconst \
+         RESET_NOISE: f32 = {noise:?};\nconst DT: f32 = {:?};\nconst FRAME_SKIP: u32 = {}u;\n",
+        task.name(),
+        m.dt() as f32,
+        m.opt.frame_skip
+    )
+}
+
+/// The checkpoint layout is `Vectorized`'s for the CPU env (no delay line, an unused noise
+/// stream), so a run checkpointed on the GPU resumes on the CPU and back.
+impl DeviceEnv<GpuBackend> for RobotGpu<'_> {
+    fn num_envs(&self) -> usize {
+        self.n
+    }
+    fn observation_space(&self) -> &BoxSpace {
+        &self.observation_space
+    }
+    fn action_space(&self) -> &BoxSpace {
+        &self.action_space
+    }
+    fn reset(&mut self, _be: &GpuBackend, seed: u64) -> Result<()> {
+        RobotGpu::reset(self, seed)
+    }
+    fn step(&mut self, _be: &GpuBackend, actions: View<GpuBuffer>) -> Result<()> {
+        self.step_view(actions)
+    }
+    fn obs(&self) -> View<'_, GpuBuffer> {
+        View::new(&self.obs, 0, self.n * self.obs_dim)
+    }
+    fn final_obs(&self) -> View<'_, GpuBuffer> {
+        View::new(&self.obs, self.n * self.obs_dim, self.n * self.obs_dim)
+    }
+    fn reward(&self) -> View<'_, GpuBuffer> {
+        View::new(&self.out, 0, self.n)
+    }
+    fn terminated(&self) -> View<'_, GpuBuffer> {
+        View::new(&self.out, self.n, self.n)
+    }
+    fn truncated(&self) -> View<'_, GpuBuffer> {
+        View::new(&self.out, 2 * self.n, self.n)
+    }
+    fn episode_end(&self) -> View<'_, GpuBuffer> {
+        View::new(&self.out, 3 * self.n, 2 * self.n)
+    }
+
+    fn save_state(&self, _be: &GpuBackend, snap: &mut Snapshot, p: &str) -> Result<()> {
+        let worlds = self.read_worlds()?;
+        let mut counters = Vec::with_capacity(9 * self.n);
+        for (i, w) in worlds.iter().enumerate() {
+            let s = stream::ENV_RESET + i as u32;
+            let at = |counter| Stream { seed: self.seed, stream: s, counter }.to_words();
+            counters.extend(at(w.episode_counter));
+            counters.extend(at(w.counter));
+            counters.extend(Stream::new(self.seed, stream::ENV_NOISE + i as u32).to_words());
+            counters.extend([w.steps as u64, 0, 0]);
+        }
+        snap.put_u64s(format!("{p}.counters"), counters);
+        snap.put_f64(format!("{p}.ret"), worlds.iter().map(|w| w.ret as f64).collect());
+        for (i, w) in worlds.iter().enumerate() {
+            let state = w.qpos.iter().chain(&w.qvel).chain([&w.torso_x]).map(|&x| x as f64);
+            snap.put_f64(format!("{p}.{i}.state"), state.collect());
+            snap.put_f32(format!("{p}.{i}.delay"), Vec::new());
+        }
+        let obs = self.gpu.read(View::new(&self.obs, 0, self.n * self.obs_dim))?;
+        snap.put_f32(format!("{p}.obs"), obs);
+        Ok(())
+    }
+
+    fn load_state(&mut self, _be: &GpuBackend, snap: &Snapshot, p: &str) -> Result<()> {
+        let n = self.n;
+        let (nq, nv) = (self.model.nq, self.model.nv);
+        let counters = snap.u64s(&format!("{p}.counters"), 9 * n)?;
+        let ret = snap.f64(&format!("{p}.ret"), n)?;
+        let mut worlds = Vec::with_capacity(n);
+        let mut robot = Robot::new(self.task);
+        for i in 0..n {
+            let c = &counters[9 * i..9 * i + 9];
+            let episode = Stream::from_words([c[0], c[1]]);
+            let reset = Stream::from_words([c[2], c[3]]);
+            if c[7] != 0 || episode.seed != self.seed || reset.seed != self.seed {
+                return Err(snap.error(format!(
+                    "env {i} has action latency or another seed, which the GPU env does not \
+                     model: resume this run with --device cpu"
+                )));
+            }
+            let state = snap.f64(&format!("{p}.{i}.state"), nq + nv + 1).map_err(|_| {
+                snap.error(format!(
+                    "env {i}'s physics state does not fit env '{}'",
+                    self.task.name()
+                ))
+            })?;
+            // The episode's parameters, redrawn from the stream it began with.
+            let mut rng = episode;
+            let mut scratch = vec![0.0; self.obs_dim];
+            let mut w = self.begin_episode(&mut robot, &mut rng, &mut scratch);
+            w.qpos = state[..nq].iter().map(|&x| x as f32).collect();
+            w.qvel = state[nq..nq + nv].iter().map(|&x| x as f32).collect();
+            w.torso_x = state[nq + nv] as f32;
+            w.ret = ret[i] as f32;
+            w.steps = c[6] as u32;
+            w.counter = reset.counter;
+            w.episode_counter = episode.counter;
+            worlds.push(w);
+        }
+        self.write_worlds(&worlds)?;
+        let obs = snap.f32(&format!("{p}.obs"), n * self.obs_dim)?;
+        let g = self.gpu;
+        g.write(View::new(&self.obs, 0, obs.len()), obs)?;
+        g.write(View::new(&self.obs, obs.len(), obs.len()), obs)?;
+        g.fill(View::new(&self.out, 0, 5 * n), 0.0)
+    }
+}

@@ -1,0 +1,269 @@
+//! The physics' WGSL twin (`shaders/sim_*.wgsl`, `sim::gpu`) and the resident robots
+//! (`shaders/robot.wgsl`, `env::robot_gpu`) against the CPU step in `src/sim/`, which
+//! `tests/sim_mujoco.rs` holds against MuJoCo itself.
+//!
+//! The GPU computes in f32 and the CPU in f64, and contact dynamics are chaotic: two runs a
+//! rounding apart separate within a few hundred steps (the CPU and MuJoCo do too, see
+//! `tests/sim_mujoco.rs`). So long runs are compared step by step from the GPU's own state
+//! (the CPU takes each GPU state, steps it, and the two results must agree to f32's accuracy),
+//! and free-running trajectories only over their first steps.
+
+mod common;
+
+use swarmrl::backend::{Backend, View};
+use swarmrl::env::locomotion::{self, Robot, Task};
+use swarmrl::env::randomize::{Range, Sample};
+use swarmrl::env::robot_gpu::RobotGpu;
+use swarmrl::env::{DeviceEnv, Env, Randomization};
+use swarmrl::rng::{stream, Stream};
+use swarmrl::sim::gpu::GpuBatch;
+use swarmrl::sim::{self, Batch, Data, Model, Params, Stepper};
+
+/// States a robot visits under random actions (many with contacts and limits active), from
+/// `worlds` resets of the CPU env, each run a different number of steps.
+fn visited_states(task: Task, worlds: usize, seed: u64) -> Batch {
+    let m = locomotion::model(task);
+    let mut batch = Batch::new(&m, worlds);
+    let mut d = Data::new(&m);
+    let mut rng = Stream::new(seed, stream::TEST);
+    for w in 0..worlds {
+        let qp = &mut batch.qpos[w * m.nq..(w + 1) * m.nq];
+        let qv = &mut batch.qvel[w * m.nv..(w + 1) * m.nv];
+        for (q, q0) in qp.iter_mut().zip(&m.qpos0) {
+            *q = q0 + rng.uniform(-0.1, 0.1) as f64;
+        }
+        for v in qv.iter_mut() {
+            *v = 0.5 * rng.normal() as f64;
+        }
+        let steps = 10 + rng.below(150) as usize;
+        let mut ctrl = vec![0.0; m.nu];
+        for _ in 0..steps {
+            for c in ctrl.iter_mut() {
+                *c = rng.uniform(-1.0, 1.0) as f64;
+            }
+            if sim::step(&m, &mut d, qp, qv, &ctrl, &Params::default()).is_err() {
+                break;
+            }
+        }
+        for c in batch.ctrl[w * m.nu..(w + 1) * m.nu].iter_mut() {
+            *c = rng.uniform(-1.0, 1.0) as f64;
+        }
+        batch.params[w] = Params {
+            mass_scale: rng.uniform(0.8, 1.2) as f64,
+            friction_scale: rng.uniform(0.7, 1.3) as f64,
+            extra_damping: rng.uniform(0.0, 0.3) as f64,
+            gain_scale: rng.uniform(0.8, 1.2) as f64,
+        };
+    }
+    // What the GPU holds: every input rounded to f32, so both sides start from the same values.
+    let round = |v: &mut Vec<f64>| v.iter_mut().for_each(|x| *x = *x as f32 as f64);
+    round(&mut batch.qpos);
+    round(&mut batch.qvel);
+    round(&mut batch.ctrl);
+    for p in &mut batch.params {
+        *p = Params {
+            mass_scale: p.mass_scale as f32 as f64,
+            friction_scale: p.friction_scale as f32 as f64,
+            extra_damping: p.extra_damping as f32 as f64,
+            gain_scale: p.gain_scale as f32 as f64,
+        };
+    }
+    batch
+}
+
+/// The largest `|gpu − cpu| / (1 + |cpu|)` over `got` and `want`.
+fn max_rel(got: &[f32], want: &[f64]) -> f64 {
+    assert_eq!(got.len(), want.len());
+    got.iter().zip(want).map(|(&g, &w)| (g as f64 - w).abs() / (1.0 + w.abs())).fold(0.0, f64::max)
+}
+
+fn one_env_step_from_visited_states(task: Task, worlds: usize, tol_qpos: f64, tol_qvel: f64) {
+    let gpu = common::gpu();
+    let m: std::sync::Arc<Model> = locomotion::model(task);
+    let batch = visited_states(task, worlds, 7 + task as u64);
+    let on_gpu = GpuBatch::new(gpu, &m, &batch).unwrap();
+    on_gpu.step(m.opt.frame_skip).unwrap();
+    let (qpos, qvel, fault) = on_gpu.read().unwrap();
+    let mut cpu = batch.clone();
+    Stepper::new(&m, 1).step(&m, &mut cpu, m.opt.frame_skip);
+    assert_eq!(fault, cpu.fault, "{}: faults differ", task.name());
+    let (eq, ev) = (max_rel(&qpos, &cpu.qpos), max_rel(&qvel, &cpu.qvel));
+    eprintln!("{}: {worlds} worlds, one env step: qpos {eq:.2e}, qvel {ev:.2e}", task.name());
+    assert!(eq < tol_qpos && ev < tol_qvel, "{}: qpos {eq:.2e}, qvel {ev:.2e}", task.name());
+}
+
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn gpu_physics_matches_the_cpu_step_for_the_cheetah() {
+    one_env_step_from_visited_states(Task::Cheetah, 37, 1e-4, 1e-3);
+}
+
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn gpu_physics_matches_the_cpu_step_for_the_hopper() {
+    one_env_step_from_visited_states(Task::Hopper, 37, 1e-4, 1e-3);
+}
+
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn gpu_physics_matches_the_cpu_step_for_the_ant() {
+    one_env_step_from_visited_states(Task::Ant, 37, 1e-4, 1e-3);
+}
+
+/// Mass, friction, damping and gain drawn per episode: the randomisation the GPU env models.
+fn physics_randomization() -> Randomization {
+    let mut r = Randomization::none();
+    r.mass_scale = Range { min: 0.8, max: 1.2 };
+    r.friction = Range { min: 0.7, max: 1.3 };
+    r.joint_damping = Range { min: 0.0, max: 0.2 };
+    r.actuator_gain = Range { min: 0.9, max: 1.1 };
+    r
+}
+
+/// Runs `steps` env steps of `worlds` resident worlds under random actions, a time limit of
+/// `limit` steps, and randomised physics. Before each step the CPU env takes every world's GPU
+/// state and steps it with the same action; observation, reward and termination must agree to
+/// `tol` (relative to 1 + |value|). Each episode that ends must report the return the test
+/// summed, and its reset must be the CPU env's reset from the same stream and counter.
+fn resident_robot_matches_the_cpu_env(
+    task: Task,
+    worlds: usize,
+    steps: usize,
+    limit: u32,
+    tol: f64,
+) {
+    let gpu = common::gpu();
+    let r = physics_randomization();
+    let seed = 21 + task as u64;
+    let mut env = RobotGpu::new(gpu, task, worlds, seed, &r).unwrap();
+    env.set_time_limit(limit);
+    let (od, nu) = (env.observation_space().dim(), env.action_space().dim());
+    let mut robot = Robot::new(task);
+    let mut rng = Stream::new(seed, stream::TEST);
+    let mut sums = vec![0.0f64; worlds];
+    let (mut worst_obs, mut worst_reward, mut ends, mut resets) = (0.0f64, 0.0f64, 0, 0);
+    for t in 0..steps {
+        let before = env.read_worlds().unwrap();
+        let actions: Vec<f32> = (0..worlds * nu).map(|_| rng.uniform(-1.0, 1.0)).collect();
+        let abuf = gpu.upload(&actions).unwrap();
+        env.step(gpu, View::new(&abuf, 0, actions.len())).unwrap();
+        let read = |v: View<_>| gpu.read(v).unwrap();
+        let (final_obs, reward) = (read(env.final_obs()), read(env.reward()));
+        let (terminated, truncated) = (read(env.terminated()), read(env.truncated()));
+        let ends_now = read(env.episode_end());
+        let after = env.read_worlds().unwrap();
+        for w in 0..worlds {
+            let b = &before[w];
+            let qp: Vec<f64> = b.qpos.iter().map(|&x| x as f64).collect();
+            let qv: Vec<f64> = b.qvel.iter().map(|&x| x as f64).collect();
+            let mut state = qp.clone();
+            state.extend(&qv);
+            state.push(b.torso_x as f64);
+            assert!(robot.set_physics_state(&state));
+            let [mass_scale, friction, joint_damping, actuator_gain] = b.params;
+            let p =
+                Sample { mass_scale, friction, joint_damping, actuator_gain, ..Sample::NOMINAL };
+            robot.set_params(&p);
+            let mut obs = vec![0.0f32; od];
+            let (cpu_reward, cpu_term) = robot.step(&actions[w * nu..(w + 1) * nu], &mut obs);
+            let what = format!("{} step {t} world {w}", task.name());
+            // Health thresholds are sharp: a state within f32's error of one may fall either
+            // way, so termination is compared only away from them.
+            let z = robot.qpos()[if task == Task::Hopper { 1 } else { 2 }];
+            let near = |x: f64, edge: f64| (x - edge).abs() < 1e-4;
+            let borderline = match task {
+                Task::Cheetah => false,
+                Task::Hopper => near(z, 0.7) || near(robot.qpos()[2].abs(), 0.2),
+                Task::Ant => near(z, 0.2) || near(z, 1.0),
+            };
+            let gpu_term = terminated[w] != 0.0;
+            if !borderline {
+                assert_eq!(gpu_term, cpu_term, "{what}: termination");
+            }
+            let rel = |g: f32, c: f64| (g as f64 - c).abs() / (1.0 + c.abs());
+            worst_reward = worst_reward.max(rel(reward[w], cpu_reward as f64));
+            for (k, (&g, &c)) in final_obs[w * od..(w + 1) * od].iter().zip(&obs).enumerate() {
+                let e = rel(g, c as f64);
+                assert!(e < tol, "{what}: obs[{k}] gpu {g} cpu {c}");
+                worst_obs = worst_obs.max(e);
+            }
+            assert!(
+                rel(reward[w], cpu_reward as f64) < tol,
+                "{what}: reward gpu {} cpu {cpu_reward}",
+                reward[w]
+            );
+            sums[w] += reward[w] as f64;
+            let ended = gpu_term || truncated[w] != 0.0;
+            assert_eq!(
+                truncated[w] != 0.0,
+                !gpu_term && b.steps + 1 >= limit,
+                "{what}: truncation"
+            );
+            if ended {
+                ends += 1;
+                let (ret, len) = (ends_now[2 * w] as f64, ends_now[2 * w + 1] as u32);
+                assert_eq!(len, b.steps + 1, "{what}: episode length");
+                assert!(
+                    (ret - sums[w]).abs() < 1e-3 * (1.0 + sums[w].abs()),
+                    "{what}: return {ret} vs {}",
+                    sums[w]
+                );
+                sums[w] = 0.0;
+                // The reset: the CPU env's, from the counter the new episode began at.
+                let a = &after[w];
+                let mut stream = Stream {
+                    seed,
+                    stream: stream::ENV_RESET + w as u32,
+                    counter: a.episode_counter,
+                };
+                assert_eq!(
+                    a.episode_counter, b.counter,
+                    "{what}: the new episode starts at the old counter"
+                );
+                let p = r.sample(&mut stream);
+                robot.set_params(&p);
+                let mut obs = vec![0.0f32; od];
+                robot.reset(&mut stream, &mut obs);
+                assert_eq!(stream.counter, a.counter, "{what}: reset draws");
+                assert_eq!(a.params, [p.mass_scale, p.friction, p.joint_damping, p.actuator_gain]);
+                for (&g, &c) in
+                    a.qpos.iter().zip(robot.qpos()).chain(a.qvel.iter().zip(robot.qvel()))
+                {
+                    assert!((g as f64 - c).abs() < 1e-6, "{what}: reset state gpu {g} cpu {c}");
+                }
+                assert_eq!((a.steps, a.ret), (0, 0.0));
+                resets += 1;
+            } else {
+                assert_eq!(
+                    (ends_now[2 * w], ends_now[2 * w + 1]),
+                    (0.0, 0.0),
+                    "{what}: no episode end"
+                );
+            }
+        }
+    }
+    eprintln!(
+        "{}: {worlds} worlds × {steps} steps, {ends} episodes ended, {resets} resets; worst \
+         obs {worst_obs:.2e}, reward {worst_reward:.2e}",
+        task.name()
+    );
+    assert!(resets > 0, "the run must reach resets");
+}
+
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn resident_cheetah_matches_the_cpu_env_through_resets() {
+    resident_robot_matches_the_cpu_env(Task::Cheetah, 7, 300, 120, 1e-3);
+}
+
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn resident_hopper_matches_the_cpu_env_through_resets() {
+    resident_robot_matches_the_cpu_env(Task::Hopper, 7, 300, 120, 1e-3);
+}
+
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn resident_ant_matches_the_cpu_env_through_resets() {
+    resident_robot_matches_the_cpu_env(Task::Ant, 7, 300, 120, 1e-3);
+}
