@@ -17,7 +17,7 @@ cd "$(dirname "$0")/.."
 BIN=gpu-bin
 if [ "${1:-}" = --collect ]; then
   rm -rf "$BIN" && mkdir -p "$BIN"
-  for name in backend_ops mlp algo_correctness algo_oracle env_pendulum_gpu ppo shaders envs critic_update sac_update; do
+  for name in backend_ops mlp algo_correctness algo_oracle env_pendulum_gpu sim_gpu ppo shaders envs robots_gpu critic_update sac_update; do
     f=$(ls -t target/release/deps/${name}-* 2>/dev/null | grep -v '\.d$' | head -1)
     [ -n "$f" ] || { echo "missing $name: build first (see the header)"; exit 1; }
     cp "$f" "$BIN/$name"
@@ -39,7 +39,7 @@ if [ -d .gl ] && ! ldconfig -p | grep -q libvulkan; then
 fi
 [ -f /usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json ] && export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
 echo "== GPU against CPU =="
-for t in backend_ops mlp algo_correctness algo_oracle env_pendulum_gpu; do
+for t in backend_ops mlp algo_correctness algo_oracle env_pendulum_gpu sim_gpu; do
   # Test binaries look for fixtures relative to the crate root, which is the current directory.
   timeout 120 "$BIN/$t" --include-ignored --test-threads 4 2>&1 | grep -E "^test result|FAILED|panicked" || true
 done
@@ -54,6 +54,21 @@ for d in gpu cpu; do
     || { echo "ppo --device $d failed:"; tail -3 "/tmp/ppo-$d.err"; }
   e=$(date +%s.%N)
   awk -v s="$s" -v e="$e" -v d="$d" 'BEGIN { printf "ppo %s: %.1f s, %.0f env-steps/s\n", d, e - s, 1048576 / (e - s) }'
+done
+echo "== the resident robots alone: env steps of physics, reward and reset on the GPU =="
+timeout 60 "$BIN/robots_gpu" 1024 4096 16384 2>/dev/null || true
+echo "== PPO end to end on the resident robots (rollout and update on the GPU) =="
+for env in cheetah ant; do
+  for n in 1024 4096 16384; do
+    steps=$((n * 16 * 12))
+    s=$(date +%s.%N)
+    timeout 60 "$BIN/swarmrl" ppo --env $env --envs $n --steps $steps --seed 0 --device gpu \
+      --set run.log_interval=$steps --set run.eval_episodes=1 --out "/tmp/ppo-$env-$n" --force \
+      >/dev/null 2>"/tmp/ppo-$env-$n.err" || { echo "ppo $env $n failed:"; tail -3 "/tmp/ppo-$env-$n.err"; }
+    e=$(date +%s.%N)
+    awk -v s="$s" -v e="$e" -v env="$env" -v n="$n" -v st="$steps" \
+      'BEGIN { printf "ppo %s x%d: %.1f s for %d env steps, %.0f env-steps/s (start-up and evaluation included)\n", env, n, e - s, st, st / (e - s) }'
+  done
 done
 echo "== benchmarks =="
 timeout 150 "$BIN/shaders" 2>/dev/null

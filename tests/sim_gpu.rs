@@ -267,3 +267,204 @@ fn resident_hopper_matches_the_cpu_env_through_resets() {
 fn resident_ant_matches_the_cpu_env_through_resets() {
     resident_robot_matches_the_cpu_env(Task::Ant, 7, 300, 120, 1e-3);
 }
+
+/// A checkpoint of the resident hopper loads into the CPU env, which then continues the same
+/// episodes: its observations track the GPU's step for step, episodes end on the same steps
+/// with the same lengths, and a checkpoint of the CPU env loads back into a GPU env as the
+/// same worlds.
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn a_gpu_checkpoint_resumes_on_the_cpu_and_continues_the_same_episodes() {
+    use swarmrl::checkpoint::Snapshot;
+    let gpu = common::gpu();
+    let (task, n, seed) = (Task::Hopper, 5, 31);
+    let r = physics_randomization();
+    let mut on_gpu = RobotGpu::new(gpu, task, n, seed, &r).unwrap();
+    let nu = on_gpu.action_space().dim();
+    let od = on_gpu.observation_space().dim();
+    let mut rng = Stream::new(seed, stream::TEST);
+    let act =
+        |rng: &mut Stream| -> Vec<f32> { (0..n * nu).map(|_| rng.uniform(-1.0, 1.0)).collect() };
+    for _ in 0..40 {
+        let a = gpu.upload(&act(&mut rng)).unwrap();
+        on_gpu.step(gpu, View::new(&a, 0, n * nu)).unwrap();
+    }
+    let mut snap = Snapshot::new();
+    on_gpu.save_state(gpu, &mut snap, "env").unwrap();
+    let mut on_cpu = swarmrl::env::make("hopper", n, seed, &r).unwrap();
+    let obs = on_cpu.load_state(&snap, "env").unwrap();
+    let gpu_obs = gpu.read(on_gpu.obs()).unwrap();
+    assert_eq!(obs, gpu_obs, "the checkpoint's observations");
+
+    let mut ended = 0;
+    for t in 0..30 {
+        let a = act(&mut rng);
+        let buf = gpu.upload(&a).unwrap();
+        on_gpu.step(gpu, View::new(&buf, 0, n * nu)).unwrap();
+        let g_obs = gpu.read(on_gpu.obs()).unwrap();
+        let g_term = gpu.read(on_gpu.terminated()).unwrap();
+        let g_ends = on_gpu.finished().unwrap();
+        let st = on_cpu.step(&a).unwrap();
+        for w in 0..n {
+            assert_eq!(st.terminated[w], g_term[w] != 0.0, "step {t} world {w}: termination");
+            let ended_now = st.terminated[w] || st.truncated[w];
+            for k in 0..od {
+                let (g, c) = (g_obs[w * od + k] as f64, st.obs[w * od + k] as f64);
+                // A world that just reset compares its new episode's first state, drawn on the
+                // device with f32 Box–Muller; otherwise one step of physics apart.
+                assert!(
+                    (g - c).abs() < 1e-3 * (1.0 + c.abs()),
+                    "step {t} world {w} obs[{k}]: gpu {g} cpu {c} (reset {ended_now})"
+                );
+            }
+        }
+        let c_ends: Vec<(usize, u32)> =
+            on_cpu.finished_episodes().iter().map(|e| (e.env, e.len)).collect();
+        let g_ends: Vec<(usize, u32)> = g_ends.iter().map(|e| (e.env, e.len)).collect();
+        assert_eq!(c_ends, g_ends, "step {t}: the episodes that end and their lengths");
+        ended += c_ends.len();
+    }
+    assert!(ended > 0, "the continuation must end an episode that began before the checkpoint");
+
+    let mut back = Snapshot::new();
+    on_cpu.save_state(&mut back, "env").unwrap();
+    let mut again = RobotGpu::new(gpu, task, n, seed, &r).unwrap();
+    again.load_state(gpu, &back, "env").unwrap();
+    let (a, b) = (again.read_worlds().unwrap(), on_gpu.read_worlds().unwrap());
+    for (w, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert_eq!(
+            (x.steps, x.counter, x.episode_counter, x.params),
+            (y.steps, y.counter, y.episode_counter, y.params),
+            "world {w}"
+        );
+        for (p, q) in x.qpos.iter().zip(&y.qpos).chain(x.qvel.iter().zip(&y.qvel)) {
+            assert!((p - q).abs() < 1e-3 * (1.0 + q.abs()), "world {w}: {p} vs {q}");
+        }
+    }
+}
+
+/// One world, and more worlds than one dispatch row of 65535 workgroups holds: the grid spills
+/// into y and every world still steps as the CPU steps it. Most worlds start faulted (skipped),
+/// so the run stays small; the live ones sit at both ends and across the row boundary.
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn one_world_and_a_grid_past_65535_workgroups_step_as_on_the_cpu() {
+    let gpu = common::gpu();
+    let task = Task::Hopper;
+    let m = locomotion::model(task);
+    let one = visited_states(task, 1, 5);
+    let on_gpu = GpuBatch::new(gpu, &m, &one).unwrap();
+    on_gpu.step(m.opt.frame_skip).unwrap();
+    let (qpos, _, _) = on_gpu.read().unwrap();
+    let mut cpu = one.clone();
+    Stepper::new(&m, 1).step(&m, &mut cpu, m.opt.frame_skip);
+    assert!(max_rel(&qpos, &cpu.qpos) < 1e-5, "one world");
+
+    let wg = swarmrl::sim::gpu::workgroup(gpu) as usize;
+    let n = 65535 * wg + 3 * wg + 1;
+    let sample = visited_states(task, 8, 6);
+    let live = [0, 1, 65535 * wg - 1, 65535 * wg, 65535 * wg + 1, n - 2, n - 1];
+    let mut big = Batch::new(&m, n);
+    big.fault.iter_mut().for_each(|f| *f = true);
+    for (k, &w) in live.iter().enumerate() {
+        big.fault[w] = false;
+        big.qpos[w * m.nq..(w + 1) * m.nq].copy_from_slice(&sample.qpos[k * m.nq..(k + 1) * m.nq]);
+        big.qvel[w * m.nv..(w + 1) * m.nv].copy_from_slice(&sample.qvel[k * m.nv..(k + 1) * m.nv]);
+        big.ctrl[w * m.nu..(w + 1) * m.nu].copy_from_slice(&sample.ctrl[k * m.nu..(k + 1) * m.nu]);
+        big.params[w] = sample.params[k];
+    }
+    let on_gpu = GpuBatch::new(gpu, &m, &big).unwrap();
+    on_gpu.step(m.opt.frame_skip).unwrap();
+    let (qpos, qvel, fault) = on_gpu.read().unwrap();
+    let mut cpu = big.clone();
+    Stepper::new(&m, 0).step(&m, &mut cpu, m.opt.frame_skip);
+    assert_eq!(fault, cpu.fault);
+    for &w in &live {
+        let g = &qvel[w * m.nv..(w + 1) * m.nv];
+        let e = max_rel(g, &cpu.qvel[w * m.nv..(w + 1) * m.nv]);
+        assert!(e < 1e-4, "world {w} of {n}: qvel {e:.2e}");
+        assert!(
+            max_rel(&qpos[w * m.nq..(w + 1) * m.nq], &cpu.qpos[w * m.nq..(w + 1) * m.nq]) < 1e-5
+        );
+    }
+    // A skipped world is left exactly as it was.
+    assert_eq!(qpos[2 * m.nq], big.qpos[2 * m.nq] as f32);
+}
+
+/// A world count the device cannot hold is refused before anything is allocated, naming the
+/// limit and the count.
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn a_world_count_past_the_device_is_refused_with_the_limit() {
+    let gpu = common::gpu();
+    let e = RobotGpu::new(gpu, Task::Ant, 1 << 40, 0, &Randomization::none())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("1099511627776 worlds") && e.contains("at most"), "{e}");
+    assert!(!e.contains('\n'), "one line: {e}");
+}
+
+/// PPO on the resident cheetah: one read-back per iteration (its report), and the same run as
+/// on the CPU backend with the CPU env, metric by metric over the first iterations.
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn ppo_on_the_resident_cheetah_reads_back_once_per_iteration_and_tracks_the_cpu() {
+    use swarmrl::algo::ppo::{Ppo, PpoConfig, PpoLearner};
+    use swarmrl::config::Config;
+    use swarmrl::train::session::{self, Session};
+    // A backend of its own, so that other tests' reads do not enter the count.
+    let own = swarmrl::backend::device::open_gpu().unwrap().expect("a GPU adapter");
+    let gpu = &own;
+    let mut c = Config::default();
+    c.apply_sets(&["ppo.rollout=8", "ppo.epochs=2", "ppo.minibatches=4", "ppo.hidden=[32, 32]"])
+        .unwrap();
+    let cfg = PpoConfig::from_config(&c).unwrap();
+    let (n, iters, seed) = (16usize, 4u64, 3u64);
+    let steps = iters * n as u64 * 8;
+    type Lines = Vec<Vec<(&'static str, f64)>>;
+    fn run<B: swarmrl::env::Resident>(
+        be: &B,
+        cfg: PpoConfig,
+        env: &mut dyn DeviceEnv<B>,
+        steps: u64,
+        seed: u64,
+    ) -> Lines {
+        let (od, ad) = (env.observation_space().dim(), env.action_space().dim());
+        let mut ppo = Ppo::new(be, cfg, od, ad, env.num_envs(), 1, seed).unwrap();
+        let mut lines = Vec::new();
+        let mut learner = PpoLearner::new(be, &mut ppo, env, seed, None).unwrap();
+        let on_log = &mut |line: &session::LogLine| {
+            lines.push(line.metrics.clone());
+            Ok(())
+        };
+        session::train(be, &mut learner, Session::new(steps, on_log)).unwrap();
+        lines
+    }
+    let none = Randomization::none();
+    let mut dev = swarmrl::env::Resident::resident_env(gpu, "cheetah", n, seed, &none)
+        .unwrap()
+        .expect("cheetah is resident");
+    let before = gpu.read_backs();
+    let g = run(gpu, cfg.clone(), dev.as_mut(), steps, seed);
+    assert_eq!(gpu.read_backs() - before, iters, "one read-back per iteration");
+    let cpu = common::cpu();
+    let mut host = swarmrl::env::make("cheetah", n, seed, &none).unwrap();
+    let mut host_env = swarmrl::env::HostEnv::new(&cpu, host.as_mut()).unwrap();
+    let c = run(&cpu, cfg, &mut host_env, steps, seed);
+    assert_eq!(g.len(), c.len());
+    let get = |l: &[(&str, f64)], k: &str| l.iter().find(|m| m.0 == k).map(|m| m.1);
+    // f32 physics against f64, and two backends' rounding: the first iterations agree closely.
+    for (i, (gl, cl)) in g.iter().zip(&c).enumerate().take(2) {
+        for k in ["policy_loss", "value_loss", "approx_kl", "action_std"] {
+            let (Some(gv), Some(cv)) = (get(gl, k), get(cl, k)) else {
+                panic!("iteration {i}: {k} missing")
+            };
+            eprintln!("iteration {i}: {k} gpu {gv} cpu {cv}");
+            assert!(
+                (gv - cv).abs() <= 2e-2 * cv.abs().max(1e-3),
+                "iteration {i}: {k} gpu {gv} cpu {cv}"
+            );
+        }
+    }
+}

@@ -23,7 +23,7 @@ use crate::backend::{Backend, GpuBackend, View};
 use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
 use crate::rng::{stream, Stream};
-use crate::sim::gpu::{check_model, pack, source, SIM_WORKGROUP};
+use crate::sim::gpu::{check_model, pack, source, workgroup};
 use crate::sim::Model;
 
 const RNG: &str = include_str!("../../shaders/rng.wgsl");
@@ -142,7 +142,7 @@ impl<'g> RobotGpu<'g> {
             &source,
             "robot_step",
             &[Access::Read, Access::ReadWrite, Access::Read, Access::ReadWrite, Access::ReadWrite],
-            SIM_WORKGROUP,
+            workgroup(gpu),
         )?;
         let r = randomization;
         let params = Params {

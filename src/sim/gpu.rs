@@ -52,9 +52,18 @@ const STAGES: [(&str, &str); 10] = [
 const INTEGRATOR: &str = include_str!("../../shaders/sim_integrator.wgsl");
 const BATCH: &str = include_str!("../../shaders/sim_batch.wgsl");
 
-/// Worlds per workgroup for the physics kernels: each invocation holds a whole data block in
-/// private memory, so small groups keep more of them resident.
-pub const SIM_WORKGROUP: u32 = 1;
+/// Worlds per workgroup for the physics kernels on `gpu`: 64, or 1 on a CPU adapter. With
+/// several worlds to a workgroup, lavapipe (Mesa's CPU Vulkan driver) returns wrong states for
+/// some of the worlds whose control flow diverges from their neighbours' (the ant's contacts
+/// and solver iterations; `tests/sim_gpu.rs` catches it), while one world per workgroup
+/// matches the CPU step to f32's accuracy. A CPU adapter gains nothing from wider groups.
+pub fn workgroup(gpu: &GpuBackend) -> u32 {
+    if gpu.adapter_info().device_type == wgpu::DeviceType::Cpu {
+        1
+    } else {
+        64
+    }
+}
 
 struct Offsets {
     body: usize,
@@ -362,7 +371,7 @@ impl<'g> GpuBatch<'g> {
                 Access::Read,
                 Access::ReadWrite,
             ],
-            SIM_WORKGROUP,
+            workgroup(gpu),
         )?;
         let n = batch.n;
         let b = GpuBatch {

@@ -68,6 +68,7 @@ pub fn randomization(cfg: &Config) -> Result<Randomization> {
 pub fn check_settings(cfg: &Config) -> Result<()> {
     let algo = Algo::from_config(cfg)?;
     let num_envs = at_least("run.num_envs", cfg.run.num_envs, 1)?;
+    crate::env::registry::check_host_memory(&cfg.env, num_envs)?;
     at_least("run.eval_episodes", cfg.run.eval_episodes, 1)?;
     randomization(cfg)?;
     match algo {

@@ -26,7 +26,7 @@ use super::{
     AdamBuffers, AdamStep, Backend, BackendKind, Bellman, BellmanNext, ClippedNoise, Columns, Gae,
     Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss, ReplayDraw, TanhGaussian, View,
 };
-use crate::error::Result;
+use crate::error::{Error, Result};
 
 /// Below this many elements, elementwise loops stay on one thread: a 2048×64 activation is
 /// cheaper to sweep on one core than to split.
@@ -135,7 +135,13 @@ impl Backend for CpuBackend {
     }
 
     fn zeros(&self, len: usize) -> Result<CpuBuffer> {
-        Ok(CpuBuffer(Arc::new(Storage(UnsafeCell::new(vec![0.0; len])))))
+        // A size the host cannot hold is an error, not an abort.
+        let mut v = Vec::new();
+        v.try_reserve_exact(len).map_err(|_| {
+            Error::shape("alloc", format!("{len} floats exceed the host's memory"))
+        })?;
+        v.resize(len, 0.0);
+        Ok(CpuBuffer(Arc::new(Storage(UnsafeCell::new(v)))))
     }
 
     fn upload(&self, data: &[f32]) -> Result<CpuBuffer> {
