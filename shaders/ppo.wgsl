@@ -21,6 +21,15 @@
 //   n = rows. b1 x, b2 state.
 // normalize_rows: y = clamp((x − mean)/√(var + 1e-8), ±f0). b1 state, b2 x, b3 y.
 // kl_adapt: RSL-RL's rule on lr[0] from kl[0], bounds f1..f2; f0 the target. b1 kl, b2 lr.
+// gSDE (Raffin et al. 2022; SB3's StateDependentNoiseDistribution): n rows, cols = A,
+//   filled = latent H, f0 = SB3's ε in σ_d(s)² = Σ_i f_i² e^{2 L_id} + ε. b1 features f [n, H],
+//   b2 log σ matrix L [H, A].
+//   sde_log_std: one thread per (row, d): heads[r, A + d] = ½ ln σ_d(s)². b3 heads [n, 2A].
+//   sde_sample: one thread per (row, d): ε = Σ_i f_i e^{L_id} Z_{r,i,d}, action = tanh(μ + ε),
+//     ξ = ε / exp(clamp(log σ, −20, 2)). b3 Z [n, H, A], b4 heads, b5 action, b6 ξ.
+//   sde_log_std_grad: one thread per (i, d): dL/dL_id = Σ_r g[r, A + d] f_ri² e^{2 L_id} / σ_rd².
+//     b3 heads, b4 grad heads [n, 2A], b5 dL/dL [H, A]. sde_zero_log_std then zeroes
+//     g[r, A + d] (the features are detached), one thread per (row, d), same bindings.
 
 const HALF_LOG_2PI: f32 = 0.9189385;
 
@@ -225,4 +234,64 @@ fn kl_adapt() {
     } else if kl < q.f0 / 2.0 && kl > 0.0 {
         b2[q.o1] = min(lr * 1.5, q.f2);
     }
+}
+
+@compute @workgroup_size(WG)
+fn sde_log_std(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let e = idx(gid, nwg);
+    let a = q.cols;
+    if e >= q.n * a { return; }
+    let r = e / a;
+    let d = e % a;
+    let h = q.filled;
+    var v = 0.0;
+    for (var i = 0u; i < h; i++) {
+        let f = b1[q.o0 + r * h + i];
+        v += f * f * exp(2.0 * b2[q.o1 + i * a + d]);
+    }
+    b3[q.o2 + r * 2u * a + a + d] = 0.5 * log(v + q.f0);
+}
+
+@compute @workgroup_size(WG)
+fn sde_sample(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let e = idx(gid, nwg);
+    let a = q.cols;
+    if e >= q.n * a { return; }
+    let r = e / a;
+    let d = e % a;
+    let h = q.filled;
+    var eps = 0.0;
+    for (var i = 0u; i < h; i++) {
+        eps += b1[q.o0 + r * h + i] * exp(b2[q.o1 + i * a + d]) * b3[q.o2 + (r * h + i) * a + d];
+    }
+    let mu = b4[q.o3 + r * 2u * a + d];
+    let sigma = exp(clamp(b4[q.o3 + r * 2u * a + a + d], -20.0, 2.0));
+    b5[q.o4 + r * a + d] = tanh(mu + eps);
+    b6[q.o5 + r * a + d] = eps / sigma;
+}
+
+@compute @workgroup_size(WG)
+fn sde_log_std_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let e = idx(gid, nwg);
+    let a = q.cols;
+    let h = q.filled;
+    if e >= h * a { return; }
+    let i = e / a;
+    let d = e % a;
+    let w = exp(2.0 * b2[q.o1 + e]);
+    var g = 0.0;
+    for (var r = 0u; r < q.n; r++) {
+        let f = b1[q.o0 + r * h + i];
+        let k = r * 2u * a + a + d;
+        g += b4[q.o3 + k] / exp(2.0 * b3[q.o2 + k]) * f * f * w;
+    }
+    b5[q.o4 + e] = g;
+}
+
+@compute @workgroup_size(WG)
+fn sde_zero_log_std(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let e = idx(gid, nwg);
+    let a = q.cols;
+    if e >= q.n * a { return; }
+    b4[q.o3 + (e / a) * 2u * a + a + e % a] = 0.0;
 }

@@ -19,6 +19,8 @@ pub mod stream {
     pub const ENV_RESET: u32 = 0x0600_0000;
     pub const ENV_NOISE: u32 = 0x0700_0000;
     pub const MINIBATCH: u32 = 0x0800_0000;
+    /// gSDE's exploration matrices (PPO's `use_sde`).
+    pub const SDE: u32 = 0x0900_0000;
     pub const TEST: u32 = 0x0F00_0000;
 }
 

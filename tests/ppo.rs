@@ -25,6 +25,7 @@ fn config(hidden: Vec<usize>, minibatches: usize) -> PpoConfig {
         max_grad_norm: 0.5,
         target_kl: None,
         kl_schedule: KlSchedule::Epoch,
+        sde_sample_freq: None,
         hidden,
         state_dependent_std: false,
         init_log_std: 0.0,
@@ -296,4 +297,43 @@ fn ppo_on_the_resident_pendulum_reads_back_once_per_iteration() {
     assert!(episodes > 0, "the run must reach the time limit");
     let worst = gpu_actor.iter().zip(&cpu_actor).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
     eprintln!("resident GPU vs host CPU: worst actor difference {worst:.2e}");
+}
+
+/// A PPO run with gSDE on the GPU and on the CPU from the same seed, both with the host env:
+/// the first iterations agree metric by metric (the exploration matrices come from the host's
+/// stream, so both sides explore alike; rounding then grows as in any two runs).
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn ppo_with_sde_agrees_on_gpu_and_cpu() {
+    let mut cfg = config(vec![16, 16], 4);
+    (cfg.sde_sample_freq, cfg.target_kl) = (Some(4), Some(0.01));
+    let (envs, iters) = (64usize, 4u64);
+    let mut lines = Vec::new();
+    for gpu in [false, true] {
+        let mut host = env::make("pendulum", envs, 4, &Randomization::none()).unwrap();
+        let steps = iters * envs as u64 * 16;
+        let l = if gpu {
+            let be = common::gpu();
+            let mut dev = swarmrl::env::HostEnv::new(be, host.as_mut()).unwrap();
+            train_on(be, cfg.clone(), &mut dev, steps).0
+        } else {
+            let be = common::cpu();
+            let mut dev = swarmrl::env::HostEnv::new(&be, host.as_mut()).unwrap();
+            train_on(&be, cfg.clone(), &mut dev, steps).0
+        };
+        lines.push(l);
+    }
+    let get = |l: &[(&str, f64)], k: &str| l.iter().find(|m| m.0 == k).map(|m| m.1).unwrap();
+    for (i, (c, g)) in lines[0].iter().zip(&lines[1]).enumerate() {
+        for k in ["policy_loss", "value_loss", "approx_kl", "lr", "action_std"] {
+            let (cv, gv) = (get(c, k), get(g, k));
+            eprintln!("iteration {i}: {k} cpu {cv} gpu {gv}");
+            assert!(
+                (gv - cv).abs() <= 2e-3 * cv.abs().max(1e-3),
+                "iteration {i}: {k} cpu {cv} gpu {gv}"
+            );
+        }
+    }
+    // gSDE's σ(s) starts from f(s)·e^0: far from the independent Gaussian's σ = 1.
+    assert!((get(&lines[0][0], "action_std") - 1.0).abs() > 0.05, "gSDE's σ(s) is in the log");
 }

@@ -64,6 +64,10 @@ pub struct PpoConfig {
     pub target_kl: Option<f64>,
     /// Which KL the rule reads, and so how often the lr moves: see [`KlSchedule`].
     pub kl_schedule: KlSchedule,
+    /// gSDE exploration (see [`crate::backend::Sde`]): `Some(every)` draws new exploration
+    /// matrices every `every` rollout steps (0: once per rollout); `None` explores with
+    /// independent Gaussian noise.
+    pub sde_sample_freq: Option<usize>,
     pub hidden: Vec<usize>,
     pub state_dependent_std: bool,
     /// The initial log σ.
@@ -90,6 +94,7 @@ impl PpoConfig {
             max_grad_norm: positive_f32("ppo.max_grad_norm", s.max_grad_norm)?,
             target_kl: (s.target_kl > 0.0).then_some(s.target_kl),
             kl_schedule: KlSchedule::parse(&s.kl_schedule)?,
+            sde_sample_freq: s.use_sde.then_some(s.sde_sample_freq),
             hidden: s.hidden.clone(),
             state_dependent_std: s.state_dependent_std,
             init_log_std: s.init_log_std as f32,
@@ -158,6 +163,20 @@ pub struct Ppo<B: Backend> {
     roll: RolloutBuffers<B>,
     seed: u64,
     noise_counter: u32,
+    /// gSDE's state, with `cfg.sde_sample_freq`.
+    sde: Option<SdeState<B>>,
+}
+
+/// gSDE's learned log σ matrix L `[latent, A]` with its gradient and optimiser, and the
+/// exploration draw Z `[envs, latent, A]` (θ = e^L ⊙ Z per env), which the host draws from its
+/// own stream and uploads at each resample.
+pub(super) struct SdeState<B: Backend> {
+    pub(super) latent: usize,
+    pub(super) log_std: B::Buffer,
+    pub(super) grad: B::Buffer,
+    pub(super) opt: Adam<B>,
+    pub(super) z: B::Buffer,
+    pub(super) rng: Stream,
 }
 
 impl<B: Backend> Ppo<B> {
@@ -212,6 +231,25 @@ impl<B: Backend> Ppo<B> {
         let mut opt = AdamConfig::new(cfg.lr);
         opt.eps = 1e-5; // SB3's PPO and RSL-RL.
         opt.max_grad_norm = Some(cfg.max_grad_norm);
+        let sde = match cfg.sde_sample_freq {
+            None => None,
+            Some(_) => {
+                let latent = *cfg.hidden.last().ok_or_else(|| {
+                    Error::Config("ppo.use_sde needs a hidden layer for its features".into())
+                })?;
+                let n = latent * act_dim;
+                // SB3 starts L at log_std_init, as the independent Gaussian's log σ.
+                let log_std = be.upload(&vec![cfg.init_log_std; n])?;
+                Some(SdeState {
+                    latent,
+                    log_std,
+                    grad: be.zeros(n)?,
+                    opt: Adam::new(be, opt, n)?,
+                    z: be.zeros(num_envs * n)?,
+                    rng: Stream::new(seed, stream::SDE),
+                })
+            }
+        };
         let ppo = Ppo {
             actor_opt: Adam::new(be, opt, actor.num_params())?,
             critic_opt: Adam::new(be, opt, critic.num_params())?,
@@ -231,6 +269,7 @@ impl<B: Backend> Ppo<B> {
             act_dim,
             seed,
             noise_counter: 0,
+            sde,
         };
         // The device's learning rate and normaliser start from the host's.
         ppo.upload_state(be)?;
@@ -281,8 +320,8 @@ impl<B: Backend> Ppo<B> {
             .collect())
     }
 
-    /// The networks, both optimisers (with the adaptive lr), the normaliser and the noise
-    /// counter.
+    /// The networks, both optimisers (with the adaptive lr), the normaliser, the noise counter,
+    /// and with gSDE its log σ matrix, optimiser and stream.
     pub fn save(&self, be: &B, snap: &mut Snapshot) -> Result<()> {
         self.actor.save(be, snap, "actor")?;
         self.critic.save(be, snap, "critic")?;
@@ -290,6 +329,12 @@ impl<B: Backend> Ppo<B> {
         self.critic_opt.save(be, snap, "critic.opt")?;
         self.norm.save(snap, "obs_norm");
         snap.put_u64("noise_counter", self.noise_counter as u64);
+        if let Some(sde) = &self.sde {
+            let n = sde.latent * self.act_dim;
+            snap.put_f32("sde.log_std", be.read(view(&sde.log_std, n))?);
+            sde.opt.save(be, snap, "sde.opt")?;
+            snap.put_stream("sde.rng", &sde.rng);
+        }
         Ok(())
     }
 
@@ -300,11 +345,18 @@ impl<B: Backend> Ppo<B> {
         self.critic_opt.load(be, snap, "critic.opt")?;
         self.norm.load(snap, "obs_norm")?;
         self.noise_counter = snap.u64("noise_counter")? as u32;
+        if let Some(sde) = &mut self.sde {
+            let n = sde.latent * self.act_dim;
+            be.write(view(&sde.log_std, n), snap.f32("sde.log_std", n)?)?;
+            sde.opt.load(be, snap, "sde.opt")?;
+            sde.rng = snap.stream("sde.rng")?;
+        }
         self.upload_state(be)
     }
 
     /// The deterministic policy for export: the μ head as an `nn.Sequential` state_dict, plus
-    /// the log σ head and the normaliser.
+    /// the log σ head and the normaliser. gSDE changes only the exploration, so its log σ
+    /// matrix is not part of the deterministic policy.
     pub fn export(&self, be: &B) -> Result<crate::nn::StateDict> {
         let mut sd = self.actor.state_dict(be)?;
         let a = self.act_dim;

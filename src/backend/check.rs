@@ -6,7 +6,7 @@
 
 use super::{
     AdamBuffers, AdamStep, Bellman, BellmanNext, Columns, Gae, Linear, LinearBackward,
-    PpoPolicyLoss, PpoValueLoss, ReplayDraw, TanhGaussian, View,
+    PpoPolicyLoss, PpoValueLoss, ReplayDraw, Sde, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 
@@ -508,4 +508,54 @@ pub(crate) fn kl_adapt<B: Region>(kl: View<B>, lr: View<B>) -> Result<()> {
     sized(OP, "kl", kl, 1)?;
     sized(OP, "lr", lr, 1)?;
     disjoint(OP, &[lr], &[kl])
+}
+
+pub(crate) fn sde_log_std<B: Region>(
+    p: &Sde,
+    features: View<B>,
+    log_std: View<B>,
+    heads: View<B>,
+) -> Result<()> {
+    const OP: &str = "sde_log_std";
+    sized(OP, "features", features, p.rows * p.latent)?;
+    sized(OP, "log_std", log_std, p.latent * p.dim)?;
+    sized(OP, "heads", heads, p.rows * 2 * p.dim)?;
+    disjoint(OP, &[heads], &[features, log_std])
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn sde_sample<B: Region>(
+    p: &Sde,
+    features: View<B>,
+    log_std: View<B>,
+    z: View<B>,
+    heads: View<B>,
+    action: View<B>,
+    noise: View<B>,
+) -> Result<()> {
+    const OP: &str = "sde_sample";
+    sized(OP, "features", features, p.rows * p.latent)?;
+    sized(OP, "log_std", log_std, p.latent * p.dim)?;
+    sized(OP, "z", z, p.rows * p.latent * p.dim)?;
+    sized(OP, "heads", heads, p.rows * 2 * p.dim)?;
+    sized(OP, "action", action, p.rows * p.dim)?;
+    sized(OP, "noise", noise, p.rows * p.dim)?;
+    disjoint(OP, &[action, noise], &[features, log_std, z, heads])
+}
+
+pub(crate) fn sde_log_std_backward<B: Region>(
+    p: &Sde,
+    features: View<B>,
+    log_std: View<B>,
+    heads: View<B>,
+    grad_heads: View<B>,
+    grad_log_std: View<B>,
+) -> Result<()> {
+    const OP: &str = "sde_log_std_backward";
+    sized(OP, "features", features, p.rows * p.latent)?;
+    sized(OP, "log_std", log_std, p.latent * p.dim)?;
+    sized(OP, "heads", heads, p.rows * 2 * p.dim)?;
+    sized(OP, "grad_heads", grad_heads, p.rows * 2 * p.dim)?;
+    sized(OP, "grad_log_std", grad_log_std, p.latent * p.dim)?;
+    disjoint(OP, &[grad_heads, grad_log_std], &[features, log_std, heads])
 }

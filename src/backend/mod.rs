@@ -233,6 +233,46 @@ macro_rules! backend_ops {
             /// RSL-RL's learning-rate rule on the device scalar `lr[0]` from the KL in `kl[0]` (see
             /// [`KL_LR_MIN`]); a KL of zero leaves it.
             ppo fn kl_adapt(target: f32, kl: View<Self::Buffer>, lr: View<Self::Buffer>);
+
+            /// gSDE's state-dependent log σ (see [`Sde`]): from `features [rows, latent]` and
+            /// `log_std [latent, A]`, writes log σ_d(s) into the log σ half of `heads [rows, 2A]`
+            /// (its μ half is left as the network wrote it).
+            ppo fn sde_log_std(
+                p: Sde,
+                features: View<Self::Buffer>,
+                log_std: View<Self::Buffer>,
+                heads: View<Self::Buffer>,
+            );
+
+            /// gSDE's exploring action: ε = f(s)·(e^L ⊙ Z) with each row's `z [rows, latent, A]`,
+            /// `action = tanh(μ + ε)` `[rows, A]`, and `noise = ε / σ(s)` `[rows, A]` with σ from
+            /// `heads` (after [`Backend::sde_log_std`], its log σ clamped to [−20, 2] as PPO's
+            /// loss clamps it), so that u = μ + σξ as for an independent Gaussian.
+            #[allow(clippy::too_many_arguments)]
+            ppo fn sde_sample(
+                p: Sde,
+                features: View<Self::Buffer>,
+                log_std: View<Self::Buffer>,
+                z: View<Self::Buffer>,
+                heads: View<Self::Buffer>,
+                action: View<Self::Buffer>,
+                noise: View<Self::Buffer>,
+            );
+
+            /// Backward of [`Backend::sde_log_std`]: from dL/d(log σ) in the log σ half of
+            /// `grad_heads [rows, 2A]`, writes dL/dL_id = Σ_rows dL/dlog σ_d · f_i² e^{2L_id} /
+            /// σ_d² into `grad_log_std [latent, A]`, then zeroes that half of `grad_heads`: the
+            /// features are detached (SB3's `learn_features = False`), so nothing flows back
+            /// into the network through σ.
+            #[allow(clippy::too_many_arguments)]
+            ppo fn sde_log_std_backward(
+                p: Sde,
+                features: View<Self::Buffer>,
+                log_std: View<Self::Buffer>,
+                heads: View<Self::Buffer>,
+                grad_heads: View<Self::Buffer>,
+                grad_log_std: View<Self::Buffer>,
+            );
         }
     };
 }
@@ -277,7 +317,7 @@ pub use gpu::GpuBackend;
 pub use offpolicy::{Bellman, BellmanNext, ClippedNoise, Columns, ReplayDraw, RngKey};
 pub use optim::{AdamBuffers, AdamStep};
 pub use policy::{tanh_gaussian_math, TanhGaussian};
-pub use ppo::{ppo_math, Gae, PpoPolicyLoss, PpoValueLoss, KL_LR_MAX, KL_LR_MIN};
+pub use ppo::{ppo_math, Gae, PpoPolicyLoss, PpoValueLoss, Sde, KL_LR_MAX, KL_LR_MIN, SDE_EPS};
 
 use crate::error::Result;
 

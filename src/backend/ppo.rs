@@ -40,6 +40,25 @@ pub struct Gae {
 pub const KL_LR_MIN: f32 = 1e-5;
 pub const KL_LR_MAX: f32 = 1e-2;
 
+/// Generalised state-dependent exploration (gSDE; Raffin et al. 2022, "Smooth Exploration for
+/// Robotic Reinforcement Learning", arXiv:2005.05719) as Stable-Baselines3's
+/// `StateDependentNoiseDistribution` defines it (`full_std`, no `expln`): for latent features
+/// f(s) `[latent]` (the policy's last hidden layer, detached) and a learned log σ matrix L
+/// `[latent, A]`, the exploration noise is ε(s) = f(s)·θ with θ = e^L ⊙ Z, Z ~ N(0, 1)
+/// `[latent, A]` held fixed between resamples, so the action's Gaussian has variance
+/// σ_d(s)² = Σ_i f_i² e^{2 L_id} + [`SDE_EPS`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sde {
+    pub rows: usize,
+    /// Width of f(s).
+    pub latent: usize,
+    /// Action dimensions A.
+    pub dim: usize,
+}
+
+/// SB3's `epsilon` in σ(s) = √(f²·e^{2L} + ε).
+pub const SDE_EPS: f32 = 1e-6;
+
 /// PPO's per-row maths, shared by the CPU backend and the tests; `shaders/ppo.wgsl` computes the
 /// same expressions in the same order.
 pub mod ppo_math {
@@ -106,6 +125,25 @@ pub mod ppo_math {
             }
         }
         (loss, g)
+    }
+
+    /// gSDE's log σ_d(s) = ½ ln(Σ_i f_i² e^{2 L_id} + ε) for one row's features `f [latent]`
+    /// and `log_std [latent, A]` (see [`super::Sde`]).
+    pub fn sde_log_std(f: &[f32], log_std: &[f32], a: usize, d: usize) -> f32 {
+        let mut var = 0.0f32;
+        for (i, &fi) in f.iter().enumerate() {
+            var += fi * fi * (2.0 * log_std[i * a + d]).exp();
+        }
+        0.5 * (var + super::SDE_EPS).ln()
+    }
+
+    /// gSDE's noise ε_d = Σ_i f_i e^{L_id} Z_id for one row's features and its `z [latent, A]`.
+    pub fn sde_noise(f: &[f32], log_std: &[f32], z: &[f32], a: usize, d: usize) -> f32 {
+        let mut eps = 0.0f32;
+        for (i, &fi) in f.iter().enumerate() {
+            eps += fi * log_std[i * a + d].exp() * z[i * a + d];
+        }
+        eps
     }
 
     /// RSL-RL's rule (see [`super::KL_LR_MIN`]).

@@ -278,6 +278,13 @@ pub struct Ppo {
     /// after each one, which pins lr at its floor with many minibatches; see
     /// `algo::ppo::KlSchedule`). `epoch`.
     pub kl_schedule: String,
+    /// Explore by gSDE (Raffin et al. 2022, SB3's `use_sde`): noise linear in the policy's last
+    /// hidden features, from a learned log σ matrix. Off (SB3's default; RL Zoo turns it on for
+    /// Pendulum).
+    pub use_sde: bool,
+    /// With gSDE, draw new exploration matrices every this many rollout steps; 0 only at the
+    /// start of each rollout (SB3's −1, its default). RL Zoo uses 4 on Pendulum.
+    pub sde_sample_freq: usize,
     /// [64, 64]: SB3's default MLP policy.
     pub hidden: Vec<usize>,
     /// log σ as an output of the network rather than a per-dimension bias: off (SB3, RSL-RL).
@@ -306,6 +313,8 @@ impl Default for Ppo {
             max_grad_norm: 0.5,
             target_kl: 0.01,
             kl_schedule: "epoch".into(),
+            use_sde: false,
+            sde_sample_freq: 0,
             hidden: vec![64, 64],
             state_dependent_std: false,
             init_log_std: 0.0,

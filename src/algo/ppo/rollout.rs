@@ -2,7 +2,7 @@
 //! and the collection of `cfg.rollout` steps of every env followed by GAE(λ).
 
 use super::{Ppo, PpoConfig};
-use crate::backend::{view, Backend, Gae, TanhGaussian, View};
+use crate::backend::{view, Backend, Gae, Sde, TanhGaussian, View};
 use crate::env::DeviceEnv;
 use crate::error::Result;
 use crate::rng::stream;
@@ -122,24 +122,49 @@ impl<B: Backend> Ppo<B> {
             self.critic.forward(be, obs, n, &mut self.critic_cache)?;
             be.copy(self.critic_cache.output(), View::new(&r.value, t * n, n))?;
             self.actor.forward(be, obs, n, &mut self.actor_cache)?;
-            be.copy(self.actor_cache.output(), View::new(&r.heads, t * n * 2 * a, n * 2 * a))?;
-            let d = TanhGaussian {
-                batch: n,
-                dim: a,
-                log_std_min: -20.0,
-                log_std_max: 2.0,
-                seed: self.seed,
-                stream: stream::EXPLORE,
-                counter: self.noise_counter,
-            };
-            self.noise_counter = self.noise_counter.wrapping_add((n * a) as u32);
-            be.tanh_gaussian_sample(
-                d,
-                self.actor_cache.output(),
-                view(&r.action, n * a),
-                view(&r.logp, n),
-                View::new(&r.noise, t * n * a, n * a),
-            )?;
+            let heads = View::new(&r.heads, t * n * 2 * a, n * 2 * a);
+            let noise = View::new(&r.noise, t * n * a, n * a);
+            if let (Some(sde), Some(every)) = (&mut self.sde, self.cfg.sde_sample_freq) {
+                // SB3 draws new matrices at each rollout's start and every `every` steps of it.
+                let (h, hl) = (sde.latent, self.cfg.hidden.len() - 1);
+                if t == 0 || (every > 0 && t % every == 0) {
+                    let z: Vec<f32> = (0..n * h * a).map(|_| sde.rng.normal()).collect();
+                    be.write(view(&sde.z, n * h * a), &z)?;
+                }
+                let p = Sde { rows: n, latent: h, dim: a };
+                let f = self.actor_cache.layer_output(hl, h);
+                let log_std = view(&sde.log_std, h * a);
+                be.sde_log_std(p, f, log_std, self.actor_cache.output())?;
+                be.copy(self.actor_cache.output(), heads)?;
+                be.sde_sample(
+                    p,
+                    f,
+                    log_std,
+                    view(&sde.z, n * h * a),
+                    self.actor_cache.output(),
+                    view(&r.action, n * a),
+                    noise,
+                )?;
+            } else {
+                be.copy(self.actor_cache.output(), heads)?;
+                let d = TanhGaussian {
+                    batch: n,
+                    dim: a,
+                    log_std_min: -20.0,
+                    log_std_max: 2.0,
+                    seed: self.seed,
+                    stream: stream::EXPLORE,
+                    counter: self.noise_counter,
+                };
+                self.noise_counter = self.noise_counter.wrapping_add((n * a) as u32);
+                be.tanh_gaussian_sample(
+                    d,
+                    self.actor_cache.output(),
+                    view(&r.action, n * a),
+                    view(&r.logp, n),
+                    noise,
+                )?;
+            }
             env.step(be, view(&r.action, n * a))?;
             // Truncated episodes bootstrap from V(s_final): r + γ V(s_final), then end. Where
             // the host knows no episode was truncated, V(s_final) is not needed.
@@ -212,5 +237,92 @@ impl<B: Backend> Ppo<B> {
         }
         let ret = adv.iter().zip(value).map(|(a, v)| a + v).collect();
         (adv, ret)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{KlSchedule, Ppo, PpoConfig};
+    use crate::backend::{view, Backend, CpuBackend, View};
+    use crate::env::{self, DeviceEnv, HostEnv, Randomization};
+    use crate::rng::{stream, Stream};
+
+    fn sde_config(every: usize) -> PpoConfig {
+        PpoConfig {
+            rollout: 10,
+            epochs: 1,
+            minibatches: 2,
+            gamma: 0.9,
+            gae_lambda: 0.95,
+            clip: 0.2,
+            clip_value: false,
+            vf_coef: 0.5,
+            ent_coef: 0.0,
+            lr: 1e-3,
+            max_grad_norm: 0.5,
+            target_kl: None,
+            kl_schedule: KlSchedule::Epoch,
+            sde_sample_freq: Some(every),
+            hidden: vec![6, 5],
+            state_dependent_std: false,
+            init_log_std: 0.0,
+            normalize_obs: true,
+            normalize_advantages: true,
+        }
+    }
+
+    /// gSDE's exploration noise is ε_t = f(s_t)·(e^L ⊙ Z_k) with the Z drawn at the last
+    /// resample k ≤ t, and the draws happen at t = 0, every, 2·every, … of each rollout (SB3's
+    /// schedule): each stored step's σξ is checked against the features of its own observation
+    /// and the draw the host stream replays, so noise redrawn a step early or late, or not held
+    /// between draws, fails. The deterministic action does not depend on L.
+    #[test]
+    fn sde_noise_is_held_between_resamples_and_redrawn_on_schedule() {
+        let be = CpuBackend::new();
+        for every in [0usize, 1, 3, 4] {
+            let (n, h, a, seed) = (7usize, 5usize, 1usize, 11u64);
+            let mut host = env::make("pendulum", n, seed, &Randomization::none()).unwrap();
+            let mut dev = HostEnv::new(&be, host.as_mut()).unwrap();
+            dev.reset(&be, seed).unwrap();
+            let mut ppo = Ppo::new(&be, sde_config(every), 3, a, n, n, seed).unwrap();
+            let l: Vec<f32> = (0..h * a).map(|k| -0.9 + 0.3 * k as f32).collect();
+            be.write(view(&ppo.sde.as_ref().unwrap().log_std, h * a), &l).unwrap();
+            let probe = [0.3f32, -0.8, 1.5, -0.2, 0.9, 0.1];
+            let before = ppo.act_deterministic(&be, &probe, 2).unwrap();
+            ppo.collect(&be, &mut dev).unwrap();
+
+            let mut replay = Stream::new(seed, stream::SDE);
+            let mut z = vec![0.0f32; n * h * a];
+            let (heads, noise) = (
+                be.read(view(&ppo.roll.heads, 10 * n * 2 * a)).unwrap(),
+                be.read(view(&ppo.roll.noise, 10 * n * a)).unwrap(),
+            );
+            for t in 0..10 {
+                if t == 0 || (every > 0 && t % every == 0) {
+                    z.iter_mut().for_each(|v| *v = replay.normal());
+                }
+                let obs = View::new(&ppo.roll.obs, t * n * 3, n * 3);
+                ppo.actor.forward(&be, obs, n, &mut ppo.actor_cache).unwrap();
+                let f = be.read(ppo.actor_cache.layer_output(1, h)).unwrap();
+                for e in 0..n {
+                    let want: f32 = (0..h).map(|i| f[e * h + i] * l[i].exp() * z[e * h + i]).sum();
+                    let row = t * n + e;
+                    let sigma = heads[row * 2 * a + a].clamp(-20.0, 2.0).exp();
+                    let got = sigma * noise[row * a];
+                    assert!(
+                        (got - want).abs() <= 1e-5 * want.abs().max(1.0),
+                        "every {every}, step {t}, env {e}: ε {got}, want {want}"
+                    );
+                }
+            }
+            assert_eq!(
+                ppo.sde.as_ref().unwrap().rng,
+                replay,
+                "every {every}: as many draws as the schedule"
+            );
+            // The deterministic action is tanh(μ(s)) whatever L is.
+            be.write(view(&ppo.sde.as_ref().unwrap().log_std, h * a), &vec![1.0; h * a]).unwrap();
+            assert_eq!(before, ppo.act_deterministic(&be, &probe, 2).unwrap(), "every {every}");
+        }
     }
 }

@@ -2,7 +2,7 @@
 //! iteration's report read back once.
 
 use super::{KlSchedule, Ppo};
-use crate::backend::{join, view, Backend, PpoPolicyLoss, PpoValueLoss, View};
+use crate::backend::{join, view, Backend, PpoPolicyLoss, PpoValueLoss, Sde, View};
 use crate::error::Result;
 use crate::rng::Stream;
 
@@ -20,6 +20,7 @@ impl<B: Backend> Ppo<B> {
         let r = &self.roll;
         let lr = View::new(&r.report, l.lr, 1);
         let mut idx: Vec<u32> = (0..total as u32).collect();
+        let hl = c.hidden.len().saturating_sub(1);
         let mut k = 0;
         for epoch in 0..c.epochs {
             // Fisher–Yates with the run's minibatch stream.
@@ -33,6 +34,7 @@ impl<B: Backend> Ppo<B> {
                 let obs_v = view(&r.mb_obs, mb * od);
                 let (actor, actor_cache, actor_opt) =
                     (&mut self.actor, &mut self.actor_cache, &mut self.actor_opt);
+                let sde = self.sde.as_mut();
                 let (critic, critic_cache, critic_opt) =
                     (&mut self.critic, &mut self.critic_cache, &mut self.critic_opt);
                 // The policy and value updates touch disjoint networks: one core each on the CPU.
@@ -54,6 +56,14 @@ impl<B: Backend> Ppo<B> {
                     }
                     // L = −E[min(ρÂ, clip(ρ, 1−ε, 1+ε)Â)] − c_ent·H (paper eq. 7, 9).
                     actor.forward(be, obs_v, mb, actor_cache)?;
+                    // With gSDE, log σ(s) from the current network's features (detached).
+                    let sde_op = sde.as_ref().map(|s| {
+                        let p = Sde { rows: mb, latent: s.latent, dim: a };
+                        (p, actor_cache.layer_output(hl, s.latent), view(&s.log_std, s.latent * a))
+                    });
+                    if let Some((p, f, log_std)) = sde_op {
+                        be.sde_log_std(p, f, log_std, actor_cache.output())?;
+                    }
                     be.ppo_policy_loss(
                         PpoPolicyLoss {
                             rows: mb,
@@ -68,6 +78,11 @@ impl<B: Backend> Ppo<B> {
                         actor_cache.output_grad(),
                         view(&r.policy_stats, mb * 3),
                     )?;
+                    if let (Some((p, f, log_std)), Some(s)) = (sde_op, sde.as_ref()) {
+                        let grad = view(&s.grad, s.latent * a);
+                        let (heads, g) = (actor_cache.output(), actor_cache.output_grad());
+                        be.sde_log_std_backward(p, f, log_std, heads, g, grad)?;
+                    }
                     actor.backward(be, obs_v, actor_cache, None, false)?;
                     if !c.state_dependent_std {
                         let last = *actor.layers.last().expect("an MLP has a layer");
@@ -77,6 +92,10 @@ impl<B: Backend> Ppo<B> {
                         )?;
                     }
                     actor_opt.step_with(be, actor.params_view(), actor.grads_view(), Some(lr))?;
+                    if let Some(s) = sde {
+                        let n = s.latent * a;
+                        s.opt.step_with(be, view(&s.log_std, n), view(&s.grad, n), Some(lr))?;
+                    }
                     be.column_sums(
                         view(&r.policy_stats, mb * 3),
                         mb,

@@ -24,7 +24,7 @@ use std::sync::Arc;
 use super::check::{self, Region};
 use super::{
     AdamBuffers, AdamStep, Backend, BackendKind, Bellman, BellmanNext, ClippedNoise, Columns, Gae,
-    Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss, ReplayDraw, TanhGaussian, View,
+    Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss, ReplayDraw, Sde, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 

@@ -1,7 +1,7 @@
 //! The PPO ops on the CPU.
 
 use super::{CpuBuffer, Raw};
-use crate::backend::{check, ppo_math, Gae, PpoPolicyLoss, PpoValueLoss, View};
+use crate::backend::{check, ppo_math, Gae, PpoPolicyLoss, PpoValueLoss, Sde, View};
 use crate::error::{Error, Result};
 
 pub(super) fn gather_index(
@@ -217,5 +217,91 @@ pub(super) fn kl_adapt(target: f32, kl: View<CpuBuffer>, lr: View<CpuBuffer>) ->
     let lrr = Raw::new(lr);
     let (k, l) = unsafe { (kr.slice()[0], lrr.slice_mut()) };
     l[0] = ppo_math::kl_lr(target, k, l[0]);
+    Ok(())
+}
+
+pub(super) fn sde_log_std(
+    p: Sde,
+    features: View<CpuBuffer>,
+    log_std: View<CpuBuffer>,
+    heads: View<CpuBuffer>,
+) -> Result<()> {
+    check::sde_log_std(&p, features, log_std, heads)?;
+    let (h, a) = (p.latent, p.dim);
+    let fr = Raw::new(features);
+    let lr = Raw::new(log_std);
+    let hr = Raw::new(heads);
+    let (f, l, out) = unsafe { (fr.slice(), lr.slice(), hr.slice_mut()) };
+    for r in 0..p.rows {
+        for d in 0..a {
+            out[r * 2 * a + a + d] = ppo_math::sde_log_std(&f[r * h..(r + 1) * h], l, a, d);
+        }
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn sde_sample(
+    p: Sde,
+    features: View<CpuBuffer>,
+    log_std: View<CpuBuffer>,
+    z: View<CpuBuffer>,
+    heads: View<CpuBuffer>,
+    action: View<CpuBuffer>,
+    noise: View<CpuBuffer>,
+) -> Result<()> {
+    check::sde_sample(&p, features, log_std, z, heads, action, noise)?;
+    let (h, a) = (p.latent, p.dim);
+    let fr = Raw::new(features);
+    let lr = Raw::new(log_std);
+    let zr = Raw::new(z);
+    let hr = Raw::new(heads);
+    let ar = Raw::new(action);
+    let nr = Raw::new(noise);
+    let (f, l, zs, hs) = unsafe { (fr.slice(), lr.slice(), zr.slice(), hr.slice()) };
+    let (act, xi) = unsafe { (ar.slice_mut(), nr.slice_mut()) };
+    for r in 0..p.rows {
+        let fr = &f[r * h..(r + 1) * h];
+        let zr = &zs[r * h * a..(r + 1) * h * a];
+        for d in 0..a {
+            let eps = ppo_math::sde_noise(fr, l, zr, a, d);
+            let mu = hs[r * 2 * a + d];
+            let sigma = hs[r * 2 * a + a + d].clamp(-20.0, 2.0).exp();
+            act[r * a + d] = (mu + eps).tanh();
+            xi[r * a + d] = eps / sigma;
+        }
+    }
+    Ok(())
+}
+
+pub(super) fn sde_log_std_backward(
+    p: Sde,
+    features: View<CpuBuffer>,
+    log_std: View<CpuBuffer>,
+    heads: View<CpuBuffer>,
+    grad_heads: View<CpuBuffer>,
+    grad_log_std: View<CpuBuffer>,
+) -> Result<()> {
+    check::sde_log_std_backward(&p, features, log_std, heads, grad_heads, grad_log_std)?;
+    let (h, a) = (p.latent, p.dim);
+    let fr = Raw::new(features);
+    let lr = Raw::new(log_std);
+    let hr = Raw::new(heads);
+    let gr = Raw::new(grad_heads);
+    let glr = Raw::new(grad_log_std);
+    let (f, l, hs) = unsafe { (fr.slice(), lr.slice(), hr.slice()) };
+    let (g, gl) = unsafe { (gr.slice_mut(), glr.slice_mut()) };
+    gl.fill(0.0);
+    for r in 0..p.rows {
+        for d in 0..a {
+            // ∂log σ_d/∂L_id = f_i² e^{2L_id} / σ_d², σ_d² = e^{2 log σ_d}.
+            let g_ls = g[r * 2 * a + a + d] / (2.0 * hs[r * 2 * a + a + d]).exp();
+            for i in 0..h {
+                let fi = f[r * h + i];
+                gl[i * a + d] += g_ls * fi * fi * (2.0 * l[i * a + d]).exp();
+            }
+            g[r * 2 * a + a + d] = 0.0;
+        }
+    }
     Ok(())
 }

@@ -99,10 +99,18 @@ pub enum Kernel {
     MomentsCount,
     NormalizeRows,
     KlAdapt,
+    SdeLogStd,
+    SdeSample,
+    SdeLogStdGrad,
+    SdeZeroLogStd,
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 33] = [
+    pub const ALL: [Kernel; 37] = [
+        Kernel::SdeLogStd,
+        Kernel::SdeSample,
+        Kernel::SdeLogStdGrad,
+        Kernel::SdeZeroLogStd,
         Kernel::GatherIndex,
         Kernel::Standardize,
         Kernel::Gae,
@@ -175,6 +183,10 @@ impl Kernel {
             Kernel::MomentsCount => (Ppo, "moments_count", 2),
             Kernel::NormalizeRows => (Ppo, "normalize_rows", 3),
             Kernel::KlAdapt => (Ppo, "kl_adapt", 2),
+            Kernel::SdeLogStd => (Ppo, "sde_log_std", 3),
+            Kernel::SdeSample => (Ppo, "sde_sample", 6),
+            Kernel::SdeLogStdGrad => (Ppo, "sde_log_std_grad", 5),
+            Kernel::SdeZeroLogStd => (Ppo, "sde_zero_log_std", 5),
         }
     }
 

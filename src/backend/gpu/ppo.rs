@@ -2,7 +2,9 @@
 
 use super::kernels::{Kernel, RlParams};
 use super::{off, u32_of, GpuBackend, GpuBuffer, MAX_GROUPS};
-use crate::backend::{check, Gae, PpoPolicyLoss, PpoValueLoss, View, KL_LR_MAX, KL_LR_MIN};
+use crate::backend::{
+    check, Gae, PpoPolicyLoss, PpoValueLoss, Sde, View, KL_LR_MAX, KL_LR_MIN, SDE_EPS,
+};
 use crate::error::{Error, Result};
 
 pub(super) fn gather_index(
@@ -234,4 +236,85 @@ pub(super) fn kl_adapt(
         ..Default::default()
     };
     gpu.record(Kernel::KlAdapt, &q, &[kl.buf, lr.buf], (1, 1))
+}
+
+/// gSDE's shapes as the kernels read them: n rows, cols = A, filled = latent.
+fn sde_params(op: &'static str, p: &Sde, o: [u32; 7]) -> Result<RlParams> {
+    Ok(RlParams {
+        n: u32_of(op, p.rows)?,
+        cols: u32_of(op, p.dim)?,
+        filled: u32_of(op, p.latent)?,
+        o,
+        f: [SDE_EPS, 0.0, 0.0, 0.0],
+        ..Default::default()
+    })
+}
+
+pub(super) fn sde_log_std(
+    gpu: &GpuBackend,
+    p: Sde,
+    features: View<GpuBuffer>,
+    log_std: View<GpuBuffer>,
+    heads: View<GpuBuffer>,
+) -> Result<()> {
+    check::sde_log_std(&p, features, log_std, heads)?;
+    const OP: &str = "sde_log_std";
+    let o = [off(OP, features)?, off(OP, log_std)?, off(OP, heads)?, 0, 0, 0, 0];
+    let q = sde_params(OP, &p, o)?;
+    gpu.linear1d(Kernel::SdeLogStd, p.rows * p.dim, &q, &[features.buf, log_std.buf, heads.buf])
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn sde_sample(
+    gpu: &GpuBackend,
+    p: Sde,
+    features: View<GpuBuffer>,
+    log_std: View<GpuBuffer>,
+    z: View<GpuBuffer>,
+    heads: View<GpuBuffer>,
+    action: View<GpuBuffer>,
+    noise: View<GpuBuffer>,
+) -> Result<()> {
+    check::sde_sample(&p, features, log_std, z, heads, action, noise)?;
+    const OP: &str = "sde_sample";
+    let o = [
+        off(OP, features)?,
+        off(OP, log_std)?,
+        off(OP, z)?,
+        off(OP, heads)?,
+        off(OP, action)?,
+        off(OP, noise)?,
+        0,
+    ];
+    let q = sde_params(OP, &p, o)?;
+    let bufs = [features.buf, log_std.buf, z.buf, heads.buf, action.buf, noise.buf];
+    gpu.linear1d(Kernel::SdeSample, p.rows * p.dim, &q, &bufs)
+}
+
+pub(super) fn sde_log_std_backward(
+    gpu: &GpuBackend,
+    p: Sde,
+    features: View<GpuBuffer>,
+    log_std: View<GpuBuffer>,
+    heads: View<GpuBuffer>,
+    grad_heads: View<GpuBuffer>,
+    grad_log_std: View<GpuBuffer>,
+) -> Result<()> {
+    check::sde_log_std_backward(&p, features, log_std, heads, grad_heads, grad_log_std)?;
+    const OP: &str = "sde_log_std_backward";
+    let o = [
+        off(OP, features)?,
+        off(OP, log_std)?,
+        off(OP, heads)?,
+        off(OP, grad_heads)?,
+        off(OP, grad_log_std)?,
+        0,
+        0,
+    ];
+    let q = sde_params(OP, &p, o)?;
+    let bufs = [features.buf, log_std.buf, heads.buf, grad_heads.buf, grad_log_std.buf];
+    // One thread per element of L sums over the rows; only then may the rows' log σ gradients
+    // be zeroed, in a second dispatch.
+    gpu.linear1d(Kernel::SdeLogStdGrad, p.latent * p.dim, &q, &bufs)?;
+    gpu.linear1d(Kernel::SdeZeroLogStd, p.rows * p.dim, &q, &bufs)
 }

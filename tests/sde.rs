@@ -1,0 +1,270 @@
+//! gSDE's ops (`Backend::sde_log_std`, `sde_sample`, `sde_log_std_backward`) on each backend:
+//! against f64 reference maths and finite differences on random inputs of odd shapes, and
+//! against PyTorch autograd on fixed weights (`tests/fixtures/sde_oracle.json`, written by
+//! `tests/py/gen_sde_oracle.py`: SB3's StateDependentNoiseDistribution in torch, float64). The
+//! ignored twin reruns the generator and checks the committed fixture is what it prints.
+
+mod common;
+
+use common::{assert_close, rand_vec, to_f64};
+use serde_json::Value;
+use swarmrl::backend::{Backend, PpoPolicyLoss, Sde, View, SDE_EPS};
+use swarmrl::rng::{stream, Stream};
+
+const FIXTURE: &str = include_str!("fixtures/sde_oracle.json");
+
+fn whole<B>(b: &B, len: usize) -> View<'_, B> {
+    View::new(b, 0, len)
+}
+
+/// log σ_rd(L) in f64: ½ ln(Σ_i f_ri² e^{2L_id} + ε).
+fn log_sigma64(f: &[f32], l: &[f64], rows: usize, h: usize, a: usize) -> Vec<f64> {
+    let mut out = vec![0.0; rows * a];
+    for r in 0..rows {
+        for d in 0..a {
+            let v: f64 =
+                (0..h).map(|i| (f[r * h + i] as f64).powi(2) * (2.0 * l[i * a + d]).exp()).sum();
+            out[r * a + d] = 0.5 * (v + SDE_EPS as f64).ln();
+        }
+    }
+    out
+}
+
+fn sde_ops_match_reference<B: Backend>(be: &B) {
+    let (rows, h, a) = (37, 5, 3);
+    let p = Sde { rows, latent: h, dim: a };
+    let f = rand_vec(rows * h, -1.0, 1.0, 700);
+    let l = rand_vec(h * a, -1.5, 0.5, 701);
+    let mut s = Stream::new(702, stream::TEST);
+    let z: Vec<f32> = (0..rows * h * a).map(|_| s.normal()).collect();
+    let heads = rand_vec(rows * 2 * a, -1.0, 1.0, 703);
+    let (fb, lb, zb, hb) = (
+        be.upload(&f).unwrap(),
+        be.upload(&l).unwrap(),
+        be.upload(&z).unwrap(),
+        be.upload(&heads).unwrap(),
+    );
+    be.sde_log_std(p, whole(&fb, rows * h), whole(&lb, h * a), whole(&hb, rows * 2 * a)).unwrap();
+    let got = be.read(whole(&hb, rows * 2 * a)).unwrap();
+    let ls = log_sigma64(&f, &to_f64(&l), rows, h, a);
+    let mut want = to_f64(&heads);
+    for r in 0..rows {
+        for d in 0..a {
+            want[r * 2 * a + a + d] = ls[r * a + d];
+        }
+    }
+    assert_close("sde_log_std: μ kept, log σ(s) written", &got, &want, 1e-5);
+
+    // The exploring action and ξ = ε/σ.
+    let (act, xi) = (be.zeros(rows * a).unwrap(), be.zeros(rows * a).unwrap());
+    be.sde_sample(
+        p,
+        whole(&fb, rows * h),
+        whole(&lb, h * a),
+        whole(&zb, rows * h * a),
+        whole(&hb, rows * 2 * a),
+        whole(&act, rows * a),
+        whole(&xi, rows * a),
+    )
+    .unwrap();
+    let (mut want_a, mut want_xi) = (vec![0.0; rows * a], vec![0.0; rows * a]);
+    for r in 0..rows {
+        for d in 0..a {
+            let eps: f64 = (0..h)
+                .map(|i| {
+                    f[r * h + i] as f64
+                        * (l[i * a + d] as f64).exp()
+                        * z[(r * h + i) * a + d] as f64
+                })
+                .sum();
+            want_a[r * a + d] = (heads[r * 2 * a + d] as f64 + eps).tanh();
+            want_xi[r * a + d] = eps / ls[r * a + d].min(2.0).exp();
+        }
+    }
+    assert_close("sde_sample action", &be.read(whole(&act, rows * a)).unwrap(), &want_a, 1e-5);
+    assert_close("sde_sample ξ", &be.read(whole(&xi, rows * a)).unwrap(), &want_xi, 1e-4);
+
+    // The backward pass against finite differences of J(L) = Σ w_rd log σ_rd(L).
+    let w = rand_vec(rows * a, -1.0, 1.0, 704);
+    let mut g = rand_vec(rows * 2 * a, -1.0, 1.0, 705);
+    for r in 0..rows {
+        g[r * 2 * a + a..r * 2 * a + 2 * a].copy_from_slice(&w[r * a..(r + 1) * a]);
+    }
+    let gb = be.upload(&g).unwrap();
+    let glb = be.upload(&vec![7.0; h * a]).unwrap(); // overwritten, not accumulated into
+    be.sde_log_std_backward(
+        p,
+        whole(&fb, rows * h),
+        whole(&lb, h * a),
+        whole(&hb, rows * 2 * a),
+        whole(&gb, rows * 2 * a),
+        whole(&glb, h * a),
+    )
+    .unwrap();
+    let j = |l: &[f64]| -> f64 {
+        log_sigma64(&f, l, rows, h, a).iter().zip(&w).map(|(x, &w)| x * w as f64).sum()
+    };
+    let l64 = to_f64(&l);
+    let fd: Vec<f64> = (0..h * a)
+        .map(|k| {
+            let (mut up, mut dn) = (l64.clone(), l64.clone());
+            up[k] += 1e-6;
+            dn[k] -= 1e-6;
+            (j(&up) - j(&dn)) / 2e-6
+        })
+        .collect();
+    assert_close(
+        "sde_log_std_backward vs finite differences",
+        &be.read(whole(&glb, h * a)).unwrap(),
+        &fd,
+        1e-4,
+    );
+    let g_after = be.read(whole(&gb, rows * 2 * a)).unwrap();
+    for r in 0..rows {
+        assert_eq!(
+            &g_after[r * 2 * a..r * 2 * a + a],
+            &g[r * 2 * a..r * 2 * a + a],
+            "μ gradient kept"
+        );
+        assert!(
+            g_after[r * 2 * a + a..r * 2 * a + 2 * a].iter().all(|&v| v == 0.0),
+            "log σ gradient consumed"
+        );
+    }
+}
+
+fn f64s(v: &Value) -> Vec<f64> {
+    v.as_array().expect("fixture arrays").iter().map(|x| x.as_f64().unwrap()).collect()
+}
+
+fn f32s(v: &Value) -> Vec<f32> {
+    f64s(v).into_iter().map(|x| x as f32).collect()
+}
+
+/// The fixture's case through the ops PPO runs: the old policy's σ(s) and its exploring action,
+/// then the clipped loss at the current parameters and its gradient through σ(s) into L.
+fn sde_matches_torch_autograd<B: Backend>(be: &B) {
+    let c: Value = serde_json::from_str(FIXTURE).unwrap();
+    let u = |k: &str| c[k].as_u64().unwrap() as usize;
+    let (rows, h, a) = (u("rows"), u("latent"), u("dim"));
+    let p = Sde { rows, latent: h, dim: a };
+    let heads_of = |mu: &[f32]| -> Vec<f32> {
+        (0..rows).flat_map(|r| mu[r * a..(r + 1) * a].iter().copied().chain(vec![0.0; a])).collect()
+    };
+    let f = be.upload(&f32s(&c["features"])).unwrap();
+    let l = be.upload(&f32s(&c["log_std"])).unwrap();
+    let l_old = be.upload(&f32s(&c["log_std_old"])).unwrap();
+    let z = be.upload(&f32s(&c["z"])).unwrap();
+    let old = be.upload(&heads_of(&f32s(&c["mu_old"]))).unwrap();
+    let new = be.upload(&heads_of(&f32s(&c["mu"]))).unwrap();
+    let (fv, hv) = (whole(&f, rows * h), |b| whole(b, rows * 2 * a));
+    be.sde_log_std(p, fv, whole(&l_old, h * a), hv(&old)).unwrap();
+    let (act, xi) = (be.zeros(rows * a).unwrap(), be.zeros(rows * a).unwrap());
+    be.sde_sample(
+        p,
+        fv,
+        whole(&l_old, h * a),
+        whole(&z, rows * h * a),
+        hv(&old),
+        whole(&act, rows * a),
+        whole(&xi, rows * a),
+    )
+    .unwrap();
+    be.sde_log_std(p, fv, whole(&l, h * a), hv(&new)).unwrap();
+    let (old_h, new_h) = (be.read(hv(&old)).unwrap(), be.read(hv(&new)).unwrap());
+    let log_sigma = |hs: &[f32]| -> Vec<f32> {
+        (0..rows).flat_map(|r| hs[r * 2 * a + a..(r + 1) * 2 * a].to_vec()).collect()
+    };
+    assert_close("old log σ(s)", &log_sigma(&old_h), &f64s(&c["want_log_sigma_old"]), 1e-5);
+    assert_close("log σ(s)", &log_sigma(&new_h), &f64s(&c["want_log_sigma"]), 1e-5);
+    assert_close(
+        "exploring action",
+        &be.read(whole(&act, rows * a)).unwrap(),
+        &f64s(&c["want_action"]),
+        1e-5,
+    );
+    let xi_v = be.read(whole(&xi, rows * a)).unwrap();
+    assert_close("ξ", &xi_v, &f64s(&c["want_xi"]), 1e-4);
+
+    // log π(u) and the entropy from the ops' σ(s), with u = μ_old + σ_old ξ as PPO stores it.
+    let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
+    let (mut logp, mut ent) = (vec![0.0; rows], vec![0.0; rows]);
+    for r in 0..rows {
+        for d in 0..a {
+            let (mu0, ls0) = (old_h[r * 2 * a + d] as f64, old_h[r * 2 * a + a + d] as f64);
+            let (mu, ls) = (new_h[r * 2 * a + d] as f64, new_h[r * 2 * a + a + d] as f64);
+            let x = (mu0 + ls0.exp() * xi_v[r * a + d] as f64 - mu) / ls.exp();
+            logp[r] += -0.5 * x * x - ls - half_log_2pi;
+            ent[r] += 0.5 + half_log_2pi + ls;
+        }
+    }
+    assert_close(
+        "log π(u)",
+        &logp.iter().map(|&v| v as f32).collect::<Vec<_>>(),
+        &f64s(&c["want_logp"]),
+        1e-4,
+    );
+    assert_close(
+        "entropy",
+        &ent.iter().map(|&v| v as f32).collect::<Vec<_>>(),
+        &f64s(&c["want_entropy"]),
+        1e-5,
+    );
+
+    let loss = PpoPolicyLoss {
+        rows,
+        dim: a,
+        clip: c["clip"].as_f64().unwrap() as f32,
+        ent_coef: c["ent_coef"].as_f64().unwrap() as f32,
+    };
+    let adv = be.upload(&f32s(&c["adv"])).unwrap();
+    let (grad, stats, grad_l) =
+        (be.zeros(rows * 2 * a).unwrap(), be.zeros(rows * 3).unwrap(), be.zeros(h * a).unwrap());
+    be.ppo_policy_loss(
+        loss,
+        hv(&new),
+        hv(&old),
+        whole(&xi, rows * a),
+        whole(&adv, rows),
+        hv(&grad),
+        whole(&stats, rows * 3),
+    )
+    .unwrap();
+    be.sde_log_std_backward(p, fv, whole(&l, h * a), hv(&new), hv(&grad), whole(&grad_l, h * a))
+        .unwrap();
+    let st = be.read(whole(&stats, rows * 3)).unwrap();
+    let loss_rows: Vec<f32> = st.chunks(3).map(|s| s[0]).collect();
+    assert_close("per-row clipped loss", &loss_rows, &f64s(&c["want_loss_rows"]), 1e-4);
+    let clipped = st.chunks(3).filter(|s| s[2] == 1.0).count();
+    assert_eq!(clipped as u64, c["clipped_rows"].as_u64().unwrap(), "rows on the clipped side");
+    // Gradients are O(1/rows): compare them scaled by rows.
+    let scale = |v: Vec<f32>| v.into_iter().map(|g| g * rows as f32).collect::<Vec<_>>();
+    let scale64 = |v: Vec<f64>| v.into_iter().map(|g| g * rows as f64).collect::<Vec<_>>();
+    let g = be.read(hv(&grad)).unwrap();
+    let g_mu: Vec<f32> = (0..rows).flat_map(|r| g[r * 2 * a..r * 2 * a + a].to_vec()).collect();
+    assert_close("dL/dμ", &scale(g_mu), &scale64(f64s(&c["want_grad_mu"])), 1e-4);
+    assert_close(
+        "dL/dL",
+        &scale(be.read(whole(&grad_l, h * a)).unwrap()),
+        &scale64(f64s(&c["want_grad_log_std"])),
+        1e-4,
+    );
+}
+
+backend_suite!(sde_ops_match_reference, sde_matches_torch_autograd);
+
+/// The committed fixture is what the generator prints: the oracle is torch's, not a hand edit.
+#[test]
+#[ignore = "needs a Python with torch and numpy (SWARMRL_PYTHON)"]
+fn sde_fixture_is_what_torch_prints() {
+    let py = common::python_with(&["torch", "numpy"]);
+    let out = std::process::Command::new(py)
+        .args(["tests/py/gen_sde_oracle.py", "-"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let printed: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let committed: Value = serde_json::from_str(FIXTURE).unwrap();
+    assert_eq!(printed, committed, "regenerate tests/fixtures/sde_oracle.json");
+}
