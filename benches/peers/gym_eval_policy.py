@@ -1,9 +1,9 @@
-"""Scores a swarmrl policy.safetensors in Gymnasium's own v5 env with numpy only: the
-observation normaliser, the MLP, tanh and the action scaling, exactly as the file's metadata
-describes them (README, "Deploying a policy"). Prints one JSON line: the mean and std of the
-deterministic episode returns.
+"""Scores a swarmrl policy.safetensors in Gymnasium's own env (Pendulum-v1 or a v5 robot) with
+numpy only: the observation normaliser, the MLP, tanh and the action scaling, exactly as the
+file's metadata describes them (README, "Deploying a policy"). Prints one JSON line: the mean
+and std of the deterministic episode returns.
 
-    python gym_eval_policy.py POLICY.safetensors cheetah|hopper|ant [episodes] [seed]
+    python gym_eval_policy.py POLICY.safetensors pendulum|cheetah|hopper|ant [episodes] [seed]
 """
 import json
 import sys
@@ -16,7 +16,8 @@ from safetensors.numpy import load_file
 path, robot = sys.argv[1], sys.argv[2]
 episodes = int(sys.argv[3]) if len(sys.argv) > 3 else 10
 seed = int(sys.argv[4]) if len(sys.argv) > 4 else 0
-env_id, kwargs = {"cheetah": ("HalfCheetah-v5", {}), "hopper": ("Hopper-v5", {}),
+env_id, kwargs = {"pendulum": ("Pendulum-v1", {}),
+                  "cheetah": ("HalfCheetah-v5", {}), "hopper": ("Hopper-v5", {}),
                   "ant": ("Ant-v5", {"include_cfrc_ext_in_observation": False})}[robot]
 
 state = load_file(path)
