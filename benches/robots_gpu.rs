@@ -39,7 +39,8 @@ fn main() {
             // Warm-up: pipeline compilation and the first dispatch.
             env.step(&gpu, view).expect("step");
             gpu.read(View::new(&a, 0, 1)).expect("sync");
-            let steps = if gpu.adapter_info().device_type == wgpu::DeviceType::Cpu { 2 } else { 50 };
+            let steps =
+                if gpu.adapter_info().device_type == wgpu::DeviceType::Cpu { 2 } else { 50 };
             let t = Instant::now();
             for _ in 0..steps {
                 env.step(&gpu, view).expect("step");

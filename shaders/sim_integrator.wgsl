@@ -161,6 +161,15 @@ fn rk_w(k: u32) -> vec3<f32> {
     return vec3<f32>(rk_qvel[k * NV + a], rk_qvel[k * NV + a + 1u], rk_qvel[k * NV + a + 2u]);
 }
 
+// The free joint's rotational velocity to integrate, component by component: indexing a vector
+// by a variable makes the compiler spill it to a local, and lavapipe computes wrong results for
+// the ant when it does so inside RK4's stage loop.
+fn set_free_rotation(w: vec3<f32>) {
+    qvel_sum[FREE_DOF] = w.x;
+    qvel_sum[FREE_DOF + 1u] = w.y;
+    qvel_sum[FREE_DOF + 2u] = w.z;
+}
+
 // RK4's weights b = (1, 2, 2, 1)/6.
 fn rk_weight(k: u32) -> f32 {
     return select(1.0 / 3.0, 1.0 / 6.0, k == 0u || k == 3u);
@@ -186,9 +195,7 @@ fn rk4() -> u32 {
             if FREE_DOF != NONE {
                 let w = dexp_inv(rk_theta[k - 1u], rk_w(k - 1u));
                 rk_theta[k] = w * (h * ck);
-                for (var e = 0u; e < 3u; e++) {
-                    qvel_sum[FREE_DOF + e] = w[e];
-                }
+                set_free_rotation(w);
             }
             for (var i = 0u; i < NQ; i++) {
                 qpos[i] = qpos_start[i];
@@ -222,9 +229,7 @@ fn rk4() -> u32 {
         for (var k = 0u; k < 4u; k++) {
             w += dexp_inv(rk_theta[k], rk_w(k)) * rk_weight(k);
         }
-        for (var e = 0u; e < 3u; e++) {
-            qvel_sum[FREE_DOF + e] = w[e];
-        }
+        set_free_rotation(w);
     }
     for (var i = 0u; i < NQ; i++) {
         qpos[i] = qpos_start[i];

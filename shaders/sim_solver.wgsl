@@ -6,8 +6,9 @@
 //   g = M (a − a₀) + Σ_active D_i (J_i a − aref_i) J_iᵀ,   H = M + Σ_active D_i J_iᵀ J_i
 //   a ← a + α H⁻¹(−g), α the exact minimiser along the direction (Newton on f' in a bracket)
 //
-// The stopping tests are the CPU's; the line search stops at f32's resolution (1e-6 of the
-// first slope) where the CPU asks for 1e-14 of f64's.
+// The stopping tests are the CPU's, in f32: the line search stops at 1e-6 of the first slope
+// where the CPU asks for 1e-14, the improvement is summed term by term (see line_search), and
+// the improvement test waits for the active set to settle. The minimiser is the same.
 
 // jar = J a − aref and f(a); leaves a − a₀ in tmp and M (a − a₀) in tmp2.
 fn evaluate() -> f32 {
@@ -52,7 +53,13 @@ fn slope(alpha: f32, quad: f32, lin: f32) -> vec2<f32> {
     return vec2<f32>(g, h);
 }
 
-fn line_search() -> f32 {
+// The step α along dir, and the decrease f(a) − f(a + α dir) it brings, summed term by term
+// (the quadratic part, then each row's change) rather than as the difference of two costs:
+// in f32 that difference loses a small decrease under a large cost, and the solve would stop
+// while the acceleration is still far from the minimiser.
+//
+// The third component counts the rows whose activity (J a < aref) the step changes.
+fn line_search() -> vec3<f32> {
     for (var i = 0u; i < NV; i++) {
         tmp[i] = qacc[i] - qacc_smooth[i];
     }
@@ -76,7 +83,7 @@ fn line_search() -> f32 {
     }
     let g0 = slope(0.0, quad, lin).x;
     if g0 >= 0.0 {
-        return 0.0;
+        return vec3<f32>(0.0, 0.0, 0.0);
     }
     var lo = 0.0;
     var hi = 3.0e38;
@@ -102,7 +109,25 @@ fn line_search() -> f32 {
         }
         alpha = next;
     }
-    return alpha;
+    var decrease = -(alpha * lin + 0.5 * alpha * alpha * quad);
+    var changed = 0.0;
+    for (var r = 0u; r < nefc; r++) {
+        let jar = efc_jar[r];
+        let jd = efc_jd[r];
+        let v = jar + alpha * jd;
+        let d = 0.5 * efc_d[r];
+        if v < 0.0 && jar < 0.0 {
+            decrease -= d * alpha * jd * (2.0 * jar + alpha * jd);
+        } else if v < 0.0 {
+            decrease -= d * v * v;
+        } else if jar < 0.0 {
+            decrease += d * jar * jar;
+        }
+        if (v < 0.0) != (jar < 0.0) {
+            changed += 1.0;
+        }
+    }
+    return vec3<f32>(alpha, decrease, changed);
 }
 
 // 0 when solved; FAULT_HESSIAN or FAULT_COST when the state is broken.
@@ -120,7 +145,7 @@ fn solve_constraints() -> u32 {
     }
     mean_inertia /= f32(NV);
     let scale = 1.0 / (mean_inertia * f32(NV));
-    var cost = evaluate();
+    evaluate();
     for (var it = 0u; it < ITERATIONS; it++) {
         for (var i = 0u; i < NV; i++) {
             grad[i] = tmp2[i];
@@ -160,17 +185,19 @@ fn solve_constraints() -> u32 {
             dir[i] = -grad[i];
         }
         chol_solve(&hess, &dir);
-        let alpha = line_search();
+        let step = line_search();
         for (var i = 0u; i < NV; i++) {
-            qacc[i] += alpha * dir[i];
+            qacc[i] += step.x * dir[i];
         }
-        let new_cost = evaluate();
-        let improvement = scale * (cost - new_cost);
-        cost = new_cost;
+        let cost = evaluate();
         if !finite(cost) {
             return FAULT_COST;
         }
-        if improvement < TOLERANCE {
+        // MuJoCo's test on the improvement, but only once the step leaves every row's activity
+        // as it was: while the active set moves, a small f32 decrease does not mean that the
+        // minimiser is near (a step that stalls on a poorly resolved direction is followed by
+        // another from the new point).
+        if step.z == 0.0 && scale * step.y < TOLERANCE {
             break;
         }
     }

@@ -70,7 +70,8 @@ fn unknown_device_is_bad_input() {
 fn an_env_count_the_host_cannot_hold_is_refused_before_allocating() {
     let tmp = Scratch::new("envs");
     for env in ["pendulum", "cheetah"] {
-        let args = ["ppo", "--env", env, "--envs", "1000000000", "--steps", "1000", "--device", "cpu"];
+        let args =
+            ["ppo", "--env", env, "--envs", "1000000000", "--steps", "1000", "--device", "cpu"];
         let line = fails(&swarmrl(&args, &tmp), 2, true);
         assert!(line.contains("--envs 1000000000") && line.contains("at most"), "{line}");
     }

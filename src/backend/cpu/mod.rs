@@ -137,9 +137,8 @@ impl Backend for CpuBackend {
     fn zeros(&self, len: usize) -> Result<CpuBuffer> {
         // A size the host cannot hold is an error, not an abort.
         let mut v = Vec::new();
-        v.try_reserve_exact(len).map_err(|_| {
-            Error::shape("alloc", format!("{len} floats exceed the host's memory"))
-        })?;
+        v.try_reserve_exact(len)
+            .map_err(|_| Error::shape("alloc", format!("{len} floats exceed the host's memory")))?;
         v.resize(len, 0.0);
         Ok(CpuBuffer(Arc::new(Storage(UnsafeCell::new(v)))))
     }
