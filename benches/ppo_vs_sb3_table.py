@@ -1,6 +1,7 @@
 """The table of benches/ppo_vs_sb3_pendulum.sh from its results.jsonl: per system and gSDE
-setting, the mean ± std over seeds of the Gymnasium return at each budget, and the training
-throughput at the largest budget; then swarmrl's throughput over SB3's.
+setting, the mean ± std over seeds of the Gymnasium return at each budget (with the number of
+seeds behind it, where a run stopped early), and the training throughput at the largest
+budget; then swarmrl's throughput over SB3's.
    python benches/ppo_vs_sb3_table.py RESULTS.jsonl"""
 import json
 import statistics
@@ -19,10 +20,12 @@ for k in keys:
     cells = []
     for b in budgets:
         v = [r["mean"] for r in rs if r["budget"] == b]
-        cells.append(f"{statistics.mean(v):.0f} ± {statistics.pstdev(v):.0f}" if v else "")
+        n = len({r["seed"] for r in rs})
+        cell = f"{statistics.mean(v):.0f} ± {statistics.pstdev(v):.0f}" if v else "—"
+        cells.append(cell + (f" (n = {len(v)})" if v and len(v) < n else ""))
     t = [r["steps"] / r["train_s"] for r in rs if r["budget"] == top and "train_s" in r]
     sps[k] = statistics.mean(t) if t else float("nan")
-    seeds = len({r["seed"] for r in rs if r["budget"] == top})
+    seeds = len({r["seed"] for r in rs})
     print(f"| {k[0]} | {'yes' if k[1] else 'no'} | {seeds} | " + " | ".join(cells)
           + f" | {sps[k]:.0f} |")
 for k in keys:
