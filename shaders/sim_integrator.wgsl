@@ -164,10 +164,13 @@ fn rk_w(k: u32) -> vec3<f32> {
 // The free joint's rotational velocity to integrate, component by component: indexing a vector
 // by a variable makes the compiler spill it to a local, and lavapipe computes wrong results for
 // the ant when it does so inside RK4's stage loop.
+// Called only where FREE_DOF is a dof; the index goes through a variable so that a model
+// without a free joint (FREE_DOF = NONE) still compiles.
 fn set_free_rotation(w: vec3<f32>) {
-    qvel_sum[FREE_DOF] = w.x;
-    qvel_sum[FREE_DOF + 1u] = w.y;
-    qvel_sum[FREE_DOF + 2u] = w.z;
+    var a = FREE_DOF;
+    qvel_sum[a] = w.x;
+    qvel_sum[a + 1u] = w.y;
+    qvel_sum[a + 2u] = w.z;
 }
 
 // RK4's weights b = (1, 2, 2, 1)/6.
