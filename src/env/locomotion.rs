@@ -60,20 +60,20 @@ impl Task {
         }
     }
     /// Leading qpos entries left out of the observation (the root's ground position).
-    fn excluded(self) -> usize {
+    pub(crate) fn excluded(self) -> usize {
         match self {
             Task::Ant => 2,
             _ => 1,
         }
     }
-    fn ctrl_cost_weight(self) -> f64 {
+    pub(crate) fn ctrl_cost_weight(self) -> f64 {
         match self {
             Task::Cheetah => 0.1,
             Task::Hopper => 1e-3,
             Task::Ant => 0.5,
         }
     }
-    fn reset_noise(self) -> f64 {
+    pub(crate) fn reset_noise(self) -> f64 {
         match self {
             Task::Hopper => 5e-3,
             _ => 0.1,

@@ -343,11 +343,9 @@ impl<'g> RobotGpu<'g> {
 
 /// The task's constants for `shaders/robot.wgsl`.
 fn task_prelude(task: Task, m: &Model, obs_dim: usize) -> String {
-    let (id, excl, ctrl_cost, noise) = match task {
-        Task::Cheetah => (0, 1, 0.1, 0.1),
-        Task::Hopper => (1, 1, 1e-3, 5e-3),
-        Task::Ant => (2, 2, 0.5, 0.1),
-    };
+    // The task's terms are `Task`'s own, as the CPU env uses them.
+    let (id, excl, ctrl_cost, noise) =
+        (task as u32, task.excluded(), task.ctrl_cost_weight() as f32, task.reset_noise() as f32);
     format!(
         "// The task '{}' (src/env/robot_gpu.rs).\nconst TASK: u32 = {id}u;\nconst OD: u32 = \
          {obs_dim}u;\nconst EXCL: u32 = {excl}u;\nconst CTRL_COST: f32 = {ctrl_cost:?};\nconst \

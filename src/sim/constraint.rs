@@ -112,7 +112,7 @@ pub fn make_constraints(m: &Model, d: &mut Data, qpos: &[f64], qvel: &[f64], fri
 }
 
 /// The last dof on the path from `body` to the root, if any.
-fn last_dof(m: &Model, mut body: usize) -> Option<usize> {
+pub(crate) fn last_dof(m: &Model, mut body: usize) -> Option<usize> {
     while body != 0 {
         let b = &m.bodies[body];
         if b.dofs.end > b.dofs.start {

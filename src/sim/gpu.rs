@@ -23,6 +23,7 @@
 use bytemuck::{Pod, Zeroable};
 use glam::{DMat3, DQuat, DVec3};
 
+use super::constraint::last_dof;
 use super::model::{GeomType, Integrator, JointType, Model};
 use super::{Batch, Params};
 use crate::backend::gpu::{Access, GpuBuffer, Program};
@@ -104,18 +105,6 @@ fn idx(i: usize) -> f32 {
 }
 fn opt(i: Option<usize>) -> f32 {
     i.map_or(0.0, |i| (i + 1) as f32)
-}
-
-/// The last dof on the path from `body` to the root, if any.
-fn last_dof(m: &Model, mut body: usize) -> Option<usize> {
-    while body != 0 {
-        let b = &m.bodies[body];
-        if b.dofs.end > b.dofs.start {
-            return Some(b.dofs.end - 1);
-        }
-        body = b.parent;
-    }
-    None
 }
 
 /// The model as the shaders read it (see the module's table).
