@@ -78,6 +78,8 @@ fn main() {
             log_std_bounds: (-20.0, 2.0),
             actor_activation: swarmrl::backend::Activation::Relu,
             actor_warmup: 0,
+            bc_weight: 0.0,
+            bc_decay: 0,
             actor_hidden: None,
         };
         let mut sac = Sac::new(&be, cfg, obs, act, 1, 0).unwrap();

@@ -1,7 +1,8 @@
 //! The SAC fine-tune stage through the library: a PPO policy from `swarmrl ppo` continues with
 //! SAC on the shifted pendulum ("the real robot"), beside PPO zero-shot and SAC from scratch.
 //!
-//! `cargo run --release -- ppo --env pendulum --out runs/pendulum-ppo`, then
+//! `cargo run --release -- ppo --env pendulum --set run.env_preset=default --out runs/pendulum-ppo`
+//! (PPO over randomised physics), then
 //! `cargo run --release --example sac_finetune -- runs/pendulum-ppo`
 
 use std::path::PathBuf;
@@ -25,10 +26,11 @@ fn main() -> swarmrl::Result<()> {
     };
     let r = run_finetune(&opts)?;
     for (name, e) in [
-        ("PPO zero-shot", &r.ppo_zero_shot),
-        ("SAC from scratch", &r.sac_scratch),
-        ("SAC fine-tuned", &r.sac_finetuned),
+        ("PPO zero-shot", Some(&r.ppo_zero_shot)),
+        ("SAC from scratch", r.sac_scratch.as_ref()),
+        ("SAC fine-tuned", Some(&r.sac_finetuned)),
     ] {
+        let Some(e) = e else { continue };
         println!("{name:>17}: {:8.1} ± {:.1} over {} episodes", e.mean, e.std, e.episodes);
     }
     Ok(())

@@ -21,6 +21,8 @@ pub mod stream {
     pub const MINIBATCH: u32 = 0x0800_0000;
     /// gSDE's exploration matrices (PPO's `use_sde`).
     pub const SDE: u32 = 0x0900_0000;
+    /// Draws from a learner's prior data (the fine-tune's sim transitions).
+    pub const PRIOR: u32 = 0x0A00_0000;
     pub const TEST: u32 = 0x0F00_0000;
 }
 

@@ -97,6 +97,8 @@ fn small_sac_config(autotune: bool) -> SacConfig {
         log_std_bounds: (-20.0, 2.0),
         actor_activation: swarmrl::backend::Activation::Relu,
         actor_warmup: 0,
+        bc_weight: 0.0,
+        bc_decay: 0,
         actor_hidden: None,
     }
 }
@@ -286,7 +288,11 @@ backend_suite!(
     truncation_bootstraps,
     termination_does_not_bootstrap,
     target_network_lags,
-    seeding_is_reproducible
+    seeding_is_reproducible,
+    split_batches_keep_rows_whole,
+    the_anchor_holds_the_actor_near_its_start,
+    pretraining_moves_only_the_critics,
+    evaluations_leave_training_unchanged,
 );
 
 /// The same five SAC updates on the GPU and the CPU agree in every diagnostic.
@@ -458,6 +464,8 @@ fn lcfg() -> swarmrl::algo::offpolicy::LoopConfig {
         seed: 0,
         warmup_with_policy: false,
         obs_norm: None,
+        prior_fraction: 0.0,
+        eval: None,
     }
 }
 
@@ -486,4 +494,151 @@ fn a_gpu_update_is_one_submission_and_reads_nothing_back() {
             assert_eq!(r1, r0, "update {k} read back from the device");
         }
     }
+}
+
+/// A batch split between two buffers takes its first rows from the replay and the rest from the
+/// prior data, each row whole (its observation, action, reward and next observation from one
+/// transition), and each buffer counts only its own draws.
+fn split_batches_keep_rows_whole<B: Backend>(be: &B) {
+    let fill = |n: usize, tag: f32| -> Replay<B> {
+        let mut r = Replay::new(be, n, 3, 2).unwrap();
+        // Every field of row i encodes (tag, i), so a mixed-up row shows.
+        let obs: Vec<f32> = (0..n * 3).map(|k| tag + (k / 3) as f32 * 1e-3).collect();
+        let act: Vec<f32> = (0..n * 2).map(|k| tag + (k / 2) as f32 * 1e-3).collect();
+        let rew: Vec<f32> = (0..n).map(|i| tag + i as f32 * 1e-3).collect();
+        r.push(be, &obs, &act, &rew, &vec![0.0; n], &obs).unwrap();
+        r
+    };
+    let (mut real, mut prior) = (fill(41, 10.0), fill(29, 20.0));
+    let mut batch = Batch::new(be, 37, 3, 2).unwrap();
+    use swarmrl::rng::stream;
+    real.sample_rows(be, 5, stream::REPLAY, &mut batch, 0..28).unwrap();
+    prior.sample_rows(be, 5, stream::PRIOR, &mut batch, 28..37).unwrap();
+    assert_eq!((real.sample_counter, prior.sample_counter), (28, 9));
+    let rew = be.read(view(&batch.reward, 37)).unwrap();
+    let obs = be.read(view(&batch.obs, 37 * 3)).unwrap();
+    let act = be.read(view(&batch.act, 37 * 2)).unwrap();
+    let next = be.read(view(&batch.next_obs, 37 * 3)).unwrap();
+    for (r, &v) in rew.iter().enumerate() {
+        let tag = if r < 28 { 10.0 } else { 20.0 };
+        assert!((v - tag).abs() < 0.1, "row {r} came from the wrong buffer: {v}");
+        for c in 0..3 {
+            assert_eq!(obs[r * 3 + c], v, "row {r}'s observation is another transition's");
+            assert_eq!(next[r * 3 + c], v, "row {r}'s next observation");
+        }
+        assert_eq!(act[r * 2], v, "row {r}'s action");
+    }
+    let distinct = |rows: &[f32]| {
+        rows.iter().map(|v| v.to_bits()).collect::<std::collections::HashSet<_>>().len()
+    };
+    assert!(distinct(&rew[..28]) > 15 && distinct(&rew[28..]) > 4, "the draws are not spread");
+    let err = real.sample_rows(be, 5, stream::REPLAY, &mut batch, 30..38).unwrap_err();
+    assert!(format!("{err}").contains("rows 30..38"), "{err}");
+}
+
+/// The behaviour-cloning anchor holds the actor near the policy it started from: with a large
+/// weight the deterministic actions move far less over the same updates than without it.
+fn the_anchor_holds_the_actor_near_its_start<B: Backend>(be: &B) {
+    let drift = |weight: f32| -> f64 {
+        let (mut sac, mut replay, mut batch) = small_sac(be, 13);
+        sac.cfg.bc_weight = weight;
+        sac.cfg.bc_decay = 1_000_000;
+        sac.set_anchor(be).unwrap();
+        let probe = be.upload(&rand_vec(20 * 3, -1.0, 1.0, 77)).unwrap();
+        let before = sac.act(be, view(&probe, 60), 20, false).unwrap();
+        for _ in 0..120 {
+            replay.sample(be, 13, &mut batch).unwrap();
+            sac.update(be, &batch).unwrap();
+        }
+        let after = sac.act(be, view(&probe, 60), 20, false).unwrap();
+        before.iter().zip(&after).map(|(a, b)| (a - b).abs() as f64).sum::<f64>() / 40.0
+    };
+    let (free, held) = (drift(0.0), drift(300.0));
+    assert!(free > 0.01, "without the anchor the actor barely moved ({free})");
+    assert!(held < 0.2 * free, "anchored drift {held} against {free} without");
+}
+
+/// Pretraining on prior data with a critic-only warm-up moves the critics and leaves the actor
+/// and α where they were.
+fn pretraining_moves_only_the_critics<B: Backend>(be: &B) {
+    use swarmrl::algo::offpolicy::{LoopConfig, OffPolicyLearner};
+    let mut cfg = small_sac_config(true);
+    cfg.actor_warmup = 30;
+    let mut sac = Sac::new(be, cfg, 3, 1, 2, 8).unwrap();
+    let actor = be.read(sac.actor.params_view()).unwrap();
+    let critic = be.read(sac.q1.net.params_view()).unwrap();
+    let mut sim = env::make("pendulum", 2, 8, &Randomization::none()).unwrap();
+    let prior =
+        swarmrl::algo::offpolicy::collect(be, &mut sac, sim.as_mut(), 101, 8, None).unwrap();
+    assert_eq!(prior.filled, 102, "whole vector steps of 2 envs");
+    let mut env = env::make("pendulum", 1, 8, &Randomization::none()).unwrap();
+    let lc =
+        LoopConfig { steps: 100, buffer_size: 200, batch_size: 33, prior_fraction: 0.5, ..lcfg() };
+    let mut learner = OffPolicyLearner::new(be, &mut sac, env.as_mut(), &lc).unwrap();
+    learner.set_prior(prior).unwrap();
+    learner.pretrain(be, 30).unwrap();
+    drop(learner);
+    assert_eq!(sac.updates(), 30);
+    assert_eq!(be.read(sac.actor.params_view()).unwrap(), actor, "the actor moved");
+    let moved = be.read(sac.q1.net.params_view()).unwrap();
+    assert!(
+        moved.iter().zip(&critic).any(|(a, b)| (a - b).abs() > 1e-4),
+        "the critic did not learn"
+    );
+    let bad = LoopConfig { prior_fraction: 1.5, ..lcfg() }.validate().unwrap_err();
+    assert!(format!("{bad}").contains("1.5"), "{bad}");
+}
+
+/// Evaluations during training run on envs of their own: the trained weights are those of the
+/// same run without them, the curve has a point at step 0, every `every` steps and at the end,
+/// and its last point is the final policy's evaluation.
+fn evaluations_leave_training_unchanged<B: Backend>(be: &B) {
+    use swarmrl::algo::offpolicy::{EvalPlan, LoopConfig, OffPolicyLearner};
+    use swarmrl::train::session::{self, Session};
+    let plan = EvalPlan {
+        every: 120,
+        episodes: 3,
+        env: "pendulum".into(),
+        randomization: Randomization::shifted(),
+        seed: 99,
+    };
+    let run = |eval: Option<EvalPlan>| {
+        let mut sac = Sac::new(be, small_sac_config(true), 3, 1, 3, 6).unwrap();
+        let mut env = env::make("pendulum", 1, 6, &Randomization::none()).unwrap();
+        let lc = LoopConfig {
+            steps: 300,
+            learning_starts: 50,
+            buffer_size: 400,
+            batch_size: 33,
+            log_interval: 100,
+            seed: 6,
+            eval,
+            ..lcfg()
+        };
+        let mut learner = OffPolicyLearner::new(be, &mut sac, env.as_mut(), &lc).unwrap();
+        session::train(be, &mut learner, Session::new(lc.steps, &mut |_| Ok(()))).unwrap();
+        let curve = learner.curve().to_vec();
+        drop(learner);
+        (be.read(sac.actor.params_view()).unwrap(), curve, sac)
+    };
+    let (plain, none, _) = run(None);
+    let (watched, curve, mut sac) = run(Some(plan.clone()));
+    assert!(none.is_empty());
+    assert_eq!(plain, watched, "evaluating changed what was trained");
+    let steps: Vec<u64> = curve.iter().map(|c| c.0).collect();
+    assert_eq!(steps, [0, 120, 240, 300]);
+    let buf = be.zeros(9).unwrap();
+    let last = env::evaluate(
+        &mut |o: &[f32], n: usize| {
+            be.write(view(&buf, o.len()), o)?;
+            sac.act(be, view(&buf, o.len()), n, false)
+        },
+        "pendulum",
+        3,
+        99,
+        &plan.randomization,
+    )
+    .unwrap();
+    assert_eq!(curve[3].1, last.mean);
+    assert_ne!(curve[0].1, curve[3].1, "training did not change the evaluation");
 }

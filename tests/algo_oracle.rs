@@ -123,6 +123,8 @@ fn sac_update_matches_torch<B: Backend>(be: &B) {
         log_std_bounds: (bounds[0], bounds[1]),
         actor_activation: swarmrl::backend::Activation::Relu,
         actor_warmup: 0,
+        bc_weight: 0.0,
+        bc_decay: 0,
         actor_hidden: None,
     };
     let mut sac = Sac::new(be, cfg, obs_dim, act_dim, 1, seed).unwrap();

@@ -204,12 +204,16 @@ fn main_job_runs_on_a_tiny_budget() {
         "finetune_return.png",
         "final_policy.gif",
         "ppo/policy.safetensors",
+        "ppo_randomized/policy.safetensors",
         "finetune/comparison.json",
+        "finetune/eval_curve.json",
+        "finetune/scratch/eval_curve.json",
     ] {
         assert!(root.join(f).metadata().map(|m| m.len() > 0).unwrap_or(false), "{f} missing");
     }
     let md = std::fs::read_to_string(&report).unwrap();
     assert!(md.contains("PPO zero-shot") && md.contains("SAC fine-tuned"));
+    assert!(md.contains("preset `none`") && md.contains("preset `default`"), "{md}");
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -587,6 +587,14 @@ fn finetune_resumes_bitwise_after_sigkill() {
             "run.eval_episodes=2",
             "--set",
             "run.log_interval=250",
+            "--set",
+            "finetune.sim_steps=600",
+            "--set",
+            "finetune.critic_pretrain=50",
+            "--set",
+            "finetune.eval_every=500",
+            "--set",
+            "finetune.eval_episodes=2",
         ]
         .map(String::from)
         .to_vec()
@@ -606,6 +614,8 @@ fn finetune_resumes_bitwise_after_sigkill() {
         assert_eq!(tensors(&pa), tensors(&pb), "{sub} policy");
         assert!(std::fs::read(&pa).unwrap() == std::fs::read(&pb).unwrap(), "{sub} policy bytes");
         assert_eq!(metrics(&a.join(sub)), metrics(&b.join(sub)), "{sub} metrics");
+        let curve = |p: &Path| std::fs::read(p.join(sub).join("eval_curve.json")).unwrap();
+        assert_eq!(curve(&a), curve(&b), "{sub} evaluation curve");
     }
     bad_input(&swarmrl(&["resume", b.to_str().unwrap(), "--device", "cpu"]), "already finished");
     // `swarmrl eval` of the fine-tuned run evaluates on the shifted env it was trained and

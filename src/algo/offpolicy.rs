@@ -2,13 +2,17 @@
 //! once `learning_starts` env steps are in the buffer, take `utd` gradient updates per env step,
 //! in one phase every `train_every` vector steps (SB3's `train_freq` and `gradient_steps`).
 //! Before `learning_starts`, actions are uniform in the action box (SB3's warm-up).
+//!
+//! A learner may also hold prior data, a second buffer that a share of every batch is drawn
+//! from (RLPD's symmetric sampling, Ball et al. 2023), and evaluate its deterministic policy
+//! every so many steps on an env of its own, which leaves training's random streams alone.
 
 use super::normalizer::Normalizer;
 use super::replay::{Batch, Replay};
 use super::{scale_actions, Agent, Learner, Metrics};
 use crate::backend::{Backend, View};
 use crate::checkpoint::Snapshot;
-use crate::env::{BoxSpace, Step, VecEnv};
+use crate::env::{evaluate, BoxSpace, EvalResult, Randomization, Step, VecEnv};
 use crate::error::{Error, Result};
 use crate::rng::{stream, Stream};
 
@@ -31,7 +35,25 @@ pub struct LoopConfig {
     /// A frozen observation normaliser (from a pretrained policy) applied before acting and
     /// storing.
     pub obs_norm: Option<Normalizer>,
+    /// The share of every batch drawn from the prior data, when the learner has some.
+    pub prior_fraction: f64,
+    /// Deterministic evaluations during training, if any.
+    pub eval: Option<EvalPlan>,
 }
+
+/// Where and how often a learner evaluates its deterministic policy while it trains.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EvalPlan {
+    /// Env steps between two evaluations; the first is at step 0 and the last at the end.
+    pub every: u64,
+    pub episodes: usize,
+    pub env: String,
+    pub randomization: Randomization,
+    pub seed: u64,
+}
+
+/// One point of an evaluation curve: the env step and the evaluation's mean and std.
+pub type CurvePoint = (u64, f64, f64);
 
 impl LoopConfig {
     pub fn validate(&self) -> Result<()> {
@@ -53,6 +75,19 @@ impl LoopConfig {
         if self.train_every == 0 {
             return Err(Error::Config("train_every must be at least 1 vector step, got 0".into()));
         }
+        if !(0.0..=1.0).contains(&self.prior_fraction) {
+            return Err(Error::Config(format!(
+                "the prior data's share of a batch must be in [0, 1], got {}",
+                self.prior_fraction
+            )));
+        }
+        if let Some(e) = &self.eval {
+            if e.every == 0 || e.episodes == 0 {
+                return Err(Error::Config(
+                    "evaluations during training need a positive interval and episode count".into(),
+                ));
+            }
+        }
         Ok(())
     }
 }
@@ -70,6 +105,60 @@ pub fn record<B: Backend>(
     replay.push(be, obs, actions, st.reward, &terminated, st.final_obs)
 }
 
+/// Collects `steps` transitions (at least; whole vector steps) with the agent's stochastic
+/// policy in `env` into a new buffer of that many rows: the prior data of a fine-tune, drawn in
+/// simulation. Observations pass through `norm` first, as the learner's do.
+pub fn collect<B: Backend>(
+    be: &B,
+    agent: &mut dyn Agent<B>,
+    env: &mut dyn VecEnv,
+    steps: u64,
+    seed: u64,
+    norm: Option<&Normalizer>,
+) -> Result<Replay<B>> {
+    let n = env.num_envs();
+    let obs_dim = env.observation_space().dim();
+    let space = env.action_space().clone();
+    let rows = (steps as usize).div_ceil(n) * n;
+    let mut prior = Replay::new(be, rows, obs_dim, space.dim())?;
+    let first = env.reset(seed).to_vec();
+    let mut obs = norm.map_or(first.clone(), |m| m.normalize(&first));
+    let obs_buf = be.zeros(n * obs_dim)?;
+    for _ in 0..rows / n {
+        be.write(View::new(&obs_buf, 0, n * obs_dim), &obs)?;
+        let actions = agent.act(be, View::new(&obs_buf, 0, n * obs_dim), n, true)?;
+        let st = env.step(&scale_actions(&actions, &space))?;
+        obs = store(be, &mut prior, norm, &obs, &actions, &st)?;
+    }
+    Ok(prior)
+}
+
+/// [`record`]s one vector step with its observations through `norm`, and returns the next
+/// observations as the agent sees them.
+fn store<B: Backend>(
+    be: &B,
+    replay: &mut Replay<B>,
+    norm: Option<&Normalizer>,
+    obs: &[f32],
+    actions: &[f32],
+    st: &Step,
+) -> Result<Vec<f32>> {
+    let Some(m) = norm else {
+        record(be, replay, obs, actions, st)?;
+        return Ok(st.obs.to_vec());
+    };
+    let (next, fin) = (m.normalize(st.obs), m.normalize(st.final_obs));
+    let st_n = Step {
+        obs: &next,
+        reward: st.reward,
+        terminated: st.terminated,
+        truncated: st.truncated,
+        final_obs: &fin,
+    };
+    record(be, replay, obs, actions, &st_n)?;
+    Ok(next)
+}
+
 /// The loop's own state between two vector steps.
 struct LoopState {
     step: u64,
@@ -82,6 +171,11 @@ struct LoopState {
     obs: Vec<f32>,
     /// Set when a checkpoint came without its replay buffer: no updates until it refills.
     refill_to: usize,
+    /// The evaluations so far, and the step of the next one.
+    curve: Vec<CurvePoint>,
+    next_eval: u64,
+    /// An evaluation since the last log line, for its `eval_return`.
+    fresh_eval: Option<f64>,
 }
 
 impl LoopState {
@@ -92,6 +186,10 @@ impl LoopState {
         snap.put_u64s("loop.recent_length", self.recent.iter().map(|e| e.1 as u64).collect());
         snap.put_stream("loop.warmup", &self.warmup);
         snap.put_f32("loop.obs", self.obs.clone());
+        snap.put_u64s("loop.curve_step", self.curve.iter().map(|c| c.0).collect());
+        snap.put_f64("loop.curve_mean", self.curve.iter().map(|c| c.1).collect());
+        snap.put_f64("loop.curve_std", self.curve.iter().map(|c| c.2).collect());
+        snap.put_u64s("loop.next_eval", vec![self.next_eval]);
     }
 
     fn load(&mut self, snap: &Snapshot) -> Result<()> {
@@ -104,6 +202,16 @@ impl LoopState {
         self.warmup = snap.stream("loop.warmup")?;
         let n = self.obs.len();
         self.obs.copy_from_slice(snap.f32("loop.obs", n)?);
+        if snap.contains("loop.curve_step") {
+            let steps = snap.u64s_any("loop.curve_step")?.to_vec();
+            let means = snap.f64_any("loop.curve_mean")?;
+            let stds = snap.f64_any("loop.curve_std")?;
+            if means.len() != steps.len() || stds.len() != steps.len() {
+                return Err(snap.error("its evaluation curve has fields of different lengths"));
+            }
+            self.curve = (0..steps.len()).map(|i| (steps[i], means[i], stds[i])).collect();
+            self.next_eval = snap.u64s("loop.next_eval", 1)?[0];
+        }
         Ok(())
     }
 }
@@ -119,6 +227,10 @@ pub struct OffPolicyLearner<'a, B: Backend> {
     replay: Replay<B>,
     batch: Batch<B>,
     obs_buf: B::Buffer,
+    /// Prior data a share of each batch is drawn from (`lc.prior_fraction`).
+    prior: Option<Replay<B>>,
+    /// The observations of an evaluation batch.
+    eval_buf: Option<B::Buffer>,
     st8: LoopState,
 }
 
@@ -140,6 +252,11 @@ impl<'a, B: Backend> OffPolicyLearner<'a, B> {
             replay: Replay::new(be, lc.buffer_size, obs_dim, act_dim)?,
             batch: Batch::new(be, lc.batch_size, obs_dim, act_dim)?,
             obs_buf: be.zeros(n * obs_dim)?,
+            prior: None,
+            eval_buf: match &lc.eval {
+                Some(e) => Some(be.zeros(e.episodes * obs_dim)?),
+                None => None,
+            },
             st8: LoopState {
                 step: 0,
                 next_log: lc.log_interval,
@@ -148,12 +265,90 @@ impl<'a, B: Backend> OffPolicyLearner<'a, B> {
                 warmup: Stream::new(lc.seed, stream::EXPLORE + 1),
                 obs,
                 refill_to: 0,
+                curve: Vec::new(),
+                next_eval: 0,
+                fresh_eval: None,
             },
             agent,
             env,
             lc,
             space,
         })
+    }
+}
+
+impl<B: Backend> OffPolicyLearner<'_, B> {
+    /// Gives the learner prior data (transitions in the agent's own observation space) that
+    /// `lc.prior_fraction` of every batch is drawn from.
+    pub fn set_prior(&mut self, prior: Replay<B>) -> Result<()> {
+        if prior.obs_dim != self.replay.obs_dim || prior.act_dim != self.replay.act_dim {
+            return Err(Error::Config(format!(
+                "the prior data has {} observations and {} actions a row; the env has {} and {}",
+                prior.obs_dim, prior.act_dim, self.replay.obs_dim, self.replay.act_dim
+            )));
+        }
+        self.prior = Some(prior);
+        Ok(())
+    }
+
+    /// `updates` gradient updates on the prior data alone, before any env step: the agent's
+    /// own warm-up decides which networks move (a critic-only warm-up pretrains the critics).
+    pub fn pretrain(&mut self, be: &B, updates: u64) -> Result<()> {
+        let Some(prior) = self.prior.as_mut() else {
+            return Err(Error::Config("pretraining on prior data needs prior data".into()));
+        };
+        let rows = self.batch.size;
+        for _ in 0..updates {
+            prior.sample_rows(be, self.lc.seed, stream::PRIOR, &mut self.batch, 0..rows)?;
+            self.agent.update(be, &self.batch)?;
+        }
+        Ok(())
+    }
+
+    /// The evaluations so far: (env step, mean return, std).
+    pub fn curve(&self) -> &[CurvePoint] {
+        &self.st8.curve
+    }
+
+    /// One batch: from the replay alone, or split with the prior data.
+    fn draw(&mut self, be: &B) -> Result<()> {
+        let (lc, rows) = (self.lc, self.batch.size);
+        match self.prior.as_mut() {
+            Some(prior) if lc.prior_fraction > 0.0 && prior.filled > 0 => {
+                let k = ((rows as f64 * lc.prior_fraction).round() as usize).min(rows);
+                let batch = &mut self.batch;
+                self.replay.sample_rows(be, lc.seed, stream::REPLAY, batch, 0..rows - k)?;
+                prior.sample_rows(be, lc.seed, stream::PRIOR, batch, rows - k..rows)
+            }
+            _ => self.replay.sample(be, lc.seed, &mut self.batch),
+        }
+    }
+
+    /// Evaluates the deterministic policy when one is due (always at the last step).
+    fn evaluate_due(&mut self, be: &B, last: bool) -> Result<()> {
+        let (Some(plan), Some(buf)) = (&self.lc.eval, &self.eval_buf) else { return Ok(()) };
+        let st8 = &mut self.st8;
+        if st8.step < st8.next_eval && !(last && st8.curve.last().map(|c| c.0) != Some(st8.step)) {
+            return Ok(());
+        }
+        while st8.next_eval <= st8.step {
+            st8.next_eval += plan.every;
+        }
+        let (agent, lc) = (&mut *self.agent, self.lc);
+        let r: EvalResult = evaluate(
+            &mut |obs: &[f32], n: usize| {
+                let o = lc.prep(obs);
+                be.write(View::new(buf, 0, o.len()), &o)?;
+                agent.act(be, View::new(buf, 0, o.len()), n, false)
+            },
+            &plan.env,
+            plan.episodes,
+            plan.seed,
+            &plan.randomization,
+        )?;
+        st8.curve.push((st8.step, r.mean, r.std));
+        st8.fresh_eval = Some(r.mean);
+        Ok(())
     }
 }
 
@@ -173,6 +368,9 @@ impl<B: Backend> Learner<B> for OffPolicyLearner<'_, B> {
     }
 
     fn iterate(&mut self, be: &B) -> Result<()> {
+        if self.st8.step == 0 {
+            self.evaluate_due(be, false)?;
+        }
         let (lc, st8) = (self.lc, &mut self.st8);
         let n = self.env.num_envs();
         let obs_dim = st8.obs.len() / n;
@@ -185,21 +383,7 @@ impl<B: Backend> Learner<B> for OffPolicyLearner<'_, B> {
         };
         let env_actions = scale_actions(&actions, &self.space);
         let st = self.env.step(&env_actions)?;
-        if lc.obs_norm.is_some() {
-            let (next, fin) = (lc.prep(st.obs), lc.prep(st.final_obs));
-            let st_n = Step {
-                obs: &next,
-                reward: st.reward,
-                terminated: st.terminated,
-                truncated: st.truncated,
-                final_obs: &fin,
-            };
-            record(be, &mut self.replay, &st8.obs, &actions, &st_n)?;
-            st8.obs = next;
-        } else {
-            record(be, &mut self.replay, &st8.obs, &actions, &st)?;
-            st8.obs.copy_from_slice(st.obs);
-        }
+        st8.obs = store(be, &mut self.replay, lc.obs_norm.as_ref(), &st8.obs, &actions, &st)?;
         for e in self.env.finished_episodes() {
             st8.recent.push((e.ret, e.len));
             self.agent.episode_ended(e.env);
@@ -213,13 +397,13 @@ impl<B: Backend> Learner<B> for OffPolicyLearner<'_, B> {
             st8.updates_due += lc.utd * n as f64;
         }
         if (step / n as u64).is_multiple_of(lc.train_every) {
-            while st8.updates_due >= 1.0 {
-                self.replay.sample(be, lc.seed, &mut self.batch)?;
+            while self.st8.updates_due >= 1.0 {
+                self.draw(be)?;
                 self.agent.update(be, &self.batch)?;
-                st8.updates_due -= 1.0;
+                self.st8.updates_due -= 1.0;
             }
         }
-        Ok(())
+        self.evaluate_due(be, step >= lc.steps)
     }
 
     fn log_due(&mut self, last: bool) -> bool {
@@ -252,6 +436,9 @@ impl<B: Backend> Learner<B> for OffPolicyLearner<'_, B> {
             m.push(("episodes", k));
             recent.clear();
         }
+        if let Some(e) = self.st8.fresh_eval.take() {
+            m.push(("eval_return", e));
+        }
         Ok(())
     }
 
@@ -259,6 +446,10 @@ impl<B: Backend> Learner<B> for OffPolicyLearner<'_, B> {
         self.agent.save(be, snap)?;
         self.env.save_state(snap, "env")?;
         self.st8.save(snap);
+        if let Some(p) = &self.prior {
+            // The prior data is small beside the replay and costly to collect again.
+            p.save_as(be, snap, "prior", true)?;
+        }
         self.replay.save(be, snap, replay)
     }
 
@@ -267,6 +458,9 @@ impl<B: Backend> Learner<B> for OffPolicyLearner<'_, B> {
         self.agent.load(be, snap)?;
         self.env.load_state(snap, "env")?;
         self.st8.load(snap)?;
+        if let Some(p) = self.prior.as_mut() {
+            p.load_as(be, snap, "prior")?;
+        }
         if !self.replay.load(be, snap)? {
             self.st8.refill_to = lc.learning_starts.max(lc.batch_size as u64) as usize;
             eprintln!(

@@ -115,8 +115,13 @@ impl<B: Backend> Replay<B> {
 
     /// The counters, and with `rows` the stored transitions (only the filled part).
     pub fn save(&self, be: &B, snap: &mut Snapshot, rows: bool) -> Result<()> {
+        self.save_as(be, snap, "replay", rows)
+    }
+
+    /// [`Replay::save`] under the key prefix `name` (a second buffer beside the replay).
+    pub fn save_as(&self, be: &B, snap: &mut Snapshot, name: &str, rows: bool) -> Result<()> {
         snap.put_u64s(
-            "replay.counters",
+            format!("{name}.counters"),
             vec![
                 self.capacity as u64,
                 self.filled as u64,
@@ -126,11 +131,11 @@ impl<B: Backend> Replay<B> {
         );
         if rows {
             let (f, od, ad) = (self.filled, self.obs_dim, self.act_dim);
-            snap.put_f32("replay.obs", be.read(view(&self.obs, f * od))?);
-            snap.put_f32("replay.act", be.read(view(&self.act, f * ad))?);
-            snap.put_f32("replay.reward", be.read(view(&self.reward, f))?);
-            snap.put_f32("replay.terminated", be.read(view(&self.terminated, f))?);
-            snap.put_f32("replay.next_obs", be.read(view(&self.next_obs, f * od))?);
+            snap.put_f32(format!("{name}.obs"), be.read(view(&self.obs, f * od))?);
+            snap.put_f32(format!("{name}.act"), be.read(view(&self.act, f * ad))?);
+            snap.put_f32(format!("{name}.reward"), be.read(view(&self.reward, f))?);
+            snap.put_f32(format!("{name}.terminated"), be.read(view(&self.terminated, f))?);
+            snap.put_f32(format!("{name}.next_obs"), be.read(view(&self.next_obs, f * od))?);
         }
         Ok(())
     }
@@ -138,28 +143,34 @@ impl<B: Backend> Replay<B> {
     /// Restores what [`Replay::save`] wrote. Returns false when the checkpoint was written
     /// without its transitions: the buffer then starts empty and refills.
     pub fn load(&mut self, be: &B, snap: &Snapshot) -> Result<bool> {
-        let c = snap.u64s("replay.counters", 4)?;
+        self.load_as(be, snap, "replay")
+    }
+
+    /// [`Replay::load`] of what [`Replay::save_as`] wrote under `name`.
+    pub fn load_as(&mut self, be: &B, snap: &Snapshot, name: &str) -> Result<bool> {
+        let c = snap.u64s(&format!("{name}.counters"), 4)?;
         if c[0] as usize != self.capacity {
             return Err(snap.error(format!(
-                "its replay buffer holds {} transitions and this run's holds {}",
+                "its {name} buffer holds {} transitions and this run's holds {}",
                 c[0], self.capacity
             )));
         }
         self.sample_counter = c[3] as u32;
-        if !snap.contains("replay.obs") {
+        if !snap.contains(&format!("{name}.obs")) {
             self.filled = 0;
             self.cursor = 0;
             return Ok(false);
         }
         let (f, od, ad) = (c[1] as usize, self.obs_dim, self.act_dim);
         if f > self.capacity || c[2] as usize >= self.capacity.max(1) {
-            return Err(snap.error("its replay counters are out of range"));
+            return Err(snap.error(format!("its {name} counters are out of range")));
         }
-        be.write(view(&self.obs, f * od), snap.f32("replay.obs", f * od)?)?;
-        be.write(view(&self.act, f * ad), snap.f32("replay.act", f * ad)?)?;
-        be.write(view(&self.reward, f), snap.f32("replay.reward", f)?)?;
-        be.write(view(&self.terminated, f), snap.f32("replay.terminated", f)?)?;
-        be.write(view(&self.next_obs, f * od), snap.f32("replay.next_obs", f * od)?)?;
+        let key = |field: &str| format!("{name}.{field}");
+        be.write(view(&self.obs, f * od), snap.f32(&key("obs"), f * od)?)?;
+        be.write(view(&self.act, f * ad), snap.f32(&key("act"), f * ad)?)?;
+        be.write(view(&self.reward, f), snap.f32(&key("reward"), f)?)?;
+        be.write(view(&self.terminated, f), snap.f32(&key("terminated"), f)?)?;
+        be.write(view(&self.next_obs, f * od), snap.f32(&key("next_obs"), f * od)?)?;
         self.filled = f;
         self.cursor = c[2] as usize;
         Ok(true)
@@ -167,19 +178,44 @@ impl<B: Backend> Replay<B> {
 
     /// Fills `batch` with uniformly drawn rows; the five fields use one key so they stay aligned.
     pub fn sample(&mut self, be: &B, seed: u64, batch: &mut Batch<B>) -> Result<()> {
+        let rows = batch.size;
+        self.sample_rows(be, seed, rng::stream::REPLAY, batch, 0..rows)
+    }
+
+    /// Fills the rows `at` of `batch` with uniformly drawn transitions from the stream
+    /// `stream`: two buffers fill one batch between them, each from a stream of its own.
+    pub fn sample_rows(
+        &mut self,
+        be: &B,
+        seed: u64,
+        stream: u32,
+        batch: &mut Batch<B>,
+        at: std::ops::Range<usize>,
+    ) -> Result<()> {
         if self.filled == 0 {
             return Err(Error::Other("cannot sample from an empty replay buffer".into()));
         }
-        let key = RngKey { seed, stream: rng::stream::REPLAY, counter: self.sample_counter };
-        self.sample_counter = self.sample_counter.wrapping_add(batch.size as u32);
-        let (b, f) = (batch.size, self.filled);
+        if at.end > batch.size || at.start > at.end {
+            return Err(Error::shape(
+                "Replay::sample_rows",
+                format!("rows {at:?} of a batch of {}", batch.size),
+            ));
+        }
+        let b = at.len();
+        if b == 0 {
+            return Ok(());
+        }
+        let key = RngKey { seed, stream, counter: self.sample_counter };
+        self.sample_counter = self.sample_counter.wrapping_add(b as u32);
+        let f = self.filled;
         let draw = ReplayDraw { key, filled: f, rows: b };
-        let (od, ad) = (self.obs_dim, self.act_dim);
-        be.gather_rows(draw, od, view(&self.obs, f * od), view(&batch.obs, b * od))?;
-        be.gather_rows(draw, ad, view(&self.act, f * ad), view(&batch.act, b * ad))?;
-        be.gather_rows(draw, 1, view(&self.reward, f), view(&batch.reward, b))?;
-        be.gather_rows(draw, 1, view(&self.terminated, f), view(&batch.terminated, b))?;
-        be.gather_rows(draw, od, view(&self.next_obs, f * od), view(&batch.next_obs, b * od))?;
+        let (od, ad, r0) = (self.obs_dim, self.act_dim, at.start);
+        let rows = |buf, cols: usize| View::new(buf, r0 * cols, b * cols);
+        be.gather_rows(draw, od, view(&self.obs, f * od), rows(&batch.obs, od))?;
+        be.gather_rows(draw, ad, view(&self.act, f * ad), rows(&batch.act, ad))?;
+        be.gather_rows(draw, 1, view(&self.reward, f), rows(&batch.reward, 1))?;
+        be.gather_rows(draw, 1, view(&self.terminated, f), rows(&batch.terminated, 1))?;
+        be.gather_rows(draw, od, view(&self.next_obs, f * od), rows(&batch.next_obs, od))?;
         Ok(())
     }
 }

@@ -9,7 +9,9 @@
 use super::nets::{ActionInput, Critic};
 use super::replay::Batch;
 use super::{action_rows, load_buf, save_buf, Agent, Diagnostics};
-use crate::backend::{join, view, Activation, Backend, Bellman, BellmanNext, TanhGaussian, View};
+use crate::backend::{
+    join, view, Activation, Backend, Bellman, BellmanNext, Columns, TanhGaussian, View,
+};
 use crate::checkpoint::Snapshot;
 use crate::config::{at_least, f32_in, positive_f32, Config};
 use crate::error::Result;
@@ -42,6 +44,11 @@ pub struct SacConfig {
     /// Critic-only updates before the actor and α start learning, so that a cold critic does not
     /// wreck a pretrained policy (0 from scratch).
     pub actor_warmup: u64,
+    /// The weight β₀ of the behaviour-cloning anchor β·mean‖μ(s) − μ₀(s)‖² toward the policy
+    /// given to [`Sac::set_anchor`] (TD3+BC's term, Fujimoto & Gu 2021), which falls linearly
+    /// to 0 over `bc_decay` actor updates. 0 (from scratch) adds nothing.
+    pub bc_weight: f32,
+    pub bc_decay: u64,
 }
 
 impl SacConfig {
@@ -60,6 +67,8 @@ impl SacConfig {
             log_std_bounds: (-20.0, 2.0),
             actor_activation: Activation::Relu,
             actor_warmup: 0,
+            bc_weight: 0.0,
+            bc_decay: 0,
         })
     }
 }
@@ -99,6 +108,19 @@ pub struct Sac<B: Backend> {
     grad_stats: B::Buffer,
     noise_counter: u32,
     updates: u64,
+    /// The frozen policy the behaviour-cloning term pulls toward.
+    anchor: Option<Anchor<B>>,
+}
+
+/// A frozen copy of the starting actor and the scratch of the behaviour-cloning term.
+struct Anchor<B: Backend> {
+    net: Mlp<B>,
+    cache: Cache<B>,
+    /// μ(s) and μ₀(s), `[batch, A]`, and the term's gradient with respect to μ.
+    mu: B::Buffer,
+    mu0: B::Buffer,
+    grad: B::Buffer,
+    loss: B::Buffer,
 }
 
 impl<B: Backend> Sac<B> {
@@ -172,11 +194,63 @@ impl<B: Backend> Sac<B> {
             grad_stats: be.zeros(3)?,
             noise_counter: 0,
             updates: 0,
+            anchor: None,
             cfg,
             obs_dim,
             act_dim,
             seed,
         })
+    }
+
+    /// Freezes the actor's current parameters as the behaviour-cloning anchor μ₀.
+    pub fn set_anchor(&mut self, be: &B) -> Result<()> {
+        let (b, a) = (self.cfg.batch_size, self.act_dim);
+        let params = be.read(self.actor.params_view())?;
+        let net = Mlp::from_params(be, self.actor.spec.clone(), &params)?;
+        self.anchor = Some(Anchor {
+            cache: net.cache(be, b)?,
+            net,
+            mu: be.zeros(b * a)?,
+            mu0: be.zeros(b * a)?,
+            grad: be.zeros(b * a)?,
+            loss: be.zeros(1)?,
+        });
+        Ok(())
+    }
+
+    /// β of the behaviour-cloning term at the actor's `k`-th update (from 0).
+    fn bc_weight(&self, k: u64) -> f32 {
+        let (w, decay) = (self.cfg.bc_weight, self.cfg.bc_decay);
+        if self.anchor.is_none() || w <= 0.0 || k >= decay {
+            return 0.0;
+        }
+        w * (1.0 - k as f32 / decay as f32)
+    }
+
+    /// Adds ∂/∂μ of β·mean‖μ(s) − μ₀(s)‖² to the actor's output gradient.
+    fn anchor_grad(&mut self, be: &B, obs: View<B::Buffer>, b: usize, beta: f32) -> Result<()> {
+        let a = self.act_dim;
+        let Some(an) = self.anchor.as_mut() else { return Ok(()) };
+        an.net.forward(be, obs, b, &mut an.cache)?;
+        let mean_cols = |accumulate: bool, to_output: bool| Columns {
+            rows: b,
+            width: a,
+            src_cols: if to_output { a } else { 2 * a },
+            src_col: 0,
+            dst_cols: if to_output { 2 * a } else { a },
+            dst_col: 0,
+            accumulate,
+        };
+        be.copy_cols(mean_cols(false, false), self.actor_cache.output(), view(&an.mu, b * a))?;
+        be.copy_cols(mean_cols(false, false), an.cache.output(), view(&an.mu0, b * a))?;
+        be.mse(
+            view(&an.mu, b * a),
+            view(&an.mu0, b * a),
+            beta,
+            view(&an.grad, b * a),
+            view(&an.loss, 1),
+        )?;
+        be.copy_cols(mean_cols(true, true), view(&an.grad, b * a), self.actor_cache.output_grad())
     }
 
     fn gaussian(&mut self, rows: usize, noise_stream: u32) -> TanhGaussian {
@@ -343,6 +417,10 @@ impl<B: Backend> Agent<B> for Sac<B> {
             view(&self.d_logp, b),
             self.actor_cache.output_grad(),
         )?;
+        let beta = self.bc_weight(self.updates - 1 - self.cfg.actor_warmup);
+        if beta > 0.0 {
+            self.anchor_grad(be, obs, b, beta)?;
+        }
         self.actor.backward(be, obs, &mut self.actor_cache, None, false)?;
         self.actor_opt.step(be, self.actor.params_view(), self.actor.grads_view())?;
 
@@ -391,6 +469,12 @@ impl<B: Backend> Agent<B> for Sac<B> {
         d.push("entropy", -mean_logp);
         d.push("alpha", alpha);
         d.grad_norm(&stats);
+        if let Some(an) = &self.anchor {
+            let k = self.updates.saturating_sub(self.cfg.actor_warmup + 1);
+            if self.bc_weight(k) > 0.0 {
+                d.push("bc_mse", be.read(View::new(&an.loss, 0, 1))?[0] as f64);
+            }
+        }
         Ok(d)
     }
 

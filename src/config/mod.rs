@@ -134,6 +134,34 @@ pub fn positive_f32(key: &str, x: f64) -> Result<f32> {
     }
 }
 
+/// `x`, the value at `key`, as a finite `f32` at least zero (weights that 0 turns off).
+pub fn non_negative_f32(key: &str, x: f64) -> Result<f32> {
+    let v = x as f32;
+    if v >= 0.0 && v.is_finite() {
+        Ok(v)
+    } else {
+        Err(Error::Config(format!("{key} must be at least 0, got {}", Value::Float(x))))
+    }
+}
+
+/// `x`, the value at `key`, as a finite `f64` greater than zero (ratios such as a UTD).
+pub fn positive_f64(key: &str, x: f64) -> Result<f64> {
+    if x > 0.0 && x.is_finite() {
+        Ok(x)
+    } else {
+        Err(Error::Config(format!("{key} must be positive, got {}", Value::Float(x))))
+    }
+}
+
+/// `x`, the value at `key`, in the closed interval [0, 1] (a share).
+pub fn f64_unit(key: &str, x: f64) -> Result<f64> {
+    if (0.0..=1.0).contains(&x) {
+        Ok(x)
+    } else {
+        Err(Error::Config(format!("{key} must be in [0, 1], got {}", Value::Float(x))))
+    }
+}
+
 /// `x`, the value at `key`, when it is at least `min` (batch sizes, buffer sizes).
 pub fn at_least<T: PartialOrd + Display>(key: &str, x: T, min: T) -> Result<T> {
     if x >= min {

@@ -349,6 +349,34 @@ pub struct Finetune {
     /// the main job's PPO run: −255, −328, −358 against −778, −476, −643 with 3e-4 and 1000 +
     /// 1000 warm-up steps; 1e-3 with 1000 + 500 gave −436, −416, −551).
     pub lr: f64,
+    /// Simulated transitions collected by the pretrained policy, in the PPO run's own
+    /// simulation (its preset and ranges), before any real step: the replay's prior data
+    /// (RLPD, Ball et al. 2023, "Efficient Online Reinforcement Learning with Offline Data").
+    /// 0 turns the prior data off.
+    pub sim_steps: u64,
+    /// Envs stepping in parallel while the sim data is collected.
+    pub sim_envs: usize,
+    /// The share of every batch drawn from the sim data while there is some; the rest comes
+    /// from the real steps. 0.5 is RLPD's symmetric sampling.
+    pub sim_fraction: f64,
+    /// Critic-only updates on the sim data before the first real step, so that the first actor
+    /// updates follow a critic that already knows the pretrained policy's values. 0 skips it.
+    pub critic_pretrain: u64,
+    /// The weight β₀ of a behaviour-cloning term β·mean‖μ(s) − μ₀(s)‖² in the actor's loss,
+    /// toward the pretrained policy's mean μ₀ (TD3+BC's term, Fujimoto & Gu 2021, as an anchor
+    /// that decays). 0 turns it off.
+    pub bc_weight: f64,
+    /// Actor updates over which β falls linearly from β₀ to 0.
+    pub bc_decay: u64,
+    /// Gradient updates per real step of the fine-tuned agent (its update-to-data ratio).
+    pub utd: f64,
+    /// Real steps between two deterministic evaluations of the learning agents on the target
+    /// preset (the curves in `eval_curve.json`); 0 evaluates only at the end.
+    pub eval_every: u64,
+    /// Episodes in each of those evaluations.
+    pub eval_episodes: usize,
+    /// Also train SAC from scratch on the same budget, for the comparison.
+    pub scratch: bool,
     /// The PPO run a fine-tune started from; `swarmrl finetune` sets it, and `swarmrl resume`
     /// of a fine-tune run reads it. Empty for any other run.
     pub from: String,
@@ -364,6 +392,16 @@ impl Default for Finetune {
             critic_warmup: 200,
             init_alpha: 0.05,
             lr: 1e-3,
+            sim_steps: 20_000,
+            sim_envs: 16,
+            sim_fraction: 0.5,
+            critic_pretrain: 2000,
+            bc_weight: 1.0,
+            bc_decay: 3000,
+            utd: 1.0,
+            eval_every: 500,
+            eval_episodes: 20,
+            scratch: true,
             from: String::new(),
         }
     }

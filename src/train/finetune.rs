@@ -12,19 +12,21 @@
 
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::logs::RunLogs;
 use super::policy::{normalizer_from_state_dict, policy_from_state_dict};
 use super::session::{self, Finish, LogLine, Session};
 use super::{read_safetensors, Config, EvalResult, RunDir};
 use crate::algo::normalizer::Normalizer;
-use crate::algo::offpolicy::{LoopConfig, OffPolicyLearner};
+use crate::algo::offpolicy::{collect, CurvePoint, EvalPlan, LoopConfig, OffPolicyLearner};
+use crate::algo::replay::Replay;
 use crate::algo::sac::{Sac, SacConfig};
 use crate::algo::{Agent, Algo};
 use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
 use crate::config::{at_least, positive_f32};
+use crate::config::{f64_unit, non_negative_f32, positive_f64};
 use crate::env::{self, eval_seed, evaluate, Randomization};
 use crate::error::{Error, Result};
 
@@ -48,9 +50,15 @@ pub struct FinetuneReport {
     pub env: String,
     pub preset: String,
     pub steps: u64,
+    /// The randomisation preset the PPO policy was trained on.
+    pub pretrain_preset: String,
     pub ppo_zero_shot: EvalResult,
-    pub sac_scratch: EvalResult,
+    /// Absent with `finetune.scratch = false`.
+    pub sac_scratch: Option<EvalResult>,
     pub sac_finetuned: EvalResult,
+    /// The deterministic evaluations every `finetune.eval_every` real steps.
+    pub scratch_curve: Vec<CurveRow>,
+    pub finetuned_curve: Vec<CurveRow>,
 }
 
 /// The pretrained PPO policy as read from its run directory.
@@ -64,6 +72,9 @@ pub struct Pretrained {
     pub actor_params: Vec<f32>,
     pub norm: Normalizer,
     pub mean_net: crate::nn::Mlp<CpuBackend>,
+    /// The PPO run's randomisation preset and its ranges: the simulation it trained in.
+    pub preset: String,
+    pub randomization: Randomization,
 }
 
 pub fn load_pretrained(from: &Path) -> Result<Pretrained> {
@@ -108,7 +119,10 @@ pub fn load_pretrained(from: &Path) -> Result<Pretrained> {
     actor_params.extend_from_slice(&lw.2);
     actor_params.extend_from_slice(&mean_b);
     actor_params.extend_from_slice(&lb.2);
+    let ppo_cfg = run.read_config()?;
     Ok(Pretrained {
+        preset: ppo_cfg.run.env_preset.clone(),
+        randomization: super::run::randomization(&ppo_cfg)?,
         norm: normalizer_from_state_dict(&tensors, obs_dim),
         env,
         activation,
@@ -194,100 +208,96 @@ pub fn finetune_on<B: Backend>(
             probe.action_space().dim()
         )));
     }
-    let space = probe.action_space().clone();
     let _ = probe.reset(seed);
 
     // PPO zero-shot on the shifted env.
-    let cpu = CpuBackend::new();
-    let mut cache = pre.mean_net.cache(&cpu, episodes)?;
-    let obs_buf = cpu.zeros(episodes * pre.obs_dim)?;
-    let ppo_zero_shot = evaluate(
-        &mut |obs: &[f32], n: usize| {
-            cpu.write(view(&obs_buf, obs.len()), &pre.norm.normalize(obs))?;
-            pre.mean_net.forward(&cpu, view(&obs_buf, obs.len()), n, &mut cache)?;
-            Ok(cpu.read(cache.output())?.into_iter().map(f32::tanh).collect())
-        },
-        &pre.env,
-        episodes,
-        eval_seed(seed),
-        &randomization,
-    )?;
+    let ppo_zero_shot = zero_shot(pre, episodes, eval_seed(seed), &randomization)?;
     eprintln!(
         "swarmrl: PPO zero-shot on {preset}: {:.1} ± {:.1}",
         ppo_zero_shot.mean, ppo_zero_shot.std
     );
 
     let base = SacConfig::from_config(cfg)?;
-    let learning_starts = cfg.finetune.learning_starts;
+    let f = &cfg.finetune;
+    let eval_every = f.eval_every.min(steps.max(1));
+    let eval_plan = |every: u64| EvalPlan {
+        every: if every == 0 { steps.max(1) } else { every },
+        episodes: f.eval_episodes.max(1),
+        env: pre.env.clone(),
+        randomization: randomization.clone(),
+        seed: eval_seed(seed),
+    };
     let batch_size = base.batch_size;
-    let lc = |warm: bool, norm: Option<Normalizer>, starts: u64| LoopConfig {
+    let lc = |warm: bool, norm: Option<Normalizer>, starts: u64, utd: f64, prior: f64| LoopConfig {
         steps,
         learning_starts: starts,
         buffer_size: at_least("sac.buffer_size", cfg.sac.buffer_size, 1).unwrap_or(1_000_000),
         batch_size,
-        utd: cfg.sac.utd,
+        utd,
         train_every: cfg.sac.train_every,
         log_interval: cfg.run.log_interval.max(1),
         seed,
         warmup_with_policy: warm,
         obs_norm: norm,
+        prior_fraction: prior,
+        eval: Some(eval_plan(eval_every)),
     };
+    let rows = num_envs.max(episodes).max(f.eval_episodes).max(f.sim_envs);
 
     // SAC from scratch, with its own recipe, in a sub-directory.
-    let scratch_dir = run.path().join("scratch");
-    let scratch_run = if resuming && scratch_dir.join("config.toml").exists() {
-        RunDir::open(&scratch_dir)?
+    let (sac_scratch, scratch_curve) = if f.scratch {
+        let scratch_dir = run.path().join("scratch");
+        let scratch_run = if resuming && scratch_dir.join("config.toml").exists() {
+            RunDir::open(&scratch_dir)?
+        } else {
+            let r = RunDir::create(&scratch_dir, true)?;
+            r.write_config(cfg)?;
+            r
+        };
+        let mut scratch = Sac::new(be, base.clone(), pre.obs_dim, pre.act_dim, rows, seed)?;
+        let scratch_lc = lc(false, None, cfg.sac.learning_starts.min(steps), cfg.sac.utd, 0.0);
+        let stage = Stage { run: &scratch_run, lc: &scratch_lc, prior: None };
+        let (eval, curve) =
+            train_and_eval(be, &mut scratch, stage, pre, &randomization, cfg, resuming)?;
+        eprintln!("swarmrl: SAC from scratch, {steps} steps: {:.1} ± {:.1}", eval.mean, eval.std);
+        (Some(eval), curve)
     } else {
-        let r = RunDir::create(&scratch_dir, true)?;
-        r.write_config(cfg)?;
-        r
+        (None, Vec::new())
     };
-    let mut scratch =
-        Sac::new(be, base.clone(), pre.obs_dim, pre.act_dim, num_envs.max(episodes), seed)?;
-    let scratch_lc = lc(false, None, cfg.sac.learning_starts.min(steps));
-    let sac_scratch = train_and_eval(
-        be,
-        &mut scratch,
-        &scratch_run,
-        &pre.env,
-        num_envs,
-        &randomization,
-        &scratch_lc,
-        episodes,
-        None,
-        &space,
-        cfg,
-        resuming,
-    )?;
-    eprintln!(
-        "swarmrl: SAC from scratch, {steps} steps: {:.1} ± {:.1}",
-        sac_scratch.mean, sac_scratch.std
-    );
 
-    // SAC fine-tuned from the PPO policy.
+    // SAC fine-tuned from the PPO policy: the critics learn first (on the sim data, then on the
+    // first real steps), and the actor is anchored to where it started while the anchor decays.
     let mut ft_cfg = base;
     ft_cfg.actor_hidden = Some(pre.hidden.clone());
     ft_cfg.actor_activation = pre.activation;
-    ft_cfg.init_alpha = positive_f32("finetune.init_alpha", cfg.finetune.init_alpha)?;
-    ft_cfg.lr = positive_f32("finetune.lr", cfg.finetune.lr)?;
-    ft_cfg.actor_warmup = cfg.finetune.critic_warmup;
-    let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, num_envs.max(episodes), seed)?;
+    ft_cfg.init_alpha = positive_f32("finetune.init_alpha", f.init_alpha)?;
+    ft_cfg.lr = positive_f32("finetune.lr", f.lr)?;
+    let sim_data = f.sim_steps > 0;
+    let pretrain = if sim_data { f.critic_pretrain } else { 0 };
+    ft_cfg.actor_warmup = pretrain + f.critic_warmup;
+    ft_cfg.bc_weight = non_negative_f32("finetune.bc_weight", f.bc_weight)?;
+    ft_cfg.bc_decay = f.bc_decay;
+    let sim_fraction = f64_unit("finetune.sim_fraction", f.sim_fraction)?;
+    let utd = positive_f64("finetune.utd", f.utd)?;
+    let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, rows, seed)?;
     be.write(tuned.actor.params_view(), &pre.actor_params)?;
-    let tuned_lc = lc(true, Some(pre.norm.clone()), learning_starts.min(steps));
-    let sac_finetuned = train_and_eval(
-        be,
-        &mut tuned,
-        run,
-        &pre.env,
-        num_envs,
-        &randomization,
-        &tuned_lc,
-        episodes,
-        Some(&pre.norm),
-        &space,
-        cfg,
-        resuming,
-    )?;
+    tuned.set_anchor(be)?;
+    let tuned_lc = lc(
+        true,
+        Some(pre.norm.clone()),
+        f.learning_starts.min(steps),
+        utd,
+        if sim_data { sim_fraction } else { 0.0 },
+    );
+    let prior = sim_data.then(|| Prior {
+        steps: f.sim_steps,
+        envs: at_least("finetune.sim_envs", f.sim_envs, 1).unwrap_or(1),
+        randomization: pre.randomization.clone(),
+        pretrain,
+    });
+    let stage = Stage { run, lc: &tuned_lc, prior: prior.as_ref() };
+    let (sac_finetuned, finetuned_curve) =
+        train_and_eval(be, &mut tuned, stage, pre, &randomization, cfg, resuming)?;
     eprintln!(
         "swarmrl: SAC fine-tuned, {steps} steps: {:.1} ± {:.1}",
         sac_finetuned.mean, sac_finetuned.std
@@ -297,10 +307,53 @@ pub fn finetune_on<B: Backend>(
         env: pre.env.clone(),
         preset,
         steps,
+        pretrain_preset: pre.preset.clone(),
         ppo_zero_shot,
         sac_scratch,
         sac_finetuned,
+        scratch_curve: scratch_curve.into_iter().map(CurveRow::from).collect(),
+        finetuned_curve: finetuned_curve.into_iter().map(CurveRow::from).collect(),
     })
+}
+
+/// The pretrained policy's deterministic return on `randomization`, untouched (zero-shot).
+pub fn zero_shot(
+    pre: &Pretrained,
+    episodes: usize,
+    seed: u64,
+    randomization: &Randomization,
+) -> Result<EvalResult> {
+    let cpu = CpuBackend::new();
+    let mut cache = pre.mean_net.cache(&cpu, episodes)?;
+    let obs_buf = cpu.zeros(episodes * pre.obs_dim)?;
+    evaluate(
+        &mut |obs: &[f32], n: usize| {
+            cpu.write(view(&obs_buf, obs.len()), &pre.norm.normalize(obs))?;
+            pre.mean_net.forward(&cpu, view(&obs_buf, obs.len()), n, &mut cache)?;
+            Ok(cpu.read(cache.output())?.into_iter().map(f32::tanh).collect())
+        },
+        &pre.env,
+        episodes,
+        seed,
+        randomization,
+    )
+}
+
+/// The sim data a fine-tuned stage collects before its first real step.
+struct Prior {
+    steps: u64,
+    envs: usize,
+    /// The PPO run's own simulation.
+    randomization: Randomization,
+    /// Critic-only updates on it before the first real step.
+    pretrain: u64,
+}
+
+/// One SAC stage of the comparison: its run directory, loop and prior data.
+struct Stage<'a> {
+    run: &'a RunDir,
+    lc: &'a LoopConfig,
+    prior: Option<&'a Prior>,
 }
 
 /// `swarmrl resume` of a fine-tune run: the pretrained policy is loaded again from
@@ -325,28 +378,28 @@ pub fn resume_finetune(run: &RunDir, cfg: &Config, device: DeviceChoice) -> Resu
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
+/// Trains one SAC stage on the target preset and evaluates it: the final evaluation and the
+/// curve of evaluations during training (also written to `eval_curve.json`).
 fn train_and_eval<B: Backend>(
     be: &B,
     agent: &mut Sac<B>,
-    run: &RunDir,
-    env_name: &str,
-    num_envs: usize,
+    stage: Stage,
+    pre: &Pretrained,
     randomization: &Randomization,
-    lc: &LoopConfig,
-    episodes: usize,
-    norm: Option<&Normalizer>,
-    space: &env::BoxSpace,
     cfg: &Config,
     resuming: bool,
-) -> Result<EvalResult> {
+) -> Result<(EvalResult, Vec<CurvePoint>)> {
+    let Stage { run, lc, prior } = stage;
+    let env_name = pre.env.as_str();
+    let norm = lc.obs_norm.as_ref();
+    let episodes = at_least("run.eval_episodes", cfg.run.eval_episodes, 1)?;
     // A resumed stage that had finished keeps its result; one that had a checkpoint continues
     // from it; one killed before its first checkpoint starts again (its log lines are dropped).
     let latest = if resuming { crate::checkpoint::latest(run.path()).ok() } else { None };
     if resuming {
         if let Some(p) = &latest {
             if run.evaluated_after(p) {
-                return run.read_eval();
+                return Ok((run.read_eval()?, read_curve(run)?));
             }
         }
     }
@@ -363,16 +416,46 @@ fn train_and_eval<B: Backend>(
         None if resuming => Some(0),
         None => None,
     };
+    // The sim data is drawn before the learner takes the agent; a resumed stage reads it back
+    // from its checkpoint instead.
+    let prior_data = match prior {
+        Some(p) if snap.is_none() => {
+            let mut sim = env::make(env_name, p.envs, sim_seed(lc.seed), &p.randomization)?;
+            let data = collect(be, agent, sim.as_mut(), p.steps, sim_seed(lc.seed), norm)?;
+            eprintln!(
+                "swarmrl: {} sim transitions collected by the pretrained policy",
+                data.filled
+            );
+            Some(data)
+        }
+        Some(p) => {
+            let rows = (p.steps as usize).div_ceil(p.envs) * p.envs;
+            Some(Replay::new(be, rows, pre.obs_dim, pre.act_dim)?)
+        }
+        None => None,
+    };
     let mut ckpt = Checkpointer::new(run.path(), cfg, from.unwrap_or(0), latest.clone())?;
-    let mut env = env::make(env_name, num_envs, lc.seed, randomization)?;
+    let mut env = env::make(env_name, num_envs_of(cfg), lc.seed, randomization)?;
     let obs_dim = env.observation_space().dim();
+    let space = env.action_space().clone();
     let label = format!("sac {env_name} ({})", run.path().display());
     let mut logs = RunLogs::start(run, lc.steps, &label, "episode_return", from, cfg)?;
     let mut learner = OffPolicyLearner::new(be, &mut *agent, env.as_mut(), lc)?;
+    if let Some(data) = prior_data {
+        learner.set_prior(data)?;
+        let updates = prior.map_or(0, |p| p.pretrain);
+        if snap.is_none() && updates > 0 {
+            learner.pretrain(be, updates)?;
+            eprintln!("swarmrl: {updates} critic updates on the sim data");
+        }
+    }
     let on_log = &mut |line: &LogLine| logs.write(line);
     let session = Session { steps: lc.steps, ckpt: Some(&mut ckpt), resume: snap.as_ref(), on_log };
     session::train(be, &mut learner, session)?;
+    let curve = learner.curve().to_vec();
+    drop(learner);
     logs.finish();
+    write_curve(run, &curve)?;
     let mut sd = agent.export(be)?;
     if let Some(n) = norm {
         sd.push(("obs_mean".into(), vec![obs_dim], n.mean.iter().map(|&v| v as f32).collect()));
@@ -382,16 +465,55 @@ fn train_and_eval<B: Backend>(
         algo: Algo::Sac,
         env: env_name,
         activation: agent.hidden_activation(),
-        space,
+        space: &space,
         episodes,
         seed: eval_seed(lc.seed),
         randomization,
         curves: None,
     };
     let obs_buf = be.zeros(episodes * obs_dim)?;
-    session::finish(run, &finish, &sd, &mut |obs, n| {
+    let eval = session::finish(run, &finish, &sd, &mut |obs, n| {
         let o = norm.map_or_else(|| obs.to_vec(), |m| m.normalize(obs));
         be.write(View::new(&obs_buf, 0, o.len()), &o)?;
         agent.act(be, View::new(&obs_buf, 0, n * obs_dim), n, false)
-    })
+    })?;
+    Ok((eval, curve))
+}
+
+fn num_envs_of(cfg: &Config) -> usize {
+    cfg.finetune.num_envs.max(1)
+}
+
+/// The sim envs' seed, apart from the real env's (`seed`) and the evaluations' (`eval_seed`).
+fn sim_seed(seed: u64) -> u64 {
+    seed ^ 0x5349_4D00
+}
+
+/// One evaluation during training, as `eval_curve.json` and the report hold it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CurveRow {
+    pub step: u64,
+    pub mean: f64,
+    pub std: f64,
+}
+
+impl From<CurvePoint> for CurveRow {
+    fn from(c: CurvePoint) -> Self {
+        CurveRow { step: c.0, mean: c.1, std: c.2 }
+    }
+}
+
+fn write_curve(run: &RunDir, curve: &[CurvePoint]) -> Result<()> {
+    let rows: Vec<CurveRow> = curve.iter().copied().map(CurveRow::from).collect();
+    let json = serde_json::to_string_pretty(&rows).map_err(|e| Error::Other(e.to_string()))?;
+    super::write_atomic(run.file("eval_curve.json"), json.as_bytes())
+}
+
+fn read_curve(run: &RunDir) -> Result<Vec<CurvePoint>> {
+    let path = run.file("eval_curve.json");
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+    let rows: Vec<CurveRow> = serde_json::from_str(&text)
+        .map_err(|e| Error::Config(format!("{}: {e}", path.display())))?;
+    Ok(rows.into_iter().map(|r| (r.step, r.mean, r.std)).collect())
 }

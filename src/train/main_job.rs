@@ -17,6 +17,8 @@ use crate::error::Result;
 use crate::train::finetune::{run_finetune, FinetuneOptions, FinetuneReport};
 
 pub const DEFAULT_ENV: &str = "pendulum";
+/// The randomisation preset of the pretraining, whose ranges cover `shifted`.
+pub const PRETRAIN_PRESET: &str = "default";
 
 pub struct MainJob {
     pub root: PathBuf,
@@ -45,7 +47,7 @@ impl MainJob {
                     .map(String::from),
             );
         }
-        eprintln!("swarmrl: stage 1/3, PPO on {DEFAULT_ENV} (massively parallel)");
+        eprintln!("swarmrl: stage 1/4, PPO on {DEFAULT_ENV} (massively parallel)");
         let ppo = TrainOptions {
             algo: Algo::Ppo,
             env: DEFAULT_ENV.into(),
@@ -65,7 +67,16 @@ impl MainJob {
         crate::train::cmd::train::run_train(&ppo)?;
         let ppo_wall = ppo_started.elapsed().as_secs_f64();
 
-        eprintln!("swarmrl: stage 2/3, SAC fine-tune on the shifted {DEFAULT_ENV}");
+        // The pretraining the fine-tune starts from: the same PPO over randomised physics whose
+        // ranges cover the shifted preset.
+        eprintln!("swarmrl: stage 2/4, PPO on {DEFAULT_ENV} with domain randomisation");
+        let randomized_dir = self.root.join("ppo_randomized");
+        let mut randomized = ppo.clone();
+        randomized.out = randomized_dir.clone();
+        randomized.sets.push(format!("run.env_preset={PRETRAIN_PRESET}"));
+        crate::train::cmd::train::run_train(&randomized)?;
+
+        eprintln!("swarmrl: stage 3/4, SAC fine-tune on the shifted {DEFAULT_ENV}");
         let mut ft_sets: Vec<String> = Vec::new();
         if self.quick {
             ft_sets.extend(
@@ -76,12 +87,16 @@ impl MainJob {
                     "sac.batch_size=64",
                     "sac.learning_starts=200",
                     "run.eval_episodes=3",
+                    "finetune.sim_steps=400",
+                    "finetune.critic_pretrain=20",
+                    "finetune.eval_every=200",
+                    "finetune.eval_episodes=3",
                 ]
                 .map(String::from),
             );
         }
         let ft = FinetuneOptions {
-            from: ppo_dir.clone(),
+            from: randomized_dir.clone(),
             env: None,
             preset: Some("shifted".into()),
             steps: None,
@@ -93,7 +108,7 @@ impl MainJob {
         };
         let report = run_finetune(&ft)?;
 
-        eprintln!("swarmrl: stage 3/3, report");
+        eprintln!("swarmrl: stage 4/4, report");
         self.write_report(&ppo_dir, ppo_wall, &report, started.elapsed().as_secs_f64())?;
         Ok(self.root.clone())
     }
@@ -129,23 +144,25 @@ impl MainJob {
         )?;
 
         let ft_dir = self.root.join("finetune");
-        let tuned = RunDir::open(&ft_dir)?.read_metrics()?;
-        let scratch = RunDir::open(ft_dir.join("scratch"))?.read_metrics()?;
+        let curve = |c: &[super::finetune::CurveRow]| -> Vec<(f64, f64)> {
+            c.iter().map(|r| (r.step as f64, r.mean)).collect()
+        };
+        let mut series = vec![Series {
+            label: "SAC fine-tuned from PPO".into(),
+            points: curve(&ft.finetuned_curve),
+        }];
+        if ft.sac_scratch.is_some() {
+            series.push(Series {
+                label: "SAC from scratch".into(),
+                points: curve(&ft.scratch_curve),
+            });
+        }
         line_chart(
             &self.root.join("finetune_return.png"),
-            "Shifted pendulum: episode return during SAC",
+            "Shifted pendulum: deterministic evaluation during SAC",
             "real env steps",
-            "episode return",
-            &[
-                Series {
-                    label: "SAC fine-tuned from PPO".into(),
-                    points: metric_series(&tuned, "step", "episode_return"),
-                },
-                Series {
-                    label: "SAC from scratch".into(),
-                    points: metric_series(&scratch, "step", "episode_return"),
-                },
-            ],
+            "evaluation return",
+            &series,
             None,
             Some(("PPO zero-shot", ft.ppo_zero_shot.mean)),
         )?;
@@ -194,18 +211,29 @@ impl MainJob {
             ft.env, ft.preset, ft.steps
         );
         let _ = writeln!(md, "| policy | deterministic eval |\n|---|---|");
+        // The nominal PPO's zero-shot return beside the randomised one's, on the same episodes.
+        let nominal = super::finetune::load_pretrained(ppo_dir)?;
+        let shifted = crate::env::Randomization::preset(&ft.preset)?;
+        let z = &ft.ppo_zero_shot;
+        let seed = crate::env::eval_seed(self.seed);
+        let nominal_zero_shot = super::finetune::zero_shot(&nominal, z.episodes, seed, &shifted)?;
+        let zero_shot = format!("PPO zero-shot (pretrained on preset `{}`)", ft.pretrain_preset);
+        let nominal_name = format!("PPO zero-shot (pretrained on preset `{}`)", nominal.preset);
         for (name, r) in [
-            ("PPO zero-shot", &ft.ppo_zero_shot),
-            ("SAC from scratch", &ft.sac_scratch),
-            ("SAC fine-tuned from PPO", &ft.sac_finetuned),
+            (nominal_name.as_str(), Some(&nominal_zero_shot)),
+            (zero_shot.as_str(), Some(&ft.ppo_zero_shot)),
+            ("SAC from scratch", ft.sac_scratch.as_ref()),
+            ("SAC fine-tuned from PPO", Some(&ft.sac_finetuned)),
         ] {
-            let _ = writeln!(md, "| {name} | {:.1} ± {:.1} |", r.mean, r.std);
+            if let Some(r) = r {
+                let _ = writeln!(md, "| {name} | {:.1} ± {:.1} |", r.mean, r.std);
+            }
         }
         let _ = writeln!(
             md,
             "\n![fine-tune](finetune_return.png)\n\n![final policy](final_policy.gif)\n"
         );
-        let _ = writeln!(md, "Run directories: `ppo/`, `finetune/` (SAC fine-tuned) and `finetune/scratch/`; each holds `config.toml`, `metrics.jsonl`, `eval.json` and `policy.safetensors`.");
+        let _ = writeln!(md, "Run directories: `ppo/` (nominal), `ppo_randomized/` (the pretraining), `finetune/` (SAC fine-tuned) and `finetune/scratch/`; each holds `config.toml`, `metrics.jsonl`, `eval.json` and `policy.safetensors`.");
         super::write_atomic(self.root.join("summary.md"), md.as_bytes())
     }
 

@@ -120,6 +120,8 @@ fn loop_config(cfg: &Config, algo: Algo) -> Result<LoopConfig> {
         seed: cfg.run.seed,
         warmup_with_policy: false,
         obs_norm: None,
+        prior_fraction: 0.0,
+        eval: None,
     })
 }
 
