@@ -569,7 +569,7 @@ fn pretraining_moves_only_the_critics<B: Backend>(be: &B) {
     let critic = be.read(sac.q1.net.params_view()).unwrap();
     let mut sim = env::make("pendulum", 2, 8, &Randomization::none()).unwrap();
     let prior =
-        swarmrl::algo::offpolicy::collect(be, &mut sac, sim.as_mut(), 101, 8, None).unwrap();
+        swarmrl::algo::offpolicy::collect(be, &mut sac, sim.as_mut(), 101, 8, None, 1).unwrap();
     assert_eq!(prior.filled, 102, "whole vector steps of 2 envs");
     let mut env = env::make("pendulum", 1, 8, &Randomization::none()).unwrap();
     let lc =

@@ -627,6 +627,15 @@ fn finetune_resumes_bitwise_after_sigkill() {
     let want: serde_json::Value = serde_json::from_str(&cmp(&a)).unwrap();
     let (g, w) = (got["mean"].as_f64().unwrap(), want["sac_finetuned"]["mean"].as_f64().unwrap());
     assert!((g - w).abs() <= 1e-3 * w.abs().max(1.0), "eval {g} against the comparison's {w}");
+    // `--preset shifted` scores the PPO run, trained on the nominal env, where the fine-tune's
+    // zero-shot number was measured.
+    let args = ["eval", "--run", ppo.to_str().unwrap(), "--episodes", "2", "--seed", &seed];
+    let nominal: serde_json::Value = serde_json::from_slice(&ok(swarmrl(&args)).stdout).unwrap();
+    let shifted = [&args[..], &["--preset", "shifted"]].concat();
+    let got: serde_json::Value = serde_json::from_slice(&ok(swarmrl(&shifted)).stdout).unwrap();
+    let w = want["ppo_zero_shot"]["mean"].as_f64().unwrap();
+    assert_eq!(got["mean"].as_f64().unwrap(), w, "eval --preset shifted against the zero-shot");
+    assert_ne!(nominal["mean"], got["mean"], "the preset changed nothing");
 }
 
 /// A full disk: the run stops with one line naming the file it could not write, and what it had

@@ -107,7 +107,9 @@ pub fn record<B: Backend>(
 
 /// Collects `steps` transitions (at least; whole vector steps) with the agent's stochastic
 /// policy in `env` into a new buffer of that many rows: the prior data of a fine-tune, drawn in
-/// simulation. Observations pass through `norm` first, as the learner's do.
+/// simulation. The first `random_envs` envs act uniformly at random instead, so that the data
+/// covers actions the policy would not take. Observations pass through `norm` first, as the
+/// learner's do.
 pub fn collect<B: Backend>(
     be: &B,
     agent: &mut dyn Agent<B>,
@@ -115,6 +117,7 @@ pub fn collect<B: Backend>(
     steps: u64,
     seed: u64,
     norm: Option<&Normalizer>,
+    random_envs: usize,
 ) -> Result<Replay<B>> {
     let n = env.num_envs();
     let obs_dim = env.observation_space().dim();
@@ -124,9 +127,12 @@ pub fn collect<B: Backend>(
     let first = env.reset(seed).to_vec();
     let mut obs = norm.map_or(first.clone(), |m| m.normalize(&first));
     let obs_buf = be.zeros(n * obs_dim)?;
+    let mut uniform = Stream::new(seed, stream::EXPLORE + 2);
     for _ in 0..rows / n {
         be.write(View::new(&obs_buf, 0, n * obs_dim), &obs)?;
-        let actions = agent.act(be, View::new(&obs_buf, 0, n * obs_dim), n, true)?;
+        let mut actions = agent.act(be, View::new(&obs_buf, 0, n * obs_dim), n, true)?;
+        let k = random_envs.min(n) * space.dim();
+        actions[..k].iter_mut().for_each(|a| *a = uniform.uniform(-1.0, 1.0));
         let st = env.step(&scale_actions(&actions, &space))?;
         obs = store(be, &mut prior, norm, &obs, &actions, &st)?;
     }

@@ -356,6 +356,9 @@ pub struct Finetune {
     pub sim_steps: u64,
     /// Envs stepping in parallel while the sim data is collected.
     pub sim_envs: usize,
+    /// How many of those act uniformly at random instead of with the pretrained policy, so
+    /// that the critics also see the actions the policy does not take.
+    pub sim_random_envs: usize,
     /// The share of every batch drawn from the sim data while there is some; the rest comes
     /// from the real steps. 0.5 is RLPD's symmetric sampling.
     pub sim_fraction: f64,
@@ -394,10 +397,11 @@ impl Default for Finetune {
             lr: 1e-3,
             sim_steps: 20_000,
             sim_envs: 16,
+            sim_random_envs: 0,
             sim_fraction: 0.5,
             critic_pretrain: 2000,
-            bc_weight: 1.0,
-            bc_decay: 3000,
+            bc_weight: 10.0,
+            bc_decay: 10_000,
             utd: 1.0,
             eval_every: 500,
             eval_episodes: 20,

@@ -292,6 +292,7 @@ pub fn finetune_on<B: Backend>(
     let prior = sim_data.then(|| Prior {
         steps: f.sim_steps,
         envs: at_least("finetune.sim_envs", f.sim_envs, 1).unwrap_or(1),
+        random_envs: f.sim_random_envs.min(f.sim_envs),
         randomization: pre.randomization.clone(),
         pretrain,
     });
@@ -343,6 +344,8 @@ pub fn zero_shot(
 struct Prior {
     steps: u64,
     envs: usize,
+    /// Sim envs acting uniformly at random.
+    random_envs: usize,
     /// The PPO run's own simulation.
     randomization: Randomization,
     /// Critic-only updates on it before the first real step.
@@ -421,7 +424,8 @@ fn train_and_eval<B: Backend>(
     let prior_data = match prior {
         Some(p) if snap.is_none() => {
             let mut sim = env::make(env_name, p.envs, sim_seed(lc.seed), &p.randomization)?;
-            let data = collect(be, agent, sim.as_mut(), p.steps, sim_seed(lc.seed), norm)?;
+            let seed = sim_seed(lc.seed);
+            let data = collect(be, agent, sim.as_mut(), p.steps, seed, norm, p.random_envs)?;
             eprintln!(
                 "swarmrl: {} sim transitions collected by the pretrained policy",
                 data.filled

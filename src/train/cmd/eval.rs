@@ -27,6 +27,10 @@ pub struct EvalArgs {
     /// measuring how a result depends on the solver)
     #[arg(long, value_name = "N")]
     pub rapier_substeps: Option<usize>,
+    /// Randomisation preset to evaluate on, instead of the run's own (none, default, shifted):
+    /// a policy trained in simulation scored on `shifted`, "the real robot"
+    #[arg(long, value_name = "NAME")]
+    pub preset: Option<String>,
 }
 
 /// `swarmrl eval --run DIR`: by default with the run's own episode count and evaluation seed,
@@ -39,22 +43,30 @@ pub fn run(args: EvalArgs) -> Result<()> {
         return Err(Error::Config("--episodes must be at least 1, got 0".into()));
     }
     let seed = args.seed.unwrap_or_else(|| crate::env::eval_seed(cfg.run.seed));
-    let result = run_eval(run.path(), episodes, seed, args.rapier_substeps)?;
+    let result = run_eval(run.path(), episodes, seed, args.rapier_substeps, args.preset.as_deref())?;
     // Invariant: an EvalResult (numbers and a list of numbers) always serialises.
     println!("{}", serde_json::to_string_pretty(&result).expect("EvalResult serialises"));
     Ok(())
 }
 
 /// `swarmrl eval`: loads the run's `policy.safetensors` and evaluates it on the CPU backend,
-/// at the Rapier substeps the run recorded unless `substeps` asks for others.
+/// at the Rapier substeps the run recorded unless `substeps` asks for others, and on the run's
+/// randomisation unless `preset` names another.
 pub fn run_eval(
     run_dir: &Path,
     episodes: usize,
     seed: u64,
     substeps: Option<usize>,
+    preset: Option<&str>,
 ) -> Result<EvalResult> {
     let run = RunDir::open(run_dir)?;
     let mut cfg = run.read_config()?;
+    if let Some(p) = preset {
+        crate::env::Randomization::preset(p)?;
+        // The run's own ranges refine its own preset, not this one.
+        cfg.run.env_preset = p.to_string();
+        cfg.randomize = Default::default();
+    }
     if let Some(n) = substeps {
         if n == 0 {
             return Err(Error::Config("--rapier-substeps must be at least 1, got 0".into()));

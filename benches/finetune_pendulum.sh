@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# The fine-tune stage on the shifted pendulum, five seeds: PPO pretrained on the nominal env and
+# over randomised physics (preset `default`), their zero-shot returns on `shifted`, SAC from
+# scratch, SAC fine-tuned from the randomised PPO, and the ablation that drops one piece of the
+# fine-tune at a time. Every policy is scored deterministically on 50 episodes every 500 real
+# steps (`eval_curve.json`); benches/finetune_table.py prints the tables at 2000, 4000 and 6000
+# real steps and draws the curves.
+#   bash benches/finetune_pendulum.sh [SEEDS] [OUT]     (defaults "1 2 3 4 5" and runs/finetune-bench)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+seeds=${1:-1 2 3 4 5}
+out=${2:-runs/finetune-bench}
+[ -n "${SWARMRL_BIN:-}" ] || cargo build --release --quiet
+BIN=${SWARMRL_BIN:-target/release/swarmrl}
+mkdir -p "$out"
+eval_sets=(--set run.eval_episodes=50 --set finetune.eval_episodes=50 --set finetune.eval_every=500)
+for seed in $seeds; do
+  d="$out/seed$seed"
+  mkdir -p "$d"
+  for preset in none default; do
+    [ -f "$d/ppo_$preset/eval.json" ] || "$BIN" ppo --env pendulum --seed "$seed" --device cpu \
+      --set run.env_preset=$preset --out "$d/ppo_$preset" --force >"$d/ppo_$preset.log" 2>&1
+  done
+  # The evaluation seed of the fine-tune's own zero-shot number (env::eval_seed).
+  es=$(( seed ^ 0x5eede7a100000000 ))
+  "$BIN" eval --run "$d/ppo_none" --preset shifted --episodes 50 --seed "$es" >"$d/zero_shot_nominal.json"
+  ft() { local name=$1; shift
+    [ -f "$d/$name/comparison.json" ] || "$BIN" finetune --from "$d/ppo_default" --seed "$seed" \
+      --device cpu "${eval_sets[@]}" "$@" --out "$d/$name" --force >"$d/$name.log" 2>&1; }
+  ft full
+  ft no_sim_data --set finetune.scratch=false --set finetune.sim_steps=0
+  ft no_critic_pretrain --set finetune.scratch=false --set finetune.critic_pretrain=0
+  ft sim_pretrain_only --set finetune.scratch=false --set finetune.sim_fraction=0
+  ft no_bc --set finetune.scratch=false --set finetune.bc_weight=0
+done
+python3 benches/finetune_table.py "$out"

@@ -1,0 +1,184 @@
+"""Tables and curves of benches/finetune_pendulum.sh: the evaluation curves of SAC from scratch
+and fine-tuned, the zero-shot returns of the nominal and the randomised PPO, and the ablation.
+
+    python3 benches/finetune_table.py runs/finetune-bench [--svg DIR]
+
+Every number is a deterministic evaluation on 50 episodes of the shifted pendulum (the same 50
+initial states at every point of a seed's curves). Prints Markdown; writes the charts as SVG
+(no plotting library needed) into the run directory, or DIR.
+"""
+import json
+import math
+import os
+import sys
+
+BUDGETS = [2000, 4000, 6000]
+ABLATIONS = [
+    ("full", "all pieces"),
+    ("no_sim_data", "no sim data (no prior, no critic pretraining)"),
+    ("no_critic_pretrain", "no critic pretraining"),
+    ("sim_pretrain_only", "sim data for the critic pretraining only"),
+    ("no_bc", "no behaviour-cloning anchor"),
+]
+
+
+def load(path):
+    with open(path) as f:
+        return json.load(f)
+
+
+def at(curve, step):
+    return next(r["mean"] for r in curve if r["step"] == step)
+
+
+def mean_std(xs):
+    m = sum(xs) / len(xs)
+    return m, math.sqrt(sum((x - m) ** 2 for x in xs) / len(xs))
+
+
+def fmt(xs):
+    m, s = mean_std(xs)
+    return f"{m:.0f} ± {s:.0f}"
+
+
+def worst_drop(curve, zs):
+    """How far the curve falls below the zero-shot return, as a share of |zero-shot|."""
+    low = min(r["mean"] for r in curve)
+    return max(0.0, zs - low) / abs(zs)
+
+
+def svg_chart(path, title, groups, lines, x_max):
+    """groups: (label, colour, [curves]) drawn as mean and a mean ± std band over the curves;
+    lines: (label, colour, y) horizontal references."""
+    w, h, l, r, t, b = 820, 480, 70, 200, 40, 50
+    ys = [y for _, _, cs in groups for c in cs for _, y in c] + [y for _, _, y in lines]
+    y0, y1 = min(ys), max(ys)
+    pad = (y1 - y0) * 0.05 or 1.0
+    y0, y1 = y0 - pad, y1 + pad
+    px = lambda x: l + (w - l - r) * x / x_max
+    py = lambda y: t + (h - t - b) * (y1 - y) / (y1 - y0)
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">',
+           f'<rect width="{w}" height="{h}" fill="white"/>',
+           f'<text x="{w / 2 - r / 2}" y="22" text-anchor="middle" font-size="15">{title}</text>',
+           f'<rect x="{l}" y="{t}" width="{w - l - r}" height="{h - t - b}" fill="none" stroke="black"/>']
+    for i in range(6):
+        y = y0 + (y1 - y0) * i / 5
+        out.append(f'<text x="{l - 6}" y="{py(y) + 4:.1f}" text-anchor="end">{y:.0f}</text>')
+        out.append(f'<line x1="{l}" x2="{w - r}" y1="{py(y):.1f}" y2="{py(y):.1f}" stroke="#ddd"/>')
+    for i in range(7):
+        x = x_max * i / 6
+        out.append(f'<text x="{px(x):.1f}" y="{h - b + 18}" text-anchor="middle">{x:.0f}</text>')
+    out.append(f'<text x="{(l + w - r) / 2}" y="{h - 10}" text-anchor="middle">real env steps</text>')
+    out.append(f'<text x="16" y="{(t + h - b) / 2}" transform="rotate(-90 16 {(t + h - b) / 2})" text-anchor="middle">evaluation return (50 episodes)</text>')
+    legend = []
+    for label, colour, curves in groups:
+        steps = [s for s, _ in curves[0]]
+        stats = [mean_std([dict(c)[s] for c in curves]) for s in steps]
+        hi = " ".join(f"{px(s):.1f},{py(m + d):.1f}" for s, (m, d) in zip(steps, stats))
+        lo = " ".join(f"{px(s):.1f},{py(m - d):.1f}" for s, (m, d) in reversed(list(zip(steps, stats))))
+        out.append(f'<polygon points="{hi} {lo}" fill="{colour}" fill-opacity="0.18" stroke="none"/>')
+        line = " ".join(f"{px(s):.1f},{py(m):.1f}" for s, (m, _) in zip(steps, stats))
+        out.append(f'<polyline points="{line}" fill="none" stroke="{colour}" stroke-width="2.5"/>')
+        legend.append((label + (f" ({len(curves)} seeds)" if len(curves) > 1 else ""), colour, False))
+    for label, colour, y in lines:
+        out.append(f'<line x1="{l}" x2="{w - r}" y1="{py(y):.1f}" y2="{py(y):.1f}" stroke="{colour}" stroke-dasharray="6 4" stroke-width="1.5"/>')
+        legend.append((label, colour, True))
+    for i, (label, colour, dashed) in enumerate(legend):
+        y = t + 14 + 34 * i
+        dash = ' stroke-dasharray="6 4"' if dashed else ""
+        out.append(f'<line x1="{w - r + 10}" x2="{w - r + 34}" y1="{y}" y2="{y}" stroke="{colour}" stroke-width="2.5"{dash}/>')
+        words, rows = label.split(), [""]
+        for word in words:
+            if len(rows[-1]) + len(word) > 22:
+                rows.append("")
+            rows[-1] += (" " if rows[-1] else "") + word
+        for k, row in enumerate(rows):
+            out.append(f'<text x="{w - r + 40}" y="{y + 4 + 13 * k}">{row}</text>')
+    out.append("</svg>")
+    with open(path, "w") as f:
+        f.write("\n".join(out) + "\n")
+
+
+def main():
+    root = sys.argv[1] if len(sys.argv) > 1 else "runs/finetune-bench"
+    svg_dir = sys.argv[sys.argv.index("--svg") + 1] if "--svg" in sys.argv else root
+    seeds = sorted((d for d in os.listdir(root) if d.startswith("seed")), key=lambda d: int(d[4:]))
+    rows = {}
+    for s in seeds:
+        d = os.path.join(root, s)
+        if not os.path.exists(os.path.join(d, "full", "comparison.json")):
+            continue
+        full = load(os.path.join(d, "full", "comparison.json"))
+        rows[s] = {
+            "nominal": load(os.path.join(d, "zero_shot_nominal.json"))["mean"],
+            "randomized": full["ppo_zero_shot"]["mean"],
+            "scratch": full["scratch_curve"],
+            "variants": {name: load(os.path.join(d, name, "comparison.json"))["finetuned_curve"]
+                         for name, _ in ABLATIONS
+                         if os.path.exists(os.path.join(d, name, "comparison.json"))},
+        }
+    if not rows:
+        sys.exit(f"{root}: no finished seeds")
+    print(f"Shifted pendulum, {len(rows)} seeds, 50 deterministic episodes per point.\n")
+    print("| seed | zero-shot, nominal PPO | zero-shot, randomised PPO | "
+          + " | ".join(f"scratch @{b} | fine-tuned @{b}" for b in BUDGETS) + " | worst drop below zero-shot |")
+    print("|---" * (4 + 2 * len(BUDGETS)) + "|")
+    for s, r in rows.items():
+        ft = r["variants"]["full"]
+        cells = [f"{at(r['scratch'], b):.0f} | {at(ft, b):.0f}" for b in BUDGETS]
+        print(f"| {s[4:]} | {r['nominal']:.0f} | {r['randomized']:.0f} | " + " | ".join(cells)
+              + f" | {100 * worst_drop(ft, r['randomized']):.1f}% |")
+    print()
+    print("| policy | " + " | ".join(f"@{b}" for b in BUDGETS) + " |")
+    print("|---" * (1 + len(BUDGETS)) + "|")
+    rs = list(rows.values())
+    print("| zero-shot, nominal PPO | " + " | ".join(fmt([r["nominal"] for r in rs]) for _ in BUDGETS) + " |")
+    print("| zero-shot, randomised PPO | " + " | ".join(fmt([r["randomized"] for r in rs]) for _ in BUDGETS) + " |")
+    print("| SAC from scratch | " + " | ".join(fmt([at(r["scratch"], b) for r in rs]) for b in BUDGETS) + " |")
+    print("| SAC fine-tuned | " + " | ".join(fmt([at(r["variants"]["full"], b) for r in rs]) for b in BUDGETS) + " |")
+    print()
+    print("Fine-tuned minus scratch, per seed:")
+    for b in BUDGETS:
+        diffs = [at(r["variants"]["full"], b) - at(r["scratch"], b) for r in rs]
+        m, sd = mean_std(diffs)
+        wins = sum(d >= 0 for d in diffs)
+        print(f"- @{b}: {', '.join(f'{d:+.0f}' for d in diffs)}; mean {m:+.0f} ± {sd:.0f}; ahead on {wins} of {len(diffs)}")
+    print("\nFine-tuned minus zero-shot (randomised), per seed:")
+    for b in BUDGETS:
+        diffs = [at(r["variants"]["full"], b) - r["randomized"] for r in rs]
+        m, sd = mean_std(diffs)
+        print(f"- @{b}: {', '.join(f'{d:+.0f}' for d in diffs)}; mean {m:+.0f} ± {sd:.0f}")
+    print("\nAblation (SAC fine-tuned, mean ± std over seeds; worst drop = the largest fall of a "
+          "seed's curve below its zero-shot return, as a share of it, worst seed):\n")
+    print("| fine-tune | " + " | ".join(f"@{b}" for b in BUDGETS) + " | worst drop |")
+    print("|---" * (2 + len(BUDGETS)) + "|")
+    for name, label in ABLATIONS:
+        have = [r for r in rs if name in r["variants"]]
+        if not have:
+            continue
+        cells = [fmt([at(r["variants"][name], b) for r in have]) for b in BUDGETS]
+        drop = max(worst_drop(r["variants"][name], r["randomized"]) for r in have)
+        print(f"| {label} | " + " | ".join(cells) + f" | {100 * drop:.0f}% |")
+    x_max = max(r["step"] for r in rs[0]["scratch"])
+    zs_n, zs_r = mean_std([r["nominal"] for r in rs])[0], mean_std([r["randomized"] for r in rs])[0]
+    svg_chart(os.path.join(svg_dir, "finetune_curves.svg"),
+              "Shifted pendulum: deterministic evaluation (mean ± std over seeds)",
+              [("SAC from scratch", "#d62728", [[(p["step"], p["mean"]) for p in r["scratch"]] for r in rs]),
+               ("SAC fine-tuned from the randomised PPO", "#1f77b4",
+                [[(p["step"], p["mean"]) for p in r["variants"]["full"]] for r in rs])],
+              [("zero-shot, randomised PPO", "#2ca02c", zs_r), ("zero-shot, nominal PPO", "#7f7f7f", zs_n)],
+              x_max)
+    colours = ["#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2"]
+    steps = [p["step"] for p in rs[0]["scratch"]]
+    groups = []
+    for i, (name, label) in enumerate(ABLATIONS):
+        if all(name in r["variants"] for r in rs):
+            mean = [(s, mean_std([at(r["variants"][name], s) for r in rs])[0]) for s in steps]
+            groups.append((label, colours[i], [mean]))
+    svg_chart(os.path.join(svg_dir, "finetune_ablation.svg"), "Fine-tune ablation: mean over seeds",
+              groups, [("zero-shot, randomised PPO", "#2ca02c", zs_r)], x_max)
+    print(f"\nCharts: {svg_dir}/finetune_curves.svg, {svg_dir}/finetune_ablation.svg")
+
+
+if __name__ == "__main__":
+    main()
