@@ -31,6 +31,8 @@ for seed in $seeds; do
   ft no_sim_data --set finetune.scratch=false --set finetune.sim_steps=0
   ft no_critic_pretrain --set finetune.scratch=false --set finetune.critic_pretrain=0
   ft sim_pretrain_only --set finetune.scratch=false --set finetune.sim_fraction=0
-  ft no_bc --set finetune.scratch=false --set finetune.bc_weight=0
+  ft policy_sim_actions --set finetune.scratch=false --set finetune.sim_random_envs=0
+  ft short_critic_warmup --set finetune.scratch=false --set finetune.critic_warmup=200
+  ft with_bc --set finetune.scratch=false --set finetune.bc_weight=10 --set finetune.bc_decay=6000
 done
 python3 benches/finetune_table.py "$out"

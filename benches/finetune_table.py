@@ -14,11 +14,13 @@ import sys
 
 BUDGETS = [2000, 4000, 6000]
 ABLATIONS = [
-    ("full", "all pieces"),
-    ("no_sim_data", "no sim data (no prior, no critic pretraining)"),
-    ("no_critic_pretrain", "no critic pretraining"),
-    ("sim_pretrain_only", "sim data for the critic pretraining only"),
-    ("no_bc", "no behaviour-cloning anchor"),
+    ("full", "all pieces (the defaults)"),
+    ("no_sim_data", "no sim data (no prior data, no critic pretraining)"),
+    ("no_critic_pretrain", "no critic pretraining on the sim data"),
+    ("sim_pretrain_only", "sim data for the critic pretraining only, not in the batches"),
+    ("policy_sim_actions", "sim data from the policy alone (no random-action envs)"),
+    ("short_critic_warmup", "200 critic-only real updates instead of 800"),
+    ("with_bc", "plus the behaviour-cloning anchor (β₀ = 10, decaying over 6000 updates)"),
 ]
 
 
@@ -168,7 +170,7 @@ def main():
                 [[(p["step"], p["mean"]) for p in r["variants"]["full"]] for r in rs])],
               [("zero-shot, randomised PPO", "#2ca02c", zs_r), ("zero-shot, nominal PPO", "#7f7f7f", zs_n)],
               x_max)
-    colours = ["#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2"]
+    colours = ["#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22"]
     steps = [p["step"] for p in rs[0]["scratch"]]
     groups = []
     for i, (name, label) in enumerate(ABLATIONS):

@@ -337,8 +337,10 @@ pub struct Finetune {
     pub preset: String,
     /// Steps collected by the loaded policy before any update: 200.
     pub learning_starts: u64,
-    /// Critic-only updates before the actor and α move, so a cold critic cannot wreck the
-    /// policy: 200.
+    /// Critic-only updates on real data (after those on the sim data) before the actor and α
+    /// move, so that the actor's first steps follow a critic that has seen the real robot:
+    /// 800. With 200, the actor's first steps halved the zero-shot return before it recovered
+    /// (seed 1 of benches/finetune_pendulum.sh: −444 to −828 at 500 real steps).
     pub critic_warmup: u64,
     /// The starting α: 0.05, small, since the pretrained policy's entropy is already about
     /// right.
@@ -357,7 +359,9 @@ pub struct Finetune {
     /// Envs stepping in parallel while the sim data is collected.
     pub sim_envs: usize,
     /// How many of those act uniformly at random instead of with the pretrained policy, so
-    /// that the critics also see the actions the policy does not take.
+    /// that the critics also see the actions the policy does not take: 8 of the 16. With the
+    /// policy's actions alone, the critics' action gradient led the actor away from the
+    /// pretrained policy (docs/results.md has the ablation).
     pub sim_random_envs: usize,
     /// The share of every batch drawn from the sim data while there is some; the rest comes
     /// from the real steps. 0.5 is RLPD's symmetric sampling.
@@ -367,7 +371,8 @@ pub struct Finetune {
     pub critic_pretrain: u64,
     /// The weight β₀ of a behaviour-cloning term β·mean‖μ(s) − μ₀(s)‖² in the actor's loss,
     /// toward the pretrained policy's mean μ₀ (TD3+BC's term, Fujimoto & Gu 2021, as an anchor
-    /// that decays). 0 turns it off.
+    /// that decays). 0, off: with the warm critic above it only slowed the fine-tune down
+    /// (docs/results.md has the ablation).
     pub bc_weight: f64,
     /// Actor updates over which β falls linearly from β₀ to 0.
     pub bc_decay: u64,
@@ -392,16 +397,16 @@ impl Default for Finetune {
             num_envs: 1,
             preset: "shifted".into(),
             learning_starts: 200,
-            critic_warmup: 200,
+            critic_warmup: 800,
             init_alpha: 0.05,
             lr: 1e-3,
             sim_steps: 20_000,
             sim_envs: 16,
-            sim_random_envs: 0,
+            sim_random_envs: 8,
             sim_fraction: 0.5,
             critic_pretrain: 2000,
-            bc_weight: 10.0,
-            bc_decay: 10_000,
+            bc_weight: 0.0,
+            bc_decay: 6000,
             utd: 1.0,
             eval_every: 500,
             eval_episodes: 20,
