@@ -1,10 +1,10 @@
 """Tables and curves of benches/finetune_pendulum.sh: the evaluation curves of SAC from scratch
 and fine-tuned, the zero-shot returns of the nominal and the randomised PPO, and the ablation.
 
-    python3 benches/finetune_table.py runs/finetune-bench [--svg DIR]
+    python3 benches/finetune_table.py runs/finetune-bench [--svg DIR] [--budgets 2000,4000,6000]
 
-Every number is a deterministic evaluation on 50 episodes of the shifted pendulum (the same 50
-initial states at every point of a seed's curves). Prints Markdown; writes the charts as SVG
+Every number is a deterministic evaluation on the shifted env (the same initial states at
+every point of a seed's curves: 50 episodes on the pendulum, 10 on the cheetah). Prints Markdown; writes the charts as SVG
 (no plotting library needed) into the run directory, or DIR.
 """
 import json
@@ -71,7 +71,7 @@ def svg_chart(path, title, groups, lines, x_max):
         x = x_max * i / 6
         out.append(f'<text x="{px(x):.1f}" y="{h - b + 18}" text-anchor="middle">{x:.0f}</text>')
     out.append(f'<text x="{(l + w - r) / 2}" y="{h - 10}" text-anchor="middle">real env steps</text>')
-    out.append(f'<text x="16" y="{(t + h - b) / 2}" transform="rotate(-90 16 {(t + h - b) / 2})" text-anchor="middle">evaluation return (50 episodes)</text>')
+    out.append(f'<text x="16" y="{(t + h - b) / 2}" transform="rotate(-90 16 {(t + h - b) / 2})" text-anchor="middle">deterministic evaluation return</text>')
     legend = []
     for label, colour, curves in groups:
         steps = [s for s, _ in curves[0]]
@@ -101,7 +101,17 @@ def svg_chart(path, title, groups, lines, x_max):
         f.write("\n".join(out) + "\n")
 
 
+def env_name(root):
+    for dirpath, _, files in os.walk(root):
+        if "comparison.json" in files:
+            return load(os.path.join(dirpath, "comparison.json"))["env"]
+    return "env"
+
+
 def main():
+    global BUDGETS
+    if "--budgets" in sys.argv:
+        BUDGETS = [int(b) for b in sys.argv[sys.argv.index("--budgets") + 1].split(",")]
     root = sys.argv[1] if len(sys.argv) > 1 else "runs/finetune-bench"
     svg_dir = sys.argv[sys.argv.index("--svg") + 1] if "--svg" in sys.argv else root
     seeds = sorted((d for d in os.listdir(root) if d.startswith("seed")), key=lambda d: int(d[4:]))
@@ -121,7 +131,7 @@ def main():
         }
     if not rows:
         sys.exit(f"{root}: no finished seeds")
-    print(f"Shifted pendulum, {len(rows)} seeds, 50 deterministic episodes per point.\n")
+    print(f"{len(rows)} seeds, deterministic evaluations on the shifted env.\n")
     print("| seed | zero-shot, nominal PPO | zero-shot, randomised PPO | "
           + " | ".join(f"scratch @{b} | fine-tuned @{b}" for b in BUDGETS) + " | worst drop below zero-shot |")
     print("|---" * (4 + 2 * len(BUDGETS)) + "|")
@@ -164,7 +174,7 @@ def main():
     x_max = max(r["step"] for r in rs[0]["scratch"])
     zs_n, zs_r = mean_std([r["nominal"] for r in rs])[0], mean_std([r["randomized"] for r in rs])[0]
     svg_chart(os.path.join(svg_dir, "finetune_curves.svg"),
-              "Shifted pendulum: deterministic evaluation (mean ± std over seeds)",
+              f"Shifted {env_name(root)}: deterministic evaluation (mean ± std over seeds)",
               [("SAC from scratch", "#d62728", [[(p["step"], p["mean"]) for p in r["scratch"]] for r in rs]),
                ("SAC fine-tuned from the randomised PPO", "#1f77b4",
                 [[(p["step"], p["mean"]) for p in r["variants"]["full"]] for r in rs])],
