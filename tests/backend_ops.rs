@@ -6,7 +6,7 @@ mod common;
 use common::{assert_close, rand_vec, to_f64};
 use swarmrl::backend::{
     Activation, AdamBuffers, AdamStep, Backend, Bellman, BellmanNext, ClippedNoise, Columns,
-    Linear, LinearBackward, ReplayDraw, RngKey, TanhGaussian, View,
+    LayerNorm, LayerNormBackward, Linear, LinearBackward, ReplayDraw, RngKey, TanhGaussian, View,
 };
 use swarmrl::rng;
 
@@ -473,6 +473,214 @@ fn shape_mismatches_are_errors<B: Backend>(be: &B) {
     assert!(e.to_string().contains("exceeds its buffer"), "{e}");
 }
 
+/// (rows, width) of the layer-norm tests: 1 row, width 1 and 2, odd sizes, and one large enough
+/// (143 000 elements) that the CPU splits it into blocks of rows.
+const LN_SHAPES: [(usize, usize); 6] = [(13, 37), (1, 5), (9, 2), (4, 1), (64, 256), (130, 1100)];
+
+/// Layer norm with a fused activation in f64, from its definition: (y, stats, dz, [dγ, dβ]) for
+/// `z: [rows, width]`, `gb` = [γ, β] and the output gradient `dy`. The backward pass goes
+/// through the chain rule term by term, dz_k = Σ_j dx̂_j ∂x̂_j/∂z_k with ∂x̂_j/∂z_k = rstd·(δ_jk −
+/// 1/n − x̂_j x̂_k / n), rather than the closed form the backends use.
+fn layer_norm64(
+    act: Activation,
+    rows: usize,
+    width: usize,
+    z: &[f32],
+    gb: &[f32],
+    dy: &[f32],
+) -> [Vec<f64>; 4] {
+    let n = width as f64;
+    let (mut y, mut stats, mut dz) = (vec![], vec![], vec![]);
+    let mut dgb = vec![0.0; 2 * width];
+    for r in 0..rows {
+        let zr = to_f64(&z[r * width..(r + 1) * width]);
+        let mean = zr.iter().sum::<f64>() / n;
+        let var = zr.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+        let rstd = 1.0 / (var + LayerNorm::DEFAULT_EPS as f64).sqrt();
+        stats.extend([mean, rstd]);
+        let xhat: Vec<f64> = zr.iter().map(|v| (v - mean) * rstd).collect();
+        let t: Vec<f64> =
+            (0..width).map(|j| gb[j] as f64 * xhat[j] + gb[width + j] as f64).collect();
+        y.extend(t.iter().map(|&t| act64(act, t)));
+        let g: Vec<f64> =
+            (0..width).map(|j| dy[r * width + j] as f64 * act_grad64(act, t[j])).collect();
+        for j in 0..width {
+            dgb[j] += g[j] * xhat[j];
+            dgb[width + j] += g[j];
+        }
+        for k in 0..width {
+            let s: f64 = (0..width)
+                .map(|j| {
+                    let delta = if j == k { 1.0 } else { 0.0 };
+                    g[j] * gb[j] as f64 * rstd * (delta - 1.0 / n - xhat[j] * xhat[k] / n)
+                })
+                .sum();
+            dz.push(s);
+        }
+    }
+    [y, stats, dz, dgb]
+}
+
+/// `layer_norm` and `layer_norm_backward` against [`layer_norm64`], for every activation, with
+/// dγ and dβ written, added to what is there, and not asked for. The views sit at odd offsets
+/// inside larger buffers; `dy` is left as it was, and with no `grads` nothing else is written.
+fn layer_norm_matches_reference<B: Backend>(be: &B) {
+    // The largest |got − want| / max(1, |want|) of y and stats, of dz, and of dγ and dβ.
+    let mut worst = [0.0f64; 3];
+    let mut track = |k: usize, got: &[f32], want: &[f64]| {
+        for (&g, &w) in got.iter().zip(want) {
+            worst[k] = worst[k].max((g as f64 - w).abs() / w.abs().max(1.0));
+        }
+    };
+    for (si, &(rows, width)) in LN_SHAPES.iter().enumerate() {
+        for (ai, &act) in ACTS.iter().enumerate() {
+            let tag = 3000 + (si * 10 + ai) as u32 * 8;
+            let name = format!("{act:?} {rows}x{width}");
+            let z = rand_vec(rows * width, -2.0, 2.0, tag);
+            let mut gb = rand_vec(2 * width, -1.0, 1.5, tag + 1);
+            if width == 1 {
+                // y = act(β) at width 1: a positive β, so that ReLU passes it.
+                gb[1] = 0.7;
+            }
+            let dy = rand_vec(rows * width, -1.0, 1.0, tag + 2);
+            let old = rand_vec(2 * width, -1.0, 1.0, tag + 3);
+            let [want_y, want_stats, want_dz, want_g] =
+                layer_norm64(act, rows, width, &z, &gb, &dy);
+            let ln = LayerNorm::new(rows, width, act);
+            // z and dy after 3 leading values; γβ at offset 5 of a parameter buffer.
+            let pad = |v: &[f32], k: usize| [vec![9.0; k], v.to_vec()].concat();
+            let (zb, pb, dyb) = (
+                be.upload(&pad(&z, 3)).unwrap(),
+                be.upload(&pad(&gb, 5)).unwrap(),
+                be.upload(&pad(&dy, 3)).unwrap(),
+            );
+            let (yb, sb, dzb) = (
+                be.upload(&vec![7.0; rows * width + 2]).unwrap(),
+                be.upload(&vec![7.0; 2 * rows + 1]).unwrap(),
+                be.upload(&vec![7.0; rows * width + 4]).unwrap(),
+            );
+            let (zv, gbv, yv, sv, dyv, dzv) = (
+                View::new(&zb, 3, rows * width),
+                View::new(&pb, 5, 2 * width),
+                View::new(&yb, 2, rows * width),
+                View::new(&sb, 1, 2 * rows),
+                View::new(&dyb, 3, rows * width),
+                View::new(&dzb, 4, rows * width),
+            );
+            be.layer_norm(ln, zv, gbv, yv, sv).unwrap();
+            let (y, stats) = (be.read(yv).unwrap(), be.read(sv).unwrap());
+            track(0, &y, &want_y);
+            track(0, &stats, &want_stats);
+            assert_close(&format!("layer_norm y {name}"), &y, &want_y, 1e-5);
+            assert_close(&format!("layer_norm stats {name}"), &stats, &want_stats, 1e-5);
+            for mode in ["write", "accumulate", "none"] {
+                let gbuf = be.upload(&pad(&old, 6)).unwrap();
+                let gv = View::new(&gbuf, 6, 2 * width);
+                be.fill(dzv, 7.0).unwrap();
+                let io = LayerNormBackward {
+                    z: zv,
+                    gamma_beta: gbv,
+                    y: yv,
+                    stats: sv,
+                    dy: dyv,
+                    dz: dzv,
+                    grads: (mode != "none").then_some(gv),
+                    accumulate: mode == "accumulate",
+                };
+                be.layer_norm_backward(ln, io).unwrap();
+                let what = format!("layer_norm_backward ({mode}) {name}");
+                // dz cancels three O(1) terms per element, and dγ, dβ sum up to 130 rows: 2e-5
+                // and 5e-5 against worst errors of 2.3e-6 and 6e-6 on the CPU and lavapipe (y and
+                // the stats: 2.2e-6 against 1e-5). At width 1, x̂ = 0 and dz = 0 exactly.
+                let dz = be.read(dzv).unwrap();
+                if width == 1 {
+                    assert!(dz.iter().all(|&d| d == 0.0), "{what}: dz {dz:?} at width 1");
+                } else {
+                    track(1, &dz, &want_dz);
+                    assert_close(&format!("{what}: dz"), &dz, &want_dz, 2e-5);
+                }
+                let want_gv: Vec<f64> = match mode {
+                    "write" => want_g.clone(),
+                    "accumulate" => want_g.iter().zip(&old).map(|(w, &o)| w + o as f64).collect(),
+                    _ => to_f64(&old),
+                };
+                let g = be.read(gv).unwrap();
+                track(2, &g, &want_gv);
+                assert_close(&format!("{what}: dγ, dβ"), &g, &want_gv, 5e-5);
+                assert_eq!(be.read(dyv).unwrap(), dy, "{what}: dy is left as it was");
+                let whole = be.read(View::new(&gbuf, 0, 6)).unwrap();
+                assert_eq!(whole, vec![9.0; 6], "{what}: nothing before the grads view");
+            }
+        }
+    }
+    let [fwd, dz, dgb] = worst;
+    eprintln!(
+        "layer norm on {}: worst error y/stats {fwd:.1e}, dz {dz:.1e}, dγ dβ {dgb:.1e}",
+        be.describe()
+    );
+}
+
+/// Wrong lengths, overlapping outputs, width 0 and a bad eps: one-line errors naming the op and
+/// the view's shape, before anything runs.
+fn layer_norm_shape_mismatches_are_errors<B: Backend>(be: &B) {
+    let (rows, width) = (3, 4);
+    let ln = LayerNorm::new(rows, width, Activation::Relu);
+    let bufs: Vec<B::Buffer> = (0..8).map(|_| be.zeros(64).unwrap()).collect();
+    let v = |i: usize, len: usize| View::new(&bufs[i], 0, len);
+    let n = rows * width;
+    let fwd = |z, gb, y, st| be.layer_norm(ln, z, gb, y, st).unwrap_err().to_string();
+    let expect = |e: String, want: &str| {
+        assert!(e.contains(want) && !e.contains('\n'), "{e}");
+    };
+    expect(
+        fwd(v(0, n - 1), v(1, 8), v(2, n), v(3, 6)),
+        "layer_norm: input z [3, 4] has 11 elements, expected 12",
+    );
+    expect(fwd(v(0, n), v(1, 4), v(2, n), v(3, 6)), "gamma_beta [2·4] has 4 elements, expected 8");
+    expect(fwd(v(0, n), v(1, 8), v(2, n + 1), v(3, 6)), "output y [3, 4] has 13 elements");
+    expect(fwd(v(0, n), v(1, 8), v(2, n), v(3, 3)), "stats [3, 2] has 3 elements, expected 6");
+    expect(fwd(v(0, n), v(1, 8), View::new(&bufs[2], 60, n), v(3, 6)), "exceeds its buffer of 64");
+    expect(fwd(v(0, n), v(1, 8), v(0, n), v(3, 6)), "overlaps");
+    let zero = LayerNorm::new(rows, 0, Activation::Relu);
+    expect(
+        be.layer_norm(zero, v(0, 0), v(1, 0), v(2, 0), v(3, 6)).unwrap_err().to_string(),
+        "layer_norm: 3 rows of width 0",
+    );
+    let bad_eps = LayerNorm { eps: 0.0, ..ln };
+    expect(
+        be.layer_norm(bad_eps, v(0, n), v(1, 8), v(2, n), v(3, 6)).unwrap_err().to_string(),
+        "eps 0 is not positive",
+    );
+
+    // (dy, dz, grads) as (buffer, length) pairs.
+    type At = (usize, usize);
+    let bwd = |dy: At, dz: At, grads: Option<At>, stats_len: usize| {
+        let io = LayerNormBackward {
+            z: v(0, n),
+            gamma_beta: v(1, 8),
+            y: v(2, n),
+            stats: v(3, stats_len),
+            dy: v(dy.0, dy.1),
+            dz: v(dz.0, dz.1),
+            grads: grads.map(|g| v(g.0, g.1)),
+            accumulate: false,
+        };
+        be.layer_norm_backward(ln, io).unwrap_err().to_string()
+    };
+    expect(
+        bwd((4, n - 2), (5, n), None, 6),
+        "layer_norm_backward: gradient dy [3, 4] has 10 elements, expected 12",
+    );
+    expect(bwd((4, n), (5, 2 * n), None, 6), "gradient dz [3, 4] has 24 elements, expected 12");
+    expect(
+        bwd((4, n), (5, n), Some((6, 7)), 6),
+        "gradients dγ, dβ [2·4] has 7 elements, expected 8",
+    );
+    expect(bwd((4, n), (4, n), None, 6), "overlaps");
+    expect(bwd((4, n), (5, n), Some((1, 8)), 6), "overlaps");
+    expect(bwd((4, n), (5, n), None, 5), "stats [3, 2] has 5 elements, expected 6");
+}
+
 fn rl_ops_match_reference<B: Backend>(be: &B) {
     // gather_rows: same key → same rows for two tensors; rows cover the filled range uniformly.
     let (filled, cols, rows) = (1000usize, 3usize, 4000usize);
@@ -654,6 +862,8 @@ backend_suite!(
     small_ops_work,
     large_dispatch_covers_every_element,
     shape_mismatches_are_errors,
+    layer_norm_matches_reference,
+    layer_norm_shape_mismatches_are_errors,
 );
 
 /// GPU timestamps (lavapipe has them): a timed region of real work takes positive time, and
@@ -1197,4 +1407,87 @@ fn gpu_matches_cpu_on_the_update_ops() {
             }
         }
     }
+}
+
+/// The GPU's layer norm against the CPU's, op by op, on random inputs of odd shapes (13 × 37
+/// first): y, the stats, dz and dγ, dβ written, accumulated and not asked for (the grads view
+/// then keeps its values). Each result agrees with the CPU's to 1e-5 of its largest magnitude
+/// (at least 1): both compute the same f32 formulas in the same order, but for the GPU's tanh and
+/// square root, which may round differently.
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn gpu_layer_norm_matches_cpu() {
+    let gpu = common::gpu();
+    let cpu = common::cpu();
+    let seed = test_seed(2028);
+    let mut s = rng::Stream::new(seed, rng::stream::TEST);
+    let mut shapes = vec![(13usize, 37usize), (1, 1), (256, 256)];
+    shapes.extend((0..4).map(|_| (1 + s.below(300) as usize, 1 + s.below(200) as usize)));
+    let mut worst = 0.0f32;
+    let mut agree = |what: &str, c: &[f32], g: &[f32]| {
+        assert_eq!(c.len(), g.len(), "{what}: length");
+        let scale = c.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+        let err = c.iter().zip(g).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+        worst = worst.max(err / scale);
+        assert!(err <= 1e-5 * scale, "{what}: |gpu − cpu| {err:.2e} of {scale:.2e} (seed {seed})");
+    };
+    fn run<B: Backend>(
+        be: &B,
+        ln: LayerNorm,
+        z: &[f32],
+        gb: &[f32],
+        dy: &[f32],
+        old: &[f32],
+        mode: &str,
+    ) -> [Vec<f32>; 4] {
+        let n = z.len();
+        let (zb, gbb, dyb, gr) = (
+            be.upload(z).unwrap(),
+            be.upload(gb).unwrap(),
+            be.upload(dy).unwrap(),
+            be.upload(old).unwrap(),
+        );
+        let (yb, sb, dzb) =
+            (be.zeros(n).unwrap(), be.zeros(2 * ln.rows).unwrap(), be.zeros(n).unwrap());
+        let v = |b, len| View::new(b, 0, len);
+        be.layer_norm(ln, v(&zb, n), v(&gbb, gb.len()), v(&yb, n), v(&sb, 2 * ln.rows)).unwrap();
+        let io = LayerNormBackward {
+            z: v(&zb, n),
+            gamma_beta: v(&gbb, gb.len()),
+            y: v(&yb, n),
+            stats: v(&sb, 2 * ln.rows),
+            dy: v(&dyb, n),
+            dz: v(&dzb, n),
+            grads: (mode != "none").then(|| v(&gr, old.len())),
+            accumulate: mode == "accumulate",
+        };
+        be.layer_norm_backward(ln, io).unwrap();
+        [
+            be.read(v(&yb, n)).unwrap(),
+            be.read(v(&sb, 2 * ln.rows)).unwrap(),
+            be.read(v(&dzb, n)).unwrap(),
+            be.read(v(&gr, old.len())).unwrap(),
+        ]
+    }
+    for (k, &(rows, width)) in shapes.iter().enumerate() {
+        for (ai, &act) in ACTS.iter().enumerate() {
+            let tag = 7000 + (k * 4 + ai) as u32 * 8;
+            let z = rand_vec(rows * width, -2.0, 2.0, tag);
+            let gb = rand_vec(2 * width, -1.0, 1.5, tag + 1);
+            let dy = rand_vec(rows * width, -1.0, 1.0, tag + 2);
+            let old = rand_vec(2 * width, -1.0, 1.0, tag + 3);
+            let ln = LayerNorm::new(rows, width, act);
+            for mode in ["write", "accumulate", "none"] {
+                let c = run(&cpu, ln, &z, &gb, &dy, &old, mode);
+                let g = run(gpu, ln, &z, &gb, &dy, &old, mode);
+                for (i, part) in ["y", "stats", "dz", "dγ, dβ"].iter().enumerate() {
+                    agree(&format!("{part} ({mode}) {act:?} {rows}x{width}"), &c[i], &g[i]);
+                }
+                if mode == "none" {
+                    assert_eq!(g[3], old, "no grads asked for: the view keeps its values");
+                }
+            }
+        }
+    }
+    eprintln!("layer norm, gpu against cpu: worst |gpu − cpu| / max(1, |cpu|) {worst:.1e}");
 }

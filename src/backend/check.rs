@@ -5,8 +5,8 @@
 //! same call (the CPU would alias its slices; the GPU would race).
 
 use super::{
-    AdamBuffers, AdamStep, Bellman, BellmanNext, Columns, Gae, Linear, LinearBackward,
-    PpoPolicyLoss, PpoValueLoss, ReplayDraw, Sde, TanhGaussian, View,
+    AdamBuffers, AdamStep, Bellman, BellmanNext, Columns, Gae, LayerNorm, LayerNormBackward,
+    Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss, ReplayDraw, Sde, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 
@@ -137,6 +137,57 @@ pub(crate) fn linear_backward<B: Region>(l: Linear, io: &LinearBackward<B>) -> R
         outs.push(dx);
     }
     disjoint(OP, &outs, &[x, w, y])
+}
+
+/// A layer norm needs a positive width (a row's mean over no columns is undefined) and a
+/// positive, finite `eps`.
+fn layer_norm_shape(op: &'static str, ln: &LayerNorm) -> Result<()> {
+    if ln.width == 0 {
+        return Err(Error::shape(op, format!("{} rows of width 0", ln.rows)));
+    }
+    if !(ln.eps > 0.0 && ln.eps.is_finite()) {
+        return Err(Error::shape(op, format!("eps {} is not positive and finite", ln.eps)));
+    }
+    Ok(())
+}
+
+pub(crate) fn layer_norm<B: Region>(
+    ln: &LayerNorm,
+    z: View<B>,
+    gamma_beta: View<B>,
+    y: View<B>,
+    stats: View<B>,
+) -> Result<()> {
+    const OP: &str = "layer_norm";
+    layer_norm_shape(OP, ln)?;
+    let (rows, width) = (ln.rows, ln.width);
+    sized(OP, &format!("input z [{rows}, {width}]"), z, rows * width)?;
+    sized(OP, &format!("gamma_beta [2·{width}]"), gamma_beta, 2 * width)?;
+    sized(OP, &format!("output y [{rows}, {width}]"), y, rows * width)?;
+    sized(OP, &format!("stats [{rows}, 2]"), stats, rows * 2)?;
+    disjoint(OP, &[y, stats], &[z, gamma_beta])
+}
+
+pub(crate) fn layer_norm_backward<B: Region>(
+    ln: &LayerNorm,
+    io: &LayerNormBackward<B>,
+) -> Result<()> {
+    const OP: &str = "layer_norm_backward";
+    layer_norm_shape(OP, ln)?;
+    let &LayerNormBackward { z, gamma_beta, y, stats, dy, dz, grads, .. } = io;
+    let (rows, width) = (ln.rows, ln.width);
+    sized(OP, &format!("input z [{rows}, {width}]"), z, rows * width)?;
+    sized(OP, &format!("gamma_beta [2·{width}]"), gamma_beta, 2 * width)?;
+    sized(OP, &format!("output y [{rows}, {width}]"), y, rows * width)?;
+    sized(OP, &format!("stats [{rows}, 2]"), stats, rows * 2)?;
+    sized(OP, &format!("gradient dy [{rows}, {width}]"), dy, rows * width)?;
+    sized(OP, &format!("gradient dz [{rows}, {width}]"), dz, rows * width)?;
+    let mut outs = vec![dz];
+    if let Some(g) = grads {
+        sized(OP, &format!("gradients dγ, dβ [2·{width}]"), g, 2 * width)?;
+        outs.push(g);
+    }
+    disjoint(OP, &outs, &[z, gamma_beta, y, stats, dy])
 }
 
 pub(crate) fn column_sums<B: Region>(

@@ -1,6 +1,6 @@
-//! The dense family: linear layers forward and backward, column sums and sums of squares.
-//! The CPU implementation is `cpu/dense.rs`, the WGSL one `gpu/dense.rs` running
-//! `shaders/linear.wgsl` and `shaders/reduce.wgsl`.
+//! The dense family: linear layers forward and backward, layer normalisation, column sums and
+//! sums of squares. The CPU implementation is `cpu/dense.rs`, the WGSL one `gpu/dense.rs`
+//! running `shaders/linear.wgsl`, `shaders/layer_norm.wgsl` and `shaders/reduce.wgsl`.
 
 use super::View;
 use crate::error::{Error, Result};
@@ -107,4 +107,43 @@ impl Linear {
     pub fn forward_flops(&self) -> f64 {
         2.0 * self.batch as f64 * self.inp as f64 * self.out as f64
     }
+}
+
+/// The shape of one layer normalisation (Ba et al. 2016) over the rows of `z: [rows, width]`,
+/// followed by an activation, as PyTorch's `nn.LayerNorm(width)` then `act`:
+/// `y = act(γ ⊙ (z − μ) / √(σ² + eps) + β)` with each row's mean μ and biased variance σ².
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LayerNorm {
+    pub rows: usize,
+    pub width: usize,
+    pub act: Activation,
+    /// Added to the variance under the square root.
+    pub eps: f32,
+}
+
+impl LayerNorm {
+    /// PyTorch's default `eps`.
+    pub const DEFAULT_EPS: f32 = 1e-5;
+
+    /// A layer norm of `rows × width` with PyTorch's default `eps`.
+    pub fn new(rows: usize, width: usize, act: Activation) -> Self {
+        LayerNorm { rows, width, act, eps: Self::DEFAULT_EPS }
+    }
+}
+
+/// The tensors of [`Backend::layer_norm_backward`](super::Backend::layer_norm_backward): the
+/// forward pass's input `z`, its `gamma_beta` (γ then β, `[2·width]`), its activated output `y`
+/// and its `stats` (`[rows, 2]`: each row's μ and 1/√(σ² + eps)); `dy`, dL/dy, which the op
+/// reads only; `dz`, where dL/dz is written; and where to write (dL/dγ, dL/dβ), when wanted.
+pub struct LayerNormBackward<'a, B> {
+    pub z: View<'a, B>,
+    pub gamma_beta: View<'a, B>,
+    pub y: View<'a, B>,
+    pub stats: View<'a, B>,
+    pub dy: View<'a, B>,
+    pub dz: View<'a, B>,
+    /// dL/dγ then dL/dβ, `[2·width]`.
+    pub grads: Option<View<'a, B>>,
+    /// Add dL/dγ and dL/dβ to what `grads` holds instead of writing them.
+    pub accumulate: bool,
 }

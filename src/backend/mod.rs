@@ -30,6 +30,25 @@ macro_rules! backend_ops {
             /// gradient.
             dense fn linear_backward(l: Linear, io: LinearBackward<'_, Self::Buffer>);
 
+            /// Layer normalisation with a fused activation (see [`LayerNorm`]): per row r of `z:
+            /// [rows, width]`, μ = mean_j z, σ² = mean_j (z − μ)² (biased, as PyTorch), rstd =
+            /// 1/√(σ² + eps), x̂ = (z − μ)·rstd and `y = act(γ ⊙ x̂ + β)`, with `gamma_beta`
+            /// holding γ `[width]` then β `[width]`. Writes (μ, rstd) into `stats: [rows, 2]`
+            /// for the backward pass.
+            dense fn layer_norm(
+                ln: LayerNorm,
+                z: View<Self::Buffer>,
+                gamma_beta: View<Self::Buffer>,
+                y: View<Self::Buffer>,
+                stats: View<Self::Buffer>,
+            );
+
+            /// The backward pass of `layer_norm` (see [`LayerNormBackward`]): with g = dy ⊙
+            /// act'(y) and dx̂ = g ⊙ γ, writes dL/dz = rstd·(dx̂ − mean_j dx̂ − x̂·mean_j(dx̂ ⊙
+            /// x̂)) into `io.dz`, and dL/dγ = Σ_r g ⊙ x̂, dL/dβ = Σ_r g into `io.grads` when
+            /// given (added to what is there when `io.accumulate`). `io.dy` is left as it is.
+            dense fn layer_norm_backward(ln: LayerNorm, io: LayerNormBackward<'_, Self::Buffer>);
+
             /// `out[c] = scale · Σ_r x[r, c]` for `x: [rows, cols]`; `scale = 1/rows` gives means.
             dense fn column_sums(
                 x: View<Self::Buffer>,
@@ -311,7 +330,7 @@ pub mod policy;
 pub mod ppo;
 
 pub use cpu::{init_thread_pool, CpuBackend};
-pub use dense::{Activation, Linear, LinearBackward};
+pub use dense::{Activation, LayerNorm, LayerNormBackward, Linear, LinearBackward};
 pub use device::{Device, DeviceChoice};
 pub use gpu::GpuBackend;
 pub use offpolicy::{Bellman, BellmanNext, ClippedNoise, Columns, ReplayDraw, RngKey};

@@ -1,12 +1,14 @@
-//! Dense layers on the CPU: the forward and backward products, column sums, sums of squares
-//! and the mean squared error.
+//! Dense layers on the CPU: the forward and backward products, layer normalisation, column
+//! sums, sums of squares and the mean squared error.
 
 use rayon::prelude::*;
 
 use super::gemm::{sgemm, PAR_GEMM_MACS};
 use super::simd::{act_grad, activate_bias};
 use super::{CpuBuffer, Raw, PAR_MIN};
-use crate::backend::{awake, check, Activation, Linear, LinearBackward, View};
+use crate::backend::{
+    awake, check, Activation, LayerNorm, LayerNormBackward, Linear, LinearBackward, View,
+};
 use crate::error::Result;
 
 /// From this many multiply-adds a layer's forward product is split in two by rows, and its dW
@@ -169,6 +171,130 @@ pub(super) fn linear_backward(l: Linear, io: LinearBackward<CpuBuffer>) -> Resul
     } else {
         weight_grads();
         input_grad();
+    }
+    Ok(())
+}
+
+/// Rows a block of the layer norm covers: the whole matrix when it is small, else blocks of
+/// about [`PAR_MIN`] elements, one task each. The blocks follow from the shape alone, so the
+/// partial sums of dγ and dβ, added in block order, do not depend on the thread count.
+fn layer_norm_block_rows(rows: usize, width: usize) -> usize {
+    if rows * width >= PAR_MIN {
+        (PAR_MIN / width).max(1)
+    } else {
+        rows.max(1)
+    }
+}
+
+/// One row's mean and 1/√(σ² + eps), the variance taken about the mean (two passes).
+fn row_stats(z: &[f32], eps: f32) -> (f32, f32) {
+    let n = z.len() as f32;
+    let mean = z.iter().sum::<f32>() / n;
+    let var = z.iter().map(|&v| (v - mean) * (v - mean)).sum::<f32>() / n;
+    (mean, 1.0 / (var + eps).sqrt())
+}
+
+pub(super) fn layer_norm(
+    ln: LayerNorm,
+    z: View<CpuBuffer>,
+    gamma_beta: View<CpuBuffer>,
+    y: View<CpuBuffer>,
+    stats: View<CpuBuffer>,
+) -> Result<()> {
+    check::layer_norm(&ln, z, gamma_beta, y, stats)?;
+    let (zr, gr, yr, sr) = (Raw::new(z), Raw::new(gamma_beta), Raw::new(y), Raw::new(stats));
+    let (zs, gb, ys, st) = unsafe { (zr.slice(), gr.slice(), yr.slice_mut(), sr.slice_mut()) };
+    let w = ln.width;
+    let (gamma, beta) = gb.split_at(w);
+    let block = layer_norm_block_rows(ln.rows, w);
+    // Rows from `r0`: y ← γ ⊙ x̂, then act(y + β) by the linear layer's vectorised loop.
+    let rows = |r0: usize, yb: &mut [f32], sb: &mut [f32]| {
+        for (i, (yrow, s)) in yb.chunks_exact_mut(w).zip(sb.chunks_exact_mut(2)).enumerate() {
+            let zrow = &zs[(r0 + i) * w..(r0 + i + 1) * w];
+            let (mean, rstd) = row_stats(zrow, ln.eps);
+            for ((o, &v), &g) in yrow.iter_mut().zip(zrow).zip(gamma) {
+                *o = g * ((v - mean) * rstd);
+            }
+            s.copy_from_slice(&[mean, rstd]);
+        }
+        activate_bias(ln.act, yb, beta);
+    };
+    if block < ln.rows {
+        awake::keep_awake();
+        ys.par_chunks_mut(block * w)
+            .zip(st.par_chunks_mut(block * 2))
+            .enumerate()
+            .for_each(|(bi, (yb, sb))| rows(bi * block, yb, sb));
+    } else {
+        rows(0, ys, st);
+    }
+    Ok(())
+}
+
+pub(super) fn layer_norm_backward(ln: LayerNorm, io: LayerNormBackward<CpuBuffer>) -> Result<()> {
+    check::layer_norm_backward(&ln, &io)?;
+    let LayerNormBackward { z, gamma_beta, y, stats, dy, dz, grads, accumulate } = io;
+    let (zr, gbr, yr, sr, dyr, dzr) = (
+        Raw::new(z),
+        Raw::new(gamma_beta),
+        Raw::new(y),
+        Raw::new(stats),
+        Raw::new(dy),
+        Raw::new(dz),
+    );
+    let (zs, gb, ys, st, dys, dzs) =
+        unsafe { (zr.slice(), gbr.slice(), yr.slice(), sr.slice(), dyr.slice(), dzr.slice_mut()) };
+    let w = ln.width;
+    let gamma = &gb[..w];
+    let want_grads = grads.is_some();
+    let block = layer_norm_block_rows(ln.rows, w);
+    // Rows from `r0`: dz for each, and the block's Σ g ⊙ x̂ and Σ g (empty when not wanted).
+    let rows = |r0: usize, dzb: &mut [f32]| -> Vec<f32> {
+        let mut sums = vec![0.0f32; if want_grads { 2 * w } else { 0 }];
+        let (mut g, mut xhat) = (vec![0.0f32; w], vec![0.0f32; w]);
+        for (i, dzrow) in dzb.chunks_exact_mut(w).enumerate() {
+            let r = r0 + i;
+            let row = r * w..(r + 1) * w;
+            let (mean, rstd) = (st[2 * r], st[2 * r + 1]);
+            g.copy_from_slice(&dys[row.clone()]);
+            act_grad(ln.act, &mut g, &ys[row.clone()]);
+            xhat.iter_mut().zip(&zs[row]).for_each(|(x, &v)| *x = (v - mean) * rstd);
+            let (mut a, mut b) = (0.0f32, 0.0f32);
+            for j in 0..w {
+                let d = g[j] * gamma[j];
+                a += d;
+                b += d * xhat[j];
+            }
+            let (a, b) = (a / w as f32, b / w as f32);
+            for j in 0..w {
+                dzrow[j] = rstd * (g[j] * gamma[j] - a - xhat[j] * b);
+            }
+            if want_grads {
+                let (dgamma, dbeta) = sums.split_at_mut(w);
+                for j in 0..w {
+                    dgamma[j] += g[j] * xhat[j];
+                    dbeta[j] += g[j];
+                }
+            }
+        }
+        sums
+    };
+    let partials: Vec<Vec<f32>> = if block < ln.rows {
+        awake::keep_awake();
+        dzs.par_chunks_mut(block * w).enumerate().map(|(bi, b)| rows(bi * block, b)).collect()
+    } else {
+        vec![rows(0, dzs)]
+    };
+    if let Some(g) = grads {
+        let gr = Raw::new(g);
+        let out = unsafe { gr.slice_mut() };
+        let mut sums = vec![0.0f32; 2 * w];
+        for p in &partials {
+            sums.iter_mut().zip(p).for_each(|(s, v)| *s += v);
+        }
+        for (o, s) in out.iter_mut().zip(sums) {
+            *o = if accumulate { *o + s } else { s };
+        }
     }
     Ok(())
 }

@@ -24,7 +24,8 @@ use std::sync::Arc;
 use super::check::{self, Region};
 use super::{
     AdamBuffers, AdamStep, Backend, BackendKind, Bellman, BellmanNext, ClippedNoise, Columns, Gae,
-    Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss, ReplayDraw, Sde, TanhGaussian, View,
+    LayerNorm, LayerNormBackward, Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss, ReplayDraw,
+    Sde, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 

@@ -1,11 +1,15 @@
-//! Dense layers on the GPU: `shaders/linear.wgsl` (the tiled GEMM, the activation gradient) and
-//! `shaders/reduce.wgsl` (column sums, sums of squares).
+//! Dense layers on the GPU: `shaders/linear.wgsl` (the tiled GEMM, the activation gradient),
+//! `shaders/layer_norm.wgsl` (layer normalisation) and `shaders/reduce.wgsl` (column sums, sums
+//! of squares).
 
 use super::kernels::{
-    ActGradParams, ColParams, FinalParams, GemmParams, Kernel, MseParams, SumSqParams, SUMSQ_CHUNK,
+    ActGradParams, ColParams, FinalParams, GemmParams, Kernel, LayerNormParams, MseParams,
+    SumSqParams, SUMSQ_CHUNK,
 };
 use super::{grid, groups_for, off, u32_of, GpuBackend, GpuBuffer};
-use crate::backend::{check, Activation, Linear, LinearBackward, View};
+use crate::backend::{
+    check, Activation, LayerNorm, LayerNormBackward, Linear, LinearBackward, View,
+};
 use crate::error::Result;
 
 pub(super) fn linear_forward(
@@ -111,6 +115,67 @@ pub(super) fn linear_backward(
             bias_off: 0,
         };
         gpu.gemm(&p, [dy.buf, w.buf, dxv.buf, dxv.buf])?;
+    }
+    Ok(())
+}
+
+/// The parameter block of a layer norm: its shape and activation, the offsets of the views the
+/// forward pass reads and writes, and zero for the backward pass's own (filled in by it).
+fn layer_norm_params(
+    op: &'static str,
+    ln: &LayerNorm,
+    z: View<GpuBuffer>,
+    gamma_beta: View<GpuBuffer>,
+    y: View<GpuBuffer>,
+    stats: View<GpuBuffer>,
+) -> Result<LayerNormParams> {
+    Ok(LayerNormParams {
+        rows: u32_of(op, ln.rows)?,
+        width: u32_of(op, ln.width)?,
+        act: ln.act.code(),
+        accumulate: 0,
+        eps: ln.eps,
+        z_off: off(op, z)?,
+        gb_off: off(op, gamma_beta)?,
+        y_off: off(op, y)?,
+        stats_off: off(op, stats)?,
+        dy_off: 0,
+        dz_off: 0,
+        g_off: 0,
+    })
+}
+
+pub(super) fn layer_norm(
+    gpu: &GpuBackend,
+    ln: LayerNorm,
+    z: View<GpuBuffer>,
+    gamma_beta: View<GpuBuffer>,
+    y: View<GpuBuffer>,
+    stats: View<GpuBuffer>,
+) -> Result<()> {
+    check::layer_norm(&ln, z, gamma_beta, y, stats)?;
+    let p = layer_norm_params("layer_norm", &ln, z, gamma_beta, y, stats)?;
+    gpu.linear1d(Kernel::LayerNorm, ln.rows, &p, &[z.buf, gamma_beta.buf, y.buf, stats.buf])
+}
+
+pub(super) fn layer_norm_backward(
+    gpu: &GpuBackend,
+    ln: LayerNorm,
+    io: LayerNormBackward<GpuBuffer>,
+) -> Result<()> {
+    check::layer_norm_backward(&ln, &io)?;
+    const OP: &str = "layer_norm_backward";
+    let LayerNormBackward { z, gamma_beta, y, stats, dy, dz, grads, accumulate } = io;
+    let mut p = layer_norm_params(OP, &ln, z, gamma_beta, y, stats)?;
+    p.dy_off = off(OP, dy)?;
+    p.dz_off = off(OP, dz)?;
+    let bufs = [z.buf, gamma_beta.buf, y.buf, stats.buf, dy.buf, dz.buf];
+    gpu.linear1d(Kernel::LayerNormDz, ln.rows, &p, &bufs)?;
+    if let Some(g) = grads {
+        p.g_off = off(OP, g)?;
+        p.accumulate = accumulate as u32;
+        let bufs = [z.buf, gamma_beta.buf, y.buf, stats.buf, dy.buf, dz.buf, g.buf];
+        gpu.linear1d(Kernel::LayerNormParams, ln.width, &p, &bufs)?;
     }
     Ok(())
 }

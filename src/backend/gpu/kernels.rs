@@ -18,6 +18,7 @@ const TANH_GAUSSIAN: &str = include_str!("../../../shaders/tanh_gaussian.wgsl");
 const RL_COMMON: &str = include_str!("../../../shaders/rl_common.wgsl");
 const RL: &str = include_str!("../../../shaders/rl.wgsl");
 const PPO: &str = include_str!("../../../shaders/ppo.wgsl");
+const LAYER_NORM: &str = include_str!("../../../shaders/layer_norm.wgsl");
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum ShaderFile {
@@ -28,10 +29,11 @@ pub enum ShaderFile {
     TanhGaussian,
     Rl,
     Ppo,
+    LayerNorm,
 }
 
 impl ShaderFile {
-    pub const ALL: [ShaderFile; 7] = [
+    pub const ALL: [ShaderFile; 8] = [
         ShaderFile::Ppo,
         ShaderFile::Rl,
         ShaderFile::Linear,
@@ -39,6 +41,7 @@ impl ShaderFile {
         ShaderFile::Optim,
         ShaderFile::Elementwise,
         ShaderFile::TanhGaussian,
+        ShaderFile::LayerNorm,
     ];
     pub fn path(self) -> &'static str {
         match self {
@@ -49,6 +52,7 @@ impl ShaderFile {
             ShaderFile::TanhGaussian => "shaders/tanh_gaussian.wgsl",
             ShaderFile::Rl => "shaders/rl.wgsl",
             ShaderFile::Ppo => "shaders/ppo.wgsl",
+            ShaderFile::LayerNorm => "shaders/layer_norm.wgsl",
         }
     }
     pub fn source(self) -> String {
@@ -60,6 +64,7 @@ impl ShaderFile {
             ShaderFile::TanhGaussian => format!("{RNG}\n{TANH_GAUSSIAN}"),
             ShaderFile::Rl => format!("{RNG}\n{RL_COMMON}\n{RL}"),
             ShaderFile::Ppo => format!("{RL_COMMON}\n{PPO}"),
+            ShaderFile::LayerNorm => LAYER_NORM.to_string(),
         }
     }
 }
@@ -103,10 +108,13 @@ pub enum Kernel {
     SdeSample,
     SdeLogStdGrad,
     SdeZeroLogStd,
+    LayerNorm,
+    LayerNormDz,
+    LayerNormParams,
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 37] = [
+    pub const ALL: [Kernel; 40] = [
         Kernel::SdeLogStd,
         Kernel::SdeSample,
         Kernel::SdeLogStdGrad,
@@ -144,6 +152,9 @@ impl Kernel {
         Kernel::HashFill,
         Kernel::TanhGaussianSample,
         Kernel::TanhGaussianBackward,
+        Kernel::LayerNorm,
+        Kernel::LayerNormDz,
+        Kernel::LayerNormParams,
     ];
 
     /// (file, entry point, number of storage bindings after the params uniform).
@@ -187,6 +198,9 @@ impl Kernel {
             Kernel::SdeSample => (Ppo, "sde_sample", 6),
             Kernel::SdeLogStdGrad => (Ppo, "sde_log_std_grad", 5),
             Kernel::SdeZeroLogStd => (Ppo, "sde_zero_log_std", 5),
+            Kernel::LayerNorm => (LayerNorm, "ln_forward", 4),
+            Kernel::LayerNormDz => (LayerNorm, "ln_backward_dz", 6),
+            Kernel::LayerNormParams => (LayerNorm, "ln_backward_params", 7),
         }
     }
 
@@ -233,6 +247,25 @@ pub struct ActGradParams {
     pub act: u32,
     pub y_off: u32,
     pub dy_off: u32,
+}
+
+/// The parameter block of `shaders/layer_norm.wgsl`: the shape, the activation code, whether
+/// dγ and dβ are added to, `eps`, and each view's offset (`g_off` is dγ's; dβ follows it).
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub struct LayerNormParams {
+    pub rows: u32,
+    pub width: u32,
+    pub act: u32,
+    pub accumulate: u32,
+    pub eps: f32,
+    pub z_off: u32,
+    pub gb_off: u32,
+    pub y_off: u32,
+    pub stats_off: u32,
+    pub dy_off: u32,
+    pub dz_off: u32,
+    pub g_off: u32,
 }
 
 #[repr(C)]
