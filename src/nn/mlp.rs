@@ -3,8 +3,15 @@
 //! Layout: layer l's weight `[out, inp]` row-major, then its bias `[out]`, layer after layer.
 //! That is exactly the order and shape of a PyTorch `nn.Sequential(Linear, act, Linear, ...)`
 //! state_dict (`0.weight`, `0.bias`, `2.weight`, ...), so export is a copy.
+//!
+//! With [`MlpSpec::layer_norm`], each hidden layer is `Linear → LayerNorm → act` (the critics of
+//! RLPD, Ball et al. 2023), and the norm's γ `[out]` and β `[out]` follow that layer's bias: the
+//! order of `nn.Sequential(Linear, LayerNorm, act, Linear, ...)` (`0.weight`, `0.bias`,
+//! `1.weight` = γ, `1.bias` = β, `3.weight`, ...). The output layer has no norm.
 
-use crate::backend::{Activation, Backend, Linear, LinearBackward, View};
+use crate::backend::{
+    Activation, Backend, LayerNorm, LayerNormBackward, Linear, LinearBackward, View,
+};
 use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
 use crate::rng::Stream;
@@ -15,11 +22,20 @@ pub struct MlpSpec {
     pub sizes: Vec<usize>,
     pub hidden: Activation,
     pub output: Activation,
+    /// Normalise each hidden layer's pre-activation over its units (LayerNorm with learned γ
+    /// and β, PyTorch's eps of 1e-5) before the hidden activation.
+    pub layer_norm: bool,
 }
 
 impl MlpSpec {
+    /// A plain MLP: no layer norm.
     pub fn new(sizes: &[usize], hidden: Activation, output: Activation) -> Self {
-        MlpSpec { sizes: sizes.to_vec(), hidden, output }
+        MlpSpec { sizes: sizes.to_vec(), hidden, output, layer_norm: false }
+    }
+    /// The same network with a LayerNorm in every hidden layer.
+    pub fn with_layer_norm(mut self) -> Self {
+        self.layer_norm = true;
+        self
     }
     pub fn inp(&self) -> usize {
         self.sizes[0]
@@ -28,7 +44,9 @@ impl MlpSpec {
         *self.sizes.last().expect("an MlpSpec has at least two sizes")
     }
     pub fn num_params(&self) -> usize {
-        self.sizes.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
+        let linear: usize = self.sizes.windows(2).map(|w| w[0] * w[1] + w[1]).sum();
+        let hidden = self.sizes.get(1..self.sizes.len().saturating_sub(1)).unwrap_or(&[]);
+        linear + if self.layer_norm { hidden.iter().map(|&h| 2 * h).sum() } else { 0 }
     }
 }
 
@@ -42,13 +60,32 @@ pub enum Init {
     Orthogonal { hidden_gain: f32, output_gain: f32 },
 }
 
+/// Where one layer's parameters sit in the flat buffer, and its activation. A layer with a norm
+/// computes `act(LayerNorm(x Wᵀ + b))`, the linear part without an activation of its own.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LayerLayout {
     pub inp: usize,
     pub out: usize,
     pub w_off: usize,
     pub b_off: usize,
+    /// The norm's γ `[out]`, followed by its β `[out]`, for a hidden layer with a norm.
+    pub ln_off: Option<usize>,
     pub act: Activation,
+}
+
+impl LayerLayout {
+    /// The activation the linear part applies itself: none when a norm follows it.
+    fn linear_act(&self) -> Activation {
+        if self.ln_off.is_some() {
+            Activation::Identity
+        } else {
+            self.act
+        }
+    }
+    /// The norm over `batch` rows of this layer, with the layer's activation fused.
+    fn norm(&self, batch: usize) -> LayerNorm {
+        LayerNorm::new(batch, self.out, self.act)
+    }
 }
 
 pub struct Mlp<B: Backend> {
@@ -64,7 +101,17 @@ pub struct Cache<B: Backend> {
     batch: usize,
     outputs: Vec<B::Buffer>,
     grads: Vec<B::Buffer>,
+    /// Per layer, the norm's buffers where it has one.
+    norms: Vec<Option<NormCache<B>>>,
     out_w: usize,
+}
+
+/// What a layer norm keeps between the passes: its input `z` (the linear part's output, before
+/// the norm), its row statistics `[batch, 2]`, and dL/dz for the linear part's backward pass.
+struct NormCache<B: Backend> {
+    z: B::Buffer,
+    stats: B::Buffer,
+    dz: B::Buffer,
 }
 
 impl<B: Backend> Cache<B> {
@@ -82,7 +129,7 @@ impl<B: Backend> Cache<B> {
         let last = self.grads.last().expect("an MLP has at least one layer");
         View::new(last, 0, self.batch * self.out_width())
     }
-    /// The output of hidden layer `l` (after its activation).
+    /// The output of hidden layer `l` (after its norm, where it has one, and its activation).
     pub fn layer_output(&self, l: usize, width: usize) -> View<'_, B::Buffer> {
         View::new(&self.outputs[l], 0, self.batch * width)
     }
@@ -129,8 +176,13 @@ impl<B: Backend> Mlp<B> {
                 let w_off = off;
                 let b_off = w_off + inp * out;
                 off = b_off + out;
-                let act = if l + 1 == n { spec.output } else { spec.hidden };
-                LayerLayout { inp, out, w_off, b_off, act }
+                let last = l + 1 == n;
+                let ln_off = (spec.layer_norm && !last).then_some(off);
+                if ln_off.is_some() {
+                    off += 2 * out;
+                }
+                let act = if last { spec.output } else { spec.hidden };
+                LayerLayout { inp, out, w_off, b_off, ln_off, act }
             })
             .collect()
     }
@@ -154,6 +206,10 @@ impl<B: Backend> Mlp<B> {
                     let w = orthogonal(ly.out, ly.inp, gain, &mut s);
                     host[ly.w_off..ly.b_off].copy_from_slice(&w);
                 }
+            }
+            // γ = 1 and β = 0, as nn.LayerNorm starts.
+            if let Some(g) = ly.ln_off {
+                host[g..g + ly.out].fill(1.0);
             }
         }
         Ok(host)
@@ -184,11 +240,20 @@ impl<B: Backend> Mlp<B> {
     pub fn cache(&self, be: &B, capacity: usize) -> Result<Cache<B>> {
         let mut outputs = Vec::new();
         let mut grads = Vec::new();
+        let mut norms = Vec::new();
         for ly in &self.layers {
             outputs.push(be.zeros(capacity * ly.out)?);
             grads.push(be.zeros(capacity * ly.out)?);
+            norms.push(match ly.ln_off {
+                Some(_) => Some(NormCache {
+                    z: be.zeros(capacity * ly.out)?,
+                    stats: be.zeros(capacity * 2)?,
+                    dz: be.zeros(capacity * ly.out)?,
+                }),
+                None => None,
+            });
         }
-        Ok(Cache { capacity, batch: 0, outputs, grads, out_w: self.spec.out() })
+        Ok(Cache { capacity, batch: 0, outputs, grads, norms, out_w: self.spec.out() })
     }
 
     fn check_input(
@@ -215,6 +280,18 @@ impl<B: Backend> Mlp<B> {
                 ),
             ));
         }
+        let norms_match = cache.norms.len() == self.layers.len()
+            && cache
+                .norms
+                .iter()
+                .zip(&self.layers)
+                .all(|(n, ly)| n.is_some() == ly.ln_off.is_some());
+        if !norms_match {
+            return Err(Error::shape(
+                op,
+                format!("the cache's layer norms are not those of network {:?}", self.spec.sizes),
+            ));
+        }
         Ok(())
     }
 
@@ -229,17 +306,33 @@ impl<B: Backend> Mlp<B> {
         self.check_input("Mlp::forward", x, batch, cache)?;
         cache.batch = batch;
         for (l, ly) in self.layers.iter().enumerate() {
-            let lin = Linear { batch, inp: ly.inp, out: ly.out, act: ly.act };
+            let lin = Linear { batch, inp: ly.inp, out: ly.out, act: ly.linear_act() };
             let input =
                 if l == 0 { x } else { View::new(&cache.outputs[l - 1], 0, batch * ly.inp) };
             let y = View::new(&cache.outputs[l], 0, batch * ly.out);
+            // `check_input` has matched the cache's norms to the layers'.
+            let norm = cache.norms[l].as_ref().zip(ly.ln_off);
+            // With a norm, the linear part writes z, which the norm turns into y.
+            let lin_out = match norm {
+                Some((nc, _)) => View::new(&nc.z, 0, batch * ly.out),
+                None => y,
+            };
             be.linear_forward(
                 lin,
                 input,
                 View::new(&self.params, ly.w_off, ly.out * ly.inp),
                 View::new(&self.params, ly.b_off, ly.out),
-                y,
+                lin_out,
             )?;
+            if let Some((nc, g_off)) = norm {
+                be.layer_norm(
+                    ly.norm(batch),
+                    lin_out,
+                    View::new(&self.params, g_off, 2 * ly.out),
+                    y,
+                    View::new(&nc.stats, 0, 2 * batch),
+                )?;
+            }
         }
         Ok(())
     }
@@ -291,18 +384,42 @@ impl<B: Backend> Mlp<B> {
         }
         for l in (0..self.layers.len()).rev() {
             let ly = self.layers[l];
-            let lin = Linear { batch, inp: ly.inp, out: ly.out, act: ly.act };
+            let lin = Linear { batch, inp: ly.inp, out: ly.out, act: ly.linear_act() };
             let input =
                 if l == 0 { x } else { View::new(&cache.outputs[l - 1], 0, batch * ly.inp) };
             let dx_l =
                 if l == 0 { dx } else { Some(View::new(&cache.grads[l - 1], 0, batch * ly.inp)) };
+            let (mut lin_y, mut lin_dy) = (
+                View::new(&cache.outputs[l], 0, batch * ly.out),
+                View::new(&cache.grads[l], 0, batch * ly.out),
+            );
+            // Through the norm first: dL/dy into dL/dz (and dL/dγ, dL/dβ), which the linear
+            // part then takes as its output gradient, its output being z.
+            if let (Some(nc), Some(g_off)) = (&cache.norms[l], ly.ln_off) {
+                let z = View::new(&nc.z, 0, batch * ly.out);
+                let dz = View::new(&nc.dz, 0, batch * ly.out);
+                be.layer_norm_backward(
+                    ly.norm(batch),
+                    LayerNormBackward {
+                        z,
+                        gamma_beta: View::new(&self.params, g_off, 2 * ly.out),
+                        y: lin_y,
+                        stats: View::new(&nc.stats, 0, 2 * batch),
+                        dy: lin_dy,
+                        dz,
+                        grads: param_grads.map(|_| View::new(&self.grads, g_off, 2 * ly.out)),
+                        accumulate: param_grads.unwrap_or(false),
+                    },
+                )?;
+                (lin_y, lin_dy) = (z, dz);
+            }
             be.linear_backward(
                 lin,
                 LinearBackward {
                     x: input,
                     w: View::new(&self.params, ly.w_off, ly.out * ly.inp),
-                    y: View::new(&cache.outputs[l], 0, batch * ly.out),
-                    dy: View::new(&cache.grads[l], 0, batch * ly.out),
+                    y: lin_y,
+                    dy: lin_dy,
                     dx: dx_l,
                     grads: param_grads.map(|_| {
                         (
@@ -320,25 +437,28 @@ impl<B: Backend> Mlp<B> {
     /// The parameters as a PyTorch `nn.Sequential` state_dict: (name, shape, values).
     pub fn state_dict(&self, be: &B) -> Result<crate::nn::StateDict> {
         let host = be.read(self.params_view())?;
-        Ok(self
-            .layers
-            .iter()
-            .enumerate()
-            .flat_map(|(l, ly)| {
-                [
-                    (
-                        format!("{}.weight", 2 * l),
-                        vec![ly.out, ly.inp],
-                        host[ly.w_off..ly.b_off].to_vec(),
-                    ),
-                    (
-                        format!("{}.bias", 2 * l),
-                        vec![ly.out],
-                        host[ly.b_off..ly.b_off + ly.out].to_vec(),
-                    ),
-                ]
-            })
-            .collect())
+        // Modules per hidden layer: Linear and act, or Linear, LayerNorm and act.
+        let stride = if self.spec.layer_norm { 3 } else { 2 };
+        let mut sd = Vec::new();
+        for (l, ly) in self.layers.iter().enumerate() {
+            let i = stride * l;
+            sd.push((
+                format!("{i}.weight"),
+                vec![ly.out, ly.inp],
+                host[ly.w_off..ly.b_off].to_vec(),
+            ));
+            sd.push((
+                format!("{i}.bias"),
+                vec![ly.out],
+                host[ly.b_off..ly.b_off + ly.out].to_vec(),
+            ));
+            if let Some(g) = ly.ln_off {
+                let n = ly.out;
+                sd.push((format!("{}.weight", i + 1), vec![n], host[g..g + n].to_vec()));
+                sd.push((format!("{}.bias", i + 1), vec![n], host[g + n..g + 2 * n].to_vec()));
+            }
+        }
+        Ok(sd)
     }
 }
 
