@@ -80,6 +80,7 @@ fn main() {
             actor_warmup: 0,
             bc_weight: 0.0,
             bc_decay: 0,
+            critic_layer_norm: false,
             actor_hidden: None,
         };
         let mut sac = Sac::new(&be, cfg, obs, act, 1, 0).unwrap();

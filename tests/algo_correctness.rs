@@ -99,6 +99,7 @@ fn small_sac_config(autotune: bool) -> SacConfig {
         actor_warmup: 0,
         bc_weight: 0.0,
         bc_decay: 0,
+        critic_layer_norm: false,
         actor_hidden: None,
     }
 }
@@ -172,6 +173,7 @@ fn late_action_critic_gradients<B: Backend>(be: &B) {
         ad,
         &[7, 6],
         ActionInput::FirstHidden,
+        false,
         AdamConfig::new(1e-3),
         b,
         3,
@@ -294,6 +296,38 @@ backend_suite!(
     pretraining_moves_only_the_critics,
     evaluations_leave_training_unchanged,
 );
+
+/// SAC with LayerNorm critics: its five updates agree across the backends in every
+/// diagnostic, and differ from those of plain critics.
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn layer_norm_sac_updates_agree_across_backends() {
+    let mut cfg = small_sac_config(true);
+    cfg.critic_layer_norm = true;
+    let cpu = ln_diag(&common::cpu(), cfg.clone());
+    let gpu = ln_diag(common::gpu(), cfg);
+    for ((name, a), (_, b)) in cpu.iter().zip(&gpu) {
+        assert!((a - b).abs() <= 1e-3 * a.abs().max(1.0), "{name}: cpu {a} gpu {b}");
+    }
+    let plain = diag(&common::cpu(), 21, 5);
+    assert_ne!(format!("{plain:?}"), format!("{cpu:?}"), "LayerNorm changed nothing");
+}
+
+fn ln_diag<B: Backend>(be: &B, cfg: SacConfig) -> Vec<(&'static str, f64)> {
+    let (_, mut replay, mut batch) = small_sac(be, 21);
+    let mut sac = Sac::new(be, cfg, 3, 2, 4, 21).unwrap();
+    let plain = Sac::new(be, small_sac_config(true), 3, 2, 4, 21).unwrap();
+    assert_eq!(
+        sac.q1.net.num_params(),
+        plain.q1.net.num_params() + 2 * (17 + 9),
+        "γ and β for each hidden layer"
+    );
+    for _ in 0..5 {
+        replay.sample(be, 21, &mut batch).unwrap();
+        sac.update(be, &batch).unwrap();
+    }
+    sac.diagnostics(be).unwrap().values
+}
 
 /// The same five SAC updates on the GPU and the CPU agree in every diagnostic.
 #[test]

@@ -125,6 +125,7 @@ fn sac_update_matches_torch<B: Backend>(be: &B) {
         actor_warmup: 0,
         bc_weight: 0.0,
         bc_decay: 0,
+        critic_layer_norm: false,
         actor_hidden: None,
     };
     let mut sac = Sac::new(be, cfg, obs_dim, act_dim, 1, seed).unwrap();

@@ -58,10 +58,12 @@ fn with_target<B: Backend>(
     be: &B,
     sizes: &[usize],
     out: Activation,
+    layer_norm: bool,
     seed: u64,
     stream: u32,
 ) -> Result<(Mlp<B>, Mlp<B>)> {
     let spec = MlpSpec::new(sizes, Activation::Relu, out);
+    let spec = if layer_norm { spec.with_layer_norm() } else { spec };
     let net = Mlp::new(be, spec.clone(), Init::TorchDefault, seed, stream)?;
     // The target starts as an exact copy (Lillicrap et al. 2015, Algorithm 1).
     let target = Mlp::from_params(be, spec, &be.read(net.params_view())?)?;
@@ -76,6 +78,7 @@ impl<B: Backend> Critic<B> {
         act_dim: usize,
         hidden: &[usize],
         action_input: ActionInput,
+        layer_norm: bool,
         opt: AdamConfig,
         batch: usize,
         seed: u64,
@@ -88,7 +91,7 @@ impl<B: Backend> Critic<B> {
                     return Err(Error::Config("a critic that takes the action after its first hidden layer needs at least one hidden layer".into()));
                 };
                 let (net, target) =
-                    with_target(be, &[obs_dim, h1], Activation::Relu, seed, stream + 0x80)?;
+                    with_target(be, &[obs_dim, h1], Activation::Relu, false, seed, stream + 0x80)?;
                 let layer = ObsLayer {
                     opt: Adam::new(be, opt, net.num_params())?,
                     cache: net.cache(be, batch)?,
@@ -101,7 +104,13 @@ impl<B: Backend> Critic<B> {
         };
         let sizes: Vec<usize> =
             std::iter::once(lead + act_dim).chain(rest.iter().copied()).chain([1]).collect();
-        let (net, target) = with_target(be, &sizes, Activation::Identity, seed, stream)?;
+        if layer_norm && first.is_some() {
+            return Err(Error::Config(
+                "LayerNorm critics take the action at the input, not after the first layer".into(),
+            ));
+        }
+        let (net, target) =
+            with_target(be, &sizes, Activation::Identity, layer_norm, seed, stream)?;
         Ok(Critic {
             opt: Adam::new(be, opt, net.num_params())?,
             cache: net.cache(be, batch)?,

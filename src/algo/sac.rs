@@ -49,6 +49,9 @@ pub struct SacConfig {
     /// to 0 over `bc_decay` actor updates. 0 (from scratch) adds nothing.
     pub bc_weight: f32,
     pub bc_decay: u64,
+    /// LayerNorm after every hidden layer of the critics (Linear → LayerNorm → ReLU), which
+    /// RLPD (Ball et al. 2023) found keeps Q from extrapolating far beyond the data.
+    pub critic_layer_norm: bool,
 }
 
 impl SacConfig {
@@ -69,6 +72,7 @@ impl SacConfig {
             actor_warmup: 0,
             bc_weight: 0.0,
             bc_decay: 0,
+            critic_layer_norm: s.layer_norm,
         })
     }
 }
@@ -150,6 +154,7 @@ impl<B: Backend> Sac<B> {
             act_dim,
             &cfg.hidden,
             ActionInput::Input,
+            cfg.critic_layer_norm,
             opt,
             b,
             seed,
@@ -161,6 +166,7 @@ impl<B: Backend> Sac<B> {
             act_dim,
             &cfg.hidden,
             ActionInput::Input,
+            cfg.critic_layer_norm,
             opt,
             b,
             seed,

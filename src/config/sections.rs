@@ -141,6 +141,9 @@ pub struct Sac {
     pub autotune: bool,
     /// Starting α: 1.0, SB3's "auto" start (CleanRL's log α = 0 is the same).
     pub init_alpha: f64,
+    /// LayerNorm in every hidden layer of the critics (RLPD, Ball et al. 2023): false, as in
+    /// the paper's SAC.
+    pub layer_norm: bool,
 }
 
 impl Default for Sac {
@@ -157,6 +160,7 @@ impl Default for Sac {
             train_every: 1,
             autotune: true,
             init_alpha: 1.0,
+            layer_norm: false,
         }
     }
 }

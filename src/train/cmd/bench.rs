@@ -88,6 +88,7 @@ fn critic_updates_per_s<B: Backend>(be: &B, obs_dim: usize, act_dim: usize) -> R
         act_dim,
         &[256, 256],
         ActionInput::Input,
+        false,
         crate::nn::AdamConfig::new(3e-4),
         b,
         0,

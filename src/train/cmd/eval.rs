@@ -43,7 +43,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
         return Err(Error::Config("--episodes must be at least 1, got 0".into()));
     }
     let seed = args.seed.unwrap_or_else(|| crate::env::eval_seed(cfg.run.seed));
-    let result = run_eval(run.path(), episodes, seed, args.rapier_substeps, args.preset.as_deref())?;
+    let result =
+        run_eval(run.path(), episodes, seed, args.rapier_substeps, args.preset.as_deref())?;
     // Invariant: an EvalResult (numbers and a list of numbers) always serialises.
     println!("{}", serde_json::to_string_pretty(&result).expect("EvalResult serialises"));
     Ok(())
