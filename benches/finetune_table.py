@@ -85,8 +85,8 @@ def svg_chart(path, title, groups, lines, x_max):
     for label, colour, y in lines:
         out.append(f'<line x1="{l}" x2="{w - r}" y1="{py(y):.1f}" y2="{py(y):.1f}" stroke="{colour}" stroke-dasharray="6 4" stroke-width="1.5"/>')
         legend.append((label, colour, True))
-    for i, (label, colour, dashed) in enumerate(legend):
-        y = t + 14 + 34 * i
+    y = t + 14
+    for label, colour, dashed in legend:
         dash = ' stroke-dasharray="6 4"' if dashed else ""
         out.append(f'<line x1="{w - r + 10}" x2="{w - r + 34}" y1="{y}" y2="{y}" stroke="{colour}" stroke-width="2.5"{dash}/>')
         words, rows = label.split(), [""]
@@ -95,7 +95,8 @@ def svg_chart(path, title, groups, lines, x_max):
                 rows.append("")
             rows[-1] += (" " if rows[-1] else "") + word
         for k, row in enumerate(rows):
-            out.append(f'<text x="{w - r + 40}" y="{y + 4 + 13 * k}">{row}</text>')
+            out.append(f'<text x="{w - r + 40}" y="{y + 4 + 14 * k}">{row}</text>')
+        y += 14 * len(rows) + 14
     out.append("</svg>")
     with open(path, "w") as f:
         f.write("\n".join(out) + "\n")

@@ -636,6 +636,28 @@ fn finetune_resumes_bitwise_after_sigkill() {
     let w = want["ppo_zero_shot"]["mean"].as_f64().unwrap();
     assert_eq!(got["mean"].as_f64().unwrap(), w, "eval --preset shifted against the zero-shot");
     assert_ne!(nominal["mean"], got["mean"], "the preset changed nothing");
+    // Fine-tune settings out of range are one-line errors naming the key, before any training.
+    let bad = tmp.path("bad");
+    for (set, key) in [
+        ("finetune.sim_random_envs=17", "finetune.sim_random_envs"),
+        ("finetune.sim_fraction=1.5", "finetune.sim_fraction"),
+        ("finetune.eval_episodes=0", "finetune.eval_episodes"),
+        ("finetune.utd=0", "finetune.utd"),
+    ] {
+        let out = swarmrl(&[
+            "finetune",
+            "--from",
+            ppo.to_str().unwrap(),
+            "--device",
+            "cpu",
+            "--out",
+            bad.to_str().unwrap(),
+            "--force",
+            "--set",
+            set,
+        ]);
+        bad_input(&out, key);
+    }
 }
 
 /// A full disk: the run stops with one line naming the file it could not write, and what it had

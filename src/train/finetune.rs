@@ -219,10 +219,24 @@ pub fn finetune_on<B: Backend>(
 
     let base = SacConfig::from_config(cfg)?;
     let f = &cfg.finetune;
+    let eval_episodes = at_least("finetune.eval_episodes", f.eval_episodes, 1)?;
+    let sim_envs = at_least("finetune.sim_envs", f.sim_envs, 1)?;
+    // Every fine-tune setting is checked here, before SAC from scratch trains.
+    let init_alpha = positive_f32("finetune.init_alpha", f.init_alpha)?;
+    let lr = positive_f32("finetune.lr", f.lr)?;
+    let bc_weight = non_negative_f32("finetune.bc_weight", f.bc_weight)?;
+    let sim_fraction = f64_unit("finetune.sim_fraction", f.sim_fraction)?;
+    let utd = positive_f64("finetune.utd", f.utd)?;
+    if f.sim_random_envs > sim_envs {
+        return Err(Error::Config(format!(
+            "finetune.sim_random_envs ({}) must not exceed finetune.sim_envs ({sim_envs})",
+            f.sim_random_envs
+        )));
+    }
     let eval_every = f.eval_every.min(steps.max(1));
     let eval_plan = |every: u64| EvalPlan {
         every: if every == 0 { steps.max(1) } else { every },
-        episodes: f.eval_episodes.max(1),
+        episodes: eval_episodes,
         env: pre.env.clone(),
         randomization: randomization.clone(),
         seed: eval_seed(seed),
@@ -265,20 +279,18 @@ pub fn finetune_on<B: Backend>(
         (None, Vec::new())
     };
 
-    // SAC fine-tuned from the PPO policy: the critics learn first (on the sim data, then on the
-    // first real steps), and the actor is anchored to where it started while the anchor decays.
+    // SAC fine-tuned from the PPO policy: the critics learn first, on the sim data and then on
+    // the first real steps, so that the actor's first steps follow a critic that knows both.
     let mut ft_cfg = base;
     ft_cfg.actor_hidden = Some(pre.hidden.clone());
     ft_cfg.actor_activation = pre.activation;
-    ft_cfg.init_alpha = positive_f32("finetune.init_alpha", f.init_alpha)?;
-    ft_cfg.lr = positive_f32("finetune.lr", f.lr)?;
+    ft_cfg.init_alpha = init_alpha;
+    ft_cfg.lr = lr;
     let sim_data = f.sim_steps > 0;
     let pretrain = if sim_data { f.critic_pretrain } else { 0 };
     ft_cfg.actor_warmup = pretrain + f.critic_warmup;
-    ft_cfg.bc_weight = non_negative_f32("finetune.bc_weight", f.bc_weight)?;
+    ft_cfg.bc_weight = bc_weight;
     ft_cfg.bc_decay = f.bc_decay;
-    let sim_fraction = f64_unit("finetune.sim_fraction", f.sim_fraction)?;
-    let utd = positive_f64("finetune.utd", f.utd)?;
     let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, rows, seed)?;
     be.write(tuned.actor.params_view(), &pre.actor_params)?;
     tuned.set_anchor(be)?;
@@ -291,8 +303,8 @@ pub fn finetune_on<B: Backend>(
     );
     let prior = sim_data.then(|| Prior {
         steps: f.sim_steps,
-        envs: at_least("finetune.sim_envs", f.sim_envs, 1).unwrap_or(1),
-        random_envs: f.sim_random_envs.min(f.sim_envs),
+        envs: sim_envs,
+        random_envs: f.sim_random_envs,
         randomization: pre.randomization.clone(),
         pretrain,
     });
