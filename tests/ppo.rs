@@ -180,12 +180,34 @@ fn minibatches_must_divide_the_rollout() {
 
 #[test]
 fn main_job_runs_on_a_tiny_budget() {
-    let dir = std::env::temp_dir().join(format!("swarmrl-mainjob-{}", std::process::id()));
+    main_job_on("pendulum");
+}
+
+/// The robot's job, which a hardware GPU runs, on the CPU at the tiny budget; and an env it
+/// does not know is a one-line error.
+#[test]
+fn main_job_runs_the_robot_when_asked() {
+    main_job_on("cheetah");
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_swarmrl"))
+        .current_dir(dir.path())
+        .env("SWARMRL_QUICK", "1")
+        .env("SWARMRL_MAIN_ENV", "walker")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("SWARMRL_MAIN_ENV") && stderr.lines().count() == 1, "{stderr}");
+}
+
+fn main_job_on(env: &str) {
+    let dir = std::env::temp_dir().join(format!("swarmrl-mainjob-{env}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_swarmrl"))
         .current_dir(&dir)
         .env("SWARMRL_QUICK", "1")
+        .env("SWARMRL_MAIN_ENV", env)
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -213,6 +235,7 @@ fn main_job_runs_on_a_tiny_budget() {
     }
     let md = std::fs::read_to_string(&report).unwrap();
     assert!(md.contains("PPO zero-shot") && md.contains("SAC fine-tuned"));
+    assert!(md.contains(&format!("PPO on `{env}`")), "{md}");
     assert!(md.contains("preset `none`") && md.contains("preset `default`"), "{md}");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -73,6 +73,11 @@ impl Device {
         }
     }
 
+    /// A GPU that is not a software adapter.
+    pub fn is_hardware_gpu(&self) -> bool {
+        matches!(self, Device::Gpu(g) if g.adapter_info().device_type != wgpu::DeviceType::Cpu)
+    }
+
     pub fn describe(&self) -> String {
         use super::Backend;
         match self {

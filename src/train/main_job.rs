@@ -2,8 +2,10 @@
 //! env, then the SAC fine-tune stage on its `shifted` preset, then a report in
 //! `runs/<timestamp>/`: learning-curve PNGs, a GIF of the final policy and `summary.md`.
 //!
-//! Pendulum is the default env because on the 2-core reference machine both stages show real
-//! learning within the 5-minute budget. `SWARMRL_QUICK=1` shrinks every budget to seconds (CI).
+//! Pendulum is the env on the CPU, because on the 2-core reference machine every stage shows real
+//! learning within the 5-minute budget, where the robot's do not. With a hardware GPU the job
+//! runs the cheetah instead; `SWARMRL_MAIN_ENV=pendulum|cheetah` picks either. `SWARMRL_QUICK=1`
+//! shrinks every budget to seconds (CI).
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -17,6 +19,8 @@ use crate::error::Result;
 use crate::train::finetune::{run_finetune, FinetuneOptions, FinetuneReport};
 
 pub const DEFAULT_ENV: &str = "pendulum";
+/// The robot the job runs where it fits its time (a hardware GPU).
+pub const ROBOT_ENV: &str = "cheetah";
 /// The randomisation preset of the pretraining, whose ranges cover `shifted`.
 pub const PRETRAIN_PRESET: &str = "default";
 
@@ -25,6 +29,85 @@ pub struct MainJob {
     pub device: DeviceChoice,
     pub quick: bool,
     pub seed: u64,
+    /// The env, when `SWARMRL_MAIN_ENV` names one; else chosen by the device.
+    pub env: Option<String>,
+}
+
+/// One env's budgets and settings for the job.
+struct Plan {
+    env: String,
+    ppo_steps: u64,
+    ppo_sets: Vec<String>,
+    ft_sets: Vec<String>,
+    /// The return the report times PPO to, where the env has a customary one.
+    threshold: Option<f64>,
+}
+
+impl Plan {
+    fn new(env: &str, quick: bool) -> Result<Plan> {
+        let sets = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let quick_ft = [
+            "finetune.steps=400",
+            "finetune.learning_starts=200",
+            "finetune.critic_warmup=50",
+            "sac.batch_size=64",
+            "sac.learning_starts=200",
+            "run.eval_episodes=3",
+            "finetune.sim_steps=400",
+            "finetune.critic_pretrain=20",
+            "finetune.eval_every=200",
+            "finetune.eval_episodes=3",
+        ];
+        match env {
+            DEFAULT_ENV => {
+                let ppo_sets = if quick {
+                    sets(&["run.num_envs=256", "ppo.minibatches=8", "run.log_interval=4096"])
+                } else {
+                    Vec::new()
+                };
+                let ppo_steps = if quick {
+                    256 * 16 * 6
+                } else {
+                    super::layered_steps_seed(&probe(env, &ppo_sets))?.0
+                };
+                let ft_sets = if quick { sets(&quick_ft) } else { Vec::new() };
+                Ok(Plan { env: env.into(), ppo_steps, ppo_sets, ft_sets, threshold: Some(-200.0) })
+            }
+            ROBOT_ENV => {
+                // PPO at benches/ppo_locomotion.sh's settings on 4096 robots, and the fine-tune at
+                // SAC's own rate for the robots, as benches/finetune_cheetah.sh runs them.
+                let envs = if quick { "run.num_envs=64" } else { "run.num_envs=4096" };
+                let mut ppo_sets = sets(&[
+                    envs,
+                    "ppo.rollout=32",
+                    "ppo.epochs=5",
+                    "ppo.minibatches=4",
+                    "ppo.hidden=[128,128]",
+                    "ppo.gamma=0.99",
+                    "ppo.lr=3e-4",
+                    "run.eval_episodes=5",
+                    "run.checkpoint_every=0",
+                ]);
+                ppo_sets.push(format!("run.log_interval={}", if quick { 2048 } else { 131_072 }));
+                let ppo_steps = if quick { 64 * 32 * 3 } else { 10_000_000 };
+                let mut ft_sets = sets(&["finetune.lr=3e-4", "run.eval_episodes=10"]);
+                if quick {
+                    ft_sets.extend(sets(&quick_ft));
+                } else {
+                    ft_sets.extend(sets(&[
+                        "finetune.steps=20000",
+                        "finetune.eval_every=2000",
+                        "finetune.eval_episodes=10",
+                        "run.log_interval=2000",
+                    ]));
+                }
+                Ok(Plan { env: env.into(), ppo_steps, ppo_sets, ft_sets, threshold: None })
+            }
+            _ => Err(crate::error::Error::Config(format!(
+                "SWARMRL_MAIN_ENV must be {DEFAULT_ENV} or {ROBOT_ENV}, got '{env}'"
+            ))),
+        }
+    }
 }
 
 impl MainJob {
@@ -34,33 +117,35 @@ impl MainJob {
             device: DeviceChoice::Auto,
             quick: std::env::var("SWARMRL_QUICK").as_deref() == Ok("1"),
             seed: 1,
+            env: std::env::var("SWARMRL_MAIN_ENV").ok(),
         }
+    }
+
+    /// The env to run: the one asked for, else the robot on a hardware GPU and the pendulum on
+    /// the CPU.
+    fn env(&self) -> Result<String> {
+        if let Some(e) = &self.env {
+            return Ok(e.clone());
+        }
+        let (device, _) = crate::backend::Device::open(self.device)?;
+        Ok(if device.is_hardware_gpu() { ROBOT_ENV } else { DEFAULT_ENV }.into())
     }
 
     pub fn run(&self) -> Result<PathBuf> {
         let started = Instant::now();
         let ppo_dir = self.root.join("ppo");
-        let mut sets: Vec<String> = Vec::new();
-        if self.quick {
-            sets.extend(
-                ["run.num_envs=256", "ppo.minibatches=8", "run.log_interval=4096"]
-                    .map(String::from),
-            );
-        }
-        eprintln!("swarmrl: stage 1/4, PPO on {DEFAULT_ENV} (massively parallel)");
+        let plan = Plan::new(&self.env()?, self.quick)?;
+        let env = plan.env.as_str();
+        eprintln!("swarmrl: stage 1/4, PPO on {env} (massively parallel)");
         let ppo = TrainOptions {
             algo: Algo::Ppo,
-            env: DEFAULT_ENV.into(),
-            steps: if self.quick {
-                256 * 16 * 6
-            } else {
-                super::layered_steps_seed(&probe(&sets))?.0
-            },
+            env: env.into(),
+            steps: plan.ppo_steps,
             seed: self.seed,
             device: self.device,
             out: ppo_dir.clone(),
             config: None,
-            sets: sets.clone(),
+            sets: plan.ppo_sets.clone(),
             force: false,
         };
         let ppo_started = Instant::now();
@@ -69,32 +154,14 @@ impl MainJob {
 
         // The pretraining the fine-tune starts from: the same PPO over randomised physics whose
         // ranges cover the shifted preset.
-        eprintln!("swarmrl: stage 2/4, PPO on {DEFAULT_ENV} with domain randomisation");
+        eprintln!("swarmrl: stage 2/4, PPO on {env} with domain randomisation");
         let randomized_dir = self.root.join("ppo_randomized");
         let mut randomized = ppo.clone();
         randomized.out = randomized_dir.clone();
         randomized.sets.push(format!("run.env_preset={PRETRAIN_PRESET}"));
         crate::train::cmd::train::run_train(&randomized)?;
 
-        eprintln!("swarmrl: stage 3/4, SAC fine-tune on the shifted {DEFAULT_ENV}");
-        let mut ft_sets: Vec<String> = Vec::new();
-        if self.quick {
-            ft_sets.extend(
-                [
-                    "finetune.steps=400",
-                    "finetune.learning_starts=200",
-                    "finetune.critic_warmup=50",
-                    "sac.batch_size=64",
-                    "sac.learning_starts=200",
-                    "run.eval_episodes=3",
-                    "finetune.sim_steps=400",
-                    "finetune.critic_pretrain=20",
-                    "finetune.eval_every=200",
-                    "finetune.eval_episodes=3",
-                ]
-                .map(String::from),
-            );
-        }
+        eprintln!("swarmrl: stage 3/4, SAC fine-tune on the shifted {env}");
         let ft = FinetuneOptions {
             from: randomized_dir.clone(),
             env: None,
@@ -103,44 +170,47 @@ impl MainJob {
             seed: self.seed,
             device: self.device,
             out: self.root.join("finetune"),
-            sets: ft_sets,
+            sets: plan.ft_sets.clone(),
             force: false,
         };
         let report = run_finetune(&ft)?;
 
         eprintln!("swarmrl: stage 4/4, report");
-        self.write_report(&ppo_dir, ppo_wall, &report, started.elapsed().as_secs_f64())?;
+        self.write_report(&plan, &ppo_dir, ppo_wall, &report, started.elapsed().as_secs_f64())?;
         Ok(self.root.clone())
     }
 
     fn write_report(
         &self,
+        plan: &Plan,
         ppo_dir: &Path,
         ppo_wall: f64,
         ft: &FinetuneReport,
         total_wall: f64,
     ) -> Result<()> {
+        let env = plan.env.as_str();
+        let line = plan.threshold.map(|t| ("threshold", t));
         let ppo_run = RunDir::open(ppo_dir)?;
         let rows = ppo_run.read_metrics()?;
         let eval_curve = metric_series(&rows, "step", "eval_return");
         let wall_curve = metric_series(&rows, "wall_s", "eval_return");
         line_chart(
             &self.root.join("ppo_return_vs_steps.png"),
-            "PPO on pendulum: deterministic return",
+            &format!("PPO on {env}: deterministic return"),
             "env steps",
             "return",
             &[Series { label: "PPO".into(), points: eval_curve.clone() }],
             None,
-            Some(("-200", -200.0)),
+            line,
         )?;
         line_chart(
             &self.root.join("ppo_return_vs_wall.png"),
-            "PPO on pendulum: return against wall-clock",
+            &format!("PPO on {env}: return against wall-clock"),
             "seconds",
             "return",
             &[Series { label: "PPO".into(), points: wall_curve.clone() }],
             None,
-            Some(("-200", -200.0)),
+            line,
         )?;
 
         let ft_dir = self.root.join("finetune");
@@ -159,21 +229,21 @@ impl MainJob {
         }
         line_chart(
             &self.root.join("finetune_return.png"),
-            "Shifted pendulum: deterministic evaluation during SAC",
+            &format!("Shifted {env}: deterministic evaluation during SAC"),
             "real env steps",
             "evaluation return",
             &series,
             None,
             Some(("PPO zero-shot", ft.ppo_zero_shot.mean)),
         )?;
-        self.render_gif(&ft_dir.join("policy.safetensors"), &self.root.join("final_policy.gif"))?;
+        let gif = self.root.join("final_policy.gif");
+        self.render_gif(env, &ft_dir.join("policy.safetensors"), &gif)?;
 
         let ppo_eval = ppo_run.read_eval()?;
-        let threshold = eval_curve
-            .iter()
-            .zip(&wall_curve)
-            .find(|((_, r), _)| *r > -200.0)
-            .map(|((s, _), (w, _))| (*s, *w));
+        let threshold = plan.threshold.map(|t| {
+            let first = eval_curve.iter().zip(&wall_curve).find(|((_, r), _)| *r > t);
+            (t, first.map(|((s, _), (w, _))| (*s, *w)))
+        });
         let sps =
             rows.last().and_then(|r| r.get("step")?.as_f64()).unwrap_or(0.0) / ppo_wall.max(1e-9);
         let mut md = String::new();
@@ -188,7 +258,7 @@ impl MainJob {
             },
             self.device
         );
-        let _ = writeln!(md, "## Stage 1: PPO on `{DEFAULT_ENV}`\n");
+        let _ = writeln!(md, "## Stage 1: PPO on `{env}`\n");
         let _ = writeln!(md, "| | value |\n|---|---|");
         let _ = writeln!(
             md,
@@ -197,17 +267,18 @@ impl MainJob {
         );
         let _ = writeln!(md, "| env steps/s, end to end | {sps:.0} |");
         match threshold {
-            Some((s, w)) => {
-                let _ = writeln!(md, "| time to return > −200 | {w:.1} s, {s:.0} env steps |");
+            Some((t, Some((s, w)))) => {
+                let _ = writeln!(md, "| time to return > {t} | {w:.1} s, {s:.0} env steps |");
             }
-            None => {
-                let _ = writeln!(md, "| time to return > −200 | not reached |");
+            Some((t, None)) => {
+                let _ = writeln!(md, "| time to return > {t} | not reached |");
             }
+            None => {}
         }
         let _ = writeln!(md, "\n![PPO return](ppo_return_vs_steps.png)\n![PPO return, wall-clock](ppo_return_vs_wall.png)\n");
         let _ = writeln!(
             md,
-            "## Stage 2: SAC fine-tune on `{}` (preset `{}`), {} real steps each\n",
+            "## Stages 2 and 3: PPO over randomised physics, then SAC fine-tune on `{}` (preset `{}`), {} real steps each\n",
             ft.env, ft.preset, ft.steps
         );
         let _ = writeln!(md, "| policy | deterministic eval |\n|---|---|");
@@ -237,9 +308,9 @@ impl MainJob {
         super::write_atomic(self.root.join("summary.md"), md.as_bytes())
     }
 
-    fn render_gif(&self, policy: &Path, out: &Path) -> Result<()> {
+    fn render_gif(&self, env: &str, policy: &Path, out: &Path) -> Result<()> {
         let args = RenderArgs {
-            env: DEFAULT_ENV.into(),
+            env: env.into(),
             policy: Some(policy.to_path_buf()),
             steps: 200,
             preset: "shifted".into(),
@@ -249,10 +320,10 @@ impl MainJob {
     }
 }
 
-fn probe(sets: &[String]) -> TrainOptions {
+fn probe(env: &str, sets: &[String]) -> TrainOptions {
     TrainOptions {
         algo: Algo::Ppo,
-        env: DEFAULT_ENV.into(),
+        env: env.into(),
         steps: 1,
         seed: 1,
         device: DeviceChoice::Cpu,
