@@ -13,6 +13,7 @@ import os
 import sys
 
 BUDGETS = [2000, 4000, 6000]
+N_SEEDS = 0
 ABLATIONS = [
     ("full", "all pieces (the defaults)"),
     ("no_sim_data", "no sim data (no prior data, no critic pretraining)"),
@@ -21,6 +22,9 @@ ABLATIONS = [
     ("policy_sim_actions", "sim data from the policy alone (no random-action envs)"),
     ("short_critic_warmup", "200 critic-only real updates instead of 800"),
     ("with_bc", "plus the behaviour-cloning anchor (β₀ = 10, decaying over 6000 updates)"),
+    ("layer_norm", "plus LayerNorm in the critics"),
+    ("utd4", "4 updates per real step instead of 1"),
+    ("utd4_layer_norm", "4 updates per real step, with LayerNorm in the critics"),
 ]
 
 
@@ -30,7 +34,12 @@ def load(path):
 
 
 def at(curve, step):
-    return next(r["mean"] for r in curve if r["step"] == step)
+    """The evaluation at `step`, or None where the run was shorter."""
+    return next((r["mean"] for r in curve if r["step"] == step), None)
+
+
+def num(x):
+    return "—" if x is None else f"{x:.0f}"
 
 
 def mean_std(xs):
@@ -39,6 +48,9 @@ def mean_std(xs):
 
 
 def fmt(xs):
+    xs = [x for x in xs if x is not None]
+    if not xs:
+        return "—"
     m, s = mean_std(xs)
     return f"{m:.0f} ± {s:.0f}"
 
@@ -132,13 +144,15 @@ def main():
         }
     if not rows:
         sys.exit(f"{root}: no finished seeds")
+    global N_SEEDS
+    N_SEEDS = len(rows)
     print(f"{len(rows)} seeds, deterministic evaluations on the shifted env.\n")
     print("| seed | zero-shot, nominal PPO | zero-shot, randomised PPO | "
           + " | ".join(f"scratch @{b} | fine-tuned @{b}" for b in BUDGETS) + " | worst drop below zero-shot |")
     print("|---" * (4 + 2 * len(BUDGETS)) + "|")
     for s, r in rows.items():
         ft = r["variants"]["full"]
-        cells = [f"{at(r['scratch'], b):.0f} | {at(ft, b):.0f}" for b in BUDGETS]
+        cells = [f"{num(at(r['scratch'], b))} | {num(at(ft, b))}" for b in BUDGETS]
         print(f"| {s[4:]} | {r['nominal']:.0f} | {r['randomized']:.0f} | " + " | ".join(cells)
               + f" | {100 * worst_drop(ft, r['randomized']):.1f}% |")
     print()
@@ -152,37 +166,49 @@ def main():
     print()
     print("Fine-tuned minus scratch, per seed:")
     for b in BUDGETS:
-        diffs = [at(r["variants"]["full"], b) - at(r["scratch"], b) for r in rs]
+        pairs = [(at(r["variants"]["full"], b), at(r["scratch"], b)) for r in rs]
+        diffs = [f - c for f, c in pairs if f is not None and c is not None]
+        if not diffs:
+            continue
         m, sd = mean_std(diffs)
         wins = sum(d >= 0 for d in diffs)
         print(f"- @{b}: {', '.join(f'{d:+.0f}' for d in diffs)}; mean {m:+.0f} ± {sd:.0f}; ahead on {wins} of {len(diffs)}")
     print("\nFine-tuned minus zero-shot (randomised), per seed:")
     for b in BUDGETS:
-        diffs = [at(r["variants"]["full"], b) - r["randomized"] for r in rs]
+        diffs = [at(r["variants"]["full"], b) - r["randomized"] for r in rs
+                 if at(r["variants"]["full"], b) is not None]
+        if not diffs:
+            continue
         m, sd = mean_std(diffs)
         print(f"- @{b}: {', '.join(f'{d:+.0f}' for d in diffs)}; mean {m:+.0f} ± {sd:.0f}")
     print("\nAblation (SAC fine-tuned, mean ± std over seeds; worst drop = the largest fall of a "
           "seed's curve below its zero-shot return, as a share of it, worst seed):\n")
-    print("| fine-tune | " + " | ".join(f"@{b}" for b in BUDGETS) + " | worst drop |")
-    print("|---" * (2 + len(BUDGETS)) + "|")
+    last = BUDGETS[-1]
+    print("| fine-tune | " + " | ".join(f"@{b}" for b in BUDGETS)
+          + f" | all pieces on the same seeds @{last} | worst drop |")
+    print("|---" * (3 + len(BUDGETS)) + "|")
     for name, label in ABLATIONS:
-        have = [r for r in rs if name in r["variants"]]
+        have = [s for s, r in rows.items() if name in r["variants"]]
         if not have:
             continue
-        cells = [fmt([at(r["variants"][name], b) for r in have]) for b in BUDGETS]
-        drop = max(worst_drop(r["variants"][name], r["randomized"]) for r in have)
-        print(f"| {label} | " + " | ".join(cells) + f" | {100 * drop:.0f}% |")
-    x_max = max(r["step"] for r in rs[0]["scratch"])
+        cells = [fmt([at(rows[s]["variants"][name], b) for s in have]) for b in BUDGETS]
+        same = fmt([at(rows[s]["variants"]["full"], last) for s in have])
+        drop = max(worst_drop(rows[s]["variants"][name], rows[s]["randomized"]) for s in have)
+        seeds = "" if len(have) == len(rows) else f" (seeds {', '.join(s[4:] for s in have)})"
+        print(f"| {label}{seeds} | " + " | ".join(cells) + f" | {same} | {100 * drop:.0f}% |")
+    x_max = min(max(p["step"] for p in r["scratch"]) for r in rs)
+    clip = lambda c: [(p["step"], p["mean"]) for p in c if p["step"] <= x_max]
     zs_n, zs_r = mean_std([r["nominal"] for r in rs])[0], mean_std([r["randomized"] for r in rs])[0]
     svg_chart(os.path.join(svg_dir, "finetune_curves.svg"),
               f"Shifted {env_name(root)}: deterministic evaluation (mean ± std over seeds)",
-              [("SAC from scratch", "#d62728", [[(p["step"], p["mean"]) for p in r["scratch"]] for r in rs]),
+              [("SAC from scratch", "#d62728", [clip(r["scratch"]) for r in rs]),
                ("SAC fine-tuned from the randomised PPO", "#1f77b4",
-                [[(p["step"], p["mean"]) for p in r["variants"]["full"]] for r in rs])],
+                [clip(r["variants"]["full"]) for r in rs])],
               [("zero-shot, randomised PPO", "#2ca02c", zs_r), ("zero-shot, nominal PPO", "#7f7f7f", zs_n)],
               x_max)
-    colours = ["#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22"]
-    steps = [p["step"] for p in rs[0]["scratch"]]
+    colours = ["#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22",
+               "#7f7f7f", "#d62728", "#2ca02c"]
+    steps = [s for s, _ in clip(rs[0]["scratch"])]
     groups = []
     for i, (name, label) in enumerate(ABLATIONS):
         if all(name in r["variants"] for r in rs):
