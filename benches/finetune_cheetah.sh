@@ -32,5 +32,13 @@ for seed in $seeds; do
     --steps "$steps" --device cpu --out "$d/full" --force \
     --set run.eval_episodes=10 --set finetune.eval_episodes=10 --set finetune.eval_every=5000 \
     --set finetune.lr=3e-4 --set run.log_interval=5000 --set run.checkpoint_every=0 >"$d/full.log" 2>&1
+  # The same fine-tune anchored to the pretrained policy (β₀ = 10 decaying over 20000 actor
+  # updates) after 10000 critic updates on the sim data instead of 2000, for 20000 real steps.
+  [ -f "$d/anchored/comparison.json" ] || "$BIN" finetune --from "$d/ppo_default" --seed "$seed" \
+    --steps 20000 --device cpu --out "$d/anchored" --force \
+    --set run.eval_episodes=10 --set finetune.eval_episodes=10 --set finetune.eval_every=5000 \
+    --set finetune.lr=3e-4 --set run.log_interval=5000 --set run.checkpoint_every=0 \
+    --set finetune.scratch=false --set finetune.bc_weight=10 --set finetune.bc_decay=20000 \
+    --set finetune.critic_pretrain=10000 >"$d/anchored.log" 2>&1
 done
 python3 benches/finetune_table.py "$out" --budgets 20000,50000

@@ -25,6 +25,7 @@ ABLATIONS = [
     ("layer_norm", "plus LayerNorm in the critics"),
     ("utd4", "4 updates per real step instead of 1"),
     ("utd4_layer_norm", "4 updates per real step, with LayerNorm in the critics"),
+    ("anchored", "anchored (β₀ = 10 over 20000 updates) after 10000 critic pretraining updates"),
 ]
 
 
@@ -213,7 +214,7 @@ def main():
     for i, (name, label) in enumerate(ABLATIONS):
         if all(name in r["variants"] for r in rs):
             mean = [(s, mean_std([at(r["variants"][name], s) for r in rs])[0]) for s in steps]
-            groups.append((label, colours[i], [mean]))
+            groups.append((label, colours[i % len(colours)], [mean]))
     svg_chart(os.path.join(svg_dir, "finetune_ablation.svg"), "Fine-tune ablation: mean over seeds",
               groups, [("zero-shot, randomised PPO", "#2ca02c", zs_r)], x_max)
     print(f"\nCharts: {svg_dir}/finetune_curves.svg, {svg_dir}/finetune_ablation.svg")
