@@ -40,5 +40,12 @@ for seed in $seeds; do
     --set finetune.lr=3e-4 --set run.log_interval=5000 --set run.checkpoint_every=0 \
     --set finetune.scratch=false --set finetune.bc_weight=10 --set finetune.bc_decay=20000 \
     --set finetune.critic_pretrain=10000 >"$d/anchored.log" 2>&1
+  # Anchored ten times as strongly, after 5000 critic-only real updates instead of 800.
+  [ -f "$d/anchored_strong/comparison.json" ] || "$BIN" finetune --from "$d/ppo_default" --seed "$seed" \
+    --steps 20000 --device cpu --out "$d/anchored_strong" --force \
+    --set run.eval_episodes=10 --set finetune.eval_episodes=10 --set finetune.eval_every=5000 \
+    --set finetune.lr=3e-4 --set run.log_interval=5000 --set run.checkpoint_every=0 \
+    --set finetune.scratch=false --set finetune.bc_weight=100 --set finetune.bc_decay=20000 \
+    --set finetune.critic_pretrain=10000 --set finetune.critic_warmup=5000 >"$d/anchored_strong.log" 2>&1
 done
 python3 benches/finetune_table.py "$out" --budgets 20000,50000

@@ -26,6 +26,7 @@ ABLATIONS = [
     ("utd4", "4 updates per real step instead of 1"),
     ("utd4_layer_norm", "4 updates per real step, with LayerNorm in the critics"),
     ("anchored", "anchored (β₀ = 10 over 20000 updates) after 10000 critic pretraining updates"),
+    ("anchored_strong", "anchored at β₀ = 100, and 5000 critic-only real updates"),
 ]
 
 
