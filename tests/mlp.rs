@@ -118,7 +118,11 @@ fn mlp_gradients_match_finite_differences<B: Backend>(be: &B) {
 
 /// y = sin(x) on [−π, π] with a 1-32-32-1 tanh MLP and Adam: the loss must fall 20-fold.
 fn regression_converges<B: Backend>(be: &B) -> Vec<f32> {
-    let spec = MlpSpec::new(&[1, 32, 32, 1], Activation::Tanh, Activation::Identity);
+    regression_with(be, MlpSpec::new(&[1, 32, 32, 1], Activation::Tanh, Activation::Identity))
+}
+
+/// The sin regression with the network `spec`; returns the loss every 20 steps.
+fn regression_with<B: Backend>(be: &B, spec: MlpSpec) -> Vec<f32> {
     let net = Mlp::new(be, spec, Init::TorchDefault, 5, rng::stream::INIT).unwrap();
     let mut opt = Adam::new(be, AdamConfig::new(1e-2), net.num_params()).unwrap();
     let batch = 64;
@@ -449,33 +453,7 @@ const TORCH_TOL: f64 = 1e-5;
 fn layer_norm_regression_converges<B: Backend>(be: &B) {
     let spec =
         MlpSpec::new(&[1, 32, 32, 1], Activation::Tanh, Activation::Identity).with_layer_norm();
-    let net = Mlp::new(be, spec, Init::TorchDefault, 5, rng::stream::INIT).unwrap();
-    let mut opt = Adam::new(be, AdamConfig::new(1e-2), net.num_params()).unwrap();
-    let batch = 64;
-    let xs: Vec<f32> = (0..batch).map(|i| -3.0 + 6.0 * i as f32 / (batch - 1) as f32).collect();
-    let ys: Vec<f32> = xs.iter().map(|x| x.sin()).collect();
-    let (xb, yb, loss) = (be.upload(&xs).unwrap(), be.upload(&ys).unwrap(), be.zeros(1).unwrap());
-    let mut cache = net.cache(be, batch).unwrap();
-    let mut curve = Vec::new();
-    for step in 0..300 {
-        let x = View::new(&xb, 0, batch);
-        net.forward(be, x, batch, &mut cache).unwrap();
-        be.mse(
-            cache.output(),
-            View::new(&yb, 0, batch),
-            1.0,
-            cache.output_grad(),
-            View::new(&loss, 0, 1),
-        )
-        .unwrap();
-        net.backward(be, x, &mut cache, None, false).unwrap();
-        opt.step(be, net.params_view(), net.grads_view()).unwrap();
-        if step % 20 == 0 || step == 299 {
-            curve.push(be.read(View::new(&loss, 0, 1)).unwrap()[0]);
-        }
-    }
-    let (first, last) = (curve[0], *curve.last().unwrap());
-    assert!(last < first / 20.0 && last < 0.02, "LN regression did not converge: {curve:?}");
+    regression_with(be, spec);
 }
 
 /// The committed fixture is what the generator prints: the oracle is torch's, not a hand edit.
