@@ -11,8 +11,8 @@
 //   dβ_j = Σ_r g, added to what is there when accumulating.
 //   Bindings: 0 params, 1 z, 2 γβ (not read), 3 y, 4 stats, 5 dy, 6 dz (not read), 7 dγ dβ [2·width].
 //
-// Activation codes and their derivatives through the output are linear.wgsl's (Activation::code):
-//   0 identity, 1 relu (' = [y > 0]), 2 tanh (' = 1 − y²), 3 elu α = 1 (' = 1 if y > 0 else y + 1).
+// The activations and their derivatives through the output come from activation.wgsl, prepended
+// to this file (0 identity, 1 relu, 2 tanh, 3 elu α = 1).
 
 override WG: u32 = 256u;
 
@@ -34,23 +34,6 @@ fn ln_index(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return gid.x + gid.y * nwg.x * WG;
 }
 
-fn ln_activate(z: f32, act: u32) -> f32 {
-    switch act {
-        case 1u: { return max(z, 0.0); }
-        case 2u: { return tanh(z); }
-        case 3u: { if z > 0.0 { return z; } return exp(z) - 1.0; }
-        default: { return z; }
-    }
-}
-
-fn ln_act_grad(y: f32, act: u32) -> f32 {
-    switch act {
-        case 1u: { return select(0.0, 1.0, y > 0.0); }
-        case 2u: { return 1.0 - y * y; }
-        case 3u: { return select(y + 1.0, 1.0, y > 0.0); }
-        default: { return 1.0; }
-    }
-}
 
 @compute @workgroup_size(WG)
 fn ln_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -71,7 +54,7 @@ fn ln_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     for (var j = 0u; j < w; j++) {
         let xhat = (ln_z[z0 + j] - mean) * rstd;
         let t = ln_gb[lp.gb_off + j] * xhat + ln_gb[lp.gb_off + w + j];
-        ln_y[y0 + j] = ln_activate(t, lp.act);
+        ln_y[y0 + j] = activate(t, lp.act);
     }
     ln_stats[lp.stats_off + 2u * r] = mean;
     ln_stats[lp.stats_off + 2u * r + 1u] = rstd;
@@ -91,7 +74,7 @@ fn ln_backward_dz(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
     var a = 0.0;
     var b = 0.0;
     for (var j = 0u; j < w; j++) {
-        let d = ln_dy[dy0 + j] * ln_act_grad(ln_y[y0 + j], lp.act) * ln_gb[lp.gb_off + j];
+        let d = ln_dy[dy0 + j] * act_grad_from_output(ln_y[y0 + j], lp.act) * ln_gb[lp.gb_off + j];
         a += d;
         b += d * ((ln_z[z0 + j] - mean) * rstd);
     }
@@ -99,7 +82,7 @@ fn ln_backward_dz(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
     b /= f32(w);
     let dz0 = lp.dz_off + r * w;
     for (var j = 0u; j < w; j++) {
-        let d = ln_dy[dy0 + j] * ln_act_grad(ln_y[y0 + j], lp.act) * ln_gb[lp.gb_off + j];
+        let d = ln_dy[dy0 + j] * act_grad_from_output(ln_y[y0 + j], lp.act) * ln_gb[lp.gb_off + j];
         let xhat = (ln_z[z0 + j] - mean) * rstd;
         ln_dz[dz0 + j] = rstd * (d - a - xhat * b);
     }
@@ -114,7 +97,7 @@ fn ln_backward_params(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(nu
     var dbeta = 0.0;
     for (var r = 0u; r < lp.rows; r++) {
         let e = r * w + j;
-        let g = ln_dy[lp.dy_off + e] * ln_act_grad(ln_y[lp.y_off + e], lp.act);
+        let g = ln_dy[lp.dy_off + e] * act_grad_from_output(ln_y[lp.y_off + e], lp.act);
         let xhat = (ln_z[lp.z_off + e] - ln_stats[lp.stats_off + 2u * r]) * ln_stats[lp.stats_off + 2u * r + 1u];
         dgamma += g * xhat;
         dbeta += g;

@@ -10,6 +10,8 @@
 // act_grad: dz[i] = dy[i] · act'(z[i]), with act' written through the output y = act(z):
 //   relu' = [y > 0], tanh' = 1 − y², elu' = 1 if y > 0 else y + 1 (α = 1), identity' = 1.
 //   Bindings: 0 params, 1 y, 2 dy (overwritten with dz).
+//
+// activate and act_grad_from_output come from activation.wgsl, prepended to this file.
 
 struct GemmParams {
     m: u32, n: u32, k: u32,
@@ -31,23 +33,6 @@ const DEPTH: u32 = 16u;
 var<workgroup> tile_a: array<f32, 1024>; // [DEPTH][TILE]
 var<workgroup> tile_b: array<f32, 1024>; // [DEPTH][TILE]
 
-fn activate(z: f32, act: u32) -> f32 {
-    switch act {
-        case 1u: { return max(z, 0.0); }
-        case 2u: { return tanh(z); }
-        case 3u: { if z > 0.0 { return z; } return exp(z) - 1.0; }
-        default: { return z; }
-    }
-}
-
-fn act_grad_from_output(y: f32, act: u32) -> f32 {
-    switch act {
-        case 1u: { return select(0.0, 1.0, y > 0.0); }
-        case 2u: { return 1.0 - y * y; }
-        case 3u: { return select(y + 1.0, 1.0, y > 0.0); }
-        default: { return 1.0; }
-    }
-}
 
 @compute @workgroup_size(16, 16)
 fn gemm(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {

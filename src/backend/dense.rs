@@ -31,7 +31,7 @@ pub enum Activation {
 }
 
 impl Activation {
-    /// The code the shaders use for this activation (`shaders/linear.wgsl`).
+    /// The code the shaders use for this activation (`shaders/activation.wgsl`).
     pub fn code(self) -> u32 {
         match self {
             Activation::Identity => 0,

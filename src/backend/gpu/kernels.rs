@@ -1,6 +1,6 @@
 //! The WGSL kernels, by typed key. Each shader file is `include_str!`-ed once here; files that
 //! draw random numbers get `shaders/rng.wgsl` prepended, and the RL kernels
-//! `shaders/rl_common.wgsl`.
+//! `shaders/rl_common.wgsl`; the dense layer and the layer norm get `shaders/activation.wgsl`.
 
 /// Threads per workgroup for the one-dimensional kernels (the shaders' `override WG`).
 pub const WORKGROUP: u32 = 256;
@@ -10,6 +10,7 @@ pub const GEMM_TILE: u32 = 64;
 pub const SUMSQ_CHUNK: u32 = 2048;
 
 const RNG: &str = include_str!("../../../shaders/rng.wgsl");
+const ACTIVATION: &str = include_str!("../../../shaders/activation.wgsl");
 const LINEAR: &str = include_str!("../../../shaders/linear.wgsl");
 const REDUCE: &str = include_str!("../../../shaders/reduce.wgsl");
 const OPTIM: &str = include_str!("../../../shaders/optim.wgsl");
@@ -57,14 +58,14 @@ impl ShaderFile {
     }
     pub fn source(self) -> String {
         match self {
-            ShaderFile::Linear => LINEAR.to_string(),
+            ShaderFile::Linear => format!("{ACTIVATION}\n{LINEAR}"),
             ShaderFile::Reduce => REDUCE.to_string(),
             ShaderFile::Optim => OPTIM.to_string(),
             ShaderFile::Elementwise => format!("{RNG}\n{ELEMENTWISE}"),
             ShaderFile::TanhGaussian => format!("{RNG}\n{TANH_GAUSSIAN}"),
             ShaderFile::Rl => format!("{RNG}\n{RL_COMMON}\n{RL}"),
             ShaderFile::Ppo => format!("{RL_COMMON}\n{PPO}"),
-            ShaderFile::LayerNorm => LAYER_NORM.to_string(),
+            ShaderFile::LayerNorm => format!("{ACTIVATION}\n{LAYER_NORM}"),
         }
     }
 }
