@@ -270,7 +270,7 @@ pub fn finetune_on<B: Backend>(
         };
         let mut scratch = Sac::new(be, base.clone(), pre.obs_dim, pre.act_dim, rows, seed)?;
         let scratch_lc = lc(false, None, cfg.sac.learning_starts.min(steps), cfg.sac.utd, 0.0);
-        let stage = Stage { run: &scratch_run, lc: &scratch_lc, prior: None };
+        let stage = Stage { run: &scratch_run, lc: &scratch_lc, envs: num_envs, prior: None };
         let (eval, curve) =
             train_and_eval(be, &mut scratch, stage, pre, &randomization, cfg, resuming)?;
         eprintln!("swarmrl: SAC from scratch, {steps} steps: {:.1} ± {:.1}", eval.mean, eval.std);
@@ -293,7 +293,9 @@ pub fn finetune_on<B: Backend>(
     ft_cfg.bc_decay = f.bc_decay;
     let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, rows, seed)?;
     be.write(tuned.actor.params_view(), &pre.actor_params)?;
-    tuned.set_anchor(be)?;
+    if bc_weight > 0.0 {
+        tuned.set_anchor(be)?;
+    }
     let tuned_lc = lc(
         true,
         Some(pre.norm.clone()),
@@ -308,7 +310,7 @@ pub fn finetune_on<B: Backend>(
         randomization: pre.randomization.clone(),
         pretrain,
     });
-    let stage = Stage { run, lc: &tuned_lc, prior: prior.as_ref() };
+    let stage = Stage { run, lc: &tuned_lc, envs: num_envs, prior: prior.as_ref() };
     let (sac_finetuned, finetuned_curve) =
         train_and_eval(be, &mut tuned, stage, pre, &randomization, cfg, resuming)?;
     eprintln!(
@@ -368,6 +370,8 @@ struct Prior {
 struct Stage<'a> {
     run: &'a RunDir,
     lc: &'a LoopConfig,
+    /// Real envs in parallel (`finetune.num_envs`).
+    envs: usize,
     prior: Option<&'a Prior>,
 }
 
@@ -404,7 +408,7 @@ fn train_and_eval<B: Backend>(
     cfg: &Config,
     resuming: bool,
 ) -> Result<(EvalResult, Vec<CurvePoint>)> {
-    let Stage { run, lc, prior } = stage;
+    let Stage { run, lc, envs, prior } = stage;
     let env_name = pre.env.as_str();
     let norm = lc.obs_norm.as_ref();
     let episodes = at_least("run.eval_episodes", cfg.run.eval_episodes, 1)?;
@@ -451,7 +455,7 @@ fn train_and_eval<B: Backend>(
         None => None,
     };
     let mut ckpt = Checkpointer::new(run.path(), cfg, from.unwrap_or(0), latest.clone())?;
-    let mut env = env::make(env_name, num_envs_of(cfg), lc.seed, randomization)?;
+    let mut env = env::make(env_name, envs, lc.seed, randomization)?;
     let obs_dim = env.observation_space().dim();
     let space = env.action_space().clone();
     let label = format!("sac {env_name} ({})", run.path().display());
@@ -494,10 +498,6 @@ fn train_and_eval<B: Backend>(
         agent.act(be, View::new(&obs_buf, 0, n * obs_dim), n, false)
     })?;
     Ok((eval, curve))
-}
-
-fn num_envs_of(cfg: &Config) -> usize {
-    cfg.finetune.num_envs.max(1)
 }
 
 /// The sim envs' seed, apart from the real env's (`seed`) and the evaluations' (`eval_seed`).
