@@ -70,6 +70,15 @@ for env in cheetah ant; do
       'BEGIN { printf "ppo %s x%d: %.1f s for %d env steps, %.0f env-steps/s (start-up and evaluation included)\n", env, n, e - s, st, st / (e - s) }'
   done
 done
+echo "== PPO on the resident ant with every parameter randomised (preset default: noise and latency on the device) =="
+n=4096; steps=$((n * 16 * 12))
+s=$(date +%s.%N)
+timeout 60 "$BIN/swarmrl" ppo --env ant --envs $n --steps $steps --seed 0 --device gpu \
+  --set run.env_preset=default --set run.log_interval=$steps --set run.eval_episodes=1 \
+  --out /tmp/ppo-ant-dr --force >/dev/null 2>/tmp/ppo-ant-dr.err || { echo "ppo ant dr failed:"; tail -3 /tmp/ppo-ant-dr.err; }
+e=$(date +%s.%N)
+awk -v s="$s" -v e="$e" -v st="$steps" \
+  'BEGIN { printf "ppo ant x4096 randomised: %.1f s, %.0f env-steps/s\n", e - s, st / (e - s) }'
 echo "== TD3 and SAC on the resident robots, FastTD3-style (batch 8192, 2 updates per vector step) =="
 for algo in td3 sac; do
   for n in 1024 4096; do

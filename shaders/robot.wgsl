@@ -5,23 +5,30 @@
 // reward, termination, time limit and auto-reset on the device. One stage per dispatch, not a
 // loop of them: each dispatch stays within lavapipe's loop limit (src/sim/gpu.rs, `stages`),
 // and a dispatch per stage costs a GPU nothing. The twin of `src/env/locomotion.rs`
-// under `env::Vectorized` (nominal or randomised physics, no observation noise or latency).
+// under `env::Vectorized`, with its domain randomisation, observation noise and action latency.
 // Prepended with rng.wgsl, the model prelude, sim_*.wgsl, and the task's constants (TASK, OD,
-// EXCL, CTRL_COST, RESET_NOISE, DT, FRAME_SKIP; src/env/robot_gpu.rs).
+// EXCL, CTRL_COST, RESET_NOISE, DT, FRAME_SKIP, LAT_CAP; src/env/robot_gpu.rs).
 //
-//   u       = clamp(lo + ½(a + 1)(hi − lo), lo, hi)             a ∈ [−1, 1], [lo, hi] = ctrlrange
+//   a'      = clamp(a, −1, 1), then through the world's delay line of k = latency actions:
+//             the line's slot `head` is applied and a' takes its place, head = (head + 1) mod k
+//             (k = 0 applies a'; a new episode's line holds zeros)
+//   u       = clamp(lo + ½(a' + 1)(hi − lo), lo, hi)            [lo, hi] = ctrlrange
 //   ẋ       = (x_after − x_before)/DT,  x the root's qpos[0]; for the ant the torso's xpos.x,
 //             which after an RK4 step is the last stage's (kept in `torso_x` between steps)
 //   reward  = cheetah: ẋ − 0.1‖u‖²;  hopper: ẋ + healthy − 0.001‖u‖²;
 //             ant: ẋ + healthy − 0.5‖u‖² − 5·10⁻⁴ ‖clip(cfrc_ext, ±1)‖²
 //   obs     = qpos[EXCL:], qvel (the hopper's clipped to ±10)
 //   healthy = hopper: |qpos[2:], qvel| < 100, z > 0.7, |angle| < 0.2; ant: finite, z ∈ [0.2, 1]
+//   noise   = every observation written (final_obs, then a reset's first obs) gets
+//             + σ·N(0, 1) per component from the stream (seed, noise_base + world), σ the
+//             episode's noise level; nothing is drawn where σ = 0
 // A step that faults (a non-finite state) terminates with reward 0 and the last observation.
 // terminated wins over truncated (steps ≥ max_steps) on the same step. An env that ends writes
 // (return, length) to episode_end, then resets in place from its stream (seed, stream_base +
-// world): first the randomised parameters (mass, friction, damping, gain, each drawn only where
-// its range is not a point), then qpos₀ + U(±noise) and q̇ = noise·N(0, 1) (the hopper's U(±noise)),
-// in the order and with the counters `Vectorized` and `Robot::reset` use on the CPU.
+// world): first the randomised parameters (latency, mass, friction, damping, gain, noise level,
+// each drawn only where its range is not a point), then qpos₀ + U(±noise) and q̇ = noise·N(0, 1)
+// (the hopper's U(±noise)), in the order and with the counters `Vectorized`, `Randomization::
+// sample` and `Robot::reset` use on the CPU.
 //
 // Bindings (group 0):
 //   0 uniform  RobotParams
@@ -30,7 +37,9 @@
 //                                        torso_x, return, steps, the reset counter and the
 //                                        episode's first counter (each as two exact 16-bit
 //                                        halves), then within a step a fault flag, the controls
-//                                        and RK_W words of RK4's stages
+//                                        and RK_W words of RK4's stages; then the noise level,
+//                                        latency, delay head, the noise counter (two halves) and
+//                                        the delay line, LAT_CAP × NU
 //   3 storage  actions: array<f32> (r)   n × NU from act_off
 //   4 storage  obs: array<f32>     (rw)  [obs n × OD | final_obs n × OD]
 //   5 storage  out: array<f32>     (rw)  [reward n | terminated n | truncated n | episode_end 2n]
@@ -48,6 +57,13 @@ struct RobotParams {
     friction: vec2<f32>,
     damping: vec2<f32>,
     gain: vec2<f32>,
+    noise: vec2<f32>,
+    noise_base: u32,
+    lat_min: u32,
+    lat_max: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> rp: RobotParams;
@@ -58,7 +74,7 @@ struct RobotParams {
 
 override WG: u32 = 64u;
 
-const STATE_W: u32 = CAP_NQ + CAP_NV + 12u + CAP_NU + RK_W;
+const STATE_W: u32 = CAP_NQ + CAP_NV + 12u + CAP_NU + RK_W + 5u + LAT_CAP * CAP_NU;
 const S_PARAMS: u32 = CAP_NQ + CAP_NV;
 const S_TORSO_X: u32 = S_PARAMS + 4u;
 const S_RET: u32 = S_PARAMS + 5u;
@@ -68,6 +84,11 @@ const S_EPISODE: u32 = S_PARAMS + 9u;
 const S_FAULT: u32 = S_PARAMS + 11u;
 const S_CTRL: u32 = S_PARAMS + 12u;
 const S_RK: u32 = S_CTRL + CAP_NU;
+const S_NOISE: u32 = S_RK + RK_W;
+const S_LATENCY: u32 = S_NOISE + 1u;
+const S_HEAD: u32 = S_NOISE + 2u;
+const S_NOISE_COUNTER: u32 = S_NOISE + 3u;
+const S_DELAY: u32 = S_NOISE + 5u;
 const CHEETAH: u32 = 0u;
 const HOPPER: u32 = 1u;
 const ANT: u32 = 2u;
@@ -83,6 +104,9 @@ fn store_u32(i: u32, v: u32) {
 
 var<private> world: u32;
 var<private> counter: u32;
+var<private> noise_counter: u32;
+var<private> noise_std: f32;
+var<private> latency: u32;
 
 fn next4() -> vec4<u32> {
     let h = rng_hash(rp.seed_lo, rp.seed_hi, rp.stream_base + world, counter);
@@ -101,11 +125,27 @@ fn range_draw(r: vec2<f32>) -> f32 {
     return uniform_draw(r.x, r.y);
 }
 
-fn reset_world() {
+// Uniform in [0, k): the high word of the 64-bit product x·k, as `Stream::below` takes it,
+// from 16-bit halves (exact for k < 2¹⁶).
+fn below(k: u32) -> u32 {
+    let x = next4().x;
+    return ((x >> 16u) * k + (((x & 0xffffu) * k) >> 16u)) >> 16u;
+}
+
+// A new episode: its parameters, an empty delay line, then its state.
+fn reset_world(s: u32) {
+    latency = rp.lat_min;
+    if rp.lat_min != rp.lat_max {
+        latency += below(rp.lat_max - rp.lat_min + 1u);
+    }
     mass_scale = range_draw(rp.mass);
     friction_scale = range_draw(rp.friction);
     extra_damping = range_draw(rp.damping);
     gain_scale = range_draw(rp.gain);
+    noise_std = range_draw(rp.noise);
+    for (var i = 0u; i < LAT_CAP * NU; i++) {
+        r_state[s + S_DELAY + i] = 0.0;
+    }
     for (var i = 0u; i < NQ; i++) {
         qpos[i] = qpos0(i) + uniform_draw(-RESET_NOISE, RESET_NOISE);
     }
@@ -115,6 +155,17 @@ fn reset_world() {
         } else {
             let h = next4();
             qvel[i] = RESET_NOISE * rng_box_muller(h.x, h.y).x;
+        }
+    }
+}
+
+// Adds the episode's observation noise to the observation at `base`.
+fn add_noise(base: u32) {
+    if noise_std > 0.0 {
+        for (var i = 0u; i < OD; i++) {
+            let h = rng_hash(rp.seed_lo, rp.seed_hi, rp.noise_base + world, noise_counter);
+            noise_counter += 1u;
+            r_obs[base + i] += noise_std * rng_box_muller(h.x, h.y).x;
         }
     }
 }
@@ -183,6 +234,8 @@ fn robot_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     let first = rp.phase == 0u && rp.stage == 0u;
     if first {
         faulted = false;
+        let lat = u32(r_state[s + S_LATENCY]);
+        let head = u32(r_state[s + S_HEAD]);
         for (var a = 0u; a < NU; a++) {
             let r = act(a);
             var lo = -1.0;
@@ -191,8 +244,17 @@ fn robot_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
                 lo = mf(r + 4u);
                 hi = mf(r + 5u);
             }
-            let x = clamp(r_actions[rp.act_off + w * NU + a], -1.0, 1.0);
+            var x = clamp(r_actions[rp.act_off + w * NU + a], -1.0, 1.0);
+            if lat > 0u {
+                let d = s + S_DELAY + head * NU + a;
+                let held = r_state[d];
+                r_state[d] = x;
+                x = held;
+            }
             r_state[s + S_CTRL + a] = clamp(lo + 0.5 * (x + 1.0) * (hi - lo), lo, hi);
+        }
+        if lat > 0u {
+            r_state[s + S_HEAD] = f32((head + 1u) % lat);
         }
         if TASK != ANT {
             torso_x = qpos[0];
@@ -249,6 +311,8 @@ fn robot_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     var steps = u32(r_state[s + S_STEPS]);
     counter = load_u32(s + S_COUNTER);
     var episode = load_u32(s + S_EPISODE);
+    noise_counter = load_u32(s + S_NOISE_COUNTER);
+    noise_std = r_state[s + S_NOISE];
     let obs_base = w * OD;
     let final_base = rp.n * OD + w * OD;
     var reward = 0.0;
@@ -279,6 +343,7 @@ fn robot_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
             r_obs[final_base + i] = r_obs[obs_base + i];
         }
     }
+    add_noise(final_base);
     ret += reward;
     steps += 1u;
     let truncated = !terminated && steps >= rp.max_steps;
@@ -289,11 +354,15 @@ fn robot_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
         r_out[3u * rp.n + 2u * w] = ret;
         r_out[3u * rp.n + 2u * w + 1u] = f32(steps);
         episode = counter;
-        reset_world();
+        reset_world(s);
         torso_x = qpos[0];
         ret = 0.0;
         steps = 0u;
         observe(obs_base);
+        add_noise(obs_base);
+        r_state[s + S_NOISE] = noise_std;
+        r_state[s + S_LATENCY] = f32(latency);
+        r_state[s + S_HEAD] = 0.0;
     } else {
         r_out[3u * rp.n + 2u * w] = 0.0;
         r_out[3u * rp.n + 2u * w + 1u] = 0.0;
@@ -317,4 +386,5 @@ fn robot_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     r_state[s + S_STEPS] = f32(steps);
     store_u32(s + S_COUNTER, counter);
     store_u32(s + S_EPISODE, episode);
+    store_u32(s + S_NOISE_COUNTER, noise_counter);
 }

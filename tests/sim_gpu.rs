@@ -110,14 +110,23 @@ fn gpu_physics_matches_the_cpu_step_for_the_ant() {
     one_env_step_from_visited_states(Task::Ant, 37, 1e-4, 1e-3);
 }
 
-/// Mass, friction, damping and gain drawn per episode: the randomisation the GPU env models.
-fn physics_randomization() -> Randomization {
-    let mut r = Randomization::none();
-    r.mass_scale = Range { min: 0.8, max: 1.2 };
-    r.friction = Range { min: 0.7, max: 1.3 };
-    r.joint_damping = Range { min: 0.0, max: 0.2 };
-    r.actuator_gain = Range { min: 0.9, max: 1.1 };
-    r
+/// Every parameter drawn per episode: mass, friction, damping, gain, observation noise, and a
+/// latency of 0 to 2 steps (so worlds run without a delay line, with one, and with two slots).
+fn randomization() -> Randomization {
+    Randomization {
+        mass_scale: Range { min: 0.8, max: 1.2 },
+        friction: Range { min: 0.7, max: 1.3 },
+        joint_damping: Range { min: 0.0, max: 0.2 },
+        actuator_gain: Range { min: 0.9, max: 1.1 },
+        obs_noise_std: Range { min: 0.0, max: 0.02 },
+        latency_min: 0,
+        latency_max: 2,
+    }
+}
+
+/// `obs` plus `std`·N(0, 1) per component from `noise`, as `Vectorized` adds it.
+fn with_noise(obs: &[f32], std: f32, noise: &mut Stream) -> Vec<f32> {
+    obs.iter().map(|&x| if std > 0.0 { x + std * noise.normal() } else { x }).collect()
 }
 
 /// How far the CPU env's step moves (largest relative change of observation or reward) when
@@ -146,10 +155,12 @@ fn cpu_sensitivity(task: Task, state: &[f64], p: &Sample, action: &[f32], obs: &
 }
 
 /// Runs `steps` env steps of `worlds` resident worlds under random actions, a time limit of
-/// `limit` steps, and randomised physics. Before each step the CPU env takes every world's GPU
-/// state and steps it with the same action; observation, reward and termination must agree to
-/// `tol` (relative to 1 + |value|). Each episode that ends must report the return the test
-/// summed, and its reset must be the CPU env's reset from the same stream and counter.
+/// `limit` steps, and every parameter randomised. Before each step the CPU env takes every
+/// world's GPU state and steps it with the action its delay line applies; observation (with the
+/// noise drawn from the world's noise stream), reward and termination must agree to `tol`
+/// (relative to 1 + |value|), and the delay line must hold the new action. Each episode that
+/// ends must report the return the test summed, and its reset must be the CPU env's reset from
+/// the same streams and counters: parameters, state, first observation and an empty line.
 fn resident_robot_matches_the_cpu_env(
     task: Task,
     worlds: usize,
@@ -159,7 +170,7 @@ fn resident_robot_matches_the_cpu_env(
     unexplained_allowed: usize,
 ) {
     let gpu = common::gpu();
-    let r = physics_randomization();
+    let r = randomization();
     let seed = 21 + task as u64;
     let mut env = RobotGpu::new(gpu, task, worlds, seed, &r).unwrap();
     env.set_time_limit(limit);
@@ -169,6 +180,7 @@ fn resident_robot_matches_the_cpu_env(
     let mut sums = vec![0.0f64; worlds];
     let (mut worst_obs, mut worst_reward, mut ends, mut resets) = (0.0f64, 0.0f64, 0, 0);
     let (mut sensitive, mut unexplained) = (0usize, 0usize);
+    let (mut delayed, mut noisy) = (0usize, 0usize);
     for t in 0..steps {
         let before = env.read_worlds().unwrap();
         let actions: Vec<f32> = (0..worlds * nu).map(|_| rng.uniform(-1.0, 1.0)).collect();
@@ -178,6 +190,7 @@ fn resident_robot_matches_the_cpu_env(
         let (final_obs, reward) = (read(env.final_obs()), read(env.reward()));
         let (terminated, truncated) = (read(env.terminated()), read(env.truncated()));
         let ends_now = read(env.episode_end());
+        let obs_now = read(env.obs());
         let after = env.read_worlds().unwrap();
         for w in 0..worlds {
             let b = &before[w];
@@ -191,8 +204,20 @@ fn resident_robot_matches_the_cpu_env(
             let p =
                 Sample { mass_scale, friction, joint_damping, actuator_gain, ..Sample::NOMINAL };
             robot.set_params(&p);
+            let sent = &actions[w * nu..(w + 1) * nu];
+            let lat = b.latency as usize;
+            let applied = if lat > 0 {
+                delayed += 1;
+                &b.delay[b.head as usize * nu..(b.head as usize + 1) * nu]
+            } else {
+                sent
+            };
             let mut obs = vec![0.0f32; od];
-            let (cpu_reward, cpu_term) = robot.step(&actions[w * nu..(w + 1) * nu], &mut obs);
+            let (cpu_reward, cpu_term) = robot.step(applied, &mut obs);
+            let mut noise =
+                Stream { seed, stream: stream::ENV_NOISE + w as u32, counter: b.noise_counter };
+            let noisy_obs = with_noise(&obs, b.noise_std, &mut noise);
+            noisy += (b.noise_std > 0.0) as usize;
             let what = format!("{} step {t} world {w}", task.name());
             // Health thresholds are sharp: a state within f32's error of one may fall either
             // way, so termination is compared only away from them.
@@ -210,7 +235,7 @@ fn resident_robot_matches_the_cpu_env(
             let rel = |g: f32, c: f64| (g as f64 - c).abs() / (1.0 + c.abs());
             let err = final_obs[w * od..(w + 1) * od]
                 .iter()
-                .zip(&obs)
+                .zip(&noisy_obs)
                 .map(|(&g, &c)| rel(g, c as f64))
                 .fold(rel(reward[w], cpu_reward as f64), f64::max);
             if err >= tol {
@@ -218,7 +243,7 @@ fn resident_robot_matches_the_cpu_env(
                 // within f32's error of its threshold), where the CPU itself jumps as far when
                 // its state moves by f32's rounding. Such a step is counted, not failed; at any
                 // other state the GPU must agree.
-                let jump = cpu_sensitivity(task, &state, &p, &actions[w * nu..(w + 1) * nu], &obs);
+                let jump = cpu_sensitivity(task, &state, &p, applied, &obs);
                 if jump > 0.1 * err {
                     sensitive += 1;
                 } else {
@@ -266,11 +291,18 @@ fn resident_robot_matches_the_cpu_env(
                 robot.reset(&mut stream, &mut obs);
                 assert_eq!(stream.counter, a.counter, "{what}: reset draws");
                 assert_eq!(a.params, [p.mass_scale, p.friction, p.joint_damping, p.actuator_gain]);
+                assert_eq!((a.noise_std, a.latency, a.head), (p.obs_noise_std, p.latency, 0));
+                assert!(a.delay.iter().all(|&x| x == 0.0), "{what}: a new episode's delay line");
                 for (&g, &c) in
                     a.qpos.iter().zip(robot.qpos()).chain(a.qvel.iter().zip(robot.qvel()))
                 {
                     assert!((g as f64 - c).abs() < 1e-6, "{what}: reset state gpu {g} cpu {c}");
                 }
+                let first = with_noise(&obs, p.obs_noise_std, &mut noise);
+                for (&g, &c) in obs_now[w * od..(w + 1) * od].iter().zip(&first) {
+                    assert!((g - c).abs() < 1e-5, "{what}: first observation gpu {g} cpu {c}");
+                }
+                assert_eq!(a.noise_counter, noise.counter, "{what}: noise draws");
                 assert_eq!((a.steps, a.ret), (0, 0.0));
                 resets += 1;
             } else {
@@ -279,16 +311,28 @@ fn resident_robot_matches_the_cpu_env(
                     (0.0, 0.0),
                     "{what}: no episode end"
                 );
+                let a = &after[w];
+                assert_eq!(a.noise_counter, noise.counter, "{what}: noise draws");
+                assert_eq!(a.latency, b.latency, "{what}: latency within an episode");
+                if lat > 0 {
+                    let h = b.head as usize;
+                    assert_eq!(a.head as usize, (h + 1) % lat, "{what}: delay head");
+                    assert_eq!(&a.delay[h * nu..(h + 1) * nu], sent, "{what}: the line keeps a");
+                }
             }
         }
     }
     eprintln!(
         "{}: {worlds} worlds × {steps} steps, {ends} episodes ended, {resets} resets; worst \
          obs {worst_obs:.2e}, reward {worst_reward:.2e}; {sensitive} steps on a discontinuity, \
-         {unexplained} unexplained",
+         {unexplained} unexplained; {delayed} delayed and {noisy} noisy world-steps",
         task.name()
     );
     assert!(resets > 0, "the run must reach resets");
+    assert!(
+        delayed * 4 > worlds * steps && noisy * 2 > worlds * steps && delayed < worlds * steps,
+        "the run must mix delayed, undelayed and noisy steps ({delayed}, {noisy})"
+    );
     assert!(
         sensitive * 100 <= worlds * steps,
         "{sensitive} of {} steps on a discontinuity",
@@ -322,17 +366,17 @@ fn resident_ant_matches_the_cpu_env_through_resets() {
     resident_robot_matches_the_cpu_env(Task::Ant, 7, 300, 120, 1e-3, 0);
 }
 
-/// A checkpoint of the resident hopper loads into the CPU env, which then continues the same
-/// episodes: its observations track the GPU's step for step, episodes end on the same steps
-/// with the same lengths, and a checkpoint of the CPU env loads back into a GPU env as the
-/// same worlds.
+/// A checkpoint of the resident hopper, its delay lines and noise streams included, loads into
+/// the CPU env, which then continues the same episodes: its observations track the GPU's step
+/// for step, episodes end on the same steps with the same lengths, and a checkpoint of the CPU
+/// env loads back into a GPU env as the same worlds.
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn a_gpu_checkpoint_resumes_on_the_cpu_and_continues_the_same_episodes() {
     use swarmrl::checkpoint::Snapshot;
     let gpu = common::gpu();
     let (task, n, seed) = (Task::Hopper, 5, 31);
-    let r = physics_randomization();
+    let r = randomization();
     let mut on_gpu = RobotGpu::new(gpu, task, n, seed, &r).unwrap();
     let nu = on_gpu.action_space().dim();
     let od = on_gpu.observation_space().dim();
@@ -387,10 +431,11 @@ fn a_gpu_checkpoint_resumes_on_the_cpu_and_continues_the_same_episodes() {
     let (a, b) = (again.read_worlds().unwrap(), on_gpu.read_worlds().unwrap());
     for (w, (x, y)) in a.iter().zip(&b).enumerate() {
         assert_eq!(
-            (x.steps, x.counter, x.episode_counter, x.params),
-            (y.steps, y.counter, y.episode_counter, y.params),
+            (x.steps, x.counter, x.episode_counter, x.params, x.noise_counter, x.noise_std),
+            (y.steps, y.counter, y.episode_counter, y.params, y.noise_counter, y.noise_std),
             "world {w}"
         );
+        assert_eq!((x.latency, x.head, &x.delay), (y.latency, y.head, &y.delay), "world {w}");
         for (p, q) in x.qpos.iter().zip(&y.qpos).chain(x.qvel.iter().zip(&y.qvel)) {
             assert!((p - q).abs() < 1e-3 * (1.0 + q.abs()), "world {w}: {p} vs {q}");
         }
@@ -459,7 +504,8 @@ fn a_world_count_past_the_device_is_refused_with_the_limit() {
     assert!(!e.contains('\n'), "one line: {e}");
 }
 
-/// PPO on the resident cheetah: one read-back per iteration (its report), and the same run as
+/// PPO on the resident cheetah with the `default` randomisation (every parameter, observation
+/// noise and latency included): one read-back per iteration (its report), and the same run as
 /// on the CPU backend with the CPU env, metric by metric over the first iterations.
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do)"]
@@ -495,15 +541,15 @@ fn ppo_on_the_resident_cheetah_reads_back_once_per_iteration_and_tracks_the_cpu(
         session::train(be, &mut learner, Session::new(steps, on_log)).unwrap();
         lines
     }
-    let none = Randomization::none();
-    let mut dev = swarmrl::env::Resident::resident_env(gpu, "cheetah", n, seed, &none)
+    let dr = Randomization::default_ranges();
+    let mut dev = swarmrl::env::Resident::resident_env(gpu, "cheetah", n, seed, &dr)
         .unwrap()
         .expect("cheetah is resident");
     let before = gpu.read_backs();
     let g = run(gpu, cfg.clone(), dev.as_mut(), steps, seed);
     assert_eq!(gpu.read_backs() - before, iters, "one read-back per iteration");
     let cpu = common::cpu();
-    let mut host = swarmrl::env::make("cheetah", n, seed, &none).unwrap();
+    let mut host = swarmrl::env::make("cheetah", n, seed, &dr).unwrap();
     let mut host_env = swarmrl::env::HostEnv::new(&cpu, host.as_mut()).unwrap();
     let c = run(&cpu, cfg, &mut host_env, steps, seed);
     assert_eq!(g.len(), c.len());

@@ -92,10 +92,8 @@ impl Resident for GpuBackend {
             return Ok(Some(Box::new(PendulumGpu::new(self, num_envs, seed)?)));
         }
         if let Some(task) = Task::from_name(name) {
-            if RobotGpu::supports(randomization) {
-                let env = RobotGpu::new(self, task, num_envs, seed, randomization)?;
-                return Ok(Some(Box::new(env)));
-            }
+            let env = RobotGpu::new(self, task, num_envs, seed, randomization)?;
+            return Ok(Some(Box::new(env)));
         }
         Ok(None)
     }

@@ -7,16 +7,17 @@
 //! The first reset is drawn on the host by the CPU env's own code, so both start from the same
 //! states; later resets are drawn on the device from the same streams and counters.
 //!
-//! Domain randomisation of mass, friction, damping and gain is drawn on the device; observation
-//! noise and latency are not modelled (those runs use the host env, see
-//! [`RobotGpu::supports`]). Checkpoints use `Vectorized`'s layout, so a run checkpointed here
-//! resumes on the CPU and back. Actions are not checked for NaN, which would need a read-back.
+//! Domain randomisation is drawn on the device, all of `Vectorized`'s: mass, friction, damping
+//! and gain, observation noise from each world's noise stream, and action latency through a
+//! per-world delay line on the device. Checkpoints use `Vectorized`'s layout (its counters,
+//! delay lines and physics states), so a run checkpointed here resumes on the CPU and back.
+//! Actions are not checked for NaN, which would need a read-back.
 
 use bytemuck::{Pod, Zeroable};
 
 use super::device_env::DeviceEnv;
 use super::locomotion::{self, Robot, Task, MAX_EPISODE_STEPS};
-use super::vectorized::Env;
+use super::vectorized::{add_obs_noise, Env};
 use super::{BoxSpace, EpisodeEnd, Randomization};
 use crate::backend::gpu::{Access, GpuBuffer, Program};
 use crate::backend::{Backend, GpuBackend, View};
@@ -30,8 +31,15 @@ const RNG: &str = include_str!("../../shaders/rng.wgsl");
 const ROBOT: &str = include_str!("../../shaders/robot.wgsl");
 const SHADER_PATH: &str = "shaders/robot.wgsl";
 
-/// Words per world in the state buffer (`STATE_W` in the shader).
-fn state_words(m: &Model) -> usize {
+/// Words per world in the state buffer (`STATE_W` in the shader), with a delay line of up to
+/// `lat_cap` actions.
+fn state_words(m: &Model, lat_cap: usize) -> usize {
+    m.nq + m.nv + 12 + m.nu + rk_words(m) + 5 + lat_cap * m.nu
+}
+
+/// Where the noise level, latency, delay head, noise counter and delay line begin in a world's
+/// state (`S_NOISE` in the shader).
+fn noise_words_at(m: &Model) -> usize {
     m.nq + m.nv + 12 + m.nu + rk_words(m)
 }
 
@@ -51,6 +59,11 @@ struct Params {
     friction: [f32; 2],
     damping: [f32; 2],
     gain: [f32; 2],
+    noise: [f32; 2],
+    noise_base: u32,
+    lat_min: u32,
+    lat_max: u32,
+    pad: [u32; 3],
 }
 
 /// One world's state as the checkpoint and the host see it.
@@ -66,6 +79,14 @@ pub struct WorldState {
     /// The reset stream's next counter, and the counter the current episode began at.
     pub counter: u32,
     pub episode_counter: u32,
+    /// The episode's observation noise level and the noise stream's next counter.
+    pub noise_std: f32,
+    pub noise_counter: u32,
+    /// The episode's action latency, its delay line's head, and the line (`latency × nu`
+    /// actions, `DelayLine`'s layout).
+    pub latency: u32,
+    pub head: u32,
+    pub delay: Vec<f32>,
 }
 
 /// N worlds of one locomotion task on the GPU.
@@ -75,6 +96,8 @@ pub struct RobotGpu<'g> {
     model: std::sync::Arc<Model>,
     n: usize,
     obs_dim: usize,
+    /// The longest delay line a world may need: the randomisation's `latency_max`.
+    lat_cap: usize,
     program: Program,
     params: Params,
     model_buf: GpuBuffer,
@@ -90,14 +113,6 @@ pub struct RobotGpu<'g> {
 }
 
 impl<'g> RobotGpu<'g> {
-    /// Whether the GPU env models `randomization`: anything but observation noise and latency.
-    pub fn supports(r: &Randomization) -> bool {
-        r.latency_min == 0
-            && r.latency_max == 0
-            && r.obs_noise_std.min == 0.0
-            && r.obs_noise_std.max == 0.0
-    }
-
     /// Builds the program and buffers for `num_envs` worlds of `task` and resets them with
     /// `seed`. Zero worlds, or more than the device can hold, is refused before anything is
     /// allocated, with an error naming the limit and the count.
@@ -112,12 +127,8 @@ impl<'g> RobotGpu<'g> {
         if num_envs == 0 {
             return Err(Error::Config(format!("{name}: num_envs must be at least 1")));
         }
-        if !Self::supports(randomization) {
-            return Err(Error::Config(format!(
-                "{name}: the GPU env has no observation noise or latency; use --device cpu"
-            )));
-        }
         randomization.validate()?;
+        let lat_cap = randomization.latency_max as usize;
         let model = locomotion::model(task);
         check_model(&model)?;
         let probe = Robot::new(task);
@@ -125,7 +136,7 @@ impl<'g> RobotGpu<'g> {
         let obs_dim = observation_space.dim();
         // The largest buffer holds every world's state; each must fit one binding and 32-bit
         // indexing.
-        let words = state_words(&model).max(2 * obs_dim).max(5);
+        let words = state_words(&model, lat_cap).max(2 * obs_dim).max(5);
         let limit = (gpu.max_binding_bytes() / 4).min(u32::MAX as u64) as usize;
         if num_envs.checked_mul(words).is_none_or(|w| w > limit) {
             return Err(Error::Config(format!(
@@ -135,8 +146,8 @@ impl<'g> RobotGpu<'g> {
                 limit / words
             )));
         }
-        let source =
-            format!("{RNG}\n{}\n{}", task_prelude(task, &model, obs_dim), source(&model, ROBOT));
+        let prelude = task_prelude(task, &model, obs_dim, lat_cap);
+        let source = format!("{RNG}\n{prelude}\n{}", source(&model, ROBOT));
         let program = gpu.build_program(
             SHADER_PATH,
             &source,
@@ -158,16 +169,22 @@ impl<'g> RobotGpu<'g> {
             friction: [r.friction.min, r.friction.max],
             damping: [r.joint_damping.min, r.joint_damping.max],
             gain: [r.actuator_gain.min, r.actuator_gain.max],
+            noise: [r.obs_noise_std.min, r.obs_noise_std.max],
+            noise_base: stream::ENV_NOISE,
+            lat_min: r.latency_min,
+            lat_max: r.latency_max,
+            pad: [0; 3],
         };
         let mut env = RobotGpu {
             gpu,
             task,
             n: num_envs,
             obs_dim,
+            lat_cap,
             program,
             params,
             model_buf: gpu.upload(&pack(&model))?,
-            state: gpu.zeros(num_envs * state_words(&model))?,
+            state: gpu.zeros(num_envs * state_words(&model, lat_cap))?,
             obs: gpu.zeros(2 * num_envs * obs_dim)?,
             out: gpu.zeros(5 * num_envs)?,
             model,
@@ -200,8 +217,8 @@ impl<'g> RobotGpu<'g> {
         &self.randomization
     }
 
-    /// Resets every world from its stream `(seed, ENV_RESET + i)`, drawn on the host exactly
-    /// as `Vectorized::reset` draws it for the CPU env.
+    /// Resets every world from its streams `(seed, ENV_RESET + i)` and `(seed, ENV_NOISE + i)`,
+    /// drawn on the host exactly as `Vectorized::reset` draws them for the CPU env.
     pub fn reset(&mut self, seed: u64) -> Result<()> {
         self.seed = seed;
         self.params.seed_lo = seed as u32;
@@ -211,7 +228,8 @@ impl<'g> RobotGpu<'g> {
         let mut obs = vec![0.0f32; self.n * self.obs_dim];
         for (i, o) in obs.chunks_exact_mut(self.obs_dim).enumerate() {
             let mut rng = Stream::new(seed, stream::ENV_RESET + i as u32);
-            worlds.push(self.begin_episode(&mut robot, &mut rng, o));
+            let mut noise = Stream::new(seed, stream::ENV_NOISE + i as u32);
+            worlds.push(self.begin_episode(&mut robot, &mut rng, &mut noise, o));
         }
         self.write_worlds(&worlds)?;
         let g = self.gpu;
@@ -221,12 +239,19 @@ impl<'g> RobotGpu<'g> {
     }
 
     /// A new episode of `robot` from `rng` as `Vectorized` begins one: its parameters, then
-    /// its state; the first observation goes to `obs`.
-    fn begin_episode(&self, robot: &mut Robot, rng: &mut Stream, obs: &mut [f32]) -> WorldState {
+    /// its state; the first observation, with its noise from `noise`, goes to `obs`.
+    fn begin_episode(
+        &self,
+        robot: &mut Robot,
+        rng: &mut Stream,
+        noise: &mut Stream,
+        obs: &mut [f32],
+    ) -> WorldState {
         let episode_counter = rng.counter;
         let p = self.randomization.sample(rng);
         robot.set_params(&p);
         robot.reset(rng, obs);
+        add_obs_noise(obs, p.obs_noise_std, noise);
         WorldState {
             qpos: robot.qpos().iter().map(|&x| x as f32).collect(),
             qvel: robot.qvel().iter().map(|&x| x as f32).collect(),
@@ -236,11 +261,17 @@ impl<'g> RobotGpu<'g> {
             steps: 0,
             counter: rng.counter,
             episode_counter,
+            noise_std: p.obs_noise_std,
+            noise_counter: noise.counter,
+            latency: p.latency,
+            head: 0,
+            delay: vec![0.0; p.latency as usize * robot.act_dim()],
         }
     }
 
     fn write_worlds(&self, worlds: &[WorldState]) -> Result<()> {
-        let sw = state_words(&self.model);
+        let sw = state_words(&self.model, self.lat_cap);
+        let at = noise_words_at(&self.model);
         let mut words = vec![0.0f32; self.n * sw];
         for (w, s) in words.chunks_exact_mut(sw).zip(worlds) {
             let (nq, nv) = (s.qpos.len(), s.qvel.len());
@@ -255,6 +286,13 @@ impl<'g> RobotGpu<'g> {
                 t[k] = (v & 0xffff) as f32;
                 t[k + 1] = (v >> 16) as f32;
             }
+            let d = &mut w[at..];
+            d[0] = s.noise_std;
+            d[1] = s.latency as f32;
+            d[2] = s.head as f32;
+            d[3] = (s.noise_counter & 0xffff) as f32;
+            d[4] = (s.noise_counter >> 16) as f32;
+            d[5..5 + s.delay.len()].copy_from_slice(&s.delay);
         }
         self.gpu.write(View::new(&self.state, 0, words.len()), &words)
     }
@@ -262,13 +300,16 @@ impl<'g> RobotGpu<'g> {
     /// Every world's state, read back (tests and checkpoints, not the hot loop).
     pub fn read_worlds(&self) -> Result<Vec<WorldState>> {
         let (nq, nv) = (self.model.nq, self.model.nv);
-        let sw = state_words(&self.model);
+        let sw = state_words(&self.model, self.lat_cap);
+        let (at, nu) = (noise_words_at(&self.model), self.model.nu);
         let words = self.gpu.read(View::new(&self.state, 0, self.n * sw))?;
         Ok(words
             .chunks_exact(sw)
             .map(|w| {
                 let t = &w[nq + nv..];
                 let u = |k: usize| t[k] as u32 | (t[k + 1] as u32) << 16;
+                let d = &w[at..];
+                let latency = d[1] as u32;
                 WorldState {
                     qpos: w[..nq].to_vec(),
                     qvel: w[nq..nq + nv].to_vec(),
@@ -278,6 +319,11 @@ impl<'g> RobotGpu<'g> {
                     steps: t[6] as u32,
                     counter: u(7),
                     episode_counter: u(9),
+                    noise_std: d[0],
+                    noise_counter: d[3] as u32 | (d[4] as u32) << 16,
+                    latency,
+                    head: d[2] as u32,
+                    delay: d[5..5 + latency as usize * nu].to_vec(),
                 }
             })
             .collect())
@@ -345,22 +391,23 @@ impl<'g> RobotGpu<'g> {
 }
 
 /// The task's constants for `shaders/robot.wgsl`.
-fn task_prelude(task: Task, m: &Model, obs_dim: usize) -> String {
+fn task_prelude(task: Task, m: &Model, obs_dim: usize, lat_cap: usize) -> String {
     // The task's terms are `Task`'s own, as the CPU env uses them.
     let (id, excl, ctrl_cost, noise) =
         (task as u32, task.excluded(), task.ctrl_cost_weight() as f32, task.reset_noise() as f32);
     format!(
         "// The task '{}' (src/env/robot_gpu.rs).\nconst TASK: u32 = {id}u;\nconst OD: u32 = \
          {obs_dim}u;\nconst EXCL: u32 = {excl}u;\nconst CTRL_COST: f32 = {ctrl_cost:?};\nconst \
-         RESET_NOISE: f32 = {noise:?};\nconst DT: f32 = {:?};\nconst FRAME_SKIP: u32 = {}u;\n",
+         RESET_NOISE: f32 = {noise:?};\nconst DT: f32 = {:?};\nconst FRAME_SKIP: u32 = {}u;\nconst \
+         LAT_CAP: u32 = {lat_cap}u;\n",
         task.name(),
         m.dt() as f32,
         m.opt.frame_skip
     )
 }
 
-/// The checkpoint layout is `Vectorized`'s for the CPU env (no delay line, an unused noise
-/// stream), so a run checkpointed on the GPU resumes on the CPU and back.
+/// The checkpoint layout is `Vectorized`'s for the CPU env, so a run checkpointed on the GPU
+/// resumes on the CPU and back.
 impl DeviceEnv<GpuBackend> for RobotGpu<'_> {
     fn num_envs(&self) -> usize {
         self.n
@@ -404,15 +451,17 @@ impl DeviceEnv<GpuBackend> for RobotGpu<'_> {
             let at = |counter| Stream { seed: self.seed, stream: s, counter }.to_words();
             counters.extend(at(w.episode_counter));
             counters.extend(at(w.counter));
-            counters.extend(Stream::new(self.seed, stream::ENV_NOISE + i as u32).to_words());
-            counters.extend([w.steps as u64, 0, 0]);
+            let noise =
+                Stream { seed: self.seed, stream: stream::ENV_NOISE + i as u32, counter: 0 };
+            counters.extend(Stream { counter: w.noise_counter, ..noise }.to_words());
+            counters.extend([w.steps as u64, w.latency as u64, w.head as u64]);
         }
         snap.put_u64s(format!("{p}.counters"), counters);
         snap.put_f64(format!("{p}.ret"), worlds.iter().map(|w| w.ret as f64).collect());
         for (i, w) in worlds.iter().enumerate() {
             let state = w.qpos.iter().chain(&w.qvel).chain([&w.torso_x]).map(|&x| x as f64);
             snap.put_f64(format!("{p}.{i}.state"), state.collect());
-            snap.put_f32(format!("{p}.{i}.delay"), Vec::new());
+            snap.put_f32(format!("{p}.{i}.delay"), w.delay.clone());
         }
         let obs = self.gpu.read(View::new(&self.obs, 0, self.n * self.obs_dim))?;
         snap.put_f32(format!("{p}.obs"), obs);
@@ -426,16 +475,30 @@ impl DeviceEnv<GpuBackend> for RobotGpu<'_> {
         let ret = snap.f64(&format!("{p}.ret"), n)?;
         let mut worlds = Vec::with_capacity(n);
         let mut robot = Robot::new(self.task);
+        let nu = self.model.nu;
         for i in 0..n {
             let c = &counters[9 * i..9 * i + 9];
             let episode = Stream::from_words([c[0], c[1]]);
             let reset = Stream::from_words([c[2], c[3]]);
-            if c[7] != 0 || episode.seed != self.seed || reset.seed != self.seed {
+            let noise = Stream::from_words([c[4], c[5]]);
+            let own = |s: &Stream, base: u32| s.seed == self.seed && s.stream == base + i as u32;
+            if !own(&episode, stream::ENV_RESET)
+                || !own(&reset, stream::ENV_RESET)
+                || !own(&noise, stream::ENV_NOISE)
+            {
                 return Err(snap.error(format!(
-                    "env {i} has action latency or another seed, which the GPU env does not \
-                     model: resume this run with --device cpu"
+                    "env {i}'s random streams are not this run's (seed {})",
+                    self.seed
                 )));
             }
+            if c[7] > self.lat_cap as u64 || (c[7] > 0 && c[8] >= c[7]) {
+                return Err(snap.error(format!(
+                    "env {i}'s action delay line (latency {}, head {}) is outside this run's \
+                     randomisation (latency at most {})",
+                    c[7], c[8], self.lat_cap
+                )));
+            }
+            let delay = snap.f32(&format!("{p}.{i}.delay"), c[7] as usize * nu)?;
             let state = snap.f64(&format!("{p}.{i}.state"), nq + nv + 1).map_err(|_| {
                 snap.error(format!(
                     "env {i}'s physics state does not fit env '{}'",
@@ -443,9 +506,15 @@ impl DeviceEnv<GpuBackend> for RobotGpu<'_> {
                 ))
             })?;
             // The episode's parameters, redrawn from the stream it began with.
-            let mut rng = episode;
+            let (mut rng, mut scratch_noise) = (episode, noise);
             let mut scratch = vec![0.0; self.obs_dim];
-            let mut w = self.begin_episode(&mut robot, &mut rng, &mut scratch);
+            let mut w = self.begin_episode(&mut robot, &mut rng, &mut scratch_noise, &mut scratch);
+            if w.latency as u64 != c[7] {
+                return Err(snap.error(format!(
+                    "env {i}'s latency {} is not the one its episode drew ({})",
+                    c[7], w.latency
+                )));
+            }
             w.qpos = state[..nq].iter().map(|&x| x as f32).collect();
             w.qvel = state[nq..nq + nv].iter().map(|&x| x as f32).collect();
             w.torso_x = state[nq + nv] as f32;
@@ -453,6 +522,9 @@ impl DeviceEnv<GpuBackend> for RobotGpu<'_> {
             w.steps = c[6] as u32;
             w.counter = reset.counter;
             w.episode_counter = episode.counter;
+            w.noise_counter = noise.counter;
+            w.head = c[8] as u32;
+            w.delay = delay.to_vec();
             worlds.push(w);
         }
         self.write_worlds(&worlds)?;
