@@ -9,7 +9,8 @@
 # VARIANTS (comma-separated) adds fine-tunes of 20000 real steps that change the recipe:
 # alpha005 (α starts at 0.05), fast_decay (the anchor gone after 20000 actor updates), and with
 # that faster decay, fast_decay_utd2 (two updates per real step) and fast_decay_redq5 (five
-# critics, REDQ's random pair in every target).
+# critics, REDQ's random pair in every target). redq5 runs the recipe itself with five critics,
+# for STEPS real steps.
 # PPO at benches/ppo_locomotion.sh's settings (64 envs × 32 steps, [128, 128] tanh), 1M steps.
 # SAC from scratch at its defaults (lr 3e-4, 5000 uniform warm-up steps). Each run takes one
 # core (RAYON_NUM_THREADS=1), so two seeds can run side by side on two cores.
@@ -50,6 +51,7 @@ for seed in $seeds; do
         --set finetune.bc_decay=20000 --set finetune.utd=2 ;;
       fast_decay_redq5) ft fast_decay_redq5 20000 --set finetune.scratch=false \
         --set finetune.bc_decay=20000 --set finetune.critics=5 ;;
+      redq5) ft redq5 "$steps" --set finetune.scratch=false --set finetune.critics=5 ;;
       *) echo "unknown variant '$v'" >&2; exit 2 ;;
     esac
   done
