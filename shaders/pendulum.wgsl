@@ -11,25 +11,33 @@
 // see through (see there). What is left is IEEE adds, multiplies, floor, clamp and select, which
 // Vulkan, Metal and D3D12 round as the CPU does; constants are the CPU's f32 ones.
 //
-//   u       = clip(a, -2, 2)
+//   u       = clip(a, -2, 2), then through the env's delay line of k = latency torques: slot
+//             `head` is applied and u takes its place, head = (head + 1) mod k (k = 0 applies u)
 //   reward  = -(norm(θ)² + 0.1·θ̇² + 0.001·u²)         norm(θ) = θ - 2π·floor((θ + π)/2π)
 //   θ̇'      = clip(θ̇ + (3g/(2l)·sin θ + c·u)·dt, -8, 8)  c = 3/(m l²)·gain/mass_scale, per env
 //   θ'      = θ + θ̇'·dt
-//   obs     = [cos θ', sin θ', θ̇']
+//   obs     = [cos θ', sin θ', θ̇'] + σ·N(0, 1) each, from the stream (seed, noise_base + env),
+//             σ the episode's noise level (nothing drawn where σ = 0)
 //
 // Truncated at `max_steps` (200), never terminated. final_obs always holds the observation the
 // step reached; an env that truncates writes (return, length) to episode_end, then resets in
 // place and writes its first observation to obs:
-// θ ~ U(-π, π), θ̇ ~ U(-1, 1), drawn as `rng::Stream::uniform` draws them, lane 0 of
-// rng_hash(seed, stream_base + env, counter) with the env's own counter, so a GPU reset and a
-// CPU reset of the same env with the same counter give the same state. Randomised parameters
-// are not resampled here: the host writes each env's torque coefficient `c`; observation noise
-// and latency are CPU-only. terminated and truncated are f32 0/1 so that on-device algorithms
-// use them as masks directly.
+// first the episode's parameters as `Randomization::sample` draws them (latency, mass,
+// friction, damping, gain, noise level, each only where its range is not a point; the pendulum
+// uses all but friction and damping), then θ ~ U(-π, π), θ̇ ~ U(-1, 1), drawn as
+// `rng::Stream::uniform` draws them, lane 0 of rng_hash(seed, stream_base + env, counter) with
+// the env's own counter, so a GPU reset and a CPU reset of the same env with the same counter
+// give the same state; the delay line starts empty (zero torques). terminated and truncated
+// are f32 0/1 so that on-device algorithms use them as masks directly. At nominal parameters
+// every output is the CPU's bit for bit; c = 3·gain/mass (a division) and the noise's
+// Box–Muller (log, cos) are within the driver's ulps of the CPU's.
 //
 // Bindings (group 0):
-//   0 uniform  PendulumParams { n, seed_lo, seed_hi, stream_base, max_steps, zero (always 0) }
-//   1 storage  state: array<PendulumState>  (rw)  θ, θ̇, steps, return, reset counter, c
+//   0 uniform  PendulumParams { n, seed_lo, seed_hi, stream_base, max_steps, zero (always 0),
+//              noise_base, the latency range and the parameters' ranges }
+//   1 storage  state: array<PendulumState>  (rw)  θ, θ̇, steps, return, reset counter, c, noise
+//                                                 level, latency, delay head, noise counter,
+//                                                 the delay line (MAX_LATENCY torques)
 //   2 storage  actions: array<f32>          (r)   n
 //   3 storage  obs: array<f32>              (rw)  3n, env-major
 //   4 storage  final_obs: array<f32>        (rw)  3n
@@ -47,6 +55,7 @@ const DT: f32 = 0.05;
 const GRAVITY_COEF: f32 = 15.0; // 3g/(2l)
 const MAX_SPEED: f32 = 8.0;
 const MAX_TORQUE: f32 = 2.0;
+const MAX_LATENCY: u32 = 8u;
 
 struct PendulumParams {
     n: u32,
@@ -56,8 +65,15 @@ struct PendulumParams {
     max_steps: u32,
     // Always 0, but unknown to the compiler: see `rounded`.
     zero: u32,
-    _pad1: u32,
-    _pad2: u32,
+    noise_base: u32,
+    lat_min: u32,
+    lat_max: u32,
+    _pad: u32,
+    mass: vec2<f32>,
+    friction: vec2<f32>,
+    damping: vec2<f32>,
+    gain: vec2<f32>,
+    noise: vec2<f32>,
 }
 
 struct PendulumState {
@@ -67,8 +83,13 @@ struct PendulumState {
     ret: f32,
     counter: u32,
     torque_coef: f32,
+    noise_std: f32,
+    latency: u32,
+    head: u32,
+    noise_counter: u32,
     _pad0: u32,
     _pad1: u32,
+    delay: array<f32, 8>,
 }
 
 @group(0) @binding(0) var<uniform> pp: PendulumParams;
@@ -116,13 +137,48 @@ fn draw_uniform(env: u32, counter: ptr<function, u32>, lo: f32, hi: f32) -> f32 
     return lo + rounded((hi - lo) * rng_unit(h.x));
 }
 
+// `Range::sample`: the point itself, or one uniform draw.
+fn draw_range(env: u32, counter: ptr<function, u32>, r: vec2<f32>) -> f32 {
+    if r.x == r.y {
+        return r.x;
+    }
+    return draw_uniform(env, counter, r.x, r.y);
+}
+
+// `Stream::below(k)`: the high word of the 64-bit product x·k, from 16-bit halves (k < 2¹⁶).
+fn draw_below(env: u32, counter: ptr<function, u32>, k: u32) -> u32 {
+    let x = rng_hash(pp.seed_lo, pp.seed_hi, pp.stream_base + env, *counter).x;
+    *counter = *counter + 1u;
+    return ((x >> 16u) * k + (((x & 0xffffu) * k) >> 16u)) >> 16u;
+}
+
+// `o` plus the env's observation noise, advancing its noise counter.
+fn add_noise(env: u32, s: ptr<function, PendulumState>, o: vec3<f32>) -> vec3<f32> {
+    if (*s).noise_std <= 0.0 {
+        return o;
+    }
+    var out = o;
+    for (var k = 0u; k < 3u; k++) {
+        let h = rng_hash(pp.seed_lo, pp.seed_hi, pp.noise_base + env, (*s).noise_counter);
+        (*s).noise_counter = (*s).noise_counter + 1u;
+        out[k] = out[k] + (*s).noise_std * rng_box_muller(h.x, h.y).x;
+    }
+    return out;
+}
+
 @compute @workgroup_size(WG)
 fn pendulum_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = gid.x + gid.y * nwg.x * WG;
     if i >= pp.n { return; }
     var s = state[i];
 
-    let u = clamp(actions[i], -MAX_TORQUE, MAX_TORQUE);
+    var u = clamp(actions[i], -MAX_TORQUE, MAX_TORQUE);
+    if s.latency > 0u {
+        let held = s.delay[s.head];
+        s.delay[s.head] = u;
+        u = held;
+        s.head = (s.head + 1u) % s.latency;
+    }
     let wrapped = angle_normalize(s.theta);
     let r = -(rounded(wrapped * wrapped) + rounded(rounded(0.1 * s.theta_dot) * s.theta_dot)
         + rounded(rounded(0.001 * u) * u));
@@ -137,28 +193,45 @@ fn pendulum_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     s.steps = s.steps + 1u;
     s.ret = s.ret + r;
     reward[i] = r;
-    final_obs[3u * i] = sc.y;
-    final_obs[3u * i + 1u] = sc.x;
-    final_obs[3u * i + 2u] = next_thd;
+    let o = add_noise(i, &s, vec3<f32>(sc.y, sc.x, next_thd));
+    final_obs[3u * i] = o.x;
+    final_obs[3u * i + 1u] = o.y;
+    final_obs[3u * i + 2u] = o.z;
 
     let trunc = s.steps >= pp.max_steps;
     if trunc {
         episode_end[i] = vec2<f32>(s.ret, f32(s.steps));
         var counter = s.counter;
+        var latency = pp.lat_min;
+        if pp.lat_min != pp.lat_max {
+            latency += draw_below(i, &counter, pp.lat_max - pp.lat_min + 1u);
+        }
+        let mass = draw_range(i, &counter, pp.mass);
+        _ = draw_range(i, &counter, pp.friction);
+        _ = draw_range(i, &counter, pp.damping);
+        let gain = draw_range(i, &counter, pp.gain);
+        s.noise_std = draw_range(i, &counter, pp.noise);
+        s.torque_coef = rounded(3.0 * gain) / mass;
+        s.latency = latency;
+        s.head = 0u;
+        for (var k = 0u; k < MAX_LATENCY; k++) {
+            s.delay[k] = 0.0;
+        }
         s.theta = draw_uniform(i, &counter, -PI, PI);
         s.theta_dot = draw_uniform(i, &counter, -1.0, 1.0);
         s.counter = counter;
         s.steps = 0u;
         s.ret = 0.0;
         let sc0 = sin_cos_pi(s.theta);
-        obs[3u * i] = sc0.y;
-        obs[3u * i + 1u] = sc0.x;
-        obs[3u * i + 2u] = s.theta_dot;
+        let o0 = add_noise(i, &s, vec3<f32>(sc0.y, sc0.x, s.theta_dot));
+        obs[3u * i] = o0.x;
+        obs[3u * i + 1u] = o0.y;
+        obs[3u * i + 2u] = o0.z;
     } else {
         episode_end[i] = vec2<f32>(0.0, 0.0);
-        obs[3u * i] = sc.y;
-        obs[3u * i + 1u] = sc.x;
-        obs[3u * i + 2u] = next_thd;
+        obs[3u * i] = o.x;
+        obs[3u * i + 1u] = o.y;
+        obs[3u * i + 2u] = o.z;
     }
     terminated[i] = 0.0;
     truncated[i] = select(0.0, 1.0, trunc);

@@ -68,14 +68,23 @@ fn assert_close(what: &str, t: usize, got: &[f32], want: &[f32], tol: f32) {
 
 /// 64 envs from the same seed, 300 steps of the same random actions (some beyond the ±2 clip):
 /// every output agrees, the 200-step time limit truncates (never terminates) and resets on the
-/// device, and the episode statistics agree.
+/// device, and the episode statistics agree. Nominal, and with each randomisation preset: the
+/// auto-reset then draws each episode's mass, gain, noise level and latency on the device, and
+/// the delay lines and noise streams run there.
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn gpu_env_matches_cpu_env_across_the_time_limit() {
+    for preset in ["none", "default", "shifted"] {
+        eprintln!("preset {preset}:");
+        gpu_env_matches_cpu_env_with(&Randomization::preset(preset).unwrap());
+    }
+}
+
+fn gpu_env_matches_cpu_env_with(randomization: &Randomization) {
     let gpu = common::gpu();
     let (n, seed) = (64, 7);
-    let mut cpu = PendulumVec::new(n, seed, Randomization::none()).unwrap();
-    let mut env = PendulumGpu::new(gpu, n, seed).unwrap();
+    let mut cpu = PendulumVec::new(n, seed, randomization.clone()).unwrap();
+    let mut env = PendulumGpu::randomized(gpu, n, seed, randomization).unwrap();
     let first = gpu.read(View::new(env.obs(), 0, 3 * n)).unwrap();
     assert_eq!(first, cpu.reset(seed), "reset states are drawn by the CPU env's own code");
 
@@ -188,15 +197,23 @@ fn reset_restarts_every_episode_and_bad_inputs_are_errors() {
 
 /// A checkpoint of the GPU pendulum is `PendulumVec`'s: saved mid-episode, it restores into a
 /// fresh GPU env and into the CPU env, and all three then step alike, through the time limit's
-/// auto-reset (which draws from the restored reset streams).
+/// auto-reset (which draws from the restored reset streams). Nominal and randomised (the
+/// delay lines, noise levels and noise streams travel in the checkpoint); a checkpoint of
+/// another seed's run is refused.
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn checkpoints_restore_on_either_backend() {
+    for preset in ["none", "default"] {
+        checkpoints_restore_with(&Randomization::preset(preset).unwrap());
+    }
+}
+
+fn checkpoints_restore_with(randomization: &Randomization) {
     use swarmrl::env::DeviceEnv;
     use swarmrl::train::checkpoint::Snapshot;
     let gpu = common::gpu();
     let (n, seed) = (33, 5);
-    let mut env = PendulumGpu::new(gpu, n, seed).unwrap();
+    let mut env = PendulumGpu::randomized(gpu, n, seed, randomization).unwrap();
     let actions = gpu.zeros(n).unwrap();
     let mut rng = Stream::new(2, stream::TEST);
     let act = |rng: &mut Stream| -> Vec<f32> { (0..n).map(|_| rng.uniform(-1.0, 1.0)).collect() };
@@ -207,9 +224,9 @@ fn checkpoints_restore_on_either_backend() {
     let mut snap = Snapshot::new();
     env.save_state(gpu, &mut snap, "env").unwrap();
 
-    let mut restored = PendulumGpu::new(gpu, n, seed).unwrap();
+    let mut restored = PendulumGpu::randomized(gpu, n, seed, randomization).unwrap();
     restored.load_state(gpu, &snap, "env").unwrap();
-    let mut cpu = PendulumVec::new(n, seed, Randomization::none()).unwrap();
+    let mut cpu = PendulumVec::new(n, seed, randomization.clone()).unwrap();
     cpu.reset(seed);
     let cpu_obs = cpu.load_state(&snap, "env").unwrap();
     let obs = gpu.read(View::new(env.obs(), 0, 3 * n)).unwrap();
@@ -234,11 +251,10 @@ fn checkpoints_restore_on_either_backend() {
     }
     assert_eq!(ends, n, "every env crosses its time limit after the restore");
 
-    // A randomised CPU env's checkpoint is refused by the GPU pendulum, with the way out.
-    let mut dr = PendulumVec::new(n, seed, Randomization::preset("shifted").unwrap()).unwrap();
-    dr.reset(seed);
+    // Another seed's checkpoint is refused, naming the env.
+    let other = PendulumVec::new(n, seed + 1, randomization.clone()).unwrap();
     let mut snap = Snapshot::new();
-    dr.save_state(&mut snap, "env").unwrap();
+    other.save_state(&mut snap, "env").unwrap();
     let e = restored.load_state(gpu, &snap, "env").unwrap_err().to_string();
-    assert!(e.contains("--device cpu"), "{e}");
+    assert!(e.contains("env 0's random streams are not this run's"), "{e}");
 }

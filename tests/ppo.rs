@@ -263,7 +263,9 @@ fn train_on<B: Backend>(
 
 /// With Pendulum resident on the GPU, a PPO iteration (rollout, GAE, update) reads back once,
 /// its report; and it trains as PPO on the CPU with the host env does from the same seed,
-/// through the time limit's truncations and the KL-adaptive learning rate.
+/// through the time limit's truncations and the KL-adaptive learning rate. The envs run the
+/// `default` randomisation (mass, gain, observation noise and latency drawn per episode), which
+/// the resident env draws on the device.
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn ppo_on_the_resident_pendulum_reads_back_once_per_iteration() {
@@ -278,17 +280,17 @@ fn ppo_on_the_resident_pendulum_reads_back_once_per_iteration() {
     cfg.clip_value = true;
     let (envs, iters) = (64usize, 14u64);
     let steps = iters * envs as u64 * 16;
-    let mut dev =
-        swarmrl::env::Resident::resident_env(gpu, "pendulum", envs, 4, &Randomization::none())
-            .unwrap()
-            .expect("pendulum is resident");
+    let dr = Randomization::default_ranges();
+    let mut dev = swarmrl::env::Resident::resident_env(gpu, "pendulum", envs, 4, &dr)
+        .unwrap()
+        .expect("pendulum is resident");
     let before = gpu.read_backs();
     let (gpu_lines, gpu_actor) = train_on(gpu, cfg.clone(), dev.as_mut(), steps);
     // The helper's final read of the actor is the one more.
     assert_eq!(gpu.read_backs() - before, iters + 1, "one read-back per iteration");
 
     let cpu = common::cpu();
-    let mut host = env::make("pendulum", envs, 4, &Randomization::none()).unwrap();
+    let mut host = env::make("pendulum", envs, 4, &dr).unwrap();
     let mut host_env = swarmrl::env::HostEnv::new(&cpu, host.as_mut()).unwrap();
     let (cpu_lines, cpu_actor) = train_on(&cpu, cfg, &mut host_env, steps);
     assert_eq!(gpu_lines.len(), cpu_lines.len());

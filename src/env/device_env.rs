@@ -88,8 +88,9 @@ impl Resident for GpuBackend {
         seed: u64,
         randomization: &Randomization,
     ) -> Result<Option<Box<dyn DeviceEnv<Self> + 'a>>> {
-        if name == "pendulum" && randomization.is_none() {
-            return Ok(Some(Box::new(PendulumGpu::new(self, num_envs, seed)?)));
+        if name == "pendulum" {
+            let env = PendulumGpu::randomized(self, num_envs, seed, randomization)?;
+            return Ok(Some(Box::new(env)));
         }
         if let Some(task) = Task::from_name(name) {
             let env = RobotGpu::new(self, task, num_envs, seed, randomization)?;

@@ -183,7 +183,34 @@ impl PendulumVec {
     }
 }
 
-/// Draws a new episode for one env: parameters, then θ ~ U(-π, π), θ̇ ~ U(-1, 1).
+/// One episode's start: its parameters, state and first observation.
+pub(crate) struct Episode {
+    pub params: Sample,
+    /// 3/(m l²)·gain/mass_scale.
+    pub torque_coef: f32,
+    pub theta: f32,
+    pub theta_dot: f32,
+    pub obs: [f32; OBS_DIM],
+}
+
+/// Draws a new episode from the env's streams: parameters, then θ ~ U(-π, π), θ̇ ~ U(-1, 1),
+/// then the first observation's noise.
+pub(crate) fn draw_episode(
+    randomization: &Randomization,
+    reset_rng: &mut Stream,
+    noise_rng: &mut Stream,
+) -> Episode {
+    let params: Sample = randomization.sample(reset_rng);
+    let torque_coef = (3.0 / (M * L * L)) as f32 * params.actuator_gain / params.mass_scale;
+    let theta = reset_rng.uniform(-std::f32::consts::PI, std::f32::consts::PI);
+    let theta_dot = reset_rng.uniform(-1.0, 1.0);
+    let (s, c) = sin_cos_pi(theta);
+    let mut obs = [c, s, theta_dot];
+    add_obs_noise(&mut obs, params.obs_noise_std, noise_rng);
+    Episode { params, torque_coef, theta, theta_dot, obs }
+}
+
+/// Begins a new episode in one env's lane and arrays.
 fn begin_episode(
     randomization: &Randomization,
     lane: &mut Lane,
@@ -192,17 +219,14 @@ fn begin_episode(
     theta_dot: &mut f32,
     obs: &mut [f32],
 ) {
-    let params: Sample = randomization.sample(&mut lane.reset_rng);
-    lane.torque_coef = (3.0 / (M * L * L)) as f32 * params.actuator_gain / params.mass_scale;
-    lane.noise_std = params.obs_noise_std;
-    lane.latency = params.latency as u8;
+    let e = draw_episode(randomization, &mut lane.reset_rng, &mut lane.noise_rng);
+    lane.torque_coef = e.torque_coef;
+    lane.noise_std = e.params.obs_noise_std;
+    lane.latency = e.params.latency as u8;
     lane.delay_head = 0;
     delay.fill(0.0);
-    *theta = lane.reset_rng.uniform(-std::f32::consts::PI, std::f32::consts::PI);
-    *theta_dot = lane.reset_rng.uniform(-1.0, 1.0);
-    let (s, c) = sin_cos_pi(*theta);
-    obs.copy_from_slice(&[c, s, *theta_dot]);
-    add_obs_noise(obs, lane.noise_std, &mut lane.noise_rng);
+    (*theta, *theta_dot) = (e.theta, e.theta_dot);
+    obs.copy_from_slice(&e.obs);
 }
 
 /// One chunk of envs' worth of arrays.

@@ -14,16 +14,19 @@
 //! the same stream and counters (2, 3, then 4, 5, ...) through the same pcg4d hash, and map
 //! them to floats with the same rounding, so they are bit-identical too.
 //!
-//! Nominal parameters only: no domain randomisation, observation noise or latency (those stay
-//! on [`PendulumVec`](super::pendulum::PendulumVec)). Actions are clipped to ±2 N·m on the
-//! device; unlike the CPU env, NaN actions are not detected, since that would need a read-back.
+//! Domain randomisation is `PendulumVec`'s, drawn on the device at every auto-reset: mass and
+//! gain (the torque coefficient), observation noise from each env's noise stream, and action
+//! latency through a delay line per env. With them the torque coefficient's division and the
+//! noise's Box–Muller are within the driver's ulps of the CPU's rather than bit for bit.
+//! Actions are clipped to ±2 N·m on the device; unlike the CPU env, NaN actions are not
+//! detected, since that would need a read-back.
 
 use bytemuck::{Pod, Zeroable};
 
 use super::device_env::DeviceEnv;
-use super::pendulum::{sin_cos_pi, MAX_EPISODE_STEPS, MAX_TORQUE, OBS_DIM};
+use super::pendulum::{draw_episode, MAX_EPISODE_STEPS, MAX_TORQUE, OBS_DIM};
 use super::randomize::MAX_LATENCY;
-use super::{BoxSpace, EpisodeEnd};
+use super::{BoxSpace, EpisodeEnd, Randomization};
 use crate::backend::gpu::kernels::WORKGROUP;
 use crate::backend::gpu::{Access, GpuBuffer, Program};
 use crate::backend::{Backend, GpuBackend, View};
@@ -47,10 +50,18 @@ struct Params {
     max_steps: u32,
     /// Always 0; the shader's `rounded` XORs with it to keep products out of FMAs.
     zero: u32,
-    _pad: [u32; 2],
+    noise_base: u32,
+    lat_min: u32,
+    lat_max: u32,
+    _pad: u32,
+    mass: [f32; 2],
+    friction: [f32; 2],
+    damping: [f32; 2],
+    gain: [f32; 2],
+    noise: [f32; 2],
 }
 
-/// `PendulumState` in the shader: one env, eight 32-bit words.
+/// `PendulumState` in the shader: one env, twenty 32-bit words.
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct State {
@@ -62,7 +73,14 @@ struct State {
     counter: u32,
     /// 3/(m l²)·gain/mass_scale; 3 for the nominal pendulum.
     torque_coef: f32,
+    noise_std: f32,
+    latency: u32,
+    head: u32,
+    /// The next counter of the env's noise stream.
+    noise_counter: u32,
     _pad: [u32; 2],
+    /// The delay line, `latency` torques used of `MAX_LATENCY`.
+    delay: [f32; MAX_LATENCY as usize],
 }
 
 const STATE_WORDS: usize = std::mem::size_of::<State>() / 4;
@@ -97,14 +115,26 @@ pub struct PendulumGpu<'g> {
     /// Torques scaled from [−1, 1] actions, for [`DeviceEnv::step`].
     torques: GpuBuffer,
     seed: u64,
+    randomization: Randomization,
     observation_space: BoxSpace,
     action_space: BoxSpace,
 }
 
 impl<'g> PendulumGpu<'g> {
-    /// Builds the program and buffers for `num_envs` pendulums and resets them with `seed`.
-    /// A shader that fails to validate is `Error::Shader`; zero envs is `Error::Config`.
+    /// Builds the program and buffers for `num_envs` nominal pendulums and resets them with
+    /// `seed`. A shader that fails to validate is `Error::Shader`; zero envs is `Error::Config`.
     pub fn new(gpu: &'g GpuBackend, num_envs: usize, seed: u64) -> Result<Self> {
+        Self::randomized(gpu, num_envs, seed, &Randomization::none())
+    }
+
+    /// [`PendulumGpu::new`] with every episode's parameters drawn from `randomization`.
+    pub fn randomized(
+        gpu: &'g GpuBackend,
+        num_envs: usize,
+        seed: u64,
+        randomization: &Randomization,
+    ) -> Result<Self> {
+        randomization.validate()?;
         if num_envs == 0 {
             return Err(Error::Config("pendulum_gpu: num_envs must be at least 1".into()));
         }
@@ -136,6 +166,7 @@ impl<'g> PendulumGpu<'g> {
             episode_end: gpu.zeros(num_envs * 2)?,
             torques: gpu.zeros(num_envs)?,
             seed,
+            randomization: randomization.clone(),
             observation_space: BoxSpace::new(vec![-1.0, -1.0, -8.0], vec![1.0, 1.0, 8.0]),
             action_space: BoxSpace::uniform(1, -MAX_TORQUE as f32, MAX_TORQUE as f32),
         };
@@ -147,8 +178,8 @@ impl<'g> PendulumGpu<'g> {
         self.n
     }
 
-    /// Resets every env from the stream `(seed, ENV_RESET + i)`, drawn on the host exactly as
-    /// `PendulumVec::reset` draws it, and zeroes the reward and done masks.
+    /// Resets every env from the streams `(seed, ENV_RESET + i)` and `(seed, ENV_NOISE + i)`,
+    /// drawn on the host by `PendulumVec`'s own code, and zeroes the reward and done masks.
     pub fn reset(&mut self, seed: u64) -> Result<()> {
         let n = self.n;
         self.seed = seed;
@@ -156,13 +187,18 @@ impl<'g> PendulumGpu<'g> {
         let mut obs = vec![0.0f32; n * OBS_DIM];
         for (i, (s, o)) in state.iter_mut().zip(obs.chunks_exact_mut(OBS_DIM)).enumerate() {
             let mut rng = Stream::new(seed, stream::ENV_RESET + i as u32);
-            s.theta = rng.uniform(-std::f32::consts::PI, std::f32::consts::PI);
-            s.theta_dot = rng.uniform(-1.0, 1.0);
+            let mut noise = Stream::new(seed, stream::ENV_NOISE + i as u32);
+            let e = draw_episode(&self.randomization, &mut rng, &mut noise);
+            s.theta = e.theta;
+            s.theta_dot = e.theta_dot;
             s.counter = rng.counter;
-            s.torque_coef = 3.0;
-            let (sin, cos) = sin_cos_pi(s.theta);
-            o.copy_from_slice(&[cos, sin, s.theta_dot]);
+            s.torque_coef = e.torque_coef;
+            s.noise_std = e.params.obs_noise_std;
+            s.latency = e.params.latency;
+            s.noise_counter = noise.counter;
+            o.copy_from_slice(&e.obs);
         }
+        let r = &self.randomization;
         self.params = Params {
             n: n as u32, // new() checked that n fits in u32.
             seed_lo: seed as u32,
@@ -170,7 +206,15 @@ impl<'g> PendulumGpu<'g> {
             stream_base: stream::ENV_RESET,
             max_steps: MAX_EPISODE_STEPS,
             zero: 0,
-            _pad: [0; 2],
+            noise_base: stream::ENV_NOISE,
+            lat_min: r.latency_min,
+            lat_max: r.latency_max,
+            _pad: 0,
+            mass: [r.mass_scale.min, r.mass_scale.max],
+            friction: [r.friction.min, r.friction.max],
+            damping: [r.joint_damping.min, r.joint_damping.max],
+            gain: [r.actuator_gain.min, r.actuator_gain.max],
+            noise: [r.obs_noise_std.min, r.obs_noise_std.max],
         };
         let g = self.gpu;
         g.write(View::new(&self.state, 0, n * STATE_WORDS), bytemuck::cast_slice(&state))?;
@@ -295,8 +339,8 @@ impl<'g> PendulumGpu<'g> {
     }
 }
 
-/// The checkpoint layout is `PendulumVec`'s (nominal parameters, no delay line), so a run
-/// checkpointed on the GPU resumes on the CPU and back.
+/// The checkpoint layout is `PendulumVec`'s, so a run checkpointed on the GPU resumes on the
+/// CPU and back.
 impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
     fn num_envs(&self) -> usize {
         self.n
@@ -343,24 +387,19 @@ impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
         snap.put_u64s(format!("{p}.steps"), state.iter().map(|s| s.steps as u64).collect());
         snap.put_f64(format!("{p}.ret"), state.iter().map(|s| s.ret as f64).collect());
         snap.put_f32(format!("{p}.torque_coef"), state.iter().map(|s| s.torque_coef).collect());
-        snap.put_f32(format!("{p}.noise_std"), vec![0.0; n]);
+        snap.put_f32(format!("{p}.noise_std"), state.iter().map(|s| s.noise_std).collect());
         let lanes = state
             .iter()
             .enumerate()
             .flat_map(|(i, s)| {
-                let reset = Stream {
-                    seed: self.seed,
-                    stream: stream::ENV_RESET + i as u32,
-                    counter: s.counter,
-                };
-                let [r0, r1] = reset.to_words();
-                // No delay line; the observation-noise stream is unused at nominal parameters.
-                let [n0, n1] = Stream::new(self.seed, stream::ENV_NOISE + i as u32).to_words();
-                [0, r0, r1, n0, n1]
+                let at = |stream, counter| Stream { seed: self.seed, stream, counter }.to_words();
+                let [r0, r1] = at(stream::ENV_RESET + i as u32, s.counter);
+                let [n0, n1] = at(stream::ENV_NOISE + i as u32, s.noise_counter);
+                [((s.latency as u64) << 8) | s.head as u64, r0, r1, n0, n1]
             })
             .collect();
         snap.put_u64s(format!("{p}.lane"), lanes);
-        snap.put_f32(format!("{p}.delay"), vec![0.0; n * MAX_LATENCY as usize]);
+        snap.put_f32(format!("{p}.delay"), state.iter().flat_map(|s| s.delay).collect());
         snap.put_f32(format!("{p}.obs"), self.gpu.read(View::new(&self.obs, 0, n * OBS_DIM))?);
         Ok(())
     }
@@ -374,17 +413,24 @@ impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
         let coef = snap.f32(&format!("{p}.torque_coef"), n)?;
         let noise = snap.f32(&format!("{p}.noise_std"), n)?;
         let lane = snap.u64s(&format!("{p}.lane"), 5 * n)?;
+        let delay = snap.f32(&format!("{p}.delay"), n * MAX_LATENCY as usize)?;
         let mut state = vec![State::zeroed(); n];
         for (i, s) in state.iter_mut().enumerate() {
-            let reset = Stream::from_words([lane[5 * i + 1], lane[5 * i + 2]]);
-            // Nominal torque coefficient 3 = 3/(m l²); the GPU env draws no parameters at reset.
-            let nominal = coef[i] == 3.0 && noise[i] == 0.0 && lane[5 * i] == 0;
-            if !nominal || reset.seed != self.seed {
+            let v = &lane[5 * i..5 * i + 5];
+            let reset = Stream::from_words([v[1], v[2]]);
+            let noise_rng = Stream::from_words([v[3], v[4]]);
+            let own = |s: &Stream, base: u32| s.seed == self.seed && s.stream == base + i as u32;
+            if !own(&reset, stream::ENV_RESET) || !own(&noise_rng, stream::ENV_NOISE) {
                 return Err(snap.error(format!(
-                    "env {i} has domain randomisation or another seed, which the GPU pendulum \
-                     does not model: resume this run with --device cpu"
+                    "env {i}'s random streams are not this run's (seed {})",
+                    self.seed
                 )));
             }
+            let (latency, head) = ((v[0] >> 8) as u32, (v[0] & 0xff) as u32);
+            if latency > MAX_LATENCY || (latency > 0 && head >= latency) {
+                return Err(snap.error(format!("env {i}'s action delay line is out of range")));
+            }
+            let k = MAX_LATENCY as usize;
             *s = State {
                 theta: theta[i],
                 theta_dot: theta_dot[i],
@@ -392,7 +438,12 @@ impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
                 ret: ret[i] as f32,
                 counter: reset.counter,
                 torque_coef: coef[i],
+                noise_std: noise[i],
+                latency,
+                head,
+                noise_counter: noise_rng.counter,
                 _pad: [0; 2],
+                delay: delay[i * k..(i + 1) * k].try_into().expect("MAX_LATENCY torques"),
             };
         }
         let obs = snap.f32(&format!("{p}.obs"), n * OBS_DIM)?;
