@@ -30,6 +30,17 @@
 //   sde_log_std_grad: one thread per (i, d): dL/dL_id = Σ_r g[r, A + d] f_ri² e^{2 L_id} / σ_rd².
 //     b3 heads, b4 grad heads [n, 2A], b5 dL/dL [H, A]. sde_zero_log_std then zeroes
 //     g[r, A + d] (the features are detached), one thread per (row, d), same bindings.
+// gSDE's squashed policy (SAC with use_sde; Haarnoja et al. 2018, Appendix C, with SB3's
+//   state-dependent σ): n rows, cols = A, log σ clamped to [−20, 2] as sde_sample clamps it.
+//   sde_tanh_log_prob: one thread per row: log π = Σ_d (−ξ²/2 − log σ − ½ log 2π − log(1 −
+//     tanh²u)), u = μ + σξ, the tanh term as 2(log 2 − u − softplus(−2u)). b1 heads [n, 2A],
+//     b2 ξ [n, A], b3 log π [n].
+//   sde_tanh_backward: one thread per (row, d), with a = tanh u, g_a = dL/da, g_l = dL/dlog π:
+//     dL/dμ = g_a(1 − a²) + 2a g_l, ∂L/∂log σ = g_l(ξ² − 1) (0 where the clamp is active),
+//     dL/dε = dL/dμ − g_l ξ/σ. b1 heads, b2 ξ, b3 dL/da [n, A], b4 dL/dlog π [n], b5 d heads
+//     [n, 2A], b6 dL/dε [n, A].
+//   sde_noise_grad: one thread per (i, d): dL/dL_id += e^{L_id} Σ_r dL/dε_rd f_ri Z_rid.
+//     b1 f, b2 L, b3 Z [n, H, A], b4 dL/dε [n, A], b5 dL/dL [H, A].
 
 const HALF_LOG_2PI: f32 = 0.9189385;
 
@@ -294,4 +305,60 @@ fn sde_zero_log_std(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
     let a = q.cols;
     if e >= q.n * a { return; }
     b4[q.o3 + (e / a) * 2u * a + a + e % a] = 0.0;
+}
+
+fn softplus(x: f32) -> f32 {
+    return max(x, 0.0) + log(1.0 + exp(-abs(x)));
+}
+
+@compute @workgroup_size(WG)
+fn sde_tanh_log_prob(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let r = idx(gid, nwg);
+    if r >= q.n { return; }
+    let a = q.cols;
+    var logp = 0.0;
+    for (var d = 0u; d < a; d++) {
+        let ls = clamp(b1[q.o0 + r * 2u * a + a + d], -20.0, 2.0);
+        let xi = b2[q.o1 + r * a + d];
+        let u = b1[q.o0 + r * 2u * a + d] + exp(ls) * xi;
+        let log1m_tanh_sq = 2.0 * (0.6931471805599453 - u - softplus(-2.0 * u));
+        logp += -0.5 * xi * xi - ls - HALF_LOG_2PI - log1m_tanh_sq;
+    }
+    b3[q.o2 + r] = logp;
+}
+
+@compute @workgroup_size(WG)
+fn sde_tanh_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let e = idx(gid, nwg);
+    let a = q.cols;
+    if e >= q.n * a { return; }
+    let r = e / a;
+    let d = e % a;
+    let mu = b1[q.o0 + r * 2u * a + d];
+    let raw_ls = b1[q.o0 + r * 2u * a + a + d];
+    let sigma = exp(clamp(raw_ls, -20.0, 2.0));
+    let xi = b2[q.o1 + e];
+    let act = tanh(mu + sigma * xi);
+    let gl = b4[q.o3 + r];
+    let g_mu = b3[q.o2 + e] * (1.0 - act * act) + 2.0 * act * gl;
+    var g_ls = 0.0;
+    if raw_ls >= -20.0 && raw_ls <= 2.0 { g_ls = gl * (xi * xi - 1.0); }
+    b5[q.o4 + r * 2u * a + d] = g_mu;
+    b5[q.o4 + r * 2u * a + a + d] = g_ls;
+    b6[q.o5 + e] = g_mu - gl * xi / sigma;
+}
+
+@compute @workgroup_size(WG)
+fn sde_noise_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let e = idx(gid, nwg);
+    let a = q.cols;
+    let h = q.filled;
+    if e >= h * a { return; }
+    let i = e / a;
+    let d = e % a;
+    var g = 0.0;
+    for (var r = 0u; r < q.n; r++) {
+        g += b4[q.o3 + r * a + d] * b1[q.o0 + r * h + i] * b3[q.o2 + (r * h + i) * a + d];
+    }
+    b5[q.o4 + e] += exp(b2[q.o1 + e]) * g;
 }

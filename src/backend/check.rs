@@ -610,3 +610,54 @@ pub(crate) fn sde_log_std_backward<B: Region>(
     sized(OP, "grad_log_std", grad_log_std, p.latent * p.dim)?;
     disjoint(OP, &[grad_heads, grad_log_std], &[features, log_std, heads])
 }
+
+pub(crate) fn sde_tanh_log_prob<B: Region>(
+    p: &Sde,
+    heads: View<B>,
+    noise: View<B>,
+    log_prob: View<B>,
+) -> Result<()> {
+    const OP: &str = "sde_tanh_log_prob";
+    sized(OP, "heads", heads, p.rows * 2 * p.dim)?;
+    sized(OP, "noise", noise, p.rows * p.dim)?;
+    sized(OP, "log_prob", log_prob, p.rows)?;
+    disjoint(OP, &[log_prob], &[heads, noise])
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn sde_tanh_backward<B: Region>(
+    p: &Sde,
+    heads: View<B>,
+    noise: View<B>,
+    d_action: View<B>,
+    d_log_prob: View<B>,
+    d_heads: View<B>,
+    d_noise: View<B>,
+) -> Result<()> {
+    const OP: &str = "sde_tanh_backward";
+    sized(OP, "heads", heads, p.rows * 2 * p.dim)?;
+    sized(OP, "noise", noise, p.rows * p.dim)?;
+    sized(OP, "d_action", d_action, p.rows * p.dim)?;
+    sized(OP, "d_log_prob", d_log_prob, p.rows)?;
+    sized(OP, "d_heads", d_heads, p.rows * 2 * p.dim)?;
+    sized(OP, "d_noise", d_noise, p.rows * p.dim)?;
+    disjoint(OP, &[d_heads, d_noise], &[heads, noise, d_action, d_log_prob])?;
+    disjoint(OP, &[d_heads], &[d_noise])
+}
+
+pub(crate) fn sde_noise_backward<B: Region>(
+    p: &Sde,
+    features: View<B>,
+    log_std: View<B>,
+    z: View<B>,
+    d_noise: View<B>,
+    grad_log_std: View<B>,
+) -> Result<()> {
+    const OP: &str = "sde_noise_backward";
+    sized(OP, "features", features, p.rows * p.latent)?;
+    sized(OP, "log_std", log_std, p.latent * p.dim)?;
+    sized(OP, "z", z, p.rows * p.latent * p.dim)?;
+    sized(OP, "d_noise", d_noise, p.rows * p.dim)?;
+    sized(OP, "grad_log_std", grad_log_std, p.latent * p.dim)?;
+    disjoint(OP, &[grad_log_std], &[features, log_std, z, d_noise])
+}

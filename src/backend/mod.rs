@@ -292,6 +292,51 @@ macro_rules! backend_ops {
                 grad_heads: View<Self::Buffer>,
                 grad_log_std: View<Self::Buffer>,
             );
+
+            /// The log-probability of gSDE's squashed action (SAC's policy with `use_sde`): from
+            /// `heads [rows, 2A]` (μ and log σ(s), after [`Backend::sde_log_std`]) and the noise ξ
+            /// `[rows, A]` that [`Backend::sde_sample`] wrote, `log_prob[r] = Σ_d (−ξ²/2 − log σ −
+            /// ½ log 2π − log(1 − tanh²u))` with u = μ + σξ, log σ clamped to [−20, 2] as
+            /// `sde_sample` clamps it, and the tanh term in the stable form of
+            /// [`Backend::tanh_gaussian_sample`].
+            ppo fn sde_tanh_log_prob(
+                p: Sde,
+                heads: View<Self::Buffer>,
+                noise: View<Self::Buffer>,
+                log_prob: View<Self::Buffer>,
+            );
+
+            /// Backward of [`Backend::sde_sample`]'s action and [`Backend::sde_tanh_log_prob`]
+            /// with respect to μ, log σ(s) and the noise ε = f(s)·θ, each held apart (u = μ + ε,
+            /// log π a function of u, μ and log σ): from dL/da `[rows, A]` and dL/d(log π)
+            /// `[rows]`, writes dL/dμ = g_a(1 − a²) + 2a·g_l and ∂L/∂log σ = g_l(ξ² − 1) (0 where
+            /// the clamp is active) into `d_heads [rows, 2A]`, and dL/dε = dL/dμ − g_l ξ/σ into
+            /// `d_noise [rows, A]`. [`Backend::sde_log_std_backward`] then takes the log σ half
+            /// into L, and [`Backend::sde_noise_backward`] adds the noise's part.
+            #[allow(clippy::too_many_arguments)]
+            ppo fn sde_tanh_backward(
+                p: Sde,
+                heads: View<Self::Buffer>,
+                noise: View<Self::Buffer>,
+                d_action: View<Self::Buffer>,
+                d_log_prob: View<Self::Buffer>,
+                d_heads: View<Self::Buffer>,
+                d_noise: View<Self::Buffer>,
+            );
+
+            /// Backward of gSDE's noise ε_rd = Σ_i f_ri e^{L_id} Z_rid with respect to L: adds
+            /// e^{L_id} Σ_rows dL/dε_rd · f_ri · Z_rid to `grad_log_std [latent, A]` (the
+            /// features are detached, as in [`Backend::sde_log_std_backward`]); `z [rows, latent,
+            /// A]` as for [`Backend::sde_sample`].
+            #[allow(clippy::too_many_arguments)]
+            ppo fn sde_noise_backward(
+                p: Sde,
+                features: View<Self::Buffer>,
+                log_std: View<Self::Buffer>,
+                z: View<Self::Buffer>,
+                d_noise: View<Self::Buffer>,
+                grad_log_std: View<Self::Buffer>,
+            );
         }
     };
 }

@@ -63,7 +63,7 @@ pub const SDE_EPS: f32 = 1e-6;
 /// same expressions in the same order.
 pub mod ppo_math {
     use super::PpoPolicyLoss;
-    use crate::backend::tanh_gaussian_math::HALF_LOG_2PI;
+    use crate::backend::tanh_gaussian_math::{log1m_tanh_sq, HALF_LOG_2PI};
 
     /// One row of [`PpoPolicyLoss`]: writes `grad [2A]` and returns (loss, KL, clipped).
     pub fn policy_row(
@@ -144,6 +144,31 @@ pub mod ppo_math {
             eps += fi * log_std[i * a + d].exp() * z[i * a + d];
         }
         eps
+    }
+
+    /// One row of [`crate::backend::Backend::sde_tanh_log_prob`]: log π of the squashed
+    /// action u = μ + σξ, from the row's `heads [2A]` and `xi [A]`.
+    pub fn sde_tanh_log_prob(heads: &[f32], xi: &[f32]) -> f32 {
+        let a = xi.len();
+        let mut logp = 0.0f32;
+        for d in 0..a {
+            let ls = heads[a + d].clamp(-20.0, 2.0);
+            let u = heads[d] + ls.exp() * xi[d];
+            logp += -0.5 * xi[d] * xi[d] - ls - HALF_LOG_2PI - log1m_tanh_sq(u);
+        }
+        logp
+    }
+
+    /// One coordinate of [`crate::backend::Backend::sde_tanh_backward`], from μ, the raw log σ,
+    /// ξ, dL/da and dL/d(log π): (dL/dμ, ∂L/∂log σ, dL/dε). With u = μ + ε and z = ε/σ,
+    /// ∂log π/∂u = −z/σ + 2 tanh u, ∂log π/∂μ = z/σ and ∂log π/∂log σ = z² − 1.
+    pub fn sde_tanh_grad(mu: f32, raw_ls: f32, xi: f32, ga: f32, gl: f32) -> (f32, f32, f32) {
+        let ls = raw_ls.clamp(-20.0, 2.0);
+        let sigma = ls.exp();
+        let act = (mu + sigma * xi).tanh();
+        let g_mu = ga * (1.0 - act * act) + 2.0 * act * gl;
+        let g_ls = if (-20.0..=2.0).contains(&raw_ls) { gl * (xi * xi - 1.0) } else { 0.0 };
+        (g_mu, g_ls, g_mu - gl * xi / sigma)
     }
 
     /// RSL-RL's rule (see [`super::KL_LR_MIN`]).

@@ -305,3 +305,85 @@ pub(super) fn sde_log_std_backward(
     }
     Ok(())
 }
+
+pub(super) fn sde_tanh_log_prob(
+    p: Sde,
+    heads: View<CpuBuffer>,
+    noise: View<CpuBuffer>,
+    log_prob: View<CpuBuffer>,
+) -> Result<()> {
+    check::sde_tanh_log_prob(&p, heads, noise, log_prob)?;
+    let a = p.dim;
+    let hr = Raw::new(heads);
+    let nr = Raw::new(noise);
+    let lr = Raw::new(log_prob);
+    let (hs, xi, out) = unsafe { (hr.slice(), nr.slice(), lr.slice_mut()) };
+    for r in 0..p.rows {
+        out[r] =
+            ppo_math::sde_tanh_log_prob(&hs[r * 2 * a..(r + 1) * 2 * a], &xi[r * a..(r + 1) * a]);
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn sde_tanh_backward(
+    p: Sde,
+    heads: View<CpuBuffer>,
+    noise: View<CpuBuffer>,
+    d_action: View<CpuBuffer>,
+    d_log_prob: View<CpuBuffer>,
+    d_heads: View<CpuBuffer>,
+    d_noise: View<CpuBuffer>,
+) -> Result<()> {
+    check::sde_tanh_backward(&p, heads, noise, d_action, d_log_prob, d_heads, d_noise)?;
+    let a = p.dim;
+    let hr = Raw::new(heads);
+    let nr = Raw::new(noise);
+    let gar = Raw::new(d_action);
+    let glr = Raw::new(d_log_prob);
+    let dhr = Raw::new(d_heads);
+    let dnr = Raw::new(d_noise);
+    let (hs, xi, ga, gl) = unsafe { (hr.slice(), nr.slice(), gar.slice(), glr.slice()) };
+    let (dh, dn) = unsafe { (dhr.slice_mut(), dnr.slice_mut()) };
+    for r in 0..p.rows {
+        for d in 0..a {
+            let (mu, ls) = (hs[r * 2 * a + d], hs[r * 2 * a + a + d]);
+            let k = r * a + d;
+            let (g_mu, g_ls, g_eps) = ppo_math::sde_tanh_grad(mu, ls, xi[k], ga[k], gl[r]);
+            dh[r * 2 * a + d] = g_mu;
+            dh[r * 2 * a + a + d] = g_ls;
+            dn[k] = g_eps;
+        }
+    }
+    Ok(())
+}
+
+pub(super) fn sde_noise_backward(
+    p: Sde,
+    features: View<CpuBuffer>,
+    log_std: View<CpuBuffer>,
+    z: View<CpuBuffer>,
+    d_noise: View<CpuBuffer>,
+    grad_log_std: View<CpuBuffer>,
+) -> Result<()> {
+    check::sde_noise_backward(&p, features, log_std, z, d_noise, grad_log_std)?;
+    let (h, a) = (p.latent, p.dim);
+    let fr = Raw::new(features);
+    let lr = Raw::new(log_std);
+    let zr = Raw::new(z);
+    let dr = Raw::new(d_noise);
+    let glr = Raw::new(grad_log_std);
+    let (f, l, zs, dn) = unsafe { (fr.slice(), lr.slice(), zr.slice(), dr.slice()) };
+    let gl = unsafe { glr.slice_mut() };
+    for i in 0..h {
+        for d in 0..a {
+            // ∂ε_rd/∂L_id = f_ri e^{L_id} Z_rid.
+            let mut g = 0.0f32;
+            for r in 0..p.rows {
+                g += dn[r * a + d] * f[r * h + i] * zs[(r * h + i) * a + d];
+            }
+            gl[i * a + d] += l[i * a + d].exp() * g;
+        }
+    }
+    Ok(())
+}

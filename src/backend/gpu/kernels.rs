@@ -109,17 +109,23 @@ pub enum Kernel {
     SdeSample,
     SdeLogStdGrad,
     SdeZeroLogStd,
+    SdeTanhLogProb,
+    SdeTanhBackward,
+    SdeNoiseGrad,
     LayerNorm,
     LayerNormDz,
     LayerNormParams,
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 40] = [
+    pub const ALL: [Kernel; 43] = [
         Kernel::SdeLogStd,
         Kernel::SdeSample,
         Kernel::SdeLogStdGrad,
         Kernel::SdeZeroLogStd,
+        Kernel::SdeTanhLogProb,
+        Kernel::SdeTanhBackward,
+        Kernel::SdeNoiseGrad,
         Kernel::GatherIndex,
         Kernel::Standardize,
         Kernel::Gae,
@@ -199,6 +205,9 @@ impl Kernel {
             Kernel::SdeSample => (Ppo, "sde_sample", 6),
             Kernel::SdeLogStdGrad => (Ppo, "sde_log_std_grad", 5),
             Kernel::SdeZeroLogStd => (Ppo, "sde_zero_log_std", 5),
+            Kernel::SdeTanhLogProb => (Ppo, "sde_tanh_log_prob", 3),
+            Kernel::SdeTanhBackward => (Ppo, "sde_tanh_backward", 6),
+            Kernel::SdeNoiseGrad => (Ppo, "sde_noise_grad", 5),
             Kernel::LayerNorm => (LayerNorm, "ln_forward", 4),
             Kernel::LayerNormDz => (LayerNorm, "ln_backward_dz", 6),
             Kernel::LayerNormParams => (LayerNorm, "ln_backward_params", 7),

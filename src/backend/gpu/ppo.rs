@@ -318,3 +318,70 @@ pub(super) fn sde_log_std_backward(
     gpu.linear1d(Kernel::SdeLogStdGrad, p.latent * p.dim, &q, &bufs)?;
     gpu.linear1d(Kernel::SdeZeroLogStd, p.rows * p.dim, &q, &bufs)
 }
+
+pub(super) fn sde_tanh_log_prob(
+    gpu: &GpuBackend,
+    p: Sde,
+    heads: View<GpuBuffer>,
+    noise: View<GpuBuffer>,
+    log_prob: View<GpuBuffer>,
+) -> Result<()> {
+    check::sde_tanh_log_prob(&p, heads, noise, log_prob)?;
+    const OP: &str = "sde_tanh_log_prob";
+    let o = [off(OP, heads)?, off(OP, noise)?, off(OP, log_prob)?, 0, 0, 0, 0];
+    let q = sde_params(OP, &p, o)?;
+    gpu.linear1d(Kernel::SdeTanhLogProb, p.rows, &q, &[heads.buf, noise.buf, log_prob.buf])
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn sde_tanh_backward(
+    gpu: &GpuBackend,
+    p: Sde,
+    heads: View<GpuBuffer>,
+    noise: View<GpuBuffer>,
+    d_action: View<GpuBuffer>,
+    d_log_prob: View<GpuBuffer>,
+    d_heads: View<GpuBuffer>,
+    d_noise: View<GpuBuffer>,
+) -> Result<()> {
+    check::sde_tanh_backward(&p, heads, noise, d_action, d_log_prob, d_heads, d_noise)?;
+    const OP: &str = "sde_tanh_backward";
+    let o = [
+        off(OP, heads)?,
+        off(OP, noise)?,
+        off(OP, d_action)?,
+        off(OP, d_log_prob)?,
+        off(OP, d_heads)?,
+        off(OP, d_noise)?,
+        0,
+    ];
+    let q = sde_params(OP, &p, o)?;
+    let bufs = [heads.buf, noise.buf, d_action.buf, d_log_prob.buf, d_heads.buf, d_noise.buf];
+    gpu.linear1d(Kernel::SdeTanhBackward, p.rows * p.dim, &q, &bufs)
+}
+
+pub(super) fn sde_noise_backward(
+    gpu: &GpuBackend,
+    p: Sde,
+    features: View<GpuBuffer>,
+    log_std: View<GpuBuffer>,
+    z: View<GpuBuffer>,
+    d_noise: View<GpuBuffer>,
+    grad_log_std: View<GpuBuffer>,
+) -> Result<()> {
+    check::sde_noise_backward(&p, features, log_std, z, d_noise, grad_log_std)?;
+    const OP: &str = "sde_noise_backward";
+    let o = [
+        off(OP, features)?,
+        off(OP, log_std)?,
+        off(OP, z)?,
+        off(OP, d_noise)?,
+        off(OP, grad_log_std)?,
+        0,
+        0,
+    ];
+    let q = sde_params(OP, &p, o)?;
+    let bufs = [features.buf, log_std.buf, z.buf, d_noise.buf, grad_log_std.buf];
+    // One thread per element of L sums over the rows.
+    gpu.linear1d(Kernel::SdeNoiseGrad, p.latent * p.dim, &q, &bufs)
+}
