@@ -82,6 +82,7 @@ fn main() {
             bc_decay: 0,
             critic_layer_norm: false,
             critics: 2,
+            sde_sample_freq: None,
             actor_hidden: None,
         };
         let mut sac = Sac::new(&be, cfg, obs, act, 1, 0).unwrap();

@@ -19,12 +19,14 @@ pub mod stream {
     pub const ENV_RESET: u32 = 0x0600_0000;
     pub const ENV_NOISE: u32 = 0x0700_0000;
     pub const MINIBATCH: u32 = 0x0800_0000;
-    /// gSDE's exploration matrices (PPO's `use_sde`).
+    /// gSDE's exploration matrices during collection (PPO's and SAC's `use_sde`).
     pub const SDE: u32 = 0x0900_0000;
     /// Draws from a learner's prior data (the fine-tune's sim transitions).
     pub const PRIOR: u32 = 0x0A00_0000;
     /// The pair of target critics of each REDQ update.
     pub const ENSEMBLE: u32 = 0x0B00_0000;
+    /// gSDE's exploration matrix of each SAC gradient step (`sac.use_sde`).
+    pub const SDE_UPDATE: u32 = 0x0C00_0000;
     pub const TEST: u32 = 0x0F00_0000;
 }
 

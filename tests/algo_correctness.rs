@@ -101,6 +101,7 @@ fn small_sac_config(autotune: bool) -> SacConfig {
         bc_decay: 0,
         critic_layer_norm: false,
         critics: 2,
+        sde_sample_freq: None,
         actor_hidden: None,
     }
 }

@@ -127,6 +127,7 @@ fn sac_update_matches_torch<B: Backend>(be: &B) {
         bc_decay: 0,
         critic_layer_norm: false,
         critics: 2,
+        sde_sample_freq: None,
         actor_hidden: None,
     };
     let mut sac = Sac::new(be, cfg, obs_dim, act_dim, 1, seed).unwrap();

@@ -11,7 +11,14 @@
 //! regressed on one target, y = r + γ(1 − d)(min over a random pair of the N target critics −
 //! α log π), with the pair drawn anew at every update, and the actor following the mean of all
 //! N, so that many updates per env step do not overestimate Q.
+//!
+//! With `use_sde` the policy explores by gSDE (Raffin et al. 2022, as SB3's SAC): the noise
+//! is linear in the actor's last hidden features, and log π is that of the Gaussian it makes
+//! (see [`sde`]).
 
+mod sde;
+
+use self::sde::SacSde;
 use super::nets::{ActionInput, Critic};
 use super::replay::Batch;
 use super::{action_rows, load_buf, save_buf, Agent, Diagnostics};
@@ -60,6 +67,10 @@ pub struct SacConfig {
     pub critic_layer_norm: bool,
     /// Critics in the ensemble: 2 is SAC's clipped double Q; more is REDQ.
     pub critics: usize,
+    /// gSDE exploration (see [`sde`]): `Some(every)` redraws every env's exploration matrix
+    /// each `every` vector steps, or with `every ≤ 0` one env's at each of its episode starts;
+    /// `None` explores with independent Gaussian noise.
+    pub sde_sample_freq: Option<i64>,
 }
 
 impl SacConfig {
@@ -82,6 +93,7 @@ impl SacConfig {
             bc_decay: 0,
             critic_layer_norm: s.layer_norm,
             critics: critic_count("sac.critics", s.critics)?,
+            sde_sample_freq: sde_sample_freq(s.use_sde, s.sde_sample_freq, &s.hidden)?,
         })
     }
 }
@@ -92,6 +104,14 @@ pub fn critic_count(key: &str, n: usize) -> Result<usize> {
         return Err(Error::Config(format!("{key} must be from 2 to 64 critics, got {n}")));
     }
     Ok(n)
+}
+
+/// gSDE's setting: its features are the last hidden layer's, so it needs one.
+fn sde_sample_freq(use_sde: bool, every: i64, hidden: &[usize]) -> Result<Option<i64>> {
+    if use_sde && hidden.is_empty() {
+        return Err(Error::Config("sac.use_sde needs a hidden layer for its features".into()));
+    }
+    Ok(use_sde.then_some(every))
 }
 
 /// The pair of target critics whose minimum is the target at `update`, of `n`: both when
@@ -164,6 +184,8 @@ pub struct Sac<B: Backend> {
     updates: u64,
     /// The frozen policy the behaviour-cloning term pulls toward.
     anchor: Option<Anchor<B>>,
+    /// gSDE's log σ matrix and draws, with `cfg.sde_sample_freq`.
+    sde: Option<SacSde<B>>,
 }
 
 /// A frozen copy of the starting actor and the scratch of the behaviour-cloning term.
@@ -199,6 +221,14 @@ impl<B: Backend> Sac<B> {
             stream::INIT,
         )?;
         let n = critic_count("sac.critics", cfg.critics)?;
+        let sde = match cfg.sde_sample_freq {
+            None => None,
+            Some(every) => {
+                let hidden = cfg.actor_hidden.as_ref().unwrap_or(&cfg.hidden);
+                let rows = b.max(act_rows);
+                Some(SacSde::new(be, hidden, act_dim, every, opt, rows, b, seed)?)
+            }
+        };
         let critics = (0..n)
             .map(|k| {
                 Critic::new(
@@ -242,6 +272,7 @@ impl<B: Backend> Sac<B> {
             noise_counter: 0,
             updates: 0,
             anchor: None,
+            sde,
             cfg,
             obs_dim,
             act_dim,
@@ -346,6 +377,12 @@ impl<B: Backend> Agent<B> for Sac<B> {
     ) -> Result<View<'_, B::Buffer>> {
         self.actor.forward(be, obs, rows, &mut self.actor_cache)?;
         let a = self.act_dim;
+        if let Some(sde) = &mut self.sde {
+            let (act, xi) =
+                (View::new(&self.a_pi, 0, rows * a), View::new(&self.xi_pi, 0, rows * a));
+            sde.explore(be, &self.actor_cache, rows, act, xi)?;
+            return Ok(View::new(&self.a_pi, 0, rows * a));
+        }
         let d = self.gaussian(rows, stream::EXPLORE);
         be.tanh_gaussian_sample(
             d,
@@ -370,8 +407,13 @@ impl<B: Backend> Agent<B> for Sac<B> {
         // The actor and α wait until this update's count passes the critics' warm-up.
         let actor_steps = self.updates + 1 > self.cfg.actor_warmup;
         let d_pi = actor_steps.then(|| self.gaussian(b, stream::POLICY_NOISE));
+        // gSDE draws one exploration matrix per gradient step, for both passes.
+        if let Some(sde) = &mut self.sde {
+            sde.resample(be, b)?;
+        }
         let (actor, next_cache, cache) =
             (&self.actor, &mut self.actor_next_cache, &mut self.actor_cache);
+        let sde = self.sde.as_ref();
         let (a_next, logp_next, xi_next) = (&self.a_next, &self.logp_next, &self.xi_next);
         let (a_pi, logp_pi, xi_pi) = (&self.a_pi, &self.logp_pi, &self.xi_pi);
         let (r1, r2) = join(
@@ -380,24 +422,21 @@ impl<B: Backend> Agent<B> for Sac<B> {
                 // Soft Bellman target (eq. 3 with clipped double Q):
                 // y = r + γ(1 − d)(min_i Q⁻_i(s', a') − α log π(a'|s')), a' ~ π(·|s').
                 actor.forward(be, next_obs, b, next_cache)?;
-                be.tanh_gaussian_sample(
-                    d_next,
-                    next_cache.output(),
-                    view(a_next, b * a),
-                    view(logp_next, b),
-                    view(xi_next, b * a),
-                )
+                let (act, logp, xi) =
+                    (view(a_next, b * a), view(logp_next, b), view(xi_next, b * a));
+                match sde {
+                    Some(sde) => sde.sample(be, next_cache, b, act, logp, xi),
+                    None => be.tanh_gaussian_sample(d_next, next_cache.output(), act, logp, xi),
+                }
             },
             || -> Result<()> {
                 let Some(d) = d_pi else { return Ok(()) };
                 actor.forward(be, obs, b, cache)?;
-                be.tanh_gaussian_sample(
-                    d,
-                    cache.output(),
-                    view(a_pi, b * a),
-                    view(logp_pi, b),
-                    view(xi_pi, b * a),
-                )
+                let (act, logp, xi) = (view(a_pi, b * a), view(logp_pi, b), view(xi_pi, b * a));
+                match sde {
+                    Some(sde) => sde.sample(be, cache, b, act, logp, xi),
+                    None => be.tanh_gaussian_sample(d, cache.output(), act, logp, xi),
+                }
             },
         );
         r1.and(r2)?;
@@ -485,15 +524,21 @@ impl<B: Backend> Agent<B> for Sac<B> {
         }
         // ∂J/∂log π = α/B.
         be.fill_exp(1.0 / b as f32, view(&self.log_alpha, 1), view(&self.d_logp, b))?;
-        be.tanh_gaussian_backward(
-            d,
-            self.actor_cache.output(),
-            view(&self.xi_pi, b * a),
-            view(&self.a_pi, b * a),
-            view(&self.d_a, b * a),
-            view(&self.d_logp, b),
-            self.actor_cache.output_grad(),
-        )?;
+        let (xi, d_a, d_logp) =
+            (view(&self.xi_pi, b * a), view(&self.d_a, b * a), view(&self.d_logp, b));
+        match &mut self.sde {
+            // dJ/dμ, and L's step through θ and σ(s).
+            Some(sde) => sde.backward(be, &self.actor_cache, b, xi, d_a, d_logp)?,
+            None => be.tanh_gaussian_backward(
+                d,
+                self.actor_cache.output(),
+                xi,
+                view(&self.a_pi, b * a),
+                d_a,
+                d_logp,
+                self.actor_cache.output_grad(),
+            )?,
+        }
         let beta = self.bc_weight(self.updates - 1 - self.cfg.actor_warmup);
         if beta > 0.0 {
             self.anchor_grad(be, obs, b, beta)?;
@@ -567,12 +612,24 @@ impl<B: Backend> Agent<B> for Sac<B> {
 
     fn export(&self, be: &B) -> Result<crate::nn::StateDict> {
         // The whole actor: its last layer gives [μ, log σ] per action dimension, and the
-        // deterministic action is scale·tanh(μ) + bias (the file's metadata says so).
+        // deterministic action is scale·tanh(μ) + bias (the file's metadata says so). gSDE
+        // changes only the exploration, so its L is not part of the deterministic policy.
         self.actor.state_dict(be)
     }
 
     fn hidden_activation(&self) -> Activation {
         self.cfg.actor_activation
+    }
+
+    fn explores_on_device(&self) -> bool {
+        // gSDE that redraws at episode starts learns of them from the host loop alone.
+        !self.sde.as_ref().is_some_and(|s| s.needs_episode_ends())
+    }
+
+    fn episode_ended(&mut self, env: usize) {
+        if let Some(sde) = &mut self.sde {
+            sde.episode_ended(env);
+        }
     }
 
     fn save(&self, be: &B, snap: &mut Snapshot) -> Result<()> {
@@ -591,6 +648,9 @@ impl<B: Backend> Agent<B> for Sac<B> {
         save_buf(be, snap, "diag.grad_stats", &self.grad_stats, 3)?;
         snap.put_u64("noise_counter", self.noise_counter as u64);
         snap.put_u64("updates", self.updates);
+        if let Some(sde) = &self.sde {
+            sde.save(be, snap)?;
+        }
         Ok(())
     }
 
@@ -610,6 +670,9 @@ impl<B: Backend> Agent<B> for Sac<B> {
         load_buf(be, snap, "diag.grad_stats", &self.grad_stats, 3)?;
         self.noise_counter = snap.u64("noise_counter")? as u32;
         self.updates = snap.u64("updates")?;
+        if let Some(sde) = &mut self.sde {
+            sde.load(be, snap)?;
+        }
         Ok(())
     }
 }

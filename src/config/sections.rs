@@ -148,6 +148,14 @@ pub struct Sac {
     /// paper uses 10 critics, a random pair of them in every target, and 20 updates per env
     /// step (`sac.utd`).
     pub critics: usize,
+    /// Explore by gSDE (Raffin et al. 2022, SB3's SAC `use_sde`): noise linear in the actor's
+    /// last hidden features, from a learned log σ matrix started at −3, and redrawn before each
+    /// gradient step. Off (SB3's default).
+    pub use_sde: bool,
+    /// With gSDE, draw new exploration matrices for every env each this many vector steps; 0
+    /// or less draws one env's at the start of each of its episodes. −1 (SB3's default; SB3
+    /// draws at each collection's start, which with its train_freq = 1 is every step).
+    pub sde_sample_freq: i64,
 }
 
 impl Default for Sac {
@@ -166,6 +174,8 @@ impl Default for Sac {
             init_alpha: 1.0,
             layer_norm: false,
             critics: 2,
+            use_sde: false,
+            sde_sample_freq: -1,
         }
     }
 }
