@@ -2,7 +2,10 @@
 //! against f64 reference maths and finite differences on random inputs of odd shapes, and
 //! against PyTorch autograd on fixed weights (`tests/fixtures/sde_oracle.json`, written by
 //! `tests/py/gen_sde_oracle.py`: SB3's StateDependentNoiseDistribution in torch, float64). The
-//! ignored twin reruns the generator and checks the committed fixture is what it prints.
+//! ignored twin reruns the generator and checks the committed fixture is what it prints. SAC's
+//! squashed gSDE policy (`sde_tanh_log_prob`, `sde_tanh_backward`, `sde_noise_backward` with the
+//! ops above) is checked the same two ways, against `tests/fixtures/sac_sde_oracle.json` from
+//! `tests/py/gen_sac_sde_oracle.py`.
 
 mod common;
 
@@ -12,6 +15,7 @@ use swarmrl::backend::{Backend, PpoPolicyLoss, Sde, View, SDE_EPS};
 use swarmrl::rng::{stream, Stream};
 
 const FIXTURE: &str = include_str!("fixtures/sde_oracle.json");
+const SAC_FIXTURE: &str = include_str!("fixtures/sac_sde_oracle.json");
 
 fn whole<B>(b: &B, len: usize) -> View<'_, B> {
     View::new(b, 0, len)
@@ -251,7 +255,195 @@ fn sde_matches_torch_autograd<B: Backend>(be: &B) {
     );
 }
 
-backend_suite!(sde_ops_match_reference, sde_matches_torch_autograd);
+/// SAC's policy in f64: per row, the action a = tanh(μ + ε) and log π with ε = f·(e^L ⊙ Z_r),
+/// σ_d² = Σ_i f_i² e^{2L_id} + ε_SB3, and log(1 − tanh²u) in its stable form; `z [rows, H, A]`.
+#[allow(clippy::too_many_arguments)]
+fn sac_policy64(
+    f: &[f32],
+    l: &[f64],
+    mu: &[f64],
+    z: &[f32],
+    rows: usize,
+    h: usize,
+    a: usize,
+) -> (Vec<f64>, Vec<f64>) {
+    let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
+    let softplus = |x: f64| x.max(0.0) + (-x.abs()).exp().ln_1p();
+    let ls = log_sigma64(f, l, rows, h, a);
+    let (mut act, mut logp) = (vec![0.0; rows * a], vec![0.0; rows]);
+    for r in 0..rows {
+        for d in 0..a {
+            let eps: f64 = (0..h)
+                .map(|i| f[r * h + i] as f64 * l[i * a + d].exp() * z[(r * h + i) * a + d] as f64)
+                .sum();
+            let u = mu[r * a + d] + eps;
+            let x = eps / ls[r * a + d].exp();
+            act[r * a + d] = u.tanh();
+            let log1m_tanh_sq = 2.0 * (std::f64::consts::LN_2 - u - softplus(-2.0 * u));
+            logp[r] += -0.5 * x * x - ls[r * a + d] - half_log_2pi - log1m_tanh_sq;
+        }
+    }
+    (act, logp)
+}
+
+/// Buffers of one SAC gSDE case: features, L, per-row Z, heads [μ, 0] and the outputs.
+struct SacCase<B: Backend> {
+    p: Sde,
+    f: B::Buffer,
+    l: B::Buffer,
+    z: B::Buffer,
+    heads: B::Buffer,
+    act: B::Buffer,
+    xi: B::Buffer,
+    logp: B::Buffer,
+}
+
+impl<B: Backend> SacCase<B> {
+    fn new(be: &B, p: Sde, f: &[f32], l: &[f32], mu: &[f32], z: &[f32]) -> Self {
+        let (rows, a) = (p.rows, p.dim);
+        // The network's log σ outputs hold junk that sde_log_std replaces.
+        let heads: Vec<f32> = (0..rows)
+            .flat_map(|r| mu[r * a..(r + 1) * a].iter().copied().chain(vec![5.0; a]))
+            .collect();
+        SacCase {
+            p,
+            f: be.upload(f).unwrap(),
+            l: be.upload(l).unwrap(),
+            z: be.upload(z).unwrap(),
+            heads: be.upload(&heads).unwrap(),
+            act: be.zeros(rows * a).unwrap(),
+            xi: be.zeros(rows * a).unwrap(),
+            logp: be.zeros(rows).unwrap(),
+        }
+    }
+
+    fn views(&self) -> (View<'_, B::Buffer>, View<'_, B::Buffer>, View<'_, B::Buffer>) {
+        let Sde { rows, latent: h, dim: a } = self.p;
+        (whole(&self.f, rows * h), whole(&self.l, h * a), whole(&self.heads, rows * 2 * a))
+    }
+
+    /// The ops SAC's update runs forward: log σ(s), the action and ξ, then log π.
+    fn forward(&self, be: &B) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let Sde { rows, latent: h, dim: a } = self.p;
+        let (f, l, heads) = self.views();
+        be.sde_log_std(self.p, f, l, heads).unwrap();
+        let (act, xi) = (whole(&self.act, rows * a), whole(&self.xi, rows * a));
+        be.sde_sample(self.p, f, l, whole(&self.z, rows * h * a), heads, act, xi).unwrap();
+        be.sde_tanh_log_prob(self.p, heads, xi, whole(&self.logp, rows)).unwrap();
+        (be.read(heads).unwrap(), be.read(act).unwrap(), be.read(whole(&self.logp, rows)).unwrap())
+    }
+
+    /// The ops SAC's update runs backward from dL/da and dL/d(log π): (dL/dμ, dL/dL), and the
+    /// log σ half of the heads' gradient, which must come back zero.
+    fn backward(&self, be: &B, d_a: &[f32], d_logp: &[f32]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let Sde { rows, latent: h, dim: a } = self.p;
+        let (f, l, heads) = self.views();
+        let (ga, gl) = (be.upload(d_a).unwrap(), be.upload(d_logp).unwrap());
+        let d_heads = be.upload(&vec![3.0; rows * 2 * a]).unwrap(); // overwritten
+        let d_noise = be.zeros(rows * a).unwrap();
+        let grad_l = be.upload(&vec![7.0; h * a]).unwrap(); // overwritten, then added to
+        let (dh, dn, gv) =
+            (whole(&d_heads, rows * 2 * a), whole(&d_noise, rows * a), whole(&grad_l, h * a));
+        let xi = whole(&self.xi, rows * a);
+        be.sde_tanh_backward(self.p, heads, xi, whole(&ga, rows * a), whole(&gl, rows), dh, dn)
+            .unwrap();
+        be.sde_log_std_backward(self.p, f, l, heads, dh, gv).unwrap();
+        be.sde_noise_backward(self.p, f, l, whole(&self.z, rows * h * a), dn, gv).unwrap();
+        let g = be.read(dh).unwrap();
+        let pick = |half: usize| -> Vec<f32> {
+            (0..rows)
+                .flat_map(|r| g[r * 2 * a + half * a..r * 2 * a + (half + 1) * a].to_vec())
+                .collect()
+        };
+        (pick(0), be.read(gv).unwrap(), pick(1))
+    }
+}
+
+/// SAC's gSDE forward and backward through the ops on random inputs of odd shapes, each row
+/// with its own Z (collection's case), against f64 maths and central finite differences of
+/// J(μ, L) = Σ_r (α log π_r − Σ_d c_rd a_rd) with respect to every element of L and of μ.
+fn sac_sde_matches_finite_differences<B: Backend>(be: &B) {
+    let (rows, h, a) = (29, 6, 3);
+    let p = Sde { rows, latent: h, dim: a };
+    // ReLU features, some exactly zero.
+    let f: Vec<f32> = rand_vec(rows * h, -0.6, 1.4, 710).into_iter().map(|v| v.max(0.0)).collect();
+    let l = rand_vec(h * a, -1.8, 0.3, 711);
+    let mu = rand_vec(rows * a, -1.5, 1.5, 712);
+    let mut s = Stream::new(713, stream::TEST);
+    let z: Vec<f32> = (0..rows * h * a).map(|_| s.normal()).collect();
+    let c = rand_vec(rows * a, -2.0, 2.0, 714);
+    let alpha = 0.61f64;
+    let case = SacCase::new(be, p, &f, &l, &mu, &z);
+    let (heads, act, logp) = case.forward(be);
+    let (want_act, want_logp) = sac_policy64(&f, &to_f64(&l), &to_f64(&mu), &z, rows, h, a);
+    assert_close("action", &act, &want_act, 1e-5);
+    assert_close("log π", &logp, &want_logp, 1e-4);
+    let mu_kept: Vec<f32> =
+        (0..rows).flat_map(|r| heads[r * 2 * a..r * 2 * a + a].to_vec()).collect();
+    assert_eq!(mu_kept, mu, "μ kept");
+
+    let d_a: Vec<f32> = c.iter().map(|&v| -v).collect();
+    let (g_mu, g_l, g_ls) = case.backward(be, &d_a, &vec![alpha as f32; rows]);
+    assert!(g_ls.iter().all(|&v| v == 0.0), "nothing flows into the network's log σ outputs");
+    let j = |l: &[f64], mu: &[f64]| -> f64 {
+        let (act, logp) = sac_policy64(&f, l, mu, &z, rows, h, a);
+        let q: f64 = act.iter().zip(&c).map(|(x, &c)| x * c as f64).sum();
+        alpha * logp.iter().sum::<f64>() - q
+    };
+    let fd = |x: &[f32], j: &dyn Fn(&[f64]) -> f64| -> Vec<f64> {
+        (0..x.len())
+            .map(|k| {
+                let (mut up, mut dn) = (to_f64(x), to_f64(x));
+                up[k] += 1e-6;
+                dn[k] -= 1e-6;
+                (j(&up) - j(&dn)) / 2e-6
+            })
+            .collect()
+    };
+    let (l64, mu64) = (to_f64(&l), to_f64(&mu));
+    let fd_l = fd(&l, &|v| j(v, &mu64));
+    let fd_mu = fd(&mu, &|v| j(&l64, v));
+    assert_close("dJ/dL vs finite differences", &g_l, &fd_l, 1e-3);
+    assert_close("dJ/dμ vs finite differences", &g_mu, &fd_mu, 1e-4);
+}
+
+/// The fixture's case through the ops SAC's update runs, with the batch's one Z spread over
+/// its rows: σ(s), the action, ξ and log π, then the actor loss's gradients into μ and L.
+fn sac_sde_matches_torch_autograd<B: Backend>(be: &B) {
+    let c: Value = serde_json::from_str(SAC_FIXTURE).unwrap();
+    let u = |k: &str| c[k].as_u64().unwrap() as usize;
+    let (rows, h, a) = (u("rows"), u("latent"), u("dim"));
+    let p = Sde { rows, latent: h, dim: a };
+    let z1 = f32s(&c["z"]);
+    let z: Vec<f32> = (0..rows).flat_map(|_| z1.iter().copied()).collect();
+    let mu = f32s(&c["mu"]);
+    let case = SacCase::new(be, p, &f32s(&c["features"]), &f32s(&c["log_std"]), &mu, &z);
+    let (heads, act, logp) = case.forward(be);
+    let log_sigma: Vec<f32> =
+        (0..rows).flat_map(|r| heads[r * 2 * a + a..(r + 1) * 2 * a].to_vec()).collect();
+    assert_close("log σ(s)", &log_sigma, &f64s(&c["want_log_sigma"]), 1e-5);
+    assert_close("exploring action", &act, &f64s(&c["want_action"]), 1e-5);
+    let xi = be.read(whole(&case.xi, rows * a)).unwrap();
+    assert_close("ξ", &xi, &f64s(&c["want_xi"]), 1e-4);
+    assert_close("log π", &logp, &f64s(&c["want_logp"]), 1e-4);
+
+    // J = mean(α log π − Σ c a): dJ/da = −c/B, dJ/dlog π = α/B.
+    let alpha = c["alpha"].as_f64().unwrap() as f32;
+    let d_a: Vec<f32> = f32s(&c["q_weights"]).iter().map(|&w| -w / rows as f32).collect();
+    let (g_mu, g_l, g_ls) = case.backward(be, &d_a, &vec![alpha / rows as f32; rows]);
+    assert!(g_ls.iter().all(|&v| v == 0.0), "the features and the log σ outputs get nothing");
+    let scale = |v: Vec<f32>| v.into_iter().map(|g| g * rows as f32).collect::<Vec<_>>();
+    let scale64 = |v: Vec<f64>| v.into_iter().map(|g| g * rows as f64).collect::<Vec<_>>();
+    assert_close("dJ/dμ", &scale(g_mu), &scale64(f64s(&c["want_grad_mu"])), 1e-4);
+    assert_close("dJ/dL", &scale(g_l), &scale64(f64s(&c["want_grad_log_std"])), 1e-4);
+}
+
+backend_suite!(
+    sde_ops_match_reference,
+    sde_matches_torch_autograd,
+    sac_sde_matches_finite_differences,
+    sac_sde_matches_torch_autograd
+);
 
 /// The committed fixture is what the generator prints (to float64's last bits, which move with
 /// the machine's BLAS): the oracle is torch's, not a hand edit.
@@ -268,4 +460,20 @@ fn sde_fixture_is_what_torch_prints() {
     let printed: Value = serde_json::from_slice(&out.stdout).unwrap();
     let committed: Value = serde_json::from_str(FIXTURE).unwrap();
     common::assert_same_fixture(&printed, &committed, "tests/fixtures/sde_oracle.json");
+}
+
+/// The committed SAC fixture is what its generator prints.
+#[test]
+#[ignore = "needs a Python with torch and numpy (SWARMRL_PYTHON)"]
+fn sac_sde_fixture_is_what_torch_prints() {
+    let py = common::python_with(&["torch", "numpy"]);
+    let out = std::process::Command::new(py)
+        .args(["tests/py/gen_sac_sde_oracle.py", "-"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let printed: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let committed: Value = serde_json::from_str(SAC_FIXTURE).unwrap();
+    common::assert_same_fixture(&printed, &committed, "tests/fixtures/sac_sde_oracle.json");
 }
