@@ -719,6 +719,137 @@ mod tests {
         assert_ne!(pairs(7), pairs(8));
     }
 
+    fn sde_config(every: i64) -> SacConfig {
+        SacConfig {
+            lr: 1e-3,
+            gamma: 0.99,
+            tau: 0.05,
+            batch_size: 9,
+            hidden: vec![7, 5],
+            actor_hidden: None,
+            autotune: true,
+            init_alpha: 0.5,
+            log_std_bounds: (-20.0, 2.0),
+            actor_activation: Activation::Relu,
+            actor_warmup: 0,
+            bc_weight: 0.0,
+            bc_decay: 0,
+            critic_layer_norm: false,
+            critics: 2,
+            sde_sample_freq: Some(every),
+        }
+    }
+
+    /// gSDE's exploring noise is ε_t = f(s_t)·(e^L ⊙ Z) with each env's Z from its last draw,
+    /// and the draws follow `sde_sample_freq`: every env at steps 0, every, 2·every, … when it
+    /// is positive, else one env at the start of each of its episodes. Each step's σξ is
+    /// checked against the features of its own observations and the draws the host stream
+    /// replays, so noise redrawn a step early or late, for the wrong env, or not held between
+    /// draws, fails. The deterministic action does not depend on L.
+    #[test]
+    fn sde_noise_is_held_between_resamples_and_redrawn_on_schedule() {
+        use crate::backend::CpuBackend;
+        use crate::rng::Stream;
+        let be = CpuBackend::new();
+        let (n, od, a, h, seed) = (4usize, 3usize, 2usize, 5usize, 13u64);
+        // Envs whose episodes end after each step.
+        let ends: [&[usize]; 9] = [&[], &[2], &[], &[0, 3], &[], &[], &[2], &[1], &[]];
+        for every in [-1i64, 0, 1, 3] {
+            let mut sac = Sac::new(&be, sde_config(every), od, a, n, seed).unwrap();
+            assert_eq!(sac.explores_on_device(), every > 0, "every {every}");
+            let l: Vec<f32> = (0..h * a).map(|k| -1.1 + 0.2 * k as f32).collect();
+            be.write(view(&sac.sde.as_ref().unwrap().log_std, h * a), &l).unwrap();
+            let probe = be.upload(&[0.3f32, -0.8, 1.5, -0.2, 0.9, 0.1]).unwrap();
+            let before = sac.act(&be, view(&probe, 6), 2, false).unwrap();
+            let mut replay = Stream::new(seed, stream::SDE);
+            let mut z = vec![0.0f32; n * h * a];
+            let mut fresh = vec![true; n];
+            for (t, ended) in ends.iter().enumerate() {
+                for e in 0..n {
+                    if (every > 0 && t as i64 % every == 0) || (every <= 0 && fresh[e]) {
+                        z[e * h * a..(e + 1) * h * a].iter_mut().for_each(|v| *v = replay.normal());
+                        fresh[e] = false;
+                    }
+                }
+                let mut os = Stream::new(t as u64, stream::TEST);
+                let obs: Vec<f32> = (0..n * od).map(|_| os.uniform(-1.0, 1.0)).collect();
+                let ob = be.upload(&obs).unwrap();
+                sac.act_on_device(&be, view(&ob, n * od), n).unwrap();
+                let heads = be.read(sac.actor_cache.output()).unwrap();
+                let f = be.read(sac.actor_cache.layer_output(1, h)).unwrap();
+                let xi = be.read(view(&sac.xi_pi, n * a)).unwrap();
+                for e in 0..n {
+                    for d in 0..a {
+                        let want: f32 = (0..h)
+                            .map(|i| f[e * h + i] * l[i * a + d].exp() * z[(e * h + i) * a + d])
+                            .sum();
+                        let got = heads[e * 2 * a + a + d].clamp(-20.0, 2.0).exp() * xi[e * a + d];
+                        assert!(
+                            (got - want).abs() <= 1e-5 * want.abs().max(1.0),
+                            "every {every}, step {t}, env {e}: ε {got}, want {want}"
+                        );
+                    }
+                }
+                for &e in ended.iter() {
+                    sac.episode_ended(e);
+                    fresh[e] = true;
+                }
+            }
+            assert_eq!(
+                sac.sde.as_ref().unwrap().explore_rng,
+                replay,
+                "every {every}: as many draws as the schedule"
+            );
+            be.write(view(&sac.sde.as_ref().unwrap().log_std, h * a), &vec![1.0; h * a]).unwrap();
+            let after = sac.act(&be, view(&probe, 6), 2, false).unwrap();
+            assert_eq!(before, after, "every {every}: tanh(μ(s)) whatever L is");
+        }
+    }
+
+    /// Each gradient step draws one Z from its own stream and spreads it over the batch: the
+    /// batch's rows all hold the replayed draw, and the next step holds the next one.
+    #[test]
+    fn sde_noise_is_redrawn_before_every_gradient_step() {
+        use super::super::replay::{Batch, Replay};
+        use crate::backend::CpuBackend;
+        use crate::rng::Stream;
+        let be = CpuBackend::new();
+        let (od, a, h, b, seed) = (3usize, 2usize, 5usize, 9usize, 17u64);
+        let mut sac = Sac::new(&be, sde_config(4), od, a, 4, seed).unwrap();
+        let mut replay = Replay::new(&be, 64, od, a).unwrap();
+        let rows = 40;
+        let mut s = Stream::new(5, stream::TEST);
+        let mut r = |k: usize| (0..k).map(|_| s.uniform(-1.0, 1.0)).collect::<Vec<f32>>();
+        let (o, act, rew, o2) = (r(rows * od), r(rows * a), r(rows), r(rows * od));
+        replay.push(&be, &o, &act, &rew, &vec![0.0; rows], &o2).unwrap();
+        let mut batch = Batch::new(&be, b, od, a).unwrap();
+        let mut want = Stream::new(seed, stream::SDE_UPDATE);
+        let l0 = be.read(view(&sac.sde.as_ref().unwrap().log_std, h * a)).unwrap();
+        let mut last = Vec::new();
+        for k in 0..3 {
+            replay.sample(&be, seed + k, &mut batch).unwrap();
+            sac.update(&be, &batch).unwrap();
+            let z1: Vec<f32> = (0..h * a).map(|_| want.normal()).collect();
+            let zb = be.read(view(&sac.sde.as_ref().unwrap().z_batch, b * h * a)).unwrap();
+            for row in zb.chunks(h * a) {
+                assert_eq!(row, &z1[..], "update {k}: every row holds the step's draw");
+            }
+            assert_ne!(z1, last, "update {k}: a new draw");
+            last = z1;
+        }
+        assert_eq!(sac.sde.as_ref().unwrap().update_rng, want, "one draw per update");
+        let l1 = be.read(view(&sac.sde.as_ref().unwrap().log_std, h * a)).unwrap();
+        assert_ne!(l0, l1, "L learns");
+    }
+
+    #[test]
+    fn sde_without_a_hidden_layer_is_a_config_error() {
+        let e = sde_sample_freq(true, 4, &[]).unwrap_err().to_string();
+        assert!(e.contains("sac.use_sde") && !e.contains('\n'), "{e}");
+        assert_eq!(sde_sample_freq(false, 4, &[]).unwrap(), None);
+        assert_eq!(sde_sample_freq(true, -1, &[8]).unwrap(), Some(-1));
+    }
+
     #[test]
     fn ensemble_size_is_checked() {
         assert!(critic_count("sac.critics", 1).unwrap_err().to_string().contains("sac.critics"));

@@ -43,7 +43,7 @@ pub(crate) struct SacSde<B: Backend> {
     /// The update's Z `[latent, A]`, spread over the batch `[batch, latent, A]` by a gather of
     /// row 0 (`zero_rows`).
     z_update: B::Buffer,
-    z_batch: B::Buffer,
+    pub(crate) z_batch: B::Buffer,
     zero_rows: B::Buffer,
     pub(crate) update_rng: Stream,
     /// dL/dε `[batch, A]`.
