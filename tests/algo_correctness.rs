@@ -431,6 +431,74 @@ fn sac_updates_agree_across_backends() {
     assert!(cpu.iter().any(|(n, v)| *n == "critic_loss" && *v > 1e-3));
 }
 
+/// The log lines of SAC with gSDE (`sde_sample_freq` = `every`) on 8 host pendulums.
+fn sde_pendulum_lines<B: Backend>(be: &B, every: usize) -> Vec<Vec<(&'static str, f64)>> {
+    use swarmrl::algo::offpolicy::{LoopConfig, OffPolicyLearner};
+    use swarmrl::env::{self, Randomization};
+    use swarmrl::train::session::{self, LogLine, Session};
+    let mut c = swarmrl::config::Config::default();
+    let every = format!("sac.sde_sample_freq={every}");
+    let sets = ["sac.hidden=[24, 16]", "sac.lr=1e-3", "sac.use_sde=true", every.as_str()];
+    c.apply_sets(&sets).unwrap();
+    let (n, steps) = (8usize, 640u64);
+    let mut sac = Sac::new(be, SacConfig::from_config(&c).unwrap(), 3, 1, n, 13).unwrap();
+    let mut host = env::make("pendulum", n, 13, &Randomization::none()).unwrap();
+    let lc = LoopConfig {
+        steps,
+        learning_starts: 96,
+        buffer_size: 4096,
+        batch_size: 37,
+        utd: 0.5,
+        train_every: 2,
+        log_interval: 128,
+        seed: 13,
+        warmup_with_policy: true,
+        obs_norm: None,
+        prior_fraction: 0.0,
+        eval: None,
+    };
+    let mut learner = OffPolicyLearner::new(be, &mut sac, host.as_mut(), &lc).unwrap();
+    let mut lines = Vec::new();
+    let on_log = &mut |line: &LogLine| {
+        lines.push(line.metrics.clone());
+        Ok(())
+    };
+    session::train(be, &mut learner, Session::new(steps, on_log)).unwrap();
+    lines
+}
+
+/// SAC with gSDE on the pendulum, on the GPU and on the CPU from the same seed, with draws at
+/// episode starts and every 4 steps: the first log lines agree metric by metric (the
+/// exploration matrices come from the host's streams, so both sides explore alike from the
+/// first step, the warm-up included).
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn sac_with_sde_agrees_on_gpu_and_cpu() {
+    let gpu = common::gpu();
+    for every in [0usize, 4] {
+        let (cpu_lines, gpu_lines) =
+            (sde_pendulum_lines(&common::cpu(), every), sde_pendulum_lines(gpu, every));
+        assert_eq!(cpu_lines.len(), gpu_lines.len());
+        let get = |l: &[(&str, f64)], k: &str| l.iter().find(|m| m.0 == k).map(|m| m.1);
+        let mut compared = 0;
+        for (i, (c, g)) in cpu_lines.iter().zip(&gpu_lines).enumerate().take(3) {
+            for k in ["critic_loss", "actor_loss", "mean_q", "entropy", "alpha", "episode_return"] {
+                let (cv, gv) = (get(c, k), get(g, k));
+                assert_eq!(cv.is_some(), gv.is_some(), "every {every}, line {i}: {k} on one side");
+                if let (Some(cv), Some(gv)) = (cv, gv) {
+                    eprintln!("every {every}, line {i}: {k} cpu {cv} gpu {gv}");
+                    assert!(
+                        (gv - cv).abs() <= 1e-3 * cv.abs().max(1e-2),
+                        "every {every}, line {i}: {k} cpu {cv} gpu {gv}"
+                    );
+                    compared += 1;
+                }
+            }
+        }
+        assert!(compared >= 8, "every {every}: only {compared} metrics compared");
+    }
+}
+
 fn small_td3<B: Backend>(be: &B, seed: u64) -> swarmrl::algo::td3::Td3<B> {
     use swarmrl::algo::nets::ActionInput;
     use swarmrl::algo::td3::{Td3, Td3Config};

@@ -45,8 +45,12 @@ fn agent<B: Backend + 'static>(
 ) -> Box<dyn Agent<B>> {
     let mut c = Config::default();
     c.apply_sets(&["sac.hidden=[24, 16]", "td3.hidden=[24, 16]", "sac.lr=1e-3"]).unwrap();
+    if algo == "sac_sde" {
+        // gSDE on a schedule of steps, which the resident loop can follow.
+        c.apply_sets(&["sac.use_sde=true", "sac.sde_sample_freq=4"]).unwrap();
+    }
     match algo {
-        "sac" => {
+        "sac" | "sac_sde" => {
             Box::new(Sac::new(be, SacConfig::from_config(&c).unwrap(), od, ad, rows, 11).unwrap())
         }
         _ => Box::new(
@@ -74,14 +78,15 @@ fn decided(lines: &Lines) -> (Lines, Vec<f64>) {
     (rest, returns.collect())
 }
 
-/// SAC and TD3 on 3 pendulums (an odd count), with the ring wrapping: the resident loop over
-/// `HostEnv` logs the same lines and ends with the same weights as the host loop.
+/// SAC, SAC with gSDE and TD3 on 3 pendulums (an odd count), with the ring wrapping: the
+/// resident loop over `HostEnv` logs the same lines and ends with the same weights as the host
+/// loop.
 #[test]
 fn the_resident_loop_trains_what_the_host_loop_trains() {
     let cpu = common::cpu();
     let none = Randomization::none();
     let (n, steps) = (3usize, 900u64);
-    for algo in ["sac", "td3"] {
+    for algo in ["sac", "sac_sde", "td3"] {
         let lc = loop_config(steps, 150);
         let mut a = agent(&cpu, algo, 3, 1, n);
         let mut host = env::make("pendulum", n, 11, &none).unwrap();

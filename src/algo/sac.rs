@@ -68,9 +68,9 @@ pub struct SacConfig {
     /// Critics in the ensemble: 2 is SAC's clipped double Q; more is REDQ.
     pub critics: usize,
     /// gSDE exploration (see [`sde`]): `Some(every)` redraws every env's exploration matrix
-    /// each `every` vector steps, or with `every ≤ 0` one env's at each of its episode starts;
+    /// each `every` vector steps, or with `every = 0` one env's at each of its episode starts;
     /// `None` explores with independent Gaussian noise.
-    pub sde_sample_freq: Option<i64>,
+    pub sde_sample_freq: Option<usize>,
 }
 
 impl SacConfig {
@@ -107,7 +107,7 @@ pub fn critic_count(key: &str, n: usize) -> Result<usize> {
 }
 
 /// gSDE's setting: its features are the last hidden layer's, so it needs one.
-fn sde_sample_freq(use_sde: bool, every: i64, hidden: &[usize]) -> Result<Option<i64>> {
+fn sde_sample_freq(use_sde: bool, every: usize, hidden: &[usize]) -> Result<Option<usize>> {
     if use_sde && hidden.is_empty() {
         return Err(Error::Config("sac.use_sde needs a hidden layer for its features".into()));
     }
@@ -719,7 +719,7 @@ mod tests {
         assert_ne!(pairs(7), pairs(8));
     }
 
-    fn sde_config(every: i64) -> SacConfig {
+    fn sde_config(every: usize) -> SacConfig {
         SacConfig {
             lr: 1e-3,
             gamma: 0.99,
@@ -754,7 +754,7 @@ mod tests {
         let (n, od, a, h, seed) = (4usize, 3usize, 2usize, 5usize, 13u64);
         // Envs whose episodes end after each step.
         let ends: [&[usize]; 9] = [&[], &[2], &[], &[0, 3], &[], &[], &[2], &[1], &[]];
-        for every in [-1i64, 0, 1, 3] {
+        for every in [0usize, 1, 3] {
             let mut sac = Sac::new(&be, sde_config(every), od, a, n, seed).unwrap();
             assert_eq!(sac.explores_on_device(), every > 0, "every {every}");
             let l: Vec<f32> = (0..h * a).map(|k| -1.1 + 0.2 * k as f32).collect();
@@ -766,7 +766,7 @@ mod tests {
             let mut fresh = vec![true; n];
             for (t, ended) in ends.iter().enumerate() {
                 for e in 0..n {
-                    if (every > 0 && t as i64 % every == 0) || (every <= 0 && fresh[e]) {
+                    if (every > 0 && t % every == 0) || (every == 0 && fresh[e]) {
                         z[e * h * a..(e + 1) * h * a].iter_mut().for_each(|v| *v = replay.normal());
                         fresh[e] = false;
                     }
@@ -847,7 +847,7 @@ mod tests {
         let e = sde_sample_freq(true, 4, &[]).unwrap_err().to_string();
         assert!(e.contains("sac.use_sde") && !e.contains('\n'), "{e}");
         assert_eq!(sde_sample_freq(false, 4, &[]).unwrap(), None);
-        assert_eq!(sde_sample_freq(true, -1, &[8]).unwrap(), Some(-1));
+        assert_eq!(sde_sample_freq(true, 0, &[8]).unwrap(), Some(0));
     }
 
     #[test]

@@ -153,9 +153,9 @@ pub struct Sac {
     /// gradient step. Off (SB3's default).
     pub use_sde: bool,
     /// With gSDE, draw new exploration matrices for every env each this many vector steps; 0
-    /// or less draws one env's at the start of each of its episodes. −1 (SB3's default; SB3
-    /// draws at each collection's start, which with its train_freq = 1 is every step).
-    pub sde_sample_freq: i64,
+    /// draws one env's at the start of each of its episodes. 0 (SB3's default −1 draws at each
+    /// collection's start, which with its train_freq = 1 is every step).
+    pub sde_sample_freq: usize,
 }
 
 impl Default for Sac {
@@ -175,7 +175,7 @@ impl Default for Sac {
             layer_norm: false,
             critics: 2,
             use_sde: false,
-            sde_sample_freq: -1,
+            sde_sample_freq: 0,
         }
     }
 }

@@ -6,7 +6,7 @@
 //! Σ_j log(1 − tanh²u_j), and the deterministic action stays tanh(μ(s)).
 //!
 //! Collection holds one Z per env, redrawn for every env every `sde_sample_freq` vector steps,
-//! or, with 0 or less, for one env at the start of each of its episodes. Training draws one Z
+//! or, with 0, for one env at the start of each of its episodes. Training draws one Z
 //! for the whole batch before every gradient step (SB3's `actor.reset_noise()`), shared by the
 //! passes over s and s′, and the actor loss reaches L through θ and through σ(s). Both draws
 //! come from host streams, so the GPU and the CPU explore alike and a resumed run draws what
@@ -29,12 +29,12 @@ pub(crate) struct SacSde<B: Backend> {
     /// The index of that layer among the actor's outputs.
     layer: usize,
     /// `sde_sample_freq`.
-    every: i64,
+    every: usize,
     pub(crate) log_std: B::Buffer,
     grad: B::Buffer,
     opt: Adam<B>,
     /// Collection's Z, one per env `[rows, latent, A]`, and which envs draw anew at their next
-    /// step (each at the start, and with `every ≤ 0` after its episode ends).
+    /// step (each at the start, and with `every = 0` after its episode ends).
     pub(crate) z_explore: B::Buffer,
     fresh: Vec<bool>,
     /// Vector steps explored so far.
@@ -57,7 +57,7 @@ impl<B: Backend> SacSde<B> {
         be: &B,
         hidden: &[usize],
         act_dim: usize,
-        every: i64,
+        every: usize,
         opt: AdamConfig,
         rows: usize,
         batch: usize,
@@ -90,11 +90,11 @@ impl<B: Backend> SacSde<B> {
     /// Whether the draws follow the steps alone, so that a loop that does not report episode
     /// ends may explore.
     pub(crate) fn needs_episode_ends(&self) -> bool {
-        self.every <= 0
+        self.every == 0
     }
 
     pub(crate) fn episode_ended(&mut self, env: usize) {
-        if self.every <= 0 {
+        if self.every == 0 {
             if let Some(f) = self.fresh.get_mut(env) {
                 *f = true;
             }
