@@ -107,6 +107,17 @@ fn an_ensemble_of_one_critic_is_bad_input() {
 }
 
 #[test]
+fn gsde_without_a_hidden_layer_is_bad_input() {
+    for algo in ["sac", "ppo"] {
+        let tmp = Scratch::new(&format!("sde-{algo}"));
+        let (sde, hidden) = (format!("{algo}.use_sde=true"), format!("{algo}.hidden=[]"));
+        let args = ["train", "--algo", algo, "--steps", "10", "--set", &sde, "--set", &hidden];
+        let line = fails(&swarmrl(&args, &tmp), 2, true);
+        assert_eq!(line, format!("error: {algo}.use_sde needs a hidden layer for its features"));
+    }
+}
+
+#[test]
 fn malformed_config_file_names_file_and_position() {
     let tmp = Scratch::new("badtoml");
     let file = tmp.dir().join("bad.toml");

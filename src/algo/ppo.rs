@@ -80,6 +80,9 @@ impl PpoConfig {
     /// The `[ppo]` section, range-checked.
     pub fn from_config(c: &Config) -> Result<Self> {
         let s = &c.ppo;
+        if s.use_sde && s.hidden.is_empty() {
+            return Err(Error::Config("ppo.use_sde needs a hidden layer for its features".into()));
+        }
         Ok(PpoConfig {
             rollout: at_least("ppo.rollout", s.rollout, 1)?,
             epochs: at_least("ppo.epochs", s.epochs, 1)?,
