@@ -229,6 +229,43 @@ fn sac_resumes_bitwise_after_sigkill() {
     );
 }
 
+/// gSDE's log σ matrix, its optimiser, the held exploration matrices, the envs due a draw and
+/// both streams are in the checkpoint: the resumed run is the uninterrupted one.
+#[test]
+fn sac_with_sde_resumes_bitwise_after_sigkill() {
+    kill_and_resume(
+        "sac-sde",
+        &[
+            "train",
+            "--algo",
+            "sac",
+            "--env",
+            "pendulum",
+            "--steps",
+            "3000",
+            "--seed",
+            "12",
+            "--device",
+            "cpu",
+            "--set",
+            "run.checkpoint_every=500",
+            "--set",
+            "run.log_interval=250",
+            "--set",
+            "sac.learning_starts=300",
+            "--set",
+            "sac.hidden=[24,24]",
+            "--set",
+            "sac.buffer_size=2000",
+            "--set",
+            "sac.use_sde=true",
+            "--set",
+            "run.eval_episodes=2",
+        ],
+        1000,
+    );
+}
+
 #[test]
 fn td3_with_ou_noise_resumes_bitwise_after_sigkill() {
     kill_and_resume(
