@@ -342,6 +342,13 @@ fn sac_policy_without_normaliser() {
     exported_policy_matches_the_trainer("sac", SAC_RUN, false);
 }
 
+/// gSDE changes only the exploration: the export is the deterministic tanh(μ(s)) all the same.
+#[test]
+fn sac_policy_trained_with_sde() {
+    let args: Vec<&str> = SAC_RUN.iter().copied().chain(["--set", "sac.use_sde=true"]).collect();
+    exported_policy_matches_the_trainer("sac-sde", &args, false);
+}
+
 #[test]
 #[ignore = "needs a Python with onnxruntime and numpy (SWARMRL_PYTHON)"]
 fn sac_policy_without_normaliser_in_onnxruntime() {
