@@ -317,15 +317,16 @@ impl<B: Backend> SacCase<B> {
         }
     }
 
-    fn views(&self) -> (View<'_, B::Buffer>, View<'_, B::Buffer>, View<'_, B::Buffer>) {
+    /// (features, L, heads).
+    fn views(&self) -> [View<'_, B::Buffer>; 3] {
         let Sde { rows, latent: h, dim: a } = self.p;
-        (whole(&self.f, rows * h), whole(&self.l, h * a), whole(&self.heads, rows * 2 * a))
+        [whole(&self.f, rows * h), whole(&self.l, h * a), whole(&self.heads, rows * 2 * a)]
     }
 
     /// The ops SAC's update runs forward: log σ(s), the action and ξ, then log π.
     fn forward(&self, be: &B) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         let Sde { rows, latent: h, dim: a } = self.p;
-        let (f, l, heads) = self.views();
+        let [f, l, heads] = self.views();
         be.sde_log_std(self.p, f, l, heads).unwrap();
         let (act, xi) = (whole(&self.act, rows * a), whole(&self.xi, rows * a));
         be.sde_sample(self.p, f, l, whole(&self.z, rows * h * a), heads, act, xi).unwrap();
@@ -337,7 +338,7 @@ impl<B: Backend> SacCase<B> {
     /// log σ half of the heads' gradient, which must come back zero.
     fn backward(&self, be: &B, d_a: &[f32], d_logp: &[f32]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         let Sde { rows, latent: h, dim: a } = self.p;
-        let (f, l, heads) = self.views();
+        let [f, l, heads] = self.views();
         let (ga, gl) = (be.upload(d_a).unwrap(), be.upload(d_logp).unwrap());
         let d_heads = be.upload(&vec![3.0; rows * 2 * a]).unwrap(); // overwritten
         let d_noise = be.zeros(rows * a).unwrap();
