@@ -36,6 +36,7 @@ ABLATIONS = [
     ("fast_decay", "the recipe with the anchor gone after 20000 actor updates"),
     ("fast_decay_utd2", "the faster decay, 2 updates per real step"),
     ("fast_decay_redq5", "the faster decay, 5 critics (REDQ's random pair in the target)"),
+    ("redq5", "the recipe with 5 critics (REDQ's random pair in the target)"),
 ]
 MAIN = "full"
 
