@@ -1,7 +1,7 @@
 // ppo.wgsl: PPO's rollout bookkeeping and losses on the device (src/algo/ppo.rs), so that with an
 // env resident on the GPU nothing is read back per step. The per-row maths is that of
 // `backend::ppo_math` on the CPU, in the same order. Prepended with rl_common.wgsl (the
-// parameter block and bindings); storage b1..b6 as each kernel's comment lists.
+// parameter block and bindings) and squash.wgsl (log1m_tanh_sq); storage b1..b6 as each kernel's comment lists.
 //
 // gather_index: dst[r, :] = src[idx_r, :], idx_r the u32 bits of idx[r] (a minibatch drawn
 //   without replacement). n = rows·cols, filled = source rows. b1 idx, b2 src, b3 dst.
@@ -307,10 +307,6 @@ fn sde_zero_log_std(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
     b4[q.o3 + (e / a) * 2u * a + a + e % a] = 0.0;
 }
 
-fn softplus(x: f32) -> f32 {
-    return max(x, 0.0) + log(1.0 + exp(-abs(x)));
-}
-
 @compute @workgroup_size(WG)
 fn sde_tanh_log_prob(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let r = idx(gid, nwg);
@@ -321,8 +317,7 @@ fn sde_tanh_log_prob(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
         let ls = clamp(b1[q.o0 + r * 2u * a + a + d], -20.0, 2.0);
         let xi = b2[q.o1 + r * a + d];
         let u = b1[q.o0 + r * 2u * a + d] + exp(ls) * xi;
-        let log1m_tanh_sq = 2.0 * (0.6931471805599453 - u - softplus(-2.0 * u));
-        logp += -0.5 * xi * xi - ls - HALF_LOG_2PI - log1m_tanh_sq;
+        logp += -0.5 * xi * xi - ls - HALF_LOG_2PI - log1m_tanh_sq(u);
     }
     b3[q.o2 + r] = logp;
 }

@@ -1,5 +1,5 @@
 // tanh_gaussian.wgsl: SAC's squashed Gaussian policy (Haarnoja et al. 2018, Appendix C).
-// Prepended with rng.wgsl.
+// Prepended with rng.wgsl and squash.wgsl (log1m_tanh_sq).
 //
 // sample (one thread per row): for each action dimension i, with [μ, log σ] the actor's output,
 //   log σ clamped to [min, max], ξ = Box–Muller lane 0 of rng_hash(seed, stream, counter + r·A + i),
@@ -27,10 +27,6 @@ struct TgParams {
 @group(0) @binding(5) var<storage, read_write> g_logp: array<f32>;
 @group(0) @binding(6) var<storage, read_write> g_out: array<f32>;
 
-fn softplus(x: f32) -> f32 {
-    return max(x, 0.0) + log(1.0 + exp(-abs(x)));
-}
-
 @compute @workgroup_size(WG)
 fn sample(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let r = gid.x + gid.y * nwg.x * WG;
@@ -45,8 +41,7 @@ fn sample(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
         let u = mu + exp(log_std) * xi;
         act_or_xi[tp.a_off + r * a_dim + i] = tanh(u);
         xi_or_ga[tp.xi_off + r * a_dim + i] = xi;
-        let log1m_tanh_sq = 2.0 * (0.6931471805599453 - u - softplus(-2.0 * u));
-        lp += -0.5 * xi * xi - log_std - 0.9189385332046727 - log1m_tanh_sq;
+        lp += -0.5 * xi * xi - log_std - 0.9189385332046727 - log1m_tanh_sq(u);
     }
     logp_or_act[tp.lp_off + r] = lp;
 }

@@ -1,6 +1,7 @@
 //! The WGSL kernels, by typed key. Each shader file is `include_str!`-ed once here; files that
 //! draw random numbers get `shaders/rng.wgsl` prepended, and the RL kernels
-//! `shaders/rl_common.wgsl`; the dense layer and the layer norm get `shaders/activation.wgsl`.
+//! `shaders/rl_common.wgsl`; the dense layer and the layer norm get `shaders/activation.wgsl`,
+//! and the kernels of the tanh-squashed policies `shaders/squash.wgsl`.
 
 /// Threads per workgroup for the one-dimensional kernels (the shaders' `override WG`).
 pub const WORKGROUP: u32 = 256;
@@ -16,6 +17,7 @@ const REDUCE: &str = include_str!("../../../shaders/reduce.wgsl");
 const OPTIM: &str = include_str!("../../../shaders/optim.wgsl");
 const ELEMENTWISE: &str = include_str!("../../../shaders/elementwise.wgsl");
 const TANH_GAUSSIAN: &str = include_str!("../../../shaders/tanh_gaussian.wgsl");
+const SQUASH: &str = include_str!("../../../shaders/squash.wgsl");
 const RL_COMMON: &str = include_str!("../../../shaders/rl_common.wgsl");
 const RL: &str = include_str!("../../../shaders/rl.wgsl");
 const PPO: &str = include_str!("../../../shaders/ppo.wgsl");
@@ -62,9 +64,9 @@ impl ShaderFile {
             ShaderFile::Reduce => REDUCE.to_string(),
             ShaderFile::Optim => OPTIM.to_string(),
             ShaderFile::Elementwise => format!("{RNG}\n{ELEMENTWISE}"),
-            ShaderFile::TanhGaussian => format!("{RNG}\n{TANH_GAUSSIAN}"),
+            ShaderFile::TanhGaussian => format!("{RNG}\n{SQUASH}\n{TANH_GAUSSIAN}"),
             ShaderFile::Rl => format!("{RNG}\n{RL_COMMON}\n{RL}"),
-            ShaderFile::Ppo => format!("{RL_COMMON}\n{PPO}"),
+            ShaderFile::Ppo => format!("{RL_COMMON}\n{SQUASH}\n{PPO}"),
             ShaderFile::LayerNorm => format!("{ACTIVATION}\n{LAYER_NORM}"),
         }
     }
