@@ -461,16 +461,11 @@ fn layer_norm_regression_converges<B: Backend>(be: &B) {
 #[test]
 #[ignore = "needs a Python with torch and numpy (SWARMRL_PYTHON)"]
 fn layer_norm_fixture_is_what_torch_prints() {
-    let py = common::python_with(&["torch", "numpy"]);
-    let out = std::process::Command::new(py)
-        .args(["tests/py/gen_layer_norm_oracle.py", "-"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let printed: Value = serde_json::from_slice(&out.stdout).unwrap();
-    let committed: Value = serde_json::from_str(LN_FIXTURE).unwrap();
-    common::assert_same_fixture(&printed, &committed, "tests/fixtures/layer_norm_oracle.json");
+    common::assert_generator_prints(
+        "tests/py/gen_layer_norm_oracle.py",
+        LN_FIXTURE,
+        "tests/fixtures/layer_norm_oracle.json",
+    );
 }
 
 /// A LayerNorm net's parameters: γ and β follow each hidden layer's bias, start at 1 and 0, and

@@ -451,30 +451,20 @@ backend_suite!(
 #[test]
 #[ignore = "needs a Python with torch and numpy (SWARMRL_PYTHON)"]
 fn sde_fixture_is_what_torch_prints() {
-    let py = common::python_with(&["torch", "numpy"]);
-    let out = std::process::Command::new(py)
-        .args(["tests/py/gen_sde_oracle.py", "-"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let printed: Value = serde_json::from_slice(&out.stdout).unwrap();
-    let committed: Value = serde_json::from_str(FIXTURE).unwrap();
-    common::assert_same_fixture(&printed, &committed, "tests/fixtures/sde_oracle.json");
+    common::assert_generator_prints(
+        "tests/py/gen_sde_oracle.py",
+        FIXTURE,
+        "tests/fixtures/sde_oracle.json",
+    );
 }
 
 /// The committed SAC fixture is what its generator prints.
 #[test]
 #[ignore = "needs a Python with torch and numpy (SWARMRL_PYTHON)"]
 fn sac_sde_fixture_is_what_torch_prints() {
-    let py = common::python_with(&["torch", "numpy"]);
-    let out = std::process::Command::new(py)
-        .args(["tests/py/gen_sac_sde_oracle.py", "-"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let printed: Value = serde_json::from_slice(&out.stdout).unwrap();
-    let committed: Value = serde_json::from_str(SAC_FIXTURE).unwrap();
-    common::assert_same_fixture(&printed, &committed, "tests/fixtures/sac_sde_oracle.json");
+    common::assert_generator_prints(
+        "tests/py/gen_sac_sde_oracle.py",
+        SAC_FIXTURE,
+        "tests/fixtures/sac_sde_oracle.json",
+    );
 }

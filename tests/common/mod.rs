@@ -114,12 +114,27 @@ impl Scratch {
     }
 }
 
+/// Runs the torch generator `script` (it prints its fixture with the argument `-`) and compares
+/// what it prints with the `committed` fixture, `name`, as [`assert_same_fixture`] does.
+pub fn assert_generator_prints(script: &str, committed: &str, name: &str) {
+    let py = python_with(&["torch", "numpy"]);
+    let out = Command::new(py)
+        .args([script, "-"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{script}: {}", String::from_utf8_lossy(&out.stderr));
+    let printed: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let committed: serde_json::Value = serde_json::from_str(committed).unwrap();
+    assert_same_fixture(&printed, &committed, name);
+}
+
 /// A fixture `printed` by its generator against the `committed` one: the same keys, strings,
 /// shapes and inputs, and every number within `1e-12 · max(1, |x|)`. Torch's float64 results
 /// move in the last bits with the BLAS kernels of the machine that runs it (MKL takes other
 /// summation orders on AVX2 than on AVX-512), so equality to the bit would test the machine; a
 /// hand edit, or a generator that changed what it computes, moves a value by far more.
-pub fn assert_same_fixture(printed: &serde_json::Value, committed: &serde_json::Value, name: &str) {
+fn assert_same_fixture(printed: &serde_json::Value, committed: &serde_json::Value, name: &str) {
     use serde_json::Value;
     fn walk(a: &Value, b: &Value, at: &str, name: &str) {
         match (a, b) {

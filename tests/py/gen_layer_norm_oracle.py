@@ -16,12 +16,12 @@ gamma and beta are drawn away from their initial 1 and 0 so that both enter the 
 ReLU net, no normalised pre-activation lies within MARGIN of the kink, so f32 rounding cannot
 flip a unit on or off.
 """
-import json
-import sys
 
 import numpy as np
 import torch
 from torch import nn
+
+from fixture_io import emit
 
 torch.set_default_dtype(torch.float64)
 SIZES = [5, 7, 6, 3]
@@ -95,10 +95,5 @@ def first_case(hidden, output):
 
 
 cases = [first_case("relu", "identity"), first_case("tanh", "tanh")]
-text = json.dumps({"cases": cases}, indent=1) + "\n"
-if sys.argv[1:] == ["-"]:
-    sys.stdout.write(text)
-else:
-    open("tests/fixtures/layer_norm_oracle.json", "w").write(text)
-    print("wrote tests/fixtures/layer_norm_oracle.json (data seeds "
-          + ", ".join(str(c["data_seed"]) for c in cases) + ")")
+emit({"cases": cases}, "tests/fixtures/layer_norm_oracle.json",
+     " (data seeds " + ", ".join(str(c["data_seed"]) for c in cases) + ")")

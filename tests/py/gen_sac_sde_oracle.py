@@ -17,11 +17,11 @@ J = mean(alpha log pi - sum c a). The features are ReLU outputs (SAC's hidden ac
 exactly zero, and carry no gradient. The inputs are f32 values stored as the float64 that
 equals them; everything else is torch in float64.
 """
-import json
-import sys
 
 import numpy as np
 import torch
+
+from fixture_io import emit
 
 torch.set_default_dtype(torch.float64)
 EPS = 1e-6
@@ -74,9 +74,4 @@ for seed in range(1000):
     if c is not None:
         c["data_seed"] = seed
         break
-text = json.dumps(c, indent=1) + "\n"
-if sys.argv[1:] == ["-"]:
-    sys.stdout.write(text)
-else:
-    open("tests/fixtures/sac_sde_oracle.json", "w").write(text)
-    print(f"wrote tests/fixtures/sac_sde_oracle.json (data seed {seed})")
+emit(c, "tests/fixtures/sac_sde_oracle.json", f" (data seed {seed})")

@@ -13,11 +13,11 @@ sigma = sqrt(f^2 @ exp(L)^2 + eps), as SB3 builds it; log pi, the entropy, PPO's
 f32 values stored as the float64 that equals them. Rows are chosen on both sides of the clip,
 and no ratio is within MARGIN of a clip bound, so f32 rounding cannot flip a branch.
 """
-import json
-import sys
 
 import numpy as np
 import torch
+
+from fixture_io import emit
 
 torch.set_default_dtype(torch.float64)
 EPS = 1e-6
@@ -87,9 +87,4 @@ for seed in range(1000):
     if c is not None:
         c["data_seed"] = seed
         break
-text = json.dumps(c, indent=1) + "\n"
-if sys.argv[1:] == ["-"]:
-    sys.stdout.write(text)
-else:
-    open("tests/fixtures/sde_oracle.json", "w").write(text)
-    print(f"wrote tests/fixtures/sde_oracle.json (data seed {seed})")
+emit(c, "tests/fixtures/sde_oracle.json", f" (data seed {seed})")
