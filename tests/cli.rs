@@ -376,6 +376,18 @@ fn bad_training_settings_are_one_line_errors() {
             &["ppo", "--env", "pendulum", "--set", "randomize.latency=[0, 20]", "--device", "cpu"],
             "exceeds the supported 8 steps",
         ),
+        (
+            &[
+                "ppo",
+                "--env",
+                "pendulum",
+                "--set",
+                "randomize.obs_last_actions=9",
+                "--device",
+                "cpu",
+            ],
+            "randomize.obs_last_actions = 9: at most 8",
+        ),
     ];
     for (i, (args, want)) in cases.iter().enumerate() {
         let out_dir = format!("run{i}");

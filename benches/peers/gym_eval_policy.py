@@ -1,7 +1,8 @@
 """Scores a swarmrl policy.safetensors in Gymnasium's own env (Pendulum-v1 or a v5 robot) with
 numpy only: the observation normaliser, the MLP, tanh and the action scaling, exactly as the
-file's metadata describes them (README, "Deploying a policy"). Prints one JSON line: the mean
-and std of the deterministic episode returns.
+file's metadata describes them (README, "Deploying a policy"), with the last actions sent
+appended to Gymnasium's observation where the policy observes them. Prints one JSON line: the
+mean and std of the deterministic episode returns.
 
     python gym_eval_policy.py POLICY.safetensors pendulum|cheetah|hopper|ant [episodes] [seed]
 """
@@ -29,6 +30,7 @@ act = {"relu": lambda x: np.maximum(x, 0), "tanh": np.tanh,
 layers = sum(1 for k in state if k.split(".")[0].isdigit() and k.endswith(".weight"))
 scale = np.array(json.loads(meta["action_scale"]), dtype=np.float32)
 bias = np.array(json.loads(meta["action_bias"]), dtype=np.float32)
+last_actions = int(meta.get("obs_last_actions", "0"))
 
 
 def policy(obs):
@@ -47,8 +49,12 @@ returns = []
 for ep in range(episodes):
     obs, _ = env.reset(seed=seed + ep)
     total, done = 0.0, False
+    # The last actions sent, newest first, zero before the first.
+    sent = np.zeros((last_actions, len(scale)), dtype=np.float32)
     while not done:
-        obs, reward, terminated, truncated, _ = env.step(policy(obs))
+        action = policy(np.concatenate([obs.astype(np.float32), sent.ravel()]))
+        sent = np.concatenate([action[None], sent[:-1]]) if last_actions else sent
+        obs, reward, terminated, truncated, _ = env.step(action)
         total += reward
         done = terminated or truncated
     returns.append(total)

@@ -110,6 +110,11 @@ pub struct Randomize {
     pub obs_noise_std: Vec<f64>,
     /// Action latency in whole env steps (at most 8).
     pub latency: Vec<f64>,
+    /// The observation ends with the last this many actions sent, newest first (at most 8):
+    /// with a latency of up to that many steps the observation stays Markov. 0, none. Not a
+    /// range: every episode observes the same number, and a fine-tune or an evaluation of the
+    /// policy observes what its training did.
+    pub obs_last_actions: u64,
 }
 
 /// `[sac]`: Haarnoja et al. 2018, "Soft Actor-Critic Algorithms and Applications", Table 1 (as

@@ -10,6 +10,7 @@ mod vectorized;
 
 pub mod device_env;
 pub mod eval;
+mod last_actions;
 pub mod locomotion;
 pub mod pendulum;
 pub mod pendulum_gpu;
@@ -20,6 +21,7 @@ pub mod robot_gpu;
 
 pub use device_env::{on_device, DeviceEnv, HostEnv, Resident};
 pub use eval::{eval_seed, evaluate, EvalResult};
+pub use last_actions::LastActions;
 pub use randomize::{Randomization, Range};
 pub use registry::{make, ENV_NAMES};
 pub use vectorized::{Env, Vectorized};

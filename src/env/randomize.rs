@@ -55,12 +55,19 @@ pub struct Randomization {
     /// `latency_min..=latency_max`; the first k steps of an episode apply zero action.
     pub latency_min: u32,
     pub latency_max: u32,
+    /// The observation ends with the last this many actions sent (clipped to the action box,
+    /// newest first, zero before an episode's first step), so that with a latency of up to this
+    /// many steps the observation still says which actions are yet to arrive: the usual remedy
+    /// for latency (legged_gym, Rudin et al. 2022, observes the last action). Not drawn: every
+    /// episode observes the same number. 0 observes none.
+    pub obs_last_actions: u32,
 }
 
 /// Preset names accepted by [`Randomization::preset`].
 pub const PRESETS: &[&str] = &["none", "default", "shifted"];
 
-/// The most steps of latency any preset or user range may ask for (a ring buffer per env).
+/// The most steps of latency any preset or user range may ask for (a ring buffer per env), and
+/// the most last actions an observation may carry.
 pub const MAX_LATENCY: u32 = 8;
 
 /// One env's parameters for one episode.
@@ -103,6 +110,7 @@ impl Randomization {
             obs_noise_std: Range::fixed(0.0),
             latency_min: 0,
             latency_max: 0,
+            obs_last_actions: 0,
         }
     }
 
@@ -117,6 +125,7 @@ impl Randomization {
             obs_noise_std: Range::new(0.0, 0.02),
             latency_min: 0,
             latency_max: 1,
+            obs_last_actions: 0,
         }
     }
 
@@ -136,6 +145,7 @@ impl Randomization {
             obs_noise_std: Range::fixed(0.01),
             latency_min: 1,
             latency_max: 1,
+            obs_last_actions: 0,
         }
     }
 
@@ -191,7 +201,20 @@ impl Randomization {
                 self.latency_max
             )));
         }
+        if self.obs_last_actions > MAX_LATENCY {
+            return Err(Error::Config(format!(
+                "observed last actions: {} exceeds the supported {MAX_LATENCY}",
+                self.obs_last_actions
+            )));
+        }
         Ok(())
+    }
+
+    /// These ranges with the observed last actions of `other`: a preset that stands for the
+    /// same robot seen by the same policy (the fine-tune's target, an evaluation's preset).
+    pub fn observing_as(mut self, other: &Randomization) -> Self {
+        self.obs_last_actions = other.obs_last_actions;
+        self
     }
 
     /// Whether any parameter varies or differs from nominal.

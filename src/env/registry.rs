@@ -3,7 +3,7 @@
 use super::locomotion::{Robot, Task};
 use super::pendulum::PendulumVec;
 use super::rapier::{ant::Ant, cheetah::Cheetah, hopper::Hopper};
-use super::{Randomization, VecEnv, Vectorized};
+use super::{LastActions, Randomization, VecEnv, Vectorized};
 use crate::error::{Error, Result};
 
 /// Every name [`make`] accepts: `cheetah`, `hopper` and `ant` on swarmrl's own MuJoCo-faithful
@@ -12,7 +12,8 @@ pub const ENV_NAMES: &[&str] =
     &["pendulum", "cheetah", "ant", "hopper", "cheetah-rapier", "ant-rapier", "hopper-rapier"];
 
 /// `num_envs` copies of the env `name`, randomised by `randomization` and already reset with
-/// `seed`. An unknown name, zero envs or an invalid randomisation range is an error.
+/// `seed`, observing the last actions `randomization` asks for ([`LastActions`]). An unknown
+/// name, zero envs or an invalid randomisation range is an error.
 pub fn make(
     name: &str,
     num_envs: usize,
@@ -24,7 +25,7 @@ pub fn make(
     if super::rapier::ROBOTS.contains(&name) {
         super::rapier::solver_substeps()?;
     }
-    Ok(match name {
+    let env: Box<dyn VecEnv> = match name {
         "pendulum" => Box::new(PendulumVec::new(num_envs, seed, r)?),
         "cheetah" | "ant" | "hopper" => {
             let task = Task::from_name(name).expect("matched above");
@@ -39,6 +40,10 @@ pub fn make(
                 ENV_NAMES.join(", ")
             )))
         }
+    };
+    Ok(match randomization.obs_last_actions {
+        0 => env,
+        k => Box::new(LastActions::new(env, k as usize, seed)),
     })
 }
 

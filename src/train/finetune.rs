@@ -200,7 +200,8 @@ pub fn finetune_on<B: Backend>(
     let steps = cfg.finetune.steps;
     let num_envs = at_least("finetune.num_envs", cfg.finetune.num_envs, 1)?;
     let preset = cfg.finetune.preset.clone();
-    let randomization = Randomization::preset(&preset)?;
+    // The target robot, seen by the policy as it was in its simulation.
+    let randomization = Randomization::preset(&preset)?.observing_as(&pre.randomization);
     let episodes = at_least("run.eval_episodes", cfg.run.eval_episodes, 1)?;
     let mut probe = env::make(&pre.env, 1, seed, &randomization)?;
     if probe.observation_space().dim() != pre.obs_dim || probe.action_space().dim() != pre.act_dim {

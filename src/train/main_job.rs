@@ -299,7 +299,8 @@ impl MainJob {
         let _ = writeln!(md, "| policy | deterministic eval |\n|---|---|");
         // The nominal PPO's zero-shot return beside the randomised one's, on the same episodes.
         let nominal = super::finetune::load_pretrained(ppo_dir)?;
-        let shifted = crate::env::Randomization::preset(&ft.preset)?;
+        let shifted =
+            crate::env::Randomization::preset(&ft.preset)?.observing_as(&nominal.randomization);
         let z = &ft.ppo_zero_shot;
         let seed = crate::env::eval_seed(self.seed);
         let nominal_zero_shot = super::finetune::zero_shot(&nominal, z.episodes, seed, &shifted)?;

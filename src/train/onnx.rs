@@ -386,7 +386,7 @@ pub fn export_run(run: &super::RunDir, out: &std::path::Path) -> crate::error::R
         OnnxPolicy::from_state_dict(&tensors, activation, &scale, &bias, env!("CARGO_PKG_VERSION"))
             .map_err(bad)?;
     let mut extra: Vec<(&str, &str)> = Vec::new();
-    for key in ["env", "algo"] {
+    for key in ["env", "algo", "obs_last_actions"] {
         if let Some(v) = meta.get(key) {
             extra.push((key, v.as_str()));
         }

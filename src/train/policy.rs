@@ -54,7 +54,8 @@ pub fn read_policy(path: &Path) -> Result<(Vec<NamedTensor>, BTreeMap<String, St
 }
 
 /// Writes the run's `policy.safetensors`: the state dict and the metadata that says how to act
-/// with it (activation, tanh squash, action scale and bias, outputs, normaliser presence).
+/// with it (activation, tanh squash, action scale and bias, outputs, normaliser presence, and
+/// how many of the last sent actions end the observation).
 pub(crate) fn write_policy(
     run: &RunDir,
     algo: Algo,
@@ -62,6 +63,7 @@ pub(crate) fn write_policy(
     activation: Activation,
     state_dict: &[(String, Vec<usize>, Vec<f32>)],
     space: &env::BoxSpace,
+    obs_last_actions: u32,
 ) -> Result<()> {
     let scale: Vec<f32> = space.low.iter().zip(&space.high).map(|(l, h)| 0.5 * (h - l)).collect();
     let bias: Vec<f32> = space.low.iter().zip(&space.high).map(|(l, h)| 0.5 * (h + l)).collect();
@@ -79,7 +81,23 @@ pub(crate) fn write_policy(
     let presence = if has_norm { "present" } else { "absent" };
     meta.insert("obs_mean".to_string(), presence.to_string());
     meta.insert("obs_var".to_string(), presence.to_string());
+    meta.insert("obs_last_actions".to_string(), obs_last_actions.to_string());
     write_safetensors(run.file("policy.safetensors"), state_dict, &meta)
+}
+
+/// How many of the last sent actions end the observation of the policy at `path`, from its
+/// metadata (0 where the metadata predates the key); a value that is not a count up to
+/// `MAX_LATENCY` is an error naming the file.
+pub fn obs_last_actions(path: &Path, meta: &BTreeMap<String, String>) -> Result<u32> {
+    let Some(text) = meta.get("obs_last_actions") else { return Ok(0) };
+    match text.parse::<u32>() {
+        Ok(k) if k <= env::randomize::MAX_LATENCY => Ok(k),
+        _ => Err(Error::Config(format!(
+            "{}: its obs_last_actions '{text}' is not a count from 0 to {}",
+            path.display(),
+            env::randomize::MAX_LATENCY
+        ))),
+    }
 }
 
 /// The observation normaliser saved beside a policy, or no transform (not even the clip) when

@@ -61,6 +61,14 @@ pub fn randomization(cfg: &Config) -> Result<Randomization> {
         }
         (r.latency_min, r.latency_max) = (lo as u32, hi as u32);
     }
+    let k = ranges.obs_last_actions;
+    if k > crate::env::randomize::MAX_LATENCY as u64 {
+        return Err(Error::Config(format!(
+            "randomize.obs_last_actions = {k}: at most {} actions can be observed",
+            crate::env::randomize::MAX_LATENCY
+        )));
+    }
+    r.obs_last_actions = k as u32;
     r.validate().map_err(|e| Error::Config(format!("[randomize]: {e}")))?;
     Ok(r)
 }

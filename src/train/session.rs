@@ -107,7 +107,15 @@ pub fn finish(
     state_dict: &crate::nn::StateDict,
     act: &mut dyn FnMut(&[f32], usize) -> Result<Vec<f32>>,
 ) -> Result<EvalResult> {
-    write_policy(run, f.algo, f.env, f.activation, state_dict, f.space)?;
+    write_policy(
+        run,
+        f.algo,
+        f.env,
+        f.activation,
+        state_dict,
+        f.space,
+        f.randomization.obs_last_actions,
+    )?;
     let eval = evaluate(act, f.env, f.episodes, f.seed, f.randomization)?;
     run.write_eval(&eval)?;
     if let Some(metric) = f.curves {

@@ -64,9 +64,13 @@ pub fn run_eval(
     let mut cfg = run.read_config()?;
     if let Some(p) = preset {
         crate::env::Randomization::preset(p)?;
-        // The run's own ranges refine its own preset, not this one.
+        // The run's own ranges refine its own preset, not this one; the policy still observes
+        // what it was trained to.
         cfg.run.env_preset = p.to_string();
-        cfg.randomize = Default::default();
+        cfg.randomize = crate::config::Randomize {
+            obs_last_actions: cfg.randomize.obs_last_actions,
+            ..Default::default()
+        };
     }
     if let Some(n) = substeps {
         if n == 0 {

@@ -8,7 +8,9 @@ use super::env_help;
 use crate::backend::{Activation, Backend, CpuBackend, View};
 use crate::env::{self, scale_actions, Randomization};
 use crate::error::{Error, Result};
-use crate::train::policy::{normalizer_from_state_dict, policy_from_state_dict, read_policy};
+use crate::train::policy::{
+    normalizer_from_state_dict, obs_last_actions, policy_from_state_dict, read_policy,
+};
 
 #[derive(Args)]
 pub struct RenderArgs {
@@ -39,14 +41,18 @@ pub fn run(args: RenderArgs) -> Result<()> {
 pub fn render(args: &RenderArgs, seed: u64) -> Result<()> {
     let (env_name, policy, steps, out) =
         (args.env.as_str(), args.policy.as_deref(), args.steps, args.out.as_path());
-    let randomization = Randomization::preset(&args.preset)?;
+    let mut randomization = Randomization::preset(&args.preset)?;
+    let read = policy.map(|p| read_policy(p).map(|t| (p, t))).transpose()?;
+    // The env shows the policy the last actions it was trained to observe.
+    if let Some((p, (_, meta))) = &read {
+        randomization.obs_last_actions = obs_last_actions(p, meta)?;
+    }
     let mut env = env::make(env_name, 1, seed, &randomization)?;
     let space = env.action_space().clone();
     let obs_dim = env.observation_space().dim();
     let be = CpuBackend::new();
-    let loaded = match policy {
-        Some(p) => {
-            let (tensors, meta) = read_policy(p)?;
+    let loaded = match read {
+        Some((p, (tensors, meta))) => {
             let act =
                 Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("relu"))?;
             let net = policy_from_state_dict(&be, &tensors, act, p)?;

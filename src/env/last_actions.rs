@@ -1,0 +1,162 @@
+//! [`LastActions`]: any [`VecEnv`] whose observation also carries the last k actions sent to it.
+//!
+//! With a latency of k steps the action applied now was sent k steps ago, so the physical state
+//! alone no longer says what happens next: the actions still on their way do too. Appending the
+//! last k sent actions makes the observation Markov again for latencies up to k. The actions are
+//! those the agent sent, clipped to the action box as the env clips them: what a deployed
+//! policy knows without measuring anything. They carry no observation noise.
+//!
+//! Env `i`'s observation is `[inner observation, a_{t−1}, a_{t−2}, …, a_{t−k}]`, newest first;
+//! the first observation of an episode carries zeros, as the env's delay line applies zero
+//! actions before the first one arrives.
+
+use super::{BodyShape, BoxSpace, EpisodeEnd, Step, VecEnv};
+use crate::checkpoint::Snapshot;
+use crate::error::Result;
+
+pub struct LastActions {
+    inner: Box<dyn VecEnv>,
+    k: usize,
+    act_dim: usize,
+    inner_dim: usize,
+    observation_space: BoxSpace,
+    /// `[num_envs, k, act_dim]`: each env's last k clipped actions, newest first.
+    sent: Vec<f32>,
+    obs: Vec<f32>,
+    final_obs: Vec<f32>,
+    reward: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+}
+
+impl LastActions {
+    /// `inner` observing its last `k` actions (`k` ≥ 1), reset with `seed`.
+    pub fn new(inner: Box<dyn VecEnv>, k: usize, seed: u64) -> Self {
+        let (n, inner_dim) = (inner.num_envs(), inner.observation_space().dim());
+        let space = inner.action_space().clone();
+        let act_dim = space.dim();
+        let (mut low, mut high) =
+            (inner.observation_space().low.clone(), inner.observation_space().high.clone());
+        for _ in 0..k {
+            low.extend_from_slice(&space.low);
+            high.extend_from_slice(&space.high);
+        }
+        let dim = inner_dim + k * act_dim;
+        let mut env = LastActions {
+            inner,
+            k,
+            act_dim,
+            inner_dim,
+            observation_space: BoxSpace::new(low, high),
+            sent: vec![0.0; n * k * act_dim],
+            obs: vec![0.0; n * dim],
+            final_obs: vec![0.0; n * dim],
+            reward: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+        };
+        env.reset(seed);
+        env
+    }
+
+    /// Rebuilds `obs` from the inner env's observations and `sent`.
+    fn compose_obs(&mut self, inner: &[f32]) {
+        let (d, h) = (self.inner_dim, self.k * self.act_dim);
+        for ((row, o), s) in
+            self.obs.chunks_mut(d + h).zip(inner.chunks(d)).zip(self.sent.chunks(h))
+        {
+            row[..d].copy_from_slice(o);
+            row[d..].copy_from_slice(s);
+        }
+    }
+}
+
+impl VecEnv for LastActions {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn num_envs(&self) -> usize {
+        self.inner.num_envs()
+    }
+    fn observation_space(&self) -> &BoxSpace {
+        &self.observation_space
+    }
+    fn action_space(&self) -> &BoxSpace {
+        self.inner.action_space()
+    }
+    fn max_episode_steps(&self) -> u32 {
+        self.inner.max_episode_steps()
+    }
+
+    fn reset(&mut self, seed: u64) -> &[f32] {
+        let inner = self.inner.reset(seed).to_vec();
+        self.sent.fill(0.0);
+        self.compose_obs(&inner);
+        self.final_obs.copy_from_slice(&self.obs);
+        self.reward.fill(0.0);
+        self.terminated.fill(false);
+        self.truncated.fill(false);
+        &self.obs
+    }
+
+    fn step(&mut self, actions: &[f32]) -> Result<Step<'_>> {
+        let (d, a, h) = (self.inner_dim, self.act_dim, self.k * self.act_dim);
+        let space = self.inner.action_space().clone();
+        let step = self.inner.step(actions)?;
+        self.reward.copy_from_slice(step.reward);
+        self.terminated.copy_from_slice(step.terminated);
+        self.truncated.copy_from_slice(step.truncated);
+        let rows = self.obs.chunks_mut(d + h).zip(self.final_obs.chunks_mut(d + h));
+        let per_env = rows
+            .zip(self.sent.chunks_mut(h))
+            .zip(actions.chunks(a))
+            .zip(step.obs.chunks(d).zip(step.final_obs.chunks(d)))
+            .zip(self.terminated.iter().zip(&self.truncated));
+        for (((((row, fin), sent), act), (o, f)), (&te, &tr)) in per_env {
+            // The history shifts by one action and the newest, clipped as the env clips it,
+            // goes in front.
+            sent.copy_within(0..h - a, a);
+            for (j, s) in sent[..a].iter_mut().enumerate() {
+                *s = act[j].clamp(space.low[j], space.high[j]);
+            }
+            fin[..d].copy_from_slice(f);
+            fin[d..].copy_from_slice(sent);
+            if te || tr {
+                sent.fill(0.0);
+            }
+            row[..d].copy_from_slice(o);
+            row[d..].copy_from_slice(sent);
+        }
+        Ok(Step {
+            obs: &self.obs,
+            reward: &self.reward,
+            terminated: &self.terminated,
+            truncated: &self.truncated,
+            final_obs: &self.final_obs,
+        })
+    }
+
+    fn finished_episodes(&self) -> &[EpisodeEnd] {
+        self.inner.finished_episodes()
+    }
+
+    fn bodies(&self, env: usize) -> Vec<BodyShape> {
+        self.inner.bodies(env)
+    }
+
+    fn save_state(&self, snap: &mut Snapshot, prefix: &str) -> Result<()> {
+        self.inner.save_state(snap, prefix)?;
+        snap.put_f32(format!("{prefix}.last_actions"), self.sent.clone());
+        Ok(())
+    }
+
+    fn load_state(&mut self, snap: &Snapshot, prefix: &str) -> Result<Vec<f32>> {
+        let key = format!("{prefix}.last_actions");
+        let sent = snap.f32(&key, self.sent.len())?.to_vec();
+        let inner = self.inner.load_state(snap, prefix)?;
+        self.sent = sent;
+        self.compose_obs(&inner);
+        self.final_obs.copy_from_slice(&self.obs);
+        Ok(self.obs.clone())
+    }
+}
