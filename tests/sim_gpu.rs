@@ -121,6 +121,7 @@ fn randomization() -> Randomization {
         obs_noise_std: Range { min: 0.0, max: 0.02 },
         latency_min: 0,
         latency_max: 2,
+        obs_last_actions: 0,
     }
 }
 
@@ -566,5 +567,24 @@ fn ppo_on_the_resident_cheetah_reads_back_once_per_iteration_and_tracks_the_cpu(
                 "iteration {i}: {k} gpu {gv} cpu {cv}"
             );
         }
+    }
+}
+
+/// The resident envs write only their own observation, so an env that observes its last
+/// actions is not offered on the device, and `on_device` serves the host env, whose
+/// observation has the history.
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn an_env_that_observes_its_last_actions_is_served_from_the_host() {
+    let gpu = common::gpu();
+    let r = Randomization { obs_last_actions: 1, ..Randomization::shifted() };
+    for name in ["pendulum", "cheetah"] {
+        let resident = swarmrl::env::Resident::resident_env(gpu, name, 4, 0, &r).unwrap();
+        assert!(resident.is_none(), "{name}: offered on the device");
+        let mut host = swarmrl::env::make(name, 4, 0, &r).unwrap();
+        let (od, ad) = (host.observation_space().dim(), host.action_space().dim());
+        let dev = swarmrl::env::on_device(gpu, host.as_mut(), 0, &r).unwrap();
+        assert_eq!(dev.observation_space().dim(), od, "{name}");
+        assert_eq!(od, Task::from_name(name).map_or(3, |t| Robot::new(t).obs_dim()) + ad);
     }
 }
