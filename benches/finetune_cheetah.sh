@@ -11,6 +11,9 @@
 # that faster decay, fast_decay_utd2 (two updates per real step) and fast_decay_redq5 (five
 # critics, REDQ's random pair in every target). redq5 runs the recipe itself with five critics,
 # for STEPS real steps.
+# LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
+# the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
+# inherit them from the pretrained policy.
 # PPO at benches/ppo_locomotion.sh's settings (64 envs × 32 steps, [128, 128] tanh), 1M steps.
 # SAC from scratch at its defaults (lr 3e-4, 5000 uniform warm-up steps). Each run takes one
 # core (RAYON_NUM_THREADS=1), so two seeds can run side by side on two cores.
@@ -20,6 +23,7 @@ seeds=${1:-1 2 3}
 steps=${2:-50000}
 out=${3:-runs/finetune-cheetah}
 variants=${VARIANTS:-}
+last_actions=${LAST_ACTIONS:-0}
 [ -n "${SWARMRL_BIN:-}" ] || cargo build --release --quiet
 BIN=${SWARMRL_BIN:-target/release/swarmrl}
 export RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-1}
@@ -32,7 +36,8 @@ for seed in $seeds; do
       --seed "$seed" --device cpu --force --out "$d/ppo_$preset" \
       --set ppo.rollout=32 --set ppo.epochs=5 --set ppo.minibatches=4 --set ppo.hidden=[128,128] \
       --set ppo.gamma=0.99 --set ppo.lr=3e-4 --set run.log_interval=20480 --set run.eval_episodes=5 \
-      --set run.checkpoint_every=0 --set run.env_preset=$preset >"$d/ppo_$preset.log" 2>&1
+      --set run.checkpoint_every=0 --set run.env_preset=$preset \
+      --set randomize.obs_last_actions="$last_actions" >"$d/ppo_$preset.log" 2>&1
   done
   # The evaluation seed of the fine-tune's own zero-shot number (env::eval_seed).
   es=$(( seed ^ 0x5eede7a100000000 ))

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # SAC from scratch on the native cheetah, nominal and shifted ("the real robot": heavier, weaker
 # motors, more damping, less grip, observation noise σ 0.01, one step of action latency), and
-# shifted without its latency, to see which part of the shift holds SAC back. SAC at the
+# shifted without its latency, to see which part of the shift holds SAC back, and shifted with
+# the last sent action in the observation (randomize.obs_last_actions = 1), the remedy for its
+# latency. SAC at the
 # fine-tune's scratch settings (lr 3e-4, 5000 uniform warm-up steps), STEPS env steps, then a
 # deterministic evaluation on 20 episodes of the same env. Each run takes one core; two run
 # side by side.
@@ -27,5 +29,7 @@ for seed in $seeds; do
   run nominal "$seed" &
   run shifted "$seed" --set run.env_preset=shifted
   wait
-  run shifted_no_latency "$seed" --set run.env_preset=shifted --set 'randomize.latency=[0,0]'
+  run shifted_no_latency "$seed" --set run.env_preset=shifted --set 'randomize.latency=[0,0]' &
+  run shifted_last_action "$seed" --set run.env_preset=shifted --set randomize.obs_last_actions=1
+  wait
 done
