@@ -6,6 +6,8 @@
 # REDQ's ensemble). Every policy is scored deterministically on 50 episodes every 500 real
 # steps (`eval_curve.json`); benches/finetune_table.py prints the tables at 2000, 4000 and 6000
 # real steps and draws the curves. ONLY (comma-separated names) runs `full` and just those.
+# LAST_ACTIONS=k has both PPO runs observe their last k sent actions
+# (randomize.obs_last_actions); every fine-tune and SAC from scratch inherit them.
 #   bash benches/finetune_pendulum.sh [SEEDS] [OUT]     (defaults "1 2 3 4 5" and runs/finetune-bench)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -13,6 +15,7 @@ seeds=${1:-1 2 3 4 5}
 out=${2:-runs/finetune-bench}
 [ -n "${SWARMRL_BIN:-}" ] || cargo build --release --quiet
 BIN=${SWARMRL_BIN:-target/release/swarmrl}
+last_actions=${LAST_ACTIONS:-0}
 mkdir -p "$out"
 eval_sets=(--set run.eval_episodes=50 --set finetune.eval_episodes=50 --set finetune.eval_every=500)
 for seed in $seeds; do
@@ -20,7 +23,8 @@ for seed in $seeds; do
   mkdir -p "$d"
   for preset in none default; do
     [ -f "$d/ppo_$preset/eval.json" ] || "$BIN" ppo --env pendulum --seed "$seed" --device cpu \
-      --set run.env_preset=$preset --out "$d/ppo_$preset" --force >"$d/ppo_$preset.log" 2>&1
+      --set run.env_preset=$preset --set randomize.obs_last_actions="$last_actions" \
+      --out "$d/ppo_$preset" --force >"$d/ppo_$preset.log" 2>&1
   done
   # The evaluation seed of the fine-tune's own zero-shot number (env::eval_seed).
   es=$(( seed ^ 0x5eede7a100000000 ))

@@ -7,7 +7,7 @@
 // and a dispatch per stage costs a GPU nothing. The twin of `src/env/locomotion.rs`
 // under `env::Vectorized`, with its domain randomisation, observation noise and action latency.
 // Prepended with rng.wgsl, the model prelude, sim_*.wgsl, and the task's constants (TASK, OD,
-// EXCL, CTRL_COST, RESET_NOISE, DT, FRAME_SKIP, LAT_CAP; src/env/robot_gpu.rs).
+// EXCL, CTRL_COST, RESET_NOISE, DT, FRAME_SKIP, LAT_CAP, HIST, OW; src/env/robot_gpu.rs).
 //
 //   a'      = clamp(a, −1, 1), then through the world's delay line of k = latency actions:
 //             the line's slot `head` is applied and a' takes its place, head = (head + 1) mod k
@@ -17,7 +17,9 @@
 //             which after an RK4 step is the last stage's (kept in `torso_x` between steps)
 //   reward  = cheetah: ẋ − 0.1‖u‖²;  hopper: ẋ + healthy − 0.001‖u‖²;
 //             ant: ẋ + healthy − 0.5‖u‖² − 5·10⁻⁴ ‖clip(cfrc_ext, ±1)‖²
-//   obs     = qpos[EXCL:], qvel (the hopper's clipped to ±10)
+//   obs     = qpos[EXCL:], qvel (the hopper's clipped to ±10), then the last HIST clipped
+//             actions a' as sent (before the delay line), newest first, zero at an episode's
+//             start (`env::LastActions`); a row is OW = OD + HIST × NU wide
 //   healthy = hopper: |qpos[2:], qvel| < 100, z > 0.7, |angle| < 0.2; ant: finite, z ∈ [0.2, 1]
 //   noise   = every observation written (final_obs, then a reset's first obs) gets
 //             + σ·N(0, 1) per component from the stream (seed, noise_base + world), σ the
@@ -39,9 +41,10 @@
 //                                        halves), then within a step a fault flag, the controls
 //                                        and RK_W words of RK4's stages; then the noise level,
 //                                        latency, delay head, the noise counter (two halves) and
-//                                        the delay line, LAT_CAP × NU
+//                                        the delay line, LAT_CAP × NU; then the last HIST
+//                                        actions sent, HIST × NU, newest first
 //   3 storage  actions: array<f32> (r)   n × NU from act_off
-//   4 storage  obs: array<f32>     (rw)  [obs n × OD | final_obs n × OD]
+//   4 storage  obs: array<f32>     (rw)  [obs n × OW | final_obs n × OW]
 //   5 storage  out: array<f32>     (rw)  [reward n | terminated n | truncated n | episode_end 2n]
 
 struct RobotParams {
@@ -74,7 +77,7 @@ struct RobotParams {
 
 override WG: u32 = 64u;
 
-const STATE_W: u32 = CAP_NQ + CAP_NV + 12u + CAP_NU + RK_W + 5u + LAT_CAP * CAP_NU;
+const STATE_W: u32 = CAP_NQ + CAP_NV + 12u + CAP_NU + RK_W + 5u + LAT_CAP * CAP_NU + HIST * CAP_NU;
 const S_PARAMS: u32 = CAP_NQ + CAP_NV;
 const S_TORSO_X: u32 = S_PARAMS + 4u;
 const S_RET: u32 = S_PARAMS + 5u;
@@ -89,6 +92,7 @@ const S_LATENCY: u32 = S_NOISE + 1u;
 const S_HEAD: u32 = S_NOISE + 2u;
 const S_NOISE_COUNTER: u32 = S_NOISE + 3u;
 const S_DELAY: u32 = S_NOISE + 5u;
+const S_HIST: u32 = S_DELAY + LAT_CAP * CAP_NU;
 const CHEETAH: u32 = 0u;
 const HOPPER: u32 = 1u;
 const ANT: u32 = 2u;
@@ -132,7 +136,7 @@ fn below(k: u32) -> u32 {
     return ((x >> 16u) * k + (((x & 0xffffu) * k) >> 16u)) >> 16u;
 }
 
-// A new episode: its parameters, an empty delay line, then its state.
+// A new episode: its parameters, an empty delay line and action history, then its state.
 fn reset_world(s: u32) {
     latency = rp.lat_min;
     if rp.lat_min != rp.lat_max {
@@ -145,6 +149,9 @@ fn reset_world(s: u32) {
     noise_std = range_draw(rp.noise);
     for (var i = 0u; i < LAT_CAP * NU; i++) {
         r_state[s + S_DELAY + i] = 0.0;
+    }
+    for (var i = 0u; i < HIST * NU; i++) {
+        r_state[s + S_HIST + i] = 0.0;
     }
     for (var i = 0u; i < NQ; i++) {
         qpos[i] = qpos0(i) + uniform_draw(-RESET_NOISE, RESET_NOISE);
@@ -236,6 +243,12 @@ fn robot_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
         faulted = false;
         let lat = u32(r_state[s + S_LATENCY]);
         let head = u32(r_state[s + S_HEAD]);
+        // The history moves back one action; the one sent now goes in front below.
+        for (var j = HIST; j > 1u; j--) {
+            for (var a = 0u; a < NU; a++) {
+                r_state[s + S_HIST + (j - 1u) * NU + a] = r_state[s + S_HIST + (j - 2u) * NU + a];
+            }
+        }
         for (var a = 0u; a < NU; a++) {
             let r = act(a);
             var lo = -1.0;
@@ -245,6 +258,9 @@ fn robot_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
                 hi = mf(r + 5u);
             }
             var x = clamp(r_actions[rp.act_off + w * NU + a], -1.0, 1.0);
+            if HIST > 0u {
+                r_state[s + S_HIST + a] = x;
+            }
             if lat > 0u {
                 let d = s + S_DELAY + head * NU + a;
                 let held = r_state[d];
@@ -313,8 +329,8 @@ fn robot_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     var episode = load_u32(s + S_EPISODE);
     noise_counter = load_u32(s + S_NOISE_COUNTER);
     noise_std = r_state[s + S_NOISE];
-    let obs_base = w * OD;
-    let final_base = rp.n * OD + w * OD;
+    let obs_base = w * OW;
+    let final_base = rp.n * OW + w * OW;
     var reward = 0.0;
     var terminated = true;
     if ok {
@@ -344,6 +360,9 @@ fn robot_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
         }
     }
     add_noise(final_base);
+    for (var i = 0u; i < HIST * NU; i++) {
+        r_obs[final_base + OD + i] = r_state[s + S_HIST + i];
+    }
     ret += reward;
     steps += 1u;
     let truncated = !terminated && steps >= rp.max_steps;
@@ -360,13 +379,16 @@ fn robot_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
         steps = 0u;
         observe(obs_base);
         add_noise(obs_base);
+        for (var i = 0u; i < HIST * NU; i++) {
+            r_obs[obs_base + OD + i] = 0.0;
+        }
         r_state[s + S_NOISE] = noise_std;
         r_state[s + S_LATENCY] = f32(latency);
         r_state[s + S_HEAD] = 0.0;
     } else {
         r_out[3u * rp.n + 2u * w] = 0.0;
         r_out[3u * rp.n + 2u * w + 1u] = 0.0;
-        for (var i = 0u; i < OD; i++) {
+        for (var i = 0u; i < OW; i++) {
             r_obs[obs_base + i] = r_obs[final_base + i];
         }
     }

@@ -570,21 +570,93 @@ fn ppo_on_the_resident_cheetah_reads_back_once_per_iteration_and_tracks_the_cpu(
     }
 }
 
-/// The resident envs write only their own observation, so an env that observes its last
-/// actions is not offered on the device, and `on_device` serves the host env, whose
-/// observation has the history.
+/// A resident robot that observes its last two actions (latency 0–2, episodes of 20 steps):
+/// its observation's physics part is, bit for bit, that of the same worlds without the
+/// history, and the rest is the clipped actions sent, newest first, emptied at each reset
+/// (`env::LastActions`' rule, written out here). Its checkpoint loads into the host env with
+/// the same observations, and the host's loads back into the same world states.
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do)"]
-fn an_env_that_observes_its_last_actions_is_served_from_the_host() {
+fn resident_robots_observe_their_last_actions_as_the_host_env_does() {
+    use swarmrl::checkpoint::Snapshot;
+    let gpu = common::gpu();
+    let (n, seed, k) = (3usize, 17u64, 2usize);
+    for task in [Task::Cheetah, Task::Hopper, Task::Ant] {
+        let plain = randomization();
+        let seen = Randomization { obs_last_actions: k as u32, ..plain.clone() };
+        let mut p = RobotGpu::new(gpu, task, n, seed, &plain).unwrap();
+        let mut h = RobotGpu::new(gpu, task, n, seed, &seen).unwrap();
+        p.set_time_limit(20);
+        h.set_time_limit(20);
+        let (od, nu) = (p.observation_space().dim(), p.action_space().dim());
+        let row = od + k * nu;
+        assert_eq!(h.observation_space().dim(), row);
+        assert_eq!(&h.observation_space().low[od..od + nu], &p.action_space().low[..]);
+        let mut rng = Stream::new(seed, stream::TEST);
+        let mut history = vec![0.0f32; n * k * nu];
+        let mut resets = 0;
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for t in 0..50 {
+            let a: Vec<f32> = (0..n * nu).map(|_| rng.uniform(-1.5, 1.5)).collect();
+            let buf = gpu.upload(&a).unwrap();
+            p.step(gpu, View::new(&buf, 0, n * nu)).unwrap();
+            h.step(gpu, View::new(&buf, 0, n * nu)).unwrap();
+            let (po, pf) = (gpu.read(p.obs()).unwrap(), gpu.read(p.final_obs()).unwrap());
+            let (ho, hf) = (gpu.read(h.obs()).unwrap(), gpu.read(h.final_obs()).unwrap());
+            let te = gpu.read(p.terminated()).unwrap();
+            let tr = gpu.read(p.truncated()).unwrap();
+            for w in 0..n {
+                let hist = &mut history[w * k * nu..(w + 1) * k * nu];
+                hist.rotate_right(nu);
+                for j in 0..nu {
+                    hist[j] = a[w * nu + j].clamp(-1.0, 1.0);
+                }
+                let (orow, frow) = (&ho[w * row..(w + 1) * row], &hf[w * row..(w + 1) * row]);
+                let what = format!("{} step {t} world {w}", task.name());
+                assert_eq!(bits(&orow[..od]), bits(&po[w * od..(w + 1) * od]), "{what}: obs");
+                assert_eq!(bits(&frow[..od]), bits(&pf[w * od..(w + 1) * od]), "{what}: final");
+                assert_eq!(&frow[od..], &hist[..], "{what}: final history");
+                if te[w] != 0.0 || tr[w] != 0.0 {
+                    resets += 1;
+                    hist.fill(0.0);
+                }
+                assert_eq!(&orow[od..], &hist[..], "{what}: history");
+            }
+        }
+        assert!(resets >= 2 * n, "{}: the time limit must reset every world", task.name());
+
+        let mut snap = Snapshot::new();
+        h.save_state(gpu, &mut snap, "env").unwrap();
+        let mut host = swarmrl::env::make(task.name(), n, seed, &seen).unwrap();
+        let obs = host.load_state(&snap, "env").unwrap();
+        assert_eq!(obs, gpu.read(h.obs()).unwrap(), "{}: the host env's rows", task.name());
+        let mut back = Snapshot::new();
+        host.save_state(&mut back, "env").unwrap();
+        let mut again = RobotGpu::new(gpu, task, n, seed, &seen).unwrap();
+        again.load_state(gpu, &back, "env").unwrap();
+        assert_eq!(
+            gpu.read(again.obs()).unwrap(),
+            obs,
+            "{}: rows after the round trip",
+            task.name()
+        );
+        for (x, y) in again.read_worlds().unwrap().iter().zip(&h.read_worlds().unwrap()) {
+            assert_eq!((&x.last_actions, &x.delay, x.head), (&y.last_actions, &y.delay, y.head));
+        }
+    }
+}
+
+/// The resident pendulum writes only its own observation, so a pendulum that observes its last
+/// actions is not offered on the device, and `on_device` serves the host env, whose observation
+/// has the history.
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn a_pendulum_that_observes_its_last_actions_is_served_from_the_host() {
     let gpu = common::gpu();
     let r = Randomization { obs_last_actions: 1, ..Randomization::shifted() };
-    for name in ["pendulum", "cheetah"] {
-        let resident = swarmrl::env::Resident::resident_env(gpu, name, 4, 0, &r).unwrap();
-        assert!(resident.is_none(), "{name}: offered on the device");
-        let mut host = swarmrl::env::make(name, 4, 0, &r).unwrap();
-        let (od, ad) = (host.observation_space().dim(), host.action_space().dim());
-        let dev = swarmrl::env::on_device(gpu, host.as_mut(), 0, &r).unwrap();
-        assert_eq!(dev.observation_space().dim(), od, "{name}");
-        assert_eq!(od, Task::from_name(name).map_or(3, |t| Robot::new(t).obs_dim()) + ad);
-    }
+    let resident = swarmrl::env::Resident::resident_env(gpu, "pendulum", 4, 0, &r).unwrap();
+    assert!(resident.is_none(), "offered on the device");
+    let mut host = swarmrl::env::make("pendulum", 4, 0, &r).unwrap();
+    let dev = swarmrl::env::on_device(gpu, host.as_mut(), 0, &r).unwrap();
+    assert_eq!(dev.observation_space().dim(), 4);
 }

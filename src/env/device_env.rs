@@ -88,8 +88,8 @@ impl Resident for GpuBackend {
         seed: u64,
         randomization: &Randomization,
     ) -> Result<Option<Box<dyn DeviceEnv<Self> + 'a>>> {
-        if randomization.obs_last_actions > 0 {
-            // The resident envs write only their own observation; the host env appends the
+        if name == "pendulum" && randomization.obs_last_actions > 0 {
+            // The resident pendulum writes only its own observation; the host env appends the
             // last actions.
             eprintln!(
                 "{name}: observing the last actions steps the env on the host, not on the device"

@@ -9,8 +9,11 @@
 //!
 //! Domain randomisation is drawn on the device, all of `Vectorized`'s: mass, friction, damping
 //! and gain, observation noise from each world's noise stream, and action latency through a
-//! per-world delay line on the device. Checkpoints use `Vectorized`'s layout (its counters,
-//! delay lines and physics states), so a run checkpointed here resumes on the CPU and back.
+//! per-world delay line on the device. An observation that carries the last actions sent
+//! (`Randomization::obs_last_actions`) keeps them in each world's state, as
+//! [`LastActions`](super::LastActions) does on the host. Checkpoints use the host env's layout
+//! (`Vectorized`'s counters, delay lines and physics states, and `LastActions`' history), so a
+//! run checkpointed here resumes on the CPU and back.
 //! Actions are not checked for NaN, which would need a read-back.
 
 use bytemuck::{Pod, Zeroable};
@@ -32,9 +35,9 @@ const ROBOT: &str = include_str!("../../shaders/robot.wgsl");
 const SHADER_PATH: &str = "shaders/robot.wgsl";
 
 /// Words per world in the state buffer (`STATE_W` in the shader), with a delay line of up to
-/// `lat_cap` actions.
-fn state_words(m: &Model, lat_cap: usize) -> usize {
-    m.nq + m.nv + 12 + m.nu + rk_words(m) + 5 + lat_cap * m.nu
+/// `lat_cap` actions and a history of `hist` sent actions.
+fn state_words(m: &Model, lat_cap: usize, hist: usize) -> usize {
+    m.nq + m.nv + 12 + m.nu + rk_words(m) + 5 + lat_cap * m.nu + hist * m.nu
 }
 
 /// Where the noise level, latency, delay head, noise counter and delay line begin in a world's
@@ -87,6 +90,8 @@ pub struct WorldState {
     pub latency: u32,
     pub head: u32,
     pub delay: Vec<f32>,
+    /// The last actions sent, newest first (`hist × nu`, `LastActions`' layout).
+    pub last_actions: Vec<f32>,
 }
 
 /// N worlds of one locomotion task on the GPU.
@@ -95,14 +100,17 @@ pub struct RobotGpu<'g> {
     task: Task,
     model: std::sync::Arc<Model>,
     n: usize,
+    /// The physics' observation, and the row that adds the last `hist` actions to it.
     obs_dim: usize,
+    row: usize,
+    hist: usize,
     /// The longest delay line a world may need: the randomisation's `latency_max`.
     lat_cap: usize,
     program: Program,
     params: Params,
     model_buf: GpuBuffer,
     state: GpuBuffer,
-    /// `[obs n × od | final_obs n × od]`.
+    /// `[obs n × row | final_obs n × row]`.
     obs: GpuBuffer,
     /// `[reward n | terminated n | truncated n | episode_end 2n]`.
     out: GpuBuffer,
@@ -129,14 +137,21 @@ impl<'g> RobotGpu<'g> {
         }
         randomization.validate()?;
         let lat_cap = randomization.latency_max as usize;
+        let hist = randomization.obs_last_actions as usize;
         let model = locomotion::model(task);
         check_model(&model)?;
         let probe = Robot::new(task);
-        let (observation_space, action_space) = (probe.observation_space(), probe.action_space());
+        let (mut observation_space, action_space) =
+            (probe.observation_space(), probe.action_space());
         let obs_dim = observation_space.dim();
+        for _ in 0..hist {
+            observation_space.low.extend_from_slice(&action_space.low);
+            observation_space.high.extend_from_slice(&action_space.high);
+        }
+        let row = observation_space.dim();
         // The largest buffer holds every world's state; each must fit one binding and 32-bit
         // indexing.
-        let words = state_words(&model, lat_cap).max(2 * obs_dim).max(5);
+        let words = state_words(&model, lat_cap, hist).max(2 * row).max(5);
         let limit = (gpu.max_binding_bytes() / 4).min(u32::MAX as u64) as usize;
         if num_envs.checked_mul(words).is_none_or(|w| w > limit) {
             return Err(Error::Config(format!(
@@ -146,7 +161,7 @@ impl<'g> RobotGpu<'g> {
                 limit / words
             )));
         }
-        let prelude = task_prelude(task, &model, obs_dim, lat_cap);
+        let prelude = task_prelude(task, &model, obs_dim, lat_cap, hist);
         let source = format!("{RNG}\n{prelude}\n{}", source(&model, ROBOT));
         let program = gpu.build_program(
             SHADER_PATH,
@@ -180,12 +195,14 @@ impl<'g> RobotGpu<'g> {
             task,
             n: num_envs,
             obs_dim,
+            row,
+            hist,
             lat_cap,
             program,
             params,
             model_buf: gpu.upload(&pack(&model))?,
-            state: gpu.zeros(num_envs * state_words(&model, lat_cap))?,
-            obs: gpu.zeros(2 * num_envs * obs_dim)?,
+            state: gpu.zeros(num_envs * state_words(&model, lat_cap, hist))?,
+            obs: gpu.zeros(2 * num_envs * row)?,
             out: gpu.zeros(5 * num_envs)?,
             model,
             seed,
@@ -225,11 +242,17 @@ impl<'g> RobotGpu<'g> {
         self.params.seed_hi = (seed >> 32) as u32;
         let mut robot = Robot::new(self.task);
         let mut worlds = Vec::with_capacity(self.n);
-        let mut obs = vec![0.0f32; self.n * self.obs_dim];
-        for (i, o) in obs.chunks_exact_mut(self.obs_dim).enumerate() {
+        // Each row: the first observation, then an empty history.
+        let mut obs = vec![0.0f32; self.n * self.row];
+        for (i, o) in obs.chunks_exact_mut(self.row).enumerate() {
             let mut rng = Stream::new(seed, stream::ENV_RESET + i as u32);
             let mut noise = Stream::new(seed, stream::ENV_NOISE + i as u32);
-            worlds.push(self.begin_episode(&mut robot, &mut rng, &mut noise, o));
+            worlds.push(self.begin_episode(
+                &mut robot,
+                &mut rng,
+                &mut noise,
+                &mut o[..self.obs_dim],
+            ));
         }
         self.write_worlds(&worlds)?;
         let g = self.gpu;
@@ -266,11 +289,13 @@ impl<'g> RobotGpu<'g> {
             latency: p.latency,
             head: 0,
             delay: vec![0.0; p.latency as usize * robot.act_dim()],
+            last_actions: vec![0.0; self.hist * robot.act_dim()],
         }
     }
 
     fn write_worlds(&self, worlds: &[WorldState]) -> Result<()> {
-        let sw = state_words(&self.model, self.lat_cap);
+        let sw = state_words(&self.model, self.lat_cap, self.hist);
+        let hist_at = noise_words_at(&self.model) + 5 + self.lat_cap * self.model.nu;
         let at = noise_words_at(&self.model);
         let mut words = vec![0.0f32; self.n * sw];
         for (w, s) in words.chunks_exact_mut(sw).zip(worlds) {
@@ -293,6 +318,7 @@ impl<'g> RobotGpu<'g> {
             d[3] = (s.noise_counter & 0xffff) as f32;
             d[4] = (s.noise_counter >> 16) as f32;
             d[5..5 + s.delay.len()].copy_from_slice(&s.delay);
+            w[hist_at..hist_at + s.last_actions.len()].copy_from_slice(&s.last_actions);
         }
         self.gpu.write(View::new(&self.state, 0, words.len()), &words)
     }
@@ -300,8 +326,9 @@ impl<'g> RobotGpu<'g> {
     /// Every world's state, read back (tests and checkpoints, not the hot loop).
     pub fn read_worlds(&self) -> Result<Vec<WorldState>> {
         let (nq, nv) = (self.model.nq, self.model.nv);
-        let sw = state_words(&self.model, self.lat_cap);
+        let sw = state_words(&self.model, self.lat_cap, self.hist);
         let (at, nu) = (noise_words_at(&self.model), self.model.nu);
+        let hist_at = at + 5 + self.lat_cap * nu;
         let words = self.gpu.read(View::new(&self.state, 0, self.n * sw))?;
         Ok(words
             .chunks_exact(sw)
@@ -324,6 +351,7 @@ impl<'g> RobotGpu<'g> {
                     latency,
                     head: d[2] as u32,
                     delay: d[5..5 + latency as usize * nu].to_vec(),
+                    last_actions: w[hist_at..hist_at + self.hist * nu].to_vec(),
                 }
             })
             .collect())
@@ -391,7 +419,7 @@ impl<'g> RobotGpu<'g> {
 }
 
 /// The task's constants for `shaders/robot.wgsl`.
-fn task_prelude(task: Task, m: &Model, obs_dim: usize, lat_cap: usize) -> String {
+fn task_prelude(task: Task, m: &Model, obs_dim: usize, lat_cap: usize, hist: usize) -> String {
     // The task's terms are `Task`'s own, as the CPU env uses them.
     let (id, excl, ctrl_cost, noise) =
         (task as u32, task.excluded(), task.ctrl_cost_weight() as f32, task.reset_noise() as f32);
@@ -399,10 +427,11 @@ fn task_prelude(task: Task, m: &Model, obs_dim: usize, lat_cap: usize) -> String
         "// The task '{}' (src/env/robot_gpu.rs).\nconst TASK: u32 = {id}u;\nconst OD: u32 = \
          {obs_dim}u;\nconst EXCL: u32 = {excl}u;\nconst CTRL_COST: f32 = {ctrl_cost:?};\nconst \
          RESET_NOISE: f32 = {noise:?};\nconst DT: f32 = {:?};\nconst FRAME_SKIP: u32 = {}u;\nconst \
-         LAT_CAP: u32 = {lat_cap}u;\n",
+         LAT_CAP: u32 = {lat_cap}u;\nconst HIST: u32 = {hist}u;\nconst OW: u32 = {}u;\n",
         task.name(),
         m.dt() as f32,
-        m.opt.frame_skip
+        m.opt.frame_skip,
+        obs_dim + hist * m.nu
     )
 }
 
@@ -425,10 +454,10 @@ impl DeviceEnv<GpuBackend> for RobotGpu<'_> {
         self.step_view(actions)
     }
     fn obs(&self) -> View<'_, GpuBuffer> {
-        View::new(&self.obs, 0, self.n * self.obs_dim)
+        View::new(&self.obs, 0, self.n * self.row)
     }
     fn final_obs(&self) -> View<'_, GpuBuffer> {
-        View::new(&self.obs, self.n * self.obs_dim, self.n * self.obs_dim)
+        View::new(&self.obs, self.n * self.row, self.n * self.row)
     }
     fn reward(&self) -> View<'_, GpuBuffer> {
         View::new(&self.out, 0, self.n)
@@ -463,8 +492,14 @@ impl DeviceEnv<GpuBackend> for RobotGpu<'_> {
             snap.put_f64(format!("{p}.{i}.state"), state.collect());
             snap.put_f32(format!("{p}.{i}.delay"), w.delay.clone());
         }
-        let obs = self.gpu.read(View::new(&self.obs, 0, self.n * self.obs_dim))?;
-        snap.put_f32(format!("{p}.obs"), obs);
+        // The host env keeps the physics' observations and the history apart.
+        let rows = self.gpu.read(View::new(&self.obs, 0, self.n * self.row))?;
+        let obs = rows.chunks_exact(self.row).flat_map(|r| r[..self.obs_dim].iter().copied());
+        snap.put_f32(format!("{p}.obs"), obs.collect());
+        if self.hist > 0 {
+            let hist = worlds.iter().flat_map(|w| w.last_actions.iter().copied());
+            snap.put_f32(format!("{p}.last_actions"), hist.collect());
+        }
         Ok(())
     }
 
@@ -476,6 +511,10 @@ impl DeviceEnv<GpuBackend> for RobotGpu<'_> {
         let mut worlds = Vec::with_capacity(n);
         let mut robot = Robot::new(self.task);
         let nu = self.model.nu;
+        let hist = match self.hist {
+            0 => &[][..],
+            k => snap.f32(&format!("{p}.last_actions"), n * k * nu)?,
+        };
         for i in 0..n {
             let c = &counters[9 * i..9 * i + 9];
             let episode = Stream::from_words([c[0], c[1]]);
@@ -525,10 +564,19 @@ impl DeviceEnv<GpuBackend> for RobotGpu<'_> {
             w.noise_counter = noise.counter;
             w.head = c[8] as u32;
             w.delay = delay.to_vec();
+            w.last_actions = hist[i * self.hist * nu..(i + 1) * self.hist * nu].to_vec();
             worlds.push(w);
         }
         self.write_worlds(&worlds)?;
-        let obs = snap.f32(&format!("{p}.obs"), n * self.obs_dim)?;
+        let physics = snap.f32(&format!("{p}.obs"), n * self.obs_dim)?;
+        let mut obs = vec![0.0f32; n * self.row];
+        for ((row, o), w) in
+            obs.chunks_exact_mut(self.row).zip(physics.chunks(self.obs_dim)).zip(&worlds)
+        {
+            row[..self.obs_dim].copy_from_slice(o);
+            row[self.obs_dim..].copy_from_slice(&w.last_actions);
+        }
+        let obs = &obs[..];
         let g = self.gpu;
         g.write(View::new(&self.obs, 0, obs.len()), obs)?;
         g.write(View::new(&self.obs, obs.len(), obs.len()), obs)?;
