@@ -17,7 +17,9 @@
 //   θ̇'      = clip(θ̇ + (3g/(2l)·sin θ + c·u)·dt, -8, 8)  c = 3/(m l²)·gain/mass_scale, per env
 //   θ'      = θ + θ̇'·dt
 //   obs     = [cos θ', sin θ', θ̇'] + σ·N(0, 1) each, from the stream (seed, noise_base + env),
-//             σ the episode's noise level (nothing drawn where σ = 0)
+//             σ the episode's noise level (nothing drawn where σ = 0), then the last `hist`
+//             clipped torques u as sent (before the delay line), newest first, zero at an
+//             episode's start (`env::LastActions`); a row is 3 + hist wide
 //
 // Truncated at `max_steps` (200), never terminated. final_obs always holds the observation the
 // step reached; an env that truncates writes (return, length) to episode_end, then resets in
@@ -34,13 +36,14 @@
 //
 // Bindings (group 0):
 //   0 uniform  PendulumParams { n, seed_lo, seed_hi, stream_base, max_steps, zero (always 0),
-//              noise_base, the latency range and the parameters' ranges }
+//              noise_base, the latency range, hist and the parameters' ranges }
 //   1 storage  state: array<PendulumState>  (rw)  θ, θ̇, steps, return, reset counter, c, noise
 //                                                 level, latency, delay head, noise counter,
-//                                                 the delay line (MAX_LATENCY torques)
+//                                                 the delay line (MAX_LATENCY torques), the last
+//                                                 torques sent (MAX_LATENCY, hist used)
 //   2 storage  actions: array<f32>          (r)   n
-//   3 storage  obs: array<f32>              (rw)  3n, env-major
-//   4 storage  final_obs: array<f32>        (rw)  3n
+//   3 storage  obs: array<f32>              (rw)  (3 + hist)·n, env-major
+//   4 storage  final_obs: array<f32>        (rw)  (3 + hist)·n
 //   5 storage  reward: array<f32>           (rw)  n
 //   6 storage  terminated: array<f32>       (rw)  n: always 0 (Pendulum-v1 never terminates)
 //   7 storage  truncated: array<f32>        (rw)  n: 1 where the episode hit max_steps, else 0
@@ -68,7 +71,7 @@ struct PendulumParams {
     noise_base: u32,
     lat_min: u32,
     lat_max: u32,
-    _pad: u32,
+    hist: u32,
     mass: vec2<f32>,
     friction: vec2<f32>,
     damping: vec2<f32>,
@@ -90,6 +93,7 @@ struct PendulumState {
     _pad0: u32,
     _pad1: u32,
     delay: array<f32, 8>,
+    last: array<f32, 8>,
 }
 
 @group(0) @binding(0) var<uniform> pp: PendulumParams;
@@ -173,6 +177,12 @@ fn pendulum_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     var s = state[i];
 
     var u = clamp(actions[i], -MAX_TORQUE, MAX_TORQUE);
+    for (var j = pp.hist; j > 1u; j--) {
+        s.last[j - 1u] = s.last[j - 2u];
+    }
+    if pp.hist > 0u {
+        s.last[0] = u;
+    }
     if s.latency > 0u {
         let held = s.delay[s.head];
         s.delay[s.head] = u;
@@ -194,9 +204,13 @@ fn pendulum_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     s.ret = s.ret + r;
     reward[i] = r;
     let o = add_noise(i, &s, vec3<f32>(sc.y, sc.x, next_thd));
-    final_obs[3u * i] = o.x;
-    final_obs[3u * i + 1u] = o.y;
-    final_obs[3u * i + 2u] = o.z;
+    let row = (3u + pp.hist) * i;
+    final_obs[row] = o.x;
+    final_obs[row + 1u] = o.y;
+    final_obs[row + 2u] = o.z;
+    for (var j = 0u; j < pp.hist; j++) {
+        final_obs[row + 3u + j] = s.last[j];
+    }
 
     let trunc = s.steps >= pp.max_steps;
     if trunc {
@@ -216,6 +230,7 @@ fn pendulum_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
         s.head = 0u;
         for (var k = 0u; k < MAX_LATENCY; k++) {
             s.delay[k] = 0.0;
+            s.last[k] = 0.0;
         }
         s.theta = draw_uniform(i, &counter, -PI, PI);
         s.theta_dot = draw_uniform(i, &counter, -1.0, 1.0);
@@ -224,14 +239,17 @@ fn pendulum_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
         s.ret = 0.0;
         let sc0 = sin_cos_pi(s.theta);
         let o0 = add_noise(i, &s, vec3<f32>(sc0.y, sc0.x, s.theta_dot));
-        obs[3u * i] = o0.x;
-        obs[3u * i + 1u] = o0.y;
-        obs[3u * i + 2u] = o0.z;
+        obs[row] = o0.x;
+        obs[row + 1u] = o0.y;
+        obs[row + 2u] = o0.z;
     } else {
         episode_end[i] = vec2<f32>(0.0, 0.0);
-        obs[3u * i] = o.x;
-        obs[3u * i + 1u] = o.y;
-        obs[3u * i + 2u] = o.z;
+        obs[row] = o.x;
+        obs[row + 1u] = o.y;
+        obs[row + 2u] = o.z;
+    }
+    for (var j = 0u; j < pp.hist; j++) {
+        obs[row + 3u + j] = s.last[j];
     }
     terminated[i] = 0.0;
     truncated[i] = select(0.0, 1.0, trunc);

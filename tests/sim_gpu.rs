@@ -506,8 +506,9 @@ fn a_world_count_past_the_device_is_refused_with_the_limit() {
 }
 
 /// PPO on the resident cheetah with the `default` randomisation (every parameter, observation
-/// noise and latency included): one read-back per iteration (its report), and the same run as
-/// on the CPU backend with the CPU env, metric by metric over the first iterations.
+/// noise and latency included) and its last action observed: one read-back per iteration (its
+/// report), and the same run as on the CPU backend with the CPU env, metric by metric over the
+/// first iterations.
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn ppo_on_the_resident_cheetah_reads_back_once_per_iteration_and_tracks_the_cpu() {
@@ -542,7 +543,7 @@ fn ppo_on_the_resident_cheetah_reads_back_once_per_iteration_and_tracks_the_cpu(
         session::train(be, &mut learner, Session::new(steps, on_log)).unwrap();
         lines
     }
-    let dr = Randomization::default_ranges();
+    let dr = Randomization { obs_last_actions: 1, ..Randomization::default_ranges() };
     let mut dev = swarmrl::env::Resident::resident_env(gpu, "cheetah", n, seed, &dr)
         .unwrap()
         .expect("cheetah is resident");
@@ -646,17 +647,63 @@ fn resident_robots_observe_their_last_actions_as_the_host_env_does() {
     }
 }
 
-/// The resident pendulum writes only its own observation, so a pendulum that observes its last
-/// actions is not offered on the device, and `on_device` serves the host env, whose observation
-/// has the history.
+/// The resident pendulum with its last three torques observed (latency 0–2, episodes of 200
+/// steps): the observation's physics part is, bit for bit, that of the same pendulums without
+/// the history, the rest is the clipped torques sent, newest first, emptied at each reset, and
+/// a checkpoint goes through the host env and back unchanged.
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do)"]
-fn a_pendulum_that_observes_its_last_actions_is_served_from_the_host() {
+fn the_resident_pendulum_observes_its_last_torques_as_the_host_env_does() {
+    use swarmrl::checkpoint::Snapshot;
+    use swarmrl::env::pendulum_gpu::PendulumGpu;
     let gpu = common::gpu();
-    let r = Randomization { obs_last_actions: 1, ..Randomization::shifted() };
-    let resident = swarmrl::env::Resident::resident_env(gpu, "pendulum", 4, 0, &r).unwrap();
-    assert!(resident.is_none(), "offered on the device");
-    let mut host = swarmrl::env::make("pendulum", 4, 0, &r).unwrap();
-    let dev = swarmrl::env::on_device(gpu, host.as_mut(), 0, &r).unwrap();
-    assert_eq!(dev.observation_space().dim(), 4);
+    let (n, seed, k) = (6usize, 23u64, 3usize);
+    let plain = randomization();
+    let seen = Randomization { obs_last_actions: k as u32, ..plain.clone() };
+    let mut p = PendulumGpu::randomized(gpu, n, seed, &plain).unwrap();
+    let mut h = PendulumGpu::randomized(gpu, n, seed, &seen).unwrap();
+    let row = 3 + k;
+    assert_eq!(DeviceEnv::observation_space(&h).dim(), row);
+    let mut rng = Stream::new(seed, stream::TEST);
+    let mut history = vec![0.0f32; n * k];
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let mut resets = 0;
+    for t in 0..230 {
+        let a: Vec<f32> = (0..n).map(|_| rng.uniform(-3.0, 3.0)).collect();
+        let buf = gpu.upload(&a).unwrap();
+        p.step(&buf).unwrap();
+        h.step(&buf).unwrap();
+        let (ps, hs) = (p.read_step().unwrap(), h.read_step().unwrap());
+        for w in 0..n {
+            let hist = &mut history[w * k..(w + 1) * k];
+            hist.rotate_right(1);
+            hist[0] = a[w].clamp(-2.0, 2.0);
+            let (orow, frow) =
+                (&hs.obs[w * row..(w + 1) * row], &hs.final_obs[w * row..(w + 1) * row]);
+            assert_eq!(bits(&orow[..3]), bits(&ps.obs[3 * w..3 * w + 3]), "step {t} env {w}: obs");
+            assert_eq!(bits(&frow[..3]), bits(&ps.final_obs[3 * w..3 * w + 3]), "step {t} env {w}");
+            assert_eq!(&frow[3..], &hist[..], "step {t} env {w}: final history");
+            if ps.truncated[w] {
+                resets += 1;
+                hist.fill(0.0);
+            }
+            assert_eq!(&orow[3..], &hist[..], "step {t} env {w}: history");
+        }
+    }
+    assert_eq!(resets, n, "every pendulum truncates once");
+    let mut snap = Snapshot::new();
+    h.save_state(gpu, &mut snap, "env").unwrap();
+    let mut host = swarmrl::env::make("pendulum", n, seed, &seen).unwrap();
+    let obs = host.load_state(&snap, "env").unwrap();
+    assert_eq!(obs, gpu.read(DeviceEnv::obs(&h)).unwrap(), "the host env's rows");
+    let mut back = Snapshot::new();
+    host.save_state(&mut back, "env").unwrap();
+    let mut again = PendulumGpu::randomized(gpu, n, seed, &seen).unwrap();
+    again.load_state(gpu, &back, "env").unwrap();
+    assert_eq!(gpu.read(DeviceEnv::obs(&again)).unwrap(), obs, "rows after the round trip");
+    let a: Vec<f32> = (0..n).map(|_| rng.uniform(-3.0, 3.0)).collect();
+    let buf = gpu.upload(&a).unwrap();
+    again.step(&buf).unwrap();
+    h.step(&buf).unwrap();
+    assert_eq!(again.read_step().unwrap(), h.read_step().unwrap(), "the step after the round trip");
 }

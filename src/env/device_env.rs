@@ -88,14 +88,6 @@ impl Resident for GpuBackend {
         seed: u64,
         randomization: &Randomization,
     ) -> Result<Option<Box<dyn DeviceEnv<Self> + 'a>>> {
-        if name == "pendulum" && randomization.obs_last_actions > 0 {
-            // The resident pendulum writes only its own observation; the host env appends the
-            // last actions.
-            eprintln!(
-                "{name}: observing the last actions steps the env on the host, not on the device"
-            );
-            return Ok(None);
-        }
         if name == "pendulum" {
             let env = PendulumGpu::randomized(self, num_envs, seed, randomization)?;
             return Ok(Some(Box::new(env)));

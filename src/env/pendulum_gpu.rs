@@ -19,7 +19,9 @@
 //! latency through a delay line per env. With them the torque coefficient's division and the
 //! noise's Box–Muller are within the driver's ulps of the CPU's rather than bit for bit.
 //! Actions are clipped to ±2 N·m on the device; unlike the CPU env, NaN actions are not
-//! detected, since that would need a read-back.
+//! detected, since that would need a read-back. An observation that carries the last torques
+//! sent (`Randomization::obs_last_actions`) keeps them in each env's state, as
+//! [`LastActions`](super::LastActions) does on the host, and checkpoints them in its layout.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -53,7 +55,8 @@ struct Params {
     noise_base: u32,
     lat_min: u32,
     lat_max: u32,
-    _pad: u32,
+    /// The last torques the observation carries (`obs_last_actions`).
+    hist: u32,
     mass: [f32; 2],
     friction: [f32; 2],
     damping: [f32; 2],
@@ -61,7 +64,7 @@ struct Params {
     noise: [f32; 2],
 }
 
-/// `PendulumState` in the shader: one env, twenty 32-bit words.
+/// `PendulumState` in the shader: one env, twenty-eight 32-bit words.
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct State {
@@ -81,6 +84,8 @@ struct State {
     _pad: [u32; 2],
     /// The delay line, `latency` torques used of `MAX_LATENCY`.
     delay: [f32; MAX_LATENCY as usize],
+    /// The last torques sent, newest first, `hist` used of `MAX_LATENCY`.
+    last: [f32; MAX_LATENCY as usize],
 }
 
 const STATE_WORDS: usize = std::mem::size_of::<State>() / 4;
@@ -102,6 +107,9 @@ pub struct HostStep {
 pub struct PendulumGpu<'g> {
     gpu: &'g GpuBackend,
     n: usize,
+    /// The observed last torques, and the observation row they widen (3 + hist).
+    hist: usize,
+    row: usize,
     program: Program,
     params: Params,
     state: GpuBuffer,
@@ -152,14 +160,21 @@ impl<'g> PendulumGpu<'g> {
             &access,
             WORKGROUP,
         )?;
+        let hist = randomization.obs_last_actions as usize;
+        let row = OBS_DIM + hist;
+        let mut low = vec![-1.0, -1.0, -8.0];
+        low.resize(row, -MAX_TORQUE as f32);
+        let high: Vec<f32> = low.iter().map(|x| -x).collect();
         let mut env = PendulumGpu {
             gpu,
             n: num_envs,
+            hist,
+            row,
             program,
             params: Params::zeroed(),
             state: gpu.zeros(num_envs * STATE_WORDS)?,
-            obs: gpu.zeros(num_envs * OBS_DIM)?,
-            final_obs: gpu.zeros(num_envs * OBS_DIM)?,
+            obs: gpu.zeros(num_envs * row)?,
+            final_obs: gpu.zeros(num_envs * row)?,
             reward: gpu.zeros(num_envs)?,
             terminated: gpu.zeros(num_envs)?,
             truncated: gpu.zeros(num_envs)?,
@@ -167,7 +182,7 @@ impl<'g> PendulumGpu<'g> {
             torques: gpu.zeros(num_envs)?,
             seed,
             randomization: randomization.clone(),
-            observation_space: BoxSpace::new(vec![-1.0, -1.0, -8.0], vec![1.0, 1.0, 8.0]),
+            observation_space: BoxSpace::new(low, high),
             action_space: BoxSpace::uniform(1, -MAX_TORQUE as f32, MAX_TORQUE as f32),
         };
         env.reset(seed)?;
@@ -184,8 +199,9 @@ impl<'g> PendulumGpu<'g> {
         let n = self.n;
         self.seed = seed;
         let mut state = vec![State::zeroed(); n];
-        let mut obs = vec![0.0f32; n * OBS_DIM];
-        for (i, (s, o)) in state.iter_mut().zip(obs.chunks_exact_mut(OBS_DIM)).enumerate() {
+        // Each row: the first observation, then an empty history.
+        let mut obs = vec![0.0f32; n * self.row];
+        for (i, (s, o)) in state.iter_mut().zip(obs.chunks_exact_mut(self.row)).enumerate() {
             let mut rng = Stream::new(seed, stream::ENV_RESET + i as u32);
             let mut noise = Stream::new(seed, stream::ENV_NOISE + i as u32);
             let e = draw_episode(&self.randomization, &mut rng, &mut noise);
@@ -196,7 +212,7 @@ impl<'g> PendulumGpu<'g> {
             s.noise_std = e.params.obs_noise_std;
             s.latency = e.params.latency;
             s.noise_counter = noise.counter;
-            o.copy_from_slice(&e.obs);
+            o[..OBS_DIM].copy_from_slice(&e.obs);
         }
         let r = &self.randomization;
         self.params = Params {
@@ -209,7 +225,7 @@ impl<'g> PendulumGpu<'g> {
             noise_base: stream::ENV_NOISE,
             lat_min: r.latency_min,
             lat_max: r.latency_max,
-            _pad: 0,
+            hist: self.hist as u32,
             mass: [r.mass_scale.min, r.mass_scale.max],
             friction: [r.friction.min, r.friction.max],
             damping: [r.joint_damping.min, r.joint_damping.max],
@@ -218,8 +234,8 @@ impl<'g> PendulumGpu<'g> {
         };
         let g = self.gpu;
         g.write(View::new(&self.state, 0, n * STATE_WORDS), bytemuck::cast_slice(&state))?;
-        g.write(View::new(&self.obs, 0, n * OBS_DIM), &obs)?;
-        g.write(View::new(&self.final_obs, 0, n * OBS_DIM), &obs)?;
+        g.write(View::new(&self.obs, 0, obs.len()), &obs)?;
+        g.write(View::new(&self.final_obs, 0, obs.len()), &obs)?;
         for buf in [&self.reward, &self.terminated, &self.truncated, &self.episode_end] {
             g.fill(View::new(buf, 0, g.len(buf)), 0.0)?;
         }
@@ -252,12 +268,13 @@ impl<'g> PendulumGpu<'g> {
         g.dispatch(&self.program, &self.params, &buffers, self.n)
     }
 
-    /// The observation to act on next, `[cos θ, sin θ, θ̇]` per env (3n floats); the reset
-    /// observation where the last step truncated.
+    /// The observation to act on next, `[cos θ, sin θ, θ̇]` and the observed last torques per
+    /// env ((3 + hist)·n floats); the reset observation where the last step truncated.
     pub fn obs(&self) -> &GpuBuffer {
         &self.obs
     }
-    /// The observation the last step reached (3n floats): bootstrap truncated episodes from it.
+    /// The observation the last step reached ((3 + hist)·n floats): bootstrap truncated
+    /// episodes from it.
     pub fn final_obs(&self) -> &GpuBuffer {
         &self.final_obs
     }
@@ -297,11 +314,11 @@ impl<'g> PendulumGpu<'g> {
             })
             .collect();
         Ok(HostStep {
-            obs: read(&self.obs, OBS_DIM * self.n)?,
+            obs: read(&self.obs, self.row * self.n)?,
             reward: read(&self.reward, self.n)?,
             terminated: flag(read(&self.terminated, self.n)?),
             truncated,
-            final_obs: read(&self.final_obs, OBS_DIM * self.n)?,
+            final_obs: read(&self.final_obs, self.row * self.n)?,
             finished,
         })
     }
@@ -361,10 +378,10 @@ impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
         PendulumGpu::step(self, &torques)
     }
     fn obs(&self) -> View<'_, GpuBuffer> {
-        View::new(&self.obs, 0, self.n * OBS_DIM)
+        View::new(&self.obs, 0, self.n * self.row)
     }
     fn final_obs(&self) -> View<'_, GpuBuffer> {
-        View::new(&self.final_obs, 0, self.n * OBS_DIM)
+        View::new(&self.final_obs, 0, self.n * self.row)
     }
     fn reward(&self) -> View<'_, GpuBuffer> {
         View::new(&self.reward, 0, self.n)
@@ -400,7 +417,15 @@ impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
             .collect();
         snap.put_u64s(format!("{p}.lane"), lanes);
         snap.put_f32(format!("{p}.delay"), state.iter().flat_map(|s| s.delay).collect());
-        snap.put_f32(format!("{p}.obs"), self.gpu.read(View::new(&self.obs, 0, n * OBS_DIM))?);
+        // The host env keeps the physics' observations and the history apart.
+        let rows = self.gpu.read(View::new(&self.obs, 0, n * self.row))?;
+        let obs = rows.chunks_exact(self.row).flat_map(|r| r[..OBS_DIM].iter().copied());
+        snap.put_f32(format!("{p}.obs"), obs.collect());
+        if self.hist > 0 {
+            let h = self.hist;
+            let last = state.iter().flat_map(|s| s.last[..h].iter().copied());
+            snap.put_f32(format!("{p}.last_actions"), last.collect());
+        }
         Ok(())
     }
 
@@ -414,6 +439,11 @@ impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
         let noise = snap.f32(&format!("{p}.noise_std"), n)?;
         let lane = snap.u64s(&format!("{p}.lane"), 5 * n)?;
         let delay = snap.f32(&format!("{p}.delay"), n * MAX_LATENCY as usize)?;
+        let h = self.hist;
+        let last = match h {
+            0 => &[][..],
+            _ => snap.f32(&format!("{p}.last_actions"), n * h)?,
+        };
         let mut state = vec![State::zeroed(); n];
         for (i, s) in state.iter_mut().enumerate() {
             let v = &lane[5 * i..5 * i + 5];
@@ -444,12 +474,19 @@ impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
                 noise_counter: noise_rng.counter,
                 _pad: [0; 2],
                 delay: delay[i * k..(i + 1) * k].try_into().expect("MAX_LATENCY torques"),
+                last: [0.0; MAX_LATENCY as usize],
             };
+            s.last[..h].copy_from_slice(&last[i * h..(i + 1) * h]);
         }
-        let obs = snap.f32(&format!("{p}.obs"), n * OBS_DIM)?;
+        let physics = snap.f32(&format!("{p}.obs"), n * OBS_DIM)?;
+        let mut obs = vec![0.0f32; n * self.row];
+        for (i, row) in obs.chunks_exact_mut(self.row).enumerate() {
+            row[..OBS_DIM].copy_from_slice(&physics[i * OBS_DIM..(i + 1) * OBS_DIM]);
+            row[OBS_DIM..].copy_from_slice(&state[i].last[..h]);
+        }
         let g = self.gpu;
         g.write(View::new(&self.state, 0, n * STATE_WORDS), bytemuck::cast_slice(&state))?;
-        g.write(View::new(&self.obs, 0, n * OBS_DIM), obs)?;
+        g.write(View::new(&self.obs, 0, obs.len()), &obs)?;
         for buf in [&self.reward, &self.terminated, &self.truncated, &self.episode_end] {
             g.fill(View::new(buf, 0, g.len(buf)), 0.0)?;
         }
