@@ -30,24 +30,19 @@ pub struct LastActions {
 }
 
 impl LastActions {
-    /// `inner` observing its last `k` actions (`k` ≥ 1), reset with `seed`.
+    /// `inner` observing its last `k` actions, reset with `seed` (`k` = 0 observes none).
     pub fn new(inner: Box<dyn VecEnv>, k: usize, seed: u64) -> Self {
         let (n, inner_dim) = (inner.num_envs(), inner.observation_space().dim());
-        let space = inner.action_space().clone();
-        let act_dim = space.dim();
-        let (mut low, mut high) =
-            (inner.observation_space().low.clone(), inner.observation_space().high.clone());
-        for _ in 0..k {
-            low.extend_from_slice(&space.low);
-            high.extend_from_slice(&space.high);
-        }
+        let act_dim = inner.action_space().dim();
+        let observation_space =
+            inner.observation_space().with_last_actions(inner.action_space(), k);
         let dim = inner_dim + k * act_dim;
         let mut env = LastActions {
             inner,
             k,
             act_dim,
             inner_dim,
-            observation_space: BoxSpace::new(low, high),
+            observation_space,
             sent: vec![0.0; n * k * act_dim],
             obs: vec![0.0; n * dim],
             final_obs: vec![0.0; n * dim],
@@ -115,9 +110,11 @@ impl VecEnv for LastActions {
         for (((((row, fin), sent), act), (o, f)), (&te, &tr)) in per_env {
             // The history shifts by one action and the newest, clipped as the env clips it,
             // goes in front.
-            sent.copy_within(0..h - a, a);
-            for (j, s) in sent[..a].iter_mut().enumerate() {
-                *s = act[j].clamp(space.low[j], space.high[j]);
+            if h > 0 {
+                sent.copy_within(0..h - a, a);
+                for (j, s) in sent[..a].iter_mut().enumerate() {
+                    *s = act[j].clamp(space.low[j], space.high[j]);
+                }
             }
             fin[..d].copy_from_slice(f);
             fin[d..].copy_from_slice(sent);

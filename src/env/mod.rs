@@ -47,6 +47,16 @@ impl BoxSpace {
     pub fn dim(&self) -> usize {
         self.low.len()
     }
+    /// This observation space followed by `k` copies of `actions`: the space of an observation
+    /// that also carries the last `k` actions sent ([`LastActions`]).
+    pub fn with_last_actions(&self, actions: &BoxSpace, k: usize) -> BoxSpace {
+        let (mut low, mut high) = (self.low.clone(), self.high.clone());
+        for _ in 0..k {
+            low.extend_from_slice(&actions.low);
+            high.extend_from_slice(&actions.high);
+        }
+        BoxSpace { low, high }
+    }
 }
 
 /// Maps [−1, 1] to the env's box: low + (a + 1)/2 · (high − low).

@@ -162,9 +162,8 @@ impl<'g> PendulumGpu<'g> {
         )?;
         let hist = randomization.obs_last_actions as usize;
         let row = OBS_DIM + hist;
-        let mut low = vec![-1.0, -1.0, -8.0];
-        low.resize(row, -MAX_TORQUE as f32);
-        let high: Vec<f32> = low.iter().map(|x| -x).collect();
+        let action_space = BoxSpace::uniform(1, -MAX_TORQUE as f32, MAX_TORQUE as f32);
+        let physics = BoxSpace::new(vec![-1.0, -1.0, -8.0], vec![1.0, 1.0, 8.0]);
         let mut env = PendulumGpu {
             gpu,
             n: num_envs,
@@ -182,8 +181,8 @@ impl<'g> PendulumGpu<'g> {
             torques: gpu.zeros(num_envs)?,
             seed,
             randomization: randomization.clone(),
-            observation_space: BoxSpace::new(low, high),
-            action_space: BoxSpace::uniform(1, -MAX_TORQUE as f32, MAX_TORQUE as f32),
+            observation_space: physics.with_last_actions(&action_space, hist),
+            action_space,
         };
         env.reset(seed)?;
         Ok(env)

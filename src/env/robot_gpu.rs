@@ -141,13 +141,9 @@ impl<'g> RobotGpu<'g> {
         let model = locomotion::model(task);
         check_model(&model)?;
         let probe = Robot::new(task);
-        let (mut observation_space, action_space) =
-            (probe.observation_space(), probe.action_space());
-        let obs_dim = observation_space.dim();
-        for _ in 0..hist {
-            observation_space.low.extend_from_slice(&action_space.low);
-            observation_space.high.extend_from_slice(&action_space.high);
-        }
+        let (physics, action_space) = (probe.observation_space(), probe.action_space());
+        let obs_dim = physics.dim();
+        let observation_space = physics.with_last_actions(&action_space, hist);
         let row = observation_space.dim();
         // The largest buffer holds every world's state; each must fit one binding and 32-bit
         // indexing.
