@@ -196,6 +196,18 @@ fn the_history_survives_a_checkpoint() {
     }
 }
 
+/// Observing no actions leaves the env as it is.
+#[test]
+fn zero_last_actions_pass_the_env_through() {
+    let mut env = counters(1, 0);
+    assert_eq!(env.observation_space().dim(), 2);
+    for t in 1..=6 {
+        let s = env.step(&[0.5, 0.25, 0.1, 0.2]).unwrap();
+        assert_eq!(s.obs.len(), 4);
+        assert_eq!(s.final_obs[0], ((t - 1) % 5 + 1) as f32);
+    }
+}
+
 #[test]
 fn more_than_eight_last_actions_are_refused() {
     let r = Randomization { obs_last_actions: 9, ..Randomization::none() };

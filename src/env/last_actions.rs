@@ -57,11 +57,10 @@ impl LastActions {
     /// Rebuilds `obs` from the inner env's observations and `sent`.
     fn compose_obs(&mut self, inner: &[f32]) {
         let (d, h) = (self.inner_dim, self.k * self.act_dim);
-        for ((row, o), s) in
-            self.obs.chunks_mut(d + h).zip(inner.chunks(d)).zip(self.sent.chunks(h))
-        {
-            row[..d].copy_from_slice(o);
-            row[d..].copy_from_slice(s);
+        for i in 0..self.inner.num_envs() {
+            let row = &mut self.obs[i * (d + h)..(i + 1) * (d + h)];
+            row[..d].copy_from_slice(&inner[i * d..(i + 1) * d]);
+            row[d..].copy_from_slice(&self.sent[i * h..(i + 1) * h]);
         }
     }
 }
@@ -101,13 +100,13 @@ impl VecEnv for LastActions {
         self.reward.copy_from_slice(step.reward);
         self.terminated.copy_from_slice(step.terminated);
         self.truncated.copy_from_slice(step.truncated);
-        let rows = self.obs.chunks_mut(d + h).zip(self.final_obs.chunks_mut(d + h));
-        let per_env = rows
-            .zip(self.sent.chunks_mut(h))
-            .zip(actions.chunks(a))
-            .zip(step.obs.chunks(d).zip(step.final_obs.chunks(d)))
-            .zip(self.terminated.iter().zip(&self.truncated));
-        for (((((row, fin), sent), act), (o, f)), (&te, &tr)) in per_env {
+        for i in 0..self.terminated.len() {
+            let (w, te, tr) = (d + h, self.terminated[i], self.truncated[i]);
+            let row = &mut self.obs[i * w..(i + 1) * w];
+            let fin = &mut self.final_obs[i * w..(i + 1) * w];
+            let sent = &mut self.sent[i * h..(i + 1) * h];
+            let act = &actions[i * a..(i + 1) * a];
+            let (o, f) = (&step.obs[i * d..(i + 1) * d], &step.final_obs[i * d..(i + 1) * d]);
             // The history shifts by one action and the newest, clipped as the env clips it,
             // goes in front.
             if h > 0 {
