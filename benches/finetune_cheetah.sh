@@ -10,8 +10,9 @@
 # alpha005 (α starts at 0.05), fast_decay (the anchor gone after 20000 actor updates), and with
 # that faster decay, fast_decay_utd2 (two updates per real step) and fast_decay_redq5 (five
 # critics, REDQ's random pair in every target). redq5 runs the recipe itself with five critics,
-# anchor20k with the anchor gone after 20000 actor updates, and no_anchor without it, each for
-# STEPS real steps.
+# anchor20k with the anchor gone after 20000 actor updates, no_anchor without it, and
+# no_anchor_real without it and with every batch from the real steps (the sim data only
+# pretrains the critics), each for STEPS real steps.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy.
@@ -60,6 +61,8 @@ for seed in $seeds; do
       redq5) ft redq5 "$steps" --set finetune.scratch=false --set finetune.critics=5 ;;
       anchor20k) ft anchor20k "$steps" --set finetune.scratch=false --set finetune.bc_decay=20000 ;;
       no_anchor) ft no_anchor "$steps" --set finetune.scratch=false --set finetune.bc_weight=0 ;;
+      no_anchor_real) ft no_anchor_real "$steps" --set finetune.scratch=false \
+        --set finetune.bc_weight=0 --set finetune.sim_fraction=0 ;;
       *) echo "unknown variant '$v'" >&2; exit 2 ;;
     esac
   done

@@ -37,6 +37,9 @@ ABLATIONS = [
     ("fast_decay_utd2", "the faster decay, 2 updates per real step"),
     ("fast_decay_redq5", "the faster decay, 5 critics (REDQ's random pair in the target)"),
     ("redq5", "the recipe with 5 critics (REDQ's random pair in the target)"),
+    ("anchor20k", "the recipe with the anchor gone after 20000 of its actor updates"),
+    ("no_anchor", "the recipe without the anchor"),
+    ("no_anchor_real", "the recipe without the anchor, every batch from the real steps"),
 ]
 MAIN = "full"
 
