@@ -16,7 +16,8 @@
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy.
-# PPO at benches/ppo_locomotion.sh's settings (64 envs × 32 steps, [128, 128] tanh), 1M steps.
+# PPO at benches/ppo_locomotion.sh's settings (64 envs × 32 steps, [128, 128] tanh), PPO_STEPS
+# env steps (1M unless set).
 # SAC from scratch at its defaults (lr 3e-4, 5000 uniform warm-up steps). Each run takes one
 # core (RAYON_NUM_THREADS=1), so two seeds can run side by side on two cores.
 set -euo pipefail
@@ -26,6 +27,7 @@ steps=${2:-50000}
 out=${3:-runs/finetune-cheetah}
 variants=${VARIANTS:-}
 last_actions=${LAST_ACTIONS:-0}
+ppo_steps=${PPO_STEPS:-1000000}
 [ -n "${SWARMRL_BIN:-}" ] || cargo build --release --quiet
 BIN=${SWARMRL_BIN:-target/release/swarmrl}
 export RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-1}
@@ -34,7 +36,7 @@ for seed in $seeds; do
   d="$out/seed$seed"
   mkdir -p "$d"
   for preset in none default; do
-    [ -f "$d/ppo_$preset/eval.json" ] || "$BIN" ppo --env cheetah --envs 64 --steps 1000000 \
+    [ -f "$d/ppo_$preset/eval.json" ] || "$BIN" ppo --env cheetah --envs 64 --steps "$ppo_steps" \
       --seed "$seed" --device cpu --force --out "$d/ppo_$preset" \
       --set ppo.rollout=32 --set ppo.epochs=5 --set ppo.minibatches=4 --set ppo.hidden=[128,128] \
       --set ppo.gamma=0.99 --set ppo.lr=3e-4 --set run.log_interval=20480 --set run.eval_episodes=5 \
