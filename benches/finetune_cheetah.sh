@@ -12,7 +12,8 @@
 # critics, REDQ's random pair in every target). redq5 runs the recipe itself with five critics,
 # anchor20k with the anchor gone after 20000 actor updates, no_anchor without it, and
 # no_anchor_real without it and with every batch from the real steps (the sim data only
-# pretrains the critics), each for STEPS real steps.
+# pretrains the critics), and anchor20k_real with the anchor gone after 20000 actor updates and
+# every batch from the real steps, each for STEPS real steps.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy.
@@ -65,6 +66,8 @@ for seed in $seeds; do
       no_anchor) ft no_anchor "$steps" --set finetune.scratch=false --set finetune.bc_weight=0 ;;
       no_anchor_real) ft no_anchor_real "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 --set finetune.sim_fraction=0 ;;
+      anchor20k_real) ft anchor20k_real "$steps" --set finetune.scratch=false \
+        --set finetune.bc_decay=20000 --set finetune.sim_fraction=0 ;;
       *) echo "unknown variant '$v'" >&2; exit 2 ;;
     esac
   done

@@ -40,6 +40,7 @@ ABLATIONS = [
     ("anchor20k", "the recipe with the anchor gone after 20000 of its actor updates"),
     ("no_anchor", "the recipe without the anchor"),
     ("no_anchor_real", "the recipe without the anchor, every batch from the real steps"),
+    ("anchor20k_real", "the anchor gone after 20000 actor updates, every batch from the real steps"),
 ]
 MAIN = "full"
 
