@@ -25,6 +25,7 @@ ABLATIONS = [
     ("policy_sim_actions", "sim data from the policy alone (no random-action envs)"),
     ("short_critic_warmup", "200 critic-only real updates instead of 800"),
     ("with_bc", "plus the behaviour-cloning anchor (β₀ = 10, decaying over 6000 updates)"),
+    ("bc_real", "the anchor (β₀ = 10 over 6000 updates), every batch from the real steps"),
     ("layer_norm", "plus LayerNorm in the critics"),
     ("utd4", "4 updates per real step instead of 1"),
     ("utd4_layer_norm", "4 updates per real step, with LayerNorm in the critics"),
