@@ -6,17 +6,19 @@
 # (configs/cheetah_finetune.toml), for STEPS real steps, each scored deterministically on 20
 # episodes every 2500 real steps.
 #   bash benches/finetune_cheetah.sh [SEEDS] [STEPS] [OUT]   (defaults "1 2 3", 50000, runs/finetune-cheetah)
-# VARIANTS (comma-separated) adds fine-tunes of 20000 real steps that change the recipe:
-# alpha005 (α starts at 0.05), fast_decay (the anchor gone after 20000 actor updates), and with
-# that faster decay, fast_decay_utd2 (two updates per real step) and fast_decay_redq5 (five
-# critics, REDQ's random pair in every target). redq5 runs the recipe itself with five critics,
-# anchor20k with the anchor gone after 20000 actor updates, no_anchor without it, and
-# no_anchor_real without it and with every batch from the real steps (the sim data only
-# pretrains the critics), and anchor20k_real with the anchor gone after 20000 actor updates and
-# every batch from the real steps, each for STEPS real steps.
+# VARIANTS (comma-separated) adds fine-tunes that change the recipe, each setting what it
+# changes explicitly: anchor50k_sim (the anchor over 50000 actor updates and half of every
+# batch from the sim data, the recipe before it drew only real batches), anchor20k (the same
+# with the anchor over 20000), no_anchor (no anchor, half sim batches) and no_anchor_real (no
+# anchor, real batches), each for STEPS real steps; and for 20000 real steps, with half sim
+# batches: alpha005 (α from 0.05, anchor over 50000), fast_decay (anchor over 20000), and with
+# that faster decay fast_decay_utd2 (two updates per real step) and fast_decay_redq5 (five
+# critics, REDQ's random pair in every target); redq5 is anchor50k_sim with five critics for
+# STEPS real steps.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
-# inherit them from the pretrained policy.
+# inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
+# benchmark as it was before the observation carried the last action.
 # PPO at benches/ppo_locomotion.sh's settings (64 envs × 32 steps, [128, 128] tanh), PPO_STEPS
 # env steps (1M unless set).
 # SAC from scratch at its defaults (lr 3e-4, 5000 uniform warm-up steps). Each run takes one
@@ -27,7 +29,7 @@ seeds=${1:-1 2 3}
 steps=${2:-50000}
 out=${3:-runs/finetune-cheetah}
 variants=${VARIANTS:-}
-last_actions=${LAST_ACTIONS:-0}
+last_actions=${LAST_ACTIONS:-1}
 ppo_steps=${PPO_STEPS:-1000000}
 [ -n "${SWARMRL_BIN:-}" ] || cargo build --release --quiet
 BIN=${SWARMRL_BIN:-target/release/swarmrl}
@@ -53,21 +55,24 @@ for seed in $seeds; do
       --set run.eval_episodes=20 --set run.log_interval=5000 --set run.checkpoint_every=0 \
       "$@" >"$d/$name.log" 2>&1; }
   ft recipe "$steps"
+  # The anchor's length and the sim data's share of each batch that the variants name.
+  sim50k="--set finetune.bc_decay=50000 --set finetune.sim_fraction=0.5"
+  sim20k="--set finetune.bc_decay=20000 --set finetune.sim_fraction=0.5"
   for v in ${variants//,/ }; do
     case $v in
-      alpha005) ft alpha005 20000 --set finetune.scratch=false --set finetune.init_alpha=0.05 ;;
-      fast_decay) ft fast_decay 20000 --set finetune.scratch=false --set finetune.bc_decay=20000 ;;
-      fast_decay_utd2) ft fast_decay_utd2 20000 --set finetune.scratch=false \
-        --set finetune.bc_decay=20000 --set finetune.utd=2 ;;
-      fast_decay_redq5) ft fast_decay_redq5 20000 --set finetune.scratch=false \
-        --set finetune.bc_decay=20000 --set finetune.critics=5 ;;
-      redq5) ft redq5 "$steps" --set finetune.scratch=false --set finetune.critics=5 ;;
-      anchor20k) ft anchor20k "$steps" --set finetune.scratch=false --set finetune.bc_decay=20000 ;;
-      no_anchor) ft no_anchor "$steps" --set finetune.scratch=false --set finetune.bc_weight=0 ;;
+      anchor50k_sim) ft anchor50k_sim "$steps" --set finetune.scratch=false $sim50k ;;
+      anchor20k) ft anchor20k "$steps" --set finetune.scratch=false $sim20k ;;
+      no_anchor) ft no_anchor "$steps" --set finetune.scratch=false --set finetune.bc_weight=0 \
+        --set finetune.sim_fraction=0.5 ;;
       no_anchor_real) ft no_anchor_real "$steps" --set finetune.scratch=false \
-        --set finetune.bc_weight=0 --set finetune.sim_fraction=0 ;;
-      anchor20k_real) ft anchor20k_real "$steps" --set finetune.scratch=false \
-        --set finetune.bc_decay=20000 --set finetune.sim_fraction=0 ;;
+        --set finetune.bc_weight=0 ;;
+      alpha005) ft alpha005 20000 --set finetune.scratch=false --set finetune.init_alpha=0.05 $sim50k ;;
+      fast_decay) ft fast_decay 20000 --set finetune.scratch=false $sim20k ;;
+      fast_decay_utd2) ft fast_decay_utd2 20000 --set finetune.scratch=false $sim20k \
+        --set finetune.utd=2 ;;
+      fast_decay_redq5) ft fast_decay_redq5 20000 --set finetune.scratch=false $sim20k \
+        --set finetune.critics=5 ;;
+      redq5) ft redq5 "$steps" --set finetune.scratch=false --set finetune.critics=5 $sim50k ;;
       *) echo "unknown variant '$v'" >&2; exit 2 ;;
     esac
   done

@@ -33,15 +33,15 @@ ABLATIONS = [
     ("anchored", "anchored (β₀ = 10 over 20000 updates) after 10000 critic pretraining updates"),
     ("anchored_strong", "anchored at β₀ = 100, and 5000 critic-only real updates"),
     ("recipe", "the cheetah's recipe (configs/cheetah_finetune.toml)"),
-    ("alpha005", "the recipe with α starting at 0.05"),
-    ("fast_decay", "the recipe with the anchor gone after 20000 actor updates"),
-    ("fast_decay_utd2", "the faster decay, 2 updates per real step"),
-    ("fast_decay_redq5", "the faster decay, 5 critics (REDQ's random pair in the target)"),
-    ("redq5", "the recipe with 5 critics (REDQ's random pair in the target)"),
-    ("anchor20k", "the recipe with the anchor gone after 20000 of its actor updates"),
-    ("no_anchor", "the recipe without the anchor"),
-    ("no_anchor_real", "the recipe without the anchor, every batch from the real steps"),
-    ("anchor20k_real", "the anchor gone after 20000 actor updates, every batch from the real steps"),
+    ("anchor50k_sim", "the anchor over 50000 actor updates, half of each batch from the sim data"),
+    ("alpha005", "α from 0.05, the anchor over 50000 actor updates, half sim batches"),
+    ("fast_decay", "the anchor over 20000 actor updates, half sim batches"),
+    ("fast_decay_utd2", "the anchor over 20000, half sim batches, 2 updates per real step"),
+    ("fast_decay_redq5", "the anchor over 20000, half sim batches, 5 critics (REDQ's random pair)"),
+    ("redq5", "the anchor over 50000, half sim batches, 5 critics (REDQ's random pair)"),
+    ("anchor20k", "the anchor over 20000 actor updates, half of each batch from the sim data"),
+    ("no_anchor", "no anchor, half of each batch from the sim data"),
+    ("no_anchor_real", "no anchor, every batch from the real steps"),
 ]
 MAIN = "full"
 
@@ -154,10 +154,17 @@ def main():
         if not os.path.exists(os.path.join(d, MAIN, "comparison.json")):
             continue
         full = load(os.path.join(d, MAIN, "comparison.json"))
+        # SAC from scratch is the same run whichever fine-tune ran beside it: the first that
+        # has it.
+        scratch = full["scratch_curve"]
+        for name, _ in ABLATIONS:
+            path = os.path.join(d, name, "comparison.json")
+            if not scratch and os.path.exists(path):
+                scratch = load(path)["scratch_curve"]
         rows[s] = {
             "nominal": load(os.path.join(d, "zero_shot_nominal.json"))["mean"],
             "randomized": full["ppo_zero_shot"]["mean"],
-            "scratch": full["scratch_curve"],
+            "scratch": scratch,
             "variants": {name: load(os.path.join(d, name, "comparison.json"))["finetuned_curve"]
                          for name, _ in ABLATIONS
                          if os.path.exists(os.path.join(d, name, "comparison.json"))},

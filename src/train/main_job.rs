@@ -99,6 +99,8 @@ impl Plan {
                     "ppo.lr=3e-4",
                     "run.eval_episodes=5",
                     "run.checkpoint_every=0",
+                    // The robot's recipe fine-tunes a policy that observes its last action.
+                    "randomize.obs_last_actions=1",
                 ]);
                 ppo_sets.push(format!("run.log_interval={}", if quick { 2048 } else { 131_072 }));
                 let ppo_steps = if quick { 64 * 32 * 3 } else { 10_000_000 };
