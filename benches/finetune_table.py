@@ -26,6 +26,8 @@ ABLATIONS = [
     ("short_critic_warmup", "200 critic-only real updates instead of 800"),
     ("with_bc", "plus the behaviour-cloning anchor (β₀ = 10, decaying over 6000 updates)"),
     ("bc_real", "the anchor (β₀ = 10 over 6000 updates), every batch from the real steps"),
+    ("bc_short", "plus the anchor, β₀ = 10 over 2000 updates"),
+    ("warmup2000", "2000 critic-only real updates instead of 800"),
     ("layer_norm", "plus LayerNorm in the critics"),
     ("utd4", "4 updates per real step instead of 1"),
     ("utd4_layer_norm", "4 updates per real step, with LayerNorm in the critics"),
