@@ -44,6 +44,9 @@ for seed in $seeds; do
     --set finetune.sim_fraction=0
   ft bc_short --set finetune.scratch=false --set finetune.bc_weight=10 --set finetune.bc_decay=2000
   ft warmup2000 --set finetune.scratch=false --set finetune.critic_warmup=2000
+  ft alpha0001 --set finetune.scratch=false --set finetune.init_alpha=0.001
+  ft alpha0001_warmup2000 --set finetune.scratch=false --set finetune.init_alpha=0.001 \
+    --set finetune.critic_warmup=2000
   ft layer_norm --set finetune.scratch=false --set sac.layer_norm=true
   ft utd4 --set finetune.scratch=false --set finetune.utd=4
   ft utd4_layer_norm --set finetune.scratch=false --set finetune.utd=4 --set sac.layer_norm=true

@@ -28,6 +28,8 @@ ABLATIONS = [
     ("bc_real", "the anchor (β₀ = 10 over 6000 updates), every batch from the real steps"),
     ("bc_short", "plus the anchor, β₀ = 10 over 2000 updates"),
     ("warmup2000", "2000 critic-only real updates instead of 800"),
+    ("alpha0001", "α from 0.001 instead of 0.05"),
+    ("alpha0001_warmup2000", "α from 0.001, and 2000 critic-only real updates"),
     ("layer_norm", "plus LayerNorm in the critics"),
     ("utd4", "4 updates per real step instead of 1"),
     ("utd4_layer_norm", "4 updates per real step, with LayerNorm in the critics"),
