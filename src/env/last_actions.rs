@@ -20,6 +20,8 @@ pub struct LastActions {
     act_dim: usize,
     inner_dim: usize,
     observation_space: BoxSpace,
+    /// The inner env's action box, which the history clips to as the env does.
+    action_space: BoxSpace,
     /// `[num_envs, k, act_dim]`: each env's last k clipped actions, newest first.
     sent: Vec<f32>,
     obs: Vec<f32>,
@@ -38,6 +40,7 @@ impl LastActions {
             inner.observation_space().with_last_actions(inner.action_space(), k);
         let dim = inner_dim + k * act_dim;
         let mut env = LastActions {
+            action_space: inner.action_space().clone(),
             inner,
             k,
             act_dim,
@@ -76,7 +79,7 @@ impl VecEnv for LastActions {
         &self.observation_space
     }
     fn action_space(&self) -> &BoxSpace {
-        self.inner.action_space()
+        &self.action_space
     }
     fn max_episode_steps(&self) -> u32 {
         self.inner.max_episode_steps()
@@ -95,7 +98,7 @@ impl VecEnv for LastActions {
 
     fn step(&mut self, actions: &[f32]) -> Result<Step<'_>> {
         let (d, a, h) = (self.inner_dim, self.act_dim, self.k * self.act_dim);
-        let space = self.inner.action_space().clone();
+        let space = &self.action_space;
         let step = self.inner.step(actions)?;
         self.reward.copy_from_slice(step.reward);
         self.terminated.copy_from_slice(step.terminated);
