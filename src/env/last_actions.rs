@@ -14,6 +14,24 @@ use super::{BodyShape, BoxSpace, EpisodeEnd, Step, VecEnv};
 use crate::checkpoint::Snapshot;
 use crate::error::Result;
 
+/// Rows `[observation | history]`, env by env, from `obs` (`dim` per env) and `history` (`h`
+/// per env): the layout of [`LastActions`]' observations and of the resident envs' rows.
+pub(crate) fn join_rows(obs: &[f32], dim: usize, history: &[f32], h: usize) -> Vec<f32> {
+    let n = obs.len() / dim.max(1);
+    let mut rows = Vec::with_capacity(n * (dim + h));
+    for i in 0..n {
+        rows.extend_from_slice(&obs[i * dim..(i + 1) * dim]);
+        rows.extend_from_slice(&history[i * h..(i + 1) * h]);
+    }
+    rows
+}
+
+/// The observation part (`dim` per env) of rows `[observation | history]` of `dim + h`: what
+/// the host env checkpoints as its observations.
+pub(crate) fn observation_part(rows: &[f32], dim: usize, h: usize) -> Vec<f32> {
+    rows.chunks_exact(dim + h).flat_map(|r| r[..dim].iter().copied()).collect()
+}
+
 pub struct LastActions {
     inner: Box<dyn VecEnv>,
     k: usize,
@@ -59,12 +77,7 @@ impl LastActions {
 
     /// Rebuilds `obs` from the inner env's observations and `sent`.
     fn compose_obs(&mut self, inner: &[f32]) {
-        let (d, h) = (self.inner_dim, self.k * self.act_dim);
-        for i in 0..self.inner.num_envs() {
-            let row = &mut self.obs[i * (d + h)..(i + 1) * (d + h)];
-            row[..d].copy_from_slice(&inner[i * d..(i + 1) * d]);
-            row[d..].copy_from_slice(&self.sent[i * h..(i + 1) * h]);
-        }
+        self.obs = join_rows(inner, self.inner_dim, &self.sent, self.k * self.act_dim);
     }
 }
 

@@ -26,6 +26,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::device_env::DeviceEnv;
+use super::last_actions::{join_rows, observation_part};
 use super::pendulum::{draw_episode, MAX_EPISODE_STEPS, MAX_TORQUE, OBS_DIM};
 use super::randomize::MAX_LATENCY;
 use super::{BoxSpace, EpisodeEnd, Randomization};
@@ -418,8 +419,7 @@ impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
         snap.put_f32(format!("{p}.delay"), state.iter().flat_map(|s| s.delay).collect());
         // The host env keeps the physics' observations and the history apart.
         let rows = self.gpu.read(View::new(&self.obs, 0, n * self.row))?;
-        let obs = rows.chunks_exact(self.row).flat_map(|r| r[..OBS_DIM].iter().copied());
-        snap.put_f32(format!("{p}.obs"), obs.collect());
+        snap.put_f32(format!("{p}.obs"), observation_part(&rows, OBS_DIM, self.hist));
         if self.hist > 0 {
             let h = self.hist;
             let last = state.iter().flat_map(|s| s.last[..h].iter().copied());
@@ -477,12 +477,7 @@ impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
             };
             s.last[..h].copy_from_slice(&last[i * h..(i + 1) * h]);
         }
-        let physics = snap.f32(&format!("{p}.obs"), n * OBS_DIM)?;
-        let mut obs = vec![0.0f32; n * self.row];
-        for (i, row) in obs.chunks_exact_mut(self.row).enumerate() {
-            row[..OBS_DIM].copy_from_slice(&physics[i * OBS_DIM..(i + 1) * OBS_DIM]);
-            row[OBS_DIM..].copy_from_slice(&state[i].last[..h]);
-        }
+        let obs = join_rows(snap.f32(&format!("{p}.obs"), n * OBS_DIM)?, OBS_DIM, last, h);
         let g = self.gpu;
         g.write(View::new(&self.state, 0, n * STATE_WORDS), bytemuck::cast_slice(&state))?;
         g.write(View::new(&self.obs, 0, obs.len()), &obs)?;

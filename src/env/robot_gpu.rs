@@ -19,6 +19,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::device_env::DeviceEnv;
+use super::last_actions::{join_rows, observation_part};
 use super::locomotion::{self, Robot, Task, MAX_EPISODE_STEPS};
 use super::vectorized::{add_obs_noise, Env};
 use super::{BoxSpace, EpisodeEnd, Randomization};
@@ -490,8 +491,8 @@ impl DeviceEnv<GpuBackend> for RobotGpu<'_> {
         }
         // The host env keeps the physics' observations and the history apart.
         let rows = self.gpu.read(View::new(&self.obs, 0, self.n * self.row))?;
-        let obs = rows.chunks_exact(self.row).flat_map(|r| r[..self.obs_dim].iter().copied());
-        snap.put_f32(format!("{p}.obs"), obs.collect());
+        let h = self.hist * self.model.nu;
+        snap.put_f32(format!("{p}.obs"), observation_part(&rows, self.obs_dim, h));
         if self.hist > 0 {
             let hist = worlds.iter().flat_map(|w| w.last_actions.iter().copied());
             snap.put_f32(format!("{p}.last_actions"), hist.collect());
@@ -565,14 +566,7 @@ impl DeviceEnv<GpuBackend> for RobotGpu<'_> {
         }
         self.write_worlds(&worlds)?;
         let physics = snap.f32(&format!("{p}.obs"), n * self.obs_dim)?;
-        let mut obs = vec![0.0f32; n * self.row];
-        for ((row, o), w) in
-            obs.chunks_exact_mut(self.row).zip(physics.chunks(self.obs_dim)).zip(&worlds)
-        {
-            row[..self.obs_dim].copy_from_slice(o);
-            row[self.obs_dim..].copy_from_slice(&w.last_actions);
-        }
-        let obs = &obs[..];
+        let obs = &join_rows(physics, self.obs_dim, hist, self.hist * nu)[..];
         let g = self.gpu;
         g.write(View::new(&self.obs, 0, obs.len()), obs)?;
         g.write(View::new(&self.obs, obs.len(), obs.len()), obs)?;
