@@ -19,7 +19,8 @@
 //   obs     = [cos θ', sin θ', θ̇'] + σ·N(0, 1) each, from the stream (seed, noise_base + env),
 //             σ the episode's noise level (nothing drawn where σ = 0), then the last `hist`
 //             clipped torques u as sent (before the delay line), newest first, zero at an
-//             episode's start (`env::LastActions`); a row is 3 + hist wide
+//             episode's start (`env::LastActions`); a row is 3 + hist wide, and the history
+//             is kept in the rows of obs themselves, not in the state
 //
 // Truncated at `max_steps` (200), never terminated. final_obs always holds the observation the
 // step reached; an env that truncates writes (return, length) to episode_end, then resets in
@@ -39,8 +40,7 @@
 //              noise_base, the latency range, hist and the parameters' ranges }
 //   1 storage  state: array<PendulumState>  (rw)  θ, θ̇, steps, return, reset counter, c, noise
 //                                                 level, latency, delay head, noise counter,
-//                                                 the delay line (MAX_LATENCY torques), the last
-//                                                 torques sent (MAX_LATENCY, hist used)
+//                                                 the delay line (MAX_LATENCY torques)
 //   2 storage  actions: array<f32>          (r)   n
 //   3 storage  obs: array<f32>              (rw)  (3 + hist)·n, env-major
 //   4 storage  final_obs: array<f32>        (rw)  (3 + hist)·n
@@ -93,7 +93,6 @@ struct PendulumState {
     _pad0: u32,
     _pad1: u32,
     delay: array<f32, 8>,
-    last: array<f32, 8>,
 }
 
 @group(0) @binding(0) var<uniform> pp: PendulumParams;
@@ -177,11 +176,14 @@ fn pendulum_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     var s = state[i];
 
     var u = clamp(actions[i], -MAX_TORQUE, MAX_TORQUE);
+    // The history lives in the observation rows themselves: obs holds the torques sent before
+    // this step, and final_obs gets them shifted by one with u in front.
+    let row = (3u + pp.hist) * i;
     for (var j = pp.hist; j > 1u; j--) {
-        s.last[j - 1u] = s.last[j - 2u];
+        final_obs[row + 2u + j] = obs[row + 1u + j];
     }
     if pp.hist > 0u {
-        s.last[0] = u;
+        final_obs[row + 3u] = u;
     }
     if s.latency > 0u {
         let held = s.delay[s.head];
@@ -204,13 +206,9 @@ fn pendulum_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     s.ret = s.ret + r;
     reward[i] = r;
     let o = add_noise(i, &s, vec3<f32>(sc.y, sc.x, next_thd));
-    let row = (3u + pp.hist) * i;
     final_obs[row] = o.x;
     final_obs[row + 1u] = o.y;
     final_obs[row + 2u] = o.z;
-    for (var j = 0u; j < pp.hist; j++) {
-        final_obs[row + 3u + j] = s.last[j];
-    }
 
     let trunc = s.steps >= pp.max_steps;
     if trunc {
@@ -230,7 +228,6 @@ fn pendulum_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
         s.head = 0u;
         for (var k = 0u; k < MAX_LATENCY; k++) {
             s.delay[k] = 0.0;
-            s.last[k] = 0.0;
         }
         s.theta = draw_uniform(i, &counter, -PI, PI);
         s.theta_dot = draw_uniform(i, &counter, -1.0, 1.0);
@@ -242,14 +239,17 @@ fn pendulum_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
         obs[row] = o0.x;
         obs[row + 1u] = o0.y;
         obs[row + 2u] = o0.z;
+        for (var j = 0u; j < pp.hist; j++) {
+            obs[row + 3u + j] = 0.0;
+        }
     } else {
         episode_end[i] = vec2<f32>(0.0, 0.0);
         obs[row] = o.x;
         obs[row + 1u] = o.y;
         obs[row + 2u] = o.z;
-    }
-    for (var j = 0u; j < pp.hist; j++) {
-        obs[row + 3u + j] = s.last[j];
+        for (var j = 0u; j < pp.hist; j++) {
+            obs[row + 3u + j] = final_obs[row + 3u + j];
+        }
     }
     terminated[i] = 0.0;
     truncated[i] = select(0.0, 1.0, trunc);

@@ -20,8 +20,9 @@
 //! noise's Box–Muller are within the driver's ulps of the CPU's rather than bit for bit.
 //! Actions are clipped to ±2 N·m on the device; unlike the CPU env, NaN actions are not
 //! detected, since that would need a read-back. An observation that carries the last torques
-//! sent (`Randomization::obs_last_actions`) keeps them in each env's state, as
-//! [`LastActions`](super::LastActions) does on the host, and checkpoints them in its layout.
+//! sent (`Randomization::obs_last_actions`) keeps them in its observation rows, which the step
+//! shifts, as [`LastActions`](super::LastActions) does on the host, and checkpoints them in its
+//! layout; the per-env state stays twenty words whether or not a run observes them.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -65,7 +66,7 @@ struct Params {
     noise: [f32; 2],
 }
 
-/// `PendulumState` in the shader: one env, twenty-eight 32-bit words.
+/// `PendulumState` in the shader: one env, twenty 32-bit words.
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct State {
@@ -85,8 +86,6 @@ struct State {
     _pad: [u32; 2],
     /// The delay line, `latency` torques used of `MAX_LATENCY`.
     delay: [f32; MAX_LATENCY as usize],
-    /// The last torques sent, newest first, `hist` used of `MAX_LATENCY`.
-    last: [f32; MAX_LATENCY as usize],
 }
 
 const STATE_WORDS: usize = std::mem::size_of::<State>() / 4;
@@ -421,8 +420,7 @@ impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
         let rows = self.gpu.read(View::new(&self.obs, 0, n * self.row))?;
         snap.put_f32(format!("{p}.obs"), observation_part(&rows, OBS_DIM, self.hist));
         if self.hist > 0 {
-            let h = self.hist;
-            let last = state.iter().flat_map(|s| s.last[..h].iter().copied());
+            let last = rows.chunks_exact(self.row).flat_map(|r| r[OBS_DIM..].iter().copied());
             snap.put_f32(format!("{p}.last_actions"), last.collect());
         }
         Ok(())
@@ -473,9 +471,7 @@ impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
                 noise_counter: noise_rng.counter,
                 _pad: [0; 2],
                 delay: delay[i * k..(i + 1) * k].try_into().expect("MAX_LATENCY torques"),
-                last: [0.0; MAX_LATENCY as usize],
             };
-            s.last[..h].copy_from_slice(&last[i * h..(i + 1) * h]);
         }
         let obs = join_rows(snap.f32(&format!("{p}.obs"), n * OBS_DIM)?, OBS_DIM, last, h);
         let g = self.gpu;
