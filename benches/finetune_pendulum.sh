@@ -47,6 +47,22 @@ for seed in $seeds; do
   ft alpha0001 --set finetune.scratch=false --set finetune.init_alpha=0.001
   ft alpha0001_warmup2000 --set finetune.scratch=false --set finetune.init_alpha=0.001 \
     --set finetune.critic_warmup=2000
+  ft actor_lr3e4 --set finetune.scratch=false --set finetune.actor_lr=3e-4
+  ft actor_lr1e4 --set finetune.scratch=false --set finetune.actor_lr=1e-4
+  ft actor_lr5e5 --set finetune.scratch=false --set finetune.actor_lr=5e-5
+  ft actor_lr1e4_warmup2000 --set finetune.scratch=false --set finetune.actor_lr=1e-4 \
+    --set finetune.critic_warmup=2000
+  ft actor_lr1e4_sim025 --set finetune.scratch=false --set finetune.actor_lr=1e-4 \
+    --set finetune.sim_fraction=0.25
+  ft actor_lr1e4_utd2 --set finetune.scratch=false --set finetune.actor_lr=1e-4 --set finetune.utd=2
+  ft utd2 --set finetune.scratch=false --set finetune.utd=2
+  ft actor_lr1e4_utd4 --set finetune.scratch=false --set finetune.actor_lr=1e-4 --set finetune.utd=4
+  ft actor_lr3e4_utd2 --set finetune.scratch=false --set finetune.actor_lr=3e-4 --set finetune.utd=2
+  ft actor_lr1e4_alpha0001 --set finetune.scratch=false --set finetune.actor_lr=1e-4 \
+    --set finetune.init_alpha=0.001
+  ft bc2 --set finetune.scratch=false --set finetune.bc_weight=2 --set finetune.bc_decay=6000
+  ft alpha0001_warmup2000_actor_lr3e4 --set finetune.scratch=false --set finetune.init_alpha=0.001 \
+    --set finetune.critic_warmup=2000 --set finetune.actor_lr=3e-4
   ft layer_norm --set finetune.scratch=false --set sac.layer_norm=true
   ft utd4 --set finetune.scratch=false --set finetune.utd=4
   ft utd4_layer_norm --set finetune.scratch=false --set finetune.utd=4 --set sac.layer_norm=true

@@ -88,6 +88,7 @@ fn small_sac<B: Backend>(be: &B, seed: u64) -> (Sac<B>, Replay<B>, Batch<B>) {
 fn small_sac_config(autotune: bool) -> SacConfig {
     SacConfig {
         lr: 1e-3,
+        actor_lr: None,
         gamma: 0.99,
         tau: 0.05,
         batch_size: 33,
@@ -382,6 +383,7 @@ backend_suite!(
     seeding_is_reproducible,
     split_batches_keep_rows_whole,
     the_anchor_holds_the_actor_near_its_start,
+    the_actor_steps_at_its_own_learning_rate,
     pretraining_moves_only_the_critics,
     evaluations_leave_training_unchanged,
 );
@@ -752,6 +754,42 @@ fn the_anchor_holds_the_actor_near_its_start<B: Backend>(be: &B) {
     let (free, held) = (drift(0.0), drift(300.0));
     assert!(free > 0.01, "without the anchor the actor barely moved ({free})");
     assert!(held < 0.2 * free, "anchored drift {held} against {free} without");
+}
+
+/// `actor_lr` moves the actor alone: after one update from the same start on the same batch,
+/// the critics and α are those of the run without it, bit for bit, and every actor weight that
+/// moved took Adam's first step, lr·g/(|g| + ε), at a tenth of its size.
+fn the_actor_steps_at_its_own_learning_rate<B: Backend>(be: &B) {
+    let step = |actor_lr: Option<f32>| {
+        let (_, mut replay, mut batch) = small_sac(be, 21);
+        let mut cfg = small_sac_config(true);
+        cfg.actor_lr = actor_lr;
+        let mut sac = Sac::new(be, cfg, 3, 2, 4, 21).unwrap();
+        let before = sac_params(be, &sac);
+        replay.sample(be, 5, &mut batch).unwrap();
+        sac.update(be, &batch).unwrap();
+        (before, sac_params(be, &sac))
+    };
+    let (start, same) = step(None);
+    let (start_slow, slow) = step(Some(1e-4));
+    assert_eq!(start, start_slow, "both runs start from the same weights");
+    assert_eq!(same[1..], slow[1..], "the critics and α do not follow the actor's rate");
+    let (mut moved, mut checked) = (0, 0);
+    for ((w0, fast), slow) in start[0].iter().zip(&same[0]).zip(&slow[0]) {
+        let (d_fast, d_slow) = ((fast - w0) as f64, (slow - w0) as f64);
+        if d_fast.abs() > 5e-4 {
+            checked += 1;
+            let ratio = d_slow / d_fast;
+            assert!((ratio - 0.1).abs() < 1e-2, "actor step ratio {ratio}, expected 0.1");
+        }
+        moved += (d_fast != 0.0) as usize;
+    }
+    assert!(
+        checked > start[0].len() / 2,
+        "{checked} of {} actor weights took a full step",
+        start[0].len()
+    );
+    assert!(moved >= checked);
 }
 
 /// Pretraining on prior data with a critic-only warm-up moves the critics and leaves the actor

@@ -114,6 +114,7 @@ fn sac_update_matches_torch<B: Backend>(be: &B) {
     let log_alpha = f32s(&inp["log_alpha"])[0];
     let cfg = SacConfig {
         lr: c["lr"].as_f64().unwrap() as f32,
+        actor_lr: None,
         gamma: c["gamma"].as_f64().unwrap() as f32,
         tau: c["tau"].as_f64().unwrap() as f32,
         batch_size: b,

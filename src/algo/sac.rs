@@ -35,8 +35,11 @@ use crate::rng::{self, stream};
 /// sources in `config::Sac`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SacConfig {
-    /// The learning rate of the actor, the critics and α.
+    /// The learning rate of the critics and α, and of the actor unless `actor_lr` is set.
     pub lr: f32,
+    /// The actor's own learning rate, when it differs (a fine-tune that moves its pretrained
+    /// policy slower than its critics learn).
+    pub actor_lr: Option<f32>,
     /// The discount γ.
     pub gamma: f32,
     /// The Polyak rate τ of the target critics.
@@ -79,6 +82,7 @@ impl SacConfig {
         let s = &c.sac;
         Ok(SacConfig {
             lr: positive_f32("sac.lr", s.lr)?,
+            actor_lr: None,
             gamma: f32_in("sac.gamma", s.gamma, 0.0, 1.0)?,
             tau: f32_in("sac.tau", s.tau, 0.0, 1.0)?,
             batch_size: at_least("sac.batch_size", s.batch_size, 1)?,
@@ -210,6 +214,7 @@ impl<B: Backend> Sac<B> {
     ) -> Result<Self> {
         let b = cfg.batch_size;
         let opt = AdamConfig::new(cfg.lr);
+        let actor_opt = AdamConfig::new(cfg.actor_lr.unwrap_or(cfg.lr));
         let mut sizes = vec![obs_dim];
         sizes.extend_from_slice(cfg.actor_hidden.as_ref().unwrap_or(&cfg.hidden));
         sizes.push(2 * act_dim);
@@ -226,7 +231,7 @@ impl<B: Backend> Sac<B> {
             Some(every) => {
                 let hidden = cfg.actor_hidden.as_ref().unwrap_or(&cfg.hidden);
                 let rows = b.max(act_rows);
-                Some(SacSde::new(be, hidden, act_dim, every, opt, rows, b, seed)?)
+                Some(SacSde::new(be, hidden, act_dim, every, actor_opt, rows, b, seed)?)
             }
         };
         let critics = (0..n)
@@ -246,7 +251,7 @@ impl<B: Backend> Sac<B> {
             })
             .collect::<Result<Vec<_>>>()?;
         Ok(Sac {
-            actor_opt: Adam::new(be, opt, actor.num_params())?,
+            actor_opt: Adam::new(be, actor_opt, actor.num_params())?,
             actor_cache: actor.cache(be, b.max(act_rows))?,
             actor_next_cache: actor.cache(be, b)?,
             actor,
@@ -722,6 +727,7 @@ mod tests {
     fn sde_config(every: usize) -> SacConfig {
         SacConfig {
             lr: 1e-3,
+            actor_lr: None,
             gamma: 0.99,
             tau: 0.05,
             batch_size: 9,

@@ -375,6 +375,9 @@ pub struct Finetune {
     /// the main job's PPO run: −255, −328, −358 against −778, −476, −643 with 3e-4 and 1000 +
     /// 1000 warm-up steps; 1e-3 with 1000 + 500 gave −436, −416, −551).
     pub lr: f64,
+    /// The actor's own learning rate, so that the pretrained policy moves slower than its
+    /// critics learn; 0 keeps `lr`.
+    pub actor_lr: f64,
     /// Simulated transitions collected by the pretrained policy, in the PPO run's own
     /// simulation (its preset and ranges), before any real step: the replay's prior data
     /// (RLPD, Ball et al. 2023, "Efficient Online Reinforcement Learning with Offline Data").
@@ -427,6 +430,7 @@ impl Default for Finetune {
             critic_warmup: 800,
             init_alpha: 0.05,
             lr: 1e-3,
+            actor_lr: 0.0,
             sim_steps: 20_000,
             sim_envs: 16,
             sim_random_envs: 8,

@@ -293,6 +293,10 @@ pub fn finetune_on<B: Backend>(
     ft_cfg.actor_activation = pre.activation;
     ft_cfg.init_alpha = init_alpha;
     ft_cfg.lr = lr;
+    ft_cfg.actor_lr = match f.actor_lr {
+        0.0 => None,
+        x => Some(positive_f32("finetune.actor_lr", x)?),
+    };
     ft_cfg.critics = critics;
     let sim_data = f.sim_steps > 0;
     let pretrain = if sim_data { f.critic_pretrain } else { 0 };
