@@ -369,14 +369,18 @@ pub struct Finetune {
     /// The starting α: 0.05, small, since the pretrained policy's entropy is already about
     /// right.
     pub init_alpha: f64,
-    /// The fine-tuned agent's learning rate (actor, critics, α); SAC from scratch keeps its
-    /// recipe's. 1e-3, RL Zoo's for pendulum, with the short warm-up above, so that the
+    /// The fine-tuned agent's learning rate (the critics and α; the actor's is `actor_lr`); SAC
+    /// from scratch keeps its recipe's. 1e-3, RL Zoo's for pendulum, with the short warm-up above, so that the
     /// fine-tuned agent learns as fast as SAC from scratch does (commit 2c9c370, seeds 1–3 from
     /// the main job's PPO run: −255, −328, −358 against −778, −476, −643 with 3e-4 and 1000 +
     /// 1000 warm-up steps; 1e-3 with 1000 + 500 gave −436, −416, −551).
     pub lr: f64,
-    /// The actor's own learning rate, so that the pretrained policy moves slower than its
-    /// critics learn; 0 keeps `lr`.
+    /// The actor's own learning rate: 1e-4, a tenth of the critics' `lr`, so that the
+    /// pretrained policy moves slower than the critics that judge it learn (the two time scales
+    /// of actor-critic methods, Konda & Tsitsiklis 2000). At the critics' rate, the actor's first
+    /// steps pulled the shifted pendulum's evaluation 12% below the zero-shot return on one of
+    /// five seeds, 31% without the last torque observed; at 1e-4, with the `utd` below, no
+    /// seed's curve fell below it (benches/finetune_pendulum.sh, docs/results.md). 0 keeps `lr`.
     pub actor_lr: f64,
     /// Simulated transitions collected by the pretrained policy, in the PPO run's own
     /// simulation (its preset and ranges), before any real step: the replay's prior data
@@ -403,7 +407,9 @@ pub struct Finetune {
     pub bc_weight: f64,
     /// Actor updates over which β falls linearly from β₀ to 0.
     pub bc_decay: u64,
-    /// Gradient updates per real step of the fine-tuned agent (its update-to-data ratio).
+    /// Gradient updates per real step of the fine-tuned agent (its update-to-data ratio): 2,
+    /// so that the slower actor above still keeps pace with SAC from scratch. With 1, the
+    /// slow actor fell behind scratch at 4000 real steps on one seed of five.
     pub utd: f64,
     /// The fine-tuned agent's critics: 2, SAC's twins; more is REDQ's ensemble (see
     /// `sac.critics`), which its paper pairs with a UTD of 20.
@@ -430,7 +436,7 @@ impl Default for Finetune {
             critic_warmup: 800,
             init_alpha: 0.05,
             lr: 1e-3,
-            actor_lr: 0.0,
+            actor_lr: 1e-4,
             sim_steps: 20_000,
             sim_envs: 16,
             sim_random_envs: 8,
@@ -438,7 +444,7 @@ impl Default for Finetune {
             critic_pretrain: 2000,
             bc_weight: 0.0,
             bc_decay: 6000,
-            utd: 1.0,
+            utd: 2.0,
             critics: 2,
             eval_every: 500,
             eval_episodes: 20,
