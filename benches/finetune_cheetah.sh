@@ -14,7 +14,8 @@
 # batches: alpha005 (α from 0.05, anchor over 50000), fast_decay (anchor over 20000), and with
 # that faster decay fast_decay_utd2 (two updates per real step) and fast_decay_redq5 (five
 # critics, REDQ's random pair in every target); redq5 is anchor50k_sim with five critics for
-# STEPS real steps.
+# STEPS real steps; slow_actor (no anchor, the actor's lr 3e-5 against the critics' 3e-4) and
+# slow_actor_utd2 (the same with two updates per real step), for STEPS real steps.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
@@ -72,6 +73,10 @@ for seed in $seeds; do
         --set finetune.utd=2 ;;
       fast_decay_redq5) ft fast_decay_redq5 20000 --set finetune.scratch=false $sim20k \
         --set finetune.critics=5 ;;
+      slow_actor) ft slow_actor "$steps" --set finetune.scratch=false --set finetune.bc_weight=0 \
+        --set finetune.actor_lr=3e-5 ;;
+      slow_actor_utd2) ft slow_actor_utd2 "$steps" --set finetune.scratch=false \
+        --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 ;;
       redq5) ft redq5 "$steps" --set finetune.scratch=false --set finetune.critics=5 $sim50k ;;
       *) echo "unknown variant '$v'" >&2; exit 2 ;;
     esac

@@ -19,6 +19,7 @@ BUDGETS = [2000, 4000, 6000]
 N_SEEDS = 0
 ABLATIONS = [
     ("full", "all pieces (the defaults)"),
+    ("one_rate_utd1", "the actor at the critics' rate (1e-3), 1 update per real step"),
     ("no_sim_data", "no sim data (no prior data, no critic pretraining)"),
     ("no_critic_pretrain", "no critic pretraining on the sim data"),
     ("sim_pretrain_only", "sim data for the critic pretraining only, not in the batches"),
@@ -59,6 +60,8 @@ ABLATIONS = [
     ("anchor20k", "the anchor over 20000 actor updates, half of each batch from the sim data"),
     ("no_anchor", "no anchor, half of each batch from the sim data"),
     ("no_anchor_real", "no anchor, every batch from the real steps"),
+    ("slow_actor", "no anchor, the actor's lr 3e-5 against the critics' 3e-4, real batches"),
+    ("slow_actor_utd2", "no anchor, the actor's lr 3e-5, 2 updates per real step, real batches"),
 ]
 MAIN = "full"
 
