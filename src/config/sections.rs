@@ -380,7 +380,8 @@ pub struct Finetune {
     /// of actor-critic methods, Konda & Tsitsiklis 2000). At the critics' rate, the actor's first
     /// steps pulled the shifted pendulum's evaluation 12% below the zero-shot return on one of
     /// five seeds, 31% without the last torque observed; at 1e-4, with the `utd` below, no
-    /// seed's curve fell below it (benches/finetune_pendulum.sh, docs/results.md). 0 keeps `lr`.
+    /// seed's curve fell more than 1% below it (benches/finetune_pendulum.sh, docs/results.md).
+    /// 0 keeps `lr`.
     pub actor_lr: f64,
     /// Simulated transitions collected by the pretrained policy, in the PPO run's own
     /// simulation (its preset and ranges), before any real step: the replay's prior data
@@ -407,9 +408,10 @@ pub struct Finetune {
     pub bc_weight: f64,
     /// Actor updates over which β falls linearly from β₀ to 0.
     pub bc_decay: u64,
-    /// Gradient updates per real step of the fine-tuned agent (its update-to-data ratio): 2,
-    /// so that the slower actor above still keeps pace with SAC from scratch. With 1, the
-    /// slow actor fell behind scratch at 4000 real steps on one seed of five.
+    /// Gradient updates per real step of the fine-tuned agent (its update-to-data ratio): 4,
+    /// so that the critics keep ahead of the slower actor above and it still outpaces SAC from
+    /// scratch. With 1, the slow actor fell behind scratch at 4000 real steps on one seed of
+    /// five; with 2, one curve without the last torque observed dipped 9.8% below zero-shot.
     pub utd: f64,
     /// The fine-tuned agent's critics: 2, SAC's twins; more is REDQ's ensemble (see
     /// `sac.critics`), which its paper pairs with a UTD of 20.
@@ -444,7 +446,7 @@ impl Default for Finetune {
             critic_pretrain: 2000,
             bc_weight: 0.0,
             bc_decay: 6000,
-            utd: 2.0,
+            utd: 4.0,
             critics: 2,
             eval_every: 500,
             eval_episodes: 20,
