@@ -15,7 +15,9 @@
 # that faster decay fast_decay_utd2 (two updates per real step) and fast_decay_redq5 (five
 # critics, REDQ's random pair in every target); redq5 is anchor50k_sim with five critics for
 # STEPS real steps; slow_actor (no anchor, the actor's lr 3e-5 against the critics' 3e-4) and
-# slow_actor_utd2 (the same with two updates per real step), for STEPS real steps.
+# slow_actor_utd2 and slow_actor_utd4 (the same with two and four updates per real step), and
+# slow_actor_utd2_w10k (two updates per real step over 10000 critic-only updates, the same 5000
+# real steps as the recipe's warm-up), for STEPS real steps.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
@@ -77,6 +79,11 @@ for seed in $seeds; do
         --set finetune.actor_lr=3e-5 ;;
       slow_actor_utd2) ft slow_actor_utd2 "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 ;;
+      slow_actor_utd4) ft slow_actor_utd4 "$steps" --set finetune.scratch=false \
+        --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=4 ;;
+      slow_actor_utd2_w10k) ft slow_actor_utd2_w10k "$steps" --set finetune.scratch=false \
+        --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 \
+        --set finetune.critic_warmup=10000 ;;
       redq5) ft redq5 "$steps" --set finetune.scratch=false --set finetune.critics=5 $sim50k ;;
       *) echo "unknown variant '$v'" >&2; exit 2 ;;
     esac

@@ -61,6 +61,9 @@ ABLATIONS = [
     ("no_anchor", "no anchor, half of each batch from the sim data"),
     ("no_anchor_real", "no anchor, every batch from the real steps"),
     ("slow_actor", "no anchor, the actor's lr 3e-5 against the critics' 3e-4, real batches"),
+    ("slow_actor_utd4", "no anchor, the actor's lr 3e-5, 4 updates per real step, real batches"),
+    ("slow_actor_utd2_w10k",
+     "no anchor, the actor's lr 3e-5, 2 updates per real step after 10000 critic-only updates"),
     ("slow_actor_utd2", "no anchor, the actor's lr 3e-5, 2 updates per real step, real batches"),
 ]
 MAIN = "full"

@@ -363,8 +363,10 @@ pub struct Finetune {
     pub learning_starts: u64,
     /// Critic-only updates on real data (after those on the sim data) before the actor and α
     /// move, so that the actor's first steps follow a critic that has seen the real robot:
-    /// 800. With 200, the actor's first steps halved the zero-shot return before it recovered
-    /// (seed 1 of benches/finetune_pendulum.sh: −444 to −828 at 500 real steps).
+    /// 800, which at the default `utd` of 4 are the first 200 real steps after
+    /// `learning_starts`. With 200 at one update per real step, the actor's first steps halved
+    /// the zero-shot return before it recovered (seed 1 of benches/finetune_pendulum.sh: −444
+    /// to −828 at 500 real steps).
     pub critic_warmup: u64,
     /// The starting α: 0.05, small, since the pretrained policy's entropy is already about
     /// right.
