@@ -64,6 +64,8 @@ ABLATIONS = [
     ("slow_actor_utd4", "no anchor, the actor's lr 3e-5, 4 updates per real step, real batches"),
     ("slow_actor_utd2_w10k",
      "no anchor, the actor's lr 3e-5, 2 updates per real step after 10000 critic-only updates"),
+    ("slow_actor_utd2_anchor10k",
+     "the actor's lr 3e-5, 2 updates per real step, the anchor over 10000 actor updates"),
     ("slow_actor_utd2", "no anchor, the actor's lr 3e-5, 2 updates per real step, real batches"),
 ]
 MAIN = "full"
