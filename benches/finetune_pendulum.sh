@@ -7,8 +7,8 @@
 # steps (`eval_curve.json`); benches/finetune_table.py prints the tables at 2000, 4000 and 6000
 # real steps and draws the curves. ONLY (comma-separated names) runs `full` and just those.
 # Most ablations drop or add one piece to the fine-tune as it was before its actor stepped at a
-# tenth of the critics' rate with two updates per real step (`one_rate_utd1`), so each of them
-# sets `finetune.actor_lr=0 --set finetune.utd=1` to run against that.
+# tenth of the critics' rate with four updates per real step (`one_rate_utd1`), so each of them
+# sets finetune.actor_lr=0 (the actor at the critics' rate) and finetune.utd=1 to run against it.
 # LAST_ACTIONS=k has both PPO runs observe their last k sent actions
 # (randomize.obs_last_actions); every fine-tune and SAC from scratch inherit them.
 #   bash benches/finetune_pendulum.sh [SEEDS] [OUT]     (defaults "1 2 3 4 5" and runs/finetune-bench)

@@ -372,10 +372,11 @@ pub struct Finetune {
     /// right.
     pub init_alpha: f64,
     /// The fine-tuned agent's learning rate (the critics and α; the actor's is `actor_lr`); SAC
-    /// from scratch keeps its recipe's. 1e-3, RL Zoo's for pendulum, with the short warm-up above, so that the
-    /// fine-tuned agent learns as fast as SAC from scratch does (commit 2c9c370, seeds 1–3 from
-    /// the main job's PPO run: −255, −328, −358 against −778, −476, −643 with 3e-4 and 1000 +
-    /// 1000 warm-up steps; 1e-3 with 1000 + 500 gave −436, −416, −551).
+    /// from scratch keeps its recipe's. 1e-3, RL Zoo's for pendulum, with the short warm-up
+    /// above, so that the fine-tuned agent learns as fast as SAC from scratch does (commit
+    /// 2c9c370, seeds 1–3 from the main job's PPO run: −255, −328, −358 against −778, −476,
+    /// −643 with 3e-4 and 1000 + 1000 warm-up steps; 1e-3 with 1000 + 500 gave −436, −416,
+    /// −551).
     pub lr: f64,
     /// The actor's own learning rate: 1e-4, a tenth of the critics' `lr`, so that the
     /// pretrained policy moves slower than the critics that judge it learn (the two time scales
