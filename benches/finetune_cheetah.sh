@@ -24,7 +24,8 @@
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
 # benchmark as it was before the observation carried the last action.
 # PPO at benches/ppo_locomotion.sh's settings (64 envs × 32 steps, [128, 128] tanh), PPO_STEPS
-# env steps (1M unless set).
+# env steps (1M unless set); PPO_HIDDEN sets its hidden layers (the fine-tuned actor inherits
+# them), e.g. [256,256], the width of SAC's actor from scratch.
 # SAC from scratch at its defaults (lr 3e-4, 5000 uniform warm-up steps). Each run takes one
 # core (RAYON_NUM_THREADS=1), so two seeds can run side by side on two cores.
 set -euo pipefail
@@ -35,6 +36,7 @@ out=${3:-runs/finetune-cheetah}
 variants=${VARIANTS:-}
 last_actions=${LAST_ACTIONS:-1}
 ppo_steps=${PPO_STEPS:-1000000}
+ppo_hidden=${PPO_HIDDEN:-[128,128]}
 [ -n "${SWARMRL_BIN:-}" ] || cargo build --release --quiet
 BIN=${SWARMRL_BIN:-target/release/swarmrl}
 export RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-1}
@@ -45,7 +47,7 @@ for seed in $seeds; do
   for preset in none default; do
     [ -f "$d/ppo_$preset/eval.json" ] || "$BIN" ppo --env cheetah --envs 64 --steps "$ppo_steps" \
       --seed "$seed" --device cpu --force --out "$d/ppo_$preset" \
-      --set ppo.rollout=32 --set ppo.epochs=5 --set ppo.minibatches=4 --set ppo.hidden=[128,128] \
+      --set ppo.rollout=32 --set ppo.epochs=5 --set ppo.minibatches=4 --set ppo.hidden="$ppo_hidden" \
       --set ppo.gamma=0.99 --set ppo.lr=3e-4 --set run.log_interval=20480 --set run.eval_episodes=5 \
       --set run.checkpoint_every=0 --set run.env_preset=$preset \
       --set randomize.obs_last_actions="$last_actions" >"$d/ppo_$preset.log" 2>&1
