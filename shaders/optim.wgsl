@@ -5,7 +5,8 @@
 //   θ ← θ − (lr / (1−β₁ᵗ)) · m / (√v / √(1−β₂ᵗ) + ε),
 //   with clip = min(1, max_norm / (√Σg² + 1e-6)) as torch.nn.utils.clip_grad_norm_ when enabled.
 //   With lr_dev set, lr is the device scalar lr[lr_off] (PPO's KL schedule moves it on the
-//   device) and the step is lr / bc1.
+//   device) and the step is lr / bc1; a device lr of 0 (PPO's early stop) skips the step,
+//   θ, m and v all left as they are.
 //   Bindings: 0 params, 1 θ, 2 g, 3 m, 4 v, 5 Σg² (one element; read only when clipping), 6 lr.
 // polyak: θ⁻ ← τθ + (1−τ)θ⁻ (Lillicrap et al. 2015, Algorithm 1). Bindings: 0 params, 1 θ, 2 θ⁻.
 
@@ -30,6 +31,7 @@ struct AdamParams {
 fn adam(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = gid.x + gid.y * nwg.x * WG;
     if i >= ap.n { return; }
+    if ap.lr_dev != 0u && lr_buf[ap.lr_off] == 0.0 { return; }
     var scale = 1.0;
     if ap.clip != 0u { scale = min(1.0, ap.max_norm / (sqrt(sumsq[ap.ss_off]) + 1e-6)); }
     let p = theta[ap.p_off + i];

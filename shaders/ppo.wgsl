@@ -20,7 +20,9 @@
 //   adds the rows to the count (a second dispatch, since every column reads the old count).
 //   n = rows. b1 x, b2 state.
 // normalize_rows: y = clamp((x − mean)/√(var + 1e-8), ±f0). b1 state, b2 x, b3 y.
-// kl_adapt: RSL-RL's rule on lr[0] from kl[0], bounds f1..f2; f0 the target. b1 kl, b2 lr.
+// kl_adapt: on lr[0] from kl[0], f0 the target. With f3 = 0, RSL-RL's rule (Rudin et al. 2022):
+//   ÷1.5 above 2·f0, ×1.5 below f0/2, within f1..f2. With f3 = 1, SB3's early stop (its
+//   `target_kl`): lr ← 0 above 1.5·f0, which Adam reads as "skip". b1 kl, b2 lr.
 // gSDE (Raffin et al. 2022; SB3's StateDependentNoiseDistribution): n rows, cols = A,
 //   filled = latent H, f0 = SB3's ε in σ_d(s)² = Σ_i f_i² e^{2 L_id} + ε. b1 features f [n, H],
 //   b2 log σ matrix L [H, A].
@@ -240,6 +242,10 @@ fn normalize_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
 fn kl_adapt() {
     let kl = b1[q.o0];
     let lr = b2[q.o1];
+    if q.f3 != 0.0 {
+        if kl > 1.5 * q.f0 { b2[q.o1] = 0.0; }
+        return;
+    }
     if kl > 2.0 * q.f0 {
         b2[q.o1] = max(lr / 1.5, q.f1);
     } else if kl < q.f0 / 2.0 && kl > 0.0 {

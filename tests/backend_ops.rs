@@ -6,7 +6,8 @@ mod common;
 use common::{assert_close, rand_vec, to_f64};
 use swarmrl::backend::{
     Activation, AdamBuffers, AdamStep, Backend, Bellman, BellmanNext, ClippedNoise, Columns,
-    LayerNorm, LayerNormBackward, Linear, LinearBackward, ReplayDraw, RngKey, TanhGaussian, View,
+    KlRule, LayerNorm, LayerNormBackward, Linear, LinearBackward, ReplayDraw, RngKey, TanhGaussian,
+    View,
 };
 use swarmrl::rng;
 
@@ -288,6 +289,30 @@ fn adam_matches_closed_form<B: Backend>(be: &B) {
                 let vh = v[i] / (1.0 - b2.powi(t as i32));
                 p[i] -= lr * mh / (vh.sqrt() + eps);
             }
+        }
+        // A device lr of 0 (PPO's early stop) skips the step: θ and both moments stay.
+        let zero = be.upload(&[0.0f32]).unwrap();
+        let before = [&pb, &mb, &vb].map(|b| be.read(View::new(b, 0, n)).unwrap());
+        let step = AdamStep {
+            lr: 1.0,
+            beta1: b1 as f32,
+            beta2: b2 as f32,
+            eps: eps as f32,
+            weight_decay: wd as f32,
+            t: 6,
+            max_grad_norm: clip,
+        };
+        let bufs = AdamBuffers {
+            params: View::new(&pb, 0, n),
+            grads: View::new(&gb, 0, n),
+            m: View::new(&mb, 0, n),
+            v: View::new(&vb, 0, n),
+            grad_sumsq: Some(View::new(&ss, 0, 1)),
+            lr: Some(View::new(&zero, 0, 1)),
+        };
+        be.adam(step, bufs).unwrap();
+        for (b, want) in [&pb, &mb, &vb].iter().zip(&before) {
+            assert_eq!(&be.read(View::new(b, 0, n)).unwrap(), want, "adam at a device lr of 0");
         }
         let got = be.read(View::new(&pb, 0, n)).unwrap();
         assert_close(&format!("adam wd={wd} clip={clip:?}"), &got, &p, 1e-5);
@@ -1157,17 +1182,22 @@ fn ppo_ops_match_reference<B: Backend>(be: &B) {
     assert_close("normalize_rows", &be.read(View::new(&yb, 0, 6 * d)).unwrap(), &want, 1e-5);
     assert!(want.iter().any(|v| v.abs() == 10.0), "the clip must be exercised");
 
-    // The KL rule: above 2·target lowers lr, below target/2 raises it, zero leaves it.
-    for (kl, lr, want) in [
-        (0.05f32, 1e-3f32, 1e-3 / 1.5),
-        (0.001, 1e-3, 1.5e-3),
-        (0.0, 1e-3, 1e-3),
-        (0.05, 1e-5, 1e-5),
+    // The KL rules. Adapt: above 2·target lowers lr, below target/2 raises it, zero leaves it.
+    // Stop: above 1.5·target sets lr to 0, and at or below it leaves lr.
+    let (adapt, stop) = (KlRule::Adapt(0.01), KlRule::Stop(0.01));
+    for (rule, kl, lr, want) in [
+        (adapt, 0.05f32, 1e-3f32, 1e-3 / 1.5),
+        (adapt, 0.001, 1e-3, 1.5e-3),
+        (adapt, 0.0, 1e-3, 1e-3),
+        (adapt, 0.05, 1e-5, 1e-5),
+        (stop, 0.0151, 1e-3, 0.0),
+        (stop, 0.0149, 1e-3, 1e-3),
+        (stop, 0.001, 1e-3, 1e-3),
     ] {
         let (kb, lb) = (be.upload(&[kl]).unwrap(), be.upload(&[lr]).unwrap());
-        be.kl_adapt(0.01, View::new(&kb, 0, 1), View::new(&lb, 0, 1)).unwrap();
+        be.kl_adapt(rule, View::new(&kb, 0, 1), View::new(&lb, 0, 1)).unwrap();
         assert_close(
-            &format!("kl_adapt kl={kl}"),
+            &format!("kl_adapt {rule:?} kl={kl}"),
             &be.read(View::new(&lb, 0, 1)).unwrap(),
             &[want],
             1e-6,

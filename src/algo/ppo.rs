@@ -60,7 +60,8 @@ pub struct PpoConfig {
     /// The global gradient-norm clip.
     pub max_grad_norm: f32,
     /// Adaptive lr toward this KL(π_old ‖ π), RSL-RL's rule: ÷1.5 above 2·target, ×1.5 below
-    /// target/2, within [1e-5, 1e-2]. 0.01 (RSL-RL's `desired_kl`); `None` keeps lr fixed.
+    /// target/2, within [1e-5, 1e-2]; or, with [`KlSchedule::EarlyStop`], the KL that ends a
+    /// rollout's updates. 0.01 (RSL-RL's `desired_kl`); `None` keeps lr fixed.
     pub target_kl: Option<f64>,
     /// Which KL the rule reads, and so how often the lr moves: see [`KlSchedule`].
     pub kl_schedule: KlSchedule,
@@ -107,7 +108,8 @@ impl PpoConfig {
     }
 }
 
-/// When the adaptive-KL rule moves the learning rate. A minibatch's KL is that of the current
+/// What `ppo.target_kl` does, and when: the adaptive-KL rule moving the learning rate, or an
+/// early stop. A minibatch's KL is that of the current
 /// policy from the rollout's, so it accumulates over an iteration's updates: once it passes
 /// 2·target no lr brings it back, and a rule applied after every minibatch divides the lr by 1.5
 /// at each one left. At SB3's 10 × 32 minibatches on Pendulum that held the lr at its floor
@@ -120,6 +122,12 @@ pub enum KlSchedule {
     /// After every epoch, on the mean KL of its minibatches, the whole rollout's: at most
     /// 1.5^epochs per rollout whatever the minibatch count.
     Epoch,
+    /// No adaptive rule: the lr stays at `ppo.lr`, and once a minibatch's KL passes 1.5 ×
+    /// target, the rollout's remaining updates are skipped (Stable-Baselines3's `target_kl`,
+    /// `ppo.py`). SB3 checks before the minibatch's step, here it takes effect from the next
+    /// minibatch on, since the KL comes with the gradient; Adam's step count still advances
+    /// over the skipped steps.
+    EarlyStop,
 }
 
 impl KlSchedule {
@@ -127,9 +135,10 @@ impl KlSchedule {
         match s {
             "minibatch" => Ok(KlSchedule::Minibatch),
             "epoch" => Ok(KlSchedule::Epoch),
-            _ => {
-                Err(Error::Config(format!("ppo.kl_schedule is '{s}'; expected minibatch or epoch")))
-            }
+            "early_stop" => Ok(KlSchedule::EarlyStop),
+            _ => Err(Error::Config(format!(
+                "ppo.kl_schedule is '{s}'; expected minibatch, epoch or early_stop"
+            ))),
         }
     }
 }

@@ -63,7 +63,8 @@ macro_rules! backend_ops {
 
             /// One bias-corrected Adam step over a flat parameter view (see [`AdamBuffers`]).
             /// `bufs.grad_sumsq` is required when `step.max_grad_norm` is set. With `bufs.lr`, the
-            /// learning rate is the device scalar `lr[0]` and `step.lr` is ignored.
+            /// learning rate is the device scalar `lr[0]` and `step.lr` is ignored; where that is 0 the
+            /// step does nothing.
             optim fn adam(step: AdamStep, bufs: AdamBuffers<'_, Self::Buffer>);
 
             /// Polyak averaging `target ← τ·source + (1−τ)·target` (Lillicrap et al. 2015, Alg. 1).
@@ -249,9 +250,9 @@ macro_rules! backend_ops {
                 y: View<Self::Buffer>,
             );
 
-            /// RSL-RL's learning-rate rule on the device scalar `lr[0]` from the KL in `kl[0]` (see
-            /// [`KL_LR_MIN`]); a KL of zero leaves it.
-            ppo fn kl_adapt(target: f32, kl: View<Self::Buffer>, lr: View<Self::Buffer>);
+            /// A [`KlRule`] on the device scalar `lr[0]` from the KL in `kl[0]`: RSL-RL's
+            /// adaptive rule (a KL of zero leaves the lr), or SB3's early stop.
+            ppo fn kl_adapt(rule: KlRule, kl: View<Self::Buffer>, lr: View<Self::Buffer>);
 
             /// gSDE's state-dependent log σ (see [`Sde`]): from `features [rows, latent]` and
             /// `log_std [latent, A]`, writes log σ_d(s) into the log σ half of `heads [rows, 2A]`
@@ -381,7 +382,9 @@ pub use gpu::GpuBackend;
 pub use offpolicy::{Bellman, BellmanNext, ClippedNoise, Columns, ReplayDraw, RngKey};
 pub use optim::{AdamBuffers, AdamStep};
 pub use policy::{tanh_gaussian_math, TanhGaussian};
-pub use ppo::{ppo_math, Gae, PpoPolicyLoss, PpoValueLoss, Sde, KL_LR_MAX, KL_LR_MIN, SDE_EPS};
+pub use ppo::{
+    ppo_math, Gae, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, KL_LR_MAX, KL_LR_MIN, SDE_EPS,
+};
 
 use crate::error::Result;
 

@@ -7,7 +7,8 @@ use super::View;
 /// gradients and the two moments, all of one length; `grad_sumsq`, the one-element sum of
 /// squared gradients, required when the step clips the gradient norm; and `lr`, a one-element
 /// device learning rate that replaces [`AdamStep::lr`] (PPO's KL schedule moves it without a
-/// read-back).
+/// read-back); a device lr of 0 skips the step, θ and both moments left as they are (PPO's
+/// early stop).
 pub struct AdamBuffers<'a, B> {
     pub params: View<'a, B>,
     pub grads: View<'a, B>,

@@ -40,6 +40,17 @@ pub struct Gae {
 pub const KL_LR_MIN: f32 = 1e-5;
 pub const KL_LR_MAX: f32 = 1e-2;
 
+/// What [`crate::backend::Backend::kl_adapt`] does to the device learning rate from a KL.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum KlRule {
+    /// RSL-RL's rule toward this KL (see [`KL_LR_MIN`]).
+    Adapt(f32),
+    /// Stable-Baselines3's `target_kl`: above 1.5 × this KL the lr becomes 0, which makes
+    /// every later Adam step that reads it a no-op (moments included), until the host writes
+    /// the lr again.
+    Stop(f32),
+}
+
 /// Generalised state-dependent exploration (gSDE; Raffin et al. 2022, "Smooth Exploration for
 /// Robotic Reinforcement Learning", arXiv:2005.05719) as Stable-Baselines3's
 /// `StateDependentNoiseDistribution` defines it (`full_std`, no `expln`): for latent features
@@ -171,8 +182,12 @@ pub mod ppo_math {
         (g_mu, g_ls, g_mu - gl * xi / sigma)
     }
 
-    /// RSL-RL's rule (see [`super::KL_LR_MIN`]).
-    pub fn kl_lr(target: f32, kl: f32, lr: f32) -> f32 {
+    /// The learning rate after [`super::KlRule`] reads `kl`.
+    pub fn kl_lr(rule: super::KlRule, kl: f32, lr: f32) -> f32 {
+        let target = match rule {
+            super::KlRule::Stop(target) => return if kl > 1.5 * target { 0.0 } else { lr },
+            super::KlRule::Adapt(target) => target,
+        };
         if kl > 2.0 * target {
             (lr / 1.5).max(super::KL_LR_MIN)
         } else if kl < target / 2.0 && kl > 0.0 {

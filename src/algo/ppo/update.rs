@@ -2,7 +2,7 @@
 //! iteration's report read back once.
 
 use super::{KlSchedule, Ppo};
-use crate::backend::{join, view, Backend, PpoPolicyLoss, PpoValueLoss, Sde, View};
+use crate::backend::{join, view, Backend, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, View};
 use crate::error::Result;
 use crate::rng::Stream;
 
@@ -22,6 +22,11 @@ impl<B: Backend> Ppo<B> {
         let mut idx: Vec<u32> = (0..total as u32).collect();
         let hl = c.hidden.len().saturating_sub(1);
         let mut k = 0;
+        let early_stop = c.target_kl.filter(|_| c.kl_schedule == KlSchedule::EarlyStop);
+        if early_stop.is_some() {
+            // Each rollout's updates start at the configured lr; a stop sets it to 0.
+            be.write(lr, &[self.actor_opt.cfg.lr])?;
+        }
         for epoch in 0..c.epochs {
             // Fisher–Yates with the run's minibatch stream.
             for i in (1..total).rev() {
@@ -140,8 +145,12 @@ impl<B: Backend> Ppo<B> {
                 p_res?;
                 v_res?;
                 // After both: it sets the lr that both optimisers read at the next minibatch.
+                let kl = View::new(&r.report, slot + 1, 1);
                 if let (Some(target), KlSchedule::Minibatch) = (c.target_kl, c.kl_schedule) {
-                    be.kl_adapt(target as f32, View::new(&r.report, slot + 1, 1), lr)?;
+                    be.kl_adapt(KlRule::Adapt(target as f32), kl, lr)?;
+                }
+                if let Some(target) = early_stop {
+                    be.kl_adapt(KlRule::Stop(target as f32), kl, lr)?;
                 }
                 k += 1;
             }
@@ -157,7 +166,7 @@ impl<B: Backend> Ppo<B> {
                 means,
             )?;
             if let (Some(target), KlSchedule::Epoch) = (c.target_kl, c.kl_schedule) {
-                be.kl_adapt(target as f32, means.sub(1, 1), lr)?;
+                be.kl_adapt(KlRule::Adapt(target as f32), means.sub(1, 1), lr)?;
             }
         }
         Ok(())
@@ -169,13 +178,25 @@ impl<B: Backend> Ppo<B> {
     pub(super) fn read_report(&mut self, be: &B) -> Result<(Metrics, [f64; 3])> {
         let l = self.layout();
         let rep = be.read(self.report(0, l.len))?;
-        let k = (self.cfg.epochs * self.cfg.minibatches) as f64;
+        let stats = &rep[l.stats..l.epoch_stats];
+        let total = self.cfg.epochs * self.cfg.minibatches;
+        let early_stop =
+            self.cfg.target_kl.filter(|_| self.cfg.kl_schedule == KlSchedule::EarlyStop);
+        // With the early stop, the minibatches whose steps were taken: up to the first whose KL
+        // passed the bound, which still stepped.
+        let applied = match early_stop {
+            Some(t) => {
+                stats.chunks_exact(4).position(|s| s[1] as f64 > 1.5 * t).map_or(total, |i| i + 1)
+            }
+            None => total,
+        };
         let mean = |c: usize| {
-            rep[l.stats..l.epoch_stats].iter().skip(c).step_by(4).map(|&v| v as f64).sum::<f64>()
-                / k
+            stats.iter().skip(c).step_by(4).take(applied).map(|&v| v as f64).sum::<f64>()
+                / applied as f64
         };
         let last_epoch = l.epoch_stats + 4 * (self.cfg.epochs - 1);
-        let lr = rep[l.lr];
+        // The early stop leaves the device lr at 0; the configured one stays.
+        let lr = if early_stop.is_some() { self.actor_opt.cfg.lr } else { rep[l.lr] };
         self.actor_opt.cfg.lr = lr;
         self.critic_opt.cfg.lr = lr;
         let od = self.obs_dim;
@@ -194,17 +215,18 @@ impl<B: Backend> Ppo<B> {
         let a = self.act_dim;
         let mean_log_std =
             rep[l.heads_mean + a..l.len].iter().map(|&v| v as f64).sum::<f64>() / a as f64;
-        Ok((
-            vec![
-                ("policy_loss", mean(0)),
-                ("value_loss", mean(3)),
-                ("approx_kl", mean(1)),
-                ("approx_kl_last_epoch", rep[last_epoch + 1] as f64),
-                ("clip_fraction", mean(2)),
-                ("lr", lr as f64),
-                ("action_std", mean_log_std.exp()),
-            ],
-            ep,
-        ))
+        let mut metrics = vec![
+            ("policy_loss", mean(0)),
+            ("value_loss", mean(3)),
+            ("approx_kl", mean(1)),
+            ("approx_kl_last_epoch", rep[last_epoch + 1] as f64),
+            ("clip_fraction", mean(2)),
+            ("lr", lr as f64),
+            ("action_std", mean_log_std.exp()),
+        ];
+        if early_stop.is_some() {
+            metrics.push(("updates", applied as f64));
+        }
+        Ok((metrics, ep))
     }
 }

@@ -24,8 +24,8 @@ use std::sync::Arc;
 use super::check::{self, Region};
 use super::{
     AdamBuffers, AdamStep, Backend, BackendKind, Bellman, BellmanNext, ClippedNoise, Columns, Gae,
-    LayerNorm, LayerNormBackward, Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss, ReplayDraw,
-    Sde, TanhGaussian, View,
+    KlRule, LayerNorm, LayerNormBackward, Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss,
+    ReplayDraw, Sde, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 

@@ -17,6 +17,10 @@ pub(super) fn adam(s: AdamStep, bufs: AdamBuffers<CpuBuffer>) -> Result<()> {
     if let Some(lr) = lr {
         let r = Raw::new(lr);
         s.lr = unsafe { r.slice() }[0];
+        // A device lr of 0 is PPO's early stop: the step is skipped, moments included.
+        if s.lr == 0.0 {
+            return Ok(());
+        }
     }
     let pr = Raw::new(params);
     let gr = Raw::new(grads);

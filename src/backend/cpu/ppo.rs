@@ -1,7 +1,7 @@
 //! The PPO ops on the CPU.
 
 use super::{CpuBuffer, Raw};
-use crate::backend::{check, ppo_math, Gae, PpoPolicyLoss, PpoValueLoss, Sde, View};
+use crate::backend::{check, ppo_math, Gae, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, View};
 use crate::error::{Error, Result};
 
 pub(super) fn gather_index(
@@ -211,12 +211,12 @@ pub(super) fn normalize_rows(
     Ok(())
 }
 
-pub(super) fn kl_adapt(target: f32, kl: View<CpuBuffer>, lr: View<CpuBuffer>) -> Result<()> {
+pub(super) fn kl_adapt(rule: KlRule, kl: View<CpuBuffer>, lr: View<CpuBuffer>) -> Result<()> {
     check::kl_adapt(kl, lr)?;
     let kr = Raw::new(kl);
     let lrr = Raw::new(lr);
     let (k, l) = unsafe { (kr.slice()[0], lrr.slice_mut()) };
-    l[0] = ppo_math::kl_lr(target, k, l[0]);
+    l[0] = ppo_math::kl_lr(rule, k, l[0]);
     Ok(())
 }
 

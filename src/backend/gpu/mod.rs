@@ -23,8 +23,8 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use super::check::Region;
 use super::{
     AdamBuffers, AdamStep, Backend, BackendKind, Bellman, BellmanNext, ClippedNoise, Columns, Gae,
-    LayerNorm, LayerNormBackward, Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss, ReplayDraw,
-    RngKey, Sde, TanhGaussian, View,
+    KlRule, LayerNorm, LayerNormBackward, Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss,
+    ReplayDraw, RngKey, Sde, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 use kernels::{Kernel, RlParams};

@@ -3,7 +3,7 @@
 use super::kernels::{Kernel, RlParams};
 use super::{off, u32_of, GpuBackend, GpuBuffer, MAX_GROUPS};
 use crate::backend::{
-    check, Gae, PpoPolicyLoss, PpoValueLoss, Sde, View, KL_LR_MAX, KL_LR_MIN, SDE_EPS,
+    check, Gae, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, View, KL_LR_MAX, KL_LR_MIN, SDE_EPS,
 };
 use crate::error::{Error, Result};
 
@@ -224,15 +224,20 @@ pub(super) fn normalize_rows(
 
 pub(super) fn kl_adapt(
     gpu: &GpuBackend,
-    target: f32,
+    rule: KlRule,
     kl: View<GpuBuffer>,
     lr: View<GpuBuffer>,
 ) -> Result<()> {
     check::kl_adapt(kl, lr)?;
     const OP: &str = "kl_adapt";
+    // f3 selects the rule: 0 adapts, 1 stops.
+    let (target, stop) = match rule {
+        KlRule::Adapt(t) => (t, 0.0),
+        KlRule::Stop(t) => (t, 1.0),
+    };
     let q = RlParams {
         o: [off(OP, kl)?, off(OP, lr)?, 0, 0, 0, 0, 0],
-        f: [target, KL_LR_MIN, KL_LR_MAX, 0.0],
+        f: [target, KL_LR_MIN, KL_LR_MAX, stop],
         ..Default::default()
     };
     gpu.record(Kernel::KlAdapt, &q, &[kl.buf, lr.buf], (1, 1))
