@@ -27,7 +27,8 @@
 //   filled = latent H, f0 = SB3's ε in σ_d(s)² = Σ_i f_i² e^{2 L_id} + ε. b1 features f [n, H],
 //   b2 log σ matrix L [H, A].
 //   sde_log_std: one thread per (row, d): heads[r, A + d] = ½ ln σ_d(s)². b3 heads [n, 2A].
-//   sde_sample: one thread per (row, d): ε = Σ_i f_i e^{L_id} Z_{r,i,d}, action = tanh(μ + ε),
+//   sde_sample: one thread per (row, d): ε = Σ_i f_i e^{L_id} Z_{r,i,d}, action = tanh(μ + ε)
+//     (clamp(μ + ε, −1, 1) where f1 = 1, SB3's PPO),
 //     ξ = ε / exp(clamp(log σ, −20, 2)). b3 Z [n, H, A], b4 heads, b5 action, b6 ξ.
 //   sde_log_std_grad: one thread per (i, d): dL/dL_id = Σ_r g[r, A + d] f_ri² e^{2 L_id} / σ_rd².
 //     b3 heads, b4 grad heads [n, 2A], b5 dL/dL [H, A]. sde_zero_log_std then zeroes
@@ -283,7 +284,11 @@ fn sde_sample(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     }
     let mu = b4[q.o3 + r * 2u * a + d];
     let sigma = exp(clamp(b4[q.o3 + r * 2u * a + a + d], -20.0, 2.0));
-    b5[q.o4 + r * a + d] = tanh(mu + eps);
+    if q.f1 != 0.0 {
+        b5[q.o4 + r * a + d] = clamp(mu + eps, -1.0, 1.0);
+    } else {
+        b5[q.o4 + r * a + d] = tanh(mu + eps);
+    }
     b6[q.o5 + r * a + d] = eps / sigma;
 }
 

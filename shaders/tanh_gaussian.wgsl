@@ -6,6 +6,7 @@
 //   u = μ + σξ, a = tanh u, and
 //   log π(a|s) = Σ_i [−ξ²/2 − log σ − log(2π)/2 − log(1 − a²)],
 //   where log(1 − tanh²u) = 2(log 2 − u − softplus(−2u)) is the stable form of the Jacobian term.
+//   With squash = 1 (SB3's PPO), a = clamp(u, −1, 1) and log π drops the Jacobian term.
 //   Bindings: 0 params, 1 actor output [B, 2A], 2 action [B, A], 3 log π [B], 4 ξ [B, A].
 // backward (one thread per element), through the reparameterisation:
 //   g_u = g_a (1 − a²) + g_logπ · 2a,  dL/dμ = g_u,  dL/d log σ = g_u σ ξ − g_logπ (0 where clamped).
@@ -17,7 +18,7 @@ struct TgParams {
     batch: u32, dim: u32, in_off: u32, a_off: u32,
     lp_off: u32, xi_off: u32, ga_off: u32, gl_off: u32,
     out_off: u32, seed_lo: u32, seed_hi: u32, stream: u32,
-    counter: u32, ls_min: f32, ls_max: f32, _pad: u32,
+    counter: u32, ls_min: f32, ls_max: f32, squash: u32,
 }
 @group(0) @binding(0) var<uniform> tp: TgParams;
 @group(0) @binding(1) var<storage, read_write> mean_log_std: array<f32>;
@@ -39,9 +40,12 @@ fn sample(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
         let h = rng_hash(tp.seed_lo, tp.seed_hi, tp.stream, tp.counter + r * a_dim + i);
         let xi = rng_box_muller(h.x, h.y).x;
         let u = mu + exp(log_std) * xi;
-        act_or_xi[tp.a_off + r * a_dim + i] = tanh(u);
+        var a = tanh(u);
+        var jacobian = 0.0;
+        if tp.squash == 1u { a = clamp(u, -1.0, 1.0); } else { jacobian = log1m_tanh_sq(u); }
+        act_or_xi[tp.a_off + r * a_dim + i] = a;
         xi_or_ga[tp.xi_off + r * a_dim + i] = xi;
-        lp += -0.5 * xi * xi - log_std - 0.9189385332046727 - log1m_tanh_sq(u);
+        lp += -0.5 * xi * xi - log_std - 0.9189385332046727 - jacobian;
     }
     logp_or_act[tp.lp_off + r] = lp;
 }

@@ -1,7 +1,8 @@
 """Scores a swarmrl policy.safetensors in Gymnasium's own env (Pendulum-v1 or a v5 robot) with
-numpy only: the observation normaliser, the MLP, tanh and the action scaling, exactly as the
-file's metadata describes them (README, "Deploying a policy"), with the last actions sent
-appended to Gymnasium's observation where the policy observes them. Prints one JSON line: the
+numpy only: the observation normaliser, the MLP, the squash (tanh, or a clip to [-1, 1]) and
+the action scaling, exactly as the file's metadata describes them (README, "Deploying a
+policy"), with the last actions sent appended to Gymnasium's observation where the policy
+observes them. Prints one JSON line: the
 mean and std of the deterministic episode returns.
 
     python gym_eval_policy.py POLICY.safetensors pendulum|cheetah|hopper|ant [episodes] [seed]
@@ -31,6 +32,7 @@ layers = sum(1 for k in state if k.split(".")[0].isdigit() and k.endswith(".weig
 scale = np.array(json.loads(meta["action_scale"]), dtype=np.float32)
 bias = np.array(json.loads(meta["action_bias"]), dtype=np.float32)
 last_actions = int(meta.get("obs_last_actions", "0"))
+squash = {"tanh": np.tanh, "clip": lambda x: np.clip(x, -1, 1)}[meta.get("squash", "tanh")]
 
 
 def policy(obs):
@@ -41,7 +43,7 @@ def policy(obs):
         x = x @ state[f"{2 * l}.weight"].T + state[f"{2 * l}.bias"]
         if l < layers - 1:
             x = act(x)
-    return np.tanh(x[: len(scale)]) * scale + bias
+    return squash(x[: len(scale)]) * scale + bias
 
 
 env = gym.make(env_id, **kwargs)

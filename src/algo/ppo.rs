@@ -25,7 +25,7 @@ use std::time::Instant;
 use self::rollout::{ReportLayout, RolloutBuffers};
 use super::normalizer::Normalizer;
 use super::{Learner, Metrics};
-use crate::backend::{view, Activation, Backend, View};
+use crate::backend::{view, Activation, Backend, Squash, View};
 use crate::checkpoint::Snapshot;
 use crate::config::{at_least, f32_in, positive_f32, Config};
 use crate::env::DeviceEnv;
@@ -65,6 +65,8 @@ pub struct PpoConfig {
     pub target_kl: Option<f64>,
     /// Which KL the rule reads, and so how often the lr moves: see [`KlSchedule`].
     pub kl_schedule: KlSchedule,
+    /// tanh(u) or clip(u, −1, 1) as the action, for exploring and acting alike.
+    pub squash: Squash,
     /// gSDE exploration (see [`crate::backend::Sde`]): `Some(every)` draws new exploration
     /// matrices every `every` rollout steps (0: once per rollout); `None` explores with
     /// independent Gaussian noise.
@@ -98,6 +100,7 @@ impl PpoConfig {
             max_grad_norm: positive_f32("ppo.max_grad_norm", s.max_grad_norm)?,
             target_kl: (s.target_kl > 0.0).then_some(s.target_kl),
             kl_schedule: KlSchedule::parse(&s.kl_schedule)?,
+            squash: Squash::parse("ppo.squash", &s.squash)?,
             sde_sample_freq: s.use_sde.then_some(s.sde_sample_freq),
             hidden: s.hidden.clone(),
             state_dependent_std: s.state_dependent_std,
@@ -320,14 +323,15 @@ impl<B: Backend> Ppo<B> {
         be.read(self.actor_cache.output())
     }
 
-    /// Deterministic actions tanh(μ(s)) for raw observations.
+    /// Deterministic actions tanh(μ(s)) (clip(μ(s), −1, 1) with `ppo.squash = "clip"`) for raw
+    /// observations.
     pub fn act_deterministic(&mut self, be: &B, raw_obs: &[f32], rows: usize) -> Result<Vec<f32>> {
         let obs = self.norm.normalize(raw_obs);
         let out = self.heads(be, &obs, rows)?;
-        let a = self.act_dim;
+        let (a, squash) = (self.act_dim, self.cfg.squash);
         Ok((0..rows)
             .flat_map(|r| {
-                out[r * 2 * a..r * 2 * a + a].iter().map(|m| m.tanh()).collect::<Vec<_>>()
+                out[r * 2 * a..r * 2 * a + a].iter().map(|&m| squash.apply(m)).collect::<Vec<_>>()
             })
             .collect())
     }

@@ -23,7 +23,7 @@ use super::nets::{ActionInput, Critic};
 use super::replay::Batch;
 use super::{action_rows, load_buf, save_buf, Agent, Diagnostics};
 use crate::backend::{
-    join, view, Activation, Backend, Bellman, BellmanNext, Columns, TanhGaussian, View,
+    join, view, Activation, Backend, Bellman, BellmanNext, Columns, Squash, TanhGaussian, View,
 };
 use crate::checkpoint::Snapshot;
 use crate::config::{at_least, f32_in, positive_f32, Config};
@@ -345,6 +345,7 @@ impl<B: Backend> Sac<B> {
         let counter = self.noise_counter;
         self.noise_counter = self.noise_counter.wrapping_add((rows * self.act_dim) as u32);
         TanhGaussian {
+            squash: Squash::Tanh,
             batch: rows,
             dim: self.act_dim,
             log_std_min: self.cfg.log_std_bounds.0,

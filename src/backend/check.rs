@@ -6,7 +6,8 @@
 
 use super::{
     AdamBuffers, AdamStep, Bellman, BellmanNext, Columns, Gae, LayerNorm, LayerNormBackward,
-    Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss, ReplayDraw, Sde, TanhGaussian, View,
+    Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss, ReplayDraw, Sde, Squash, TanhGaussian,
+    View,
 };
 use crate::error::{Error, Result};
 
@@ -282,6 +283,9 @@ pub(crate) fn tanh_gaussian_backward<B: Region>(
     d_mean_log_std: View<B>,
 ) -> Result<()> {
     const OP: &str = "tanh_gaussian_backward";
+    if d.squash != Squash::Tanh {
+        return Err(Error::Config(format!("{OP}: the backward pass takes the tanh squash only")));
+    }
     let a = d.dim;
     sized(OP, "actor output [mean, log_std]", mean_log_std, d.batch * 2 * a)?;
     sized(OP, "noise", noise, d.batch * a)?;

@@ -265,12 +265,14 @@ macro_rules! backend_ops {
             );
 
             /// gSDE's exploring action: ε = f(s)·(e^L ⊙ Z) with each row's `z [rows, latent, A]`,
-            /// `action = tanh(μ + ε)` `[rows, A]`, and `noise = ε / σ(s)` `[rows, A]` with σ from
+            /// `action = tanh(μ + ε)` `[rows, A]` (`clip(μ + ε, −1, 1)` with [`Squash::Clip`]),
+            /// and `noise = ε / σ(s)` `[rows, A]` with σ from
             /// `heads` (after [`Backend::sde_log_std`], its log σ clamped to [−20, 2] as PPO's
             /// loss clamps it), so that u = μ + σξ as for an independent Gaussian.
             #[allow(clippy::too_many_arguments)]
             ppo fn sde_sample(
                 p: Sde,
+                squash: Squash,
                 features: View<Self::Buffer>,
                 log_std: View<Self::Buffer>,
                 z: View<Self::Buffer>,
@@ -381,7 +383,7 @@ pub use device::{Device, DeviceChoice};
 pub use gpu::GpuBackend;
 pub use offpolicy::{Bellman, BellmanNext, ClippedNoise, Columns, ReplayDraw, RngKey};
 pub use optim::{AdamBuffers, AdamStep};
-pub use policy::{tanh_gaussian_math, TanhGaussian};
+pub use policy::{tanh_gaussian_math, Squash, TanhGaussian};
 pub use ppo::{
     ppo_math, Gae, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, KL_LR_MAX, KL_LR_MIN, SDE_EPS,
 };

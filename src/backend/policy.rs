@@ -4,7 +4,49 @@
 
 use crate::rng;
 
-/// The tanh-squashed diagonal Gaussian of SAC (Haarnoja et al. 2018, Appendix C).
+/// How a Gaussian sample u becomes an action in [−1, 1].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Squash {
+    /// a = tanh u, with the Jacobian term −log(1 − a²) in log π (SAC's, and swarmrl's PPO's
+    /// unless set otherwise).
+    #[default]
+    Tanh,
+    /// a = clip(u, −1, 1), with log π the Gaussian density of u (Stable-Baselines3's PPO,
+    /// which clips its Gaussian's actions to the bounds). Sampling only: no backward pass
+    /// takes it.
+    Clip,
+}
+
+impl Squash {
+    /// `tanh` or `clip`, as in `ppo.squash` and a policy file's `squash` metadata.
+    pub fn parse(what: &str, s: &str) -> crate::error::Result<Squash> {
+        match s {
+            "tanh" => Ok(Squash::Tanh),
+            "clip" => Ok(Squash::Clip),
+            _ => {
+                Err(crate::error::Error::Config(format!("{what} is '{s}'; expected tanh or clip")))
+            }
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Squash::Tanh => "tanh",
+            Squash::Clip => "clip",
+        }
+    }
+
+    /// The action of a pre-squash value.
+    pub fn apply(self, u: f32) -> f32 {
+        match self {
+            Squash::Tanh => u.tanh(),
+            Squash::Clip => u.clamp(-1.0, 1.0),
+        }
+    }
+}
+
+/// The squashed diagonal Gaussian of SAC (Haarnoja et al. 2018, Appendix C): tanh, or, for
+/// sampling PPO's actions, a clip (see [`Squash`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TanhGaussian {
     pub batch: usize,
@@ -17,6 +59,7 @@ pub struct TanhGaussian {
     pub seed: u64,
     pub stream: u32,
     pub counter: u32,
+    pub squash: Squash,
 }
 
 /// ξ for row r, dimension i: lanes 0 and 1 of one hash, by Box–Muller (as in the WGSL).

@@ -321,6 +321,11 @@ pub struct Ppo {
     pub normalize_obs: bool,
     /// Standardise each minibatch's advantages: on (SB3, CleanRL).
     pub normalize_advantages: bool,
+    /// How the Gaussian's sample becomes an action: `tanh` (Brax's, and the family of SAC's
+    /// actor, so that a fine-tune starts from the policy exactly), or `clip`, as SB3's PPO
+    /// sends `clip(u, low, high)` and acts with `clip(μ)`; the loss is the same, on u. `tanh`.
+    /// A fine-tune takes only a `tanh` policy.
+    pub squash: String,
 }
 
 impl Default for Ppo {
@@ -343,6 +348,7 @@ impl Default for Ppo {
             sde_sample_freq: 0,
             hidden: vec![64, 64],
             state_dependent_std: false,
+            squash: "tanh".into(),
             init_log_std: 0.0,
             normalize_obs: true,
             normalize_advantages: true,

@@ -23,7 +23,7 @@ use crate::algo::offpolicy::{collect, CurvePoint, EvalPlan, LoopConfig, OffPolic
 use crate::algo::replay::Replay;
 use crate::algo::sac::{critic_count, Sac, SacConfig};
 use crate::algo::{Agent, Algo};
-use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, View};
+use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, Squash, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
 use crate::config::{at_least, positive_f32};
 use crate::config::{f64_unit, non_negative_f32, positive_f64};
@@ -96,6 +96,16 @@ pub fn load_pretrained(from: &Path) -> Result<Pretrained> {
         .ok_or_else(|| Error::Config(format!("{}: no env in its metadata", path.display())))?;
     let activation =
         Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("tanh"))?;
+    // SAC's actor is the tanh-squashed Gaussian; a clipped one would start from another policy.
+    let squash = super::policy::squash_of(&path, &meta)?;
+    if squash != Squash::Tanh {
+        return Err(Error::Config(format!(
+            "{}: its actions are squashed by {}, and the fine-tune's SAC actor by tanh (pretrain \
+             with ppo.squash = \"tanh\")",
+            path.display(),
+            squash.name()
+        )));
+    }
     let be = CpuBackend::new();
     let mean_net = policy_from_state_dict(&be, &tensors, activation, &path)?;
     let sizes = mean_net.spec.sizes.clone();
@@ -497,6 +507,7 @@ fn train_and_eval<B: Backend>(
         algo: Algo::Sac,
         env: env_name,
         activation: agent.hidden_activation(),
+        squash: Squash::Tanh,
         space: &space,
         episodes,
         seed: eval_seed(lc.seed),

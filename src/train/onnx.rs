@@ -1,10 +1,10 @@
 //! ONNX export of a trained deterministic policy.
 //!
 //! `policy.safetensors` holds only the MLP's weights: whoever deploys it has to rebuild the
-//! network and re-implement the observation normaliser, the tanh squash and the scaling to the
-//! env's action box exactly as the trainer does, and one forgotten step silently gives a
-//! different controller from the one the evaluation measured. An ONNX file carries that whole
-//! observation-to-action map as one graph, so onnxruntime (or TensorRT, or a robot's C++
+//! network and re-implement the observation normaliser, the squash (tanh, or a clip) and the
+//! scaling to the env's action box exactly as the trainer does, and one forgotten step silently
+//! gives a different controller from the one the evaluation measured. An ONNX file carries that
+//! whole observation-to-action map as one graph, so onnxruntime (or TensorRT, or a robot's C++
 //! runtime) runs the evaluated policy with nothing to re-implement and no Python or PyTorch.
 //!
 //! The graph keeps to what every mainstream runtime loads: standard `ai.onnx` operators at
@@ -24,6 +24,7 @@ pub mod proto;
 
 use prost::Message;
 
+use crate::backend::Squash;
 use proto::attribute_proto::AttributeType;
 use proto::tensor_proto::DataType;
 use proto::tensor_shape_proto::{dimension, Dimension};
@@ -56,8 +57,8 @@ pub type Layer<'a> = (&'a [f32], &'a [f32], usize, usize);
 
 /// A deterministic policy as the trainer evaluates it:
 /// `action = tanh(mlp(clip((obs − mean) / sqrt(var + 1e-8), −10, 10))) · scale + bias`, the
-/// normaliser only where `obs_mean` and `obs_var` are given and `activation` between layers
-/// (not after the last).
+/// normaliser only where `obs_mean` and `obs_var` are given, `activation` between layers (not
+/// after the last), and `clip(·, −1, 1)` in place of tanh for a [`Squash::Clip`] policy.
 pub struct OnnxPolicy<'a> {
     /// The layers in order, each `(W row-major [out, in], b, out, in)`.
     pub layers: Vec<Layer<'a>>,
@@ -69,6 +70,8 @@ pub struct OnnxPolicy<'a> {
     pub action_scale: &'a [f32],
     /// `(high + low) / 2` per action dim.
     pub action_bias: &'a [f32],
+    /// How the last layer's output becomes an action in [−1, 1].
+    pub squash: Squash,
     /// Written as the model's `producer_version` (the producer is `swarmrl`).
     pub producer_version: &'a str,
 }
@@ -109,6 +112,7 @@ impl<'a> OnnxPolicy<'a> {
             obs_var: vector("obs_var"),
             action_scale,
             action_bias,
+            squash: Squash::Tanh,
             producer_version,
         };
         policy.dims()?;
@@ -233,14 +237,21 @@ pub fn onnx_model(policy: &OnnxPolicy, metadata: &[(&str, &str)]) -> Result<Mode
 
     let scale = g.constant("action_scale", &[act_dim], policy.action_scale);
     let bias = g.constant("action_bias", &[act_dim], policy.action_bias);
-    x = g.node("Tanh", "squashed", &[&x], vec![]);
+    x = match policy.squash {
+        Squash::Tanh => g.node("Tanh", "squashed", &[&x], vec![]),
+        Squash::Clip => {
+            let lo = g.constant("action_clip_min", &[], &[-1.0]);
+            let hi = g.constant("action_clip_max", &[], &[1.0]);
+            g.node("Clip", "squashed", &[&x, &lo, &hi], vec![])
+        }
+    };
     x = g.node("Mul", "scaled", &[&x, &scale], vec![]);
     g.node("Add", OUTPUT_NAME, &[&x, &bias], vec![]);
 
     let normalizer = if policy.obs_mean.is_some() { "present" } else { "absent" };
     let mut props: Vec<(String, String)> = vec![
         ("activation".into(), policy.activation.into()),
-        ("squash".into(), "tanh".into()),
+        ("squash".into(), policy.squash.name().into()),
         ("normalizer".into(), normalizer.into()),
     ];
     for &(key, value) in metadata {
@@ -252,11 +263,14 @@ pub fn onnx_model(policy: &OnnxPolicy, metadata: &[(&str, &str)]) -> Result<Mode
 
     let graph = GraphProto {
         name: Some("swarmrl_policy".into()),
-        doc_string: Some(
-            "action = tanh(mlp(clip((obs - obs_mean) / obs_std, -10, 10))) * action_scale \
-             + action_bias; without obs_mean the observation goes to the mlp as it is"
-                .into(),
-        ),
+        doc_string: Some(format!(
+            "action = {}(mlp(clip((obs - obs_mean) / obs_std, -10, 10))) * action_scale \
+             + action_bias; without obs_mean the observation goes to the mlp as it is",
+            match policy.squash {
+                Squash::Tanh => "tanh",
+                Squash::Clip => "clip_-1_1",
+            }
+        )),
         node: g.nodes,
         initializer: g.initializers,
         input: vec![value_info(INPUT_NAME, obs_dim, "raw observations, one row per env")],
@@ -382,9 +396,11 @@ pub fn export_run(run: &super::RunDir, out: &std::path::Path) -> crate::error::R
     };
     let (scale, bias) = (vector("action_scale")?, vector("action_bias")?);
     let activation = meta.get("activation").map(String::as_str).unwrap_or("relu");
+    let squash = crate::train::policy::squash_of(&src, &meta)?;
     let policy =
         OnnxPolicy::from_state_dict(&tensors, activation, &scale, &bias, env!("CARGO_PKG_VERSION"))
             .map_err(bad)?;
+    let policy = OnnxPolicy { squash, ..policy };
     let mut extra: Vec<(&str, &str)> = Vec::new();
     for key in ["env", "algo", "obs_last_actions"] {
         if let Some(v) = meta.get(key) {

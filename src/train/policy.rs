@@ -8,7 +8,7 @@ use std::path::Path;
 use super::{read_safetensors, write_safetensors, NamedTensor, RunDir};
 use crate::algo::normalizer::Normalizer;
 use crate::algo::Algo;
-use crate::backend::{Activation, Backend};
+use crate::backend::{Activation, Backend, Squash};
 use crate::env;
 use crate::error::{Error, Result};
 use crate::nn::{Mlp, MlpSpec};
@@ -54,13 +54,15 @@ pub fn read_policy(path: &Path) -> Result<(Vec<NamedTensor>, BTreeMap<String, St
 }
 
 /// Writes the run's `policy.safetensors`: the state dict and the metadata that says how to act
-/// with it (activation, tanh squash, action scale and bias, outputs, normaliser presence, and
-/// how many of the last sent actions end the observation).
+/// with it (activation, squash, action scale and bias, outputs, normaliser presence, and how
+/// many of the last sent actions end the observation).
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn write_policy(
     run: &RunDir,
     algo: Algo,
     env: &str,
     activation: Activation,
+    squash: Squash,
     state_dict: &[(String, Vec<usize>, Vec<f32>)],
     space: &env::BoxSpace,
     obs_last_actions: u32,
@@ -71,7 +73,7 @@ pub(crate) fn write_policy(
     meta.insert("algo".to_string(), algo.name().to_string());
     meta.insert("env".to_string(), env.to_string());
     meta.insert("activation".to_string(), activation.name().to_string());
-    meta.insert("squash".to_string(), "tanh".to_string());
+    meta.insert("squash".to_string(), squash.name().to_string());
     meta.insert("action_scale".to_string(), format!("{scale:?}"));
     meta.insert("action_bias".to_string(), format!("{bias:?}"));
     // SAC's actor outputs [μ, log σ]; the others' outputs are the pre-squash action itself.
@@ -83,6 +85,13 @@ pub(crate) fn write_policy(
     meta.insert("obs_var".to_string(), presence.to_string());
     meta.insert("obs_last_actions".to_string(), obs_last_actions.to_string());
     write_safetensors(run.file("policy.safetensors"), state_dict, &meta)
+}
+
+/// How the policy at `path` turns its output into an action in [−1, 1], from its metadata
+/// (tanh where the metadata predates the key); another value is an error naming the file.
+pub fn squash_of(path: &Path, meta: &BTreeMap<String, String>) -> Result<Squash> {
+    let Some(text) = meta.get("squash") else { return Ok(Squash::Tanh) };
+    Squash::parse(&format!("{}: its squash", path.display()), text)
 }
 
 /// How many of the last sent actions end the observation of the policy at `path`, from its

@@ -14,7 +14,7 @@ use crate::algo::resident::ResidentLearner;
 use crate::algo::sac::{Sac, SacConfig};
 use crate::algo::td3::{Td3, Td3Config};
 use crate::algo::{Agent, Algo};
-use crate::backend::{Activation, View};
+use crate::backend::{Activation, Squash, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
 use crate::config::at_least;
 use crate::env::{self, eval_seed, Randomization};
@@ -174,6 +174,7 @@ pub fn train_or_resume<B: crate::env::Resident>(
         algo,
         env: &env_name,
         activation: Activation::Relu,
+        squash: Squash::Tanh,
         space: &space,
         episodes: eval_episodes,
         seed: eval_seed(seed),
@@ -193,15 +194,10 @@ pub fn train_or_resume<B: crate::env::Resident>(
             seed,
         )?),
         Algo::Ppo => {
-            let mut ppo = Ppo::new(
-                be,
-                PpoConfig::from_config(cfg)?,
-                obs_dim,
-                act_dim,
-                env.num_envs(),
-                eval_episodes,
-                seed,
-            )?;
+            let ppo_cfg = PpoConfig::from_config(cfg)?;
+            let squash = ppo_cfg.squash;
+            let mut ppo =
+                Ppo::new(be, ppo_cfg, obs_dim, act_dim, env.num_envs(), eval_episodes, seed)?;
             let label = format!("ppo {env_name} ×{}", env.num_envs());
             let mut logs = RunLogs::start(run, steps, &label, "eval_return", from, cfg)?;
             let spec = EvalSpec {
@@ -222,8 +218,12 @@ pub fn train_or_resume<B: crate::env::Resident>(
                 Session { steps, ckpt: Some(&mut ckpt), resume: snap, on_log },
             )?;
             logs.finish();
-            let finish =
-                Finish { activation: Activation::Tanh, curves: Some("eval_return"), ..finish };
+            let finish = Finish {
+                activation: Activation::Tanh,
+                squash,
+                curves: Some("eval_return"),
+                ..finish
+            };
             let sd = ppo.export(be)?;
             return session::finish(run, &finish, &sd, &mut |obs, n| {
                 ppo.act_deterministic(be, obs, n)

@@ -8,7 +8,7 @@ use super::logs::write_curves;
 use super::policy::write_policy;
 use super::{EvalResult, RunDir};
 use crate::algo::{Algo, Learner};
-use crate::backend::{Activation, Backend};
+use crate::backend::{Activation, Backend, Squash};
 use crate::checkpoint::{Checkpointer, Snapshot};
 use crate::env::{evaluate, BoxSpace, Randomization};
 use crate::error::{Error, Result};
@@ -91,6 +91,8 @@ pub struct Finish<'a> {
     pub algo: Algo,
     pub env: &'a str,
     pub activation: Activation,
+    /// How the policy's output becomes an action.
+    pub squash: Squash,
     pub space: &'a BoxSpace,
     pub episodes: usize,
     pub seed: u64,
@@ -112,6 +114,7 @@ pub fn finish(
         f.algo,
         f.env,
         f.activation,
+        f.squash,
         state_dict,
         f.space,
         f.randomization.obs_last_actions,

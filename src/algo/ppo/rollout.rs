@@ -138,6 +138,7 @@ impl<B: Backend> Ppo<B> {
                 be.copy(self.actor_cache.output(), heads)?;
                 be.sde_sample(
                     p,
+                    self.cfg.squash,
                     f,
                     log_std,
                     view(&sde.z, n * h * a),
@@ -148,6 +149,7 @@ impl<B: Backend> Ppo<B> {
             } else {
                 be.copy(self.actor_cache.output(), heads)?;
                 let d = TanhGaussian {
+                    squash: self.cfg.squash,
                     batch: n,
                     dim: a,
                     log_std_min: -20.0,
@@ -243,7 +245,7 @@ impl<B: Backend> Ppo<B> {
 #[cfg(test)]
 mod tests {
     use super::super::{KlSchedule, Ppo, PpoConfig};
-    use crate::backend::{view, Backend, CpuBackend, View};
+    use crate::backend::{view, Backend, CpuBackend, Squash, View};
     use crate::env::{self, DeviceEnv, HostEnv, Randomization};
     use crate::rng::{stream, Stream};
 
@@ -262,6 +264,7 @@ mod tests {
             max_grad_norm: 0.5,
             target_kl: None,
             kl_schedule: KlSchedule::Epoch,
+            squash: Squash::Tanh,
             sde_sample_freq: Some(every),
             hidden: vec![6, 5],
             state_dependent_std: false,

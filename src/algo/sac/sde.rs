@@ -12,7 +12,7 @@
 //! come from host streams, so the GPU and the CPU explore alike and a resumed run draws what
 //! the uninterrupted one would.
 
-use crate::backend::{view, Backend, Sde, View};
+use crate::backend::{view, Backend, Sde, Squash, View};
 use crate::checkpoint::Snapshot;
 use crate::error::{Error, Result};
 use crate::nn::{Adam, AdamConfig, Cache};
@@ -136,7 +136,16 @@ impl<B: Backend> SacSde<B> {
         self.steps += 1;
         let (p, f, l) = (self.shape(rows), self.features(cache), view(&self.log_std, n));
         be.sde_log_std(p, f, l, cache.output())?;
-        be.sde_sample(p, f, l, view(&self.z_explore, rows * n), cache.output(), action, noise)
+        be.sde_sample(
+            p,
+            Squash::Tanh,
+            f,
+            l,
+            view(&self.z_explore, rows * n),
+            cache.output(),
+            action,
+            noise,
+        )
     }
 
     /// Draws the Z of the next gradient step, one for its `batch` rows.
@@ -165,7 +174,7 @@ impl<B: Backend> SacSde<B> {
         let n = self.latent * self.act_dim;
         let (p, f, l) = (self.shape(batch), self.features(cache), view(&self.log_std, n));
         be.sde_log_std(p, f, l, cache.output())?;
-        be.sde_sample(p, f, l, self.z(batch), cache.output(), action, noise)?;
+        be.sde_sample(p, Squash::Tanh, f, l, self.z(batch), cache.output(), action, noise)?;
         be.sde_tanh_log_prob(p, cache.output(), noise, log_prob)
     }
 

@@ -25,7 +25,7 @@ use super::check::{self, Region};
 use super::{
     AdamBuffers, AdamStep, Backend, BackendKind, Bellman, BellmanNext, ClippedNoise, Columns, Gae,
     KlRule, LayerNorm, LayerNormBackward, Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss,
-    ReplayDraw, Sde, TanhGaussian, View,
+    ReplayDraw, Sde, Squash, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 

@@ -2,7 +2,7 @@
 
 use super::{CpuBuffer, Raw};
 use crate::backend::policy::{tanh_gaussian_grad, tanh_gaussian_noise};
-use crate::backend::{check, tanh_gaussian_math as tg, TanhGaussian, View};
+use crate::backend::{check, tanh_gaussian_math as tg, Squash, TanhGaussian, View};
 use crate::error::Result;
 
 pub(super) fn tanh_gaussian_sample(
@@ -27,9 +27,13 @@ pub(super) fn tanh_gaussian_sample(
             let log_std = ms[r * 2 * a + a + i].clamp(d.log_std_min, d.log_std_max);
             let xi = tanh_gaussian_noise(&d, r, i);
             let u = mu + log_std.exp() * xi;
-            acts[r * a + i] = u.tanh();
+            acts[r * a + i] = d.squash.apply(u);
             xis[r * a + i] = xi;
-            lp += -0.5 * xi * xi - log_std - tg::HALF_LOG_2PI - tg::log1m_tanh_sq(u);
+            let jacobian = match d.squash {
+                Squash::Tanh => tg::log1m_tanh_sq(u),
+                Squash::Clip => 0.0,
+            };
+            lp += -0.5 * xi * xi - log_std - tg::HALF_LOG_2PI - jacobian;
         }
         lps[r] = lp;
     }

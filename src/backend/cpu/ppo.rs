@@ -1,7 +1,9 @@
 //! The PPO ops on the CPU.
 
 use super::{CpuBuffer, Raw};
-use crate::backend::{check, ppo_math, Gae, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, View};
+use crate::backend::{
+    check, ppo_math, Gae, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, Squash, View,
+};
 use crate::error::{Error, Result};
 
 pub(super) fn gather_index(
@@ -243,6 +245,7 @@ pub(super) fn sde_log_std(
 #[allow(clippy::too_many_arguments)]
 pub(super) fn sde_sample(
     p: Sde,
+    squash: Squash,
     features: View<CpuBuffer>,
     log_std: View<CpuBuffer>,
     z: View<CpuBuffer>,
@@ -267,7 +270,7 @@ pub(super) fn sde_sample(
             let eps = ppo_math::sde_noise(fr, l, zr, a, d);
             let mu = hs[r * 2 * a + d];
             let sigma = hs[r * 2 * a + a + d].clamp(-20.0, 2.0).exp();
-            act[r * a + d] = (mu + eps).tanh();
+            act[r * a + d] = squash.apply(mu + eps);
             xi[r * a + d] = eps / sigma;
         }
     }

@@ -385,7 +385,8 @@ pub struct TgParams {
     pub counter: u32,
     pub ls_min: f32,
     pub ls_max: f32,
-    pub _pad: u32,
+    /// 0 tanh, 1 clip (sampling only).
+    pub squash: u32,
 }
 
 /// The shared parameter block of `shaders/rl.wgsl`; each kernel's header there says which

@@ -24,7 +24,7 @@ use super::check::Region;
 use super::{
     AdamBuffers, AdamStep, Backend, BackendKind, Bellman, BellmanNext, ClippedNoise, Columns, Gae,
     KlRule, LayerNorm, LayerNormBackward, Linear, LinearBackward, PpoPolicyLoss, PpoValueLoss,
-    ReplayDraw, RngKey, Sde, TanhGaussian, View,
+    ReplayDraw, RngKey, Sde, Squash, TanhGaussian, View,
 };
 use crate::error::{Error, Result};
 use kernels::{Kernel, RlParams};

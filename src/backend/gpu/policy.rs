@@ -3,7 +3,7 @@
 
 use super::kernels::{Kernel, TgParams};
 use super::{off, u32_of, GpuBackend, GpuBuffer};
-use crate::backend::{check, TanhGaussian, View};
+use crate::backend::{check, Squash, TanhGaussian, View};
 use crate::error::Result;
 
 pub(super) fn tanh_gaussian_sample(
@@ -36,7 +36,7 @@ pub(super) fn tanh_gaussian_sample(
         counter: d.counter,
         ls_min: d.log_std_min,
         ls_max: d.log_std_max,
-        _pad: 0,
+        squash: (d.squash == Squash::Clip) as u32,
     };
     let bufs = [mean_log_std.buf, action.buf, log_prob.buf, noise.buf];
     gpu.linear1d(Kernel::TanhGaussianSample, d.batch, &p, &bufs)
@@ -85,7 +85,7 @@ pub(super) fn tanh_gaussian_backward(
         counter: 0,
         ls_min: d.log_std_min,
         ls_max: d.log_std_max,
-        _pad: 0,
+        squash: 0,
     };
     let bufs =
         [mean_log_std.buf, noise.buf, action.buf, d_action.buf, d_log_prob.buf, d_mean_log_std.buf];

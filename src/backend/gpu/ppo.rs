@@ -3,7 +3,8 @@
 use super::kernels::{Kernel, RlParams};
 use super::{off, u32_of, GpuBackend, GpuBuffer, MAX_GROUPS};
 use crate::backend::{
-    check, Gae, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, View, KL_LR_MAX, KL_LR_MIN, SDE_EPS,
+    check, Gae, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, Squash, View, KL_LR_MAX, KL_LR_MIN,
+    SDE_EPS,
 };
 use crate::error::{Error, Result};
 
@@ -273,6 +274,7 @@ pub(super) fn sde_log_std(
 pub(super) fn sde_sample(
     gpu: &GpuBackend,
     p: Sde,
+    squash: Squash,
     features: View<GpuBuffer>,
     log_std: View<GpuBuffer>,
     z: View<GpuBuffer>,
@@ -291,7 +293,9 @@ pub(super) fn sde_sample(
         off(OP, noise)?,
         0,
     ];
-    let q = sde_params(OP, &p, o)?;
+    let mut q = sde_params(OP, &p, o)?;
+    // f1 selects the squash: 0 tanh, 1 clip.
+    q.f[1] = (squash == Squash::Clip) as u32 as f32;
     let bufs = [features.buf, log_std.buf, z.buf, heads.buf, action.buf, noise.buf];
     gpu.linear1d(Kernel::SdeSample, p.rows * p.dim, &q, &bufs)
 }

@@ -7,7 +7,9 @@ use clap::Args;
 use crate::backend::{Activation, Backend, CpuBackend, View};
 use crate::env::evaluate;
 use crate::error::{Error, Result};
-use crate::train::policy::{normalizer_from_state_dict, policy_from_state_dict, read_policy};
+use crate::train::policy::{
+    normalizer_from_state_dict, policy_from_state_dict, read_policy, squash_of,
+};
 use crate::train::run::randomization;
 use crate::train::{EvalResult, RunDir};
 
@@ -85,6 +87,7 @@ pub fn run_eval(
     let act = Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("relu"))?;
     let be = CpuBackend::new();
     let net = policy_from_state_dict(&be, &tensors, act, &policy_path)?;
+    let squash = squash_of(&policy_path, &meta)?;
     let randomization = randomization(&cfg)?;
     let inp = net.spec.inp();
     let out = net.spec.out();
@@ -101,7 +104,12 @@ pub fn run_eval(
             }
             be.write(View::new(&obs_buf, 0, obs.len()), &norm.normalize(obs))?;
             net.forward(&be, View::new(&obs_buf, 0, obs.len()), n, &mut cache)?;
-            Ok(be.read(cache.output())?.into_iter().map(f32::tanh).take(n * out).collect())
+            Ok(be
+                .read(cache.output())?
+                .into_iter()
+                .map(|u| squash.apply(u))
+                .take(n * out)
+                .collect())
         },
         &env_name,
         episodes,

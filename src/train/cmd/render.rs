@@ -9,7 +9,7 @@ use crate::backend::{Activation, Backend, CpuBackend, View};
 use crate::env::{self, scale_actions, Randomization};
 use crate::error::{Error, Result};
 use crate::train::policy::{
-    normalizer_from_state_dict, obs_last_actions, policy_from_state_dict, read_policy,
+    normalizer_from_state_dict, obs_last_actions, policy_from_state_dict, read_policy, squash_of,
 };
 
 #[derive(Args)]
@@ -56,6 +56,7 @@ pub fn render(args: &RenderArgs, seed: u64) -> Result<()> {
             let act =
                 Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("relu"))?;
             let net = policy_from_state_dict(&be, &tensors, act, p)?;
+            let squash = squash_of(p, &meta)?;
             if net.spec.inp() != obs_dim || net.spec.out() != space.dim() {
                 return Err(Error::Config(format!(
                     "{}: the policy maps {} observations to {} actions; {env_name} has {obs_dim} and {}",
@@ -65,7 +66,7 @@ pub fn render(args: &RenderArgs, seed: u64) -> Result<()> {
                     space.dim()
                 )));
             }
-            Some((normalizer_from_state_dict(&tensors, obs_dim), net.cache(&be, 1)?, net))
+            Some((normalizer_from_state_dict(&tensors, obs_dim), net.cache(&be, 1)?, net, squash))
         }
         None => None,
     };
@@ -78,10 +79,10 @@ pub fn render(args: &RenderArgs, seed: u64) -> Result<()> {
         steps,
         &mut |obs: &[f32]| {
             let a: Result<Vec<f32>> = match &mut loaded {
-                Some((norm, cache, net)) => (|| {
+                Some((norm, cache, net, squash)) => (|| {
                     be.write(View::new(&obs_buf, 0, obs_dim), &norm.normalize(obs))?;
                     net.forward(&be, View::new(&obs_buf, 0, obs_dim), 1, cache)?;
-                    Ok(be.read(cache.output())?.into_iter().map(f32::tanh).collect())
+                    Ok(be.read(cache.output())?.into_iter().map(|u| squash.apply(u)).collect())
                 })(),
                 None => Ok((0..space.dim()).map(|_| rng.uniform(-1.0, 1.0)).collect()),
             };
