@@ -6,8 +6,8 @@ mod common;
 use common::{assert_close, rand_vec, to_f64};
 use swarmrl::backend::{
     Activation, AdamBuffers, AdamStep, Backend, Bellman, BellmanNext, ClippedNoise, Columns,
-    KlRule, LayerNorm, LayerNormBackward, Linear, LinearBackward, ReplayDraw, RngKey, TanhGaussian,
-    View,
+    KlRule, LayerNorm, LayerNormBackward, Linear, LinearBackward, ReplayDraw, RngKey, Squash,
+    TanhGaussian, View,
 };
 use swarmrl::rng;
 
@@ -361,6 +361,7 @@ fn tanh_gaussian_matches_reference<B: Backend>(be: &B) {
         seed: 42,
         stream: rng::stream::POLICY_NOISE,
         counter: 1000,
+        squash: Squash::Tanh,
     };
     let mut inp = rand_vec(batch * 2 * dim, -1.5, 1.5, 120);
     // One log σ below the clamp, to check that no gradient passes there.
@@ -405,6 +406,46 @@ fn tanh_gaussian_matches_reference<B: Backend>(be: &B) {
         &want_lp,
         1e-3,
     );
+
+    // The clipped Gaussian (SB3's PPO) on the same noise: a = clip(u, −1, 1), log π the density
+    // of u. About a third of these u fall outside [−1, 1], so the clip is exercised.
+    let clipped = TanhGaussian { squash: Squash::Clip, ..d };
+    let (cab, clb) = (be.zeros(batch * dim).unwrap(), be.zeros(batch).unwrap());
+    be.tanh_gaussian_sample(
+        clipped,
+        View::new(&ib, 0, inp.len()),
+        View::new(&cab, 0, batch * dim),
+        View::new(&clb, 0, batch),
+        View::new(&nb, 0, batch * dim),
+    )
+    .unwrap();
+    let mut want_ca = vec![0.0; batch * dim];
+    let mut want_clp = vec![0.0; batch];
+    for r in 0..batch {
+        for i in 0..dim {
+            let x = want_xi[r * dim + i];
+            let ls = (inp[r * 2 * dim + dim + i] as f64).clamp(-5.0, 2.0);
+            want_ca[r * dim + i] = (inp[r * 2 * dim + i] as f64 + ls.exp() * x).clamp(-1.0, 1.0);
+            want_clp[r] += -0.5 * x * x - ls - 0.5 * (2.0 * std::f64::consts::PI).ln();
+        }
+    }
+    let outside = want_ca.iter().filter(|a| a.abs() == 1.0).count();
+    assert!(outside > batch * dim / 10, "only {outside} clipped actions");
+    let got_ca = be.read(View::new(&cab, 0, batch * dim)).unwrap();
+    assert_close("clipped-gaussian action", &got_ca, &want_ca, 1e-4);
+    let got_clp = be.read(View::new(&clb, 0, batch)).unwrap();
+    assert_close("clipped-gaussian log_prob", &got_clp, &want_clp, 1e-3);
+    // The backward pass takes the tanh squash only.
+    let refused = be.tanh_gaussian_backward(
+        clipped,
+        View::new(&ib, 0, inp.len()),
+        View::new(&nb, 0, batch * dim),
+        View::new(&cab, 0, batch * dim),
+        View::new(&cab, 0, batch * dim),
+        View::new(&clb, 0, batch),
+        View::new(&ib, 0, inp.len()),
+    );
+    assert!(refused.unwrap_err().to_string().contains("tanh squash only"));
 
     // Backward against f64 central differences of L = Σ c_a·a + Σ c_l·log π, with ξ held fixed
     // (the reparameterisation).
@@ -1376,6 +1417,7 @@ fn gpu_matches_cpu_on_the_update_ops() {
             seed: tag as u64,
             stream: 3,
             counter: 17,
+            squash: Squash::Tanh,
         };
         let head = be.upload(&rand_vec(rows * 2 * dim, -2.0, 1.5, tag + 5)).unwrap();
         let (a, lp, xi) =
@@ -1404,6 +1446,18 @@ fn gpu_matches_cpu_on_the_update_ops() {
         out.push(be.read(v(&a, rows * dim)).unwrap());
         out.push(be.read(v(&lp, rows)).unwrap());
         out.push(be.read(v(&dhead, rows * 2 * dim)).unwrap());
+        // The clipped Gaussian's sample on the same head.
+        let clipped = TanhGaussian { squash: Squash::Clip, ..d };
+        be.tanh_gaussian_sample(
+            clipped,
+            v(&head, rows * 2 * dim),
+            v(&a, rows * dim),
+            v(&lp, rows),
+            v(&xi, rows * dim),
+        )
+        .unwrap();
+        out.push(be.read(v(&a, rows * dim)).unwrap());
+        out.push(be.read(v(&lp, rows)).unwrap());
         out
     }
     let names = [
@@ -1416,6 +1470,8 @@ fn gpu_matches_cpu_on_the_update_ops() {
         "tanh-gaussian action",
         "log-prob",
         "head gradient",
+        "clipped-gaussian action",
+        "clipped log-prob",
     ];
     for k in 0..8 {
         let (rows, cols) = (1 + s.below(700) as usize, 1 + s.below(300) as usize);

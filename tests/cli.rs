@@ -353,6 +353,14 @@ fn bad_training_settings_are_one_line_errors() {
         ),
         (&["finetune", "--from", "nowhere"], "nowhere"),
         (
+            &["ppo", "--env", "pendulum", "--set", "ppo.squash=sigmoid", "--device", "cpu"],
+            "ppo.squash is 'sigmoid'; expected tanh or clip",
+        ),
+        (
+            &["ppo", "--env", "pendulum", "--set", "ppo.kl_schedule=sb3", "--device", "cpu"],
+            "expected minibatch, epoch or early_stop",
+        ),
+        (
             &[
                 "train",
                 "--algo",
@@ -523,4 +531,37 @@ fn a_run_records_its_rapier_substeps_and_eval_keeps_them() {
     let line = fails(&train("bad", &["--set", "run.rapier_substeps=1000"], None), 2, true);
     assert!(line.contains("run.rapier_substeps = 1000"), "{line}");
     assert!(!tmp.dir().join("bad").exists(), "a refused run must not create its directory");
+}
+
+/// SAC's actor is the tanh-squashed Gaussian, so a fine-tune from a PPO policy that clips its
+/// actions (`ppo.squash = "clip"`) is refused in one line naming the policy file, before any
+/// training, rather than started from another policy than the one PPO evaluated.
+#[test]
+fn a_fine_tune_refuses_a_clipped_ppo_policy() {
+    let tmp = Scratch::new("finetune-clip");
+    let ppo = [
+        "ppo",
+        "--env",
+        "pendulum",
+        "--steps",
+        "512",
+        "--device",
+        "cpu",
+        "--out",
+        "pre",
+        "--set",
+        "run.num_envs=16",
+        "--set",
+        "ppo.minibatches=4",
+        "--set",
+        "ppo.squash=clip",
+        "--set",
+        "run.eval_episodes=2",
+    ];
+    let out = swarmrl(&ppo, &tmp);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let ft = ["finetune", "--from", "pre", "--steps", "300", "--device", "cpu", "--out", "ft"];
+    let line = fails(&swarmrl(&ft, &tmp), 2, true);
+    assert!(line.contains("policy.safetensors") && line.contains("squashed by clip"), "{line}");
+    assert!(!tmp.dir().join("ft").join("comparison.json").exists());
 }

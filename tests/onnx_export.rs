@@ -17,7 +17,9 @@ use swarmrl::env::Randomization;
 use swarmrl::train::onnx::proto::tensor_shape_proto::dimension;
 use swarmrl::train::onnx::proto::{type_proto, ModelProto, NodeProto, TensorProto, ValueInfoProto};
 use swarmrl::train::onnx::{decode_model, BATCH_DIM, INPUT_NAME, OUTPUT_NAME};
-use swarmrl::train::policy::{normalizer_from_state_dict, policy_from_state_dict, read_policy};
+use swarmrl::train::policy::{
+    normalizer_from_state_dict, policy_from_state_dict, read_policy, squash_of,
+};
 use swarmrl::train::{read_safetensors, NamedTensor};
 
 mod common;
@@ -81,11 +83,13 @@ fn trainer_actions(run: &Path, obs: &[f32], n: usize) -> (Vec<f32>, usize) {
         Activation::parse(meta.get("activation").map(String::as_str).unwrap_or("relu")).unwrap();
     let be = CpuBackend::new();
     let net = policy_from_state_dict(&be, &tensors, act, &path).unwrap();
+    let squash = squash_of(&path, &meta).unwrap();
     let (inp, out) = (net.spec.inp(), net.spec.out());
     let x = be.upload(&normalizer_from_state_dict(&tensors, inp).normalize(obs)).unwrap();
     let mut cache = net.cache(&be, n).unwrap();
     net.forward(&be, View::new(&x, 0, n * inp), n, &mut cache).unwrap();
-    let squashed: Vec<f32> = be.read(cache.output()).unwrap().into_iter().map(f32::tanh).collect();
+    let out_rows = be.read(cache.output()).unwrap();
+    let squashed: Vec<f32> = out_rows.into_iter().map(|u| squash.apply(u)).collect();
     let env =
         swarmrl::env::make(&meta["env"], 1, 0, &Randomization::preset("none").unwrap()).unwrap();
     (scale_actions(&squashed[..n * out], env.action_space()), out)
@@ -117,7 +121,13 @@ fn check_io(v: &ValueInfoProto, name: &str, width: usize) {
 }
 
 /// The model is the run's policy: its inputs, outputs, opset, op sequence and initializers.
-fn check_structure(model: &ModelProto, tensors: &[NamedTensor], activation: &str, d: usize) {
+fn check_structure(
+    model: &ModelProto,
+    tensors: &[NamedTensor],
+    activation: &str,
+    squash: &str,
+    d: usize,
+) {
     assert_eq!(model.ir_version, Some(8));
     assert_eq!(model.opset_import.len(), 1);
     assert_eq!(model.opset_import[0].domain.as_deref().unwrap_or(""), "");
@@ -145,7 +155,7 @@ fn check_structure(model: &ModelProto, tensors: &[NamedTensor], activation: &str
             want.extend(hidden);
         }
     }
-    want.extend(["Tanh", "Mul", "Add"]);
+    want.extend([if squash == "clip" { "Clip" } else { "Tanh" }, "Mul", "Add"]);
     let ops: Vec<&str> = graph.node.iter().map(|n| n.op_type.as_deref().unwrap()).collect();
     assert_eq!(ops, want);
 
@@ -265,6 +275,8 @@ fn exported_policy_matches_the_trainer(name: &str, train_args: &[&str], onnxrunt
     // The file as written: SAC's whole actor, [μ, log σ] per action dimension.
     let (raw, meta) = read_safetensors(run.join("policy.safetensors")).unwrap();
     let sac = meta["algo"] == "sac";
+    let clipped = train_args.contains(&"ppo.squash=clip");
+    assert_eq!(meta["squash"], if clipped { "clip" } else { "tanh" });
     assert_eq!(meta["outputs"], if sac { "mean,log_std" } else { "mean" });
     // Outputs of the Sequential's last Linear layer.
     let rows = |t: &[NamedTensor]| {
@@ -282,7 +294,7 @@ fn exported_policy_matches_the_trainer(name: &str, train_args: &[&str], onnxrunt
 
     let model_path = tmp.dir().join("policy.onnx");
     let model = decode_model(&std::fs::read(&model_path).unwrap()).unwrap();
-    check_structure(&model, &tensors, &meta["activation"], d);
+    check_structure(&model, &tensors, &meta["activation"], &meta["squash"], d);
     let interpreted = interpret(&model, &obs, n);
     let err = max_abs_diff(&interpreted, &want);
     eprintln!("{name}: structure ok; the test's interpreter vs the trainer: max |Δ| {err:.2e}");
@@ -358,6 +370,20 @@ fn sac_policy_without_normaliser_in_onnxruntime() {
 #[test]
 fn ppo_policy_with_normaliser() {
     exported_policy_matches_the_trainer("ppo", PPO_RUN, false);
+}
+
+/// A PPO policy with SB3's clipped Gaussian exports Clip(−1, 1) where the others have tanh.
+#[test]
+fn ppo_policy_with_the_clip_squash() {
+    let args: Vec<&str> = PPO_RUN.iter().copied().chain(["--set", "ppo.squash=clip"]).collect();
+    exported_policy_matches_the_trainer("ppo-clip", &args, false);
+}
+
+#[test]
+#[ignore = "needs a Python with onnxruntime and numpy (SWARMRL_PYTHON)"]
+fn ppo_policy_with_the_clip_squash_in_onnxruntime() {
+    let args: Vec<&str> = PPO_RUN.iter().copied().chain(["--set", "ppo.squash=clip"]).collect();
+    exported_policy_matches_the_trainer("ppo-clip-ort", &args, true);
 }
 
 #[test]

@@ -4,7 +4,7 @@
 mod common;
 
 use swarmrl::algo::ppo::{EvalSpec, KlSchedule, Ppo, PpoConfig, PpoLearner};
-use swarmrl::backend::Backend;
+use swarmrl::backend::{Backend, Squash};
 use swarmrl::env::{self, Randomization};
 use swarmrl::env::{eval_seed, evaluate};
 use swarmrl::rng::{stream, Stream};
@@ -25,6 +25,7 @@ fn config(hidden: Vec<usize>, minibatches: usize) -> PpoConfig {
         max_grad_norm: 0.5,
         target_kl: None,
         kl_schedule: KlSchedule::Epoch,
+        squash: Squash::Tanh,
         sde_sample_freq: None,
         hidden,
         state_dependent_std: false,
@@ -166,6 +167,29 @@ fn kl_schedules_move_the_lr_as_often_as_they_say() {
                 (r / want_r - 1.0).abs() < 1e-4,
                 "{schedule:?} iteration {i}: lr {r}, want {want_r}"
             );
+        }
+    }
+}
+
+/// The early stop (SB3's `target_kl`) against a bound every update passes (1e-9): the first
+/// minibatch's KL is exactly 0, since the policy is still the rollout's, so it steps; the second
+/// steps and its KL ends the rollout's updates, so 2 of 3 × 5 take effect, in every iteration
+/// (the lr is written back at each rollout; left at 0 the second iteration's KLs would all be
+/// 0 and count 15). Against a bound none passes (1e3), all 15 do. The lr logged stays ppo.lr.
+#[test]
+fn early_stop_ends_each_rollouts_updates_at_the_kl_bound() {
+    let be = common::cpu();
+    for (target, want) in [(1e-9, 2.0), (1e3, 15.0)] {
+        let mut cfg = config(vec![8], 5);
+        (cfg.target_kl, cfg.kl_schedule, cfg.epochs) = (Some(target), KlSchedule::EarlyStop, 3);
+        let mut host = env::make("pendulum", 40, 4, &Randomization::none()).unwrap();
+        let mut dev = swarmrl::env::HostEnv::new(&be, host.as_mut()).unwrap();
+        let (lines, _) = train_on(&be, cfg, &mut dev, 3 * 40 * 16);
+        assert_eq!(lines.len(), 3);
+        for (i, l) in lines.iter().enumerate() {
+            let get = |k: &str| l.iter().find(|m| m.0 == k).unwrap().1;
+            assert_eq!(get("updates"), want, "target {target}, iteration {i}");
+            assert!((get("lr") - 1e-3).abs() < 1e-9, "target {target}, iteration {i}");
         }
     }
 }
@@ -331,6 +355,42 @@ fn ppo_on_the_resident_pendulum_reads_back_once_per_iteration() {
 /// A PPO run with gSDE on the GPU and on the CPU from the same seed, both with the host env:
 /// the first iterations agree metric by metric (the exploration matrices come from the host's
 /// stream, so both sides explore alike; rounding then grows as in any two runs).
+/// SB3's recipe (gSDE, the clipped Gaussian and the early stop) on both backends: the stop
+/// (after each rollout's second minibatch, with a bound of 1e-9) and the clip agree.
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn ppo_with_sde_clip_and_early_stop_agrees_on_gpu_and_cpu() {
+    let mut cfg = config(vec![16, 16], 4);
+    (cfg.sde_sample_freq, cfg.squash, cfg.init_log_std) = (Some(4), Squash::Clip, 1.0);
+    (cfg.target_kl, cfg.kl_schedule) = (Some(1e-9), KlSchedule::EarlyStop);
+    let (envs, iters) = (64usize, 3u64);
+    let mut runs = Vec::new();
+    for gpu in [false, true] {
+        let mut host = env::make("pendulum", envs, 4, &Randomization::none()).unwrap();
+        let steps = iters * envs as u64 * 16;
+        runs.push(if gpu {
+            let be = common::gpu();
+            let mut dev = swarmrl::env::HostEnv::new(be, host.as_mut()).unwrap();
+            train_on(be, cfg.clone(), &mut dev, steps)
+        } else {
+            let be = common::cpu();
+            let mut dev = swarmrl::env::HostEnv::new(&be, host.as_mut()).unwrap();
+            train_on(&be, cfg.clone(), &mut dev, steps)
+        });
+    }
+    let get = |l: &[(&str, f64)], k: &str| l.iter().find(|m| m.0 == k).map(|m| m.1).unwrap();
+    for (i, (c, g)) in runs[0].0.iter().zip(&runs[1].0).enumerate() {
+        assert_eq!((get(c, "updates"), get(g, "updates")), (2.0, 2.0), "iteration {i}");
+        for k in ["policy_loss", "value_loss", "approx_kl", "action_std"] {
+            let (cv, gv) = (get(c, k), get(g, k));
+            assert!(
+                (gv - cv).abs() <= 2e-3 * cv.abs().max(1e-3),
+                "iteration {i}: {k} cpu {cv} gpu {gv}"
+            );
+        }
+    }
+}
+
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn ppo_with_sde_agrees_on_gpu_and_cpu() {

@@ -11,7 +11,7 @@ mod common;
 
 use common::{assert_close, rand_vec, to_f64};
 use serde_json::Value;
-use swarmrl::backend::{Backend, PpoPolicyLoss, Sde, View, SDE_EPS};
+use swarmrl::backend::{Backend, PpoPolicyLoss, Sde, Squash, View, SDE_EPS};
 use swarmrl::rng::{stream, Stream};
 
 const FIXTURE: &str = include_str!("fixtures/sde_oracle.json");
@@ -63,6 +63,7 @@ fn sde_ops_match_reference<B: Backend>(be: &B) {
     let (act, xi) = (be.zeros(rows * a).unwrap(), be.zeros(rows * a).unwrap());
     be.sde_sample(
         p,
+        Squash::Tanh,
         whole(&fb, rows * h),
         whole(&lb, h * a),
         whole(&zb, rows * h * a),
@@ -72,6 +73,7 @@ fn sde_ops_match_reference<B: Backend>(be: &B) {
     )
     .unwrap();
     let (mut want_a, mut want_xi) = (vec![0.0; rows * a], vec![0.0; rows * a]);
+    let mut want_clipped = vec![0.0; rows * a];
     for r in 0..rows {
         for d in 0..a {
             let eps: f64 = (0..h)
@@ -82,11 +84,29 @@ fn sde_ops_match_reference<B: Backend>(be: &B) {
                 })
                 .sum();
             want_a[r * a + d] = (heads[r * 2 * a + d] as f64 + eps).tanh();
+            want_clipped[r * a + d] = (heads[r * 2 * a + d] as f64 + eps).clamp(-1.0, 1.0);
             want_xi[r * a + d] = eps / ls[r * a + d].min(2.0).exp();
         }
     }
     assert_close("sde_sample action", &be.read(whole(&act, rows * a)).unwrap(), &want_a, 1e-5);
     assert_close("sde_sample ξ", &be.read(whole(&xi, rows * a)).unwrap(), &want_xi, 1e-4);
+    // SB3's PPO clips the same u to the bounds instead, and ξ is unchanged.
+    be.sde_sample(
+        p,
+        Squash::Clip,
+        whole(&fb, rows * h),
+        whole(&lb, h * a),
+        whole(&zb, rows * h * a),
+        whole(&hb, rows * 2 * a),
+        whole(&act, rows * a),
+        whole(&xi, rows * a),
+    )
+    .unwrap();
+    let clipped = want_clipped.iter().filter(|v| v.abs() == 1.0).count();
+    assert!(clipped > 0 && clipped < rows * a, "{clipped} of {} actions clipped", rows * a);
+    let got = be.read(whole(&act, rows * a)).unwrap();
+    assert_close("sde_sample clipped action", &got, &want_clipped, 1e-5);
+    assert_close("sde_sample ξ, clipped", &be.read(whole(&xi, rows * a)).unwrap(), &want_xi, 1e-4);
 
     // The backward pass against finite differences of J(L) = Σ w_rd log σ_rd(L).
     let w = rand_vec(rows * a, -1.0, 1.0, 704);
@@ -166,6 +186,7 @@ fn sde_matches_torch_autograd<B: Backend>(be: &B) {
     let (act, xi) = (be.zeros(rows * a).unwrap(), be.zeros(rows * a).unwrap());
     be.sde_sample(
         p,
+        Squash::Tanh,
         fv,
         whole(&l_old, h * a),
         whole(&z, rows * h * a),
@@ -329,7 +350,8 @@ impl<B: Backend> SacCase<B> {
         let [f, l, heads] = self.views();
         be.sde_log_std(self.p, f, l, heads).unwrap();
         let (act, xi) = (whole(&self.act, rows * a), whole(&self.xi, rows * a));
-        be.sde_sample(self.p, f, l, whole(&self.z, rows * h * a), heads, act, xi).unwrap();
+        be.sde_sample(self.p, Squash::Tanh, f, l, whole(&self.z, rows * h * a), heads, act, xi)
+            .unwrap();
         be.sde_tanh_log_prob(self.p, heads, xi, whole(&self.logp, rows)).unwrap();
         (be.read(heads).unwrap(), be.read(act).unwrap(), be.read(whole(&self.logp, rows)).unwrap())
     }

@@ -328,4 +328,52 @@ mod tests {
             assert_eq!(before, ppo.act_deterministic(&be, &probe, 2).unwrap(), "every {every}");
         }
     }
+
+    /// With `squash = Clip` the rollout sends clip(μ + σξ, −1, 1) (SB3's PPO), and the stored
+    /// ξ and heads give back that u; with a wide σ most actions sit on the bounds, which tanh
+    /// never reaches. The deterministic action is clip(μ): 1 exactly for a μ of 3, where tanh
+    /// gives 0.995. Both with and without gSDE.
+    #[test]
+    fn a_clipped_policy_explores_and_acts_within_the_bounds() {
+        let be = CpuBackend::new();
+        for sde in [None, Some(4)] {
+            let (n, a, seed) = (9usize, 1usize, 5u64);
+            let mut cfg = sde_config(0);
+            (cfg.squash, cfg.sde_sample_freq, cfg.init_log_std) = (Squash::Clip, sde, 1.0);
+            let mut host = env::make("pendulum", n, seed, &Randomization::none()).unwrap();
+            let mut dev = HostEnv::new(&be, host.as_mut()).unwrap();
+            dev.reset(&be, seed).unwrap();
+            let mut ppo = Ppo::new(&be, cfg, 3, a, n, n, seed).unwrap();
+            ppo.collect(&be, &mut dev).unwrap();
+            let rows = 10 * n;
+            let heads = be.read(view(&ppo.roll.heads, rows * 2 * a)).unwrap();
+            let noise = be.read(view(&ppo.roll.noise, rows * a)).unwrap();
+            let action = be.read(view(&ppo.roll.action, n * a)).unwrap();
+            // The action buffer holds the last step's actions.
+            let last = (rows - n) * a;
+            for e in 0..n {
+                let (mu, ls) = (heads[(last + e) * 2], heads[(last + e) * 2 + 1]);
+                let u = mu + ls.clamp(-20.0, 2.0).exp() * noise[last + e];
+                assert!(
+                    (action[e] - u.clamp(-1.0, 1.0)).abs() <= 1e-5,
+                    "{sde:?}, env {e}: action {} for u {u}",
+                    action[e]
+                );
+            }
+            let mut bounded = 0;
+            for r in 0..rows {
+                let u = heads[r * 2] + heads[r * 2 + 1].clamp(-20.0, 2.0).exp() * noise[r];
+                bounded += (u.abs() >= 1.0) as usize;
+            }
+            assert!(bounded > rows / 3, "{sde:?}: only {bounded} of {rows} u outside the bounds");
+            // μ's bias at 3 and at −3: the deterministic actions are the bounds themselves.
+            let probe = [0.3f32, -0.8, 1.5];
+            let last_layer = *ppo.actor.layers.last().unwrap();
+            for (bias, want) in [(3.0f32, 1.0f32), (-3.0, -1.0)] {
+                be.write(View::new(&ppo.actor.params, last_layer.b_off, 1), &[bias]).unwrap();
+                // The μ rows' weights are tiny (gain 0.01), so μ ≈ the bias.
+                assert_eq!(ppo.act_deterministic(&be, &probe, 1).unwrap(), [want], "{sde:?}");
+            }
+        }
+    }
 }
