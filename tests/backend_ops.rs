@@ -1237,12 +1237,14 @@ fn ppo_ops_match_reference<B: Backend>(be: &B) {
     ] {
         let (kb, lb) = (be.upload(&[kl]).unwrap(), be.upload(&[lr]).unwrap());
         be.kl_adapt(rule, View::new(&kb, 0, 1), View::new(&lb, 0, 1)).unwrap();
-        assert_close(
-            &format!("kl_adapt {rule:?} kl={kl}"),
-            &be.read(View::new(&lb, 0, 1)).unwrap(),
-            &[want],
-            1e-6,
-        );
+        let got = be.read(View::new(&lb, 0, 1)).unwrap();
+        let what = format!("kl_adapt {rule:?} kl={kl}");
+        if want == 0.0 {
+            // The stop writes 0 itself, which Adam reads as "skip".
+            assert_eq!(got, [0.0], "{what}");
+        } else {
+            assert_close(&what, &got, &[want], 1e-6);
+        }
     }
 }
 
