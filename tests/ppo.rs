@@ -426,3 +426,21 @@ fn ppo_with_sde_agrees_on_gpu_and_cpu() {
     // gSDE's σ(s) starts from f(s)·e^0: far from the independent Gaussian's σ = 1.
     assert!((get(&lines[0][0], "action_std") - 1.0).abs() > 0.05, "gSDE's σ(s) is in the log");
 }
+
+/// Every recipe in configs/ parses (an unknown key or a wrong kind is an error), and each PPO
+/// recipe makes a valid PPO configuration, so a recipe cannot ship with a setting PPO refuses.
+#[test]
+fn every_shipped_config_loads() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    let mut ppo = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let mut cfg = swarmrl::config::Config::default();
+        cfg.merge_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        if path.file_name().unwrap().to_string_lossy().contains("_ppo") {
+            PpoConfig::from_config(&cfg).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            ppo += 1;
+        }
+    }
+    assert!(ppo >= 4, "{ppo} PPO recipes in {}", dir.display());
+}
