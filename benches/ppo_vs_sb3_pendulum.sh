@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # PPO on Pendulum against Stable-Baselines3 at SB3's own settings (1024 envs × 16 steps, 10
 # epochs of 32 minibatches, [64, 64], γ 0.9, λ 0.95, lr 1e-3), interleaved per seed: swarmrl
-# without gSDE and with it, then SB3 with gSDE and without (both with RL Zoo's sde_sample_freq 4). Each run's deterministic policy
-# is scored in Gymnasium's Pendulum-v1 after 200k, 500k and 1M env steps (whole rollouts:
-# 212,992, 507,904 and 1,015,808), on the same 20 seeded episodes for both: swarmrl's through
-# its exported policy.safetensors (benches/peers/gym_eval_policy.py), SB3's through
-# model.predict. swarmrl runs each budget as its own seeded run: a run is deterministic and no
+# (configs/pendulum_ppo_sb3.toml: SB3's clipped Gaussian, its σ₀, no normaliser, and SB3's
+# early stop at a KL of 0.03) without gSDE and with it, then SB3 with gSDE and without (both
+# with RL Zoo's sde_sample_freq 4). Each run's deterministic policy is scored in Gymnasium's
+# Pendulum-v1 after 200k, 500k and 1M env steps (whole rollouts: 212,992, 507,904 and
+# 1,015,808), on the same 20 seeded episodes for both: swarmrl's through its exported
+# policy.safetensors (benches/peers/gym_eval_policy.py), SB3's through model.predict. swarmrl runs each budget as its own seeded run: a run is deterministic and no
 # setting depends on the budget, so it is the start of the longer one. Prints one JSON line per
 # run and budget (also kept in $OUT/results.jsonl), then the mean ± std over seeds per system
 # and budget and the throughput ratio (training only, evaluations excluded).
@@ -30,12 +31,13 @@ systems=${SYSTEMS:-swarmrl sb3}
 for seed in ${SEEDS:-0 1 2 3 4}; do
   for sde in 0 1; do
     [[ " $systems " == *" swarmrl "* ]] || continue
-    v=()
-    [ "$sde" = 1 ] && v=(--set ppo.use_sde=true --set ppo.sde_sample_freq=4)
+    v=(--set ppo.use_sde=false)
+    [ "$sde" = 1 ] && v=(--set ppo.use_sde=true)
     for budget in $budgets; do
       dir="$out/swarmrl-sde$sde-$seed-$budget"
-      $BIN ppo --env pendulum --envs 1024 --steps "$budget" --seed "$seed" --device cpu --force \
-        --out "$dir" --set run.log_interval=100000000 --set run.checkpoint_every=0 "${v[@]}" \
+      $BIN ppo --env pendulum --config configs/pendulum_ppo_sb3.toml --envs 1024 --steps "$budget" \
+        --seed "$seed" --device cpu --force --out "$dir" --set run.log_interval=100000000 \
+        --set run.checkpoint_every=0 "${v[@]}" \
         >"$dir.log" 2>&1
       gym=$("$PY" benches/peers/gym_eval_policy.py "$dir/policy.safetensors" pendulum "$episodes" "$eval_seed")
       python3 - "$dir" "$gym" "$seed" "$budget" "$sde" >>"$res" <<'PY'
