@@ -2,7 +2,9 @@
 //! iteration's report read back once.
 
 use super::{KlSchedule, Ppo};
-use crate::backend::{join, view, Backend, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, View};
+use crate::backend::{
+    join, view, Backend, BackendKind, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, View,
+};
 use crate::error::Result;
 use crate::rng::Stream;
 
@@ -27,10 +29,18 @@ impl<B: Backend> Ppo<B> {
             // Each rollout's updates start at the configured lr; a stop sets it to 0.
             be.write(lr, &[self.actor_opt.cfg.lr])?;
         }
+        // On the CPU the lr is host memory, so the host sees a stop at once and runs none of the
+        // minibatches whose steps Adam would skip (on the GPU they run and change nothing).
+        let host_sees_stop = early_stop.is_some() && be.kind() == BackendKind::Cpu;
+        let mut stopped = false;
         for epoch in 0..c.epochs {
-            // Fisher–Yates with the run's minibatch stream.
+            // Fisher–Yates with the run's minibatch stream, drawn after a stop too, so that the
+            // stream stays the one the GPU draws.
             for i in (1..total).rev() {
                 idx.swap(i, rng.below(i as u32 + 1) as usize);
+            }
+            if stopped {
+                continue;
             }
             be.write(view(&r.idx, total), bytemuck::cast_slice(&idx))?;
             for m in 0..c.minibatches {
@@ -153,6 +163,21 @@ impl<B: Backend> Ppo<B> {
                     be.kl_adapt(KlRule::Stop(target as f32), kl, lr)?;
                 }
                 k += 1;
+                if host_sees_stop && be.read(lr)?[0] == 0.0 {
+                    // Adam counts the steps it skips; so do the optimisers here, so that the
+                    // parameters come out bit for bit as if every minibatch had run.
+                    let left = (c.epochs * c.minibatches - k) as u32;
+                    self.actor_opt.t += left;
+                    self.critic_opt.t += left;
+                    if let Some(s) = self.sde.as_mut() {
+                        s.opt.t += left;
+                    }
+                    stopped = true;
+                    break;
+                }
+            }
+            if stopped {
+                continue;
             }
             // The epoch's means: its minibatches' KL is the whole rollout's KL from the old
             // policy, measured as the policy moved through the epoch.
@@ -215,11 +240,17 @@ impl<B: Backend> Ppo<B> {
         let a = self.act_dim;
         let mean_log_std =
             rep[l.heads_mean + a..l.len].iter().map(|&v| v as f64).sum::<f64>() / a as f64;
+        // After a stop the CPU skips the epochs' means, so the early stop logs the KL of the
+        // last minibatch that stepped instead.
+        let kl_late = match early_stop {
+            Some(_) => ("approx_kl_last_update", stats[4 * (applied - 1) + 1] as f64),
+            None => ("approx_kl_last_epoch", rep[last_epoch + 1] as f64),
+        };
         let mut metrics = vec![
             ("policy_loss", mean(0)),
             ("value_loss", mean(3)),
             ("approx_kl", mean(1)),
-            ("approx_kl_last_epoch", rep[last_epoch + 1] as f64),
+            kl_late,
             ("clip_fraction", mean(2)),
             ("lr", lr as f64),
             ("action_std", mean_log_std.exp()),
