@@ -138,23 +138,30 @@ pub mod ppo_math {
         (loss, g)
     }
 
-    /// gSDE's log σ_d(s) = ½ ln(Σ_i f_i² e^{2 L_id} + ε) for one row's features `f [latent]`
-    /// and `log_std [latent, A]` (see [`super::Sde`]).
-    pub fn sde_log_std(f: &[f32], log_std: &[f32], a: usize, d: usize) -> f32 {
+    /// gSDE's log σ_d(s) = ½ ln(Σ_i f_i² e^{2 L_id} + ε) for one row's features `f [latent]`,
+    /// from `var_scale [latent, A]` = e^{2L} of `log_std` (see [`super::Sde`]; [`sde_exp`]
+    /// computes it once for all rows).
+    pub fn sde_log_std(f: &[f32], var_scale: &[f32], a: usize, d: usize) -> f32 {
         let mut var = 0.0f32;
         for (i, &fi) in f.iter().enumerate() {
-            var += fi * fi * (2.0 * log_std[i * a + d]).exp();
+            var += fi * fi * var_scale[i * a + d];
         }
         0.5 * (var + super::SDE_EPS).ln()
     }
 
-    /// gSDE's noise ε_d = Σ_i f_i e^{L_id} Z_id for one row's features and its `z [latent, A]`.
-    pub fn sde_noise(f: &[f32], log_std: &[f32], z: &[f32], a: usize, d: usize) -> f32 {
+    /// gSDE's noise ε_d = Σ_i f_i e^{L_id} Z_id for one row's features and its `z [latent, A]`,
+    /// from `scale [latent, A]` = e^L.
+    pub fn sde_noise(f: &[f32], scale: &[f32], z: &[f32], a: usize, d: usize) -> f32 {
         let mut eps = 0.0f32;
         for (i, &fi) in f.iter().enumerate() {
-            eps += fi * log_std[i * a + d].exp() * z[i * a + d];
+            eps += fi * scale[i * a + d] * z[i * a + d];
         }
         eps
+    }
+
+    /// e^{k·L} elementwise: the scales gSDE's rows share (k = 1 for the noise, 2 for σ²).
+    pub fn sde_exp(log_std: &[f32], k: f32) -> Vec<f32> {
+        log_std.iter().map(|&l| (k * l).exp()).collect()
     }
 
     /// One row of [`crate::backend::Backend::sde_tanh_log_prob`]: log π of the squashed

@@ -234,9 +234,10 @@ pub(super) fn sde_log_std(
     let lr = Raw::new(log_std);
     let hr = Raw::new(heads);
     let (f, l, out) = unsafe { (fr.slice(), lr.slice(), hr.slice_mut()) };
+    let e2l = ppo_math::sde_exp(l, 2.0);
     for r in 0..p.rows {
         for d in 0..a {
-            out[r * 2 * a + a + d] = ppo_math::sde_log_std(&f[r * h..(r + 1) * h], l, a, d);
+            out[r * 2 * a + a + d] = ppo_math::sde_log_std(&f[r * h..(r + 1) * h], &e2l, a, d);
         }
     }
     Ok(())
@@ -263,11 +264,12 @@ pub(super) fn sde_sample(
     let nr = Raw::new(noise);
     let (f, l, zs, hs) = unsafe { (fr.slice(), lr.slice(), zr.slice(), hr.slice()) };
     let (act, xi) = unsafe { (ar.slice_mut(), nr.slice_mut()) };
+    let el = ppo_math::sde_exp(l, 1.0);
     for r in 0..p.rows {
         let fr = &f[r * h..(r + 1) * h];
         let zr = &zs[r * h * a..(r + 1) * h * a];
         for d in 0..a {
-            let eps = ppo_math::sde_noise(fr, l, zr, a, d);
+            let eps = ppo_math::sde_noise(fr, &el, zr, a, d);
             let mu = hs[r * 2 * a + d];
             let sigma = hs[r * 2 * a + a + d].clamp(-20.0, 2.0).exp();
             act[r * a + d] = squash.apply(mu + eps);
@@ -294,6 +296,7 @@ pub(super) fn sde_log_std_backward(
     let glr = Raw::new(grad_log_std);
     let (f, l, hs) = unsafe { (fr.slice(), lr.slice(), hr.slice()) };
     let (g, gl) = unsafe { (gr.slice_mut(), glr.slice_mut()) };
+    let e2l = ppo_math::sde_exp(l, 2.0);
     gl.fill(0.0);
     for r in 0..p.rows {
         for d in 0..a {
@@ -301,7 +304,7 @@ pub(super) fn sde_log_std_backward(
             let g_ls = g[r * 2 * a + a + d] / (2.0 * hs[r * 2 * a + a + d]).exp();
             for i in 0..h {
                 let fi = f[r * h + i];
-                gl[i * a + d] += g_ls * fi * fi * (2.0 * l[i * a + d]).exp();
+                gl[i * a + d] += g_ls * fi * fi * e2l[i * a + d];
             }
             g[r * 2 * a + a + d] = 0.0;
         }
