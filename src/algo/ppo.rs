@@ -7,7 +7,8 @@
 //! outputs [μ, log σ]; with `state_dependent_std = false` the log σ rows of the last layer get
 //! no weight gradient and log σ is a learned per-dimension bias (SB3's and RSL-RL's default).
 //! The tanh Jacobian term of log π is the same for old and new parameters at a stored u, so the
-//! ratio uses the Gaussian density of u = μ_old + σ_old ξ alone.
+//! ratio uses the Gaussian density of u = μ_old + σ_old ξ alone. With `ppo.squash = "clip"` the
+//! env gets clip(u, −1, 1) instead (Stable-Baselines3's PPO) and the loss is the same one on u.
 //!
 //! Time limits bootstrap: at a truncation, γ·V(s_final) is added to the reward before GAE, and
 //! only a true termination cuts the return to zero (CleanRL's PPO treats both as termination).
