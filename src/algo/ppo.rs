@@ -81,6 +81,11 @@ pub struct PpoConfig {
 }
 
 impl PpoConfig {
+    /// The KL that ends a rollout's updates, with [`KlSchedule::EarlyStop`].
+    pub fn early_stop_kl(&self) -> Option<f64> {
+        self.target_kl.filter(|_| self.kl_schedule == KlSchedule::EarlyStop)
+    }
+
     /// The `[ppo]` section, range-checked.
     pub fn from_config(c: &Config) -> Result<Self> {
         let s = &c.ppo;

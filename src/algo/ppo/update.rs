@@ -3,7 +3,7 @@
 
 use super::{KlSchedule, Ppo};
 use crate::backend::{
-    join, view, Backend, BackendKind, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, View,
+    join, ppo_math, view, Backend, BackendKind, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, View,
 };
 use crate::error::Result;
 use crate::rng::Stream;
@@ -24,7 +24,7 @@ impl<B: Backend> Ppo<B> {
         let mut idx: Vec<u32> = (0..total as u32).collect();
         let hl = c.hidden.len().saturating_sub(1);
         let mut k = 0;
-        let early_stop = c.target_kl.filter(|_| c.kl_schedule == KlSchedule::EarlyStop);
+        let early_stop = c.early_stop_kl();
         if early_stop.is_some() {
             // Each rollout's updates start at the configured lr; a stop sets it to 0.
             be.write(lr, &[self.actor_opt.cfg.lr])?;
@@ -205,14 +205,14 @@ impl<B: Backend> Ppo<B> {
         let rep = be.read(self.report(0, l.len))?;
         let stats = &rep[l.stats..l.epoch_stats];
         let total = self.cfg.epochs * self.cfg.minibatches;
-        let early_stop =
-            self.cfg.target_kl.filter(|_| self.cfg.kl_schedule == KlSchedule::EarlyStop);
+        let early_stop = self.cfg.early_stop_kl();
         // With the early stop, the minibatches whose steps were taken: up to the first whose KL
-        // passed the bound, which still stepped.
+        // the device's rule stopped at (read with that rule, in f32), which still stepped.
         let applied = match early_stop {
-            Some(t) => {
-                stats.chunks_exact(4).position(|s| s[1] as f64 > 1.5 * t).map_or(total, |i| i + 1)
-            }
+            Some(t) => stats
+                .chunks_exact(4)
+                .position(|s| ppo_math::kl_lr(KlRule::Stop(t as f32), s[1], 1.0) == 0.0)
+                .map_or(total, |i| i + 1),
             None => total,
         };
         let mean = |c: usize| {
