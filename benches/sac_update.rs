@@ -69,6 +69,7 @@ fn main() {
     for (obs, act, hidden) in [(3usize, 1usize, vec![256usize, 256]), (17, 6, vec![256, 256])] {
         let cfg = SacConfig {
             lr: 3e-4,
+            actor_lr: None,
             gamma: 0.99,
             tau: 0.005,
             batch_size: 256,
