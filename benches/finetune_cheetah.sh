@@ -18,7 +18,10 @@
 # slow_actor_utd2 and slow_actor_utd4 (the same with two and four updates per real step), and
 # slow_actor_utd2_w10k (two updates per real step over 10000 critic-only updates, the same 5000
 # real steps as the recipe's warm-up), and slow_actor_utd2_anchor10k (the slow actor at two
-# updates per real step with the recipe's anchor over 10000 actor updates), for STEPS real steps.
+# updates per real step with the recipe's anchor over 10000 actor updates), for STEPS real steps;
+# anchor10k is the recipe with the anchor over 10000 actor updates, for STEPS real steps;
+# target_entropy_X is the recipe with SAC's target entropy at X per action dimension (SAC's is
+# −1), e.g. target_entropy_0 or target_entropy_-0.5, for STEPS real steps.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
@@ -89,6 +92,9 @@ for seed in $seeds; do
         --set finetune.critic_warmup=10000 ;;
       slow_actor_utd2_anchor10k) ft slow_actor_utd2_anchor10k "$steps" --set finetune.scratch=false \
         --set finetune.bc_decay=10000 --set finetune.actor_lr=3e-5 --set finetune.utd=2 ;;
+      anchor10k) ft anchor10k "$steps" --set finetune.scratch=false --set finetune.bc_decay=10000 ;;
+      target_entropy_*) ft "$v" "$steps" --set finetune.scratch=false \
+        --set finetune.target_entropy_per_dim="${v#target_entropy_}" ;;
       redq5) ft redq5 "$steps" --set finetune.scratch=false --set finetune.critics=5 $sim50k ;;
       *) echo "unknown variant '$v'" >&2; exit 2 ;;
     esac

@@ -120,6 +120,20 @@ impl Stream {
         let h = self.next4();
         box_muller(h[0], h[1])[0]
     }
+    /// Fills `out` with the next `out.len()` draws of [`Stream::normal`], the same values in
+    /// the same order, computed in parallel: each draw's key is its own counter, so a chunk needs
+    /// no state from the chunks before it.
+    pub fn fill_normal(&mut self, out: &mut [f32]) {
+        use rayon::prelude::*;
+        const CHUNK: usize = 4096;
+        let start = *self;
+        out.par_chunks_mut(CHUNK).enumerate().for_each(|(k, chunk)| {
+            let mut s = start;
+            s.counter = s.counter.wrapping_add((k * CHUNK) as u32);
+            chunk.iter_mut().for_each(|v| *v = s.normal());
+        });
+        self.counter = self.counter.wrapping_add(out.len() as u32);
+    }
     /// Uniform integer in [0, n), by multiply-shift (bias below 2^-32 · n).
     #[inline]
     pub fn below(&mut self, n: u32) -> u32 {
@@ -130,6 +144,21 @@ impl Stream {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The parallel fill is the sequential draws, across chunk boundaries and a counter that
+    /// wraps, and leaves the stream where they would.
+    #[test]
+    fn fill_normal_is_the_sequential_draws() {
+        let mut seq = Stream::new(11, stream::SDE);
+        seq.counter = u32::MAX - 5000;
+        let mut par = seq;
+        let want: Vec<f32> = (0..10_007).map(|_| seq.normal()).collect();
+        let mut got = vec![0.0; 10_007];
+        par.fill_normal(&mut got);
+        assert_eq!(got, want);
+        assert_eq!(par, seq);
+        assert_eq!(par.normal(), seq.normal());
+    }
 
     #[test]
     fn uniform_moments_and_range() {

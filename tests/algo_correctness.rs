@@ -94,6 +94,7 @@ fn small_sac_config(autotune: bool) -> SacConfig {
         batch_size: 33,
         hidden: vec![17, 9],
         autotune,
+        target_entropy_per_dim: -1.0,
         init_alpha: 0.5,
         log_std_bounds: (-20.0, 2.0),
         actor_activation: swarmrl::backend::Activation::Relu,
@@ -256,6 +257,25 @@ fn fixed_alpha_stays_fixed<B: Backend>(be: &B) {
     }
 }
 
+/// α follows the target entropy: far below the policy's entropy (−4 per dimension) it falls,
+/// and near the most a squashed action can have (0.69 per dimension, ln 2 being the uniform
+/// action's) it rises, from the same start on the same batches. A target that is ignored
+/// moves both the same way.
+fn alpha_follows_the_target_entropy<B: Backend>(be: &B) {
+    let mut alphas = Vec::new();
+    for target in [-4.0, 0.69] {
+        let cfg = SacConfig { target_entropy_per_dim: target, ..small_sac_config(true) };
+        let (_, mut replay, mut batch) = small_sac(be, 9);
+        let mut sac = Sac::new(be, cfg, 3, 2, 4, 9).unwrap();
+        for _ in 0..5 {
+            replay.sample(be, 9, &mut batch).unwrap();
+            sac.update(be, &batch).unwrap();
+        }
+        alphas.push(be.read(view(&sac.log_alpha, 1)).unwrap()[0].exp());
+    }
+    assert!(alphas[0] < 0.5 && alphas[1] > 0.5, "α from 0.5 at targets −4 and 0.69: {alphas:?}");
+}
+
 /// TD3's delay d = 2: the first critic step leaves the actor and every target network as they
 /// were; the second moves them all.
 fn policy_delay_holds_actor_and_targets<B: Backend>(be: &B) {
@@ -375,6 +395,7 @@ backend_suite!(
     redq_targets_take_the_minimum_of_the_drawn_pair,
     redq_with_equal_critics_is_sac,
     fixed_alpha_stays_fixed,
+    alpha_follows_the_target_entropy,
     policy_delay_holds_actor_and_targets,
     late_action_critic_gradients,
     truncation_bootstraps,

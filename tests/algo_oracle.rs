@@ -120,6 +120,7 @@ fn sac_update_matches_torch<B: Backend>(be: &B) {
         batch_size: b,
         hidden: c["hidden"].as_array().unwrap().iter().map(usize_of).collect(),
         autotune: true,
+        target_entropy_per_dim: -1.0,
         init_alpha: log_alpha.exp(),
         log_std_bounds: (bounds[0], bounds[1]),
         actor_activation: swarmrl::backend::Activation::Relu,

@@ -351,6 +351,10 @@ fn bad_training_settings_are_one_line_errors() {
             &["train", "--algo", "ddpg", "--set", "ddpg.critic_action=output", "--device", "cpu"],
             "ddpg.critic_action must be",
         ),
+        (
+            &["train", "--algo", "sac", "--set", "sac.target_entropy_per_dim=1", "--device", "cpu"],
+            "sac.target_entropy_per_dim must be finite and below ln 2",
+        ),
         (&["finetune", "--from", "nowhere"], "nowhere"),
         (
             &["ppo", "--env", "pendulum", "--set", "ppo.squash=sigmoid", "--device", "cpu"],

@@ -49,8 +49,11 @@ pub struct SacConfig {
     pub hidden: Vec<usize>,
     /// The actor's widths when they differ from the critics' (a fine-tuned pretrained policy).
     pub actor_hidden: Option<Vec<usize>>,
-    /// Learn α (eq. 18) toward entropy −dim(A); else keep `init_alpha` fixed.
+    /// Learn α (eq. 18) toward the target entropy below; else keep `init_alpha` fixed.
     pub autotune: bool,
+    /// The target entropy per action dimension: the target is this times dim(A). −1 is the
+    /// paper's −dim(A) (Section 5, SB3's "auto").
+    pub target_entropy_per_dim: f32,
     /// The starting α.
     pub init_alpha: f32,
     /// log σ is clamped to [−20, 2] as in the authors' code and SB3.
@@ -89,6 +92,10 @@ impl SacConfig {
             hidden: s.hidden.clone(),
             actor_hidden: None,
             autotune: s.autotune,
+            target_entropy_per_dim: target_entropy_per_dim(
+                "sac.target_entropy_per_dim",
+                s.target_entropy_per_dim,
+            )?,
             init_alpha: positive_f32("sac.init_alpha", s.init_alpha)?,
             log_std_bounds: (-20.0, 2.0),
             actor_activation: Activation::Relu,
@@ -108,6 +115,20 @@ pub fn critic_count(key: &str, n: usize) -> Result<usize> {
         return Err(Error::Config(format!("{key} must be from 2 to 64 critics, got {n}")));
     }
     Ok(n)
+}
+
+/// A target entropy per action dimension, finite and below ln 2, the entropy of the uniform
+/// action on [−1, 1] and the most a squashed action can have: a target above it would drive α
+/// up without end.
+pub fn target_entropy_per_dim(key: &str, x: f64) -> Result<f32> {
+    let v = x as f32;
+    if v.is_finite() && v < std::f32::consts::LN_2 {
+        Ok(v)
+    } else {
+        Err(Error::Config(format!(
+            "{key} must be finite and below ln 2 = 0.693 (a uniform action's entropy), got {x}"
+        )))
+    }
 }
 
 /// gSDE's setting: its features are the last hidden layer's, so it needs one.
@@ -259,8 +280,7 @@ impl<B: Backend> Sac<B> {
             log_alpha: be.upload(&[cfg.init_alpha.ln()])?,
             alpha_grad: be.zeros(1)?,
             alpha_opt: Adam::new(be, opt, 1)?,
-            // −dim(A): paper Section 5 / SB3's "auto".
-            target_entropy: -(act_dim as f32),
+            target_entropy: cfg.target_entropy_per_dim * act_dim as f32,
             a_next: be.zeros(b * act_dim)?,
             logp_next: be.zeros(b)?,
             xi_next: be.zeros(b * act_dim)?,
@@ -735,6 +755,7 @@ mod tests {
             hidden: vec![7, 5],
             actor_hidden: None,
             autotune: true,
+            target_entropy_per_dim: -1.0,
             init_alpha: 0.5,
             log_std_bounds: (-20.0, 2.0),
             actor_activation: Activation::Relu,

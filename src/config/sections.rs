@@ -142,8 +142,11 @@ pub struct Sac {
     /// Vector steps between two update phases, each taking the updates due since the last: 1
     /// (SB3's train_freq; its gradient_steps is utd · num_envs · train_every).
     pub train_every: u64,
-    /// Learn α toward entropy −dim(A) (paper eq. 18); false keeps init_alpha fixed. true.
+    /// Learn α toward the target entropy (paper eq. 18); false keeps init_alpha fixed. true.
     pub autotune: bool,
+    /// The target entropy per action dimension, times dim(A): −1, the paper's −dim(A)
+    /// (Section 5; SB3's "auto"). Below ln 2, the most a squashed action can have.
+    pub target_entropy_per_dim: f64,
     /// Starting α: 1.0, SB3's "auto" start (CleanRL's log α = 0 is the same).
     pub init_alpha: f64,
     /// LayerNorm in every hidden layer of the critics (RLPD, Ball et al. 2023): false, as in
@@ -176,6 +179,7 @@ impl Default for Sac {
             utd: 1.0,
             train_every: 1,
             autotune: true,
+            target_entropy_per_dim: -1.0,
             init_alpha: 1.0,
             layer_norm: false,
             critics: 2,
@@ -379,6 +383,10 @@ pub struct Finetune {
     /// The starting α: 0.05, small, since the pretrained policy's entropy is already about
     /// right.
     pub init_alpha: f64,
+    /// The fine-tuned agent's target entropy per action dimension (see
+    /// `sac.target_entropy_per_dim`): −1, SAC's. A pretrained policy whose means sit near the
+    /// squash's bounds starts far below it, and a higher target keeps it exploring.
+    pub target_entropy_per_dim: f64,
     /// The fine-tuned agent's learning rate (the critics and α; the actor's is `actor_lr`); SAC
     /// from scratch keeps its recipe's. 1e-3, RL Zoo's for pendulum, with the short warm-up
     /// above, so that the fine-tuned agent learns as fast as SAC from scratch does (commit
@@ -448,6 +456,7 @@ impl Default for Finetune {
             learning_starts: 200,
             critic_warmup: 800,
             init_alpha: 0.05,
+            target_entropy_per_dim: -1.0,
             lr: 1e-3,
             actor_lr: 1e-4,
             sim_steps: 20_000,

@@ -21,7 +21,7 @@ use super::{read_safetensors, Config, EvalResult, RunDir};
 use crate::algo::normalizer::Normalizer;
 use crate::algo::offpolicy::{collect, CurvePoint, EvalPlan, LoopConfig, OffPolicyLearner};
 use crate::algo::replay::Replay;
-use crate::algo::sac::{critic_count, Sac, SacConfig};
+use crate::algo::sac::{critic_count, target_entropy_per_dim, Sac, SacConfig};
 use crate::algo::{Agent, Algo};
 use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, Squash, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
@@ -239,6 +239,8 @@ pub fn finetune_on<B: Backend>(
     let sim_envs = at_least("finetune.sim_envs", f.sim_envs, 1)?;
     // Every fine-tune setting is checked here, before SAC from scratch trains.
     let init_alpha = positive_f32("finetune.init_alpha", f.init_alpha)?;
+    let target_entropy =
+        target_entropy_per_dim("finetune.target_entropy_per_dim", f.target_entropy_per_dim)?;
     let lr = positive_f32("finetune.lr", f.lr)?;
     let bc_weight = non_negative_f32("finetune.bc_weight", f.bc_weight)?;
     let sim_fraction = f64_unit("finetune.sim_fraction", f.sim_fraction)?;
@@ -302,6 +304,7 @@ pub fn finetune_on<B: Backend>(
     ft_cfg.actor_hidden = Some(pre.hidden.clone());
     ft_cfg.actor_activation = pre.activation;
     ft_cfg.init_alpha = init_alpha;
+    ft_cfg.target_entropy_per_dim = target_entropy;
     ft_cfg.lr = lr;
     ft_cfg.actor_lr = match f.actor_lr {
         0.0 => None,

@@ -128,7 +128,8 @@ impl<B: Backend> Ppo<B> {
                 // SB3 draws new matrices at each rollout's start and every `every` steps of it.
                 let (h, hl) = (sde.latent, self.cfg.hidden.len() - 1);
                 if t == 0 || (every > 0 && t % every == 0) {
-                    let z: Vec<f32> = (0..n * h * a).map(|_| sde.rng.normal()).collect();
+                    let mut z = vec![0.0; n * h * a];
+                    sde.rng.fill_normal(&mut z);
                     be.write(view(&sde.z, n * h * a), &z)?;
                 }
                 let p = Sde { rows: n, latent: h, dim: a };
