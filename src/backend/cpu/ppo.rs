@@ -235,7 +235,33 @@ pub(super) fn sde_log_std(
     let hr = Raw::new(heads);
     let (f, l, out) = unsafe { (fr.slice(), lr.slice(), hr.slice_mut()) };
     let e2l = ppo_math::sde_exp(l, 2.0);
-    for r in 0..p.rows {
+    // Eight rows at a time, each summed over i in ppo_math::sde_log_std's order, so that the
+    // eight sums run in one vector: the block's features are transposed to [latent][8] first.
+    // The same operations in the same order per row, so the same bits.
+    const R: usize = 8;
+    let mut ft = vec![[0.0f32; R]; h];
+    let mut r0 = 0;
+    while r0 + R <= p.rows {
+        for (k, row) in f[r0 * h..(r0 + R) * h].chunks_exact(h).enumerate() {
+            for (t, &v) in ft.iter_mut().zip(row) {
+                t[k] = v;
+            }
+        }
+        for d in 0..a {
+            let mut var = [0.0f32; R];
+            for (t, i) in ft.iter().zip(0..h) {
+                let s = e2l[i * a + d];
+                for k in 0..R {
+                    var[k] += t[k] * t[k] * s;
+                }
+            }
+            for (k, v) in var.iter().enumerate() {
+                out[(r0 + k) * 2 * a + a + d] = 0.5 * (v + crate::backend::SDE_EPS).ln();
+            }
+        }
+        r0 += R;
+    }
+    for r in r0..p.rows {
         for d in 0..a {
             out[r * 2 * a + a + d] = ppo_math::sde_log_std(&f[r * h..(r + 1) * h], &e2l, a, d);
         }
@@ -297,16 +323,25 @@ pub(super) fn sde_log_std_backward(
     let (f, l, hs) = unsafe { (fr.slice(), lr.slice(), hr.slice()) };
     let (g, gl) = unsafe { (gr.slice_mut(), glr.slice_mut()) };
     let e2l = ppo_math::sde_exp(l, 2.0);
-    gl.fill(0.0);
-    for r in 0..p.rows {
-        for d in 0..a {
+    // One action dimension at a time, into a contiguous [latent] sum that runs in vectors over
+    // i; each element still adds the rows in order, so the bits are those of a row loop.
+    let mut col = vec![0.0f32; h];
+    let mut acc = vec![0.0f32; h];
+    for d in 0..a {
+        for (c, i) in col.iter_mut().zip(0..h) {
+            *c = e2l[i * a + d];
+        }
+        acc.fill(0.0);
+        for r in 0..p.rows {
             // ∂log σ_d/∂L_id = f_i² e^{2L_id} / σ_d², σ_d² = e^{2 log σ_d}.
             let g_ls = g[r * 2 * a + a + d] / (2.0 * hs[r * 2 * a + a + d]).exp();
-            for i in 0..h {
-                let fi = f[r * h + i];
-                gl[i * a + d] += g_ls * fi * fi * e2l[i * a + d];
+            for ((s, &fi), &c) in acc.iter_mut().zip(&f[r * h..(r + 1) * h]).zip(&col) {
+                *s += g_ls * fi * fi * c;
             }
             g[r * 2 * a + a + d] = 0.0;
+        }
+        for (i, &s) in acc.iter().enumerate() {
+            gl[i * a + d] = s;
         }
     }
     Ok(())
