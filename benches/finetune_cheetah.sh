@@ -29,7 +29,10 @@
 # PPO at benches/ppo_locomotion.sh's settings (64 envs × 32 steps, [128, 128] tanh), PPO_STEPS
 # env steps (1M unless set); PPO_HIDDEN sets its hidden layers (the fine-tuned actor inherits
 # them), e.g. [256,256], the width of SAC's actor from scratch.
-# SAC from scratch at its defaults (lr 3e-4, 5000 uniform warm-up steps). Each run takes one
+# SAC from scratch at its defaults (lr 3e-4, 5000 uniform warm-up steps). SCRATCH_FROM=DIR
+# takes it from an earlier run of this script in DIR instead of training it again: it depends on
+# the pretrained policy only through its observation (the last actions it observes), so another
+# PPO_STEPS or PPO_HIDDEN does not change it. Each run takes one
 # core (RAYON_NUM_THREADS=1), so two seeds can run side by side on two cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -63,7 +66,11 @@ for seed in $seeds; do
       --steps "$n" --device cpu --out "$d/$name" --force --config configs/cheetah_finetune.toml \
       --set run.eval_episodes=20 --set run.log_interval=5000 --set run.checkpoint_every=0 \
       "$@" >"$d/$name.log" 2>&1; }
-  ft recipe "$steps"
+  if [ -n "${SCRATCH_FROM:-}" ]; then
+    ft recipe "$steps" --set finetune.scratch=false
+  else
+    ft recipe "$steps"
+  fi
   # The anchor's length and the sim data's share of each batch that the variants name.
   sim50k="--set finetune.bc_decay=50000 --set finetune.sim_fraction=0.5"
   sim20k="--set finetune.bc_decay=20000 --set finetune.sim_fraction=0.5"
@@ -100,4 +107,5 @@ for seed in $seeds; do
     esac
   done
 done
-python3 benches/finetune_table.py "$out" --budgets 20000,50000 --main recipe
+python3 benches/finetune_table.py "$out" --budgets 20000,50000 --main recipe \
+  ${SCRATCH_FROM:+--scratch-from "$SCRATCH_FROM"}

@@ -67,6 +67,10 @@ ABLATIONS = [
     ("slow_actor_utd2_anchor10k",
      "the actor's lr 3e-5, 2 updates per real step, the anchor over 10000 actor updates"),
     ("slow_actor_utd2", "no anchor, the actor's lr 3e-5, 2 updates per real step, real batches"),
+    ("anchor10k", "the recipe with the anchor over 10000 actor updates"),
+    ("target_entropy_-0.5", "the recipe with SAC's target entropy at −0.5 per action dimension"),
+    ("target_entropy_0", "the recipe with SAC's target entropy at 0 per action dimension"),
+    ("target_entropy_0.3", "the recipe with SAC's target entropy at 0.3 per action dimension"),
 ]
 MAIN = "full"
 
@@ -186,6 +190,10 @@ def main():
             path = os.path.join(d, name, "comparison.json")
             if not scratch and os.path.exists(path):
                 scratch = load(path)["scratch_curve"]
+        # --scratch-from DIR: the same seed's SAC from scratch of an earlier benchmark run.
+        if not scratch and "--scratch-from" in sys.argv:
+            other = sys.argv[sys.argv.index("--scratch-from") + 1]
+            scratch = load(os.path.join(other, s, MAIN, "comparison.json"))["scratch_curve"]
         rows[s] = {
             "nominal": load(os.path.join(d, "zero_shot_nominal.json"))["mean"],
             "randomized": full["ppo_zero_shot"]["mean"],

@@ -75,6 +75,7 @@ fn main() {
             batch_size: 256,
             hidden: hidden.clone(),
             autotune: true,
+            target_entropy_per_dim: -1.0,
             init_alpha: 1.0,
             log_std_bounds: (-20.0, 2.0),
             actor_activation: swarmrl::backend::Activation::Relu,
