@@ -21,7 +21,9 @@
 # updates per real step with the recipe's anchor over 10000 actor updates), for STEPS real steps;
 # anchor10k is the recipe with the anchor over 10000 actor updates, for STEPS real steps;
 # target_entropy_X is the recipe with SAC's target entropy at X per action dimension (SAC's is
-# −1), e.g. target_entropy_0 or target_entropy_-0.5, for STEPS real steps.
+# −1), e.g. target_entropy_0 or target_entropy_-0.5, for STEPS real steps; fixed_alpha_X is the
+# recipe with α held at X, not tuned (sac.autotune = false), e.g. fixed_alpha_0.001;
+# bc_decay_X is the recipe with the anchor over X actor updates, e.g. bc_decay_50000.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
@@ -100,6 +102,9 @@ for seed in $seeds; do
       slow_actor_utd2_anchor10k) ft slow_actor_utd2_anchor10k "$steps" --set finetune.scratch=false \
         --set finetune.bc_decay=10000 --set finetune.actor_lr=3e-5 --set finetune.utd=2 ;;
       anchor10k) ft anchor10k "$steps" --set finetune.scratch=false --set finetune.bc_decay=10000 ;;
+      bc_decay_*) ft "$v" "$steps" --set finetune.scratch=false --set finetune.bc_decay="${v#bc_decay_}" ;;
+      fixed_alpha_*) ft "$v" "$steps" --set finetune.scratch=false --set sac.autotune=false \
+        --set finetune.init_alpha="${v#fixed_alpha_}" ;;
       target_entropy_*) ft "$v" "$steps" --set finetune.scratch=false \
         --set finetune.target_entropy_per_dim="${v#target_entropy_}" ;;
       redq5) ft redq5 "$steps" --set finetune.scratch=false --set finetune.critics=5 $sim50k ;;

@@ -70,6 +70,9 @@ ABLATIONS = [
     ("anchor10k", "the recipe with the anchor over 10000 actor updates"),
     ("target_entropy_-0.5", "the recipe with SAC's target entropy at −0.5 per action dimension"),
     ("target_entropy_0", "the recipe with SAC's target entropy at 0 per action dimension"),
+    ("bc_decay_50000", "the recipe with the anchor over 50000 actor updates"),
+    ("fixed_alpha_0.001", "the recipe with α held at 0.001 (no autotuning)"),
+    ("fixed_alpha_0.01", "the recipe with α held at 0.01 (no autotuning)"),
     ("target_entropy_0.3", "the recipe with SAC's target entropy at 0.3 per action dimension"),
 ]
 MAIN = "full"
