@@ -260,11 +260,17 @@ fn fixed_alpha_stays_fixed<B: Backend>(be: &B) {
 /// α follows the target entropy: far below the policy's entropy (−4 per dimension) it falls,
 /// and near the most a squashed action can have (0.69 per dimension, ln 2 being the uniform
 /// action's) it rises, from the same start on the same batches. A target that is ignored
-/// moves both the same way.
+/// moves both the same way. log σ is held at or below −2, so the policy's entropy per
+/// dimension is at most ½ ln(2πe) − 2 ≈ −0.58: far from either target, so that the sign of
+/// each α step does not rest on one small batch's estimate.
 fn alpha_follows_the_target_entropy<B: Backend>(be: &B) {
     let mut alphas = Vec::new();
     for target in [-4.0, 0.69] {
-        let cfg = SacConfig { target_entropy_per_dim: target, ..small_sac_config(true) };
+        let cfg = SacConfig {
+            target_entropy_per_dim: target,
+            log_std_bounds: (-20.0, -2.0),
+            ..small_sac_config(true)
+        };
         let (_, mut replay, mut batch) = small_sac(be, 9);
         let mut sac = Sac::new(be, cfg, 3, 2, 4, 9).unwrap();
         for _ in 0..5 {

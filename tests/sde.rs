@@ -9,9 +9,9 @@
 
 mod common;
 
-use common::{assert_close, rand_vec, to_f64};
+use common::{assert_close, cpu, rand_vec, to_f64};
 use serde_json::Value;
-use swarmrl::backend::{Backend, PpoPolicyLoss, Sde, Squash, View, SDE_EPS};
+use swarmrl::backend::{ppo_math, Backend, PpoPolicyLoss, Sde, Squash, View, SDE_EPS};
 use swarmrl::rng::{stream, Stream};
 
 const FIXTURE: &str = include_str!("fixtures/sde_oracle.json");
@@ -467,6 +467,69 @@ backend_suite!(
     sac_sde_matches_finite_differences,
     sac_sde_matches_torch_autograd
 );
+
+/// The CPU's gSDE log σ(s) runs eight rows at once and its backward one action dimension's
+/// column at once, each sum in the order of the row-by-row loop, so that a run's files do not
+/// depend on the blocking: its results are the scalar maths' bit for bit, on rows that fill
+/// two blocks and leave three over, and an odd latent width. CPU only: the GPU's sums are its
+/// own, and `sde_ops_match_reference` holds it to the f64 maths.
+#[test]
+fn cpu_sde_log_std_is_the_row_loop_bit_for_bit() {
+    let be = cpu();
+    let (rows, h, a) = (19, 13, 3);
+    let p = Sde { rows, latent: h, dim: a };
+    let f = rand_vec(rows * h, -1.0, 1.0, 710);
+    let l = rand_vec(h * a, -1.5, 0.5, 711);
+    let heads = rand_vec(rows * 2 * a, -1.0, 1.0, 712);
+    let (fb, lb, hb) = (be.upload(&f).unwrap(), be.upload(&l).unwrap(), be.upload(&heads).unwrap());
+    be.sde_log_std(p, whole(&fb, rows * h), whole(&lb, h * a), whole(&hb, rows * 2 * a)).unwrap();
+    let got = be.read(whole(&hb, rows * 2 * a)).unwrap();
+    let e2l = ppo_math::sde_exp(&l, 2.0);
+    for r in 0..rows {
+        for d in 0..a {
+            let want = ppo_math::sde_log_std(&f[r * h..(r + 1) * h], &e2l, a, d);
+            assert_eq!(got[r * 2 * a + a + d].to_bits(), want.to_bits(), "log σ row {r} dim {d}");
+            assert_eq!(got[r * 2 * a + d], heads[r * 2 * a + d], "μ row {r} dim {d} moved");
+        }
+    }
+    // The backward, against the row loop: ∂/∂L_id = Σ_r g_rd f_ri² e^{2L_id} / σ_rd², the rows
+    // added in order; the log σ gradients it consumes are zeroed.
+    let g = rand_vec(rows * 2 * a, -1.0, 1.0, 713);
+    let (gb, glb) = (be.upload(&g).unwrap(), be.zeros(h * a).unwrap());
+    be.sde_log_std_backward(
+        p,
+        whole(&fb, rows * h),
+        whole(&lb, h * a),
+        whole(&hb, rows * 2 * a),
+        whole(&gb, rows * 2 * a),
+        whole(&glb, h * a),
+    )
+    .unwrap();
+    let (got_gl, got_g) =
+        (be.read(whole(&glb, h * a)).unwrap(), be.read(whole(&gb, rows * 2 * a)).unwrap());
+    for i in 0..h {
+        for d in 0..a {
+            let mut want = 0.0f32;
+            for r in 0..rows {
+                let g_ls = g[r * 2 * a + a + d] / (2.0 * got[r * 2 * a + a + d]).exp();
+                want += g_ls * f[r * h + i] * f[r * h + i] * e2l[i * a + d];
+            }
+            assert_eq!(got_gl[i * a + d].to_bits(), want.to_bits(), "dJ/dL_{i}{d}");
+        }
+    }
+    for r in 0..rows {
+        for d in 0..a {
+            assert_eq!(got_g[r * 2 * a + a + d], 0.0, "log σ gradient row {r} dim {d} kept");
+            assert_eq!(got_g[r * 2 * a + d], g[r * 2 * a + d], "μ gradient row {r} dim {d} moved");
+        }
+    }
+    // No features: refused in one line, not a panic.
+    let none = Sde { rows: 8, latent: 0, dim: a };
+    let (f0, l0, h0) = (be.zeros(1).unwrap(), be.zeros(1).unwrap(), be.zeros(8 * 2 * a).unwrap());
+    let err =
+        be.sde_log_std(none, View::new(&f0, 0, 0), View::new(&l0, 0, 0), whole(&h0, 8 * 2 * a));
+    assert!(err.unwrap_err().to_string().contains("latent"), "latent 0 accepted");
+}
 
 /// The committed fixture is what the generator prints (to float64's last bits, which move with
 /// the machine's BLAS): the oracle is torch's, not a hand edit.

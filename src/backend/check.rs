@@ -565,6 +565,14 @@ pub(crate) fn kl_adapt<B: Region>(kl: View<B>, lr: View<B>) -> Result<()> {
     disjoint(OP, &[lr], &[kl])
 }
 
+/// gSDE's σ(s) is a sum over the features: with none there is no σ.
+fn features_present(op: &'static str, p: &Sde) -> Result<()> {
+    if p.latent == 0 {
+        return Err(Error::shape(op, "gSDE needs at least one feature, got latent = 0"));
+    }
+    Ok(())
+}
+
 pub(crate) fn sde_log_std<B: Region>(
     p: &Sde,
     features: View<B>,
@@ -572,6 +580,7 @@ pub(crate) fn sde_log_std<B: Region>(
     heads: View<B>,
 ) -> Result<()> {
     const OP: &str = "sde_log_std";
+    features_present(OP, p)?;
     sized(OP, "features", features, p.rows * p.latent)?;
     sized(OP, "log_std", log_std, p.latent * p.dim)?;
     sized(OP, "heads", heads, p.rows * 2 * p.dim)?;
@@ -589,6 +598,7 @@ pub(crate) fn sde_sample<B: Region>(
     noise: View<B>,
 ) -> Result<()> {
     const OP: &str = "sde_sample";
+    features_present(OP, p)?;
     sized(OP, "features", features, p.rows * p.latent)?;
     sized(OP, "log_std", log_std, p.latent * p.dim)?;
     sized(OP, "z", z, p.rows * p.latent * p.dim)?;
@@ -607,6 +617,7 @@ pub(crate) fn sde_log_std_backward<B: Region>(
     grad_log_std: View<B>,
 ) -> Result<()> {
     const OP: &str = "sde_log_std_backward";
+    features_present(OP, p)?;
     sized(OP, "features", features, p.rows * p.latent)?;
     sized(OP, "log_std", log_std, p.latent * p.dim)?;
     sized(OP, "heads", heads, p.rows * 2 * p.dim)?;
