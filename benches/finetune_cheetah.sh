@@ -23,7 +23,10 @@
 # target_entropy_X is the recipe with SAC's target entropy at X per action dimension (SAC's is
 # −1), e.g. target_entropy_0 or target_entropy_-0.5, for STEPS real steps; fixed_alpha_X is the
 # recipe with α held at X, not tuned (sac.autotune = false), e.g. fixed_alpha_0.001;
-# bc_decay_X is the recipe with the anchor over X actor updates, e.g. bc_decay_50000.
+# bc_decay_X is the recipe with the anchor over X actor updates, e.g. bc_decay_50000;
+# slow_actor_utd2_alpha0.2 is slow_actor_utd2 with α from 0.2, actor_lr1e-5_utd2 the same
+# with the actor at 1e-5, and slow_actor_utd2_bc10_100k the same with an anchor of β₀ = 10
+# over 100000 actor updates, for STEPS real steps.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
@@ -101,6 +104,14 @@ for seed in $seeds; do
         --set finetune.critic_warmup=10000 ;;
       slow_actor_utd2_anchor10k) ft slow_actor_utd2_anchor10k "$steps" --set finetune.scratch=false \
         --set finetune.bc_decay=10000 --set finetune.actor_lr=3e-5 --set finetune.utd=2 ;;
+      slow_actor_utd2_alpha0.2) ft "$v" "$steps" --set finetune.scratch=false \
+        --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 \
+        --set finetune.init_alpha=0.2 ;;
+      actor_lr1e-5_utd2) ft "$v" "$steps" --set finetune.scratch=false \
+        --set finetune.bc_weight=0 --set finetune.actor_lr=1e-5 --set finetune.utd=2 ;;
+      slow_actor_utd2_bc10_100k) ft "$v" "$steps" --set finetune.scratch=false \
+        --set finetune.bc_weight=10 --set finetune.bc_decay=100000 --set finetune.actor_lr=3e-5 \
+        --set finetune.utd=2 ;;
       anchor10k) ft anchor10k "$steps" --set finetune.scratch=false --set finetune.bc_decay=10000 ;;
       bc_decay_*) ft "$v" "$steps" --set finetune.scratch=false --set finetune.bc_decay="${v#bc_decay_}" ;;
       fixed_alpha_*) ft "$v" "$steps" --set finetune.scratch=false --set sac.autotune=false \
