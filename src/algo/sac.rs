@@ -247,8 +247,6 @@ impl<B: Backend> Sac<B> {
             stream::INIT,
         )?;
         let n = critic_count("sac.critics", cfg.critics)?;
-        // A config built in code is held to the same bound as one read from a file.
-        target_entropy_per_dim("sac.target_entropy_per_dim", cfg.target_entropy_per_dim as f64)?;
         let sde = match cfg.sde_sample_freq {
             None => None,
             Some(every) => {

@@ -146,6 +146,11 @@ pub mod ppo_math {
         for (i, &fi) in f.iter().enumerate() {
             var += fi * fi * var_scale[i * a + d];
         }
+        sde_log_sigma(var)
+    }
+
+    /// log σ = ½ ln(σ² + ε) from the summed variance σ² of [`sde_log_std`].
+    pub fn sde_log_sigma(var: f32) -> f32 {
         0.5 * (var + super::SDE_EPS).ln()
     }
 

@@ -256,7 +256,7 @@ pub(super) fn sde_log_std(
                 }
             }
             for (k, v) in var.iter().enumerate() {
-                out[(r0 + k) * 2 * a + a + d] = 0.5 * (v + crate::backend::SDE_EPS).ln();
+                out[(r0 + k) * 2 * a + a + d] = ppo_math::sde_log_sigma(*v);
             }
         }
         r0 += R;
