@@ -26,7 +26,11 @@
 # bc_decay_X is the recipe with the anchor over X actor updates, e.g. bc_decay_50000;
 # slow_actor_utd2_alpha0.2 is slow_actor_utd2 with α from 0.2, actor_lr1e-5_utd2 the same
 # with the actor at 1e-5, and slow_actor_utd2_bc10_100k the same with an anchor of β₀ = 10
-# over 100000 actor updates, for STEPS real steps.
+# over 100000 actor updates, for STEPS real steps; noise_X is the recipe with Gaussian noise of
+# std X on every action the fine-tuned agent sends, real and simulated (finetune.action_noise),
+# and slow_actor_utd2_noise_X the same on slow_actor_utd2; slow_actor_utd2_cql_X is
+# slow_actor_utd2 with the conservative critic term at weight X (finetune.cql_weight), and
+# slow_actor_utd2_bc10_100k_cql_X the same on slow_actor_utd2_bc10_100k, for STEPS real steps.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
@@ -112,6 +116,17 @@ for seed in $seeds; do
       slow_actor_utd2_bc10_100k) ft "$v" "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=10 --set finetune.bc_decay=100000 --set finetune.actor_lr=3e-5 \
         --set finetune.utd=2 ;;
+      slow_actor_utd2_cql_*) ft "$v" "$steps" --set finetune.scratch=false \
+        --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 \
+        --set finetune.cql_weight="${v#slow_actor_utd2_cql_}" ;;
+      slow_actor_utd2_bc10_100k_cql_*) ft "$v" "$steps" --set finetune.scratch=false \
+        --set finetune.bc_weight=10 --set finetune.bc_decay=100000 --set finetune.actor_lr=3e-5 \
+        --set finetune.utd=2 --set finetune.cql_weight="${v#slow_actor_utd2_bc10_100k_cql_}" ;;
+      slow_actor_utd2_noise_*) ft "$v" "$steps" --set finetune.scratch=false \
+        --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 \
+        --set finetune.action_noise="${v#slow_actor_utd2_noise_}" ;;
+      noise_*) ft "$v" "$steps" --set finetune.scratch=false \
+        --set finetune.action_noise="${v#noise_}" ;;
       anchor10k) ft anchor10k "$steps" --set finetune.scratch=false --set finetune.bc_decay=10000 ;;
       bc_decay_*) ft "$v" "$steps" --set finetune.scratch=false --set finetune.bc_decay="${v#bc_decay_}" ;;
       fixed_alpha_*) ft "$v" "$steps" --set finetune.scratch=false --set sac.autotune=false \

@@ -101,6 +101,7 @@ fn small_sac_config(autotune: bool) -> SacConfig {
         actor_warmup: 0,
         bc_weight: 0.0,
         bc_decay: 0,
+        cql_weight: 0.0,
         critic_layer_norm: false,
         critics: 2,
         sde_sample_freq: None,
@@ -484,6 +485,7 @@ fn sde_pendulum_lines<B: Backend>(be: &B, every: usize) -> Vec<Vec<(&'static str
         warmup_with_policy: true,
         obs_norm: None,
         prior_fraction: 0.0,
+        action_noise: 0.0,
         eval: None,
     };
     let mut learner = OffPolicyLearner::new(be, &mut sac, host.as_mut(), &lc).unwrap();
@@ -690,6 +692,7 @@ fn lcfg() -> swarmrl::algo::offpolicy::LoopConfig {
         warmup_with_policy: false,
         obs_norm: None,
         prior_fraction: 0.0,
+        action_noise: 0.0,
         eval: None,
     }
 }
@@ -829,8 +832,8 @@ fn pretraining_moves_only_the_critics<B: Backend>(be: &B) {
     let actor = be.read(sac.actor.params_view()).unwrap();
     let critic = be.read(sac.critics[0].net.params_view()).unwrap();
     let mut sim = env::make("pendulum", 2, 8, &Randomization::none()).unwrap();
-    let prior =
-        swarmrl::algo::offpolicy::collect(be, &mut sac, sim.as_mut(), 101, 8, None, 1).unwrap();
+    let prior = swarmrl::algo::offpolicy::collect(be, &mut sac, sim.as_mut(), 101, 8, None, 1, 0.0)
+        .unwrap();
     assert_eq!(prior.filled, 102, "whole vector steps of 2 envs");
     let mut env = env::make("pendulum", 1, 8, &Randomization::none()).unwrap();
     let lc =
@@ -902,4 +905,33 @@ fn evaluations_leave_training_unchanged<B: Backend>(be: &B) {
     .unwrap();
     assert_eq!(curve[3].1, last.mean);
     assert_ne!(curve[0].1, curve[3].1, "training did not change the evaluation");
+}
+
+/// Action noise is N(0, σ²) clipped to the action bounds, and σ = 0 leaves the actions and the
+/// stream untouched, so a run without it draws what it drew before the setting existed.
+#[test]
+fn action_noise_is_clipped_gaussian_and_absent_at_zero() {
+    use swarmrl::algo::offpolicy::{add_action_noise, LoopConfig};
+    use swarmrl::rng::Stream;
+    let mut s = Stream::new(11, 0x0F00_0003);
+    let before = s.to_words();
+    let mut a: Vec<f32> = (0..999).map(|i| (i as f32 / 499.0) - 1.0).collect();
+    let kept = a.clone();
+    add_action_noise(&mut a, 0.0, &mut s);
+    assert_eq!(a, kept);
+    assert_eq!(s.to_words(), before, "σ = 0 drew from the stream");
+    // At 0 the noise is the Gaussian itself: its std is σ within sampling error (4001 draws).
+    let mut z = vec![0.0f32; 4001];
+    add_action_noise(&mut z, 0.3, &mut s);
+    let m = z.iter().map(|&x| x as f64).sum::<f64>() / z.len() as f64;
+    let sd = (z.iter().map(|&x| (x as f64 - m).powi(2)).sum::<f64>() / z.len() as f64).sqrt();
+    assert!(m.abs() < 0.03 && (sd - 0.3).abs() < 0.02, "mean {m}, std {sd}");
+    // Near a bound, some draws are clipped to it and none passes it.
+    let mut hi = vec![0.95f32; 1001];
+    add_action_noise(&mut hi, 0.3, &mut s);
+    assert!(hi.iter().all(|&x| (-1.0..=1.0).contains(&x)));
+    assert!(hi.iter().filter(|&&x| x == 1.0).count() > 300, "too few draws clipped");
+    assert!(hi.iter().any(|&x| x < 0.8), "the noise did not spread the actions");
+    let bad = LoopConfig { action_noise: -0.1, ..lcfg() }.validate().unwrap_err();
+    assert!(format!("{bad}").contains("-0.1"), "{bad}");
 }

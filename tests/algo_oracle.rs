@@ -10,7 +10,9 @@
 //! - `y`: the Bellman target — target critics, clipped double Q, (1 − terminated), and for SAC
 //!   the entropy term with the pre-update α and a' ~ π(·|s') from noise counter 0; for TD3 the
 //!   smoothed target action with both clips binding somewhere.
-//! - the critics after their Adam step (loss mean((Q − y)²)).
+//! - the critics' gradients and the critics after their Adam step (loss mean((Q − y)²), and in
+//!   the `sac_cql` case the conservative term w·(mean Q(s, ã) − mean Q(s, a)) with ã the
+//!   actor's sample that J_π uses).
 //! - the actor gradient, which must use the critics *after* that step (the fixture is built so
 //!   the stale critics give a gradient ≥ 1 % away, 100× the tolerance); for SAC it runs through
 //!   the tanh correction and a log σ clamp that binds on some rows only.
@@ -105,7 +107,18 @@ fn load_batch<B: Backend>(
 }
 
 fn sac_update_matches_torch<B: Backend>(be: &B) {
-    let f = case("sac");
+    sac_case_matches_torch(be, "sac");
+}
+
+/// The same update with the conservative critic term, w·(mean Q(s, ã) − mean Q(s, a)), at a
+/// weight that flips some critic gradients' signs (the generator checks that the critics'
+/// step would miss without the term, or with its sign reversed).
+fn sac_conservative_update_matches_torch<B: Backend>(be: &B) {
+    sac_case_matches_torch(be, "sac_cql");
+}
+
+fn sac_case_matches_torch<B: Backend>(be: &B, name: &str) {
+    let f = case(name);
     let (c, inp, want) = (&f["config"], &f["inputs"], &f["expected"]);
     let (obs_dim, act_dim, b) =
         (usize_of(&c["obs_dim"]), usize_of(&c["act_dim"]), usize_of(&c["batch_size"]));
@@ -127,6 +140,7 @@ fn sac_update_matches_torch<B: Backend>(be: &B) {
         actor_warmup: 0,
         bc_weight: 0.0,
         bc_decay: 0,
+        cql_weight: c["cql_weight"].as_f64().unwrap() as f32,
         critic_layer_norm: false,
         critics: 2,
         sde_sample_freq: None,
@@ -164,6 +178,10 @@ fn sac_update_matches_torch<B: Backend>(be: &B) {
         &be.read(sac.critics[1].net.params_view()).unwrap(),
         &f64s(&want["q2_after_step"]),
     );
+    for (k, key) in ["q1_grad", "q2_grad"].into_iter().enumerate() {
+        let got = be.read(sac.critics[k].net.grads_view()).unwrap();
+        assert_rel(&format!("critic {}'s gradient", k + 1), &got, &f64s(&want[key]));
+    }
     assert_rel("∇φ J_π", &be.read(sac.actor.grads_view()).unwrap(), &f64s(&want["actor_grad"]));
     assert_rel(
         "∂J(α)/∂log α",
@@ -227,4 +245,8 @@ fn td3_update_matches_torch<B: Backend>(be: &B) {
     assert_rel("∇φ J", &be.read(td3.actor.grads_view()).unwrap(), &f64s(&want["actor_grad"]));
 }
 
-backend_suite!(sac_update_matches_torch, td3_update_matches_torch);
+backend_suite!(
+    sac_update_matches_torch,
+    sac_conservative_update_matches_torch,
+    td3_update_matches_torch
+);

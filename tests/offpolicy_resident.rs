@@ -32,6 +32,7 @@ fn loop_config(steps: u64, log_interval: u64) -> LoopConfig {
         warmup_with_policy: false,
         obs_norm: None,
         prior_fraction: 0.0,
+        action_noise: 0.0,
         eval: None,
     }
 }

@@ -635,6 +635,9 @@ fn finetune_resumes_bitwise_after_sigkill() {
             "finetune.eval_every=500",
             "--set",
             "finetune.eval_episodes=2",
+            // Noise on the fine-tuned agent's actions draws from a stream the checkpoint keeps.
+            "--set",
+            "finetune.action_noise=0.1",
         ]
         .map(String::from)
         .to_vec()
@@ -687,6 +690,7 @@ fn finetune_resumes_bitwise_after_sigkill() {
         ("--set", "finetune.eval_episodes=0", "finetune.eval_episodes"),
         ("--set", "finetune.utd=0", "finetune.utd"),
         ("--set", "finetune.critics=1", "finetune.critics"),
+        ("--set", "finetune.action_noise=-0.1", "finetune.action_noise"),
         ("--config", file.to_str().unwrap(), "finetune.utd"),
     ] {
         let out = swarmrl(&[

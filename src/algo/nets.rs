@@ -216,10 +216,22 @@ impl<B: Backend> Critic<B> {
     /// gradients, and dL/d(input) when `with_dx` (always, with the action after the first layer,
     /// whose gradient flows on into that layer).
     pub fn backward(&mut self, be: &B, batch: usize, with_dx: bool) -> Result<()> {
+        self.backward_adding(be, batch, with_dx, false)
+    }
+
+    /// [`Critic::backward`], adding the parameter gradients to those already held when
+    /// `accumulate` (a loss with two passes over different inputs).
+    pub fn backward_adding(
+        &mut self,
+        be: &B,
+        batch: usize,
+        with_dx: bool,
+        accumulate: bool,
+    ) -> Result<()> {
         let w = self.width();
         let x = view(&self.input, batch * w);
         let dx = (with_dx || self.first.is_some()).then(|| view(&self.d_input, batch * w));
-        self.net.backward(be, x, &mut self.cache, dx, false)?;
+        self.net.backward(be, x, &mut self.cache, dx, accumulate)?;
         if let Some(f) = &mut self.first {
             be.copy_cols(
                 Columns {
@@ -234,7 +246,8 @@ impl<B: Backend> Critic<B> {
                 view(&self.d_input, batch * w),
                 f.cache.output_grad(),
             )?;
-            f.net.backward(be, view(&f.obs, batch * self.obs_dim), &mut f.cache, None, false)?;
+            let obs = view(&f.obs, batch * self.obs_dim);
+            f.net.backward(be, obs, &mut f.cache, None, accumulate)?;
         }
         Ok(())
     }

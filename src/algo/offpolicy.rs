@@ -37,6 +37,9 @@ pub struct LoopConfig {
     pub obs_norm: Option<Normalizer>,
     /// The share of every batch drawn from the prior data, when the learner has some.
     pub prior_fraction: f64,
+    /// The std of Gaussian noise added to the agent's squashed actions before they are sent
+    /// and stored (then clipped to [−1, 1]); 0 sends the policy's own samples.
+    pub action_noise: f32,
     /// Deterministic evaluations during training, if any.
     pub eval: Option<EvalPlan>,
 }
@@ -75,6 +78,12 @@ impl LoopConfig {
         if self.train_every == 0 {
             return Err(Error::Config("train_every must be at least 1 vector step, got 0".into()));
         }
+        if !(self.action_noise >= 0.0 && self.action_noise.is_finite()) {
+            return Err(Error::Config(format!(
+                "the action noise must be a finite std of at least 0, got {}",
+                self.action_noise
+            )));
+        }
         if !(0.0..=1.0).contains(&self.prior_fraction) {
             return Err(Error::Config(format!(
                 "the prior data's share of a batch must be in [0, 1], got {}",
@@ -105,11 +114,20 @@ pub fn record<B: Backend>(
     replay.push(be, obs, actions, st.reward, &terminated, st.final_obs)
 }
 
+/// Adds N(0, `std`²) noise from `stream` to every action and clips it to [−1, 1]; a `std` of 0
+/// draws nothing.
+pub fn add_action_noise(actions: &mut [f32], std: f32, stream: &mut Stream) {
+    if std > 0.0 {
+        actions.iter_mut().for_each(|a| *a = (*a + std * stream.normal()).clamp(-1.0, 1.0));
+    }
+}
+
 /// Collects `steps` transitions (at least; whole vector steps) with the agent's stochastic
 /// policy in `env` into a new buffer of that many rows: the prior data of a fine-tune, drawn in
 /// simulation. The first `random_envs` envs act uniformly at random instead, so that the data
-/// covers actions the policy would not take. Observations pass through `norm` first, as the
-/// learner's do.
+/// covers actions the policy would not take; the others' actions get `action_noise` (see
+/// [`LoopConfig::action_noise`]). Observations pass through `norm` first, as the learner's do.
+#[allow(clippy::too_many_arguments)]
 pub fn collect<B: Backend>(
     be: &B,
     agent: &mut dyn Agent<B>,
@@ -118,6 +136,7 @@ pub fn collect<B: Backend>(
     seed: u64,
     norm: Option<&Normalizer>,
     random_envs: usize,
+    action_noise: f32,
 ) -> Result<Replay<B>> {
     let n = env.num_envs();
     let obs_dim = env.observation_space().dim();
@@ -133,6 +152,7 @@ pub fn collect<B: Backend>(
         let mut actions = agent.act(be, View::new(&obs_buf, 0, n * obs_dim), n, true)?;
         let k = random_envs.min(n) * space.dim();
         actions[..k].iter_mut().for_each(|a| *a = uniform.uniform(-1.0, 1.0));
+        add_action_noise(&mut actions[k..], action_noise, &mut uniform);
         let st = env.step(&scale_actions(&actions, &space))?;
         obs = store(be, &mut prior, norm, &obs, &actions, &st)?;
     }
@@ -436,7 +456,10 @@ impl<B: Backend> Learner<B> for OffPolicyLearner<'_, B> {
             (0..n * act_dim).map(|_| st8.warmup.uniform(-1.0, 1.0)).collect()
         } else {
             be.write(View::new(&self.obs_buf, 0, n * obs_dim), &st8.obs)?;
-            self.agent.act(be, View::new(&self.obs_buf, 0, n * obs_dim), n, true)?
+            let mut a = self.agent.act(be, View::new(&self.obs_buf, 0, n * obs_dim), n, true)?;
+            // The warm-up stream is idle once the agent acts, and a checkpoint holds it.
+            add_action_noise(&mut a, lc.action_noise, &mut st8.warmup);
+            a
         };
         let env_actions = scale_actions(&actions, &self.space);
         let st = self.env.step(&env_actions)?;

@@ -72,6 +72,11 @@ impl<'a, B: Backend> ResidentLearner<'a, B> {
                 "an observation normaliser is not supported on envs resident on the device".into(),
             ));
         }
+        if lc.action_noise > 0.0 {
+            return Err(Error::Config(
+                "action noise is not supported on envs resident on the device".into(),
+            ));
+        }
         let n = env.num_envs();
         let (od, ad) = (env.observation_space().dim(), env.action_space().dim());
         env.reset(be, lc.seed)?;

@@ -68,6 +68,12 @@ pub struct SacConfig {
     /// to 0 over `bc_decay` actor updates. 0 (from scratch) adds nothing.
     pub bc_weight: f32,
     pub bc_decay: u64,
+    /// The weight w of a conservative term in every critic's loss once the actor learns,
+    /// w·(E[Q(s, ã)] − E[Q(s, a)]) with ã ~ π(·|s) and a the batch's action: it lowers Q where
+    /// the actor's actions leave the data and raises it at the data's own, so that the actor
+    /// follows the critics only as far as the data reach (CQL's regulariser with the policy as
+    /// its action distribution, Kumar et al. 2020, eq. 3). 0 (from scratch) adds nothing.
+    pub cql_weight: f32,
     /// LayerNorm after every hidden layer of the critics (Linear → LayerNorm → ReLU), which
     /// RLPD (Ball et al. 2023) found keeps Q from extrapolating far beyond the data.
     pub critic_layer_norm: bool,
@@ -102,6 +108,7 @@ impl SacConfig {
             actor_warmup: 0,
             bc_weight: 0.0,
             bc_decay: 0,
+            cql_weight: 0.0,
             critic_layer_norm: s.layer_norm,
             critics: critic_count("sac.critics", s.critics)?,
             sde_sample_freq: sde_sample_freq(s.use_sde, s.sde_sample_freq, &s.hidden)?,
@@ -493,11 +500,25 @@ impl<B: Backend> Agent<B> for Sac<B> {
         // Critic regression J_Q(θ_i) = E[½(Q_i(s, a) − y)²] (eq. 5); MSE's factor 2 matches
         // CleanRL and SB3, which sum the two critics' mean squared errors.
         let (y, losses, act) = (view(&self.y, b), &self.losses, view(&batch.act, b * a));
+        // The conservative term w·(mean Q(s, ã) − mean Q(s, a)), once ã is drawn: its gradient
+        // is w/B on each row of the pass over ã, and −w/B added to the regression's.
+        let cql =
+            (self.cfg.cql_weight > 0.0 && actor_steps).then(|| self.cfg.cql_weight / b as f32);
+        let a_pi = view(&self.a_pi, b * a);
         let regress = |q: &mut Critic<B>, i: usize| -> Result<()> {
+            if let Some(w) = cql {
+                q.set_input(be, obs, a_pi, b)?;
+                q.forward(be, b)?;
+                be.fill(q.cache.output_grad(), w)?;
+                q.backward(be, b, false)?;
+            }
             q.set_input(be, obs, act, b)?;
             q.forward(be, b)?;
             be.mse(q.cache.output(), y, 1.0, q.cache.output_grad(), View::new(losses, i, 1))?;
-            q.backward(be, b, false)?;
+            if let Some(w) = cql {
+                be.affine(1.0, -w, q.cache.output_grad(), q.cache.output_grad())?;
+            }
+            q.backward_adding(be, b, false, cql.is_some())?;
             q.step(be)
         };
         each_critic(be, &mut self.critics, regress)?;
@@ -762,6 +783,7 @@ mod tests {
             actor_warmup: 0,
             bc_weight: 0.0,
             bc_decay: 0,
+            cql_weight: 0.0,
             critic_layer_norm: false,
             critics: 2,
             sde_sample_freq: Some(every),

@@ -414,6 +414,11 @@ pub struct Finetune {
     /// policy's actions alone, the critics' action gradient led the actor away from the
     /// pretrained policy (docs/results.md has the ablation).
     pub sim_random_envs: usize,
+    /// The std of Gaussian noise added to the fine-tuned agent's squashed actions, in [−1, 1]
+    /// units, on every real and simulated step it takes (then clipped): 0, none. A pretrained
+    /// policy whose means sit past tanh's knee varies its actions very little, so the critics
+    /// see almost one action per state and their action gradient is a guess.
+    pub action_noise: f64,
     /// The share of every batch drawn from the sim data while there is some; the rest comes
     /// from the real steps. 0.5 is RLPD's symmetric sampling.
     pub sim_fraction: f64,
@@ -427,6 +432,9 @@ pub struct Finetune {
     pub bc_weight: f64,
     /// Actor updates over which β falls linearly from β₀ to 0.
     pub bc_decay: u64,
+    /// The weight of the conservative term in the fine-tuned critics' loss (see
+    /// `SacConfig::cql_weight`): 0, off.
+    pub cql_weight: f64,
     /// Gradient updates per real step of the fine-tuned agent (its update-to-data ratio): 4,
     /// so that the critics keep ahead of the slower actor above and it still outpaces SAC from
     /// scratch. With 1, the slow actor fell behind scratch at 4000 real steps on one seed of
@@ -462,10 +470,12 @@ impl Default for Finetune {
             sim_steps: 20_000,
             sim_envs: 16,
             sim_random_envs: 8,
+            action_noise: 0.0,
             sim_fraction: 0.5,
             critic_pretrain: 2000,
             bc_weight: 0.0,
             bc_decay: 6000,
+            cql_weight: 0.0,
             utd: 4.0,
             critics: 2,
             eval_every: 500,

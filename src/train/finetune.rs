@@ -243,8 +243,10 @@ pub fn finetune_on<B: Backend>(
         target_entropy_per_dim("finetune.target_entropy_per_dim", f.target_entropy_per_dim)?;
     let lr = positive_f32("finetune.lr", f.lr)?;
     let bc_weight = non_negative_f32("finetune.bc_weight", f.bc_weight)?;
+    let cql_weight = non_negative_f32("finetune.cql_weight", f.cql_weight)?;
     let sim_fraction = f64_unit("finetune.sim_fraction", f.sim_fraction)?;
     let utd = positive_f64("finetune.utd", f.utd)?;
+    let action_noise = non_negative_f32("finetune.action_noise", f.action_noise)?;
     let critics = critic_count("finetune.critics", f.critics)?;
     if f.sim_random_envs > sim_envs {
         return Err(Error::Config(format!(
@@ -261,20 +263,25 @@ pub fn finetune_on<B: Backend>(
         seed: eval_seed(seed),
     };
     let batch_size = base.batch_size;
-    let lc = |warm: bool, norm: Option<Normalizer>, starts: u64, utd: f64, prior: f64| LoopConfig {
-        steps,
-        learning_starts: starts,
-        buffer_size: at_least("sac.buffer_size", cfg.sac.buffer_size, 1).unwrap_or(1_000_000),
-        batch_size,
-        utd,
-        train_every: cfg.sac.train_every,
-        log_interval: cfg.run.log_interval.max(1),
-        seed,
-        warmup_with_policy: warm,
-        obs_norm: norm,
-        prior_fraction: prior,
-        eval: Some(eval_plan(eval_every)),
-    };
+    let lc =
+        |warm: bool, norm: Option<Normalizer>, starts: u64, utd: f64, prior: f64, noise: f32| {
+            LoopConfig {
+                steps,
+                learning_starts: starts,
+                buffer_size: at_least("sac.buffer_size", cfg.sac.buffer_size, 1)
+                    .unwrap_or(1_000_000),
+                batch_size,
+                utd,
+                train_every: cfg.sac.train_every,
+                log_interval: cfg.run.log_interval.max(1),
+                seed,
+                warmup_with_policy: warm,
+                obs_norm: norm,
+                prior_fraction: prior,
+                action_noise: noise,
+                eval: Some(eval_plan(eval_every)),
+            }
+        };
     let rows = num_envs.max(episodes).max(f.eval_episodes).max(f.sim_envs);
 
     // SAC from scratch, with its own recipe, in a sub-directory.
@@ -288,7 +295,7 @@ pub fn finetune_on<B: Backend>(
             r
         };
         let mut scratch = Sac::new(be, base.clone(), pre.obs_dim, pre.act_dim, rows, seed)?;
-        let scratch_lc = lc(false, None, cfg.sac.learning_starts.min(steps), cfg.sac.utd, 0.0);
+        let scratch_lc = lc(false, None, cfg.sac.learning_starts.min(steps), cfg.sac.utd, 0.0, 0.0);
         let stage = Stage { run: &scratch_run, lc: &scratch_lc, envs: num_envs, prior: None };
         let (eval, curve) =
             train_and_eval(be, &mut scratch, stage, pre, &randomization, cfg, resuming)?;
@@ -316,6 +323,7 @@ pub fn finetune_on<B: Backend>(
     ft_cfg.actor_warmup = pretrain + f.critic_warmup;
     ft_cfg.bc_weight = bc_weight;
     ft_cfg.bc_decay = f.bc_decay;
+    ft_cfg.cql_weight = cql_weight;
     let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, rows, seed)?;
     be.write(tuned.actor.params_view(), &pre.actor_params)?;
     if bc_weight > 0.0 {
@@ -327,6 +335,7 @@ pub fn finetune_on<B: Backend>(
         f.learning_starts.min(steps),
         utd,
         if sim_data { sim_fraction } else { 0.0 },
+        action_noise,
     );
     let prior = sim_data.then(|| Prior {
         steps: f.sim_steps,
@@ -466,7 +475,8 @@ fn train_and_eval<B: Backend>(
         Some(p) if snap.is_none() => {
             let mut sim = env::make(env_name, p.envs, sim_seed(lc.seed), &p.randomization)?;
             let seed = sim_seed(lc.seed);
-            let data = collect(be, agent, sim.as_mut(), p.steps, seed, norm, p.random_envs)?;
+            let noise = lc.action_noise;
+            let data = collect(be, agent, sim.as_mut(), p.steps, seed, norm, p.random_envs, noise)?;
             eprintln!(
                 "swarmrl: {} sim transitions collected by the pretrained policy",
                 data.filled

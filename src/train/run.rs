@@ -130,6 +130,7 @@ fn loop_config(cfg: &Config, algo: Algo) -> Result<LoopConfig> {
         warmup_with_policy: false,
         obs_norm: None,
         prior_fraction: 0.0,
+        action_noise: 0.0,
         eval: None,
     })
 }

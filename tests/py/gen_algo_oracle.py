@@ -181,17 +181,25 @@ def batch(rng):
     }
 
 
-def critic_update(nets, data, y, lr, kinks):
-    """Each critic: loss mean((Q − y)²), one Adam step. Returns the stepped parameters."""
-    x = torch.cat([t64(data["obs"]).view(BATCH, OBS), t64(data["act"]).view(BATCH, ACT)], 1)
-    stepped = []
+def critic_update(nets, data, y, lr, kinks, cql=None):
+    """Each critic: loss mean((Q − y)²), plus with `cql = (w, ã)` the conservative term
+    w·(mean Q(s, ã) − mean Q(s, a)); one Adam step. Returns the stepped parameters and the
+    gradients."""
+    s = t64(data["obs"]).view(BATCH, OBS)
+    x = torch.cat([s, t64(data["act"]).view(BATCH, ACT)], 1)
+    stepped, grads = [], []
     for p in nets:
         p = t64(p).requires_grad_(True)
         q = mlp(p, [OBS + ACT] + HIDDEN + [1], x, lambda z: z, kinks).view(BATCH)
         loss = ((q - y) ** 2).mean()
+        if cql is not None:
+            w, a_pi = cql
+            q_pi = mlp(p, [OBS + ACT] + HIDDEN + [1], torch.cat([s, a_pi], 1), lambda z: z, kinks)
+            loss = loss + w * (q_pi.mean() - q.mean())
         (g,) = torch.autograd.grad(loss, p)
         stepped.append(adam_step(p, g, lr))
-    return stepped
+        grads.append(g)
+    return stepped, grads
 
 
 # ---- SAC ------------------------------------------------------------------------------------
@@ -214,8 +222,8 @@ def sac_log_prob(out, xi, lo, hi):
     return a, logp, raw_log_std
 
 
-def sac_case(rng):
-    c = SAC_CFG
+def sac_case(rng, cql_weight=0.0):
+    c = dict(SAC_CFG, cql_weight=cql_weight)
     lo, hi = c["log_std_bounds"]
     actor_sizes = [OBS] + HIDDEN + [2 * ACT]
     critic_sizes = [OBS + ACT] + HIDDEN + [1]
@@ -258,7 +266,20 @@ def sac_case(rng):
     must_differ("y from Q1' alone", y, target(twin=False))
     must_differ("y without the entropy term", y, target(entropy=False))
 
-    q1_new, q2_new = critic_update([q1, q2], data, y, c["lr"], kinks)
+    # With the conservative term, ã is the pre-update actor's sample at s (the ξ of J_π below).
+    cql = None
+    if c.get("cql_weight", 0.0) > 0.0:
+        with torch.no_grad():
+            out = mlp(t64(actor), actor_sizes, s, lambda z: z, kinks)
+            a_pi0, _, _ = sac_log_prob(out, xi_pi, lo, hi)
+        cql = (c["cql_weight"], a_pi0)
+    (q1_new, q2_new), (g_q1, g_q2) = critic_update([q1, q2], data, y, c["lr"], kinks, cql)
+    if cql is not None:
+        (q1_plain, _), (g_plain, _) = critic_update([q1, q2], data, y, c["lr"], None)
+        must_differ("Q1 after its step without the conservative term", q1_new, q1_plain)
+        must_differ("∇Q1 without the conservative term", g_q1, g_plain)
+        (q1_flip, _), _ = critic_update([q1, q2], data, y, c["lr"], None, (-cql[0], cql[1]))
+        must_differ("Q1 after its step with the term's sign flipped", q1_new, q1_flip)
 
     # J_π = mean(α log π(ã|s) − min_i Q_i(s, ã)) with the critics just stepped.
     def actor_grad(critics, kinks=None, a=alpha, twin=True, clamp=True):
@@ -302,6 +323,7 @@ def sac_case(rng):
             "xi_next": listed(xi_next), "xi_pi": listed(xi_pi),
             "y": listed(y), "actor_grad": listed(g_actor), "alpha_grad": alpha_grad,
             "q1_after_step": listed(q1_new), "q2_after_step": listed(q2_new),
+            "q1_grad": listed(g_q1), "q2_grad": listed(g_q2),
             "log_alpha_after_step": la.item(),
         },
     }
@@ -356,7 +378,7 @@ def td3_case(rng):
     must_differ("y from the online actor", y, target(target_actor=False))
     must_differ("y bootstrapping through termination", y, target(bootstrap_mask=False))
 
-    q1_new, q2_new = critic_update([q1, q2], data, y, c["lr"], kinks)
+    (q1_new, q2_new), _ = critic_update([q1, q2], data, y, c["lr"], kinks)
 
     # Deterministic policy gradient on Q1 alone: J = −mean Q1(s, μ(s)), stepped Q1.
     def actor_grad(critic):
@@ -396,7 +418,14 @@ def first_valid(case, start):
 
 def main():
     fixture = {"generator": "tests/py/gen_algo_oracle.py", "torch": torch.__version__}
-    for name, case, start in (("sac", sac_case, 100), ("td3", td3_case, 200)):
+    # sac_cql: the same update with the conservative critic term (SacConfig::cql_weight) at a
+    # weight that flips the sign of some critic gradients, so that Adam's sign-like first step
+    # shows it.
+    def sac_cql_case(rng):
+        return sac_case(rng, cql_weight=0.8)
+
+    cases = (("sac", sac_case, 100), ("sac_cql", sac_cql_case, 100), ("td3", td3_case, 200))
+    for name, case, start in cases:
         k, fixture[name] = first_valid(case, start)
         fixture[name]["data_seed"] = k
         print(f"{name}: data seed {k}", file=sys.stderr)
