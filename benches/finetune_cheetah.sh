@@ -6,8 +6,11 @@
 # (configs/cheetah_finetune.toml), for STEPS real steps, each scored deterministically on 20
 # episodes every 2500 real steps.
 #   bash benches/finetune_cheetah.sh [SEEDS] [STEPS] [OUT]   (defaults "1 2 3", 50000, runs/finetune-cheetah)
-# VARIANTS (comma-separated) adds fine-tunes that change the recipe, each setting what it
-# changes explicitly: anchor50k_sim (the anchor over 50000 actor updates and half of every
+# VARIANTS (comma-separated) adds fine-tunes. anchored_recipe is the recipe before the wide sim
+# data and the conservative critics: the actor at 3e-4 and one update per real step, a
+# behaviour-cloning anchor β₀ = 100 over 20000 actor updates, 20000 sim steps with 8 of the 16
+# sim envs acting uniformly, 10000 critic updates on them, no action noise and no conservative
+# term. Every other variant changes anchored_recipe, each setting what it changes explicitly: anchor50k_sim (the anchor over 50000 actor updates and half of every
 # batch from the sim data, the recipe before it drew only real batches), anchor20k (the same
 # with the anchor over 20000), no_anchor (no anchor, half sim batches) and no_anchor_real (no
 # anchor, real batches), each for STEPS real steps; and for 20000 real steps, with half sim
@@ -30,7 +33,11 @@
 # std X on every action the fine-tuned agent sends, real and simulated (finetune.action_noise),
 # and slow_actor_utd2_noise_X the same on slow_actor_utd2; slow_actor_utd2_cql_X is
 # slow_actor_utd2 with the conservative critic term at weight X (finetune.cql_weight), and
-# slow_actor_utd2_bc10_100k_cql_X the same on slow_actor_utd2_bc10_100k, for STEPS real steps.
+# slow_actor_utd2_bc10_100k_cql_X the same on slow_actor_utd2_bc10_100k; wide_sim is
+# slow_actor_utd2 with ten times the sim data (200000 steps, every sim env acting with the
+# policy), noise of std 0.2 on every action, real and simulated, and 50000 critic updates on the
+# sim data, and wide_sim_cql_X the same with the conservative term at weight X, for STEPS real
+# steps.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
@@ -75,6 +82,11 @@ for seed in $seeds; do
       --steps "$n" --device cpu --out "$d/$name" --force --config configs/cheetah_finetune.toml \
       --set run.eval_episodes=20 --set run.log_interval=5000 --set run.checkpoint_every=0 \
       "$@" >"$d/$name.log" 2>&1; }
+  # The variants below change anchored_recipe, whose settings these pin over the recipe's.
+  anchored="--set finetune.actor_lr=3e-4 --set finetune.utd=1 --set finetune.bc_weight=100
+    --set finetune.bc_decay=20000 --set finetune.sim_steps=20000 --set finetune.sim_random_envs=8
+    --set finetune.critic_pretrain=10000 --set finetune.action_noise=0 --set finetune.cql_weight=0"
+  fta() { local name=$1 n=$2; shift 2; ft "$name" "$n" $anchored "$@"; }
   if [ -n "${SCRATCH_FROM:-}" ]; then
     ft recipe "$steps" --set finetune.scratch=false
   else
@@ -85,55 +97,61 @@ for seed in $seeds; do
   sim20k="--set finetune.bc_decay=20000 --set finetune.sim_fraction=0.5"
   for v in ${variants//,/ }; do
     case $v in
-      anchor50k_sim) ft anchor50k_sim "$steps" --set finetune.scratch=false $sim50k ;;
-      anchor20k) ft anchor20k "$steps" --set finetune.scratch=false $sim20k ;;
-      no_anchor) ft no_anchor "$steps" --set finetune.scratch=false --set finetune.bc_weight=0 \
+      anchored_recipe) fta anchored_recipe "$steps" --set finetune.scratch=false ;;
+      anchor50k_sim) fta anchor50k_sim "$steps" --set finetune.scratch=false $sim50k ;;
+      anchor20k) fta anchor20k "$steps" --set finetune.scratch=false $sim20k ;;
+      no_anchor) fta no_anchor "$steps" --set finetune.scratch=false --set finetune.bc_weight=0 \
         --set finetune.sim_fraction=0.5 ;;
-      no_anchor_real) ft no_anchor_real "$steps" --set finetune.scratch=false \
+      no_anchor_real) fta no_anchor_real "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 ;;
-      alpha005) ft alpha005 20000 --set finetune.scratch=false --set finetune.init_alpha=0.05 $sim50k ;;
-      fast_decay) ft fast_decay 20000 --set finetune.scratch=false $sim20k ;;
-      fast_decay_utd2) ft fast_decay_utd2 20000 --set finetune.scratch=false $sim20k \
+      alpha005) fta alpha005 20000 --set finetune.scratch=false --set finetune.init_alpha=0.05 $sim50k ;;
+      fast_decay) fta fast_decay 20000 --set finetune.scratch=false $sim20k ;;
+      fast_decay_utd2) fta fast_decay_utd2 20000 --set finetune.scratch=false $sim20k \
         --set finetune.utd=2 ;;
-      fast_decay_redq5) ft fast_decay_redq5 20000 --set finetune.scratch=false $sim20k \
+      fast_decay_redq5) fta fast_decay_redq5 20000 --set finetune.scratch=false $sim20k \
         --set finetune.critics=5 ;;
-      slow_actor) ft slow_actor "$steps" --set finetune.scratch=false --set finetune.bc_weight=0 \
+      slow_actor) fta slow_actor "$steps" --set finetune.scratch=false --set finetune.bc_weight=0 \
         --set finetune.actor_lr=3e-5 ;;
-      slow_actor_utd2) ft slow_actor_utd2 "$steps" --set finetune.scratch=false \
+      slow_actor_utd2) fta slow_actor_utd2 "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 ;;
-      slow_actor_utd4) ft slow_actor_utd4 "$steps" --set finetune.scratch=false \
+      slow_actor_utd4) fta slow_actor_utd4 "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=4 ;;
-      slow_actor_utd2_w10k) ft slow_actor_utd2_w10k "$steps" --set finetune.scratch=false \
+      slow_actor_utd2_w10k) fta slow_actor_utd2_w10k "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 \
         --set finetune.critic_warmup=10000 ;;
-      slow_actor_utd2_anchor10k) ft slow_actor_utd2_anchor10k "$steps" --set finetune.scratch=false \
+      slow_actor_utd2_anchor10k) fta slow_actor_utd2_anchor10k "$steps" --set finetune.scratch=false \
         --set finetune.bc_decay=10000 --set finetune.actor_lr=3e-5 --set finetune.utd=2 ;;
-      slow_actor_utd2_alpha0.2) ft "$v" "$steps" --set finetune.scratch=false \
+      slow_actor_utd2_alpha0.2) fta "$v" "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 \
         --set finetune.init_alpha=0.2 ;;
-      actor_lr1e-5_utd2) ft "$v" "$steps" --set finetune.scratch=false \
+      actor_lr1e-5_utd2) fta "$v" "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 --set finetune.actor_lr=1e-5 --set finetune.utd=2 ;;
-      slow_actor_utd2_bc10_100k) ft "$v" "$steps" --set finetune.scratch=false \
+      slow_actor_utd2_bc10_100k) fta "$v" "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=10 --set finetune.bc_decay=100000 --set finetune.actor_lr=3e-5 \
         --set finetune.utd=2 ;;
-      slow_actor_utd2_cql_*) ft "$v" "$steps" --set finetune.scratch=false \
+      slow_actor_utd2_cql_*) fta "$v" "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 \
         --set finetune.cql_weight="${v#slow_actor_utd2_cql_}" ;;
-      slow_actor_utd2_bc10_100k_cql_*) ft "$v" "$steps" --set finetune.scratch=false \
+      slow_actor_utd2_bc10_100k_cql_*) fta "$v" "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=10 --set finetune.bc_decay=100000 --set finetune.actor_lr=3e-5 \
         --set finetune.utd=2 --set finetune.cql_weight="${v#slow_actor_utd2_bc10_100k_cql_}" ;;
-      slow_actor_utd2_noise_*) ft "$v" "$steps" --set finetune.scratch=false \
+      wide_sim|wide_sim_cql_*) fta "$v" "$steps" --set finetune.scratch=false \
+        --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 \
+        --set finetune.sim_steps=200000 --set finetune.sim_random_envs=0 \
+        --set finetune.action_noise=0.2 --set finetune.critic_pretrain=50000 \
+        --set finetune.cql_weight="$([ "$v" = wide_sim ] && echo 0 || echo "${v#wide_sim_cql_}")" ;;
+      slow_actor_utd2_noise_*) fta "$v" "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 \
         --set finetune.action_noise="${v#slow_actor_utd2_noise_}" ;;
-      noise_*) ft "$v" "$steps" --set finetune.scratch=false \
+      noise_*) fta "$v" "$steps" --set finetune.scratch=false \
         --set finetune.action_noise="${v#noise_}" ;;
-      anchor10k) ft anchor10k "$steps" --set finetune.scratch=false --set finetune.bc_decay=10000 ;;
-      bc_decay_*) ft "$v" "$steps" --set finetune.scratch=false --set finetune.bc_decay="${v#bc_decay_}" ;;
-      fixed_alpha_*) ft "$v" "$steps" --set finetune.scratch=false --set sac.autotune=false \
+      anchor10k) fta anchor10k "$steps" --set finetune.scratch=false --set finetune.bc_decay=10000 ;;
+      bc_decay_*) fta "$v" "$steps" --set finetune.scratch=false --set finetune.bc_decay="${v#bc_decay_}" ;;
+      fixed_alpha_*) fta "$v" "$steps" --set finetune.scratch=false --set sac.autotune=false \
         --set finetune.init_alpha="${v#fixed_alpha_}" ;;
-      target_entropy_*) ft "$v" "$steps" --set finetune.scratch=false \
+      target_entropy_*) fta "$v" "$steps" --set finetune.scratch=false \
         --set finetune.target_entropy_per_dim="${v#target_entropy_}" ;;
-      redq5) ft redq5 "$steps" --set finetune.scratch=false --set finetune.critics=5 $sim50k ;;
+      redq5) fta redq5 "$steps" --set finetune.scratch=false --set finetune.critics=5 $sim50k ;;
       *) echo "unknown variant '$v'" >&2; exit 2 ;;
     esac
   done

@@ -67,17 +67,24 @@ ABLATIONS = [
     ("slow_actor_utd2_anchor10k",
      "the actor's lr 3e-5, 2 updates per real step, the anchor over 10000 actor updates"),
     ("slow_actor_utd2", "no anchor, the actor's lr 3e-5, 2 updates per real step, real batches"),
-    ("anchor10k", "the recipe with the anchor over 10000 actor updates"),
-    ("target_entropy_-0.5", "the recipe with SAC's target entropy at −0.5 per action dimension"),
-    ("target_entropy_0", "the recipe with SAC's target entropy at 0 per action dimension"),
+    ("anchor10k", "the anchored recipe with the anchor over 10000 actor updates"),
+    ("target_entropy_-0.5", "the anchored recipe with SAC's target entropy at −0.5 per action dimension"),
+    ("target_entropy_0", "the anchored recipe with SAC's target entropy at 0 per action dimension"),
     ("slow_actor_utd2_alpha0.2", "no anchor, the actor's lr 3e-5, 2 updates per real step, α from 0.2"),
     ("actor_lr1e-5_utd2", "no anchor, the actor's lr 1e-5, 2 updates per real step"),
     ("slow_actor_utd2_bc10_100k",
      "the actor's lr 3e-5, 2 updates per real step, the anchor β₀ = 10 over 100000 actor updates"),
-    ("bc_decay_50000", "the recipe with the anchor over 50000 actor updates"),
-    ("fixed_alpha_0.001", "the recipe with α held at 0.001 (no autotuning)"),
-    ("fixed_alpha_0.01", "the recipe with α held at 0.01 (no autotuning)"),
-    ("target_entropy_0.3", "the recipe with SAC's target entropy at 0.3 per action dimension"),
+    ("bc_decay_50000", "the anchored recipe with the anchor over 50000 actor updates"),
+    ("fixed_alpha_0.001", "the anchored recipe with α held at 0.001 (no autotuning)"),
+    ("fixed_alpha_0.01", "the anchored recipe with α held at 0.01 (no autotuning)"),
+    ("target_entropy_0.3", "the anchored recipe with SAC's target entropy at 0.3 per action dimension"),
+    ("anchored_recipe", "the anchored recipe: the actor at 3e-4, β₀ = 100 over 20000 actor updates"),
+    ("wide_sim", "no anchor, the actor's lr 3e-5, 2 updates per real step, 200000 sim steps, "
+                 "noise 0.2, 50000 critic updates on the sim data: the recipe without its "
+                 "conservative term"),
+    ("wide_sim_cql_5", "wide_sim with the conservative term at 5: the recipe's settings"),
+    ("slow_actor_utd2_cql_5", "slow_actor_utd2 with the conservative term at 5"),
+    ("slow_actor_utd2_noise_0.2", "slow_actor_utd2 with action noise 0.2"),
 ]
 MAIN = "full"
 
@@ -200,7 +207,12 @@ def main():
         # --scratch-from DIR: the same seed's SAC from scratch of an earlier benchmark run.
         if not scratch and "--scratch-from" in sys.argv:
             other = sys.argv[sys.argv.index("--scratch-from") + 1]
-            scratch = load(os.path.join(other, s, MAIN, "comparison.json"))["scratch_curve"]
+            for name in [MAIN] + [n for n, _ in ABLATIONS]:
+                path = os.path.join(other, s, name, "comparison.json")
+                if not scratch and os.path.exists(path):
+                    scratch = load(path)["scratch_curve"]
+            if not scratch:
+                sys.exit(f"{other}/{s}: no SAC from scratch")
         rows[s] = {
             "nominal": load(os.path.join(d, "zero_shot_nominal.json"))["mean"],
             "randomized": full["ppo_zero_shot"]["mean"],
