@@ -10,34 +10,36 @@
 # data and the conservative critics: the actor at 3e-4 and one update per real step, a
 # behaviour-cloning anchor β₀ = 100 over 20000 actor updates, 20000 sim steps with 8 of the 16
 # sim envs acting uniformly, 10000 critic updates on them, no action noise and no conservative
-# term. Every other variant changes anchored_recipe, each setting what it changes explicitly: anchor50k_sim (the anchor over 50000 actor updates and half of every
-# batch from the sim data, the recipe before it drew only real batches), anchor20k (the same
-# with the anchor over 20000), no_anchor (no anchor, half sim batches) and no_anchor_real (no
-# anchor, real batches), each for STEPS real steps; and for 20000 real steps, with half sim
-# batches: alpha005 (α from 0.05, anchor over 50000), fast_decay (anchor over 20000), and with
-# that faster decay fast_decay_utd2 (two updates per real step) and fast_decay_redq5 (five
-# critics, REDQ's random pair in every target); redq5 is anchor50k_sim with five critics for
-# STEPS real steps; slow_actor (no anchor, the actor's lr 3e-5 against the critics' 3e-4) and
-# slow_actor_utd2 and slow_actor_utd4 (the same with two and four updates per real step), and
-# slow_actor_utd2_w10k (two updates per real step over 10000 critic-only updates, the same 5000
-# real steps as the recipe's warm-up), and slow_actor_utd2_anchor10k (the slow actor at two
-# updates per real step with the recipe's anchor over 10000 actor updates), for STEPS real steps;
-# anchor10k is the recipe with the anchor over 10000 actor updates, for STEPS real steps;
-# target_entropy_X is the recipe with SAC's target entropy at X per action dimension (SAC's is
-# −1), e.g. target_entropy_0 or target_entropy_-0.5, for STEPS real steps; fixed_alpha_X is the
-# recipe with α held at X, not tuned (sac.autotune = false), e.g. fixed_alpha_0.001;
-# bc_decay_X is the recipe with the anchor over X actor updates, e.g. bc_decay_50000;
-# slow_actor_utd2_alpha0.2 is slow_actor_utd2 with α from 0.2, actor_lr1e-5_utd2 the same
-# with the actor at 1e-5, and slow_actor_utd2_bc10_100k the same with an anchor of β₀ = 10
-# over 100000 actor updates, for STEPS real steps; noise_X is the recipe with Gaussian noise of
-# std X on every action the fine-tuned agent sends, real and simulated (finetune.action_noise),
-# and slow_actor_utd2_noise_X the same on slow_actor_utd2; slow_actor_utd2_cql_X is
-# slow_actor_utd2 with the conservative critic term at weight X (finetune.cql_weight), and
-# slow_actor_utd2_bc10_100k_cql_X the same on slow_actor_utd2_bc10_100k; wide_sim is
-# slow_actor_utd2 with ten times the sim data (200000 steps, every sim env acting with the
-# policy), noise of std 0.2 on every action, real and simulated, and 50000 critic updates on the
-# sim data, and wide_sim_cql_X the same with the conservative term at weight X, for STEPS real
-# steps.
+# term. Every other variant changes anchored_recipe, each setting what it changes explicitly:
+# anchor50k_sim (the anchor over 50000 actor updates and half of every batch from the sim
+# data), anchor20k (the same with the anchor over 20000), no_anchor (no anchor, half sim
+# batches) and no_anchor_real (no anchor, real batches), each for STEPS real steps; and for
+# 20000 real steps, with half sim batches: alpha005 (α from 0.05, anchor over 50000),
+# fast_decay (anchor over 20000), and with that faster decay fast_decay_utd2 (two updates per
+# real step) and fast_decay_redq5 (five critics, REDQ's random pair in every target); redq5 is
+# anchor50k_sim with five critics for STEPS real steps; slow_actor (no anchor, the actor's lr
+# 3e-5 against the critics' 3e-4) and slow_actor_utd2 and slow_actor_utd4 (the same with two
+# and four updates per real step), and slow_actor_utd2_w10k (two updates per real step over
+# 10000 critic-only updates, the same 5000 real steps as anchored_recipe's warm-up), and
+# slow_actor_utd2_anchor10k (the slow actor at two updates per real step with the anchor over
+# 10000 actor updates), for STEPS real steps. For STEPS real steps too: anchor10k,
+# target_entropy_X, fixed_alpha_X and bc_decay_X are anchored_recipe with the anchor over 10000
+# actor updates, with SAC's target entropy at X per action dimension (SAC's is −1, e.g.
+# target_entropy_-0.5), with α held at X, not tuned (sac.autotune = false, e.g.
+# fixed_alpha_0.001), and with the anchor over X actor updates (e.g. bc_decay_50000);
+# slow_actor_utd2_alpha0.2 is slow_actor_utd2 with α from 0.2, actor_lr1e-5_utd2 the same with
+# the actor at 1e-5, and slow_actor_utd2_bc10_100k the same with an anchor of β₀ = 10 over
+# 100000 actor updates; noise_X is anchored_recipe with Gaussian noise of std X on the
+# fine-tuned agent's real and simulated actions (finetune.action_noise and
+# finetune.sim_action_noise), and slow_actor_utd2_noise_X the same on slow_actor_utd2;
+# slow_actor_utd2_cql_X is slow_actor_utd2 with the conservative critic term at weight X
+# (finetune.cql_weight), and slow_actor_utd2_bc10_100k_cql_X the same on
+# slow_actor_utd2_bc10_100k; wide_sim is slow_actor_utd2 with ten times the sim data (200000
+# steps, every sim env acting with the policy), noise of std 0.2 on the real and simulated
+# actions, and 50000 critic updates on the sim data, and wide_sim_cql_X the same with the
+# conservative term at weight X (wide_sim_cql_5 is the recipe's settings); and real_noise_0 is
+# the recipe with no noise on the real steps (the sim data keep theirs), and cql_decay_X the
+# recipe with the conservative weight falling to 0 over X actor updates (finetune.cql_decay).
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
@@ -85,7 +87,8 @@ for seed in $seeds; do
   # The variants below change anchored_recipe, whose settings these pin over the recipe's.
   anchored="--set finetune.actor_lr=3e-4 --set finetune.utd=1 --set finetune.bc_weight=100
     --set finetune.bc_decay=20000 --set finetune.sim_steps=20000 --set finetune.sim_random_envs=8
-    --set finetune.critic_pretrain=10000 --set finetune.action_noise=0 --set finetune.cql_weight=0"
+    --set finetune.critic_pretrain=10000 --set finetune.action_noise=0
+    --set finetune.sim_action_noise=0 --set finetune.cql_weight=0"
   fta() { local name=$1 n=$2; shift 2; ft "$name" "$n" $anchored "$@"; }
   if [ -n "${SCRATCH_FROM:-}" ]; then
     ft recipe "$steps" --set finetune.scratch=false
@@ -138,13 +141,18 @@ for seed in $seeds; do
       wide_sim|wide_sim_cql_*) fta "$v" "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 \
         --set finetune.sim_steps=200000 --set finetune.sim_random_envs=0 \
-        --set finetune.action_noise=0.2 --set finetune.critic_pretrain=50000 \
+        --set finetune.action_noise=0.2 --set finetune.sim_action_noise=0.2 \
+        --set finetune.critic_pretrain=50000 \
         --set finetune.cql_weight="$([ "$v" = wide_sim ] && echo 0 || echo "${v#wide_sim_cql_}")" ;;
+      real_noise_0) ft "$v" "$steps" --set finetune.scratch=false --set finetune.action_noise=0 ;;
+      cql_decay_*) ft "$v" "$steps" --set finetune.scratch=false \
+        --set finetune.cql_decay="${v#cql_decay_}" ;;
       slow_actor_utd2_noise_*) fta "$v" "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 \
-        --set finetune.action_noise="${v#slow_actor_utd2_noise_}" ;;
+        --set finetune.action_noise="${v#slow_actor_utd2_noise_}" \
+        --set finetune.sim_action_noise="${v#slow_actor_utd2_noise_}" ;;
       noise_*) fta "$v" "$steps" --set finetune.scratch=false \
-        --set finetune.action_noise="${v#noise_}" ;;
+        --set finetune.action_noise="${v#noise_}" --set finetune.sim_action_noise="${v#noise_}" ;;
       anchor10k) fta anchor10k "$steps" --set finetune.scratch=false --set finetune.bc_decay=10000 ;;
       bc_decay_*) fta "$v" "$steps" --set finetune.scratch=false --set finetune.bc_decay="${v#bc_decay_}" ;;
       fixed_alpha_*) fta "$v" "$steps" --set finetune.scratch=false --set sac.autotune=false \

@@ -85,6 +85,8 @@ ABLATIONS = [
     ("wide_sim_cql_5", "wide_sim with the conservative term at 5: the recipe's settings"),
     ("slow_actor_utd2_cql_5", "slow_actor_utd2 with the conservative term at 5"),
     ("slow_actor_utd2_noise_0.2", "slow_actor_utd2 with action noise 0.2"),
+    ("real_noise_0", "the recipe without noise on the real steps"),
+    ("cql_decay_40000", "the recipe with the conservative weight falling to 0 over 40000 actor updates"),
 ]
 MAIN = "full"
 

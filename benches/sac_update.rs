@@ -83,6 +83,7 @@ fn main() {
             bc_weight: 0.0,
             bc_decay: 0,
             cql_weight: 0.0,
+            cql_decay: 0,
             critic_layer_norm: false,
             critics: 2,
             sde_sample_freq: None,

@@ -102,6 +102,7 @@ fn small_sac_config(autotune: bool) -> SacConfig {
         bc_weight: 0.0,
         bc_decay: 0,
         cql_weight: 0.0,
+        cql_decay: 0,
         critic_layer_norm: false,
         critics: 2,
         sde_sample_freq: None,
@@ -934,4 +935,17 @@ fn action_noise_is_clipped_gaussian_and_absent_at_zero() {
     assert!(hi.iter().any(|&x| x < 0.8), "the noise did not spread the actions");
     let bad = LoopConfig { action_noise: -0.1, ..lcfg() }.validate().unwrap_err();
     assert!(format!("{bad}").contains("-0.1"), "{bad}");
+}
+
+/// The conservative weight falls linearly over `cql_decay` actor updates and is held without
+/// a decay.
+#[test]
+fn the_conservative_weight_decays_linearly() {
+    use swarmrl::algo::sac::conservative_weight;
+    assert_eq!(conservative_weight(5.0, 0, 123_456), 5.0);
+    assert_eq!(conservative_weight(5.0, 400, 0), 5.0);
+    assert_eq!(conservative_weight(5.0, 400, 100), 3.75);
+    assert_eq!(conservative_weight(5.0, 400, 399), 5.0 * (1.0 - 399.0 / 400.0));
+    assert_eq!(conservative_weight(5.0, 400, 400), 0.0);
+    assert_eq!(conservative_weight(5.0, 400, 9_000), 0.0);
 }

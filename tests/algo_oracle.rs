@@ -141,6 +141,7 @@ fn sac_case_matches_torch<B: Backend>(be: &B, name: &str) {
         bc_weight: 0.0,
         bc_decay: 0,
         cql_weight: c["cql_weight"].as_f64().unwrap() as f32,
+        cql_decay: 0,
         critic_layer_norm: false,
         critics: 2,
         sde_sample_freq: None,

@@ -638,6 +638,8 @@ fn finetune_resumes_bitwise_after_sigkill() {
             // Noise on the fine-tuned agent's actions draws from a stream the checkpoint keeps.
             "--set",
             "finetune.action_noise=0.1",
+            "--set",
+            "finetune.sim_action_noise=0.3",
         ]
         .map(String::from)
         .to_vec()
@@ -691,6 +693,7 @@ fn finetune_resumes_bitwise_after_sigkill() {
         ("--set", "finetune.utd=0", "finetune.utd"),
         ("--set", "finetune.critics=1", "finetune.critics"),
         ("--set", "finetune.action_noise=-0.1", "finetune.action_noise"),
+        ("--set", "finetune.sim_action_noise=nan", "finetune.sim_action_noise"),
         ("--config", file.to_str().unwrap(), "finetune.utd"),
     ] {
         let out = swarmrl(&[

@@ -138,6 +138,11 @@ pub fn collect<B: Backend>(
     random_envs: usize,
     action_noise: f32,
 ) -> Result<Replay<B>> {
+    if !(action_noise >= 0.0 && action_noise.is_finite()) {
+        return Err(Error::Config(format!(
+            "the sim data's action noise must be a finite std of at least 0, got {action_noise}"
+        )));
+    }
     let n = env.num_envs();
     let obs_dim = env.observation_space().dim();
     let space = env.action_space().clone();

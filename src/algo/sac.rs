@@ -74,6 +74,9 @@ pub struct SacConfig {
     /// follows the critics only as far as the data reach (CQL's regulariser with the policy as
     /// its action distribution, Kumar et al. 2020, eq. 3). 0 (from scratch) adds nothing.
     pub cql_weight: f32,
+    /// Actor updates over which the conservative weight falls linearly from `cql_weight` to 0;
+    /// 0 holds it.
+    pub cql_decay: u64,
     /// LayerNorm after every hidden layer of the critics (Linear → LayerNorm → ReLU), which
     /// RLPD (Ball et al. 2023) found keeps Q from extrapolating far beyond the data.
     pub critic_layer_norm: bool,
@@ -109,6 +112,7 @@ impl SacConfig {
             bc_weight: 0.0,
             bc_decay: 0,
             cql_weight: 0.0,
+            cql_decay: 0,
             critic_layer_norm: s.layer_norm,
             critics: critic_count("sac.critics", s.critics)?,
             sde_sample_freq: sde_sample_freq(s.use_sde, s.sde_sample_freq, &s.hidden)?,
@@ -117,6 +121,16 @@ impl SacConfig {
 }
 
 /// The ensemble's size, 2 (SAC) to 64.
+/// The conservative term's weight at the actor's `k`-th update (from 0): `w`, falling linearly
+/// to 0 over `decay` actor updates, or held with `decay = 0`.
+pub fn conservative_weight(w: f32, decay: u64, k: u64) -> f32 {
+    match decay {
+        0 => w,
+        d if k >= d => 0.0,
+        d => w * (1.0 - k as f32 / d as f32),
+    }
+}
+
 pub fn critic_count(key: &str, n: usize) -> Result<usize> {
     if !(2..=64).contains(&n) {
         return Err(Error::Config(format!("{key} must be from 2 to 64 critics, got {n}")));
@@ -784,6 +798,7 @@ mod tests {
             bc_weight: 0.0,
             bc_decay: 0,
             cql_weight: 0.0,
+            cql_decay: 0,
             critic_layer_norm: false,
             critics: 2,
             sde_sample_freq: Some(every),

@@ -415,10 +415,13 @@ pub struct Finetune {
     /// pretrained policy (docs/results.md has the ablation).
     pub sim_random_envs: usize,
     /// The std of Gaussian noise added to the fine-tuned agent's squashed actions, in [−1, 1]
-    /// units, on every real and simulated step it takes (then clipped): 0, none. A pretrained
-    /// policy whose means sit past tanh's knee varies its actions very little, so the critics
-    /// see almost one action per state and their action gradient is a guess.
+    /// units, on every real step it takes (then clipped): 0, none. A pretrained policy whose
+    /// means sit past tanh's knee varies its actions very little, so the critics see almost
+    /// one action per state and their action gradient is a guess.
     pub action_noise: f64,
+    /// The same on the sim envs that act with the pretrained policy while the sim data are
+    /// collected: 0, none.
+    pub sim_action_noise: f64,
     /// The share of every batch drawn from the sim data while there is some; the rest comes
     /// from the real steps. 0.5 is RLPD's symmetric sampling.
     pub sim_fraction: f64,
@@ -435,6 +438,8 @@ pub struct Finetune {
     /// The weight of the conservative term in the fine-tuned critics' loss (see
     /// `SacConfig::cql_weight`): 0, off.
     pub cql_weight: f64,
+    /// Actor updates over which that weight falls linearly to 0; 0 holds it.
+    pub cql_decay: u64,
     /// Gradient updates per real step of the fine-tuned agent (its update-to-data ratio): 4,
     /// so that the critics keep ahead of the slower actor above and it still outpaces SAC from
     /// scratch. With 1, the slow actor fell behind scratch at 4000 real steps on one seed of
@@ -471,11 +476,13 @@ impl Default for Finetune {
             sim_envs: 16,
             sim_random_envs: 8,
             action_noise: 0.0,
+            sim_action_noise: 0.0,
             sim_fraction: 0.5,
             critic_pretrain: 2000,
             bc_weight: 0.0,
             bc_decay: 6000,
             cql_weight: 0.0,
+            cql_decay: 0,
             utd: 4.0,
             critics: 2,
             eval_every: 500,

@@ -247,6 +247,7 @@ pub fn finetune_on<B: Backend>(
     let sim_fraction = f64_unit("finetune.sim_fraction", f.sim_fraction)?;
     let utd = positive_f64("finetune.utd", f.utd)?;
     let action_noise = non_negative_f32("finetune.action_noise", f.action_noise)?;
+    let sim_action_noise = non_negative_f32("finetune.sim_action_noise", f.sim_action_noise)?;
     let critics = critic_count("finetune.critics", f.critics)?;
     if f.sim_random_envs > sim_envs {
         return Err(Error::Config(format!(
@@ -324,6 +325,7 @@ pub fn finetune_on<B: Backend>(
     ft_cfg.bc_weight = bc_weight;
     ft_cfg.bc_decay = f.bc_decay;
     ft_cfg.cql_weight = cql_weight;
+    ft_cfg.cql_decay = f.cql_decay;
     let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, rows, seed)?;
     be.write(tuned.actor.params_view(), &pre.actor_params)?;
     if bc_weight > 0.0 {
@@ -341,6 +343,7 @@ pub fn finetune_on<B: Backend>(
         steps: f.sim_steps,
         envs: sim_envs,
         random_envs: f.sim_random_envs,
+        action_noise: sim_action_noise,
         randomization: pre.randomization.clone(),
         pretrain,
     });
@@ -394,6 +397,8 @@ struct Prior {
     envs: usize,
     /// Sim envs acting uniformly at random.
     random_envs: usize,
+    /// The std of the noise on the other sim envs' actions.
+    action_noise: f32,
     /// The PPO run's own simulation.
     randomization: Randomization,
     /// Critic-only updates on it before the first real step.
@@ -475,7 +480,7 @@ fn train_and_eval<B: Backend>(
         Some(p) if snap.is_none() => {
             let mut sim = env::make(env_name, p.envs, sim_seed(lc.seed), &p.randomization)?;
             let seed = sim_seed(lc.seed);
-            let noise = lc.action_noise;
+            let noise = p.action_noise;
             let data = collect(be, agent, sim.as_mut(), p.steps, seed, norm, p.random_envs, noise)?;
             eprintln!(
                 "swarmrl: {} sim transitions collected by the pretrained policy",
