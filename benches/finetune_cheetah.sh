@@ -45,8 +45,9 @@
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
 # benchmark as it was before the observation carried the last action.
 # PPO at benches/ppo_locomotion.sh's settings (64 envs × 32 steps, [128, 128] tanh), PPO_STEPS
-# env steps (1M unless set); PPO_HIDDEN sets its hidden layers (the fine-tuned actor inherits
-# them), e.g. [256,256], the width of SAC's actor from scratch.
+# env steps (5M unless set: the recipe holds from 5M-step policies, not from 1M ones);
+# PPO_HIDDEN sets its hidden layers (the fine-tuned actor inherits them), e.g. [256,256], the
+# width of SAC's actor from scratch.
 # SAC from scratch at its defaults (lr 3e-4, 5000 uniform warm-up steps). SCRATCH_FROM=DIR
 # takes it from an earlier run of this script in DIR instead of training it again: it depends on
 # the pretrained policy only through its observation (the last actions it observes), so another
@@ -59,7 +60,7 @@ steps=${2:-50000}
 out=${3:-runs/finetune-cheetah}
 variants=${VARIANTS:-}
 last_actions=${LAST_ACTIONS:-1}
-ppo_steps=${PPO_STEPS:-1000000}
+ppo_steps=${PPO_STEPS:-5000000}
 ppo_hidden=${PPO_HIDDEN:-[128,128]}
 [ -n "${SWARMRL_BIN:-}" ] || cargo build --release --quiet
 BIN=${SWARMRL_BIN:-target/release/swarmrl}
