@@ -412,6 +412,7 @@ backend_suite!(
     seeding_is_reproducible,
     split_batches_keep_rows_whole,
     the_anchor_holds_the_actor_near_its_start,
+    the_conservative_term_follows_its_decay,
     the_actor_steps_at_its_own_learning_rate,
     pretraining_moves_only_the_critics,
     evaluations_leave_training_unchanged,
@@ -785,6 +786,42 @@ fn the_anchor_holds_the_actor_near_its_start<B: Backend>(be: &B) {
     let (free, held) = (drift(0.0), drift(300.0));
     assert!(free > 0.01, "without the anchor the actor barely moved ({free})");
     assert!(held < 0.2 * free, "anchored drift {held} against {free} without");
+}
+
+/// The conservative term reaches the critics at the weight of its schedule: with a decay of
+/// one actor update, the first update is that of the held weight, bit for bit, and the second
+/// is that of no term at all from the same state; a held weight changes both.
+fn the_conservative_term_follows_its_decay<B: Backend>(be: &B) {
+    let run = |weight: f32, decay: u64, updates: usize| {
+        let (_, mut replay, mut batch) = small_sac(be, 23);
+        let mut cfg = small_sac_config(true);
+        cfg.cql_weight = weight;
+        cfg.cql_decay = decay;
+        let mut sac = Sac::new(be, cfg, 3, 2, 4, 23).unwrap();
+        for _ in 0..updates {
+            replay.sample(be, 7, &mut batch).unwrap();
+            sac.update(be, &batch).unwrap();
+        }
+        be.read(sac.critics[0].net.params_view()).unwrap()
+    };
+    assert_eq!(run(5.0, 1, 1), run(5.0, 0, 1), "the first update is at the full weight");
+    assert_ne!(run(5.0, 0, 1), run(0.0, 0, 1), "the term changed nothing");
+    assert_ne!(run(5.0, 1, 2), run(5.0, 0, 2), "the weight did not decay");
+    // From the first update's state on, the decayed run's second update is a plain one: the
+    // same as a run whose term is off from its second update (weight 5 falling over 1 update
+    // is 0 there, as a weight of 0 is).
+    let mut cfg = small_sac_config(true);
+    cfg.cql_weight = 5.0;
+    cfg.cql_decay = 1;
+    let (_, mut replay, mut batch) = small_sac(be, 23);
+    let mut sac = Sac::new(be, cfg, 3, 2, 4, 23).unwrap();
+    replay.sample(be, 7, &mut batch).unwrap();
+    sac.update(be, &batch).unwrap();
+    sac.cfg.cql_weight = 0.0;
+    replay.sample(be, 7, &mut batch).unwrap();
+    sac.update(be, &batch).unwrap();
+    let off = be.read(sac.critics[0].net.params_view()).unwrap();
+    assert_eq!(run(5.0, 1, 2), off, "the second update still carried the term");
 }
 
 /// `actor_lr` moves the actor alone: after one update from the same start on the same batch,

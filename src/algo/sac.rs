@@ -120,7 +120,6 @@ impl SacConfig {
     }
 }
 
-/// The ensemble's size, 2 (SAC) to 64.
 /// The conservative term's weight at the actor's `k`-th update (from 0): `w`, falling linearly
 /// to 0 over `decay` actor updates, or held with `decay = 0`.
 pub fn conservative_weight(w: f32, decay: u64, k: u64) -> f32 {
@@ -131,6 +130,7 @@ pub fn conservative_weight(w: f32, decay: u64, k: u64) -> f32 {
     }
 }
 
+/// The ensemble's size, 2 (SAC) to 64.
 pub fn critic_count(key: &str, n: usize) -> Result<usize> {
     if !(2..=64).contains(&n) {
         return Err(Error::Config(format!("{key} must be from 2 to 64 critics, got {n}")));
@@ -516,8 +516,9 @@ impl<B: Backend> Agent<B> for Sac<B> {
         let (y, losses, act) = (view(&self.y, b), &self.losses, view(&batch.act, b * a));
         // The conservative term w·(mean Q(s, ã) − mean Q(s, a)), once ã is drawn: its gradient
         // is w/B on each row of the pass over ã, and −w/B added to the regression's.
-        let cql =
-            (self.cfg.cql_weight > 0.0 && actor_steps).then(|| self.cfg.cql_weight / b as f32);
+        let k = self.updates.saturating_sub(self.cfg.actor_warmup);
+        let w = conservative_weight(self.cfg.cql_weight, self.cfg.cql_decay, k);
+        let cql = (w > 0.0 && actor_steps).then(|| w / b as f32);
         let a_pi = view(&self.a_pi, b * a);
         let regress = |q: &mut Critic<B>, i: usize| -> Result<()> {
             if let Some(w) = cql {
