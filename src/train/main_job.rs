@@ -379,12 +379,14 @@ mod tests {
     #[test]
     fn the_robot_plan_takes_the_cheetah_recipe() {
         let recipe = robot_recipe().unwrap();
-        assert!(recipe.contains(&"finetune.bc_weight=100.0".to_string()), "{recipe:?}");
+        assert!(recipe.contains(&"finetune.cql_weight=5.0".to_string()), "{recipe:?}");
         let plan = Plan::new(ROBOT_ENV, false).unwrap();
         let mut c = crate::config::Config::default();
         c.apply_sets(&plan.ft_sets).unwrap();
-        assert_eq!((c.finetune.critic_pretrain, c.finetune.critic_warmup), (10_000, 5000));
+        assert_eq!((c.finetune.critic_pretrain, c.finetune.critic_warmup), (50_000, 5000));
         assert_eq!((c.finetune.init_alpha, c.finetune.lr), (0.001, 3e-4));
+        assert_eq!((c.finetune.action_noise, c.finetune.sim_action_noise), (0.2, 0.2));
+        assert_eq!((c.finetune.sim_steps, c.finetune.sim_random_envs), (200_000, 0));
         // The main job's own budget overrides the recipe's evaluation settings.
         assert_eq!(
             (c.finetune.steps, c.finetune.eval_every, c.finetune.eval_episodes),
