@@ -78,12 +78,7 @@ impl LoopConfig {
         if self.train_every == 0 {
             return Err(Error::Config("train_every must be at least 1 vector step, got 0".into()));
         }
-        if !(self.action_noise >= 0.0 && self.action_noise.is_finite()) {
-            return Err(Error::Config(format!(
-                "the action noise must be a finite std of at least 0, got {}",
-                self.action_noise
-            )));
-        }
+        noise_std("the action noise", self.action_noise)?;
         if !(0.0..=1.0).contains(&self.prior_fraction) {
             return Err(Error::Config(format!(
                 "the prior data's share of a batch must be in [0, 1], got {}",
@@ -114,6 +109,14 @@ pub fn record<B: Backend>(
     replay.push(be, obs, actions, st.reward, &terminated, st.final_obs)
 }
 
+/// `std` as an action noise's std: finite and at least 0.
+fn noise_std(what: &str, std: f32) -> Result<()> {
+    if std >= 0.0 && std.is_finite() {
+        return Ok(());
+    }
+    Err(Error::Config(format!("{what} must be a finite std of at least 0, got {std}")))
+}
+
 /// Adds N(0, `std`²) noise from `stream` to every action and clips it to [−1, 1]; a `std` of 0
 /// draws nothing.
 pub fn add_action_noise(actions: &mut [f32], std: f32, stream: &mut Stream) {
@@ -138,11 +141,7 @@ pub fn collect<B: Backend>(
     random_envs: usize,
     action_noise: f32,
 ) -> Result<Replay<B>> {
-    if !(action_noise >= 0.0 && action_noise.is_finite()) {
-        return Err(Error::Config(format!(
-            "the sim data's action noise must be a finite std of at least 0, got {action_noise}"
-        )));
-    }
+    noise_std("the sim data's action noise", action_noise)?;
     let n = env.num_envs();
     let obs_dim = env.observation_space().dim();
     let space = env.action_space().clone();

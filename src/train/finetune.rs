@@ -264,25 +264,21 @@ pub fn finetune_on<B: Backend>(
         seed: eval_seed(seed),
     };
     let batch_size = base.batch_size;
-    let lc =
-        |warm: bool, norm: Option<Normalizer>, starts: u64, utd: f64, prior: f64, noise: f32| {
-            LoopConfig {
-                steps,
-                learning_starts: starts,
-                buffer_size: at_least("sac.buffer_size", cfg.sac.buffer_size, 1)
-                    .unwrap_or(1_000_000),
-                batch_size,
-                utd,
-                train_every: cfg.sac.train_every,
-                log_interval: cfg.run.log_interval.max(1),
-                seed,
-                warmup_with_policy: warm,
-                obs_norm: norm,
-                prior_fraction: prior,
-                action_noise: noise,
-                eval: Some(eval_plan(eval_every)),
-            }
-        };
+    let lc = |warm: bool, norm: Option<Normalizer>, starts: u64, utd: f64, prior: f64| LoopConfig {
+        steps,
+        learning_starts: starts,
+        buffer_size: at_least("sac.buffer_size", cfg.sac.buffer_size, 1).unwrap_or(1_000_000),
+        batch_size,
+        utd,
+        train_every: cfg.sac.train_every,
+        log_interval: cfg.run.log_interval.max(1),
+        seed,
+        warmup_with_policy: warm,
+        obs_norm: norm,
+        prior_fraction: prior,
+        action_noise: 0.0,
+        eval: Some(eval_plan(eval_every)),
+    };
     let rows = num_envs.max(episodes).max(f.eval_episodes).max(f.sim_envs);
 
     // SAC from scratch, with its own recipe, in a sub-directory.
@@ -296,7 +292,7 @@ pub fn finetune_on<B: Backend>(
             r
         };
         let mut scratch = Sac::new(be, base.clone(), pre.obs_dim, pre.act_dim, rows, seed)?;
-        let scratch_lc = lc(false, None, cfg.sac.learning_starts.min(steps), cfg.sac.utd, 0.0, 0.0);
+        let scratch_lc = lc(false, None, cfg.sac.learning_starts.min(steps), cfg.sac.utd, 0.0);
         let stage = Stage { run: &scratch_run, lc: &scratch_lc, envs: num_envs, prior: None };
         let (eval, curve) =
             train_and_eval(be, &mut scratch, stage, pre, &randomization, cfg, resuming)?;
@@ -331,14 +327,16 @@ pub fn finetune_on<B: Backend>(
     if bc_weight > 0.0 {
         tuned.set_anchor(be)?;
     }
-    let tuned_lc = lc(
-        true,
-        Some(pre.norm.clone()),
-        f.learning_starts.min(steps),
-        utd,
-        if sim_data { sim_fraction } else { 0.0 },
+    let tuned_lc = LoopConfig {
         action_noise,
-    );
+        ..lc(
+            true,
+            Some(pre.norm.clone()),
+            f.learning_starts.min(steps),
+            utd,
+            if sim_data { sim_fraction } else { 0.0 },
+        )
+    };
     let prior = sim_data.then(|| Prior {
         steps: f.sim_steps,
         envs: sim_envs,
