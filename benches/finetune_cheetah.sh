@@ -39,7 +39,9 @@
 # actions, and 50000 critic updates on the sim data, and wide_sim_cql_X the same with the
 # conservative term at weight X (wide_sim_cql_5 is the recipe's settings); and real_noise_0 is
 # the recipe with no noise on the real steps (the sim data keep theirs), and cql_decay_X the
-# recipe with the conservative weight falling to 0 over X actor updates (finetune.cql_decay).
+# recipe with the conservative weight falling to 0 over X actor updates (finetune.cql_decay),
+# and calibrated the recipe with the conservative term's push-down calibrated against the
+# real rows' returns to go (finetune.cql_calibrate, Cal-QL).
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
@@ -148,6 +150,7 @@ for seed in $seeds; do
       real_noise_0) ft "$v" "$steps" --set finetune.scratch=false --set finetune.action_noise=0 ;;
       cql_decay_*) ft "$v" "$steps" --set finetune.scratch=false \
         --set finetune.cql_decay="${v#cql_decay_}" ;;
+      calibrated) ft "$v" "$steps" --set finetune.scratch=false --set finetune.cql_calibrate=true ;;
       slow_actor_utd2_noise_*) fta "$v" "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 \
         --set finetune.action_noise="${v#slow_actor_utd2_noise_}" \

@@ -13,6 +13,8 @@
 //   Bindings: 1 r, 2 d, 3 Q1', 4 Q2', 5 log π', 6 log α, 7 y.
 // min_q_grad: g1 = s·[Q1 ≤ Q2], g2 = s·[Q1 > Q2], the gradient of s·min(Q1, Q2).
 //   Bindings: 1 Q1, 2 Q2, 3 g1, 4 g2.
+// floor_grad: g = s·[x > floor], the gradient of s·max(x, floor): Cal-QL's push-down of Q(s, ã),
+//   which stops at a reference value (Nakamoto et al. 2023, eq. 5). Bindings: 1 x, 2 floor, 3 g.
 // affine: y = a·x + b. Bindings: 1 x, 2 y.
 // add_noise: x = clamp(x + clamp(σξ, −c, c), lo, hi), ξ from rng_hash(seed, stream, counter + i):
 //   exploration noise, and TD3's target smoothing (Fujimoto et al. 2018, eq. 14). Bindings: 1 x.
@@ -81,6 +83,14 @@ fn min_q_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     let first = b1[q.o0 + i] <= b2[q.o1 + i];
     b3[q.o2 + i] = select(0.0, q.f0, first);
     b4[q.o3 + i] = select(q.f0, 0.0, first);
+}
+
+// f0 = s.
+@compute @workgroup_size(WG)
+fn floor_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = idx(gid, nwg);
+    if i >= q.n { return; }
+    b3[q.o2 + i] = select(0.0, q.f0, b1[q.o0 + i] > b2[q.o1 + i]);
 }
 
 // f0 = a, f1 = b.

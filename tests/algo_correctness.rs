@@ -103,6 +103,7 @@ fn small_sac_config(autotune: bool) -> SacConfig {
         bc_decay: 0,
         cql_weight: 0.0,
         cql_decay: 0,
+        cql_calibrated: false,
         critic_layer_norm: false,
         critics: 2,
         sde_sample_freq: None,
@@ -399,6 +400,107 @@ fn redq_with_equal_critics_is_sac<B: Backend>(be: &B) {
     close(&a, &b, "the actor");
 }
 
+/// One vector step of two envs into `replay`: rewards unique to the step and env, and the
+/// episode ends that `ends` names, as (env, terminated).
+fn push_step<B: Backend>(be: &B, replay: &mut Replay<B>, t: usize, ends: &[(usize, bool)]) {
+    let reward = [1.0 + 0.5 * t as f32, -2.0 + 0.25 * t as f32];
+    let (mut terminated, mut truncated) = ([false; 2], [false; 2]);
+    for &(e, term) in ends {
+        if term {
+            terminated[e] = true;
+        } else {
+            truncated[e] = true;
+        }
+    }
+    let obs = [t as f32, t as f32 + 0.5];
+    let st = swarmrl::env::Step {
+        obs: &obs,
+        reward: &reward,
+        terminated: &terminated,
+        truncated: &truncated,
+        final_obs: &obs,
+    };
+    record(be, replay, &obs, &[0.1, -0.1], &st).unwrap();
+}
+
+/// The returns to go: G_t = r_t + γG_{t+1} over each episode, written when it ends (truncated
+/// or terminated); rows of running episodes, and rows the ring overwrote, hold NO_RETURN; a
+/// batch draws each row's return with the row; and a checkpoint taken mid-episode resumes the
+/// same column.
+fn returns_to_go_are_written_when_episodes_end<B: Backend>(be: &B) {
+    use swarmrl::algo::replay::NO_RETURN;
+    let gamma = 0.9f32;
+    // Env 0 ends at steps 2 (truncated) and 6 (terminated); env 1 at step 5 and then runs on.
+    let ends = |t: usize| -> Vec<(usize, bool)> {
+        match t {
+            2 => vec![(0, false)],
+            5 => vec![(1, true)],
+            6 => vec![(0, true)],
+            _ => vec![],
+        }
+    };
+    let (steps, cap) = (8, 11);
+    let make = || Replay::new(be, cap, 1, 1).unwrap().with_returns(be, gamma).unwrap();
+    let mut replay = make();
+    let mut resumed = None;
+    for t in 0..steps {
+        push_step(be, &mut replay, t, &ends(t));
+        if let Some(r) = resumed.as_mut() {
+            push_step(be, r, t, &ends(t));
+        }
+        if t == 4 {
+            let mut snap = swarmrl::checkpoint::Snapshot::new();
+            replay.save(be, &mut snap, true).unwrap();
+            let mut r = make();
+            assert!(r.load(be, &snap).unwrap());
+            resumed = Some(r);
+        }
+    }
+    // The host's sums, per absolute row 2t + e.
+    let mut want = vec![NO_RETURN; 2 * steps];
+    for e in 0..2 {
+        let mut start = 0;
+        for t in 0..steps {
+            if ends(t).iter().any(|x| x.0 == e) {
+                let mut g = 0.0f32;
+                for u in (start..=t).rev() {
+                    g = [1.0 + 0.5 * u as f32, -2.0 + 0.25 * u as f32][e] + gamma * g;
+                    want[2 * u + e] = g;
+                }
+                start = t + 1;
+            }
+        }
+    }
+    // The ring holds the newest 11 of 16 rows: absolute rows 5..16 at their row mod 11.
+    let column = |r: &Replay<B>| be.read(view(&r.returns.as_ref().unwrap().column, cap)).unwrap();
+    let got = column(&replay);
+    for abs in 2 * steps - cap..2 * steps {
+        assert_eq!(got[abs % cap], want[abs], "the return to go of row {abs}");
+    }
+    let known = got.iter().filter(|&&g| g != NO_RETURN).count();
+    assert!(known > 2 && known < cap, "{known} of {cap} rows known: a trivial case");
+    // Row 4 (env 0's first episode) was written at step 2 and overwritten at step 7 by a row
+    // whose episode runs.
+    assert_eq!(got[4], want[15]);
+    assert_eq!(got[4], NO_RETURN);
+    assert_eq!(column(resumed.as_ref().unwrap()), got, "the column after a resume");
+
+    // A batch's returns follow its rows: each reward names its row.
+    let mut batch = Batch::new(be, 64, 1, 1).unwrap();
+    replay.sample(be, 3, &mut batch).unwrap();
+    let (rew, ret) =
+        (be.read(view(&batch.reward, 64)).unwrap(), be.read(view(&batch.ret, 64)).unwrap());
+    for (r, g) in rew.iter().zip(&ret) {
+        let abs = (0..2 * steps)
+            .find(|&a| [1.0 + 0.5 * (a / 2) as f32, -2.0 + 0.25 * (a / 2) as f32][a % 2] == *r);
+        assert_eq!(
+            *g,
+            want[abs.expect("a sampled reward names its row")],
+            "the return of reward {r}"
+        );
+    }
+}
+
 backend_suite!(
     redq_targets_take_the_minimum_of_the_drawn_pair,
     redq_with_equal_critics_is_sac,
@@ -416,6 +518,7 @@ backend_suite!(
     the_actor_steps_at_its_own_learning_rate,
     pretraining_moves_only_the_critics,
     evaluations_leave_training_unchanged,
+    returns_to_go_are_written_when_episodes_end,
 );
 
 /// SAC with LayerNorm critics: its five updates agree across the backends in every
@@ -488,6 +591,7 @@ fn sde_pendulum_lines<B: Backend>(be: &B, every: usize) -> Vec<Vec<(&'static str
         obs_norm: None,
         prior_fraction: 0.0,
         action_noise: 0.0,
+        returns_gamma: None,
         eval: None,
     };
     let mut learner = OffPolicyLearner::new(be, &mut sac, host.as_mut(), &lc).unwrap();
@@ -695,6 +799,7 @@ fn lcfg() -> swarmrl::algo::offpolicy::LoopConfig {
         obs_norm: None,
         prior_fraction: 0.0,
         action_noise: 0.0,
+        returns_gamma: None,
         eval: None,
     }
 }
@@ -870,8 +975,9 @@ fn pretraining_moves_only_the_critics<B: Backend>(be: &B) {
     let actor = be.read(sac.actor.params_view()).unwrap();
     let critic = be.read(sac.critics[0].net.params_view()).unwrap();
     let mut sim = env::make("pendulum", 2, 8, &Randomization::none()).unwrap();
-    let prior = swarmrl::algo::offpolicy::collect(be, &mut sac, sim.as_mut(), 101, 8, None, 1, 0.0)
-        .unwrap();
+    let prior =
+        swarmrl::algo::offpolicy::collect(be, &mut sac, sim.as_mut(), 101, 8, None, 1, 0.0, None)
+            .unwrap();
     assert_eq!(prior.filled, 102, "whole vector steps of 2 envs");
     let mut env = env::make("pendulum", 1, 8, &Randomization::none()).unwrap();
     let lc =

@@ -12,7 +12,8 @@
 //!   smoothed target action with both clips binding somewhere.
 //! - the critics' gradients and the critics after their Adam step (loss mean((Q − y)²), and in
 //!   the `sac_cql` case the conservative term w·(mean Q(s, ã) − mean Q(s, a)) with ã the
-//!   actor's sample that J_π uses).
+//!   actor's sample that J_π uses, and in `sac_calql` that term calibrated, its first mean
+//!   taken of max(Q(s, ã), G) with G the batch's returns to go).
 //! - the actor gradient, which must use the critics *after* that step (the fixture is built so
 //!   the stale critics give a gradient ≥ 1 % away, 100× the tolerance); for SAC it runs through
 //!   the tanh correction and a log σ clamp that binds on some rows only.
@@ -98,6 +99,10 @@ fn load_batch<B: Backend>(
     be.write(view(&batch.reward, b), &f32s(&inp["reward"])).unwrap();
     be.write(view(&batch.terminated, b), &f32s(&inp["terminated"])).unwrap();
     be.write(view(&batch.next_obs, b * obs_dim), &f32s(&inp["next_obs"])).unwrap();
+    // The returns to go, in the calibrated case; the others keep Batch::new's NO_RETURN.
+    if !inp["ret"].is_null() {
+        be.write(view(&batch.ret, b), &f32s(&inp["ret"])).unwrap();
+    }
     let terminal = f32s(&inp["terminated"]).iter().filter(|&&d| d == 1.0).count();
     assert!(
         terminal > 0 && terminal < b,
@@ -115,6 +120,13 @@ fn sac_update_matches_torch<B: Backend>(be: &B) {
 /// step would miss without the term, or with its sign reversed).
 fn sac_conservative_update_matches_torch<B: Backend>(be: &B) {
     sac_case_matches_torch(be, "sac_cql");
+}
+
+/// The conservative term calibrated against the batch's returns to go (Cal-QL): its push-down
+/// stops on the rows whose return is above both critics' Q(s, ã) (the generator checks that
+/// the critics' step would miss without the calibration).
+fn sac_calibrated_update_matches_torch<B: Backend>(be: &B) {
+    sac_case_matches_torch(be, "sac_calql");
 }
 
 fn sac_case_matches_torch<B: Backend>(be: &B, name: &str) {
@@ -142,6 +154,7 @@ fn sac_case_matches_torch<B: Backend>(be: &B, name: &str) {
         bc_decay: 0,
         cql_weight: c["cql_weight"].as_f64().unwrap() as f32,
         cql_decay: 0,
+        cql_calibrated: c["cql_calibrated"].as_bool().unwrap_or(false),
         critic_layer_norm: false,
         critics: 2,
         sde_sample_freq: None,
@@ -249,5 +262,6 @@ fn td3_update_matches_torch<B: Backend>(be: &B) {
 backend_suite!(
     sac_update_matches_torch,
     sac_conservative_update_matches_torch,
+    sac_calibrated_update_matches_torch,
     td3_update_matches_torch
 );

@@ -884,6 +884,18 @@ fn rl_ops_match_reference<B: Backend>(be: &B) {
         let first = q1[i] <= q2[i];
         assert_eq!((a1[i], a2[i]), if first { (-0.5, 0.0) } else { (0.0, -0.5) }, "min_q_grad {i}");
     }
+    // floor_grad against Q2 as the floor, with an unknown floor (−f32::MAX) on every fifth row,
+    // where the gradient must pass.
+    let mut floor = q2.clone();
+    (0..n).step_by(5).for_each(|i| floor[i] = -f32::MAX);
+    let fb = be.upload(&floor).unwrap();
+    be.floor_grad(0.7, v(2), View::new(&fb, 0, n), View::new(&g1, 0, n)).unwrap();
+    let got = be.read(View::new(&g1, 0, n)).unwrap();
+    let passed = (0..n).filter(|&i| got[i] != 0.0).count();
+    assert!(passed > n / 5 && passed < n, "floor_grad passes {passed} of {n}: a trivial case");
+    for i in 0..n {
+        assert_eq!(got[i], if q1[i] > floor[i] { 0.7 } else { 0.0 }, "floor_grad {i}");
+    }
     be.affine(2.0, -1.0, v(0), View::new(&y, 0, n)).unwrap();
     let want: Vec<f64> = rew.iter().map(|&x| 2.0 * x as f64 - 1.0).collect();
     assert_close("affine", &be.read(View::new(&y, 0, n)).unwrap(), &want, 1e-6);

@@ -33,6 +33,7 @@ fn loop_config(steps: u64, log_interval: u64) -> LoopConfig {
         obs_norm: None,
         prior_fraction: 0.0,
         action_noise: 0.0,
+        returns_gamma: None,
         eval: None,
     }
 }

@@ -640,6 +640,12 @@ fn finetune_resumes_bitwise_after_sigkill() {
             "finetune.action_noise=0.1",
             "--set",
             "finetune.sim_action_noise=0.3",
+            // The calibrated conservative term: the returns to go of the replay's rows and its
+            // running episodes are in the checkpoint too.
+            "--set",
+            "finetune.cql_weight=0.5",
+            "--set",
+            "finetune.cql_calibrate=true",
         ]
         .map(String::from)
         .to_vec()
@@ -694,6 +700,7 @@ fn finetune_resumes_bitwise_after_sigkill() {
         ("--set", "finetune.critics=1", "finetune.critics"),
         ("--set", "finetune.action_noise=-0.1", "finetune.action_noise"),
         ("--set", "finetune.sim_action_noise=nan", "finetune.sim_action_noise"),
+        ("--set", "finetune.cql_calibrate=true", "finetune.cql_calibrate"),
         ("--config", file.to_str().unwrap(), "finetune.utd"),
     ] {
         let out = swarmrl(&[

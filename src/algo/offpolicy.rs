@@ -42,6 +42,8 @@ pub struct LoopConfig {
     pub action_noise: f32,
     /// Deterministic evaluations during training, if any.
     pub eval: Option<EvalPlan>,
+    /// Keep each replay row's return to go with this discount ([`Replay::with_returns`]).
+    pub returns_gamma: Option<f32>,
 }
 
 /// Where and how often a learner evaluates its deterministic policy while it trains.
@@ -106,7 +108,13 @@ pub fn record<B: Backend>(
     st: &Step,
 ) -> Result<()> {
     let terminated: Vec<f32> = st.terminated.iter().map(|&t| t as u32 as f32).collect();
-    replay.push(be, obs, actions, st.reward, &terminated, st.final_obs)
+    replay.push(be, obs, actions, st.reward, &terminated, st.final_obs)?;
+    if replay.returns.is_some() {
+        let ended: Vec<bool> =
+            st.terminated.iter().zip(st.truncated).map(|(&t, &u)| t || u).collect();
+        replay.note_returns(be, st.reward, &ended)?;
+    }
+    Ok(())
 }
 
 /// `std` as an action noise's std: finite and at least 0.
@@ -130,6 +138,7 @@ pub fn add_action_noise(actions: &mut [f32], std: f32, stream: &mut Stream) {
 /// simulation. The first `random_envs` envs act uniformly at random instead, so that the data
 /// covers actions the policy would not take; the others' actions get `action_noise` (see
 /// [`LoopConfig::action_noise`]). Observations pass through `norm` first, as the learner's do.
+/// With `returns_gamma`, the buffer keeps its rows' returns to go.
 #[allow(clippy::too_many_arguments)]
 pub fn collect<B: Backend>(
     be: &B,
@@ -140,6 +149,7 @@ pub fn collect<B: Backend>(
     norm: Option<&Normalizer>,
     random_envs: usize,
     action_noise: f32,
+    returns_gamma: Option<f32>,
 ) -> Result<Replay<B>> {
     noise_std("the sim data's action noise", action_noise)?;
     let n = env.num_envs();
@@ -147,6 +157,9 @@ pub fn collect<B: Backend>(
     let space = env.action_space().clone();
     let rows = (steps as usize).div_ceil(n) * n;
     let mut prior = Replay::new(be, rows, obs_dim, space.dim())?;
+    if let Some(gamma) = returns_gamma {
+        prior = prior.with_returns(be, gamma)?;
+    }
     let first = env.reset(seed).to_vec();
     let mut obs = norm.map_or(first.clone(), |m| m.normalize(&first));
     let obs_buf = be.zeros(n * obs_dim)?;
@@ -258,8 +271,12 @@ impl<'a, B: Backend> OffPolicyLearner<'a, B> {
         let space = env.action_space().clone();
         let act_dim = space.dim();
         let obs = lc.prep(env.reset(lc.seed));
+        let mut replay = Replay::new(be, lc.buffer_size, obs_dim, act_dim)?;
+        if let Some(gamma) = lc.returns_gamma {
+            replay = replay.with_returns(be, gamma)?;
+        }
         Ok(OffPolicyLearner {
-            replay: Replay::new(be, lc.buffer_size, obs_dim, act_dim)?,
+            replay,
             batch: Batch::new(be, lc.batch_size, obs_dim, act_dim)?,
             obs_buf: be.zeros(n * obs_dim)?,
             prior: None,

@@ -5,6 +5,12 @@
 //! the env's *final* observation (`Step::final_obs`), and `terminated` is 1 only for a true
 //! terminal state, so a time-limit truncation still bootstraps from V(s'), never a
 //! termination: the Bellman target multiplies by (1 − terminated), and truncated rows carry 0.
+//!
+//! A buffer may also keep each row's return to go, G_t = r_t + γ·G_{t+1} to the end of its
+//! episode, written when the episode ends ([`Replay::with_returns`]): the reference value
+//! that calibrates a conservative critic (Cal-QL, Nakamoto et al. 2023). A truncated episode's
+//! sum stops at its last row, which only lowers the reference, and rows whose episode is still
+//! running hold [`NO_RETURN`].
 
 use crate::backend::{view, Backend, ReplayDraw, RngKey, View};
 use crate::checkpoint::Snapshot;
@@ -25,6 +31,23 @@ pub struct Replay<B: Backend> {
     pub next_obs: B::Buffer,
     /// Counter of the sampling stream: every batch advances it by the batch size.
     pub sample_counter: u32,
+    /// Each row's return to go, when the buffer keeps them.
+    pub returns: Option<Returns<B>>,
+}
+
+/// The return to go of a row whose episode has not ended yet: below every value, so that a
+/// floor of it holds nothing back.
+pub const NO_RETURN: f32 = -f32::MAX;
+
+/// The returns-to-go column of a [`Replay`] and the episodes still running.
+pub struct Returns<B: Backend> {
+    pub gamma: f32,
+    /// `[capacity]`, in the ring's row order.
+    pub column: B::Buffer,
+    /// Rows pushed since the buffer was made, overwritten ones included.
+    pushed: u64,
+    /// Per env, the rows of its running episode: (the row's number in `pushed`, its reward).
+    open: Vec<Vec<(u64, f32)>>,
 }
 
 /// One sampled minibatch, in device buffers the update reads.
@@ -35,6 +58,8 @@ pub struct Batch<B: Backend> {
     pub reward: B::Buffer,
     pub terminated: B::Buffer,
     pub next_obs: B::Buffer,
+    /// The rows' returns to go ([`NO_RETURN`] where unknown, or where the buffer keeps none).
+    pub ret: B::Buffer,
 }
 
 /// One vector step's transitions in device buffers, as [`Replay::push_views`] takes them: s,
@@ -56,6 +81,7 @@ impl<B: Backend> Batch<B> {
             reward: be.zeros(size)?,
             terminated: be.zeros(size)?,
             next_obs: be.zeros(size * obs_dim)?,
+            ret: be.upload(&vec![NO_RETURN; size])?,
         })
     }
 }
@@ -77,7 +103,71 @@ impl<B: Backend> Replay<B> {
             terminated: be.zeros(capacity)?,
             next_obs: be.zeros(capacity * obs_dim)?,
             sample_counter: 0,
+            returns: None,
         })
+    }
+
+    /// Keeps each row's return to go with discount `gamma` (see the module's doc).
+    pub fn with_returns(mut self, be: &B, gamma: f32) -> Result<Self> {
+        if !(0.0..=1.0).contains(&gamma) {
+            return Err(Error::Config(format!(
+                "the returns' discount must be in [0, 1], got {gamma}"
+            )));
+        }
+        let column = be.upload(&vec![NO_RETURN; self.capacity])?;
+        self.returns = Some(Returns { gamma, column, pushed: 0, open: Vec::new() });
+        Ok(self)
+    }
+
+    /// Notes the vector step just pushed, one row per env with `reward`, and writes the
+    /// returns to go of the episodes it `ended` (terminated or truncated). Rows the ring has
+    /// overwritten since are skipped.
+    pub fn note_returns(&mut self, be: &B, reward: &[f32], ended: &[bool]) -> Result<()> {
+        let Some(r) = self.returns.as_mut() else { return Ok(()) };
+        let n = reward.len();
+        if ended.len() != n {
+            return Err(Error::shape(
+                "Replay::note_returns",
+                format!("{n} rewards, {} ends", ended.len()),
+            ));
+        }
+        if r.open.is_empty() {
+            r.open = vec![Vec::new(); n];
+        } else if r.open.len() != n {
+            return Err(Error::shape(
+                "Replay::note_returns",
+                format!("a step of {n} envs after steps of {}", r.open.len()),
+            ));
+        }
+        let (first, cap) = (r.pushed, self.capacity as u64);
+        r.pushed += n as u64;
+        if (r.pushed % cap) as usize != self.cursor {
+            return Err(Error::Other(
+                "the replay's returns to go are out of step with its rows (a push without its note)"
+                    .into(),
+            ));
+        }
+        // The new rows replace older ones, whose returns must not stand for them.
+        let (at, m) = ((first % cap) as usize, n.min(self.capacity));
+        let k = m.min(self.capacity - at);
+        be.write(View::new(&r.column, at, k), &vec![NO_RETURN; k])?;
+        if m > k {
+            be.write(View::new(&r.column, 0, m - k), &vec![NO_RETURN; m - k])?;
+        }
+        for e in 0..n {
+            r.open[e].push((first + e as u64, reward[e]));
+            if !ended[e] {
+                continue;
+            }
+            let mut g = 0.0f32;
+            for (row, rew) in std::mem::take(&mut r.open[e]).into_iter().rev() {
+                g = rew + r.gamma * g;
+                if row + cap >= r.pushed {
+                    be.write(View::new(&r.column, (row % cap) as usize, 1), &[g])?;
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Appends `n` transitions (host slices, env-major), wrapping around the ring.
@@ -127,6 +217,12 @@ impl<B: Backend> Replay<B> {
     /// Appends `n` transitions that already live on the device (a resident env's step), by
     /// device copies into the ring: nothing passes through the host.
     pub fn push_views(&mut self, be: &B, n: usize, t: DeviceTransitions<B>) -> Result<()> {
+        if self.returns.is_some() {
+            return Err(Error::Config(
+                "returns to go are kept for host envs only, not for envs resident on the device"
+                    .into(),
+            ));
+        }
         let (od, ad) = (self.obs_dim, self.act_dim);
         if t.obs.len != n * od
             || t.next_obs.len != n * od
@@ -179,6 +275,18 @@ impl<B: Backend> Replay<B> {
             snap.put_f32(format!("{name}.terminated"), be.read(view(&self.terminated, f))?);
             snap.put_f32(format!("{name}.next_obs"), be.read(view(&self.next_obs, f * od))?);
         }
+        if let Some(r) = &self.returns {
+            let open = r.open.iter().map(|o| o.len() as u64).collect();
+            snap.put_u64s(format!("{name}.returns_open"), open);
+            let open_rows = r.open.iter().flatten().map(|o| o.0).collect();
+            snap.put_u64s(format!("{name}.returns_open_row"), open_rows);
+            let open_rewards = r.open.iter().flatten().map(|o| o.1).collect();
+            snap.put_f32(format!("{name}.returns_open_reward"), open_rewards);
+            snap.put_u64s(format!("{name}.returns_pushed"), vec![r.pushed]);
+            if rows {
+                snap.put_f32(format!("{name}.returns"), be.read(view(&r.column, self.filled))?);
+            }
+        }
         Ok(())
     }
 
@@ -201,6 +309,11 @@ impl<B: Backend> Replay<B> {
         if !snap.contains(&format!("{name}.obs")) {
             self.filled = 0;
             self.cursor = 0;
+            if let Some(r) = self.returns.as_mut() {
+                // The rows are gone; the running episodes' later rows still sum exactly.
+                be.write(view(&r.column, self.capacity), &vec![NO_RETURN; self.capacity])?;
+                (r.pushed, r.open) = (0, Vec::new());
+            }
             return Ok(false);
         }
         let (f, od, ad) = (c[1] as usize, self.obs_dim, self.act_dim);
@@ -213,6 +326,28 @@ impl<B: Backend> Replay<B> {
         be.write(view(&self.reward, f), snap.f32(&key("reward"), f)?)?;
         be.write(view(&self.terminated, f), snap.f32(&key("terminated"), f)?)?;
         be.write(view(&self.next_obs, f * od), snap.f32(&key("next_obs"), f * od)?)?;
+        if let Some(r) = self.returns.as_mut() {
+            if !snap.contains(&key("returns")) {
+                return Err(snap.error(format!("its {name} buffer has no returns to go")));
+            }
+            be.write(view(&r.column, f), snap.f32(&key("returns"), f)?)?;
+            r.pushed = snap.u64s(&key("returns_pushed"), 1)?[0];
+            let lens = snap.u64s_any(&key("returns_open"))?;
+            let total = lens.iter().sum::<u64>() as usize;
+            let rows = snap.u64s(&key("returns_open_row"), total)?;
+            let rewards = snap.f32(&key("returns_open_reward"), total)?;
+            let mut at = 0;
+            r.open = lens
+                .iter()
+                .map(|&k| {
+                    let k = k as usize;
+                    let o =
+                        rows[at..at + k].iter().copied().zip(rewards[at..at + k].iter().copied());
+                    at += k;
+                    o.collect()
+                })
+                .collect();
+        }
         self.filled = f;
         self.cursor = c[2] as usize;
         Ok(true)
@@ -258,6 +393,10 @@ impl<B: Backend> Replay<B> {
         be.gather_rows(draw, 1, view(&self.reward, f), rows(&batch.reward, 1))?;
         be.gather_rows(draw, 1, view(&self.terminated, f), rows(&batch.terminated, 1))?;
         be.gather_rows(draw, od, view(&self.next_obs, f * od), rows(&batch.next_obs, od))?;
+        match &self.returns {
+            Some(r) => be.gather_rows(draw, 1, view(&r.column, f), rows(&batch.ret, 1))?,
+            None => be.fill(rows(&batch.ret, 1), NO_RETURN)?,
+        }
         Ok(())
     }
 }

@@ -77,6 +77,13 @@ impl<'a, B: Backend> ResidentLearner<'a, B> {
                 "action noise is not supported on envs resident on the device".into(),
             ));
         }
+        if lc.returns_gamma.is_some() {
+            return Err(Error::Config(
+                "returns to go (a calibrated conservative term) are not kept on envs resident on \
+                 the device"
+                    .into(),
+            ));
+        }
         let n = env.num_envs();
         let (od, ad) = (env.observation_space().dim(), env.action_space().dim());
         env.reset(be, lc.seed)?;

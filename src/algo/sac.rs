@@ -77,6 +77,10 @@ pub struct SacConfig {
     /// Actor updates over which the conservative weight falls linearly from `cql_weight` to 0;
     /// 0 holds it.
     pub cql_decay: u64,
+    /// Calibrate the conservative term (Cal-QL, Nakamoto et al. 2023, eq. 5): its push-down
+    /// becomes w·E[max(Q(s, ã), G(s))], with G the batch's returns to go ([`Batch::ret`]), so
+    /// that Q under the policy falls no lower than the value the data's own episodes reached.
+    pub cql_calibrated: bool,
     /// LayerNorm after every hidden layer of the critics (Linear → LayerNorm → ReLU), which
     /// RLPD (Ball et al. 2023) found keeps Q from extrapolating far beyond the data.
     pub critic_layer_norm: bool,
@@ -113,6 +117,7 @@ impl SacConfig {
             bc_decay: 0,
             cql_weight: 0.0,
             cql_decay: 0,
+            cql_calibrated: false,
             critic_layer_norm: s.layer_norm,
             critics: critic_count("sac.critics", s.critics)?,
             sde_sample_freq: sde_sample_freq(s.use_sde, s.sde_sample_freq, &s.hidden)?,
@@ -515,16 +520,22 @@ impl<B: Backend> Agent<B> for Sac<B> {
         // CleanRL and SB3, which sum the two critics' mean squared errors.
         let (y, losses, act) = (view(&self.y, b), &self.losses, view(&batch.act, b * a));
         // The conservative term w·(mean Q(s, ã) − mean Q(s, a)), once ã is drawn: its gradient
-        // is w/B on each row of the pass over ã, and −w/B added to the regression's.
+        // is w/B on each row of the pass over ã, and −w/B added to the regression's. Calibrated,
+        // the first mean is of max(Q(s, ã), G), whose gradient is w/B only where Q(s, ã) > G.
         let k = self.updates.saturating_sub(self.cfg.actor_warmup);
         let w = conservative_weight(self.cfg.cql_weight, self.cfg.cql_decay, k);
         let cql = (w > 0.0 && actor_steps).then(|| w / b as f32);
         let a_pi = view(&self.a_pi, b * a);
+        let calibrated = self.cfg.cql_calibrated;
         let regress = |q: &mut Critic<B>, i: usize| -> Result<()> {
             if let Some(w) = cql {
                 q.set_input(be, obs, a_pi, b)?;
                 q.forward(be, b)?;
-                be.fill(q.cache.output_grad(), w)?;
+                if calibrated {
+                    be.floor_grad(w, q.cache.output(), view(&batch.ret, b), q.cache.output_grad())?;
+                } else {
+                    be.fill(q.cache.output_grad(), w)?;
+                }
                 q.backward(be, b, false)?;
             }
             q.set_input(be, obs, act, b)?;
@@ -800,6 +811,7 @@ mod tests {
             bc_decay: 0,
             cql_weight: 0.0,
             cql_decay: 0,
+            cql_calibrated: false,
             critic_layer_norm: false,
             critics: 2,
             sde_sample_freq: Some(every),

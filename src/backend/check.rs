@@ -395,6 +395,15 @@ pub(crate) fn min_q_grad<'a, B: Region>(
     }
 }
 
+/// `x`, `floor` and `g` have one length, and `g` overlaps neither input.
+pub(crate) fn floor_grad<B: Region>(x: View<B>, floor: View<B>, g: View<B>) -> Result<()> {
+    const OP: &str = "floor_grad";
+    let n = x.len;
+    sized(OP, "floor", floor, n)?;
+    sized(OP, "g", g, n)?;
+    disjoint(OP, &[g], &[x, floor])
+}
+
 /// `x` and `y` are either disjoint or the same view.
 pub(crate) fn affine<B: Region>(x: View<B>, y: View<B>) -> Result<()> {
     const OP: &str = "affine";

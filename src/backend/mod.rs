@@ -133,6 +133,15 @@ macro_rules! backend_ops {
                 g2: Option<View<Self::Buffer>>,
             );
 
+            /// The gradient of `scale · max(x, floor)` with respect to `x`: `g = scale·[x > floor]`
+            /// (Cal-QL's calibrated push-down, whose floor is a reference value per row).
+            offpolicy fn floor_grad(
+                scale: f32,
+                x: View<Self::Buffer>,
+                floor: View<Self::Buffer>,
+                g: View<Self::Buffer>,
+            );
+
             /// `y = a·x + b`, elementwise (`x` and `y` may be the same view).
             offpolicy fn affine(a: f32, b: f32, x: View<Self::Buffer>, y: View<Self::Buffer>);
 

@@ -440,6 +440,10 @@ pub struct Finetune {
     pub cql_weight: f64,
     /// Actor updates over which that weight falls linearly to 0; 0 holds it.
     pub cql_decay: u64,
+    /// Calibrate the conservative term against each row's return to go (see
+    /// `SacConfig::cql_calibrated`): its push-down stops at the return the data's own episode
+    /// reached. Needs `cql_weight` above 0.
+    pub cql_calibrate: bool,
     /// Gradient updates per real step of the fine-tuned agent (its update-to-data ratio): 4,
     /// so that the critics keep ahead of the slower actor above and it still outpaces SAC from
     /// scratch. With 1, the slow actor fell behind scratch at 4000 real steps on one seed of
@@ -483,6 +487,7 @@ impl Default for Finetune {
             bc_decay: 6000,
             cql_weight: 0.0,
             cql_decay: 0,
+            cql_calibrate: false,
             utd: 4.0,
             critics: 2,
             eval_every: 500,

@@ -249,6 +249,15 @@ pub fn finetune_on<B: Backend>(
     let action_noise = non_negative_f32("finetune.action_noise", f.action_noise)?;
     let sim_action_noise = non_negative_f32("finetune.sim_action_noise", f.sim_action_noise)?;
     let critics = critic_count("finetune.critics", f.critics)?;
+    if f.cql_calibrate && cql_weight == 0.0 {
+        return Err(Error::Config(
+            "finetune.cql_calibrate calibrates the conservative term, which finetune.cql_weight = 0 \
+             leaves off"
+                .into(),
+        ));
+    }
+    // The returns to go that calibrate it, with the critics' own discount.
+    let returns_gamma = f.cql_calibrate.then_some(base.gamma);
     if f.sim_random_envs > sim_envs {
         return Err(Error::Config(format!(
             "finetune.sim_random_envs ({}) must not exceed finetune.sim_envs ({sim_envs})",
@@ -277,6 +286,7 @@ pub fn finetune_on<B: Backend>(
         obs_norm: norm,
         prior_fraction: prior,
         action_noise: 0.0,
+        returns_gamma: None,
         eval: Some(eval_plan(eval_every)),
     };
     let rows = num_envs.max(episodes).max(f.eval_episodes).max(f.sim_envs);
@@ -322,6 +332,7 @@ pub fn finetune_on<B: Backend>(
     ft_cfg.bc_decay = f.bc_decay;
     ft_cfg.cql_weight = cql_weight;
     ft_cfg.cql_decay = f.cql_decay;
+    ft_cfg.cql_calibrated = f.cql_calibrate;
     let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, rows, seed)?;
     be.write(tuned.actor.params_view(), &pre.actor_params)?;
     if bc_weight > 0.0 {
@@ -329,6 +340,7 @@ pub fn finetune_on<B: Backend>(
     }
     let tuned_lc = LoopConfig {
         action_noise,
+        returns_gamma,
         ..lc(
             true,
             Some(pre.norm.clone()),
@@ -342,6 +354,7 @@ pub fn finetune_on<B: Backend>(
         envs: sim_envs,
         random_envs: f.sim_random_envs,
         action_noise: sim_action_noise,
+        returns_gamma,
         randomization: pre.randomization.clone(),
         pretrain,
     });
@@ -397,6 +410,8 @@ struct Prior {
     random_envs: usize,
     /// The std of the noise on the other sim envs' actions.
     action_noise: f32,
+    /// Keep the sim rows' returns to go, with this discount.
+    returns_gamma: Option<f32>,
     /// The PPO run's own simulation.
     randomization: Randomization,
     /// Critic-only updates on it before the first real step.
@@ -478,8 +493,9 @@ fn train_and_eval<B: Backend>(
         Some(p) if snap.is_none() => {
             let mut sim = env::make(env_name, p.envs, sim_seed(lc.seed), &p.randomization)?;
             let seed = sim_seed(lc.seed);
-            let noise = p.action_noise;
-            let data = collect(be, agent, sim.as_mut(), p.steps, seed, norm, p.random_envs, noise)?;
+            let (noise, rg) = (p.action_noise, p.returns_gamma);
+            let data =
+                collect(be, agent, sim.as_mut(), p.steps, seed, norm, p.random_envs, noise, rg)?;
             eprintln!(
                 "swarmrl: {} sim transitions collected by the pretrained policy",
                 data.filled
@@ -488,7 +504,11 @@ fn train_and_eval<B: Backend>(
         }
         Some(p) => {
             let rows = (p.steps as usize).div_ceil(p.envs) * p.envs;
-            Some(Replay::new(be, rows, pre.obs_dim, pre.act_dim)?)
+            let data = Replay::new(be, rows, pre.obs_dim, pre.act_dim)?;
+            Some(match p.returns_gamma {
+                Some(gamma) => data.with_returns(be, gamma)?,
+                None => data,
+            })
         }
         None => None,
     };

@@ -131,6 +131,7 @@ fn loop_config(cfg: &Config, algo: Algo) -> Result<LoopConfig> {
         obs_norm: None,
         prior_fraction: 0.0,
         action_noise: 0.0,
+        returns_gamma: None,
         eval: None,
     })
 }

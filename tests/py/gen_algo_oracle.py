@@ -181,10 +181,11 @@ def batch(rng):
     }
 
 
-def critic_update(nets, data, y, lr, kinks, cql=None):
+def critic_update(nets, data, y, lr, kinks, cql=None, floor=None):
     """Each critic: loss mean((Q − y)²), plus with `cql = (w, ã)` the conservative term
-    w·(mean Q(s, ã) − mean Q(s, a)); one Adam step. Returns the stepped parameters and the
-    gradients."""
+    w·(mean Q(s, ã) − mean Q(s, a)), or with a `floor` G the calibrated one
+    w·(mean max(Q(s, ã), G) − mean Q(s, a)) (Cal-QL); one Adam step. Returns the stepped
+    parameters and the gradients."""
     s = t64(data["obs"]).view(BATCH, OBS)
     x = torch.cat([s, t64(data["act"]).view(BATCH, ACT)], 1)
     stepped, grads = [], []
@@ -194,7 +195,9 @@ def critic_update(nets, data, y, lr, kinks, cql=None):
         loss = ((q - y) ** 2).mean()
         if cql is not None:
             w, a_pi = cql
-            q_pi = mlp(p, [OBS + ACT] + HIDDEN + [1], torch.cat([s, a_pi], 1), lambda z: z, kinks)
+            q_pi = mlp(p, [OBS + ACT] + HIDDEN + [1], torch.cat([s, a_pi], 1), lambda z: z, kinks).view(BATCH)
+            if floor is not None:
+                q_pi = torch.maximum(q_pi, floor)
             loss = loss + w * (q_pi.mean() - q.mean())
         (g,) = torch.autograd.grad(loss, p)
         stepped.append(adam_step(p, g, lr))
@@ -222,8 +225,12 @@ def sac_log_prob(out, xi, lo, hi):
     return a, logp, raw_log_std
 
 
-def sac_case(rng, cql_weight=0.0):
-    c = dict(SAC_CFG, cql_weight=cql_weight)
+# A row's return to go while its episode runs (algo::replay::NO_RETURN): f32's lowest value.
+NO_RETURN = -float(np.finfo(np.float32).max)
+
+
+def sac_case(rng, cql_weight=0.0, calibrated=False):
+    c = dict(SAC_CFG, cql_weight=cql_weight, cql_calibrated=calibrated)
     lo, hi = c["log_std_bounds"]
     actor_sizes = [OBS] + HIDDEN + [2 * ACT]
     critic_sizes = [OBS + ACT] + HIDDEN + [1]
@@ -273,7 +280,26 @@ def sac_case(rng, cql_weight=0.0):
             out = mlp(t64(actor), actor_sizes, s, lambda z: z, kinks)
             a_pi0, _, _ = sac_log_prob(out, xi_pi, lo, hi)
         cql = (c["cql_weight"], a_pi0)
-    (q1_new, q2_new), (g_q1, g_q2) = critic_update([q1, q2], data, y, c["lr"], kinks, cql)
+    # Calibrated, each row's floor G sits a margin below both critics' Q(s, ã) or above both,
+    # so the push-down passes on some rows and stops on others; every fifth row has none.
+    floor = None
+    if calibrated:
+        with torch.no_grad():
+            x_pi = torch.cat([s, a_pi0], 1)
+            q_pi = [mlp(t64(p), critic_sizes, x_pi, lambda z: z).view(BATCH) for p in (q1, q2)]
+        lo_q, hi_q = torch.minimum(*q_pi).numpy(), torch.maximum(*q_pi).numpy()
+        above = rng.uniform(0, 1, BATCH) < 0.5
+        gap = rng.uniform(0.05, 0.3, BATCH)
+        g = np.where(above, hi_q + gap, lo_q - gap)
+        g[::5] = NO_RETURN
+        stops = int(above[np.arange(BATCH) % 5 != 0].sum())
+        assert 0 < stops < BATCH - (BATCH + 4) // 5, f"the floor should stop some rows, stops {stops}"
+        data["ret"] = f32(g)
+        floor = t64(data["ret"])
+    (q1_new, q2_new), (g_q1, g_q2) = critic_update([q1, q2], data, y, c["lr"], kinks, cql, floor)
+    if floor is not None:
+        (q1_uncal, _), _ = critic_update([q1, q2], data, y, c["lr"], None, cql)
+        must_differ("Q1 after its step without the calibration", q1_new, q1_uncal)
     if cql is not None:
         (q1_plain, _), (g_plain, _) = critic_update([q1, q2], data, y, c["lr"], None)
         must_differ("Q1 after its step without the conservative term", q1_new, q1_plain)
@@ -424,7 +450,13 @@ def main():
     def sac_cql_case(rng):
         return sac_case(rng, cql_weight=0.8)
 
-    cases = (("sac", sac_case, 100), ("sac_cql", sac_cql_case, 100), ("td3", td3_case, 200))
+    # sac_calql: the conservative term calibrated against the batch's returns to go
+    # (SacConfig::cql_calibrated), at a weight where the stopped rows change the critics' step.
+    def sac_calql_case(rng):
+        return sac_case(rng, cql_weight=0.8, calibrated=True)
+
+    cases = (("sac", sac_case, 100), ("sac_cql", sac_cql_case, 100),
+             ("sac_calql", sac_calql_case, 100), ("td3", td3_case, 200))
     for name, case, start in cases:
         k, fixture[name] = first_valid(case, start)
         fixture[name]["data_seed"] = k

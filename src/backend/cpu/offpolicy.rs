@@ -106,6 +106,22 @@ pub(super) fn min_q_grad(
     Ok(())
 }
 
+pub(super) fn floor_grad(
+    scale: f32,
+    x: View<CpuBuffer>,
+    floor: View<CpuBuffer>,
+    g: View<CpuBuffer>,
+) -> Result<()> {
+    check::floor_grad(x, floor, g)?;
+    let (xr, fr, gr) = (Raw::new(x), Raw::new(floor), Raw::new(g));
+    // SAFETY: checked disjoint and of one length.
+    let (xs, fs, gs) = unsafe { (xr.slice(), fr.slice(), gr.slice_mut()) };
+    for i in 0..xs.len() {
+        gs[i] = if xs[i] > fs[i] { scale } else { 0.0 };
+    }
+    Ok(())
+}
+
 pub(super) fn affine(a: f32, b: f32, x: View<CpuBuffer>, y: View<CpuBuffer>) -> Result<()> {
     check::affine(x, y)?;
     let xr = Raw::new(x);

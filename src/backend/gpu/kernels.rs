@@ -93,6 +93,7 @@ pub enum Kernel {
     CopyCols,
     Bellman,
     MinQGrad,
+    FloorGrad,
     Affine,
     AddNoise,
     FillExp,
@@ -120,7 +121,7 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 43] = [
+    pub const ALL: [Kernel; 44] = [
         Kernel::SdeLogStd,
         Kernel::SdeSample,
         Kernel::SdeLogStdGrad,
@@ -142,6 +143,7 @@ impl Kernel {
         Kernel::CopyCols,
         Kernel::Bellman,
         Kernel::MinQGrad,
+        Kernel::FloorGrad,
         Kernel::Affine,
         Kernel::AddNoise,
         Kernel::FillExp,
@@ -189,6 +191,7 @@ impl Kernel {
             Kernel::CopyCols => (Rl, "copy_cols", 2),
             Kernel::Bellman => (Rl, "bellman", 7),
             Kernel::MinQGrad => (Rl, "min_q_grad", 4),
+            Kernel::FloorGrad => (Rl, "floor_grad", 3),
             Kernel::Affine => (Rl, "affine", 2),
             Kernel::AddNoise => (Rl, "add_noise", 1),
             Kernel::FillExp => (Rl, "fill_exp", 2),

@@ -108,6 +108,24 @@ pub(super) fn min_q_grad(
     gpu.linear1d(Kernel::MinQGrad, n, &p, &[q1.buf, q2v.buf, g1.buf, g2v.buf])
 }
 
+pub(super) fn floor_grad(
+    gpu: &GpuBackend,
+    scale: f32,
+    x: View<GpuBuffer>,
+    floor: View<GpuBuffer>,
+    g: View<GpuBuffer>,
+) -> Result<()> {
+    const OP: &str = "floor_grad";
+    check::floor_grad(x, floor, g)?;
+    let p = RlParams {
+        n: u32_of(OP, x.len)?,
+        o: [off(OP, x)?, off(OP, floor)?, off(OP, g)?, 0, 0, 0, 0],
+        f: [scale, 0.0, 0.0, 0.0],
+        ..Default::default()
+    };
+    gpu.linear1d(Kernel::FloorGrad, x.len, &p, &[x.buf, floor.buf, g.buf])
+}
+
 pub(super) fn affine(
     gpu: &GpuBackend,
     a: f32,
