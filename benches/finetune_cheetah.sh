@@ -41,7 +41,10 @@
 # the recipe with no noise on the real steps (the sim data keep theirs), and cql_decay_X the
 # recipe with the conservative weight falling to 0 over X actor updates (finetune.cql_decay),
 # and calibrated the recipe with the conservative term's push-down calibrated against the
-# real rows' returns to go (finetune.cql_calibrate, Cal-QL).
+# real rows' returns to go (finetune.cql_calibrate, Cal-QL); calibrated_decay_X, _cql_X,
+# _actor_lr_X and _utd_X after it (in that order, any of them) set the weight's decay over X
+# actor updates, the weight, the actor's lr and the updates per real step, e.g.
+# calibrated_cql_1_actor_lr_1e-4.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
@@ -98,6 +101,22 @@ for seed in $seeds; do
   else
     ft recipe "$steps"
   fi
+  # calibrated[_decay_X][_cql_X][_actor_lr_X][_utd_X]: the recipe, calibrated, with those
+  # settings changed (finetune.cql_decay, cql_weight, actor_lr, utd).
+  calibrated() { local v=$1 rest=${1#calibrated} key x val
+    local sets=(--set finetune.scratch=false --set finetune.cql_calibrate=true)
+    while [ -n "$rest" ]; do
+      case $rest in
+        _decay_*) key=cql_decay; x=${rest#_decay_} ;;
+        _cql_*) key=cql_weight; x=${rest#_cql_} ;;
+        _actor_lr_*) key=actor_lr; x=${rest#_actor_lr_} ;;
+        _utd_*) key=utd; x=${rest#_utd_} ;;
+        *) echo "unknown variant '$v'" >&2; exit 2 ;;
+      esac
+      val=${x%%_[a-z]*}; rest=${x#"$val"}
+      sets+=(--set "finetune.$key=$val")
+    done
+    ft "$v" "$steps" "${sets[@]}"; }
   # The anchor's length and the sim data's share of each batch that the variants name.
   sim50k="--set finetune.bc_decay=50000 --set finetune.sim_fraction=0.5"
   sim20k="--set finetune.bc_decay=20000 --set finetune.sim_fraction=0.5"
@@ -150,7 +169,7 @@ for seed in $seeds; do
       real_noise_0) ft "$v" "$steps" --set finetune.scratch=false --set finetune.action_noise=0 ;;
       cql_decay_*) ft "$v" "$steps" --set finetune.scratch=false \
         --set finetune.cql_decay="${v#cql_decay_}" ;;
-      calibrated) ft "$v" "$steps" --set finetune.scratch=false --set finetune.cql_calibrate=true ;;
+      calibrated*) calibrated "$v" ;;
       slow_actor_utd2_noise_*) fta "$v" "$steps" --set finetune.scratch=false \
         --set finetune.bc_weight=0 --set finetune.actor_lr=3e-5 --set finetune.utd=2 \
         --set finetune.action_noise="${v#slow_actor_utd2_noise_}" \
