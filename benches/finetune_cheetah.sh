@@ -42,9 +42,9 @@
 # recipe with the conservative weight falling to 0 over X actor updates (finetune.cql_decay),
 # and calibrated the recipe with the conservative term's push-down calibrated against the
 # real rows' returns to go (finetune.cql_calibrate, Cal-QL); calibrated_decay_X, _cql_X,
-# _actor_lr_X and _utd_X after it (in that order, any of them) set the weight's decay over X
-# actor updates, the weight, the actor's lr and the updates per real step, e.g.
-# calibrated_cql_1_actor_lr_1e-4.
+# _actor_lr_X, _utd_X and _warmup_X after it (in that order, any of them) set the weight's
+# decay over X actor updates, the weight, the actor's lr, the updates per real step and the
+# actor updates over which its lr rises from 0, e.g. calibrated_cql_1_actor_lr_1e-4.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
@@ -101,8 +101,8 @@ for seed in $seeds; do
   else
     ft recipe "$steps"
   fi
-  # calibrated[_decay_X][_cql_X][_actor_lr_X][_utd_X]: the recipe, calibrated, with those
-  # settings changed (finetune.cql_decay, cql_weight, actor_lr, utd).
+  # calibrated[_decay_X][_cql_X][_actor_lr_X][_utd_X][_warmup_X]: the recipe, calibrated, with
+  # those settings changed (finetune.cql_decay, cql_weight, actor_lr, utd, actor_lr_warmup).
   calibrated() { local v=$1 rest=${1#calibrated} key x val
     local sets=(--set finetune.scratch=false --set finetune.cql_calibrate=true)
     while [ -n "$rest" ]; do
@@ -111,6 +111,7 @@ for seed in $seeds; do
         _cql_*) key=cql_weight; x=${rest#_cql_} ;;
         _actor_lr_*) key=actor_lr; x=${rest#_actor_lr_} ;;
         _utd_*) key=utd; x=${rest#_utd_} ;;
+        _warmup_*) key=actor_lr_warmup; x=${rest#_warmup_} ;;
         *) echo "unknown variant '$v'" >&2; exit 2 ;;
       esac
       val=${x%%_[a-z]*}; rest=${x#"$val"}

@@ -88,6 +88,32 @@ ABLATIONS = [
     ("real_noise_0", "the recipe without noise on the real steps"),
     ("cql_decay_40000", "the recipe with the conservative weight falling to 0 over 40000 actor updates"),
 ]
+
+
+def calibrated_label(name):
+    """benches/finetune_cheetah.sh's calibrated[_decay_X][_cql_X][_actor_lr_X][_utd_X]."""
+    words = {"decay": "the weight falling to 0 over {} actor updates", "cql": "the weight at {}",
+             "actor_lr": "the actor's lr {}", "utd": "{} updates per real step",
+             "warmup": "the actor's lr rising from 0 over {} actor updates"}
+    parts, rest = [], name[len("calibrated"):]
+    while rest:
+        key = next(k for k in ("decay", "cql", "actor_lr", "utd", "warmup") if rest.startswith(f"_{k}_"))
+        rest = rest[len(key) + 2:]
+        val = rest.split("_")[0]
+        rest = rest[len(val):]
+        parts.append(words[key].format(val))
+    return "the recipe, its conservative term calibrated (Cal-QL)" + "".join(", " + p for p in parts)
+
+
+def add_calibrated(root):
+    """The calibrated variants found under `root`'s seeds, as ablation rows."""
+    known = {n for n, _ in ABLATIONS}
+    names = set()
+    for seed in os.listdir(root):
+        if os.path.isdir(os.path.join(root, seed)):
+            names |= {n for n in os.listdir(os.path.join(root, seed))
+                      if n.startswith("calibrated") and not n.endswith(".log")}
+    ABLATIONS.extend((n, calibrated_label(n)) for n in sorted(names - known))
 MAIN = "full"
 
 
@@ -193,6 +219,7 @@ def main():
     root = sys.argv[1] if len(sys.argv) > 1 else "runs/finetune-bench"
     svg_dir = sys.argv[sys.argv.index("--svg") + 1] if "--svg" in sys.argv else root
     seeds = sorted((d for d in os.listdir(root) if d.startswith("seed")), key=lambda d: int(d[4:]))
+    add_calibrated(root)
     rows = {}
     for s in seeds:
         d = os.path.join(root, s)

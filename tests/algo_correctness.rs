@@ -89,6 +89,7 @@ fn small_sac_config(autotune: bool) -> SacConfig {
     SacConfig {
         lr: 1e-3,
         actor_lr: None,
+        actor_lr_warmup: 0,
         gamma: 0.99,
         tau: 0.05,
         batch_size: 33,
@@ -516,6 +517,7 @@ backend_suite!(
     the_anchor_holds_the_actor_near_its_start,
     the_conservative_term_follows_its_decay,
     the_actor_steps_at_its_own_learning_rate,
+    the_actor_rate_warms_up,
     pretraining_moves_only_the_critics,
     evaluations_leave_training_unchanged,
     returns_to_go_are_written_when_episodes_end,
@@ -963,6 +965,40 @@ fn the_actor_steps_at_its_own_learning_rate<B: Backend>(be: &B) {
         start[0].len()
     );
     assert!(moved >= checked);
+}
+
+/// The actor's warm-up: its first step is a quarter of the full one over 4 updates (Adam's first
+/// step is lr·ĝ/|ĝ|, so the ratio is the rates'), and the rate is full from the fourth update on.
+fn the_actor_rate_warms_up<B: Backend>(be: &B) {
+    let step = |warmup: u64| {
+        let (_, mut replay, mut batch) = small_sac(be, 23);
+        let mut cfg = small_sac_config(true);
+        cfg.actor_lr_warmup = warmup;
+        let mut sac = Sac::new(be, cfg, 3, 2, 4, 23).unwrap();
+        let before = be.read(sac.actor.params_view()).unwrap();
+        replay.sample(be, 5, &mut batch).unwrap();
+        sac.update(be, &batch).unwrap();
+        (before, be.read(sac.actor.params_view()).unwrap(), sac)
+    };
+    let (start, full, _) = step(0);
+    let (_, warm, sac) = step(4);
+    let lr = sac.cfg.lr;
+    let rates: Vec<f32> = (0..6).map(|k| sac.actor_rate(k)).collect();
+    assert_eq!(rates, [0.25 * lr, 0.5 * lr, 0.75 * lr, lr, lr, lr]);
+    let mut checked = 0;
+    for ((w0, f), w) in start.iter().zip(&full).zip(&warm) {
+        let (d_full, d_warm) = ((f - w0) as f64, (w - w0) as f64);
+        if d_full.abs() > 5e-4 {
+            checked += 1;
+            let ratio = d_warm / d_full;
+            assert!((ratio - 0.25).abs() < 1e-2, "actor step ratio {ratio}, expected 0.25");
+        }
+    }
+    assert!(
+        checked > start.len() / 2,
+        "{checked} of {} actor weights took a full step",
+        start.len()
+    );
 }
 
 /// Pretraining on prior data with a critic-only warm-up moves the critics and leaves the actor

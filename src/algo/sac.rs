@@ -40,6 +40,10 @@ pub struct SacConfig {
     /// The actor's own learning rate, when it differs (a fine-tune that moves its pretrained
     /// policy slower than its critics learn).
     pub actor_lr: Option<f32>,
+    /// Actor updates over which the actor's learning rate rises linearly from 0 to its own, so
+    /// that a pretrained policy's first steps wait for the critics to see where they lead; 0
+    /// starts at the full rate.
+    pub actor_lr_warmup: u64,
     /// The discount γ.
     pub gamma: f32,
     /// The Polyak rate τ of the target critics.
@@ -99,6 +103,7 @@ impl SacConfig {
         Ok(SacConfig {
             lr: positive_f32("sac.lr", s.lr)?,
             actor_lr: None,
+            actor_lr_warmup: 0,
             gamma: f32_in("sac.gamma", s.gamma, 0.0, 1.0)?,
             tau: f32_in("sac.tau", s.tau, 0.0, 1.0)?,
             batch_size: at_least("sac.batch_size", s.batch_size, 1)?,
@@ -348,6 +353,15 @@ impl<B: Backend> Sac<B> {
     }
 
     /// β of the behaviour-cloning term at the actor's `k`-th update (from 0).
+    /// The actor's learning rate at its update `k` (from 0): [`SacConfig::actor_lr_warmup`].
+    pub fn actor_rate(&self, k: u64) -> f32 {
+        let lr = self.cfg.actor_lr.unwrap_or(self.cfg.lr);
+        match self.cfg.actor_lr_warmup {
+            0 => lr,
+            n => lr * ((k + 1) as f32 / n as f32).min(1.0),
+        }
+    }
+
     fn bc_weight(&self, k: u64) -> f32 {
         let (w, decay) = (self.cfg.bc_weight, self.cfg.bc_decay);
         if self.anchor.is_none() || w <= 0.0 || k >= decay {
@@ -617,6 +631,8 @@ impl<B: Backend> Agent<B> for Sac<B> {
             self.anchor_grad(be, obs, b, beta)?;
         }
         self.actor.backward(be, obs, &mut self.actor_cache, None, false)?;
+        let k = self.updates - 1 - self.cfg.actor_warmup;
+        self.actor_opt.cfg.lr = self.actor_rate(k);
         self.actor_opt.step(be, self.actor.params_view(), self.actor.grads_view())?;
 
         // Temperature (eq. 18), on log α as SB3 does: J(α) = −log α · E[log π + H̄],
@@ -796,6 +812,7 @@ mod tests {
         SacConfig {
             lr: 1e-3,
             actor_lr: None,
+            actor_lr_warmup: 0,
             gamma: 0.99,
             tau: 0.05,
             batch_size: 9,

@@ -440,6 +440,9 @@ pub struct Finetune {
     pub cql_weight: f64,
     /// Actor updates over which that weight falls linearly to 0; 0 holds it.
     pub cql_decay: u64,
+    /// Actor updates over which the fine-tuned actor's lr rises linearly from 0 to `actor_lr`
+    /// (see `SacConfig::actor_lr_warmup`): 0 starts at the full rate.
+    pub actor_lr_warmup: u64,
     /// Calibrate the conservative term against each row's return to go (see
     /// `SacConfig::cql_calibrated`): its push-down stops at the return the data's own episode
     /// reached. Needs `cql_weight` above 0.
@@ -488,6 +491,7 @@ impl Default for Finetune {
             cql_weight: 0.0,
             cql_decay: 0,
             cql_calibrate: false,
+            actor_lr_warmup: 0,
             utd: 4.0,
             critics: 2,
             eval_every: 500,

@@ -333,6 +333,7 @@ pub fn finetune_on<B: Backend>(
     ft_cfg.cql_weight = cql_weight;
     ft_cfg.cql_decay = f.cql_decay;
     ft_cfg.cql_calibrated = f.cql_calibrate;
+    ft_cfg.actor_lr_warmup = f.actor_lr_warmup;
     let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, rows, seed)?;
     be.write(tuned.actor.params_view(), &pre.actor_params)?;
     if bc_weight > 0.0 {
