@@ -105,6 +105,8 @@ fn small_sac_config(autotune: bool) -> SacConfig {
         cql_weight: 0.0,
         cql_decay: 0,
         cql_calibrated: false,
+        cql_weight_end: 0.0,
+        cql_calibrate_after: 0,
         critic_layer_norm: false,
         critics: 2,
         sde_sample_freq: None,
@@ -1121,10 +1123,14 @@ fn action_noise_is_clipped_gaussian_and_absent_at_zero() {
 #[test]
 fn the_conservative_weight_decays_linearly() {
     use swarmrl::algo::sac::conservative_weight;
-    assert_eq!(conservative_weight(5.0, 0, 123_456), 5.0);
-    assert_eq!(conservative_weight(5.0, 400, 0), 5.0);
-    assert_eq!(conservative_weight(5.0, 400, 100), 3.75);
-    assert_eq!(conservative_weight(5.0, 400, 399), 5.0 * (1.0 - 399.0 / 400.0));
-    assert_eq!(conservative_weight(5.0, 400, 400), 0.0);
-    assert_eq!(conservative_weight(5.0, 400, 9_000), 0.0);
+    assert_eq!(conservative_weight(5.0, 0.0, 0, 123_456), 5.0);
+    assert_eq!(conservative_weight(5.0, 0.0, 400, 0), 5.0);
+    assert_eq!(conservative_weight(5.0, 0.0, 400, 100), 3.75);
+    assert_eq!(conservative_weight(5.0, 0.0, 400, 399), 5.0 * (1.0 - 399.0 / 400.0));
+    assert_eq!(conservative_weight(5.0, 0.0, 400, 400), 0.0);
+    assert_eq!(conservative_weight(5.0, 0.0, 400, 9_000), 0.0);
+    // Toward a weight it then holds.
+    assert_eq!(conservative_weight(5.0, 1.0, 400, 100), 4.0);
+    assert_eq!(conservative_weight(5.0, 1.0, 400, 400), 1.0);
+    assert_eq!(conservative_weight(5.0, 1.0, 400, 9_000), 1.0);
 }

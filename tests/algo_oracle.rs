@@ -156,6 +156,8 @@ fn sac_case_matches_torch<B: Backend>(be: &B, name: &str) {
         cql_weight: c["cql_weight"].as_f64().unwrap() as f32,
         cql_decay: 0,
         cql_calibrated: c["cql_calibrated"].as_bool().unwrap_or(false),
+        cql_weight_end: 0.0,
+        cql_calibrate_after: 0,
         critic_layer_norm: false,
         critics: 2,
         sde_sample_freq: None,

@@ -85,6 +85,10 @@ pub struct SacConfig {
     /// becomes w·E[max(Q(s, ã), G(s))], with G the batch's returns to go ([`Batch::ret`]), so
     /// that Q under the policy falls no lower than the value the data's own episodes reached.
     pub cql_calibrated: bool,
+    /// The weight `cql_decay` falls to (0: the term ends).
+    pub cql_weight_end: f32,
+    /// Actor updates before the calibration applies; the term is plain CQL's until then.
+    pub cql_calibrate_after: u64,
     /// LayerNorm after every hidden layer of the critics (Linear → LayerNorm → ReLU), which
     /// RLPD (Ball et al. 2023) found keeps Q from extrapolating far beyond the data.
     pub critic_layer_norm: bool,
@@ -123,6 +127,8 @@ impl SacConfig {
             cql_weight: 0.0,
             cql_decay: 0,
             cql_calibrated: false,
+            cql_weight_end: 0.0,
+            cql_calibrate_after: 0,
             critic_layer_norm: s.layer_norm,
             critics: critic_count("sac.critics", s.critics)?,
             sde_sample_freq: sde_sample_freq(s.use_sde, s.sde_sample_freq, &s.hidden)?,
@@ -131,12 +137,12 @@ impl SacConfig {
 }
 
 /// The conservative term's weight at the actor's `k`-th update (from 0): `w`, falling linearly
-/// to 0 over `decay` actor updates, or held with `decay = 0`.
-pub fn conservative_weight(w: f32, decay: u64, k: u64) -> f32 {
+/// to `end` over `decay` actor updates and held there, or held at `w` with `decay = 0`.
+pub fn conservative_weight(w: f32, end: f32, decay: u64, k: u64) -> f32 {
     match decay {
         0 => w,
-        d if k >= d => 0.0,
-        d => w * (1.0 - k as f32 / d as f32),
+        d if k >= d => end,
+        d => end + (w - end) * (1.0 - k as f32 / d as f32),
     }
 }
 
@@ -537,10 +543,15 @@ impl<B: Backend> Agent<B> for Sac<B> {
         // is w/B on each row of the pass over ã, and −w/B added to the regression's. Calibrated,
         // the first mean is of max(Q(s, ã), G), whose gradient is w/B only where Q(s, ã) > G.
         let k = self.updates.saturating_sub(self.cfg.actor_warmup);
-        let w = conservative_weight(self.cfg.cql_weight, self.cfg.cql_decay, k);
+        let w = conservative_weight(
+            self.cfg.cql_weight,
+            self.cfg.cql_weight_end,
+            self.cfg.cql_decay,
+            k,
+        );
         let cql = (w > 0.0 && actor_steps).then(|| w / b as f32);
         let a_pi = view(&self.a_pi, b * a);
-        let calibrated = self.cfg.cql_calibrated;
+        let calibrated = self.cfg.cql_calibrated && k >= self.cfg.cql_calibrate_after;
         let regress = |q: &mut Critic<B>, i: usize| -> Result<()> {
             if let Some(w) = cql {
                 q.set_input(be, obs, a_pi, b)?;
@@ -829,6 +840,8 @@ mod tests {
             cql_weight: 0.0,
             cql_decay: 0,
             cql_calibrated: false,
+            cql_weight_end: 0.0,
+            cql_calibrate_after: 0,
             critic_layer_norm: false,
             critics: 2,
             sde_sample_freq: Some(every),

@@ -440,6 +440,10 @@ pub struct Finetune {
     pub cql_weight: f64,
     /// Actor updates over which that weight falls linearly to 0; 0 holds it.
     pub cql_decay: u64,
+    /// The weight `cql_decay` brings the conservative term to, and holds: 0 ends it.
+    pub cql_weight_end: f64,
+    /// Actor updates before `cql_calibrate` applies; the term is CQL's own until then.
+    pub cql_calibrate_after: u64,
     /// Actor updates over which the fine-tuned actor's lr rises linearly from 0 to `actor_lr`
     /// (see `SacConfig::actor_lr_warmup`): 0 starts at the full rate.
     pub actor_lr_warmup: u64,
@@ -492,6 +496,8 @@ impl Default for Finetune {
             cql_decay: 0,
             cql_calibrate: false,
             actor_lr_warmup: 0,
+            cql_weight_end: 0.0,
+            cql_calibrate_after: 0,
             utd: 4.0,
             critics: 2,
             eval_every: 500,

@@ -244,6 +244,7 @@ pub fn finetune_on<B: Backend>(
     let lr = positive_f32("finetune.lr", f.lr)?;
     let bc_weight = non_negative_f32("finetune.bc_weight", f.bc_weight)?;
     let cql_weight = non_negative_f32("finetune.cql_weight", f.cql_weight)?;
+    let cql_weight_end = non_negative_f32("finetune.cql_weight_end", f.cql_weight_end)?;
     let sim_fraction = f64_unit("finetune.sim_fraction", f.sim_fraction)?;
     let utd = positive_f64("finetune.utd", f.utd)?;
     let action_noise = non_negative_f32("finetune.action_noise", f.action_noise)?;
@@ -334,6 +335,8 @@ pub fn finetune_on<B: Backend>(
     ft_cfg.cql_decay = f.cql_decay;
     ft_cfg.cql_calibrated = f.cql_calibrate;
     ft_cfg.actor_lr_warmup = f.actor_lr_warmup;
+    ft_cfg.cql_weight_end = cql_weight_end;
+    ft_cfg.cql_calibrate_after = f.cql_calibrate_after;
     let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, rows, seed)?;
     be.write(tuned.actor.params_view(), &pre.actor_params)?;
     if bc_weight > 0.0 {
