@@ -37,21 +37,23 @@
 # slow_actor_utd2_bc10_100k; wide_sim is slow_actor_utd2 with ten times the sim data (200000
 # steps, every sim env acting with the policy), noise of std 0.2 on the real and simulated
 # actions, and 50000 critic updates on the sim data, and wide_sim_cql_X the same with the
-# conservative term at weight X (wide_sim_cql_5 is the recipe's settings); and real_noise_0 is
-# the recipe with no noise on the real steps (the sim data keep theirs), and cql_decay_X the
-# recipe with the conservative weight falling to 0 over X actor updates (finetune.cql_decay),
-# and calibrated the recipe with the conservative term's push-down calibrated against the
-# real rows' returns to go (finetune.cql_calibrate, Cal-QL); calibrated_decay_X, _cql_X,
+# conservative term at weight X (wide_sim_cql_5 is the recipe before the calibration: the
+# conservative recipe); and real_noise_0 is the conservative recipe with no noise on the real
+# steps (the sim data keep theirs), cql_decay_X the same with the conservative weight falling
+# to 0 over X actor updates (finetune.cql_decay), and calibrated the same with the term's
+# push-down calibrated against the real rows' returns to go (finetune.cql_calibrate, Cal-QL);
+# calibrated_decay_X, _cql_X,
 # _actor_lr_X, _utd_X, _warmup_X, _end_X and _after_X after it (any of them) set the weight's
 # decay over X actor updates, the weight, the actor's lr, the updates per real step, the actor
 # updates over which its lr rises from 0, the weight the decay ends at, and the actor updates
-# before the calibration applies, e.g. calibrated_cql_1_actor_lr_1e-4.
+# before the calibration applies, e.g. calibrated_cql_1_actor_lr_1e-4. The recipe is
+# calibrated_cql_5_decay_10000_end_1_after_10000_actor_lr_1e-4_warmup_10000.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
 # benchmark as it was before the observation carried the last action.
 # PPO at benches/ppo_locomotion.sh's settings (64 envs × 32 steps, [128, 128] tanh), PPO_STEPS
-# env steps (5M unless set: the recipe holds from 5M-step policies, not from 1M ones);
+# env steps (5M unless set; the recipe is measured from 1M- and 5M-step policies);
 # PPO_HIDDEN sets its hidden layers (the fine-tuned actor inherits them), e.g. [256,256], the
 # width of SAC's actor from scratch.
 # SAC from scratch at its defaults (lr 3e-4, 5000 uniform warm-up steps). SCRATCH_FROM=DIR
@@ -95,8 +97,17 @@ for seed in $seeds; do
   anchored="--set finetune.actor_lr=3e-4 --set finetune.utd=1 --set finetune.bc_weight=100
     --set finetune.bc_decay=20000 --set finetune.sim_steps=20000 --set finetune.sim_random_envs=8
     --set finetune.critic_pretrain=10000 --set finetune.action_noise=0
-    --set finetune.sim_action_noise=0 --set finetune.cql_weight=0"
+    --set finetune.sim_action_noise=0 --set finetune.cql_weight=0 --set finetune.cql_decay=0
+    --set finetune.cql_weight_end=0 --set finetune.cql_calibrate=false
+    --set finetune.cql_calibrate_after=0 --set finetune.actor_lr_warmup=0"
   fta() { local name=$1 n=$2; shift 2; ft "$name" "$n" $anchored "$@"; }
+  # The recipe before the calibration (wide_sim_cql_5's settings): the conservative term held
+  # at 5, uncalibrated, and the actor at 3e-5 from its first update. real_noise_0, cql_decay_X
+  # and the calibrated variants change it.
+  conservative="--set finetune.actor_lr=3e-5 --set finetune.actor_lr_warmup=0
+    --set finetune.cql_weight=5 --set finetune.cql_decay=0 --set finetune.cql_weight_end=0
+    --set finetune.cql_calibrate=false --set finetune.cql_calibrate_after=0"
+  ftc() { local name=$1 n=$2; shift 2; ft "$name" "$n" $conservative "$@"; }
   if [ -n "${SCRATCH_FROM:-}" ]; then
     ft recipe "$steps" --set finetune.scratch=false
   else
@@ -121,7 +132,7 @@ for seed in $seeds; do
       val=${x%%_[a-z]*}; rest=${x#"$val"}
       sets+=(--set "finetune.$key=$val")
     done
-    ft "$v" "$steps" "${sets[@]}"; }
+    ftc "$v" "$steps" "${sets[@]}"; }
   # The anchor's length and the sim data's share of each batch that the variants name.
   sim50k="--set finetune.bc_decay=50000 --set finetune.sim_fraction=0.5"
   sim20k="--set finetune.bc_decay=20000 --set finetune.sim_fraction=0.5"
@@ -171,8 +182,8 @@ for seed in $seeds; do
         --set finetune.action_noise=0.2 --set finetune.sim_action_noise=0.2 \
         --set finetune.critic_pretrain=50000 \
         --set finetune.cql_weight="$([ "$v" = wide_sim ] && echo 0 || echo "${v#wide_sim_cql_}")" ;;
-      real_noise_0) ft "$v" "$steps" --set finetune.scratch=false --set finetune.action_noise=0 ;;
-      cql_decay_*) ft "$v" "$steps" --set finetune.scratch=false \
+      real_noise_0) ftc "$v" "$steps" --set finetune.scratch=false --set finetune.action_noise=0 ;;
+      cql_decay_*) ftc "$v" "$steps" --set finetune.scratch=false \
         --set finetune.cql_decay="${v#cql_decay_}" ;;
       calibrated*) calibrated "$v" ;;
       slow_actor_utd2_noise_*) fta "$v" "$steps" --set finetune.scratch=false \

@@ -82,11 +82,13 @@ ABLATIONS = [
     ("wide_sim", "no anchor, the actor's lr 3e-5, 2 updates per real step, 200000 sim steps, "
                  "noise 0.2, 50000 critic updates on the sim data: the recipe without its "
                  "conservative term"),
-    ("wide_sim_cql_5", "wide_sim with the conservative term at 5: the recipe's settings"),
+    ("wide_sim_cql_5", "wide_sim with the conservative term at 5: the conservative recipe, "
+                       "before the calibration"),
     ("slow_actor_utd2_cql_5", "slow_actor_utd2 with the conservative term at 5"),
     ("slow_actor_utd2_noise_0.2", "slow_actor_utd2 with action noise 0.2"),
-    ("real_noise_0", "the recipe without noise on the real steps"),
-    ("cql_decay_40000", "the recipe with the conservative weight falling to 0 over 40000 actor updates"),
+    ("real_noise_0", "the conservative recipe without noise on the real steps"),
+    ("cql_decay_40000", "the conservative recipe with its weight falling to 0 over 40000 actor "
+                        "updates"),
 ]
 
 
@@ -104,7 +106,7 @@ def calibrated_label(name):
         val = rest.split("_")[0]
         rest = rest[len(val):]
         parts.append(words[key].format(val))
-    return "the recipe, its conservative term calibrated (Cal-QL)" + "".join(", " + p for p in parts)
+    return "the conservative recipe, calibrated (Cal-QL)" + "".join(", " + p for p in parts)
 
 
 def add_calibrated(root):
