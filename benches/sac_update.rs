@@ -70,6 +70,7 @@ fn main() {
         let cfg = SacConfig {
             lr: 3e-4,
             actor_lr: None,
+            actor_lr_warmup: 0,
             gamma: 0.99,
             tau: 0.005,
             batch_size: 256,
@@ -84,6 +85,9 @@ fn main() {
             bc_decay: 0,
             cql_weight: 0.0,
             cql_decay: 0,
+            cql_calibrated: false,
+            cql_weight_end: 0.0,
+            cql_calibrate_after: 0,
             critic_layer_norm: false,
             critics: 2,
             sde_sample_freq: None,
