@@ -308,6 +308,11 @@ impl<B: Backend> OffPolicyLearner<'_, B> {
                 prior.obs_dim, prior.act_dim, self.replay.obs_dim, self.replay.act_dim
             )));
         }
+        if prior.returns.is_some() != self.replay.returns.is_some() {
+            return Err(Error::Config(
+                "the prior data and the replay must both keep returns to go, or neither".into(),
+            ));
+        }
         self.prior = Some(prior);
         Ok(())
     }

@@ -393,9 +393,10 @@ impl<B: Backend> Replay<B> {
         be.gather_rows(draw, 1, view(&self.reward, f), rows(&batch.reward, 1))?;
         be.gather_rows(draw, 1, view(&self.terminated, f), rows(&batch.terminated, 1))?;
         be.gather_rows(draw, od, view(&self.next_obs, f * od), rows(&batch.next_obs, od))?;
-        match &self.returns {
-            Some(r) => be.gather_rows(draw, 1, view(&r.column, f), rows(&batch.ret, 1))?,
-            None => be.fill(rows(&batch.ret, 1), NO_RETURN)?,
+        // Without returns the batch keeps Batch::new's NO_RETURN: the buffers that fill one
+        // batch either all keep returns or none does (OffPolicyLearner::set_prior).
+        if let Some(r) = &self.returns {
+            be.gather_rows(draw, 1, view(&r.column, f), rows(&batch.ret, 1))?;
         }
         Ok(())
     }
