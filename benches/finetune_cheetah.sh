@@ -43,10 +43,11 @@
 # to 0 over X actor updates (finetune.cql_decay), and calibrated the same with the term's
 # push-down calibrated against the real rows' returns to go (finetune.cql_calibrate, Cal-QL);
 # calibrated_decay_X, _cql_X,
-# _actor_lr_X, _utd_X, _warmup_X, _end_X and _after_X after it (any of them) set the weight's
-# decay over X actor updates, the weight, the actor's lr, the updates per real step, the actor
-# updates over which its lr rises from 0, the weight the decay ends at, and the actor updates
-# before the calibration applies, e.g. calibrated_cql_1_actor_lr_1e-4. The recipe is
+# _actor_lr_X, _utd_X, _warmup_X, _end_X, _after_X and _cw_X after it (any of them) set the
+# weight's decay over X actor updates, the weight, the actor's lr, the updates per real step,
+# the actor updates over which its lr rises from 0, the weight the decay ends at, the actor
+# updates before the calibration applies, and the critic-only updates on the real data before
+# the actor moves (finetune.critic_warmup), e.g. calibrated_cql_1_actor_lr_1e-4. The recipe is
 # calibrated_cql_5_decay_10000_end_1_after_10000_actor_lr_1e-4_warmup_10000.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
@@ -113,9 +114,9 @@ for seed in $seeds; do
   else
     ft recipe "$steps"
   fi
-  # calibrated[_cql_X][_decay_X][_end_X][_after_X][_actor_lr_X][_utd_X][_warmup_X]: the recipe,
-  # calibrated, with those settings changed (finetune.cql_weight, cql_decay, cql_weight_end,
-  # cql_calibrate_after, actor_lr, utd, actor_lr_warmup).
+  # calibrated[_cql_X][_decay_X][_end_X][_after_X][_actor_lr_X][_utd_X][_warmup_X][_cw_X]: the
+  # recipe, calibrated, with those settings changed (finetune.cql_weight, cql_decay,
+  # cql_weight_end, cql_calibrate_after, actor_lr, utd, actor_lr_warmup, critic_warmup).
   calibrated() { local v=$1 rest=${1#calibrated} key x val
     local sets=(--set finetune.scratch=false --set finetune.cql_calibrate=true)
     while [ -n "$rest" ]; do
@@ -127,6 +128,7 @@ for seed in $seeds; do
         _warmup_*) key=actor_lr_warmup; x=${rest#_warmup_} ;;
         _end_*) key=cql_weight_end; x=${rest#_end_} ;;
         _after_*) key=cql_calibrate_after; x=${rest#_after_} ;;
+        _cw_*) key=critic_warmup; x=${rest#_cw_} ;;
         *) echo "unknown variant '$v'" >&2; exit 2 ;;
       esac
       val=${x%%_[a-z]*}; rest=${x#"$val"}
