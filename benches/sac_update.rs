@@ -71,6 +71,7 @@ fn main() {
             lr: 3e-4,
             actor_lr: None,
             actor_lr_warmup: 0,
+            actor_average: 0.0,
             gamma: 0.99,
             tau: 0.005,
             batch_size: 256,

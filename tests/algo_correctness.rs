@@ -90,6 +90,7 @@ fn small_sac_config(autotune: bool) -> SacConfig {
         lr: 1e-3,
         actor_lr: None,
         actor_lr_warmup: 0,
+        actor_average: 0.0,
         gamma: 0.99,
         tau: 0.05,
         batch_size: 33,
@@ -520,6 +521,7 @@ backend_suite!(
     the_conservative_term_follows_its_decay,
     the_actor_steps_at_its_own_learning_rate,
     the_actor_rate_warms_up,
+    the_deployed_policy_is_the_actors_average,
     pretraining_moves_only_the_critics,
     evaluations_leave_training_unchanged,
     returns_to_go_are_written_when_episodes_end,
@@ -1001,6 +1003,62 @@ fn the_actor_rate_warms_up<B: Backend>(be: &B) {
         "{checked} of {} actor weights took a full step",
         start.len()
     );
+}
+
+/// With `actor_average`, the deterministic policy (acted and exported) is ψ̄ ← τ̄ψ + (1 − τ̄)ψ̄
+/// over the actor's updates, folded here on the host in f64 from the actor's own parameters;
+/// training itself is that of the same run without it, bit for bit.
+fn the_deployed_policy_is_the_actors_average<B: Backend>(be: &B) {
+    let tau = 0.3;
+    let run = |average: f32| {
+        let (_, mut replay, mut batch) = small_sac(be, 29);
+        let mut cfg = small_sac_config(true);
+        cfg.actor_average = average;
+        let mut sac = Sac::new(be, cfg, 3, 2, 4, 29).unwrap();
+        // A start that is not the constructor's, as a fine-tune's pretrained policy.
+        let start = rand_vec(sac.actor.num_params(), -0.4, 0.4, 290);
+        sac.set_actor_params(be, &start).unwrap();
+        let mut want: Vec<f64> = start.iter().map(|&x| x as f64).collect();
+        for _ in 0..6 {
+            replay.sample(be, 5, &mut batch).unwrap();
+            sac.update(be, &batch).unwrap();
+            let actor = be.read(sac.actor.params_view()).unwrap();
+            for (w, &p) in want.iter_mut().zip(&actor) {
+                *w = tau as f64 * p as f64 + (1.0 - tau as f64) * *w;
+            }
+        }
+        let obs = rand_vec(5 * 3, -1.0, 1.0, 291);
+        let buf = be.upload(&obs).unwrap();
+        let acted = sac.act(be, view(&buf, obs.len()), 5, false).unwrap();
+        let exported = sac.export(be).unwrap();
+        (sac, want, acted, exported)
+    };
+    let (avg, want, acted, exported) = run(tau);
+    let (plain, _, plain_acted, plain_exported) = run(0.0);
+    let actor = be.read(avg.actor.params_view()).unwrap();
+    assert_eq!(actor, be.read(plain.actor.params_view()).unwrap(), "the average changed training");
+    let got = be.read(avg.deployed().params_view()).unwrap();
+    common::assert_close("ψ̄", &got, &want, 1e-6);
+    // Where the actor moved, ψ̄ lies strictly between its start and the actor.
+    let start = rand_vec(actor.len(), -0.4, 0.4, 290);
+    let moved: Vec<usize> =
+        (0..actor.len()).filter(|&i| (actor[i] - start[i]).abs() > 2e-3).collect();
+    assert!(moved.len() > actor.len() / 3, "the actor moved at {} weights", moved.len());
+    for &i in &moved {
+        let (s, a, g) = (start[i], actor[i], got[i]);
+        assert!(
+            (g - s) * (a - s) > 0.0 && (g - s).abs() < (a - s).abs(),
+            "ψ̄[{i}] {g}, ψ {a}, start {s}"
+        );
+    }
+    assert_ne!(acted, plain_acted, "the deterministic action is the actor's, not the average's");
+    assert_eq!(exported, avg.deployed().state_dict(be).unwrap());
+    assert_ne!(exported, plain_exported);
+    assert_eq!(plain_exported, plain.actor.state_dict(be).unwrap());
+    let mut cfg = small_sac_config(true);
+    cfg.actor_average = 1.5;
+    let bad = Sac::new(be, cfg, 3, 2, 4, 29).err().expect("τ̄ = 1.5 was accepted");
+    assert!(format!("{bad}").contains("actor_average"), "{bad}");
 }
 
 /// Pretraining on prior data with a critic-only warm-up moves the critics and leaves the actor

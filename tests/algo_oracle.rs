@@ -141,6 +141,7 @@ fn sac_case_matches_torch<B: Backend>(be: &B, name: &str) {
         lr: c["lr"].as_f64().unwrap() as f32,
         actor_lr: None,
         actor_lr_warmup: 0,
+        actor_average: 0.0,
         gamma: c["gamma"].as_f64().unwrap() as f32,
         tau: c["tau"].as_f64().unwrap() as f32,
         batch_size: b,

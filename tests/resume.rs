@@ -646,6 +646,10 @@ fn finetune_resumes_bitwise_after_sigkill() {
             "finetune.cql_weight=0.5",
             "--set",
             "finetune.cql_calibrate=true",
+            // The deployed average of the actor is in the checkpoint too; `eval` below reads
+            // it from the exported policy.
+            "--set",
+            "finetune.actor_average=0.02",
         ]
         .map(String::from)
         .to_vec()
@@ -701,6 +705,8 @@ fn finetune_resumes_bitwise_after_sigkill() {
         ("--set", "finetune.action_noise=-0.1", "finetune.action_noise"),
         ("--set", "finetune.sim_action_noise=nan", "finetune.sim_action_noise"),
         ("--set", "finetune.cql_calibrate=true", "finetune.cql_calibrate"),
+        ("--set", "finetune.actor_average=1.5", "finetune.actor_average"),
+        ("--set", "finetune.actor_average=-0.01", "finetune.actor_average"),
         ("--config", file.to_str().unwrap(), "finetune.utd"),
     ] {
         let out = swarmrl(&[

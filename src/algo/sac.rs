@@ -44,6 +44,12 @@ pub struct SacConfig {
     /// that a pretrained policy's first steps wait for the critics to see where they lead; 0
     /// starts at the full rate.
     pub actor_lr_warmup: u64,
+    /// The Polyak rate τ̄ of an average of the actor's parameters, ψ̄ ← τ̄ψ + (1 − τ̄)ψ̄ after
+    /// every actor update (iterate averaging, Polyak & Juditsky 1992), which is then the
+    /// deterministic policy: the one evaluated and exported. The actor itself still explores and
+    /// learns. A fine-tune's deployed policy so follows the actor's trend and not each of its
+    /// excursions. 0 deploys the actor.
+    pub actor_average: f32,
     /// The discount γ.
     pub gamma: f32,
     /// The Polyak rate τ of the target critics.
@@ -108,6 +114,7 @@ impl SacConfig {
             lr: positive_f32("sac.lr", s.lr)?,
             actor_lr: None,
             actor_lr_warmup: 0,
+            actor_average: 0.0,
             gamma: f32_in("sac.gamma", s.gamma, 0.0, 1.0)?,
             tau: f32_in("sac.tau", s.tau, 0.0, 1.0)?,
             batch_size: at_least("sac.batch_size", s.batch_size, 1)?,
@@ -248,6 +255,8 @@ pub struct Sac<B: Backend> {
     anchor: Option<Anchor<B>>,
     /// gSDE's log σ matrix and draws, with `cfg.sde_sample_freq`.
     sde: Option<SacSde<B>>,
+    /// The averaged actor ψ̄ that is deployed, with `cfg.actor_average`.
+    average: Option<Mlp<B>>,
 }
 
 /// A frozen copy of the starting actor and the scratch of the behaviour-cloning term.
@@ -308,7 +317,17 @@ impl<B: Backend> Sac<B> {
                 )
             })
             .collect::<Result<Vec<_>>>()?;
+        let average = match cfg.actor_average {
+            t if t > 0.0 && t <= 1.0 => {
+                Some(Mlp::from_params(be, actor.spec.clone(), &be.read(actor.params_view())?)?)
+            }
+            0.0 => None,
+            t => {
+                return Err(Error::Config(format!("sac.actor_average must be in [0, 1], got {t}")))
+            }
+        };
         Ok(Sac {
+            average,
             actor_opt: Adam::new(be, actor_opt, actor.num_params())?,
             actor_cache: actor.cache(be, b.max(act_rows))?,
             actor_next_cache: actor.cache(be, b)?,
@@ -356,6 +375,21 @@ impl<B: Backend> Sac<B> {
             loss: be.zeros(1)?,
         });
         Ok(())
+    }
+
+    /// Sets the actor's parameters (a pretrained policy's), and the average's with them, so
+    /// that the deployed policy starts where the actor does.
+    pub fn set_actor_params(&mut self, be: &B, params: &[f32]) -> Result<()> {
+        be.write(self.actor.params_view(), params)?;
+        if let Some(avg) = &self.average {
+            be.write(avg.params_view(), params)?;
+        }
+        Ok(())
+    }
+
+    /// The deployed policy's network: the average where there is one, else the actor.
+    pub fn deployed(&self) -> &Mlp<B> {
+        self.average.as_ref().unwrap_or(&self.actor)
     }
 
     /// β of the behaviour-cloning term at the actor's `k`-th update (from 0).
@@ -435,8 +469,9 @@ impl<B: Backend> Agent<B> for Sac<B> {
             let a = self.act_on_device(be, obs, rows)?;
             return be.read(a);
         }
-        self.actor.forward(be, obs, rows, &mut self.actor_cache)?;
-        // The deterministic policy is the squashed mean, tanh(μ(s)).
+        // The deterministic policy is the squashed mean, tanh(μ(s)), of the deployed network.
+        let net = self.average.as_ref().unwrap_or(&self.actor);
+        net.forward(be, obs, rows, &mut self.actor_cache)?;
         let out = be.read(self.actor_cache.output())?;
         Ok(action_rows(&out, rows, 2 * self.act_dim, self.act_dim).map(f32::tanh).collect())
     }
@@ -645,6 +680,9 @@ impl<B: Backend> Agent<B> for Sac<B> {
         let k = self.updates - 1 - self.cfg.actor_warmup;
         self.actor_opt.cfg.lr = self.actor_rate(k);
         self.actor_opt.step(be, self.actor.params_view(), self.actor.grads_view())?;
+        if let Some(avg) = &self.average {
+            be.polyak(self.cfg.actor_average, self.actor.params_view(), avg.params_view())?;
+        }
 
         // Temperature (eq. 18), on log α as SB3 does: J(α) = −log α · E[log π + H̄],
         // so ∂J/∂log α = −(mean log π + H̄).
@@ -713,8 +751,9 @@ impl<B: Backend> Agent<B> for Sac<B> {
     fn export(&self, be: &B) -> Result<crate::nn::StateDict> {
         // The whole actor: its last layer gives [μ, log σ] per action dimension, and the
         // deterministic action is scale·tanh(μ) + bias (the file's metadata says so). gSDE
-        // changes only the exploration, so its L is not part of the deterministic policy.
-        self.actor.state_dict(be)
+        // changes only the exploration, so its L is not part of the deterministic policy. With
+        // an average, the average is the policy deployed.
+        self.deployed().state_dict(be)
     }
 
     fn hidden_activation(&self) -> Activation {
@@ -751,6 +790,9 @@ impl<B: Backend> Agent<B> for Sac<B> {
         if let Some(sde) = &self.sde {
             sde.save(be, snap)?;
         }
+        if let Some(avg) = &self.average {
+            avg.save(be, snap, "actor.average")?;
+        }
         Ok(())
     }
 
@@ -772,6 +814,9 @@ impl<B: Backend> Agent<B> for Sac<B> {
         self.updates = snap.u64("updates")?;
         if let Some(sde) = &mut self.sde {
             sde.load(be, snap)?;
+        }
+        if let Some(avg) = &mut self.average {
+            avg.load(be, snap, "actor.average")?;
         }
         Ok(())
     }
@@ -824,6 +869,7 @@ mod tests {
             lr: 1e-3,
             actor_lr: None,
             actor_lr_warmup: 0,
+            actor_average: 0.0,
             gamma: 0.99,
             tau: 0.05,
             batch_size: 9,

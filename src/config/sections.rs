@@ -447,6 +447,11 @@ pub struct Finetune {
     /// Actor updates over which the fine-tuned actor's lr rises linearly from 0 to `actor_lr`
     /// (see `SacConfig::actor_lr_warmup`): 0 starts at the full rate.
     pub actor_lr_warmup: u64,
+    /// The Polyak rate τ̄ of the deployed policy (see `SacConfig::actor_average`): the policy
+    /// that is evaluated and exported is the average ψ̄ ← τ̄ψ + (1 − τ̄)ψ̄ of the actor's
+    /// parameters after every actor update, starting from the pretrained policy. 0 deploys the
+    /// actor itself.
+    pub actor_average: f64,
     /// Calibrate the conservative term against each row's return to go (see
     /// `SacConfig::cql_calibrated`): its push-down stops at the return the data's own episode
     /// reached. Needs `cql_weight` above 0.
@@ -496,6 +501,7 @@ impl Default for Finetune {
             cql_decay: 0,
             cql_calibrate: false,
             actor_lr_warmup: 0,
+            actor_average: 0.0,
             cql_weight_end: 0.0,
             cql_calibrate_after: 0,
             utd: 4.0,

@@ -25,7 +25,7 @@ use crate::algo::sac::{critic_count, target_entropy_per_dim, Sac, SacConfig};
 use crate::algo::{Agent, Algo};
 use crate::backend::{view, Activation, Backend, CpuBackend, Device, DeviceChoice, Squash, View};
 use crate::checkpoint::{Checkpointer, Snapshot};
-use crate::config::{at_least, positive_f32};
+use crate::config::{at_least, f32_in, positive_f32};
 use crate::config::{f64_unit, non_negative_f32, positive_f64};
 use crate::env::{self, eval_seed, evaluate, Randomization};
 use crate::error::{Error, Result};
@@ -335,10 +335,14 @@ pub fn finetune_on<B: Backend>(
     ft_cfg.cql_decay = f.cql_decay;
     ft_cfg.cql_calibrated = f.cql_calibrate;
     ft_cfg.actor_lr_warmup = f.actor_lr_warmup;
+    ft_cfg.actor_average = match f.actor_average {
+        0.0 => 0.0,
+        x => f32_in("finetune.actor_average", x, 0.0, 1.0)?,
+    };
     ft_cfg.cql_weight_end = cql_weight_end;
     ft_cfg.cql_calibrate_after = f.cql_calibrate_after;
     let mut tuned = Sac::new(be, ft_cfg, pre.obs_dim, pre.act_dim, rows, seed)?;
-    be.write(tuned.actor.params_view(), &pre.actor_params)?;
+    tuned.set_actor_params(be, &pre.actor_params)?;
     if bc_weight > 0.0 {
         tuned.set_anchor(be)?;
     }
