@@ -43,11 +43,13 @@
 # to 0 over X actor updates (finetune.cql_decay), and calibrated the same with the term's
 # push-down calibrated against the real rows' returns to go (finetune.cql_calibrate, Cal-QL);
 # calibrated_decay_X, _cql_X,
-# _actor_lr_X, _utd_X, _warmup_X, _end_X, _after_X and _cw_X after it (any of them) set the
-# weight's decay over X actor updates, the weight, the actor's lr, the updates per real step,
-# the actor updates over which its lr rises from 0, the weight the decay ends at, the actor
-# updates before the calibration applies, and the critic-only updates on the real data before
-# the actor moves (finetune.critic_warmup), e.g. calibrated_cql_1_actor_lr_1e-4. The recipe is
+# _actor_lr_X, _utd_X, _warmup_X, _end_X, _after_X, _cw_X, _te_X and _avg_X after it (any of
+# them) set the weight's decay over X actor updates, the weight, the actor's lr, the updates per
+# real step, the actor updates over which its lr rises from 0, the weight the decay ends at, the
+# actor updates before the calibration applies, the critic-only updates on the real data before
+# the actor moves (finetune.critic_warmup), SAC's target entropy per action dimension
+# (finetune.target_entropy_per_dim) and the Polyak rate of the deployed average of the actor
+# (finetune.actor_average), e.g. calibrated_cql_1_actor_lr_1e-4. The recipe is
 # calibrated_cql_5_decay_10000_end_1_after_10000_actor_lr_1e-4_warmup_10000.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
@@ -114,9 +116,10 @@ for seed in $seeds; do
   else
     ft recipe "$steps"
   fi
-  # calibrated[_cql_X][_decay_X][_end_X][_after_X][_actor_lr_X][_utd_X][_warmup_X][_cw_X]: the
-  # recipe, calibrated, with those settings changed (finetune.cql_weight, cql_decay,
-  # cql_weight_end, cql_calibrate_after, actor_lr, utd, actor_lr_warmup, critic_warmup).
+  # calibrated[_cql_X][_decay_X][_end_X][_after_X][_actor_lr_X][_utd_X][_warmup_X][_cw_X][_te_X]
+  # [_avg_X]: the conservative recipe, calibrated, with those settings changed
+  # (finetune.cql_weight, cql_decay, cql_weight_end, cql_calibrate_after, actor_lr, utd,
+  # actor_lr_warmup, critic_warmup, target_entropy_per_dim, actor_average).
   calibrated() { local v=$1 rest=${1#calibrated} key x val
     local sets=(--set finetune.scratch=false --set finetune.cql_calibrate=true)
     while [ -n "$rest" ]; do
@@ -129,6 +132,8 @@ for seed in $seeds; do
         _end_*) key=cql_weight_end; x=${rest#_end_} ;;
         _after_*) key=cql_calibrate_after; x=${rest#_after_} ;;
         _cw_*) key=critic_warmup; x=${rest#_cw_} ;;
+        _te_*) key=target_entropy_per_dim; x=${rest#_te_} ;;
+        _avg_*) key=actor_average; x=${rest#_avg_} ;;
         *) echo "unknown variant '$v'" >&2; exit 2 ;;
       esac
       val=${x%%_[a-z]*}; rest=${x#"$val"}

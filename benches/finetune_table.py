@@ -94,16 +94,18 @@ ABLATIONS = [
 
 def calibrated_label(name):
     """benches/finetune_cheetah.sh's calibrated[_decay_X][_cql_X][_actor_lr_X][_utd_X][_warmup_X]
-    [_end_X][_after_X][_cw_X]."""
+    [_end_X][_after_X][_cw_X][_te_X][_avg_X]."""
     words = {"decay": "the weight falling to 0 over {} actor updates", "cql": "the weight at {}",
              "actor_lr": "the actor's lr {}", "utd": "{} updates per real step",
              "warmup": "the actor's lr rising from 0 over {} actor updates",
              "end": "the weight's decay ending at {}",
              "after": "calibrated after {} actor updates",
-             "cw": "{} critic-only updates on the real data"}
+             "cw": "{} critic-only updates on the real data",
+             "te": "the target entropy {} per action dimension",
+             "avg": "the deployed policy the actor's average at τ̄ = {}"}
     parts, rest = [], name[len("calibrated"):]
     while rest:
-        key = next(k for k in ("decay", "cql", "actor_lr", "utd", "warmup", "end", "after", "cw") if rest.startswith(f"_{k}_"))
+        key = next(k for k in ("decay", "cql", "actor_lr", "utd", "warmup", "end", "after", "cw", "te", "avg") if rest.startswith(f"_{k}_"))
         rest = rest[len(key) + 2:]
         val = rest.split("_")[0]
         rest = rest[len(val):]
