@@ -50,7 +50,8 @@
 # the actor moves (finetune.critic_warmup), SAC's target entropy per action dimension
 # (finetune.target_entropy_per_dim) and the Polyak rate of the deployed average of the actor
 # (finetune.actor_average), e.g. calibrated_cql_1_actor_lr_1e-4. The recipe is
-# calibrated_cql_5_decay_10000_end_1_after_10000_actor_lr_1e-4_warmup_10000.
+# calibrated_cql_5_decay_10000_end_1_after_10000_actor_lr_1e-4_warmup_10000_avg_1e-4; every
+# variant but _avg_X deploys the actor itself, not its average.
 # LAST_ACTIONS=k has every policy observe its last k sent actions (randomize.obs_last_actions):
 # the PPO runs train with them, and the fine-tune and SAC from scratch on the shifted cheetah
 # inherit them from the pretrained policy. 1, the recipe's, unless set; 0 reruns the
@@ -102,14 +103,16 @@ for seed in $seeds; do
     --set finetune.critic_pretrain=10000 --set finetune.action_noise=0
     --set finetune.sim_action_noise=0 --set finetune.cql_weight=0 --set finetune.cql_decay=0
     --set finetune.cql_weight_end=0 --set finetune.cql_calibrate=false
-    --set finetune.cql_calibrate_after=0 --set finetune.actor_lr_warmup=0"
+    --set finetune.cql_calibrate_after=0 --set finetune.actor_lr_warmup=0
+    --set finetune.actor_average=0"
   fta() { local name=$1 n=$2; shift 2; ft "$name" "$n" $anchored "$@"; }
   # The recipe before the calibration (wide_sim_cql_5's settings): the conservative term held
   # at 5, uncalibrated, and the actor at 3e-5 from its first update. real_noise_0, cql_decay_X
   # and the calibrated variants change it.
   conservative="--set finetune.actor_lr=3e-5 --set finetune.actor_lr_warmup=0
     --set finetune.cql_weight=5 --set finetune.cql_decay=0 --set finetune.cql_weight_end=0
-    --set finetune.cql_calibrate=false --set finetune.cql_calibrate_after=0"
+    --set finetune.cql_calibrate=false --set finetune.cql_calibrate_after=0
+    --set finetune.actor_average=0"
   ftc() { local name=$1 n=$2; shift 2; ft "$name" "$n" $conservative "$@"; }
   if [ -n "${SCRATCH_FROM:-}" ]; then
     ft recipe "$steps" --set finetune.scratch=false

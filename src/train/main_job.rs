@@ -387,6 +387,7 @@ mod tests {
         assert_eq!((c.finetune.init_alpha, c.finetune.lr), (0.001, 3e-4));
         assert_eq!((c.finetune.action_noise, c.finetune.sim_action_noise), (0.2, 0.2));
         assert_eq!((c.finetune.sim_steps, c.finetune.sim_random_envs), (200_000, 0));
+        assert_eq!(c.finetune.actor_average, 1e-4);
         // The main job's own budget overrides the recipe's evaluation settings.
         assert_eq!(
             (c.finetune.steps, c.finetune.eval_every, c.finetune.eval_episodes),
