@@ -127,6 +127,7 @@ fn bench_backend<B: Backend>(
                     weight_decay: 0.0,
                     t: 1,
                     max_grad_norm: Some(1.0),
+                    lr_scale: 1.0,
                 };
                 be.sum_squares(View::new(&g, 0, np), View::new(&ss, 0, 1)).unwrap();
                 be.adam(

@@ -6,7 +6,8 @@
 //   with clip = min(1, max_norm / (√Σg² + 1e-6)) as torch.nn.utils.clip_grad_norm_ when enabled.
 //   With lr_dev set, lr is the device scalar lr[lr_off] (PPO's KL schedule moves it on the
 //   device) and the step is lr / bc1; a device lr of 0 (PPO's early stop) skips the step,
-//   θ, m and v all left as they are.
+//   θ, m and v all left as they are. lr_scale multiplies either lr (lr_bc1 holds it already): a
+//   block learnt in other units is moved by lr_scale times its step (PPO's mean in env units).
 //   Bindings: 0 params, 1 θ, 2 g, 3 m, 4 v, 5 Σg² (one element; read only when clipping), 6 lr.
 // polyak: θ⁻ ← τθ + (1−τ)θ⁻ (Lillicrap et al. 2015, Algorithm 1). Bindings: 0 params, 1 θ, 2 θ⁻.
 
@@ -17,7 +18,7 @@ struct AdamParams {
     v_off: u32, ss_off: u32, clip: u32, _pad: u32,
     lr_bc1: f32, beta1: f32, beta2: f32, eps: f32,
     weight_decay: f32, bc2_sqrt: f32, max_norm: f32, bc1: f32,
-    lr_dev: u32, lr_off: u32, _pad3: u32, _pad4: u32,
+    lr_dev: u32, lr_off: u32, lr_scale: f32, _pad3: u32,
 }
 @group(0) @binding(0) var<uniform> ap: AdamParams;
 @group(0) @binding(1) var<storage, read_write> theta: array<f32>;
@@ -41,7 +42,7 @@ fn adam(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     m1[ap.m_off + i] = m;
     m2[ap.v_off + i] = v;
     var step = ap.lr_bc1;
-    if ap.lr_dev != 0u { step = lr_buf[ap.lr_off] / ap.bc1; }
+    if ap.lr_dev != 0u { step = lr_buf[ap.lr_off] * ap.lr_scale / ap.bc1; }
     theta[ap.p_off + i] = p - step * m / (sqrt(v) / ap.bc2_sqrt + ap.eps);
 }
 

@@ -238,8 +238,13 @@ fn reductions_match_reference<B: Backend>(be: &B) {
 /// After k steps, Adam equals the f64 closed form of Algorithm 1 (run step by step in f64).
 fn adam_matches_closed_form<B: Backend>(be: &B) {
     // The last size is past the one from which the CPU runs Adam over both cores.
-    let cases = [(0.0, None, 1037), (0.01, Some(0.5f32), 1037), (0.01, Some(0.5f32), 40_009)];
-    for (ci, &(wd, clip, n)) in cases.iter().enumerate() {
+    // The middle case moves θ by 0.37 of its step (a block learnt in other units).
+    let cases = [
+        (0.0, None, 1.0, 1037),
+        (0.01, Some(0.5f32), 0.37, 1037),
+        (0.01, Some(0.5f32), 1.0, 40_009),
+    ];
+    for (ci, &(wd, clip, lr_scale, n)) in cases.iter().enumerate() {
         let p0 = rand_vec(n, -1.0, 1.0, 80 + ci as u32);
         let pb = be.upload(&p0).unwrap();
         let mb = be.zeros(n).unwrap();
@@ -266,6 +271,7 @@ fn adam_matches_closed_form<B: Backend>(be: &B) {
                 weight_decay: wd as f32,
                 t,
                 max_grad_norm: clip,
+                lr_scale: lr_scale as f32,
             };
             be.adam(
                 step,
@@ -287,7 +293,7 @@ fn adam_matches_closed_form<B: Backend>(be: &B) {
                 v[i] = b2 * v[i] + (1.0 - b2) * gi * gi;
                 let mh = m[i] / (1.0 - b1.powi(t as i32));
                 let vh = v[i] / (1.0 - b2.powi(t as i32));
-                p[i] -= lr * mh / (vh.sqrt() + eps);
+                p[i] -= lr_scale * lr * mh / (vh.sqrt() + eps);
             }
         }
         // A device lr of 0 (PPO's early stop) skips the step: θ and both moments stay.
@@ -301,6 +307,7 @@ fn adam_matches_closed_form<B: Backend>(be: &B) {
             weight_decay: wd as f32,
             t: 6,
             max_grad_norm: clip,
+            lr_scale: lr_scale as f32,
         };
         let bufs = AdamBuffers {
             params: View::new(&pb, 0, n),
@@ -315,7 +322,7 @@ fn adam_matches_closed_form<B: Backend>(be: &B) {
             assert_eq!(&be.read(View::new(b, 0, n)).unwrap(), want, "adam at a device lr of 0");
         }
         let got = be.read(View::new(&pb, 0, n)).unwrap();
-        assert_close(&format!("adam wd={wd} clip={clip:?}"), &got, &p, 1e-5);
+        assert_close(&format!("adam wd={wd} clip={clip:?} lr_scale={lr_scale}"), &got, &p, 1e-5);
         // The parameters really moved: 5 steps of lr 1e-2 shift each by up to 5e-2.
         let moved = got.iter().zip(&p0).filter(|(a, b)| (*a - *b).abs() > 1e-3).count();
         assert!(moved > n / 2, "adam barely moved the parameters");
@@ -1397,6 +1404,7 @@ fn gpu_matches_cpu_on_the_update_ops() {
                 weight_decay: 0.01,
                 t,
                 max_grad_norm: Some(1.0),
+                lr_scale: 0.5,
             };
             be.adam(
                 step,

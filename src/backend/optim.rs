@@ -32,4 +32,8 @@ pub struct AdamStep {
     /// Clip the whole gradient to this global L2 norm first (`torch.nn.utils.clip_grad_norm_`).
     /// Needs the sum of squared gradients in a one-element view, from [`Backend::sum_squares`](super::Backend::sum_squares).
     pub max_grad_norm: Option<f32>,
+    /// Multiplies the learning rate, the configured or the device one: 1 for a plain step. A
+    /// block of parameters learnt in other units takes its Adam step there and is moved by
+    /// `lr_scale` times it (PPO's mean in the env's action units, `ppo.mean_units = "env"`).
+    pub lr_scale: f32,
 }

@@ -22,6 +22,7 @@ pub(super) fn adam(s: AdamStep, bufs: AdamBuffers<CpuBuffer>) -> Result<()> {
             return Ok(());
         }
     }
+    s.lr *= s.lr_scale;
     let pr = Raw::new(params);
     let gr = Raw::new(grads);
     let mr = Raw::new(m);

@@ -334,7 +334,8 @@ pub struct AdamParams {
     pub bc1: f32,
     pub lr_dev: u32,
     pub lr_off: u32,
-    pub _pad3: [u32; 2],
+    pub lr_scale: f32,
+    pub _pad3: u32,
 }
 
 #[repr(C)]

@@ -30,7 +30,7 @@ pub(super) fn adam(gpu: &GpuBackend, s: AdamStep, bufs: AdamBuffers<GpuBuffer>) 
         ss_off,
         clip: s.max_grad_norm.is_some() as u32,
         _pad: 0,
-        lr_bc1: s.lr / (1.0 - s.beta1.powi(t)),
+        lr_bc1: s.lr * s.lr_scale / (1.0 - s.beta1.powi(t)),
         beta1: s.beta1,
         beta2: s.beta2,
         eps: s.eps,
@@ -40,7 +40,8 @@ pub(super) fn adam(gpu: &GpuBackend, s: AdamStep, bufs: AdamBuffers<GpuBuffer>) 
         bc1: 1.0 - s.beta1.powi(t),
         lr_dev: lr.is_some() as u32,
         lr_off: lr.map_or(Ok(0), |l| off(OP, l))?,
-        _pad3: [0; 2],
+        lr_scale: s.lr_scale,
+        _pad3: 0,
     };
     let lr_buf = lr.map_or(grads.buf, |l| l.buf);
     gpu.linear1d(Kernel::Adam, n, &p, &[params.buf, grads.buf, m.buf, v.buf, ss_buf, lr_buf])
