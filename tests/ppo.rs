@@ -3,7 +3,7 @@
 
 mod common;
 
-use swarmrl::algo::ppo::{EvalSpec, KlSchedule, Ppo, PpoConfig, PpoLearner};
+use swarmrl::algo::ppo::{EvalSpec, GradClip, KlSchedule, Ppo, PpoConfig, PpoLearner};
 use swarmrl::backend::{Backend, Squash};
 use swarmrl::env::{self, Randomization};
 use swarmrl::env::{eval_seed, evaluate};
@@ -23,6 +23,9 @@ fn config(hidden: Vec<usize>, minibatches: usize) -> PpoConfig {
         ent_coef: 0.0,
         lr: 1e-3,
         max_grad_norm: 0.5,
+        grad_clip: GradClip::Network,
+        mean_in_env_units: false,
+        action_box: None,
         target_kl: None,
         kl_schedule: KlSchedule::Epoch,
         squash: Squash::Tanh,
@@ -202,6 +205,33 @@ fn minibatches_must_divide_the_rollout() {
     assert!(e.to_string().contains("must divide the rollout"), "{e}");
 }
 
+/// What one clip spans and the mean's units are named settings: a misspelt one is a one-line
+/// error that names the key, and the env's units need a finite action box of the policy's size.
+#[test]
+fn grad_clip_and_mean_units_refuse_bad_settings() {
+    for (set, key) in
+        [("ppo.grad_clip=global", "ppo.grad_clip"), ("ppo.mean_units=N*m", "ppo.mean_units")]
+    {
+        let mut cfg = swarmrl::config::Config::default();
+        cfg.apply_sets(&[set]).unwrap();
+        let e = PpoConfig::from_config(&cfg).expect_err(set).to_string();
+        assert!(e.contains(key) && !e.contains('\n'), "{set}: {e}");
+    }
+    let be = common::cpu();
+    let mut c = config(vec![8], 4);
+    c.mean_in_env_units = true;
+    for (space, what) in [
+        (None, "needs the env's action box"),
+        (Some(swarmrl::env::BoxSpace::uniform(2, -2.0, 2.0)), "2 dimensions, the policy 1"),
+        (Some(swarmrl::env::BoxSpace::uniform(1, 1.0, 1.0)), "bounds [1, 1]"),
+        (Some(swarmrl::env::BoxSpace::uniform(1, f32::NEG_INFINITY, 0.0)), "bounds [-inf, 0]"),
+    ] {
+        c.action_box = space;
+        let e = Ppo::new(&be, c.clone(), 3, 1, 64, 1, 0).err().expect(what).to_string();
+        assert!(e.contains(what), "{what}: {e}");
+    }
+}
+
 #[test]
 fn main_job_runs_on_a_tiny_budget() {
     main_job_on("pendulum");
@@ -355,14 +385,17 @@ fn ppo_on_the_resident_pendulum_reads_back_once_per_iteration() {
 /// A PPO run with gSDE on the GPU and on the CPU from the same seed, both with the host env:
 /// the first iterations agree metric by metric (the exploration matrices come from the host's
 /// stream, so both sides explore alike; rounding then grows as in any two runs).
-/// SB3's recipe (gSDE, the clipped Gaussian and the early stop) on both backends: the stop
-/// (after each rollout's second minibatch, with a bound of 1e-9) and the clip agree.
+/// SB3's recipe (gSDE, the clipped Gaussian, the early stop, one gradient clip over all three
+/// networks and the mean in N·m) on both backends: the stop (after each rollout's second
+/// minibatch, with a bound of 1e-9), the clip and the scaled steps agree.
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn ppo_with_sde_clip_and_early_stop_agrees_on_gpu_and_cpu() {
     let mut cfg = config(vec![16, 16], 4);
     (cfg.sde_sample_freq, cfg.squash, cfg.init_log_std) = (Some(4), Squash::Clip, 1.0);
     (cfg.target_kl, cfg.kl_schedule) = (Some(1e-9), KlSchedule::EarlyStop);
+    (cfg.grad_clip, cfg.mean_in_env_units) = (GradClip::Joint, true);
+    cfg.action_box = Some(swarmrl::env::BoxSpace::uniform(1, -2.0, 2.0));
     let (envs, iters) = (64usize, 3u64);
     let mut runs = Vec::new();
     for gpu in [false, true] {

@@ -21,6 +21,8 @@
 mod rollout;
 mod update;
 
+pub use self::update::RolloutData;
+
 use std::time::Instant;
 
 use self::rollout::{ReportLayout, RolloutBuffers};
@@ -29,7 +31,7 @@ use super::{Learner, Metrics};
 use crate::backend::{view, Activation, Backend, Squash, View};
 use crate::checkpoint::Snapshot;
 use crate::config::{at_least, f32_in, positive_f32, Config};
-use crate::env::DeviceEnv;
+use crate::env::{BoxSpace, DeviceEnv};
 use crate::error::{Error, Result};
 use crate::nn::{Adam, AdamConfig, Cache, Init, Mlp, MlpSpec};
 use crate::rng::{stream, Stream};
@@ -58,8 +60,15 @@ pub struct PpoConfig {
     pub ent_coef: f64,
     /// The starting learning rate of the actor and the critic.
     pub lr: f32,
-    /// The global gradient-norm clip.
+    /// The gradient-norm clip.
     pub max_grad_norm: f32,
+    /// What one `max_grad_norm` clip spans: see [`GradClip`].
+    pub grad_clip: GradClip,
+    /// Learn the mean in the env's action units, as SB3 does, rather than in [−1, 1]: see
+    /// [`Ppo::mean_runs`]. Needs `action_box`.
+    pub mean_in_env_units: bool,
+    /// The env's action box, for `mean_in_env_units` (`train::run` sets it).
+    pub action_box: Option<BoxSpace>,
     /// Adaptive lr toward this KL(π_old ‖ π), RSL-RL's rule: ÷1.5 above 2·target, ×1.5 below
     /// target/2, within [1e-5, 1e-2]; or, with [`KlSchedule::EarlyStop`], the KL that ends a
     /// rollout's updates. 0.01 (RSL-RL's `desired_kl`); `None` keeps lr fixed.
@@ -104,6 +113,17 @@ impl PpoConfig {
             ent_coef: s.ent_coef,
             lr: positive_f32("ppo.lr", s.lr)?,
             max_grad_norm: positive_f32("ppo.max_grad_norm", s.max_grad_norm)?,
+            grad_clip: GradClip::parse(&s.grad_clip)?,
+            mean_in_env_units: match s.mean_units.as_str() {
+                "normalised" => false,
+                "env" => true,
+                other => {
+                    return Err(Error::Config(format!(
+                        "ppo.mean_units is '{other}'; expected normalised or env"
+                    )))
+                }
+            },
+            action_box: None,
             target_kl: (s.target_kl > 0.0).then_some(s.target_kl),
             kl_schedule: KlSchedule::parse(&s.kl_schedule)?,
             squash: Squash::parse("ppo.squash", &s.squash)?,
@@ -152,6 +172,28 @@ impl KlSchedule {
     }
 }
 
+/// What one gradient-norm clip spans.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GradClip {
+    /// Each network on its own: the actor, the critic and gSDE's log σ matrix are each clipped
+    /// to `max_grad_norm`.
+    Network,
+    /// One norm over all of them together, as SB3's PPO (`ppo.py`) and RSL-RL's
+    /// (`algorithms/ppo.py`) call `clip_grad_norm_` once on the whole policy: a large value
+    /// gradient then shrinks the policy's step too.
+    Joint,
+}
+
+impl GradClip {
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "network" => Ok(GradClip::Network),
+            "joint" => Ok(GradClip::Joint),
+            _ => Err(Error::Config(format!("ppo.grad_clip is '{s}'; expected network or joint"))),
+        }
+    }
+}
+
 /// What the periodic evaluation during training runs on.
 pub struct EvalSpec {
     pub env: String,
@@ -186,6 +228,18 @@ pub struct Ppo<B: Backend> {
     noise_counter: u32,
     /// gSDE's state, with `cfg.sde_sample_freq`.
     sde: Option<SdeState<B>>,
+    /// With `cfg.mean_in_env_units`, the actor's parameters that produce the mean, as runs
+    /// (start, length, 1/h) for each dimension's half-range h (merged where h repeats).
+    ///
+    /// The env acts on c + h·a for a normalised a in [−1, 1], and SB3's network outputs the mean
+    /// o in the env's units, so a = (o − c)/h. The stored parameters stay the normalised ones,
+    /// θ = θₒ/h, so that acting, evaluating and exporting do not change; what changes is the
+    /// optimisation, which then runs on θₒ: the gradient dL/dθₒ = (dL/dθ)/h enters the clip's
+    /// norm and Adam's moments, and θ moves by 1/h of Adam's step on θₒ. The initial θₒ is the
+    /// head's orthogonal init with a zero bias, θ = θₒ/h with the bias at −c/h.
+    mean_runs: Vec<(usize, usize, f32)>,
+    /// Σg² of the actor, the critic and gSDE's log σ, and their sum: the joint clip's norm.
+    clip_sumsq: B::Buffer,
 }
 
 /// gSDE's learned log σ matrix L `[latent, A]` with its gradient and optimiser, and the
@@ -239,6 +293,43 @@ impl<B: Backend> Ppo<B> {
         // The log σ head starts state-independent at init_log_std.
         actor_params[last.w_off + act_dim * last.inp..last.b_off].fill(0.0);
         actor_params[last.b_off + act_dim..last.b_off + 2 * act_dim].fill(cfg.init_log_std);
+        let mut mean_runs: Vec<(usize, usize, f32)> = Vec::new();
+        if cfg.mean_in_env_units {
+            let space = cfg.action_box.as_ref().ok_or_else(|| {
+                Error::Config("ppo.mean_units = \"env\" needs the env's action box".into())
+            })?;
+            if space.dim() != act_dim {
+                return Err(Error::Config(format!(
+                    "ppo.mean_units = \"env\": the action box has {} dimensions, the policy {act_dim}",
+                    space.dim()
+                )));
+            }
+            let mut push = |start: usize, len: usize, f: f32| match mean_runs.last_mut() {
+                Some(r) if r.0 + r.1 == start && r.2 == f => r.1 += len,
+                _ => mean_runs.push((start, len, f)),
+            };
+            let inp = last.inp;
+            let (mut rows, mut biases) = (Vec::new(), Vec::new());
+            for j in 0..act_dim {
+                let (lo, hi) = (space.low[j], space.high[j]);
+                let h = 0.5 * (hi - lo);
+                if !(h > 0.0 && h.is_finite()) {
+                    return Err(Error::Config(format!(
+                        "ppo.mean_units = \"env\": action dimension {j} has bounds [{lo}, {hi}]"
+                    )));
+                }
+                let row = last.w_off + j * inp;
+                for w in &mut actor_params[row..row + inp] {
+                    *w /= h;
+                }
+                actor_params[last.b_off + j] = -0.5 * (hi + lo) / h;
+                rows.push((row, inp, 1.0 / h));
+                biases.push((last.b_off + j, 1, 1.0 / h));
+            }
+            for (start, len, f) in rows.into_iter().chain(biases) {
+                push(start, len, f);
+            }
+        }
         let actor = Mlp::from_params(be, actor_spec, &actor_params)?;
         let critic_spec =
             MlpSpec::new(&[&sizes[..], &[1]].concat(), Activation::Tanh, Activation::Identity);
@@ -291,6 +382,8 @@ impl<B: Backend> Ppo<B> {
             seed,
             noise_counter: 0,
             sde,
+            mean_runs,
+            clip_sumsq: be.zeros(4)?,
         };
         // The device's learning rate and normaliser start from the host's.
         ppo.upload_state(be)?;

@@ -298,8 +298,17 @@ pub struct Ppo {
     pub ent_coef: f64,
     /// 3e-4: paper (RL Zoo uses 1e-3 on Pendulum).
     pub lr: f64,
-    /// 0.5: global gradient-norm clip (SB3, RSL-RL).
+    /// 0.5: the gradient-norm clip (SB3, RSL-RL).
     pub max_grad_norm: f64,
+    /// What that clip spans: `network`, each of the actor, the critic and gSDE's log σ on its
+    /// own; or `joint`, one norm over all of them, as SB3's and RSL-RL's single
+    /// `clip_grad_norm_` over the whole policy. `network`.
+    pub grad_clip: String,
+    /// The units the policy's mean is learnt in: `normalised`, the actions in [−1, 1]; or
+    /// `env`, the env's own (SB3's, whose network outputs N·m on Pendulum): the same policy,
+    /// but the gradient clip and Adam see the mean's parameters h times larger, for each
+    /// dimension's half-range h, and move them by 1/h of a normalised step. `normalised`.
+    pub mean_units: String,
     /// RSL-RL's adaptive learning rate toward this KL: 0.01, its default; 0 keeps lr fixed.
     /// With `kl_schedule = "early_stop"`, the KL whose 1.5-fold ends a rollout's updates.
     pub target_kl: f64,
@@ -346,6 +355,8 @@ impl Default for Ppo {
             ent_coef: 0.0,
             lr: 3e-4,
             max_grad_norm: 0.5,
+            grad_clip: "network".into(),
+            mean_units: "normalised".into(),
             target_kl: 0.01,
             kl_schedule: "epoch".into(),
             use_sde: false,

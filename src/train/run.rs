@@ -196,7 +196,8 @@ pub fn train_or_resume<B: crate::env::Resident>(
             seed,
         )?),
         Algo::Ppo => {
-            let ppo_cfg = PpoConfig::from_config(cfg)?;
+            let mut ppo_cfg = PpoConfig::from_config(cfg)?;
+            ppo_cfg.action_box = Some(space.clone());
             let squash = ppo_cfg.squash;
             let mut ppo =
                 Ppo::new(be, ppo_cfg, obs_dim, act_dim, env.num_envs(), eval_episodes, seed)?;

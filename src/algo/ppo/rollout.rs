@@ -245,7 +245,7 @@ impl<B: Backend> Ppo<B> {
 
 #[cfg(test)]
 mod tests {
-    use super::super::{KlSchedule, Ppo, PpoConfig};
+    use super::super::{GradClip, KlSchedule, Ppo, PpoConfig};
     use crate::backend::{view, Backend, CpuBackend, Squash, View};
     use crate::env::{self, DeviceEnv, HostEnv, Randomization};
     use crate::rng::{stream, Stream};
@@ -263,6 +263,9 @@ mod tests {
             ent_coef: 0.0,
             lr: 1e-3,
             max_grad_norm: 0.5,
+            grad_clip: GradClip::Network,
+            mean_in_env_units: false,
+            action_box: None,
             target_kl: None,
             kl_schedule: KlSchedule::Epoch,
             squash: Squash::Tanh,

@@ -1,7 +1,7 @@
 //! The update: epochs × minibatches of the clipped surrogate and the value loss, and the
 //! iteration's report read back once.
 
-use super::{KlSchedule, Ppo};
+use super::{GradClip, KlSchedule, Ppo};
 use crate::backend::{
     join, ppo_math, view, Backend, BackendKind, KlRule, PpoPolicyLoss, PpoValueLoss, Sde, View,
 };
@@ -10,7 +10,46 @@ use crate::rng::Stream;
 
 type Metrics = Vec<(&'static str, f64)>;
 
+/// One rollout's update inputs, time-major (row t·N + e), as the rollout leaves them: the
+/// normalised observations `[T·N, obs]`, the old policy's heads `[T·N, 2A]` and noise ξ
+/// `[T·N, A]` (the action taken was u = μ + σξ), and the advantages, returns and old values
+/// `[T·N]`.
+pub struct RolloutData<'a> {
+    pub obs: &'a [f32],
+    pub heads: &'a [f32],
+    pub noise: &'a [f32],
+    pub adv: &'a [f32],
+    pub ret: &'a [f32],
+    pub value: &'a [f32],
+}
+
 impl<B: Backend> Ppo<B> {
+    /// The update on given rollout data instead of a collected rollout, with its log metrics:
+    /// what the oracle tests compare against an independent implementation.
+    pub fn update_from(&mut self, be: &B, data: &RolloutData, rng: &mut Stream) -> Result<Metrics> {
+        let total = self.roll.n * self.cfg.rollout;
+        let (a, od) = (self.act_dim, self.obs_dim);
+        let r = &self.roll;
+        for (name, src, buf, width) in [
+            ("obs", data.obs, &r.obs, od),
+            ("heads", data.heads, &r.heads, 2 * a),
+            ("noise", data.noise, &r.noise, a),
+            ("adv", data.adv, &r.adv, 1),
+            ("ret", data.ret, &r.ret, 1),
+            ("value", data.value, &r.value, 1),
+        ] {
+            if src.len() != total * width {
+                return Err(crate::error::Error::shape(
+                    "Ppo::update_from",
+                    format!("{name} holds {} values, the rollout {}", src.len(), total * width),
+                ));
+            }
+            be.write(view(buf, src.len()), src)?;
+        }
+        self.update(be, rng)?;
+        Ok(self.read_report(be)?.0)
+    }
+
     /// Epochs × minibatches of the clipped surrogate and the value loss, on the device: the
     /// host draws each epoch's permutation and uploads it, and nothing is read back.
     pub(super) fn update(&mut self, be: &B, rng: &mut Stream) -> Result<()> {
@@ -33,6 +72,15 @@ impl<B: Backend> Ppo<B> {
         // minibatches whose steps Adam would skip (on the GPU they run and change nothing).
         let host_sees_stop = early_stop.is_some() && be.kind() == BackendKind::Cpu;
         let mut stopped = false;
+        // With the joint clip, each network's Σg² goes to its slot of `clip_sumsq` (actor,
+        // critic, gSDE's log σ), their sum to slot 3, and every optimiser clips against that.
+        let joint = c.grad_clip == GradClip::Joint;
+        let nets = if self.sde.is_some() { 3 } else { 2 };
+        let mean_runs = &self.mean_runs;
+        let ss = &self.clip_sumsq;
+        let (ss_actor, ss_critic, ss_sde) =
+            (View::new(ss, 0, 1), View::new(ss, 1, 1), View::new(ss, 2, 1));
+        let ss_total = View::new(ss, 3, 1);
         for epoch in 0..c.epochs {
             // Fisher–Yates with the run's minibatch stream, drawn after a stop too, so that the
             // stream stays the one the GPU draws.
@@ -106,10 +154,23 @@ impl<B: Backend> Ppo<B> {
                             0.0,
                         )?;
                     }
-                    actor_opt.step_with(be, actor.params_view(), actor.grads_view(), Some(lr))?;
-                    if let Some(s) = sde {
-                        let n = s.latent * a;
-                        s.opt.step_with(be, view(&s.log_std, n), view(&s.grad, n), Some(lr))?;
+                    // The mean's gradient in the env's units: dL/dθₒ = (dL/dθ)/h.
+                    for &(start, len, f) in mean_runs {
+                        let g = View::new(&actor.grads, start, len);
+                        be.affine(f, 0.0, g, g)?;
+                    }
+                    if joint {
+                        be.sum_squares(actor.grads_view(), ss_actor)?;
+                        if let Some(s) = sde {
+                            be.sum_squares(view(&s.grad, s.latent * a), ss_sde)?;
+                        }
+                    } else {
+                        let (p, g) = (actor.params_view(), actor.grads_view());
+                        actor_opt.step_parts(be, p, g, Some(lr), None, mean_runs)?;
+                        if let Some(s) = sde {
+                            let n = s.latent * a;
+                            s.opt.step_with(be, view(&s.log_std, n), view(&s.grad, n), Some(lr))?;
+                        }
                     }
                     be.column_sums(
                         view(&r.policy_stats, mb * 3),
@@ -137,12 +198,12 @@ impl<B: Backend> Ppo<B> {
                         view(&r.value_loss, mb),
                     )?;
                     critic.backward(be, obs_v, critic_cache, None, false)?;
-                    critic_opt.step_with(
-                        be,
-                        critic.params_view(),
-                        critic.grads_view(),
-                        Some(lr),
-                    )?;
+                    if joint {
+                        be.sum_squares(critic.grads_view(), ss_critic)?;
+                    } else {
+                        let (p, g) = (critic.params_view(), critic.grads_view());
+                        critic_opt.step_with(be, p, g, Some(lr))?;
+                    }
                     be.column_sums(
                         view(&r.value_loss, mb),
                         mb,
@@ -154,6 +215,29 @@ impl<B: Backend> Ppo<B> {
                 let (p_res, v_res) = join(be, policy, value);
                 p_res?;
                 v_res?;
+                if joint {
+                    be.column_sums(View::new(ss, 0, nets), nets, 1, 1.0, ss_total)?;
+                    let (actor, actor_opt) = (&self.actor, &mut self.actor_opt);
+                    let (critic, critic_opt) = (&self.critic, &mut self.critic_opt);
+                    let sde = self.sde.as_mut();
+                    let policy = || -> Result<()> {
+                        let (p, g) = (actor.params_view(), actor.grads_view());
+                        actor_opt.step_parts(be, p, g, Some(lr), Some(ss_total), mean_runs)?;
+                        if let Some(s) = sde {
+                            let n = s.latent * a;
+                            let (p, g) = (view(&s.log_std, n), view(&s.grad, n));
+                            s.opt.step_parts(be, p, g, Some(lr), Some(ss_total), &[])?;
+                        }
+                        Ok(())
+                    };
+                    let value = || {
+                        let (p, g) = (critic.params_view(), critic.grads_view());
+                        critic_opt.step_parts(be, p, g, Some(lr), Some(ss_total), &[])
+                    };
+                    let (p_res, v_res) = join(be, policy, value);
+                    p_res?;
+                    v_res?;
+                }
                 // After both: it sets the lr that both optimisers read at the next minibatch.
                 let kl = View::new(&r.report, slot + 1, 1);
                 if let (Some(target), KlSchedule::Minibatch) = (c.target_kl, c.kl_schedule) {
