@@ -1244,10 +1244,16 @@ fn ppo_ops_match_reference<B: Backend>(be: &B) {
 
     // The KL rules. Adapt: above 2·target lowers lr, below target/2 raises it, zero leaves it.
     // Stop: above 1.5·target sets lr to 0, and at or below it leaves lr.
-    let (adapt, stop) = (KlRule::Adapt(0.01), KlRule::Stop(0.01));
+    // A ceiling below 1.5 × lr holds the raise at it.
+    let adapt = KlRule::Adapt { target: 0.01, max_lr: swarmrl::backend::KL_LR_MAX };
+    let capped = KlRule::Adapt { target: 0.01, max_lr: 1.2e-3 };
+    let stop = KlRule::Stop(0.01);
     for (rule, kl, lr, want) in [
         (adapt, 0.05f32, 1e-3f32, 1e-3 / 1.5),
         (adapt, 0.001, 1e-3, 1.5e-3),
+        (capped, 0.001, 1e-3, 1.2e-3),
+        (capped, 0.05, 1e-3, 1e-3 / 1.5),
+        (adapt, 0.001, 9e-3, 1e-2),
         (adapt, 0.0, 1e-3, 1e-3),
         (adapt, 0.05, 1e-5, 1e-5),
         (stop, 0.0151, 1e-3, 0.0),

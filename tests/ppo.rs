@@ -28,6 +28,7 @@ fn config(hidden: Vec<usize>, minibatches: usize) -> PpoConfig {
         action_box: None,
         target_kl: None,
         kl_schedule: KlSchedule::Epoch,
+        kl_lr_max: swarmrl::backend::KL_LR_MAX,
         squash: Squash::Tanh,
         sde_sample_freq: None,
         hidden,
@@ -133,10 +134,11 @@ fn ppo_gpu_and_cpu_agree() {
 }
 
 /// The learning rate each iteration logs, under `schedule` toward `target`.
-fn lr_curve(schedule: KlSchedule, target: f64, envs: usize, minibatches: usize) -> Vec<f64> {
+fn lr_curve(schedule: KlSchedule, target: f64, max_lr: f32, envs: usize, mb: usize) -> Vec<f64> {
     let be = common::cpu();
-    let mut cfg = config(vec![8], minibatches);
+    let mut cfg = config(vec![8], mb);
     (cfg.target_kl, cfg.kl_schedule, cfg.epochs) = (Some(target), schedule, 3);
+    cfg.kl_lr_max = max_lr;
     let mut host = env::make("pendulum", envs, 4, &Randomization::none()).unwrap();
     let mut host_env = swarmrl::env::HostEnv::new(&be, host.as_mut()).unwrap();
     let (lines, _) = train_on(&be, cfg, &mut host_env, 6 * envs as u64 * 16);
@@ -153,8 +155,8 @@ fn kl_schedules_move_the_lr_as_often_as_they_say() {
     let (min, max) = (swarmrl::backend::KL_LR_MIN as f64, swarmrl::backend::KL_LR_MAX as f64);
     // 40 envs × 16 steps in 5 minibatches; 3 epochs.
     for (schedule, per_iter) in [(KlSchedule::Epoch, 3), (KlSchedule::Minibatch, 14)] {
-        let falling = lr_curve(schedule, 1e-9, 40, 5);
-        let rising = lr_curve(schedule, 1e3, 40, 5);
+        let falling = lr_curve(schedule, 1e-9, max as f32, 40, 5);
+        let rising = lr_curve(schedule, 1e3, max as f32, 40, 5);
         for (i, (f, r)) in falling.iter().zip(&rising).enumerate() {
             let k = (per_iter * (i + 1)) as i32;
             let (want_f, want_r) =
@@ -170,6 +172,11 @@ fn kl_schedules_move_the_lr_as_often_as_they_say() {
                 (r / want_r - 1.0).abs() < 1e-4,
                 "{schedule:?} iteration {i}: lr {r}, want {want_r}"
             );
+        }
+        // A ceiling of 1.2 × lr: the first raise stops at it, and there the lr stays.
+        let capped = lr_curve(schedule, 1e3, 1.2e-3, 40, 5);
+        for (i, r) in capped.iter().enumerate() {
+            assert!((r / 1.2e-3 - 1.0).abs() < 1e-6, "{schedule:?} iteration {i}: capped lr {r}");
         }
     }
 }
@@ -205,13 +212,15 @@ fn minibatches_must_divide_the_rollout() {
     assert!(e.to_string().contains("must divide the rollout"), "{e}");
 }
 
-/// What one clip spans and the mean's units are named settings: a misspelt one is a one-line
-/// error that names the key, and the env's units need a finite action box of the policy's size.
+/// What one clip spans and the mean's units are named settings, and the lr's ceiling is above
+/// its floor: a bad one is a one-line error that names the key, and the env's units need a finite action box of the policy's size.
 #[test]
-fn grad_clip_and_mean_units_refuse_bad_settings() {
-    for (set, key) in
-        [("ppo.grad_clip=global", "ppo.grad_clip"), ("ppo.mean_units=N*m", "ppo.mean_units")]
-    {
+fn ppo_update_settings_refuse_bad_values() {
+    for (set, key) in [
+        ("ppo.grad_clip=global", "ppo.grad_clip"),
+        ("ppo.mean_units=N*m", "ppo.mean_units"),
+        ("ppo.kl_lr_max=0", "ppo.kl_lr_max"),
+    ] {
         let mut cfg = swarmrl::config::Config::default();
         cfg.apply_sets(&[set]).unwrap();
         let e = PpoConfig::from_config(&cfg).expect_err(set).to_string();

@@ -80,6 +80,7 @@ fn case_matches_torch<B: Backend>(be: &B, name: &str) {
         action_box: Some(BoxSpace::new(f32s(&c["low"]), f32s(&c["high"]))),
         target_kl: None,
         kl_schedule: KlSchedule::Epoch,
+        kl_lr_max: swarmrl::backend::KL_LR_MAX,
         squash: Squash::Clip,
         sde_sample_freq: sde.then_some(4),
         hidden: c["hidden"].as_array().unwrap().iter().map(size).collect(),

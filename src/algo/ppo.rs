@@ -75,6 +75,8 @@ pub struct PpoConfig {
     pub target_kl: Option<f64>,
     /// Which KL the rule reads, and so how often the lr moves: see [`KlSchedule`].
     pub kl_schedule: KlSchedule,
+    /// The adaptive lr's ceiling: [`crate::backend::KL_LR_MAX`], RSL-RL's, by default.
+    pub kl_lr_max: f32,
     /// tanh(u) or clip(u, −1, 1) as the action, for exploring and acting alike.
     pub squash: Squash,
     /// gSDE exploration (see [`crate::backend::Sde`]): `Some(every)` draws new exploration
@@ -126,6 +128,7 @@ impl PpoConfig {
             action_box: None,
             target_kl: (s.target_kl > 0.0).then_some(s.target_kl),
             kl_schedule: KlSchedule::parse(&s.kl_schedule)?,
+            kl_lr_max: f32_in("ppo.kl_lr_max", s.kl_lr_max, crate::backend::KL_LR_MIN, 1.0)?,
             squash: Squash::parse("ppo.squash", &s.squash)?,
             sde_sample_freq: s.use_sde.then_some(s.sde_sample_freq),
             hidden: s.hidden.clone(),

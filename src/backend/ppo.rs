@@ -36,15 +36,16 @@ pub struct Gae {
 }
 
 /// RSL-RL's adaptive learning rate (Rudin et al. 2022): ÷1.5 when the minibatch's KL exceeds
-/// 2·target, ×1.5 below target/2, kept within these bounds.
+/// 2·target, ×1.5 below target/2, kept within these bounds (RSL-RL's; the ceiling can be set
+/// lower per rule).
 pub const KL_LR_MIN: f32 = 1e-5;
 pub const KL_LR_MAX: f32 = 1e-2;
 
 /// What [`crate::backend::Backend::kl_adapt`] does to the device learning rate from a KL.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum KlRule {
-    /// RSL-RL's rule toward this KL (see [`KL_LR_MIN`]).
-    Adapt(f32),
+    /// RSL-RL's rule toward `target` (see [`KL_LR_MIN`]), the lr kept at or below `max_lr`.
+    Adapt { target: f32, max_lr: f32 },
     /// Stable-Baselines3's `target_kl`: above 1.5 × this KL the lr becomes 0, which makes
     /// every later Adam step that reads it a no-op (moments included), until the host writes
     /// the lr again.
@@ -196,14 +197,14 @@ pub mod ppo_math {
 
     /// The learning rate after [`super::KlRule`] reads `kl`.
     pub fn kl_lr(rule: super::KlRule, kl: f32, lr: f32) -> f32 {
-        let target = match rule {
+        let (target, max_lr) = match rule {
             super::KlRule::Stop(target) => return if kl > 1.5 * target { 0.0 } else { lr },
-            super::KlRule::Adapt(target) => target,
+            super::KlRule::Adapt { target, max_lr } => (target, max_lr),
         };
         if kl > 2.0 * target {
             (lr / 1.5).max(super::KL_LR_MIN)
         } else if kl < target / 2.0 && kl > 0.0 {
-            (lr * 1.5).min(super::KL_LR_MAX)
+            (lr * 1.5).min(max_lr)
         } else {
             lr
         }

@@ -317,6 +317,9 @@ pub struct Ppo {
     /// SB3's `target_kl`: the lr stays fixed and a rollout's updates stop once a minibatch's KL
     /// passes 1.5 × target_kl (see `algo::ppo::KlSchedule`). `epoch`.
     pub kl_schedule: String,
+    /// The adaptive lr's ceiling: 0.01, RSL-RL's. At `lr` the rule only lowers the lr from its
+    /// start, never raising the step above the configured one.
+    pub kl_lr_max: f64,
     /// Explore by gSDE (Raffin et al. 2022, SB3's `use_sde`): noise linear in the policy's last
     /// hidden features, from a learned log σ matrix. Off (SB3's default; RL Zoo turns it on for
     /// Pendulum).
@@ -359,6 +362,7 @@ impl Default for Ppo {
             mean_units: "normalised".into(),
             target_kl: 0.01,
             kl_schedule: "epoch".into(),
+            kl_lr_max: 0.01,
             use_sde: false,
             sde_sample_freq: 0,
             hidden: vec![64, 64],

@@ -268,6 +268,7 @@ mod tests {
             action_box: None,
             target_kl: None,
             kl_schedule: KlSchedule::Epoch,
+            kl_lr_max: crate::backend::KL_LR_MAX,
             squash: Squash::Tanh,
             sde_sample_freq: Some(every),
             hidden: vec![6, 5],

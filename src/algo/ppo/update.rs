@@ -74,6 +74,7 @@ impl<B: Backend> Ppo<B> {
         let mut stopped = false;
         // With the joint clip, each network's Σg² goes to its slot of `clip_sumsq` (actor,
         // critic, gSDE's log σ), their sum to slot 3, and every optimiser clips against that.
+        let max_lr = c.kl_lr_max;
         let joint = c.grad_clip == GradClip::Joint;
         let nets = if self.sde.is_some() { 3 } else { 2 };
         let mean_runs = &self.mean_runs;
@@ -241,7 +242,7 @@ impl<B: Backend> Ppo<B> {
                 // After both: it sets the lr that both optimisers read at the next minibatch.
                 let kl = View::new(&r.report, slot + 1, 1);
                 if let (Some(target), KlSchedule::Minibatch) = (c.target_kl, c.kl_schedule) {
-                    be.kl_adapt(KlRule::Adapt(target as f32), kl, lr)?;
+                    be.kl_adapt(KlRule::Adapt { target: target as f32, max_lr }, kl, lr)?;
                 }
                 if let Some(target) = early_stop {
                     be.kl_adapt(KlRule::Stop(target as f32), kl, lr)?;
@@ -275,7 +276,8 @@ impl<B: Backend> Ppo<B> {
                 means,
             )?;
             if let (Some(target), KlSchedule::Epoch) = (c.target_kl, c.kl_schedule) {
-                be.kl_adapt(KlRule::Adapt(target as f32), means.sub(1, 1), lr)?;
+                let rule = KlRule::Adapt { target: target as f32, max_lr };
+                be.kl_adapt(rule, means.sub(1, 1), lr)?;
             }
         }
         Ok(())

@@ -232,13 +232,13 @@ pub(super) fn kl_adapt(
     check::kl_adapt(kl, lr)?;
     const OP: &str = "kl_adapt";
     // f3 selects the rule: 0 adapts, 1 stops.
-    let (target, stop) = match rule {
-        KlRule::Adapt(t) => (t, 0.0),
-        KlRule::Stop(t) => (t, 1.0),
+    let (target, max_lr, stop) = match rule {
+        KlRule::Adapt { target, max_lr } => (target, max_lr, 0.0),
+        KlRule::Stop(t) => (t, KL_LR_MAX, 1.0),
     };
     let q = RlParams {
         o: [off(OP, kl)?, off(OP, lr)?, 0, 0, 0, 0, 0],
-        f: [target, KL_LR_MIN, KL_LR_MAX, stop],
+        f: [target, KL_LR_MIN, max_lr, stop],
         ..Default::default()
     };
     gpu.record(Kernel::KlAdapt, &q, &[kl.buf, lr.buf], (1, 1))
