@@ -146,15 +146,18 @@ fn lr_curve(schedule: KlSchedule, target: f64, max_lr: f32, envs: usize, mb: usi
 }
 
 /// Against a target no update can meet (every KL is above 2·target, or below target/2), the
-/// rule moves the lr by exactly ×1.5 once per epoch under `Epoch` and once per minibatch but the first under `Minibatch` (whose KL is exactly 0, which
-/// leaves the lr), within its bounds: the rule reads the KL
-/// it says it reads, as often as it says.
+/// rule moves the lr by exactly ×1.5 once per epoch under `Epoch`, once per rollout under
+/// `Rollout`, and once per minibatch but the first under `Minibatch` (whose KL is exactly 0,
+/// which leaves the lr), within its bounds: the rule reads the KL it says it reads, as often
+/// as it says.
 #[test]
 fn kl_schedules_move_the_lr_as_often_as_they_say() {
     let lr0 = 1e-3f64;
     let (min, max) = (swarmrl::backend::KL_LR_MIN as f64, swarmrl::backend::KL_LR_MAX as f64);
     // 40 envs × 16 steps in 5 minibatches; 3 epochs.
-    for (schedule, per_iter) in [(KlSchedule::Epoch, 3), (KlSchedule::Minibatch, 14)] {
+    for (schedule, per_iter) in
+        [(KlSchedule::Epoch, 3), (KlSchedule::Rollout, 1), (KlSchedule::Minibatch, 14)]
+    {
         let falling = lr_curve(schedule, 1e-9, max as f32, 40, 5);
         let rising = lr_curve(schedule, 1e3, max as f32, 40, 5);
         for (i, (f, r)) in falling.iter().zip(&rising).enumerate() {

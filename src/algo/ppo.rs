@@ -154,6 +154,12 @@ pub enum KlSchedule {
     /// After every epoch, on the mean KL of its minibatches, the whole rollout's: at most
     /// 1.5^epochs per rollout whatever the minibatch count.
     Epoch,
+    /// Once per rollout, after its last epoch, on that epoch's mean KL: the rollout's whole
+    /// drift from the policy that collected it. The epoch rule reads a KL that restarts from 0
+    /// at every rollout and grows through its epochs, so at 10 epochs it raises the lr in the
+    /// first epochs and lowers it in the last, by up to 1.5^10 within one rollout; this rule
+    /// moves it by at most 1.5 a rollout.
+    Rollout,
     /// No adaptive rule: the lr stays at `ppo.lr`, and once a minibatch's KL passes 1.5 ×
     /// target, the rollout's remaining updates are skipped (Stable-Baselines3's `target_kl`,
     /// `ppo.py`). SB3 checks before the minibatch's step, here it takes effect from the next
@@ -167,9 +173,10 @@ impl KlSchedule {
         match s {
             "minibatch" => Ok(KlSchedule::Minibatch),
             "epoch" => Ok(KlSchedule::Epoch),
+            "rollout" => Ok(KlSchedule::Rollout),
             "early_stop" => Ok(KlSchedule::EarlyStop),
             _ => Err(Error::Config(format!(
-                "ppo.kl_schedule is '{s}'; expected minibatch, epoch or early_stop"
+                "ppo.kl_schedule is '{s}'; expected minibatch, epoch, rollout or early_stop"
             ))),
         }
     }

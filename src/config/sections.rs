@@ -312,8 +312,9 @@ pub struct Ppo {
     /// RSL-RL's adaptive learning rate toward this KL: 0.01, its default; 0 keeps lr fixed.
     /// With `kl_schedule = "early_stop"`, the KL whose 1.5-fold ends a rollout's updates.
     pub target_kl: f64,
-    /// When that rule moves lr: `epoch` (on each epoch's mean KL), or `minibatch` (RSL-RL's,
-    /// after each one, which pins lr at its floor with many minibatches); or `early_stop`,
+    /// When that rule moves lr: `epoch` (on each epoch's mean KL), `rollout` (once per rollout,
+    /// on its last epoch's mean KL), or `minibatch` (RSL-RL's, after each one, which pins lr at
+    /// its floor with many minibatches); or `early_stop`,
     /// SB3's `target_kl`: the lr stays fixed and a rollout's updates stop once a minibatch's KL
     /// passes 1.5 × target_kl (see `algo::ppo::KlSchedule`). `epoch`.
     pub kl_schedule: String,

@@ -275,7 +275,12 @@ impl<B: Backend> Ppo<B> {
                 1.0 / c.minibatches as f32,
                 means,
             )?;
-            if let (Some(target), KlSchedule::Epoch) = (c.target_kl, c.kl_schedule) {
+            let adapt = match c.kl_schedule {
+                KlSchedule::Epoch => true,
+                KlSchedule::Rollout => epoch + 1 == c.epochs,
+                KlSchedule::Minibatch | KlSchedule::EarlyStop => false,
+            };
+            if let (Some(target), true) = (c.target_kl, adapt) {
                 let rule = KlRule::Adapt { target: target as f32, max_lr };
                 be.kl_adapt(rule, means.sub(1, 1), lr)?;
             }
