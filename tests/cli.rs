@@ -362,7 +362,15 @@ fn bad_training_settings_are_one_line_errors() {
         ),
         (
             &["ppo", "--env", "pendulum", "--set", "ppo.kl_schedule=sb3", "--device", "cpu"],
-            "expected minibatch, epoch or early_stop",
+            "expected minibatch, epoch, rollout or early_stop",
+        ),
+        (
+            &["ppo", "--env", "pendulum", "--set", "ppo.grad_clip=global", "--device", "cpu"],
+            "ppo.grad_clip is 'global'; expected network or joint",
+        ),
+        (
+            &["ppo", "--env", "pendulum", "--set", "ppo.mean_units=Nm", "--device", "cpu"],
+            "ppo.mean_units is 'Nm'; expected normalised or env",
         ),
         (
             &[
