@@ -27,6 +27,8 @@ pub mod stream {
     pub const ENSEMBLE: u32 = 0x0B00_0000;
     /// gSDE's exploration matrix of each SAC gradient step (`sac.use_sde`).
     pub const SDE_UPDATE: u32 = 0x0C00_0000;
+    /// How far into its first episode each env starts (`env::staggered_steps`).
+    pub const ENV_STAGGER: u32 = 0x0D00_0000;
     pub const TEST: u32 = 0x0F00_0000;
 }
 

@@ -102,6 +102,19 @@ fn errors_name_the_env_and_index() {
     );
 }
 
+/// An env checkpointed by replaying its episode's actions (it has no physics state) cannot
+/// count steps it did not take, so it refuses a staggered start by name rather than writing
+/// checkpoints it could not restore.
+#[test]
+fn an_env_without_a_physics_state_refuses_a_staggered_start() {
+    let mut env = counters(Randomization::none());
+    env.reset(0);
+    let err = env.set_episode_steps(&[1, 2]).err().unwrap().to_string();
+    assert!(err.contains("counter") && err.contains("physics state"), "{err}");
+    let err = env.set_episode_steps(&[1, 5]).err().unwrap().to_string();
+    assert!(err.contains("counter") && err.contains("env 1") && err.contains("at most 5"), "{err}");
+}
+
 /// Each env draws its own parameters, and draws them again at every reset: over four episodes
 /// of two envs, eight different masses and frictions, all inside their ranges; without
 /// randomisation, the nominal robot every time.

@@ -36,6 +36,7 @@ fn config(hidden: Vec<usize>, minibatches: usize) -> PpoConfig {
         init_log_std: 0.0,
         normalize_obs: true,
         normalize_advantages: true,
+        stagger_episodes: false,
     }
 }
 
@@ -400,6 +401,44 @@ fn ppo_on_the_resident_pendulum_reads_back_once_per_iteration() {
 /// SB3's recipe (gSDE, the clipped Gaussian, the early stop, one gradient clip over all three
 /// networks and the mean in N·m) on both backends: the stop (after each rollout's second
 /// minibatch, with a bound of 1e-9), the clip and the scaled steps agree.
+/// `stagger_episodes` starts the envs as `env::staggered_steps` draws from the run's seed: an
+/// iteration reports episodes exactly when some env's first truncation, at step 200 − kᵢ,
+/// falls inside its rollout, each counted as the full 200 steps; without it no episode ends
+/// before step 200, where all end together.
+fn staggered_starts_end_episodes_from_the_first_rollout<B: swarmrl::env::Resident>(be: &B) {
+    let (envs, seed) = (64usize, 4u64);
+    for stagger in [true, false] {
+        let mut cfg = config(vec![8], 2);
+        cfg.stagger_episodes = stagger;
+        let mut host = env::make("pendulum", envs, seed, &Randomization::none()).unwrap();
+        let mut dev =
+            swarmrl::env::on_device(be, host.as_mut(), seed, &Randomization::none()).unwrap();
+        let (lines, _) = train_on(be, cfg, dev.as_mut(), 13 * envs as u64 * 16);
+        let start = match stagger {
+            true => swarmrl::env::staggered_steps(envs, 200, seed),
+            false => vec![0; envs],
+        };
+        for (j, line) in lines.iter().enumerate() {
+            let rollout = 16 * j as u32 + 1..=16 * (j as u32 + 1);
+            let ends = start.iter().any(|k| rollout.contains(&(200 - k)));
+            let len = line.iter().find(|m| m.0 == "episode_length").map(|m| m.1);
+            assert_eq!(len, ends.then_some(200.0), "stagger {stagger}, iteration {j}");
+        }
+        assert!(lines.len() == 13, "{} iterations", lines.len());
+    }
+}
+
+#[test]
+fn staggered_starts_end_episodes_from_the_first_rollout_on_the_cpu() {
+    staggered_starts_end_episodes_from_the_first_rollout(&common::cpu());
+}
+
+#[test]
+#[ignore = "needs a GPU adapter (lavapipe will do)"]
+fn staggered_starts_end_episodes_from_the_first_rollout_on_the_gpu() {
+    staggered_starts_end_episodes_from_the_first_rollout(common::gpu());
+}
+
 #[test]
 #[ignore = "needs a GPU adapter (lavapipe will do)"]
 fn ppo_with_sde_clip_and_early_stop_agrees_on_gpu_and_cpu() {

@@ -88,6 +88,7 @@ fn case_matches_torch<B: Backend>(be: &B, name: &str) {
         init_log_std: -0.5,
         normalize_obs: false,
         normalize_advantages: true,
+        stagger_episodes: false,
     };
     let mut ppo = Ppo::new(be, cfg, obs_dim, act_dim, envs, 1, 7).unwrap();
     let (actor0, critic0) = (f32s(&inp["actor"]), f32s(&inp["critic"]));

@@ -332,6 +332,39 @@ fn ppo_resumes_bitwise_after_sigkill() {
     );
 }
 
+/// Envs started part-way into their first episodes (`ppo.stagger_episodes`) keep those counts
+/// in the checkpoint: the resumed run truncates where the uninterrupted one does.
+#[test]
+fn ppo_with_staggered_starts_resumes_bitwise_after_sigkill() {
+    kill_and_resume(
+        "ppo-stagger",
+        &[
+            "ppo",
+            "--env",
+            "pendulum",
+            "--envs",
+            "64",
+            "--steps",
+            "204800",
+            "--seed",
+            "14",
+            "--device",
+            "cpu",
+            "--set",
+            "run.checkpoint_every=10000",
+            "--set",
+            "ppo.minibatches=4",
+            "--set",
+            "ppo.hidden=[32,32]",
+            "--set",
+            "run.eval_episodes=4",
+            "--set",
+            "ppo.stagger_episodes=true",
+        ],
+        800,
+    );
+}
+
 /// The generic `Vectorized` envs (the native and the Rapier robots) checkpoint by replaying the
 /// episode from its starting stream; stepping on after a restore must match stepping on
 /// without one.

@@ -89,6 +89,8 @@ pub struct PpoConfig {
     pub init_log_std: f32,
     pub normalize_obs: bool,
     pub normalize_advantages: bool,
+    /// Start the envs staggered into their first episodes: see [`crate::env::staggered_steps`].
+    pub stagger_episodes: bool,
 }
 
 impl PpoConfig {
@@ -136,6 +138,7 @@ impl PpoConfig {
             init_log_std: s.init_log_std as f32,
             normalize_obs: s.normalize_obs,
             normalize_advantages: s.normalize_advantages,
+            stagger_episodes: s.stagger_episodes,
         })
     }
 }
@@ -544,6 +547,10 @@ impl<'a, B: Backend> PpoLearner<'a, B> {
             )));
         }
         env.reset(be, seed)?;
+        if ppo.cfg.stagger_episodes {
+            let steps = crate::env::staggered_steps(n, env.max_episode_steps(), seed);
+            env.set_episode_steps(be, &steps)?;
+        }
         Ok(PpoLearner {
             ppo,
             env,

@@ -338,6 +338,10 @@ pub struct Ppo {
     pub normalize_obs: bool,
     /// Standardise each minibatch's advantages: on (SB3, CleanRL).
     pub normalize_advantages: bool,
+    /// Start each env a random number of steps into its first episode (`env::staggered_steps`),
+    /// so that the envs' time limits do not all fall on one step: RSL-RL's
+    /// `init_at_random_ep_len`. Off (SB3, which resets its envs together).
+    pub stagger_episodes: bool,
     /// How the Gaussian's sample becomes an action: `tanh` (Brax's, and the family of SAC's
     /// actor, so that a fine-tune starts from the policy exactly), or `clip`, as SB3's PPO
     /// sends `clip(u, low, high)` and acts with `clip(μ)`; the loss is the same, on u. `tanh`.
@@ -372,6 +376,7 @@ impl Default for Ppo {
             init_log_std: 0.0,
             normalize_obs: true,
             normalize_advantages: true,
+            stagger_episodes: false,
         }
     }
 }

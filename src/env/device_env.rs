@@ -25,8 +25,12 @@ pub trait DeviceEnv<B: Backend> {
     fn num_envs(&self) -> usize;
     fn observation_space(&self) -> &BoxSpace;
     fn action_space(&self) -> &BoxSpace;
+    /// The time limit after which an episode is truncated.
+    fn max_episode_steps(&self) -> u32;
     /// Resets every env; the first observations are then in [`DeviceEnv::obs`].
     fn reset(&mut self, be: &B, seed: u64) -> Result<()>;
+    /// [`VecEnv::set_episode_steps`]: counts env `i`'s current episode as `steps[i]` steps in.
+    fn set_episode_steps(&mut self, be: &B, steps: &[u32]) -> Result<()>;
     /// Steps every env with `actions: [num_envs, act_dim]` in [−1, 1], which the env maps onto
     /// its action bounds as `algo::scale_actions` does.
     fn step(&mut self, be: &B, actions: View<B::Buffer>) -> Result<()>;
@@ -172,6 +176,12 @@ impl<B: Backend> DeviceEnv<B> for HostEnv<'_, B> {
     }
     fn action_space(&self) -> &BoxSpace {
         self.env.action_space()
+    }
+    fn max_episode_steps(&self) -> u32 {
+        self.env.max_episode_steps()
+    }
+    fn set_episode_steps(&mut self, _be: &B, steps: &[u32]) -> Result<()> {
+        self.env.set_episode_steps(steps)
     }
 
     fn reset(&mut self, be: &B, seed: u64) -> Result<()> {

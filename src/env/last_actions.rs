@@ -97,6 +97,9 @@ impl VecEnv for LastActions {
     fn max_episode_steps(&self) -> u32 {
         self.inner.max_episode_steps()
     }
+    fn set_episode_steps(&mut self, steps: &[u32]) -> Result<()> {
+        self.inner.set_episode_steps(steps)
+    }
 
     fn reset(&mut self, seed: u64) -> &[f32] {
         let inner = self.inner.reset(seed).to_vec();

@@ -59,6 +59,41 @@ impl BoxSpace {
     }
 }
 
+/// Where each of `n` envs starts into its first episode, for staggered starts: env `i` counts
+/// as `kᵢ ~ U{0, …, max_steps − 1}` steps in, drawn from the stream `(seed, ENV_STAGGER)`, so
+/// its first episode is truncated after `max_steps − kᵢ` steps and the envs' time limits fall
+/// spread over `max_steps` steps instead of on one. Reset together, N envs with one time limit
+/// all truncate on the same step, again every `max_steps` steps: a rollout shorter than that
+/// then holds either every env's reset or none, and one without any holds only the states
+/// the policy already keeps, whose advantages are noise that per-minibatch standardisation
+/// scales up to unit size. RSL-RL starts its envs this way (`init_at_random_ep_len` in
+/// `rsl_rl/runners/on_policy_runner.py`, which Isaac Lab's training script turns on).
+pub fn staggered_steps(n: usize, max_steps: u32, seed: u64) -> Vec<u32> {
+    let mut rng = crate::rng::Stream::new(seed, crate::rng::stream::ENV_STAGGER);
+    (0..n).map(|_| rng.below(max_steps)).collect()
+}
+
+/// Checks `steps` for [`VecEnv::set_episode_steps`]: one per env, each below the time limit.
+pub(crate) fn check_episode_steps(
+    name: &str,
+    steps: &[u32],
+    num_envs: usize,
+    max_steps: u32,
+) -> Result<()> {
+    if steps.len() != num_envs {
+        return Err(crate::Error::Env(format!(
+            "{name}: expected {num_envs} episode step counts, got {}",
+            steps.len()
+        )));
+    }
+    if let Some((i, &k)) = steps.iter().enumerate().find(|(_, &k)| k >= max_steps) {
+        return Err(crate::Error::Env(format!(
+            "{name}: env {i} cannot start {k} steps into an episode of at most {max_steps}"
+        )));
+    }
+    Ok(())
+}
+
 /// Maps [−1, 1] to the env's box: low + (a + 1)/2 · (high − low).
 pub fn scale_actions(a: &[f32], space: &BoxSpace) -> Vec<f32> {
     let d = space.dim();
@@ -109,6 +144,17 @@ pub trait VecEnv: Send {
     fn finished_episodes(&self) -> &[EpisodeEnd];
     /// The time limit after which an episode is truncated.
     fn max_episode_steps(&self) -> u32;
+    /// Counts env `i`'s current episode as `steps[i]` steps in (each below
+    /// [`VecEnv::max_episode_steps`]), so it is truncated after the steps it has left; its
+    /// length when it ends includes them. Called after [`VecEnv::reset`] with
+    /// [`staggered_steps`] for staggered starts. Envs that cannot say so.
+    fn set_episode_steps(&mut self, _steps: &[u32]) -> Result<()> {
+        Err(crate::Error::Env(format!(
+            "env '{}' cannot start its episodes part-way (it does not implement \
+             VecEnv::set_episode_steps)",
+            self.name()
+        )))
+    }
     /// The primitives that make up env `env` now, for rendering. Empty where an env has nothing
     /// to draw.
     fn bodies(&self, _env: usize) -> Vec<BodyShape> {

@@ -345,6 +345,11 @@ impl VecEnv for PendulumVec {
     fn max_episode_steps(&self) -> u32 {
         MAX_EPISODE_STEPS
     }
+    fn set_episode_steps(&mut self, steps: &[u32]) -> Result<()> {
+        super::check_episode_steps("pendulum", steps, self.steps.len(), MAX_EPISODE_STEPS)?;
+        self.steps.copy_from_slice(steps);
+        Ok(())
+    }
 
     fn reset(&mut self, seed: u64) -> &[f32] {
         let lat = MAX_LATENCY as usize;

@@ -367,8 +367,20 @@ impl DeviceEnv<GpuBackend> for PendulumGpu<'_> {
     fn action_space(&self) -> &BoxSpace {
         &self.action_space
     }
+    fn max_episode_steps(&self) -> u32 {
+        self.params.max_steps
+    }
     fn reset(&mut self, _be: &GpuBackend, seed: u64) -> Result<()> {
         PendulumGpu::reset(self, seed)
+    }
+    fn set_episode_steps(&mut self, _be: &GpuBackend, steps: &[u32]) -> Result<()> {
+        super::check_episode_steps("pendulum", steps, self.n, self.params.max_steps)?;
+        let mut state = self.read_state()?;
+        for (s, &k) in state.iter_mut().zip(steps) {
+            s.steps = k;
+        }
+        let words = View::new(&self.state, 0, self.n * STATE_WORDS);
+        self.gpu.write(words, bytemuck::cast_slice(&state))
     }
     fn step(&mut self, be: &GpuBackend, actions: View<GpuBuffer>) -> Result<()> {
         // lo + ½(a + 1)(hi − lo) with symmetric bounds is max_torque·a; the shader clips.

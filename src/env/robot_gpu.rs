@@ -444,8 +444,19 @@ impl DeviceEnv<GpuBackend> for RobotGpu<'_> {
     fn action_space(&self) -> &BoxSpace {
         &self.action_space
     }
+    fn max_episode_steps(&self) -> u32 {
+        self.params.max_steps
+    }
     fn reset(&mut self, _be: &GpuBackend, seed: u64) -> Result<()> {
         RobotGpu::reset(self, seed)
+    }
+    fn set_episode_steps(&mut self, _be: &GpuBackend, steps: &[u32]) -> Result<()> {
+        super::check_episode_steps(self.task.name(), steps, self.n, self.params.max_steps)?;
+        let mut worlds = self.read_worlds()?;
+        for (w, &k) in worlds.iter_mut().zip(steps) {
+            w.steps = k;
+        }
+        self.write_worlds(&worlds)
     }
     fn step(&mut self, _be: &GpuBackend, actions: View<GpuBuffer>) -> Result<()> {
         self.step_view(actions)

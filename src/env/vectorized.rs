@@ -278,6 +278,21 @@ impl<E: Env + Send> VecEnv for Vectorized<E> {
         self.max_steps
     }
 
+    fn set_episode_steps(&mut self, steps: &[u32]) -> Result<()> {
+        super::check_episode_steps(&self.name, steps, self.slots.len(), self.max_steps)?;
+        // A replayed checkpoint holds one action per step of the episode.
+        if self.slots.iter().any(|s| s.replay) {
+            return Err(Error::Env(format!(
+                "{}: an env without a physics state cannot start part-way into an episode",
+                self.name
+            )));
+        }
+        for (slot, &k) in self.slots.iter_mut().zip(steps) {
+            slot.len = k;
+        }
+        Ok(())
+    }
+
     fn reset(&mut self, seed: u64) -> &[f32] {
         let (d, randomization) = (self.obs_dim, &self.randomization);
         for (i, (slot, obs)) in self.slots.iter_mut().zip(self.obs.chunks_mut(d)).enumerate() {

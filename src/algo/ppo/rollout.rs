@@ -276,6 +276,7 @@ mod tests {
             init_log_std: 0.0,
             normalize_obs: true,
             normalize_advantages: true,
+            stagger_episodes: false,
         }
     }
 
