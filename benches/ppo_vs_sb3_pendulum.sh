@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # PPO on Pendulum against Stable-Baselines3 at SB3's own settings (1024 envs × 16 steps, 10
 # epochs of 32 minibatches, [64, 64], γ 0.9, λ 0.95, lr 1e-3), interleaved per seed: swarmrl
-# (configs/pendulum_ppo_sb3.toml: SB3's clipped Gaussian, its σ₀, no normaliser, and SB3's
-# early stop at a KL of 0.03) without gSDE and with it, then SB3 with gSDE and without (both
-# with RL Zoo's sde_sample_freq 4). Each run's deterministic policy is scored in Gymnasium's
+# (configs/pendulum_ppo_sb3.toml: SB3's clipped Gaussian, its σ₀, no normaliser, SB3's early
+# stop at a KL of 0.03, and the envs' starts staggered over the 200-step episode) without gSDE
+# and with it, then SB3 with gSDE and without (both with RL Zoo's sde_sample_freq 4; with
+# STAGGER=1 SB3's envs start staggered too, benches/peers/sb3_ppo_budgets.py). Each run's deterministic policy is scored in Gymnasium's
 # Pendulum-v1 after 200k, 500k and 1M env steps (whole rollouts: 212,992, 507,904 and
 # 1,015,808), on the same 20 seeded episodes for both: swarmrl's through its exported
 # policy.safetensors (benches/peers/gym_eval_policy.py), SB3's through model.predict. swarmrl runs each budget as its own seeded run: a run is deterministic and no
@@ -11,7 +12,7 @@
 # run and budget (also kept in $OUT/results.jsonl), then the mean ± std over seeds per system
 # and budget and the throughput ratio (training only, evaluations excluded).
 # SYSTEMS="swarmrl" or "sb3" runs one side only, appending to the same results.jsonl.
-#   [SEEDS="0 1 2 3 4"] [SYSTEMS="swarmrl sb3"] [OUT=runs/ppo-vs-sb3] [BIN=...] \
+#   [SEEDS="0 1 2 3 4"] [SYSTEMS="swarmrl sb3"] [STAGGER=1] [OUT=runs/ppo-vs-sb3] [BIN=...] \
 #     nice -n 10 bash benches/ppo_vs_sb3_pendulum.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."

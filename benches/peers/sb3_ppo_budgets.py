@@ -5,8 +5,13 @@ without. The deterministic policy is scored in Gymnasium's Pendulum-v1 when the 
 after each budget begins (the update on the rollout that reached it done), on the episodes
 benches/peers/gym_eval_policy.py plays with the same seed: reset(seed=EVAL_SEED + episode).
 Prints one JSON line per budget, then one with the training time (evaluations excluded).
-   python sb3_ppo_budgets.py N_ENVS N_STEPS SEED SDE(0|1) EPISODES EVAL_SEED BUDGET...
+With STAGGER=1 in the environment, each env starts a random number of steps into its first
+episode, as swarmrl's `ppo.stagger_episodes` (RSL-RL's init_at_random_ep_len): k_i drawn
+uniformly from {0, ..., 199} by NumPy's generator seeded with SEED, and set as the elapsed steps
+of each env's TimeLimit once `learn` has reset the envs.
+   [STAGGER=1] python sb3_ppo_budgets.py N_ENVS N_STEPS SEED SDE(0|1) EPISODES EVAL_SEED BUDGET...
 """
+import os
 import json
 import sys
 import time
@@ -50,6 +55,15 @@ class AtBudgets(BaseCallback):
         self.eval_s += time.time() - t
         print(json.dumps({"budget": self.pending.pop(0), "steps": self.num_timesteps,
                           "mean": mean, "std": std}), flush=True)
+
+    def _on_training_start(self):
+        if os.environ.get("STAGGER") == "1":
+            starts = np.random.default_rng(seed).integers(0, 200, n_envs)
+            for e, k in zip(self.training_env.envs, starts):
+                while not isinstance(e, gym.wrappers.TimeLimit):
+                    e = e.env
+                assert e._max_episode_steps == 200
+                e._elapsed_steps = int(k)
 
     def _on_rollout_start(self):
         while self.pending and self.num_timesteps >= self.pending[0]:
