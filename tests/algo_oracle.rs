@@ -20,6 +20,7 @@
 //! - SAC's ∂J(α)/∂log α = −(mean log π + H̄) and log α after its step.
 
 mod common;
+use common::{f32s, f64s};
 
 use serde_json::Value;
 use swarmrl::algo::replay::Batch;
@@ -41,20 +42,6 @@ fn case(name: &str) -> Value {
     let all: Value =
         serde_json::from_str(FIXTURE).expect("tests/fixtures/algo_oracle.json is valid JSON");
     all[name].clone()
-}
-
-fn f64s(v: &Value) -> Vec<f64> {
-    match v {
-        Value::Array(a) => {
-            a.iter().map(|x| x.as_f64().expect("fixture arrays hold numbers")).collect()
-        }
-        x => vec![x.as_f64().expect("fixture scalars are numbers")],
-    }
-}
-
-/// The fixture stores f32 inputs as the f64 that equals them, so this cast is exact.
-fn f32s(v: &Value) -> Vec<f32> {
-    f64s(v).into_iter().map(|x| x as f32).collect()
 }
 
 fn usize_of(v: &Value) -> usize {

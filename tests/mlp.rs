@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{assert_close, rand_vec, to_f64};
+use common::{assert_close, f64s, rand_vec, to_f64};
 use serde_json::Value;
 use swarmrl::backend::{Activation, Backend, CpuBackend, LayerNorm, View};
 use swarmrl::nn::{Adam, AdamConfig, Init, Mlp, MlpSpec};
@@ -354,10 +354,6 @@ fn layer_norm_mlp_gradients_match_finite_differences<B: Backend>(be: &B) {
         assert_close(&format!("LN dL/dθ ({act:?})"), &grads, &fd_p, 1e-3);
         assert_close(&format!("LN dL/dx ({act:?})"), &dx, &fd_x, 1e-3);
     }
-}
-
-fn f64s(v: &Value) -> Vec<f64> {
-    v.as_array().expect("fixture arrays").iter().map(|x| x.as_f64().unwrap()).collect()
 }
 
 /// The fixture's tensors, in order: (name, shape, values).

@@ -10,6 +10,7 @@
 //! and no clip at all each miss this test's tolerance by at least 100×.
 
 mod common;
+use common::{f32s, f64s};
 
 use serde_json::Value;
 use swarmrl::algo::ppo::{GradClip, KlSchedule, Ppo, PpoConfig, RolloutData};
@@ -24,14 +25,6 @@ const FIXTURE: &str = include_str!("fixtures/ppo_update_oracle.json");
 /// f32 gradients through ~20 chained ops: the change is ~lr per step and its rounding ~1e-6 of
 /// it, so 2e-4 leaves two orders of magnitude, while a wrong clip or unit moves it by percents.
 const RTOL: f64 = 2e-4;
-
-fn f64s(v: &Value) -> Vec<f64> {
-    v.as_array().expect("an array").iter().map(|x| x.as_f64().expect("a number")).collect()
-}
-
-fn f32s(v: &Value) -> Vec<f32> {
-    f64s(v).into_iter().map(|x| x as f32).collect()
-}
 
 fn num(v: &Value) -> f64 {
     v.as_f64().expect("a number")

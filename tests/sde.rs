@@ -9,7 +9,7 @@
 
 mod common;
 
-use common::{assert_close, cpu, rand_vec, to_f64};
+use common::{assert_close, cpu, f32s, f64s, rand_vec, to_f64};
 use serde_json::Value;
 use swarmrl::backend::{ppo_math, Backend, PpoPolicyLoss, Sde, Squash, View, SDE_EPS};
 use swarmrl::rng::{stream, Stream};
@@ -155,14 +155,6 @@ fn sde_ops_match_reference<B: Backend>(be: &B) {
             "log σ gradient consumed"
         );
     }
-}
-
-fn f64s(v: &Value) -> Vec<f64> {
-    v.as_array().expect("fixture arrays").iter().map(|x| x.as_f64().unwrap()).collect()
-}
-
-fn f32s(v: &Value) -> Vec<f32> {
-    f64s(v).into_iter().map(|x| x as f32).collect()
 }
 
 /// The fixture's case through the ops PPO runs: the old policy's σ(s) and its exploring action,

@@ -64,10 +64,12 @@ impl BoxSpace {
 /// its first episode is truncated after `max_steps − kᵢ` steps and the envs' time limits fall
 /// spread over `max_steps` steps instead of on one. Reset together, N envs with one time limit
 /// all truncate on the same step, again every `max_steps` steps: a rollout shorter than that
-/// then holds either every env's reset or none, and one without any holds only the states
-/// the policy already keeps, whose advantages are noise that per-minibatch standardisation
-/// scales up to unit size. RSL-RL starts its envs this way (`init_at_random_ep_len` in
-/// `rsl_rl/runners/on_policy_runner.py`, which Isaac Lab's training script turns on).
+/// then holds either every env's reset or none, and most hold none: once the policy has
+/// learnt, only the states it already keeps, where the critic's error falls to about zero.
+/// On Pendulum at 1024 envs × 16 steps PPO unlearns after 200k steps so, and staggered it does
+/// not (docs/results.md). RSL-RL starts its envs this way (`init_at_random_ep_len` in
+/// `rsl_rl/runners/on_policy_runner.py`, which legged_gym's and Isaac Lab's training scripts
+/// turn on).
 pub fn staggered_steps(n: usize, max_steps: u32, seed: u64) -> Vec<u32> {
     let mut rng = crate::rng::Stream::new(seed, crate::rng::stream::ENV_STAGGER);
     (0..n).map(|_| rng.below(max_steps)).collect()

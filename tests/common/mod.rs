@@ -165,3 +165,19 @@ fn assert_same_fixture(printed: &serde_json::Value, committed: &serde_json::Valu
     }
     walk(printed, committed, "", name);
 }
+
+/// A committed fixture's numbers: a JSON array as f64s (a scalar as one), for the suites that
+/// check against generated oracles.
+pub fn f64s(v: &serde_json::Value) -> Vec<f64> {
+    match v {
+        serde_json::Value::Array(a) => {
+            a.iter().map(|x| x.as_f64().expect("fixture arrays hold numbers")).collect()
+        }
+        x => vec![x.as_f64().expect("fixture scalars are numbers")],
+    }
+}
+
+/// [`f64s`] rounded to f32.
+pub fn f32s(v: &serde_json::Value) -> Vec<f32> {
+    f64s(v).into_iter().map(|x| x as f32).collect()
+}
