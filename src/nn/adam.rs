@@ -124,7 +124,15 @@ impl<B: Backend> Adam<B> {
                 format!("optimizer holds {} moments, got {} params", self.n, params.len),
             ));
         }
-        let runs = cover(self.n, scaled)?;
+        // The common case, one run at factor 1, without building a list.
+        let (whole, listed);
+        let runs: &[(usize, usize, f32)] = if scaled.is_empty() && self.n > 0 {
+            whole = [(0, self.n, 1.0)];
+            &whole
+        } else {
+            listed = cover(self.n, scaled)?;
+            &listed
+        };
         self.t += 1;
         let ss = match sumsq {
             Some(ss) => ss,
@@ -134,7 +142,7 @@ impl<B: Backend> Adam<B> {
                 ss
             }
         };
-        for (start, len, lr_scale) in runs {
+        for &(start, len, lr_scale) in runs {
             let step = AdamStep {
                 lr: self.cfg.lr,
                 beta1: self.cfg.betas.0,
