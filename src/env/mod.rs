@@ -149,7 +149,8 @@ pub trait VecEnv: Send {
     /// Counts env `i`'s current episode as `steps[i]` steps in (each below
     /// [`VecEnv::max_episode_steps`]), so it is truncated after the steps it has left; its
     /// length when it ends includes them. Called after [`VecEnv::reset`] with
-    /// [`staggered_steps`] for staggered starts. Envs that cannot say so.
+    /// [`staggered_steps`] for staggered starts. An env that cannot returns an error naming
+    /// itself.
     fn set_episode_steps(&mut self, _steps: &[u32]) -> Result<()> {
         Err(crate::Error::Env(format!(
             "env '{}' cannot start its episodes part-way (it does not implement \
