@@ -303,66 +303,44 @@ fn td3_with_ou_noise_resumes_bitwise_after_sigkill() {
     );
 }
 
+/// A 64-env PPO run on the pendulum from `seed`, checkpointed every 10,000 steps, with
+/// `extra` settings, killed and resumed.
+fn ppo_kill_and_resume(tag: &str, seed: &str, extra: &[&str]) {
+    let mut args = vec![
+        "ppo",
+        "--env",
+        "pendulum",
+        "--envs",
+        "64",
+        "--steps",
+        "204800",
+        "--seed",
+        seed,
+        "--device",
+        "cpu",
+        "--set",
+        "run.checkpoint_every=10000",
+        "--set",
+        "ppo.minibatches=4",
+        "--set",
+        "ppo.hidden=[32,32]",
+        "--set",
+        "run.eval_episodes=4",
+    ];
+    args.extend_from_slice(extra);
+    kill_and_resume(tag, &args, 800);
+}
+
 #[test]
 fn ppo_resumes_bitwise_after_sigkill() {
-    kill_and_resume(
-        "ppo",
-        &[
-            "ppo",
-            "--env",
-            "pendulum",
-            "--envs",
-            "64",
-            "--steps",
-            "204800",
-            "--seed",
-            "13",
-            "--device",
-            "cpu",
-            "--set",
-            "run.checkpoint_every=10000",
-            "--set",
-            "ppo.minibatches=4",
-            "--set",
-            "ppo.hidden=[32,32]",
-            "--set",
-            "run.eval_episodes=4",
-        ],
-        800,
-    );
+    ppo_kill_and_resume("ppo", "13", &[]);
 }
 
 /// Envs started part-way into their first episodes (`ppo.stagger_episodes`) keep those counts
 /// in the checkpoint: the resumed run truncates where the uninterrupted one does.
 #[test]
 fn ppo_with_staggered_starts_resumes_bitwise_after_sigkill() {
-    kill_and_resume(
-        "ppo-stagger",
-        &[
-            "ppo",
-            "--env",
-            "pendulum",
-            "--envs",
-            "64",
-            "--steps",
-            "204800",
-            "--seed",
-            "14",
-            "--device",
-            "cpu",
-            "--set",
-            "run.checkpoint_every=10000",
-            "--set",
-            "ppo.minibatches=4",
-            "--set",
-            "ppo.hidden=[32,32]",
-            "--set",
-            "run.eval_episodes=4",
-            "--set",
-            "ppo.stagger_episodes=true",
-        ],
-        800,
-    );
+    ppo_kill_and_resume("ppo-stagger", "14", &["--set", "ppo.stagger_episodes=true"]);
 }
 
 /// The generic `Vectorized` envs (the native and the Rapier robots) checkpoint by replaying the
